@@ -1,0 +1,57 @@
+"""model.json: the plain-data description of a generated hand (CONVENTIONS 3).
+
+Everything the runtime needs to drive the generated code without SymPy: sizes, the state / ref /
+params layout, function signatures with sizes and operation counts, status codes, the finger
+layout and starting guesses for assembling a grasp, the spec's sha256 and rollgen's version."""
+
+from __future__ import annotations
+
+import json
+
+from .. import __version__
+from ..model.hand import STATUS_CODES, HandModel
+from .program import Program
+
+
+def manifest(model: HandModel, programs: dict[str, Program], real: str = "double",
+             singular_tol: float | None = None) -> dict:
+    spec = model.spec
+    functions = {}
+    for name, prog in programs.items():
+        fn = prog.fn
+        ins = []
+        for arg, syms, doc in fn.inputs:
+            ins.append({"name": arg, "size": len(syms) if isinstance(syms, list) else 1, "doc": doc})
+        outs = [{"name": arg, "size": m.rows * m.cols, "shape": [m.rows, m.cols], "doc": doc}
+                for arg, m, doc in fn.outputs]
+        functions[name] = {"symbol": f"{spec.name}_{name}", "inputs": ins, "outputs": outs,
+                           "ops": prog.ops, "doc": fn.doc}
+    return {
+        "name": spec.name,
+        "description": spec.description,
+        "rollgen_version": __version__,
+        "spec_sha256": spec.sha256,
+        "real": real,
+        "nq": spec.nq,
+        "nc": spec.nc,
+        "nstate": len(model.state),
+        "nref": len(model.ref),
+        "nparam": len(model.params),
+        "state": [s.name for s in model.state],
+        "ref": [s.name for s in model.ref],
+        "params": [{"name": p.name, "default": p.default} for p in spec.params],
+        "mu": spec.numeric(spec.mu),
+        "duration": spec.duration,
+        "initial": {"pose": list(spec.initial_pose), "velocity": list(spec.initial_velocity)},
+        "fingers": [
+            {"name": f.name, "joints": [j.kind for j in f.joints], "start": f.start, "hold": list(f.hold)}
+            for f in spec.fingers
+        ],
+        "functions": functions,
+        "status": {k: {"code": c, "meaning": m} for k, (c, m) in STATUS_CODES.items()},
+        "singular_tol": singular_tol,
+    }
+
+
+def dumps(doc: dict) -> str:
+    return json.dumps(doc, indent=2, sort_keys=False) + "\n"

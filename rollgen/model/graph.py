@@ -1,0 +1,124 @@
+"""A staged symbolic program: the container every model quantity is built into.
+
+The memo's quantities are not derived as one big expression each.  They are built as a
+straight-line program of named intermediate symbols (``c_left_2 = c_left_1*c_q2 - ...``,
+``Jbar_left_0_1 = ...``), each defined by a small expression over inputs and earlier symbols.
+That keeps expressions small (no swell, no simplify), makes each stage visible in the emitted
+code, and lets emitters share work between outputs.
+
+``Graph.d`` differentiates through the program (forward mode): the total derivative of an
+expression with respect to an input follows the chain rule through every intermediate it uses,
+and each derivative of an intermediate becomes a new intermediate, computed once.
+
+``Graph.guard`` marks an intermediate that must be checked before use (a determinant, a
+curvature sum): emitters place the check right after its definition and return the guard's
+status code when it fails.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy
+
+
+@dataclass(frozen=True)
+class Guard:
+    """``abs(value) > tol * scale`` must hold after ``value`` is computed, else return ``code``."""
+
+    value: sympy.Symbol
+    scale: sympy.Expr
+    code: str  # name of the status code, e.g. "SINGULAR_JBAR"
+    what: str  # human description for comments and errors
+
+
+class Graph:
+    """Ordered definitions ``symbol = expression``; later definitions use earlier symbols."""
+
+    def __init__(self) -> None:
+        self.defs: dict[sympy.Symbol, sympy.Expr] = {}
+        self.guards: dict[sympy.Symbol, Guard] = {}
+        self._known: dict[sympy.Expr, sympy.Symbol] = {}
+        self._names: set[str] = set()
+        self._dcache: dict[tuple[sympy.Symbol, sympy.Symbol], sympy.Expr] = {}
+
+    # -- building -------------------------------------------------------------------------
+    def _fresh(self, name: str) -> sympy.Symbol:
+        base, k = name, 1
+        while name in self._names:
+            k += 1
+            name = f"{base}_{k}"
+        self._names.add(name)
+        return sympy.Symbol(name, real=True)
+
+    def reserve(self, *names: str) -> None:
+        """Keep input names from being used for intermediates."""
+        self._names.update(names)
+
+    def let(self, name: str, expr) -> sympy.Expr:
+        """Define an intermediate and return its symbol (atoms and known expressions are
+        returned as they are: no definition for ``x`` or ``-x`` or ``2``)."""
+        expr = sympy.sympify(expr)
+        if expr.is_Atom or (expr.is_Mul and len(expr.args) == 2 and expr.args[0] == -1 and expr.args[1].is_Atom):
+            return expr
+        expr = expr.xreplace(self._known) if self._known else expr
+        if expr in self._known:
+            return self._known[expr]
+        sym = self._fresh(name)
+        self.defs[sym] = expr
+        self._known[expr] = sym
+        return sym
+
+    def let_matrix(self, name: str, m: sympy.Matrix) -> sympy.Matrix:
+        if m.cols == 1:
+            return sympy.Matrix([self.let(f"{name}_{i}", m[i]) for i in range(m.rows)])
+        return sympy.Matrix(m.rows, m.cols, lambda i, j: self.let(f"{name}_{i}_{j}", m[i, j]))
+
+    def sincos(self, name: str, angle) -> tuple[sympy.Expr, sympy.Expr]:
+        """sin and cos of an independent angle, each computed once."""
+        return self.let(f"s_{name}", sympy.sin(angle)), self.let(f"c_{name}", sympy.cos(angle))
+
+    def guard(self, value: sympy.Expr, scale: sympy.Expr, code: str, what: str) -> None:
+        if not isinstance(value, sympy.Symbol) or value not in self.defs:
+            raise ValueError(f"guard on {value!r}: only an intermediate can be guarded")
+        self.guards[value] = Guard(value, sympy.sympify(scale), code, what)
+
+    # -- forward-mode differentiation --------------------------------------------------------
+    def d(self, expr, var: sympy.Symbol) -> sympy.Expr:
+        """Total derivative of ``expr`` with respect to the input ``var``."""
+        expr = sympy.sympify(expr)
+        total = expr.diff(var)
+        for sym in sorted(expr.free_symbols & self.defs.keys(), key=lambda s: s.name):
+            dsym = self._dsym(sym, var)
+            if dsym != 0:
+                total += expr.diff(sym) * dsym
+        return total
+
+    def _dsym(self, sym: sympy.Symbol, var: sympy.Symbol) -> sympy.Expr:
+        key = (sym, var)
+        if key not in self._dcache:
+            self._dcache[key] = self.let(f"d{sym.name}_d{var.name}", self.d(self.defs[sym], var))
+        return self._dcache[key]
+
+    def d_matrix(self, m: sympy.Matrix, var: sympy.Symbol) -> sympy.Matrix:
+        return m.applyfunc(lambda e: self.d(e, var))
+
+    def rate(self, m: sympy.Matrix, rates: dict[sympy.Symbol, sympy.Expr]) -> sympy.Matrix:
+        """Time derivative by the chain rule: sum of dm/dv * vdot over ``rates`` {v: vdot}."""
+        out = sympy.zeros(m.rows, m.cols)
+        for var, vdot in rates.items():
+            out += self.d_matrix(m, var) * vdot
+        return out
+
+    # -- reading ------------------------------------------------------------------------
+    def closure(self, exprs) -> list[sympy.Symbol]:
+        """The intermediates the expressions need, in definition order."""
+        need: set[sympy.Symbol] = set()
+        stack = [s for e in exprs for s in sympy.sympify(e).free_symbols if s in self.defs]
+        while stack:
+            s = stack.pop()
+            if s in need:
+                continue
+            need.add(s)
+            stack.extend(t for t in self.defs[s].free_symbols if t in self.defs and t not in need)
+        return [s for s in self.defs if s in need]

@@ -1,0 +1,250 @@
+"""Assemble the whole symbolic hand model from a spec: every memo quantity as a staged Graph,
+and the functions of CONVENTIONS 3 as (inputs, outputs) over it."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import sympy
+
+from ..spec.load import HandSpec
+from . import contact, control, dynamics, grasp, kinematics
+from .graph import Graph
+from .kinematics import Frame
+from .linalg import block_diag, inverse_2x2
+
+# Status codes of every generated function (CONVENTIONS 3); 0 is success.
+STATUS_CODES = {
+    "OK": (0, "success"),
+    "NONFINITE_INPUT": (1, "an input is NaN or infinite"),
+    "NONFINITE_OUTPUT": (2, "an output came out NaN or infinite"),
+    "SINGULAR_JBAR": (3, "a 2x2 block of the hand Jacobian J-bar is singular (finger singularity)"),
+    "SINGULAR_GRASP": (4, "G G^T is singular (the grasp map is not onto)"),
+    "DEGENERATE_ROLLING": (5, "kappa_o + kappa_f = 0 at a contact: rolling is undetermined"),
+    "SINGULAR_DYNAMICS": (6, "M_o + G Mc G^T is singular"),
+}
+
+
+@dataclass
+class Function:
+    """One emitted function: named inputs (vectors of symbols, or a scalar symbol) and named
+    outputs (matrices of expressions, row-major when flattened)."""
+
+    name: str
+    doc: str
+    equations: list[str]
+    inputs: list[tuple[str, list[sympy.Symbol] | sympy.Symbol, str]]  # (arg, symbols, doc)
+    outputs: list[tuple[str, sympy.Matrix, str]]  # (arg, matrix, doc)
+
+    def output_size(self, arg: str) -> int:
+        m = dict((a, m) for a, m, _ in self.outputs)[arg]
+        return m.rows * m.cols
+
+
+@dataclass
+class HandModel:
+    spec: HandSpec
+    graph: Graph
+    state: list[sympy.Symbol]
+    ref: list[sympy.Symbol]
+    params: list[sympy.Symbol]
+    tau: list[sympy.Symbol]
+    t: sympy.Symbol
+    functions: dict[str, Function]
+    quantities: dict[str, sympy.Matrix]  # named memo quantities for inspection and validation
+    derive_seconds: float = 0.0
+    layout: dict = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def nq(self) -> int:
+        return self.spec.nq
+
+    @property
+    def nc(self) -> int:
+        return self.spec.nc
+
+
+def state_names(spec: HandSpec) -> list[str]:
+    """State layout (CONVENTIONS 2): X, Xdot, q, qdot, xi_o, xi_f; fingers in spec order."""
+    q = [f"q_{f.name}_{k + 1}" for f in spec.fingers for k in range(len(f.joints))]
+    return (["x", "y", "theta", "xdot", "ydot", "thetadot"] + q + [n.replace("q_", "qdot_", 1) for n in q]
+            + [f"xi_o_{f.name}" for f in spec.fingers] + [f"xi_f_{f.name}" for f in spec.fingers])
+
+
+REF_NAMES = ["x_d", "y_d", "theta_d", "xdot_d", "ydot_d", "thetadot_d", "xddot_d", "yddot_d", "thetaddot_d"]
+
+
+def reference_trajectory(spec: HandSpec) -> sympy.Matrix:
+    """ref(t) = [X_d, Xdot_d, Xddot_d] from the spec's desired motion (CHS 4.12)."""
+    Xd = sympy.Matrix(spec.trajectory)
+    return sympy.Matrix.vstack(Xd, Xd.diff(spec.t), Xd.diff(spec.t, 2))
+
+
+def build_model(spec: HandSpec, progress=None) -> HandModel:
+    """Derive every quantity of the method for ``spec``.  ``progress(msg)`` reports stages."""
+    t0 = time.perf_counter()
+    say = progress or (lambda msg: None)
+    g = Graph()
+    snames = state_names(spec)
+    state = [sympy.Symbol(n, real=True) for n in snames]
+    ref = [sympy.Symbol(n, real=True) for n in REF_NAMES]
+    params = [p.symbol for p in spec.params]
+    pmap = {p.name: p.symbol for p in spec.params}
+    nq, nc = spec.nq, spec.nc
+    tau = [sympy.Symbol(n.replace("q_", "tau_", 1), real=True) for n in snames[6 : 6 + nq]]
+    g.reserve(*snames, *REF_NAMES, *(p.name for p in spec.params), *(s.name for s in tau), "t",
+              "state", "ref", "params")
+
+    X = sympy.Matrix(state[0:3])
+    Xdot = sympy.Matrix(state[3:6])
+    q_all, qd_all = state[6 : 6 + nq], state[6 + nq : 6 + 2 * nq]
+    xi_o, xi_f = state[6 + 2 * nq : 6 + 2 * nq + nc], state[6 + 2 * nq + nc :]
+
+    say("object frame and curves")
+    s_th, c_th = g.sincos("theta", X[2])
+    obj_frame = Frame(X[0:2, 0], c_th, s_th, X[2])
+    gravity = sympy.Matrix(spec.gravity)
+
+    U_o, Jbar_blocks, Jbar_inv_blocks, M_blocks, N_blocks = [], [], [], [], []
+    inward, residual, frames_out, rates_o, rates_f = [], [], [], [], []
+    quantities: dict[str, sympy.Matrix] = {}
+    k0 = 0
+    for i, finger in enumerate(spec.fingers):
+        fname = finger.name
+        say(f"finger {fname}: kinematics, contact, dynamics")
+        n = len(finger.joints)
+        q, qd = q_all[k0 : k0 + n], qd_all[k0 : k0 + n]
+        k0 += n
+        kin = kinematics.finger_forward_kinematics(g, finger, q)
+        J_i = kinematics.finger_jacobian(g, kin.tip, q, fname)
+        co = contact.curve_at(g, spec.object_shape, xi_o[i], f"o_{fname}")
+        cf = contact.curve_at(g, finger.tip, xi_f[i], f"f_{fname}")
+        r_o = contact.rotated(g, obj_frame, co.point, f"ro_{fname}")
+        r_f = contact.rotated(g, kin.tip, cf.point, f"rf_{fname}")
+        Uo, Uf = contact.U_matrix(r_o), contact.U_matrix(r_f)
+        Jb = contact.hand_jacobian_block(g, Uf, J_i, fname)
+        Jb_inv = inverse_2x2(g, Jb, f"Jbar_{fname}", "SINGULAR_JBAR", f"det(J-bar_{fname})")
+        omega_f = g.let(f"omega_f_{fname}", (J_i[2, :] * sympy.Matrix(qd))[0])
+        xo, xf = contact.rolling_rates(g, co, cf, Xdot[2], omega_f, fname)
+        nin = g.let_matrix(f"nin_{fname}", -(obj_frame.R * co.normal))
+        p_o = g.let_matrix(f"pc_{fname}", X[0:2, 0] + r_o)
+        p_f = kin.tip.p + r_f
+        n_f = kin.tip.R * cf.normal
+        residual.append(contact.contact_residual(p_o, -nin, p_f, n_f))
+        M_i = dynamics.finger_mass_matrix(g, list(kin.link_coms), [j.link for j in finger.joints], q, fname)
+        V_i = dynamics.finger_potential(list(kin.link_coms), [j.link for j in finger.joints], gravity)
+        N_i = dynamics.finger_bias(g, M_i, V_i, [j.damping for j in finger.joints], q, qd, fname)
+        U_o.append(Uo)
+        Jbar_blocks.append(Jb)
+        Jbar_inv_blocks.append(Jb_inv)
+        M_blocks.append(M_i)
+        N_blocks.append(N_i)
+        inward.append(nin)
+        rates_o.append(xo)
+        rates_f.append(xf)
+        frames_out.append(sympy.Matrix.vstack(p_o, nin))
+        quantities.update({
+            f"J_{fname}": J_i, f"U_o_{fname}": Uo, f"U_f_{fname}": Uf, f"Jbar_{fname}": Jb,
+            f"p_f_{fname}": sympy.Matrix([*kin.tip.p, kin.tip.angle]), f"M_{fname}": M_i, f"N_{fname}": N_i,
+            f"kappa_o_{fname}": sympy.Matrix([co.curvature]), f"kappa_f_{fname}": sympy.Matrix([cf.curvature]),
+            f"speed_o_{fname}": sympy.Matrix([co.speed]), f"speed_f_{fname}": sympy.Matrix([cf.speed]),
+            f"contact_point_o_{fname}": p_o, f"contact_point_f_{fname}": p_f,
+            f"link_coms_{fname}": sympy.Matrix([[*c.p, c.angle] for c in kin.link_coms]),
+        })
+
+    say("grasp map, its derivative and pseudo-inverse")
+    G = grasp.grasp_map(U_o)
+    Jbar = block_diag(Jbar_blocks)
+    Jbar_inv = block_diag(Jbar_inv_blocks)
+    xidot = sympy.Matrix(rates_o + rates_f)
+    Gdot = g.let_matrix("Gdot", g.rate(G, {X[2]: Xdot[2], **dict(zip(xi_o, rates_o))}))
+    Jbardot = g.let_matrix(
+        "Jbardot", g.rate(Jbar, {**dict(zip(q_all, qd_all)), **dict(zip(xi_f, rates_f))}))
+    qdot = sympy.Matrix(qd_all)
+    b = g.let_matrix("b", Gdot.T * Xdot - Jbardot * qdot)
+    Gp = grasp.grasp_pinv(g, G)
+    M_o = dynamics.object_mass_matrix(spec.object_mass, spec.object_inertia)
+    F_g = dynamics.object_gravity_wrench(spec.object_mass, gravity)
+    h = control.HandTerms(G=G, Gp=Gp, Jbar=Jbar, Jbar_inv=Jbar_inv, M=block_diag(M_blocks),
+                          N=sympy.Matrix.vstack(*N_blocks), M_o=M_o, F_g=F_g, b=b, Xdot=Xdot, qdot=qdot)
+
+    say("control law and internal force")
+    f_N = grasp.heuristic_internal_force(g, G, Gp, inward, pmap["grasp_force"])
+    a = control.error_acceleration(g, X, Xdot, ref, pmap["kp"], pmap["kv"])
+    f_c = control.contact_force_command(g, h, a, f_N)
+    tau_cmd = control.control_law(g, h, a, f_c)
+
+    say("forward dynamics")
+    Xdd, qdd, fc_plant = control.forward_dynamics(g, h, sympy.Matrix(tau))
+
+    say("reference trajectory")
+    ref_t = reference_trajectory(spec).subs({sympy.Symbol(p.name, real=True): p.symbol for p in spec.params})
+    ref_t = sympy.Matrix([g.let(f"ref_{k}", e) for k, e in enumerate(ref_t)])
+
+    quantities.update({
+        "G": G, "Gdot": Gdot, "Gp": Gp, "Jbar": Jbar, "Jbardot": Jbardot, "Jbar_inv": Jbar_inv,
+        "M": h.M, "N": h.N, "M_o": M_o, "xi_dot": xidot, "f_N": f_N, "f_c_cmd": f_c, "a": a, "b": b,
+        "residual": sympy.Matrix.vstack(*residual),
+    })
+
+    S, R, P, T = ("state", state, "state vector (layout in the header)"), ("ref", ref, "reference [X_d, Xdot_d, Xddot_d]"), \
+        ("params", params, "runtime parameters"), ("tau", tau, "joint torques (NQ)")
+    functions = {
+        "control": Function(
+            "control", "Computed-torque control law with internal force: joint torques that make the "
+            "object error obey Eddot + Kv Edot + Kp E = 0.",
+            ["tau = M qdd_d + N + Jbar^T f_c                       (ERRATA E1, CHS 4.12)",
+             "qdd_d = Jbar^-1 (G^T a + Gdot^T Xdot - Jbardot qdot) (CHS 4.10)",
+             "f_c = G^+ (M_o a - F_g) + f_N,  G^+ = G^T (G G^T)^-1  (CHS 4.3)",
+             "a = Xd_ddot + Kv (Xd_dot - Xdot) + Kp (Xd - X)      (CHS 4.12)",
+             "f_N = grasp_force (I - G^+ G) f_normal              (Section 5)"],
+            [S, R, P], [("tau", tau_cmd, "joint torques (NQ)")]),
+        "forward_dynamics": Function(
+            "forward_dynamics", "Plant dynamics under the rolling constraints: accelerations and "
+            "contact forces for given joint torques.",
+            ["M_o Xddot = G f_c + F_g                 (CHS 4.1, 4.2)",
+             "M qddot + N = tau - Jbar^T f_c          (CHS 4.5)",
+             "Jbar qddot + Jbardot qdot = G^T Xddot + Gdot^T Xdot   (CHS 4.9)",
+             "solved as (M_o + G Mc G^T) Xddot = G Jbar^-T (tau - N - M Jbar^-1 b) + F_g, Mc = Jbar^-T M Jbar^-1"],
+            [S, T, P], [("acc", sympy.Matrix.vstack(Xdd, qdd), "[Xddot(3), qddot(NQ)]"),
+                        ("fc", fc_plant, "contact forces (2 NC), finger on object, base frame")]),
+        "contact_rates": Function(
+            "contact_rates", "Rates of the contact parameters under rolling.",
+            ["|c_o'| xi_o_dot = -|c_f'| xi_f_dot                 (ERRATA E2, CHS 2.15)",
+             "(kappa_o + kappa_f) |c_o'| xi_o_dot = omega_f - omega_o   (ERRATA E2, CHS 2.17)"],
+            [S, P], [("xi_dot", xidot, "[xi_o_dot(NC), xi_f_dot(NC)]")]),
+        "grasp_map": Function(
+            "grasp_map", "The grasp map G (3 x 2NC, row-major).",
+            ["G = [U_o1^T ... U_oNC^T],  U_oi = [I | J R_o c_o(xi_oi)]   (CHS 3.1, 2.13)"],
+            [S, P], [("G", G, "grasp map, 3 x 2NC row-major")]),
+        "hand_jacobian": Function(
+            "hand_jacobian", "The hand Jacobian J-bar (2NC x NQ, row-major, block diagonal).",
+            ["Jbar_i = U_fi J_i,  U_fi = [I | J R_fi c_fi(xi_fi)]   (CHS 3.8, 2.13)"],
+            [S, P], [("Jbar", Jbar, "hand Jacobian, 2NC x NQ row-major")]),
+        "reference": Function(
+            "reference", "The desired object motion and its first two derivatives at time t.",
+            ["ref = [X_d(t), Xdot_d(t), Xddot_d(t)]"],
+            [("t", spec.t, "time (s)"), P], [("ref", ref_t, "[X_d, Xdot_d, Xddot_d] (9)")]),
+        "internal_force": Function(
+            "internal_force", "The internal force f_N the control law applies (G f_N = 0).",
+            ["f_N = grasp_force (I - G^+ G) f_normal   (Section 5, heuristic)"],
+            [S, R, P], [("fN", f_N, "internal force (2 NC)")]),
+        "contact_frames": Function(
+            "contact_frames", "Per contact: the contact point and the unit inward object normal "
+            "-R_o n_o, base frame (for friction cones and pictures).",
+            ["p_ci = x_o + R_o c_o(xi_oi)   (CHS 2.1)", "n_i = -R_o n_o(xi_oi)"],
+            [S, P], [("frames", sympy.Matrix.vstack(*frames_out), "[p_x, p_y, n_x, n_y] per contact (4 NC)")]),
+        "constraint_residual": Function(
+            "constraint_residual", "Residual of the contact constraints, zero on the grasp manifold.",
+            ["p_o - p_f = 0   (CHS 2.6)", "R_o n_o + R_f n_f = 0   (CHS 2.10)"],
+            [S, P], [("res", quantities["residual"], "[p_o - p_f (2), R_o n_o + R_f n_f (2)] per contact (4 NC)")]),
+    }
+    model = HandModel(spec=spec, graph=g, state=state, ref=ref, params=params, tau=tau, t=spec.t,
+                      functions=functions, quantities=quantities)
+    model.derive_seconds = time.perf_counter() - t0
+    return model

@@ -1,0 +1,99 @@
+"""Finger forward kinematics and the finger Jacobian J_i (CHS 3.7).
+
+A planar frame is kept as its origin p, the cosine and sine of its absolute angle, and the angle
+itself.  Rotations compose by the angle-addition formulas on these placeholders, so each joint
+angle's sine and cosine is computed once and no sin(q1 + q2) is ever formed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy
+
+from ..spec.load import Finger
+from .graph import Graph
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A planar frame: origin ``p`` (2x1) and rotation R = [[c, -s], [s, c]] of angle ``angle``."""
+
+    p: sympy.Matrix
+    c: sympy.Expr
+    s: sympy.Expr
+    angle: sympy.Expr
+
+    @property
+    def R(self) -> sympy.Matrix:
+        return sympy.Matrix([[self.c, -self.s], [self.s, self.c]])
+
+    def point(self, local: sympy.Matrix) -> sympy.Matrix:
+        """Base coordinates of a point given in this frame (CHS 2.1): p + R local."""
+        return self.p + self.R * local
+
+
+def rotate(g: Graph, frame: Frame, c: sympy.Expr, s: sympy.Expr, dangle: sympy.Expr, name: str) -> Frame:
+    """The frame turned by an angle with cosine c and sine s (angle addition)."""
+    if c == 1 and s == 0:
+        return frame
+    cn = g.let(f"c_{name}", frame.c * c - frame.s * s)
+    sn = g.let(f"s_{name}", frame.s * c + frame.c * s)
+    return Frame(frame.p, cn, sn, frame.angle + dangle)
+
+
+def translate(g: Graph, frame: Frame, local: sympy.Matrix, name: str) -> Frame:
+    """The frame moved by ``local`` (given in the frame's own axes)."""
+    if local == sympy.zeros(2, 1):
+        return frame
+    return Frame(g.let_matrix(f"p_{name}", frame.point(local)), frame.c, frame.s, frame.angle)
+
+
+@dataclass(frozen=True)
+class FingerKinematics:
+    """Frames of one finger: each link's centre of mass frame, and the fingertip frame C_f."""
+
+    link_coms: tuple[Frame, ...]
+    tip: Frame
+
+
+def finger_forward_kinematics(g: Graph, finger: Finger, q: list[sympy.Symbol]) -> FingerKinematics:
+    """Forward kinematics of a planar joint chain (CHS 3.7).
+
+    Revolute joint k turns by q_k relative to the previous link (the first relative to the base
+    angle); a prismatic joint moves by q_k along its axis.  Link k then extends ``length`` along
+    its x axis; its centre of mass sits at ``com`` in the joint frame.  The fingertip frame is
+    the mount pose on the end of the last link.
+
+    Example (memo example 1, E4): unit links, base at the origin, tip at the end of link 2:
+    p_f = (c1 + c12, s1 + s12), angle q1 + q2."""
+    fname = finger.name
+    bc, bs = sympy.cos(finger.base_angle), sympy.sin(finger.base_angle)
+    frame = Frame(sympy.Matrix(finger.base_position), bc, bs, finger.base_angle)
+    coms = []
+    for k, (joint, qk) in enumerate(zip(finger.joints, q), start=1):
+        if joint.kind == "revolute":
+            sq, cq = g.sincos(qk.name, qk)
+            frame = rotate(g, frame, cq, sq, qk, f"{fname}_{k}")
+        else:
+            frame = translate(g, frame, sympy.Matrix(joint.axis) * qk, f"{fname}_j{k}")
+        link = joint.link
+        com = Frame(g.let_matrix(f"pcom_{fname}_{k}", frame.point(sympy.Matrix(link.com))),
+                    frame.c, frame.s, frame.angle)
+        coms.append(com)
+        frame = translate(g, frame, sympy.Matrix([link.length, 0]), f"{fname}_{k}")
+    mc, ms = sympy.cos(finger.mount_angle), sympy.sin(finger.mount_angle)
+    frame = translate(g, frame, sympy.Matrix(finger.mount_position), f"{fname}_mount")
+    tip = rotate(g, frame, mc, ms, finger.mount_angle, f"{fname}_f")
+    tip = Frame(tip.p, tip.c, tip.s, tip.angle)
+    return FingerKinematics(tuple(coms), tip)
+
+
+def finger_jacobian(g: Graph, tip: Frame, q: list[sympy.Symbol], name: str) -> sympy.Matrix:
+    """J_i(q_i) (3 x n_i): [v_f; omega_f] = J_i qdot_i for the fingertip frame (CHS 3.7).
+
+    Rows: d(p_f)/dq (2 rows) and d(angle_f)/dq.  Example (E4): unit 2-link finger,
+    columns (-s1 - s12, c1 + c12, 1) and (-s12, c12, 1)."""
+    rows = [list(tip.p), [tip.angle]]
+    J = sympy.Matrix([[g.d(e, qk) for qk in q] for r in rows for e in r])
+    return g.let_matrix(f"J_{name}", J)

@@ -1,0 +1,60 @@
+"""The pipeline in one place: spec -> model -> programs -> assembled state.
+
+Each step is cached by the spec's sha256 within a process (a test session derives each hand
+once); nothing is cached across runs."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from .emit.manifest import manifest
+from .emit.program import Program, build_program
+from .emit.python import PythonModel
+from .model.hand import HandModel, build_model
+from .runtime.assemble import assemble
+from .spec.load import HandSpec, load_spec_text
+
+
+@lru_cache(maxsize=16)
+def _model(text: str, source: str) -> HandModel:
+    return build_model(load_spec_text(text, source))
+
+
+def model_for(spec: HandSpec | str, progress=None) -> HandModel:
+    """The derived model of a spec object or spec file path (cached by content)."""
+    if isinstance(spec, HandSpec):
+        return build_model(spec, progress)
+    from pathlib import Path
+
+    from .spec.load import load_spec
+
+    load_spec(spec)  # clear errors for a missing or bad file before caching
+    return _model(Path(spec).read_text(encoding="utf-8"), str(spec))
+
+
+_programs: dict[int, dict[str, Program]] = {}
+_python: dict[int, PythonModel] = {}
+
+
+def programs_for(model: HandModel) -> dict[str, Program]:
+    key = id(model)
+    if key not in _programs:
+        _programs[key] = {n: build_program(model, f) for n, f in model.functions.items()}
+    return _programs[key]
+
+
+def python_for(model: HandModel) -> PythonModel:
+    key = id(model)
+    if key not in _python:
+        _python[key] = PythonModel(model)
+    return _python[key]
+
+
+def assembled_state(model: HandModel, params=None) -> np.ndarray:
+    """The consistent initial state of the spec, assembled with the Python model."""
+    pm = python_for(model)
+    p = pm.params if params is None else np.asarray(params, float)
+    man = manifest(model, programs_for(model))
+    return assemble(man, pm.constraint_residual, pm.grasp_map, pm.hand_jacobian, p)

@@ -1,0 +1,381 @@
+"""Load and validate a hand spec: YAML text -> a checked, symbolic ``HandSpec``.
+
+Structure is checked against the JSON Schema (``schema.py``); each schema error is reported as
+one line naming the field.  Then every scalar is parsed with the safe expression parser and the
+physical checks a schema cannot state are made (masses > 0, 2 joints per planar finger, ...).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jsonschema
+import sympy
+import yaml
+
+from ..errors import SpecError
+from .expr import FUNCTIONS, parse_expr, scalar
+from .schema import SCHEMA, SPEC_VERSION
+
+ALWAYS_RUNTIME = {"kp": 25, "kv": 10, "grasp_force": 2}
+RESERVED = {"t", "pi", *FUNCTIONS, *ALWAYS_RUNTIME}
+JOINTS_PER_FINGER = 2  # J-bar_i is 2 x n_i in the plane; the control law inverts it (CHS 4.10)
+
+
+@dataclass(frozen=True)
+class Shape:
+    """A boundary curve c(s) = (x(s), y(s)) in its body frame, counter-clockwise."""
+
+    kind: str  # circle | ellipse | curve
+    x: sympy.Expr
+    y: sympy.Expr
+    s: sympy.Symbol  # the curve parameter symbol used in x, y
+
+
+@dataclass(frozen=True)
+class Link:
+    length: sympy.Expr
+    mass: sympy.Expr
+    com: tuple[sympy.Expr, sympy.Expr]
+    inertia: sympy.Expr
+
+
+@dataclass(frozen=True)
+class Joint:
+    kind: str  # revolute | prismatic
+    axis: tuple[sympy.Expr, sympy.Expr]
+    damping: sympy.Expr
+    link: Link
+
+
+@dataclass(frozen=True)
+class Finger:
+    name: str
+    base_position: tuple[sympy.Expr, sympy.Expr]
+    base_angle: sympy.Expr
+    joints: tuple[Joint, ...]
+    tip: Shape
+    mount_position: tuple[sympy.Expr, sympy.Expr]
+    mount_angle: sympy.Expr
+    start: dict  # {"xi_o": float, "xi_f": float, "q": [float...]}
+    hold: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    symbol: sympy.Symbol
+    default: float
+
+
+@dataclass
+class HandSpec:
+    name: str
+    description: str
+    params: list[Param]  # runtime parameters, in params-vector order
+    gravity: tuple[sympy.Expr, sympy.Expr]
+    mu: sympy.Expr
+    object_shape: Shape
+    object_mass: sympy.Expr
+    object_inertia: sympy.Expr
+    fingers: list[Finger]
+    trajectory: tuple[sympy.Expr, sympy.Expr, sympy.Expr]  # in t
+    duration: float
+    t: sympy.Symbol
+    initial_pose: tuple[float, float, float]
+    initial_velocity: tuple[float, float, float]
+    sha256: str
+    source: str = ""
+    defaults: dict = field(default_factory=dict)  # runtime symbol -> default value
+
+    @property
+    def nc(self) -> int:
+        return len(self.fingers)
+
+    @property
+    def nq(self) -> int:
+        return sum(len(f.joints) for f in self.fingers)
+
+    def numeric(self, expr) -> float:
+        """The value of an expression with runtime parameters at their defaults."""
+        return float(sympy.sympify(expr).subs(self.defaults))
+
+
+def _fmt_path(parts) -> str:
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out
+
+
+def _schema_message(err: jsonschema.ValidationError) -> tuple[str, str]:
+    path = _fmt_path(err.absolute_path)
+    v, inst, sch = err.validator, err.instance, err.schema
+    if v == "required":
+        missing = [k for k in sch["required"] if k not in inst]
+        return path, f"missing key '{missing[0]}'"
+    if v == "additionalProperties":
+        known = sch.get("properties", {})
+        extra = sorted(k for k in inst if k not in known)
+        hint = f" (known keys: {', '.join(known)})" if known else ""
+        return path, f"unknown key '{extra[0]}'{hint}"
+    if v in ("maxProperties", "minProperties") and "circle" in sch.get("properties", {}):
+        return path, "give exactly one shape: circle, ellipse or curve"
+    if v == "const" and err.absolute_path and list(err.absolute_path) == ["rollgen"]:
+        return path, f"unsupported spec version {inst!r} (this rollgen reads version {SPEC_VERSION})"
+    if v == "oneOf" and sch.get("description", "").startswith("a number"):
+        return path, f"expected a number or an expression string, got {type(inst).__name__}"
+    if v == "oneOf":
+        return path, f"expected a number, an expression string or an [x, y] pair, got {type(inst).__name__}"
+    if v == "type":
+        return path, f"expected {sch['type']}, got {type(inst).__name__}"
+    if v == "enum":
+        return path, f"must be one of {', '.join(map(str, sch['enum']))}, got {inst!r}"
+    if v == "minItems":
+        if sch["minItems"] == 1:
+            return path, "must not be empty"
+        return path, f"needs {sch['minItems']} items, got {len(inst)}"
+    if v == "maxItems":
+        return path, f"takes at most {sch['maxItems']} items, got {len(inst)}"
+    if v == "pattern":
+        return path, f"{inst!r} is not a valid name (a letter, then letters, digits or _)"
+    if v == "uniqueItems":
+        return path, "items must be unique"
+    return path, err.message
+
+
+def _validate_structure(doc) -> None:
+    if not isinstance(doc, dict):
+        raise SpecError("", "a spec must be a YAML mapping at the top level")
+    validator = jsonschema.Draft202012Validator(SCHEMA)
+    errors = sorted(validator.iter_errors(doc), key=lambda e: (len(list(e.absolute_path)), e.path))
+    if errors:
+        raise SpecError(*_schema_message(errors[0]))
+
+
+class _Reader:
+    """Parses scalars of one spec with its parameter names and checks their signs."""
+
+    def __init__(self, names: dict, defaults: dict):
+        self.names = names
+        self.defaults = defaults
+
+    def expr(self, value, path, extra=None):
+        names = dict(self.names)
+        if extra:
+            names.update(extra)
+        return scalar(value, names, path)
+
+    def value(self, expr, path) -> float:
+        try:
+            v = complex(sympy.sympify(expr).subs(self.defaults).evalf())
+        except (TypeError, ValueError):
+            raise SpecError(path, "must evaluate to a number") from None
+        if abs(v.imag) > 1e-12 or not math.isfinite(v.real):
+            raise SpecError(path, "must evaluate to a finite real number")
+        return v.real
+
+    def checked(self, value, path, *, positive=False, nonneg=False, default=None):
+        if value is None:
+            value = default
+        e = self.expr(value, path)
+        v = self.value(e, path)
+        if positive and not v > 0:
+            raise SpecError(path, f"must be > 0 (got {v:g})")
+        if nonneg and not v >= 0:
+            raise SpecError(path, f"must be >= 0 (got {v:g})")
+        return e
+
+    def vec2(self, value, path, default=(0, 0)):
+        value = default if value is None else value
+        return tuple(self.checked(c, f"{path}[{k}]") for k, c in enumerate(value))
+
+
+def _shape(r: _Reader, doc: dict, path: str) -> Shape:
+    (kind, body), = doc.items()
+    if kind == "circle":
+        rad = r.checked(body["r"], f"{path}.circle.r", positive=True)
+        s = sympy.Symbol("s", real=True)
+        return Shape("circle", rad * sympy.cos(s), rad * sympy.sin(s), s)
+    if kind == "ellipse":
+        a = r.checked(body["a"], f"{path}.ellipse.a", positive=True)
+        b = r.checked(body["b"], f"{path}.ellipse.b", positive=True)
+        s = sympy.Symbol("s", real=True)
+        return Shape("ellipse", a * sympy.cos(s), b * sympy.sin(s), s)
+    pname = body.get("parameter", "s")
+    if pname in r.names or pname in RESERVED:
+        raise SpecError(f"{path}.curve.parameter", f"'{pname}' clashes with another name")
+    s = sympy.Symbol(pname, real=True)
+    x = r.expr(body["x"], f"{path}.curve.x", {pname: s})
+    y = r.expr(body["y"], f"{path}.curve.y", {pname: s})
+    if not (x.has(s) or y.has(s)):
+        raise SpecError(f"{path}.curve", f"x and y do not depend on the parameter '{pname}'")
+    return Shape("curve", x, y, s)
+
+
+def _finger(r: _Reader, doc: dict, path: str) -> Finger:
+    joints = []
+    njoints = len(doc["joints"])
+    if njoints != JOINTS_PER_FINGER:
+        raise SpecError(
+            f"{path}.joints",
+            f"finger '{doc['name']}' has {njoints} joint{'s' if njoints != 1 else ''}; a planar "
+            f"finger needs exactly {JOINTS_PER_FINGER} so that its hand Jacobian J-bar_i is square "
+            "(2 x 2) -- the memo's control law (CHS 4.10-4.12) inverts it",
+        )
+    for k, jd in enumerate(doc["joints"]):
+        jp = f"{path}.joints[{k}]"
+        ld = jd["link"]
+        lp = f"{jp}.link"
+        com = ld.get("com", 0)
+        if isinstance(com, list):
+            comv = r.vec2(com, f"{lp}.com")
+        else:
+            comv = (r.checked(com, f"{lp}.com"), sympy.Integer(0))
+        link = Link(
+            length=r.checked(ld.get("length"), f"{lp}.length", nonneg=True, default=0),
+            mass=r.checked(ld["mass"], f"{lp}.mass", nonneg=True),
+            com=comv,
+            inertia=r.checked(ld["inertia"], f"{lp}.inertia", nonneg=True),
+        )
+        axis = (sympy.Integer(1), sympy.Integer(0))
+        if jd["type"] == "prismatic":
+            axis = r.vec2(jd.get("axis"), f"{jp}.axis", default=(1, 0))
+            norm = math.hypot(r.value(axis[0], jp), r.value(axis[1], jp))
+            if norm < 1e-12:
+                raise SpecError(f"{jp}.axis", "must be a nonzero direction")
+            if abs(norm - 1) > 1e-12:
+                axis = (axis[0] / sympy.Float(norm, 17), axis[1] / sympy.Float(norm, 17))
+        elif "axis" in jd:
+            raise SpecError(f"{jp}.axis", "only a prismatic joint has an axis")
+        damping = r.checked(jd.get("damping"), f"{jp}.damping", nonneg=True, default=0)
+        joints.append(Joint(jd["type"], axis, damping, link))
+    base = doc.get("base", {})
+    tip = doc["tip"]
+    mount = tip.get("mount", {})
+    st = doc["start"]
+    sp = f"{path}.start"
+    if len(st["q"]) != njoints:
+        raise SpecError(f"{sp}.q", f"needs {njoints} values (one per joint), got {len(st['q'])}")
+    start = {
+        "xi_o": r.value(r.expr(st["xi_o"], f"{sp}.xi_o"), f"{sp}.xi_o"),
+        "xi_f": r.value(r.expr(st["xi_f"], f"{sp}.xi_f"), f"{sp}.xi_f"),
+        "q": [r.value(r.expr(v, f"{sp}.q[{k}]"), f"{sp}.q[{k}]") for k, v in enumerate(st["q"])],
+    }
+    hold = tuple(st.get("hold", ()))
+    for h in hold:
+        if h.startswith("q") and not 1 <= int(h[1:]) <= njoints:
+            raise SpecError(f"{sp}.hold", f"'{h}' names no joint (joints are q1..q{njoints})")
+    return Finger(
+        name=doc["name"],
+        base_position=r.vec2(base.get("position"), f"{path}.base.position"),
+        base_angle=r.checked(base.get("angle"), f"{path}.base.angle", default=0),
+        joints=tuple(joints),
+        tip=_shape(r, tip["shape"], f"{path}.tip.shape"),
+        mount_position=r.vec2(mount.get("position"), f"{path}.tip.mount.position"),
+        mount_angle=r.checked(mount.get("angle"), f"{path}.tip.mount.angle", default=0),
+        start=start,
+        hold=hold,
+    )
+
+
+def load_spec_text(text: str, source: str = "<spec>") -> HandSpec:
+    """Parse and validate spec text. Raises SpecError naming the offending field."""
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise SpecError("", f"{source}: not valid YAML{where}: {problem}") from None
+    _validate_structure(doc)
+
+    # parameters, in declaration order; each may use the earlier ones
+    runtime_names = list(doc.get("runtime", []))
+    names: dict[str, sympy.Expr] = {}
+    defaults: dict[sympy.Symbol, float] = {}
+    params: list[Param] = []
+    control = doc.get("control", {})
+    for pname, dflt in ALWAYS_RUNTIME.items():
+        sym = sympy.Symbol(pname, real=True)
+        v = control.get(pname, dflt)
+        r0 = _Reader({}, {})
+        val = r0.value(r0.expr(v, f"control.{pname}"), f"control.{pname}")
+        if pname in ("kp", "kv") and not val > 0:
+            raise SpecError(f"control.{pname}", f"must be > 0 so that s^2 + kv s + kp is Hurwitz (got {val:g})")
+        if pname == "grasp_force" and not val >= 0:
+            raise SpecError(f"control.{pname}", f"must be >= 0 (got {val:g})")
+        params.append(Param(pname, sym, val))
+        defaults[sym] = val
+    for pname, value in doc.get("parameters", {}).items():
+        ppath = f"parameters.{pname}"
+        if pname in RESERVED:
+            raise SpecError(ppath, f"'{pname}' is a reserved name")
+        e = parse_expr(value, names, ppath) if isinstance(value, str) else scalar(value, names, ppath)
+        if pname in runtime_names:
+            sym = sympy.Symbol(pname, real=True)
+            val = _Reader(names, defaults).value(e, ppath)
+            params.append(Param(pname, sym, val))
+            defaults[sym] = val
+            names[pname] = sym
+        else:
+            names[pname] = e
+    for k, rn in enumerate(runtime_names):
+        if rn not in doc.get("parameters", {}):
+            raise SpecError(f"runtime[{k}]", f"'{rn}' is not a parameter (declare it under parameters)")
+    r = _Reader(names, defaults)
+    t = sympy.Symbol("t", real=True)
+
+    od = doc["object"]
+    fingers = [_finger(r, fd, f"fingers[{i}]") for i, fd in enumerate(doc["fingers"])]
+    seen = set()
+    for i, f in enumerate(fingers):
+        if f.name in seen:
+            raise SpecError(f"fingers[{i}].name", f"duplicate finger name '{f.name}'")
+        seen.add(f.name)
+
+    tr = doc["trajectory"]
+    traj = tuple(r.expr(tr[k], f"trajectory.{k}", {"t": t}) for k in ("x", "y", "theta"))
+    for k, e in zip(("x", "y", "theta"), traj):  # finite at t = 0
+        r.value(e.subs(t, 0), f"trajectory.{k}")
+    duration = r.value(r.checked(tr["duration"], "trajectory.duration", positive=True), "trajectory.duration")
+    ini = doc["initial"]
+    pose = tuple(r.value(r.expr(v, f"initial.pose[{k}]"), f"initial.pose[{k}]") for k, v in enumerate(ini["pose"]))
+    vel = tuple(
+        r.value(r.expr(v, f"initial.velocity[{k}]"), f"initial.velocity[{k}]")
+        for k, v in enumerate(ini.get("velocity", [0, 0, 0]))
+    )
+    return HandSpec(
+        name=doc["name"],
+        description=doc.get("description", ""),
+        params=params,
+        gravity=r.vec2(doc.get("gravity"), "gravity"),
+        mu=r.checked(doc.get("mu"), "mu", positive=True, default=0.5),
+        object_shape=_shape(r, od["shape"], "object.shape"),
+        object_mass=r.checked(od["mass"], "object.mass", positive=True),
+        object_inertia=r.checked(od["inertia"], "object.inertia", positive=True),
+        fingers=fingers,
+        trajectory=traj,
+        duration=duration,
+        t=t,
+        initial_pose=pose,
+        initial_velocity=vel,
+        sha256=hashlib.sha256(text.encode()).hexdigest(),
+        source=source,
+        defaults=defaults,
+    )
+
+
+def load_spec(path: str | Path) -> HandSpec:
+    """Read and validate a spec file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SpecError("", f"{path}: no such spec file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError("", f"{path}: cannot read spec ({exc})") from None
+    return load_spec_text(text, str(p))
