@@ -58,3 +58,13 @@ def assembled_state(model: HandModel, params=None) -> np.ndarray:
     p = pm.params if params is None else np.asarray(params, float)
     man = manifest(model, programs_for(model))
     return assemble(man, pm.constraint_residual, pm.grasp_map, pm.hand_jacobian, p)
+
+
+def random_states_for(model: HandModel, n: int, seed: int = 0, params=None) -> list[np.ndarray]:
+    """Seeded random consistent states of a model (see runtime.assemble.random_states)."""
+    from .runtime.assemble import random_states
+
+    pm = python_for(model)
+    p = pm.params if params is None else np.asarray(params, float)
+    man = manifest(model, programs_for(model))
+    return random_states(man, pm.constraint_residual, pm.grasp_map, pm.hand_jacobian, p, n, seed)

@@ -79,6 +79,8 @@ class Graph:
         return self.let(f"s_{name}", sympy.sin(angle)), self.let(f"c_{name}", sympy.cos(angle))
 
     def guard(self, value: sympy.Expr, scale: sympy.Expr, code: str, what: str) -> None:
+        if value.is_Number and value != 0:
+            return  # a nonzero constant needs no check
         if not isinstance(value, sympy.Symbol) or value not in self.defs:
             raise ValueError(f"guard on {value!r}: only an intermediate can be guarded")
         self.guards[value] = Guard(value, sympy.sympify(scale), code, what)

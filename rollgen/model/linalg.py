@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import sympy
 
+from ..errors import SingularError
 from .graph import Graph
 
 
@@ -21,6 +22,9 @@ def inverse_2x2(g: Graph, A: sympy.Matrix, name: str, code: str, what: str) -> s
     """A^-1 = adj(A) / det(A) for a 2x2 block, one reciprocal of the determinant."""
     a, b, c, d = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
     det = g.let(f"det_{name}", a * d - b * c)
+    if det == 0:
+        raise SingularError(f"{what} is identically zero: the joints cannot move the contact point in "
+                            "two independent directions (e.g. two revolute joints on one axis)")
     g.guard(det, (a * a + b * b + c * c + d * d) / 2, code, what)
     idet = g.let(f"idet_{name}", 1 / det)
     return g.let_matrix(f"inv_{name}", sympy.Matrix([[d * idet, -b * idet], [-c * idet, a * idet]]))
@@ -36,6 +40,8 @@ def inverse_sym3(g: Graph, S: sympy.Matrix, name: str, code: str, what: str) -> 
     c12 = g.let(f"cof_{name}_1_2", s(0, 1) * s(0, 2) - s(0, 0) * s(1, 2))
     c22 = g.let(f"cof_{name}_2_2", s(0, 0) * s(1, 1) - s(0, 1) * s(0, 1))
     det = g.let(f"det_{name}", s(0, 0) * c00 + s(0, 1) * c01 + s(0, 2) * c02)
+    if det == 0:
+        raise SingularError(f"{what} is identically zero")
     g.guard(det, s(0, 0) * s(1, 1) * s(2, 2), code, what)
     idet = g.let(f"idet_{name}", 1 / det)
     cof = sympy.Matrix([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])

@@ -43,12 +43,14 @@ def initial_guess(man: dict) -> np.ndarray:
 
 
 def assemble(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: Callable,
-             params: np.ndarray, max_iter: int = 60) -> np.ndarray:
+             params: np.ndarray, guess: np.ndarray | None = None, Xdot=None,
+             max_iter: int = 60) -> np.ndarray:
     """A state on the grasp manifold with residual <= 1e-12, or AssemblyError naming the finger.
 
     ``residual(state, params)`` gives 4 values per contact; ``grasp_map`` and ``hand_jacobian``
-    give G and Jbar (flattened row-major)."""
-    x = initial_guess(man)
+    give G and Jbar (flattened row-major).  ``guess`` replaces the spec's starting state and
+    ``Xdot`` its initial object velocity."""
+    x = initial_guess(man) if guess is None else np.array(guess, dtype=float)
     nc, nq = man["nc"], man["nq"]
     for i, (f, idx) in enumerate(zip(man["fingers"], _layout(man))):
         free = [v for name, v in idx.items() if name not in f["hold"]]
@@ -79,7 +81,7 @@ def assemble(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: 
                 f"(holding {f['hold'] or 'nothing'}); the fingertip cannot touch the object there "
                 "-- move the object pose or the starting guesses")
     # velocities: finger rates that roll with the object's initial velocity (CHS 4.8)
-    Xdot = np.asarray(man["initial"]["velocity"], dtype=float)
+    Xdot = np.asarray(man["initial"]["velocity"] if Xdot is None else Xdot, dtype=float)
     x[3:6] = Xdot
     G = np.asarray(grasp_map(x, params)).reshape(3, 2 * nc)
     Jb = np.asarray(hand_jacobian(x, params)).reshape(2 * nc, nq)
@@ -87,3 +89,24 @@ def assemble(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: 
         raise AssemblyError("the assembled grasp puts a finger at a singularity (J-bar is singular)")
     x[6 + nq : 6 + 2 * nq] = np.linalg.solve(Jb, G.T @ Xdot)
     return x
+
+
+def random_states(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: Callable,
+                  params: np.ndarray, n: int, seed: int = 0, spread: float = 1.0) -> list[np.ndarray]:
+    """``n`` seeded random consistent states near the assembled grasp: the object pose, the
+    held variables and the object velocity are drawn at random, the rest re-assembled."""
+    rng = np.random.default_rng(seed)
+    x0 = assemble(man, residual, grasp_map, hand_jacobian, params)
+    out = []
+    while len(out) < n:
+        guess = x0.copy()
+        guess[0:3] += spread * rng.uniform([-0.05, -0.05, -0.15], [0.05, 0.05, 0.15])
+        for f, idx in zip(man["fingers"], _layout(man)):
+            for h in f["hold"]:
+                guess[idx[h]] += spread * rng.uniform(-0.1, 0.1)
+        try:
+            out.append(assemble(man, residual, grasp_map, hand_jacobian, params, guess=guess,
+                                Xdot=spread * rng.uniform(-0.5, 0.5, 3)))
+        except AssemblyError:
+            continue
+    return out

@@ -41,7 +41,6 @@ _BINOPS = {
     ast.Mult: lambda a, b: a * b,
     ast.Div: lambda a, b: a / b,
     ast.Pow: lambda a, b: a**b,
-    ast.BitXor: lambda a, b: a**b,  # '^' means power in a spec
 }
 
 
@@ -68,7 +67,8 @@ def parse_expr(text: str, names: Mapping[str, sympy.Expr], path: str = "") -> sy
     if not text.strip():
         raise SpecError(path, "empty expression")
     try:
-        tree = ast.parse(text.strip(), mode="eval")
+        # '^' means power; Python's '^' binds looser than '+', so rewrite it before parsing
+        tree = ast.parse(text.strip().replace("^", "**"), mode="eval")
     except SyntaxError as exc:
         raise SpecError(path, f"malformed expression {text!r}: {exc.msg}") from None
 
