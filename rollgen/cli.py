@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 from . import __version__
 from .errors import RollgenError
@@ -59,6 +60,96 @@ def cmd_info(args) -> int:
     return 0
 
 
+def cmd_generate(args) -> int:
+    from .emit.writer import write_folder
+    from .pipeline import c_files, model_for
+    from .spec.load import load_spec
+
+    spec = load_spec(args.spec)
+    model = model_for(spec, _progress(sys.stderr.isatty()))
+    files = c_files(model, args.real)
+    target = Path(args.out) / spec.name
+    write_folder(target, files)
+    print(f"wrote {target}/: " + ", ".join(sorted(files)))
+    return 0
+
+
+def _params(man: dict, args) -> "np.ndarray":
+    import numpy as np
+
+    p = np.array([q["default"] for q in man["params"]], dtype=float)
+    if getattr(args, "grasp_force", None) is not None:
+        if not args.grasp_force >= 0:
+            raise RollgenError("--grasp-force must be >= 0")
+        p[[q["name"] for q in man["params"]].index("grasp_force")] = args.grasp_force
+    return p
+
+
+def cmd_simulate(args) -> int:
+    from .emit.writer import atomic_folder
+    from .pipeline import compiled, model_for
+    from .runtime.assemble import assemble
+    from .runtime.simulate import simulate, write_outputs
+    from .spec.load import load_spec
+
+    spec = load_spec(args.spec)
+    tty = sys.stderr.isatty()
+    model = model_for(spec, _progress(tty))
+    path, c, man = compiled(model)
+    params = _params(man, args)
+    x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
+    duration = spec.duration if args.duration is None else args.duration
+    traj, summary = simulate(path, man, x0, params, args.dt, duration, progress=tty)
+    out = Path(args.out or Path("out") / spec.name)
+    with atomic_folder(out) as tmp:
+        write_outputs(tmp, traj, man, summary)
+    s = summary
+    print(f"{spec.name}: {s['steps']} steps of {args.dt:g} s in {s['wall_time_s']:.3f} s wall "
+          f"(status {s['status']}: {s['status_meaning']})")
+    print(f"  tracking error: max {s['max_tracking_error']:.3e}, final {s['final_tracking_error']:.3e}; "
+          f"deviation from the linear error dynamics {s['max_deviation_from_linear_error_dynamics']:.2e}")
+    print(f"  constraint residual max {s['max_constraint_residual']:.2e}; cond(Jbar) max {s['max_cond_jbar']:.3g}")
+    ratios = ", ".join(f"{n} {r:.3g}" for n, r in zip(s["contacts"], s["worst_friction_ratio"]))
+    print(f"  grasp force {s['grasp_force']:g}: worst friction ratio {ratios}; outside the cone "
+          f"{100 * s['fraction_outside_cone']:.1f}% of the time; min normal force {s['min_normal_force']:.3g}; "
+          f"max |f_N| {s['max_internal_force']:.3g}")
+    lost = sum(s["loss_of_contact_steps"])
+    slip = sum(s["slip_steps"])
+    if lost or slip:
+        print(f"  warning: contact would be lost at {lost} and slip at {slip} contact-steps "
+              "(the simulation enforces rolling; a real hand would not)")
+    print(f"wrote {out}/trajectory.csv, {out}/summary.json")
+    return 0 if s["status"] == 0 else 1
+
+
+def cmd_validate(args) -> int:
+    import numpy as np
+
+    from .pipeline import compiled, model_for, python_for
+    from .runtime.assemble import random_states
+    from .runtime.validate import as_json, table, validate
+    from .spec.load import load_spec
+
+    if args.samples < 1:
+        raise RollgenError("--samples must be >= 1")
+    spec = load_spec(args.spec)
+    model = model_for(spec, _progress(sys.stderr.isatty()))
+    path, c, man = compiled(model)
+    pm = python_for(model)
+    params = np.array([p["default"] for p in man["params"]])
+    states = random_states(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params, args.samples,
+                           seed=args.seed)
+    times = np.random.default_rng(args.seed).uniform(0, spec.duration, args.samples)
+    checks = validate(man, c, pm, pm.quantities(["Gdot", "Jbardot"]), states, params, times)
+    print(f"{spec.name}: {args.samples} random consistent states (seed {args.seed})")
+    print(table(checks))
+    ok = all(ch.ok for ch in checks)
+    if args.json:
+        Path(args.json).write_text(json.dumps(as_json(checks, args.samples), indent=2) + "\n")
+    print("all checks passed" if ok else "VALIDATION FAILED")
+    return 0 if ok else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="rollgen",
@@ -74,6 +165,26 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("spec", help="hand spec (YAML)")
     s.set_defaults(func=cmd_info)
 
+    s = sub.add_parser("generate", help="write the generated C (NAME.h, NAME.c, model.json)")
+    s.add_argument("spec", help="hand spec (YAML)")
+    s.add_argument("-o", "--out", default="generated", help="output folder (default: generated/)")
+    s.add_argument("--real", choices=["double", "float"], default="double", help="real type of the C")
+    s.set_defaults(func=cmd_generate)
+
+    s = sub.add_parser("simulate", help="closed-loop simulation on the compiled C")
+    s.add_argument("spec", help="hand spec (YAML)")
+    s.add_argument("--duration", type=float, default=None, help="seconds (default: the spec's)")
+    s.add_argument("--dt", type=float, default=1e-3, help="RK4 step in seconds (default 0.001)")
+    s.add_argument("--grasp-force", type=float, default=None, help="override the spec's grasp_force")
+    s.add_argument("--out", default=None, help="output folder (default: out/NAME)")
+    s.set_defaults(func=cmd_simulate)
+
+    s = sub.add_parser("validate", help="check the generated C against finite differences and SymPy")
+    s.add_argument("spec", help="hand spec (YAML)")
+    s.add_argument("--samples", type=int, default=20, help="random consistent states (default 20)")
+    s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    s.add_argument("--json", default=None, help="also write the results as JSON")
+    s.set_defaults(func=cmd_validate)
     return p
 
 

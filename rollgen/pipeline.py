@@ -68,3 +68,38 @@ def random_states_for(model: HandModel, n: int, seed: int = 0, params=None) -> l
     p = pm.params if params is None else np.asarray(params, float)
     man = manifest(model, programs_for(model))
     return random_states(man, pm.constraint_residual, pm.grasp_map, pm.hand_jacobian, p, n, seed)
+
+
+_sources: dict[tuple[int, str], dict[str, str]] = {}
+
+
+def c_files(model: HandModel, real: str = "double") -> dict[str, str]:
+    """{NAME.h, NAME.c, model.json} of the C emitter (cached per model and real type)."""
+    from .emit.c import render_c
+
+    key = (id(model), real)
+    if key not in _sources:
+        _sources[key] = render_c(model, programs_for(model), real)
+    return _sources[key]
+
+
+def harness_source(model: HandModel) -> str:
+    from .emit.templates import environment
+
+    return environment().get_template("runtime/simulate.c.jinja").render(
+        name=model.name, NAME=model.name.upper())
+
+
+def compiled(model: HandModel, real: str = "double", harness: bool = True):
+    """(shared library path, CFunctions, manifest) of the model's generated C."""
+    import json
+
+    from .runtime.build import CFunctions, build_shared
+
+    files = c_files(model, real)
+    sources = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
+    if harness:
+        sources[f"{model.name}_sim.c"] = harness_source(model)
+    path = build_shared(sources)
+    man = json.loads(files["model.json"])
+    return path, CFunctions(path, man, real), man

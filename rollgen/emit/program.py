@@ -47,6 +47,7 @@ class Program:
 
 
 def build_program(model: HandModel, fn: Function) -> Program:
+    """CSE over the stages one function needs, then a dependency-ordered body."""
     g = model.graph
     outputs = [(arg, list(m)) for arg, m, _ in fn.outputs]
     flat = [e for _, out in outputs for e in out]
@@ -54,26 +55,41 @@ def build_program(model: HandModel, fn: Function) -> Program:
     exprs = [g.defs[s] for s in needed] + flat
     temps, reduced = sympy.cse(exprs, symbols=sympy.numbered_symbols("w", real=True), order="none")
     temp_defs = dict(temps)
+    named_defs = dict(zip(needed, reduced[: len(needed)]))
+    flat_red = list(reduced[len(needed):])
+    # a stage that is just one temporary takes the temporary over (no "Jbar_0_0 = w3;" copies)
+    alias: dict[sympy.Symbol, sympy.Symbol] = {}
+    for sym, e in named_defs.items():
+        if e in temp_defs and e not in alias:
+            alias[e] = sym
+    if alias:
+        for sym, e in named_defs.items():
+            named_defs[sym] = (temp_defs[e] if alias.get(e) == sym else e).xreplace(alias)
+        temp_defs = {t: e.xreplace(alias) for t, e in temp_defs.items() if t not in alias}
+        flat_red = [sympy.sympify(e).xreplace(alias) for e in flat_red]
+
+    defined = temp_defs.keys() | named_defs.keys()
     body: list = []
     done: set[sympy.Symbol] = set()
 
-    def need(expr: sympy.Expr) -> None:
-        # emit the temporaries expr depends on, depth-first in a fixed order
-        for s in sorted(expr.free_symbols, key=sympy.default_sort_key):
-            if s in temp_defs and s not in done:
-                need(temp_defs[s])
-                done.add(s)
-                body.append(Assign(s, temp_defs[s], named=False))
-
-    for sym, expr in zip(needed, reduced[: len(needed)]):
-        need(expr)
-        body.append(Assign(sym, expr, named=True))
+    def emit(sym: sympy.Symbol) -> None:
+        if sym in done:
+            return
+        expr = temp_defs[sym] if sym in temp_defs else named_defs[sym]
+        for dep in sorted(expr.free_symbols & defined, key=sympy.default_sort_key):
+            emit(dep)
         done.add(sym)
+        body.append(Assign(sym, expr, named=sym in named_defs))
         if sym in g.guards:
+            for dep in sorted(g.guards[sym].scale.free_symbols & defined, key=sympy.default_sort_key):
+                emit(dep)
             body.append(Check(g.guards[sym]))
-    flat_red = reduced[len(needed):]
+
+    for sym in needed:
+        emit(sym)
     for e in flat_red:
-        need(e)
+        for dep in sorted(sympy.sympify(e).free_symbols & defined, key=sympy.default_sort_key):
+            emit(dep)
     out, k = [], 0
     for arg, exprs_ in outputs:
         out.append((arg, flat_red[k : k + len(exprs_)]))
@@ -85,6 +101,8 @@ def build_program(model: HandModel, fn: Function) -> Program:
     for st in body:
         if isinstance(st, Assign):
             used |= st.expr.free_symbols & inputs
+        else:
+            used |= st.guard.scale.free_symbols & inputs
     for _, exprs_ in out:
         for e in exprs_:
             used |= sympy.sympify(e).free_symbols & inputs

@@ -32,6 +32,11 @@ def curve_at(g: Graph, shape: Shape, xi: sympy.Symbol, name: str) -> CurveAt:
 
     sin(xi) and cos(xi) become placeholders computed once; |c'| is computed once and its
     reciprocal once, and the normal and curvature reuse them."""
+    with g.stage(f"curve {name}: c, c', |c'|, outward normal, curvature (ERRATA E2)"):
+        return _curve_at(g, shape, xi, name)
+
+
+def _curve_at(g: Graph, shape: Shape, xi: sympy.Symbol, name: str) -> CurveAt:
     s = shape.s
     at = lambda e: sympy.sympify(e).subs(s, xi)  # noqa: E731
     point, tangent = geometry.curve_point(shape), geometry.curve_tangent(shape)
@@ -49,8 +54,9 @@ def curve_at(g: Graph, shape: Shape, xi: sympy.Symbol, name: str) -> CurveAt:
 
 
 def rotated(g: Graph, frame: Frame, v: sympy.Matrix, name: str) -> sympy.Matrix:
-    """R v: a body-frame vector in base-frame orientation."""
-    return g.let_matrix(name, frame.R * v)
+    """R v: a body-frame vector in base-frame orientation (the R c of CHS 2.13)."""
+    with g.stage("R c: contact point from the body origin, base orientation (CHS 2.13)"):
+        return g.let_matrix(name, frame.R * v)
 
 
 def U_matrix(r: sympy.Matrix) -> sympy.Matrix:
@@ -64,7 +70,8 @@ def U_matrix(r: sympy.Matrix) -> sympy.Matrix:
 def hand_jacobian_block(g: Graph, U_f: sympy.Matrix, J_i: sympy.Matrix, name: str) -> sympy.Matrix:
     """J-bar_i = U_fi J_i (2 x n_i): joint rates -> velocity of the fingertip's material point
     at the contact (CHS 3.8)."""
-    return g.let_matrix(f"Jbar_{name}", U_f * J_i)
+    with g.stage(f"J-bar_{name} = U_f J_{name} (CHS 3.8)"):
+        return g.let_matrix(f"Jbar_{name}", U_f * J_i)
 
 
 def rolling_rates(
@@ -78,13 +85,14 @@ def rolling_rates(
     The curvature sum is guarded: rolling needs kappa_o + kappa_f != 0.
     Example: a disk r_o on a fixed disk r_f (omega_f = 0), both circles in angle parameters:
     xi_o_dot = -omega_o r_f / (r_o + r_f)."""
-    ksum = g.let(f"ksum_{name}", obj.curvature + tip.curvature)
-    g.guard(ksum, obj.curvature * obj.curvature + tip.curvature * tip.curvature,
-            "DEGENERATE_ROLLING", f"kappa_o + kappa_f of contact {name}")
-    iks = g.let(f"iksum_{name}", 1 / ksum)
-    xo = g.let(f"xidot_o_{name}", (omega_f - omega_o) * iks * obj.inv_speed)
-    xf = g.let(f"xidot_f_{name}", -obj.speed * xo * tip.inv_speed)
-    return xo, xf
+    with g.stage(f"rolling at contact {name}: contact parameter rates (ERRATA E2)"):
+        ksum = g.let(f"ksum_{name}", obj.curvature + tip.curvature)
+        g.guard(ksum, obj.curvature * obj.curvature + tip.curvature * tip.curvature,
+                "DEGENERATE_ROLLING", f"kappa_o + kappa_f of contact {name}")
+        iks = g.let(f"iksum_{name}", 1 / ksum)
+        xo = g.let(f"xidot_o_{name}", (omega_f - omega_o) * iks * obj.inv_speed)
+        xf = g.let(f"xidot_f_{name}", -obj.speed * xo * tip.inv_speed)
+        return xo, xf
 
 
 def contact_residual(p_o: sympy.Matrix, n_o: sympy.Matrix, p_f: sympy.Matrix, n_f: sympy.Matrix) -> sympy.Matrix:

@@ -31,16 +31,18 @@ class HandTerms:
 def error_acceleration(g: Graph, X, Xdot, ref, kp, kv) -> sympy.Matrix:
     """a = Xd_ddot + K_v Edot + K_p E with E = X_d - X (CHS 4.12): the object acceleration the
     control law commands, so that Eddot + K_v Edot + K_p E = 0 (CHS 4.15)."""
-    E = g.let_matrix("E", sympy.Matrix(ref[0:3]) - X)
-    Ed = g.let_matrix("Edot", sympy.Matrix(ref[3:6]) - Xdot)
-    return g.let_matrix("a", sympy.Matrix(ref[6:9]) + kv * Ed + kp * E)
+    with g.stage("commanded object acceleration a = Xd_ddot + Kv Edot + Kp E, E = X_d - X (CHS 4.12)"):
+        E = g.let_matrix("E", sympy.Matrix(ref[0:3]) - X)
+        Ed = g.let_matrix("Edot", sympy.Matrix(ref[3:6]) - Xdot)
+        return g.let_matrix("a", sympy.Matrix(ref[6:9]) + kv * Ed + kp * E)
 
 
 def contact_force_command(g: Graph, h: HandTerms, a: sympy.Matrix, f_N: sympy.Matrix) -> sympy.Matrix:
     """f_c = G^+ (M_o a - F_g) + f_N (CHS 4.3 with ERRATA E1): the contact forces that give the
     object the acceleration a, plus the internal force f_N (G f_N = 0)."""
-    Fo = g.let_matrix("Fo", h.M_o * a - h.F_g)
-    return g.let_matrix("fc", h.Gp * Fo + f_N)
+    with g.stage("contact forces f_c = G^+ (M_o a - F_g) + f_N (CHS 4.3, ERRATA E1)"):
+        Fo = g.let_matrix("Fo", h.M_o * a - h.F_g)
+        return g.let_matrix("fc", h.Gp * Fo + f_N)
 
 
 def control_law(g: Graph, h: HandTerms, a: sympy.Matrix, f_c: sympy.Matrix) -> sympy.Matrix:
@@ -52,8 +54,10 @@ def control_law(g: Graph, h: HandTerms, a: sympy.Matrix, f_c: sympy.Matrix) -> s
     staged as tau = M qddot_d + N + Jbar^T f_c with qddot_d = Jbar^-1 (G^T a + b) the joint
     acceleration that realises a under the rolling constraint (CHS 4.10) and
     f_c = G^+ (M_o a - F_g) + f_N."""
-    qdd = g.let_matrix("qdd_d", h.Jbar_inv * (h.G.T * a + h.b))
-    return g.let_matrix("tau", h.M * qdd + h.N + h.Jbar.T * f_c)
+    with g.stage("joint accelerations qdd_d = Jbar^-1 (G^T a + b) (CHS 4.10)"):
+        qdd = g.let_matrix("qdd_d", h.Jbar_inv * (h.G.T * a + h.b))
+    with g.stage("tau = M qdd_d + N + Jbar^T f_c (ERRATA E1)"):
+        return g.let_matrix("tau", h.M * qdd + h.N + h.Jbar.T * f_c)
 
 
 def forward_dynamics(g: Graph, h: HandTerms, tau: sympy.Matrix) -> tuple[sympy.Matrix, sympy.Matrix, sympy.Matrix]:
@@ -67,11 +71,14 @@ def forward_dynamics(g: Graph, h: HandTerms, tau: sympy.Matrix) -> tuple[sympy.M
 
     then f_c = Jbar^-T (tau - N - M qddot)."""
     JiT = h.Jbar_inv.T
-    Mc = symmetric(g, JiT * h.M * h.Jbar_inv, "Mc")
-    gc = g.let_matrix("gc", JiT * (tau - h.N - h.M * (h.Jbar_inv * h.b)))
-    A = symmetric(g, h.M_o + h.G * Mc * h.G.T, "Aeff")
+    with g.stage("Mc = Jbar^-T M Jbar^-1 and gc = Jbar^-T (tau - N - M Jbar^-1 b)"):
+        Mc = symmetric(g, JiT * h.M * h.Jbar_inv, "Mc")
+        gc = g.let_matrix("gc", JiT * (tau - h.N - h.M * (h.Jbar_inv * h.b)))
+    with g.stage("M_o + G Mc G^T (3x3)"):
+        A = symmetric(g, h.M_o + h.G * Mc * h.G.T, "Aeff")
     Ainv = inverse_sym3(g, A, "Aeff", "SINGULAR_DYNAMICS", "det(M_o + G Mc G^T)")
-    Xdd = g.let_matrix("Xdd", Ainv * (h.G * gc + h.F_g))
-    qdd = g.let_matrix("qdd", h.Jbar_inv * (h.G.T * Xdd + h.b))
-    fc = g.let_matrix("fc_plant", gc - Mc * (h.G.T * Xdd))
+    with g.stage("Xddot from the 3x3 solve; qddot (CHS 4.10); f_c = gc - Mc G^T Xddot"):
+        Xdd = g.let_matrix("Xdd", Ainv * (h.G * gc + h.F_g))
+        qdd = g.let_matrix("qdd", h.Jbar_inv * (h.G.T * Xdd + h.b))
+        fc = g.let_matrix("fc_plant", gc - Mc * (h.G.T * Xdd))
     return Xdd, qdd, fc

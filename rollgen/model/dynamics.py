@@ -17,13 +17,14 @@ def finger_mass_matrix(g: Graph, coms: list[Frame], links: list[Link], q: list[s
 
     Example: a rail finger (prismatic carriage 0.2 kg, then a centred disk 0.05 kg of inertia
     5.625e-4) has M_i = diag(0.25, 5.625e-4)."""
-    n = len(q)
-    M = sympy.zeros(n, n)
-    for com, link in zip(coms, links):
-        Jv = sympy.Matrix([[g.d(com.p[r], qk) for qk in q] for r in range(2)])
-        Jw = sympy.Matrix([[sympy.diff(com.angle, qk) for qk in q]])
-        M += link.mass * (Jv.T * Jv) + link.inertia * (Jw.T * Jw)
-    return symmetric(g, M, f"M_{name}")
+    with g.stage(f"finger inertia M_{name}(q) (CHS 4.4)"):
+        n = len(q)
+        M = sympy.zeros(n, n)
+        for com, link in zip(coms, links):
+            Jv = sympy.Matrix([[g.d(com.p[r], qk) for qk in q] for r in range(2)])
+            Jw = sympy.Matrix([[sympy.diff(com.angle, qk) for qk in q]])
+            M += link.mass * (Jv.T * Jv) + link.inertia * (Jw.T * Jw)
+        return symmetric(g, M, f"M_{name}")
 
 
 def finger_potential(coms: list[Frame], links: list[Link], gravity) -> sympy.Expr:
@@ -41,15 +42,14 @@ def finger_bias(
         N = Mdot qdot - (1/2) d(qdot^T M qdot)/dq + dV/dq + B qdot
 
     (Coriolis and centrifugal terms, gravity, viscous joint friction B = diag(damping))."""
-    qdv = sympy.Matrix(qd)
-    rates = dict(zip(q, qd))
-    Mdot = g.rate(M, rates)
-    N = []
-    for k, qk in enumerate(q):
-        dM = g.d_matrix(M, qk)
-        term = (Mdot[k, :] * qdv)[0] - (qdv.T * dM * qdv)[0] / 2 + g.d(V, qk) + damping[k] * qd[k]
-        N.append(term)
-    return g.let_matrix(f"N_{name}", sympy.Matrix(N))
+    with g.stage(f"N_{name}(q, qdot): Coriolis, centrifugal, gravity, friction by Lagrange (CHS 4.4)"):
+        qdv = sympy.Matrix(qd)
+        Mdot = g.rate(M, dict(zip(q, qd)))
+        N = []
+        for k, qk in enumerate(q):
+            dM = g.d_matrix(M, qk)
+            N.append((Mdot[k, :] * qdv)[0] - (qdv.T * dM * qdv)[0] / 2 + g.d(V, qk) + damping[k] * qd[k])
+        return g.let_matrix(f"N_{name}", sympy.Matrix(N))
 
 
 def object_mass_matrix(mass, inertia) -> sympy.Matrix:

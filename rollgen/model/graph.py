@@ -17,6 +17,7 @@ status code when it fails.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import sympy
@@ -41,6 +42,18 @@ class Graph:
         self._known: dict[sympy.Expr, sympy.Symbol] = {}
         self._names: set[str] = set()
         self._dcache: dict[tuple[sympy.Symbol, sympy.Symbol], sympy.Expr] = {}
+        self.notes: dict[sympy.Symbol, str] = {}  # the memo stage each definition belongs to
+        self._note = ""
+
+    @contextmanager
+    def stage(self, note: str):
+        """Label the definitions made inside (e.g. "J-bar_i = U_fi J_i (CHS 3.8)"); emitters
+        print the label as a comment where a stage begins."""
+        outer, self._note = self._note, note
+        try:
+            yield
+        finally:
+            self._note = outer
 
     # -- building -------------------------------------------------------------------------
     def _fresh(self, name: str) -> sympy.Symbol:
@@ -59,14 +72,15 @@ class Graph:
         """Define an intermediate and return its symbol (atoms and known expressions are
         returned as they are: no definition for ``x`` or ``-x`` or ``2``)."""
         expr = sympy.sympify(expr)
+        expr = expr.xreplace(self._known) if self._known else expr
         if expr.is_Atom or (expr.is_Mul and len(expr.args) == 2 and expr.args[0] == -1 and expr.args[1].is_Atom):
             return expr
-        expr = expr.xreplace(self._known) if self._known else expr
         if expr in self._known:
             return self._known[expr]
         sym = self._fresh(name)
         self.defs[sym] = expr
         self._known[expr] = sym
+        self.notes[sym] = self._note
         return sym
 
     def let_matrix(self, name: str, m: sympy.Matrix) -> sympy.Matrix:

@@ -18,13 +18,16 @@ def grasp_map(U_o: list[sympy.Matrix]) -> sympy.Matrix:
 
 def grasp_gram_inverse(g: Graph, G: sympy.Matrix) -> sympy.Matrix:
     """(G G^T)^-1, staged: G G^T as a 3x3 of placeholders, then one guarded 3x3 inverse."""
-    GGt = symmetric(g, G * G.T, "GGt")
+    with g.stage("G G^T (3x3, symmetric)"):
+        GGt = symmetric(g, G * G.T, "GGt")
     return inverse_sym3(g, GGt, "GGt", "SINGULAR_GRASP", "det(G G^T)")
 
 
 def grasp_pinv(g: Graph, G: sympy.Matrix) -> sympy.Matrix:
     """G^+ = G^T (G G^T)^-1 (2m x 3), the right inverse used in f_c = G^+ M_o Xddot + f_I (CHS 4.3)."""
-    return g.let_matrix("Gp", G.T * grasp_gram_inverse(g, G))
+    inv = grasp_gram_inverse(g, G)
+    with g.stage("G^+ = G^T (G G^T)^-1 (CHS 4.3)"):
+        return g.let_matrix("Gp", G.T * inv)
 
 
 def null_projection(g: Graph, G: sympy.Matrix, Gp: sympy.Matrix, f: sympy.Matrix, name: str) -> sympy.Matrix:
@@ -39,6 +42,7 @@ def heuristic_internal_force(
 ) -> sympy.Matrix:
     """f_N = grasp_force (I - G^+ G) f_normal, f_normal the stacked unit inward object normals
     -R_o n_o(xi_oi) (Section 5, CONVENTIONS 1)."""
-    f_normal = sympy.Matrix.vstack(*inward_normals)
-    proj = null_projection(g, G, Gp, f_normal, "fNu")
-    return g.let_matrix("fN", proj * grasp_force)
+    with g.stage("internal force f_N = grasp_force (I - G^+ G) f_normal (Section 5)"):
+        f_normal = sympy.Matrix.vstack(*inward_normals)
+        proj = null_projection(g, G, Gp, f_normal, "fNu")
+        return g.let_matrix("fN", proj * grasp_force)

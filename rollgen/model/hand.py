@@ -106,7 +106,8 @@ def build_model(spec: HandSpec, progress=None) -> HandModel:
     xi_o, xi_f = state[6 + 2 * nq : 6 + 2 * nq + nc], state[6 + 2 * nq + nc :]
 
     say("object frame and curves")
-    s_th, c_th = g.sincos("theta", X[2])
+    with g.stage("object orientation R_o"):
+        s_th, c_th = g.sincos("theta", X[2])
     obj_frame = Frame(X[0:2, 0], c_th, s_th, X[2])
     gravity = sympy.Matrix(spec.gravity)
 
@@ -129,10 +130,12 @@ def build_model(spec: HandSpec, progress=None) -> HandModel:
         Uo, Uf = contact.U_matrix(r_o), contact.U_matrix(r_f)
         Jb = contact.hand_jacobian_block(g, Uf, J_i, fname)
         Jb_inv = inverse_2x2(g, Jb, f"Jbar_{fname}", "SINGULAR_JBAR", f"det(J-bar_{fname})")
-        omega_f = g.let(f"omega_f_{fname}", (J_i[2, :] * sympy.Matrix(qd))[0])
+        with g.stage(f"fingertip angular velocity omega_f = J_{fname}[2,:] qdot"):
+            omega_f = g.let(f"omega_f_{fname}", (J_i[2, :] * sympy.Matrix(qd))[0])
         xo, xf = contact.rolling_rates(g, co, cf, Xdot[2], omega_f, fname)
-        nin = g.let_matrix(f"nin_{fname}", -(obj_frame.R * co.normal))
-        p_o = g.let_matrix(f"pc_{fname}", X[0:2, 0] + r_o)
+        with g.stage("contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o"):
+            nin = g.let_matrix(f"nin_{fname}", -(obj_frame.R * co.normal))
+            p_o = g.let_matrix(f"pc_{fname}", X[0:2, 0] + r_o)
         p_f = kin.tip.p + r_f
         n_f = kin.tip.R * cf.normal
         residual.append(contact.contact_residual(p_o, -nin, p_f, n_f))
@@ -162,11 +165,14 @@ def build_model(spec: HandSpec, progress=None) -> HandModel:
     Jbar = block_diag(Jbar_blocks)
     Jbar_inv = block_diag(Jbar_inv_blocks)
     xidot = sympy.Matrix(rates_o + rates_f)
-    Gdot = g.let_matrix("Gdot", g.rate(G, {X[2]: Xdot[2], **dict(zip(xi_o, rates_o))}))
-    Jbardot = g.let_matrix(
-        "Jbardot", g.rate(Jbar, {**dict(zip(q_all, qd_all)), **dict(zip(xi_f, rates_f))}))
+    with g.stage("Gdot: chain rule through theta and the contact rates"):
+        Gdot = g.let_matrix("Gdot", g.rate(G, {X[2]: Xdot[2], **dict(zip(xi_o, rates_o))}))
+    with g.stage("Jbardot: chain rule through q and the contact rates"):
+        Jbardot = g.let_matrix(
+            "Jbardot", g.rate(Jbar, {**dict(zip(q_all, qd_all)), **dict(zip(xi_f, rates_f))}))
     qdot = sympy.Matrix(qd_all)
-    b = g.let_matrix("b", Gdot.T * Xdot - Jbardot * qdot)
+    with g.stage("b = Gdot^T Xdot - Jbardot qdot (CHS 4.9)"):
+        b = g.let_matrix("b", Gdot.T * Xdot - Jbardot * qdot)
     Gp = grasp.grasp_pinv(g, G)
     M_o = dynamics.object_mass_matrix(spec.object_mass, spec.object_inertia)
     F_g = dynamics.object_gravity_wrench(spec.object_mass, gravity)
@@ -184,7 +190,8 @@ def build_model(spec: HandSpec, progress=None) -> HandModel:
 
     say("reference trajectory")
     ref_t = reference_trajectory(spec).subs({sympy.Symbol(p.name, real=True): p.symbol for p in spec.params})
-    ref_t = sympy.Matrix([g.let(f"ref_{k}", e) for k, e in enumerate(ref_t)])
+    with g.stage("reference X_d(t) and its derivatives"):
+        ref_t = sympy.Matrix([g.let(f"ref_{k}", e) for k, e in enumerate(ref_t)])
 
     quantities.update({
         "G": G, "Gdot": Gdot, "Gp": Gp, "Jbar": Jbar, "Jbardot": Jbardot, "Jbar_inv": Jbar_inv,

@@ -67,6 +67,11 @@ def finger_forward_kinematics(g: Graph, finger: Finger, q: list[sympy.Symbol]) -
 
     Example (memo example 1, E4): unit links, base at the origin, tip at the end of link 2:
     p_f = (c1 + c12, s1 + s12), angle q1 + q2."""
+    with g.stage(f"forward kinematics of finger {finger.name} (CHS 3.7)"):
+        return _chain(g, finger, q)
+
+
+def _chain(g: Graph, finger: Finger, q: list[sympy.Symbol]) -> FingerKinematics:
     fname = finger.name
     bc, bs = sympy.cos(finger.base_angle), sympy.sin(finger.base_angle)
     frame = Frame(sympy.Matrix(finger.base_position), bc, bs, finger.base_angle)
@@ -94,6 +99,7 @@ def finger_jacobian(g: Graph, tip: Frame, q: list[sympy.Symbol], name: str) -> s
 
     Rows: d(p_f)/dq (2 rows) and d(angle_f)/dq.  Example (E4): unit 2-link finger,
     columns (-s1 - s12, c1 + c12, 1) and (-s12, c12, 1)."""
-    rows = [list(tip.p), [tip.angle]]
-    J = sympy.Matrix([[g.d(e, qk) for qk in q] for r in rows for e in r])
-    return g.let_matrix(f"J_{name}", J)
+    with g.stage(f"finger Jacobian J_{name} = d(x_f, y_f, theta_f)/dq (CHS 3.7)"):
+        rows = [list(tip.p), [tip.angle]]
+        J = sympy.Matrix([[g.d(e, qk) for qk in q] for r in rows for e in r])
+        return g.let_matrix(f"J_{name}", J)

@@ -20,6 +20,11 @@ from .graph import Graph
 
 def inverse_2x2(g: Graph, A: sympy.Matrix, name: str, code: str, what: str) -> sympy.Matrix:
     """A^-1 = adj(A) / det(A) for a 2x2 block, one reciprocal of the determinant."""
+    with g.stage(f"closed-form inverse: {what}, one reciprocal"):
+        return _inverse_2x2(g, A, name, code, what)
+
+
+def _inverse_2x2(g: Graph, A: sympy.Matrix, name: str, code: str, what: str) -> sympy.Matrix:
     a, b, c, d = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
     det = g.let(f"det_{name}", a * d - b * c)
     if det == 0:
@@ -32,6 +37,11 @@ def inverse_2x2(g: Graph, A: sympy.Matrix, name: str, code: str, what: str) -> s
 
 def inverse_sym3(g: Graph, S: sympy.Matrix, name: str, code: str, what: str) -> sympy.Matrix:
     """S^-1 for a symmetric positive definite 3x3 S: cofactors, one reciprocal of det S."""
+    with g.stage(f"closed-form inverse by cofactors: {what}, one reciprocal"):
+        return _inverse_sym3(g, S, name, code, what)
+
+
+def _inverse_sym3(g: Graph, S: sympy.Matrix, name: str, code: str, what: str) -> sympy.Matrix:
     s = lambda i, j: S[min(i, j), max(i, j)]  # noqa: E731  (use the upper triangle only)
     c00 = g.let(f"cof_{name}_0_0", s(1, 1) * s(2, 2) - s(1, 2) * s(1, 2))
     c01 = g.let(f"cof_{name}_0_1", s(0, 2) * s(1, 2) - s(0, 1) * s(2, 2))

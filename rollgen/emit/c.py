@@ -1,0 +1,195 @@
+"""C backend: a small config, a printer, and jinja2 templates (templates/c/).
+
+Python decides what to emit -- a plain description of each function (signature, input
+unpacking, statements, guards, outputs, documentation) -- and the templates decide how it
+looks.  The printer turns SymPy expressions into C99 with no pow() for small integer and
+half-integer powers, literals of the configured real type, and float maths (sinf, sqrtf, ...)
+in the float build."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import sympy
+from sympy.codegen.ast import float32, float64, real
+from sympy.printing.c import C99CodePrinter
+
+from .. import __version__
+from ..model.hand import STATUS_CODES, HandModel
+from .manifest import dumps, manifest
+from .program import Assign, Check, Program
+from .templates import environment
+
+
+@dataclass(frozen=True)
+class CConfig:
+    """What differs between the double and the float build."""
+
+    real: str  # "double" | "float"
+    singular_tol: float
+
+    @property
+    def sympy_type(self):
+        return float64 if self.real == "double" else float32
+
+    def literal(self, value: float) -> str:
+        if self.real == "double":
+            text = repr(float(value))
+        else:
+            text = f"{float(value):.9g}"
+        if "e" not in text and "." not in text and "inf" not in text and "nan" not in text:
+            text += ".0"
+        return text + ("F" if self.real == "float" else "")
+
+
+CONFIGS = {
+    "double": CConfig("double", 1e-10),
+    "float": CConfig("float", 1e-5),
+}
+
+class Printer(C99CodePrinter):
+    """C99 printer for rollgen: no pow() for integer or half-integer powers up to 8, exact
+    literals of the configured real type, named locals for symbols."""
+
+    def __init__(self, config: CConfig, names: dict[sympy.Symbol, str]):
+        super().__init__({"type_aliases": {real: config.sympy_type}})
+        self.config = config
+        self.names = names
+
+    def doprint(self, expr, assign_to=None):
+        # rationals print as one literal of the real type (0.6, not (3.0/5.0))
+        expr = sympy.sympify(expr)
+        rats = {r: sympy.Float(r, 17) for r in expr.atoms(sympy.Rational) if not r.is_Integer}
+        return super().doprint(expr.xreplace(rats) if rats else expr, assign_to)
+
+    def _print_Symbol(self, expr):
+        return self.names.get(expr, expr.name)
+
+    def _print_Rational(self, expr):
+        return self.config.literal(float(expr))
+
+    def _print_Integer(self, expr):
+        return str(int(expr))
+
+    def _print_Float(self, expr):
+        return self.config.literal(float(expr))
+
+    def _print_NumberSymbol(self, expr):
+        return self.config.literal(float(expr))
+
+    _print_Pi = _print_NumberSymbol
+    _print_Exp1 = _print_NumberSymbol
+
+    def _fn(self, name: str) -> str:
+        return name + ("f" if self.config.real == "float" else "")
+
+    def _mulpow(self, base: str, n: int) -> str:
+        return "(" + "*".join([base] * n) + ")" if n > 1 else base
+
+    def _print_Pow(self, expr):
+        b, e = expr.base, expr.exp
+        if e.is_Float and float(2 * e).is_integer():  # 1/2 came through as 0.5
+            e = sympy.Rational(int(2 * e), 2)
+        base = self.parenthesize(b, sympy.printing.precedence.PRECEDENCE["Atom"], strict=True)
+        one = self.config.literal(1.0)
+        if e.is_Integer and 1 <= abs(int(e)) <= 8:
+            m = self._mulpow(base, abs(int(e)))
+            return m if e > 0 else f"({one}/{m})"
+        if e.is_Rational and e.q == 2 and abs(e.p) <= 9:
+            root = f"{self._fn('sqrt')}({self._print(b)})"
+            k = (abs(int(e.p)) - 1) // 2
+            m = "*".join([base] * k + [root])
+            return m if e > 0 else f"({one}/({m}))"
+        return f"{self._fn('pow')}({self._print(b)}, {self._print(e)})"
+
+
+def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
+    """The template's view of one function: everything decided, nothing formatted."""
+    name = model.name
+    fn = prog.fn
+    names: dict[sympy.Symbol, str] = {}
+    unpack, args, checks = [], [], []
+    for arg, syms, doc in fn.inputs:
+        if isinstance(syms, list):
+            args.append({"name": arg, "const": True, "array": True, "doc": doc, "size": len(syms), "out": False})
+            checks.append({"name": arg, "size": len(syms)})
+            for k, s in enumerate(syms):
+                if s in prog.used_inputs:
+                    unpack.append({"name": s.name, "expr": f"{arg}[{k}]"})
+        else:
+            args.append({"name": arg, "const": False, "array": False, "doc": doc, "size": 1, "out": False})
+            checks.append({"name": arg, "size": 0})
+    pr = Printer(config, names)
+    body, last_note = [], None
+    for st in prog.body:
+        if isinstance(st, Assign):
+            note = model.graph.notes.get(st.sym) if st.named else None
+            if note and note != last_note:
+                body.append({"kind": "comment", "text": note})
+                last_note = note
+            body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": pr.doprint(st.expr)})
+        elif isinstance(st, Check):
+            gd = st.guard
+            code = f"{name.upper()}_ERR_{gd.code}"
+            body.append({"kind": "guard", "value": pr.doprint(gd.value), "scale": pr.doprint(gd.scale),
+                         "code": code, "what": gd.what})
+    outputs = []
+    for (arg, exprs), (_, m, doc) in zip(prog.outputs, fn.outputs):
+        args.append({"name": arg, "const": False, "array": True, "doc": doc, "size": len(exprs), "out": True})
+        outputs.append({"name": arg, "size": len(exprs), "shape": list(m.shape),
+                        "exprs": [pr.doprint(e) for e in exprs]})
+    codes = sorted({g.code for g in prog.guards}, key=lambda c: STATUS_CODES[c][0])
+    return {
+        "name": fn.name,
+        "symbol": f"{name}_{fn.name}",
+        "doc": fn.doc,
+        "equations": fn.equations,
+        "args": args,
+        "checks": checks,
+        "unpack": unpack,
+        "body": body,
+        "outputs": outputs,
+        "ops": prog.ops,
+        "status": ["OK", "NONFINITE_INPUT", *codes, "NONFINITE_OUTPUT"],
+    }
+
+
+def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "double") -> dict[str, str]:
+    """{filename: text} of the C emitter for one hand: NAME.h, NAME.c, model.json."""
+    config = CONFIGS[real_type]
+    spec = model.spec
+    env = environment()
+    functions = [describe_function(model, p, config) for p in programs.values()]
+    man = manifest(model, programs, real_type, config.singular_tol)
+    ctx = {
+        "name": spec.name,
+        "NAME": spec.name.upper(),
+        "real": config.real,
+        "real_t": f"{spec.name}_real",
+        "description": spec.description,
+        "version": __version__,
+        "sha256": spec.sha256,
+        "nq": spec.nq,
+        "nc": spec.nc,
+        "nstate": len(model.state),
+        "nparam": len(model.params),
+        "state": [s.name for s in model.state],
+        "ref": [s.name for s in model.ref],
+        "params": [{"name": p.name, "default": config.literal(p.default)} for p in spec.params],
+        "status": [{"name": k, "code": c, "meaning": m} for k, (c, m) in STATUS_CODES.items()],
+        "tol": config.literal(config.singular_tol),
+        "functions": functions,
+        "lit": config.literal,
+        "fabs": "fabs" + ("f" if config.real == "float" else ""),
+    }
+    header = env.get_template("c/header.h.jinja").render(ctx)
+    source = env.get_template("c/source.c.jinja").render(ctx)
+    return {f"{spec.name}.h": header, f"{spec.name}.c": source, "model.json": dumps(man)}
+
+
+def content_hash(files: dict[str, str]) -> str:
+    h = hashlib.sha256()
+    for k in sorted(files):
+        h.update(k.encode() + b"\0" + files[k].encode() + b"\0")
+    return h.hexdigest()

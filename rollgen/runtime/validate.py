@@ -1,0 +1,147 @@
+"""Validation of generated code at seeded random consistent states.
+
+Checks, each with its worst error over the states and a stated tolerance:
+- every generated function against the SymPy model evaluated numerically (relative 1e-10);
+- G and J-bar against finite differences of the material contact-point velocities (CHS 2.5, 3.8);
+- Gdot and J-bar-dot (the model's) against differences of the C's G and J-bar along the motion;
+- the acceleration constraint (CHS 4.9) of the C plant, by differences along the motion;
+- the contact rates, through the constraint residual staying O(h^2) (ERRATA E2);
+- the closed-loop identity Xddot = Xd_ddot + Kv Edot + Kp E (ERRATA E1, CHS 4.15).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+H = 1e-6
+
+
+@dataclass
+class Check:
+    name: str
+    worst: float
+    tol: float
+    note: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return bool(np.isfinite(self.worst) and self.worst <= self.tol)
+
+
+def _rel(a, b) -> float:
+    a, b = np.asarray(a, float).ravel(), np.asarray(b, float).ravel()
+    return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
+
+
+def _motion(man: dict, c, x: np.ndarray, params, acc=None) -> np.ndarray:
+    """d(state)/dt: Xdot, qdot, contact rates, and (if given) the accelerations."""
+    nq = man["nq"]
+    v = np.zeros_like(x)
+    v[0:3] = x[3:6]
+    v[6:6 + nq] = x[6 + nq:6 + 2 * nq]
+    v[6 + 2 * nq:] = c.contact_rates(x, params)
+    if acc is not None:
+        v[3:6] = acc[:3]
+        v[6 + nq:6 + 2 * nq] = acc[3:]
+    return v
+
+
+def validate(man: dict, c, model, quantities: Callable, states: list[np.ndarray], params: np.ndarray,
+             times: np.ndarray) -> list[Check]:
+    """Run every check; ``c`` is the compiled C (CFunctions), ``model`` the SymPy model's Python
+    callables with the same methods, ``quantities(state, params)`` -> [Gdot, Jbardot]."""
+    nq, nc = man["nq"], man["nc"]
+    worst: dict[str, float] = {}
+
+    def record(name, err):
+        worst[name] = max(worst.get(name, 0.0), float(err) if np.isfinite(err) else np.inf)
+
+    for x, t in zip(states, times):
+        ref = c.reference(t, params)
+        record("reference: C vs SymPy", _rel(ref, model.reference(t, params)))
+        tau = c.control(x, ref, params)
+        record("control: C vs SymPy", _rel(tau, model.control(x, ref, params)))
+        acc, fc = c.forward_dynamics(x, tau, params)
+        macc, mfc = model.forward_dynamics(x, tau, params)
+        record("forward_dynamics: C vs SymPy", max(_rel(acc, macc), _rel(fc, mfc)))
+        for fn in ("contact_rates", "grasp_map", "hand_jacobian", "contact_frames", "constraint_residual"):
+            record(f"{fn}: C vs SymPy", _rel(getattr(c, fn)(x, params), getattr(model, fn)(x, params)))
+        record("internal_force: C vs SymPy", _rel(c.internal_force(x, ref, params), model.internal_force(x, ref, params)))
+
+        G = c.grasp_map(x, params).reshape(3, 2 * nc)
+        Jb = c.hand_jacobian(x, params).reshape(2 * nc, nq)
+
+        def p_obj(y):
+            return c.contact_frames(y, params).reshape(nc, 4)[:, :2].ravel()
+
+        def p_tip(y):
+            return p_obj(y) - c.constraint_residual(y, params).reshape(nc, 4)[:, :2].ravel()
+
+        vo = np.zeros_like(x)
+        vo[0:3] = x[3:6]
+        fd = (p_obj(x + H * vo) - p_obj(x - H * vo)) / (2 * H)
+        record("G^T Xdot vs FD of object contact points (CHS 3.1)", _rel(G.T @ x[3:6], fd))
+        vq = np.zeros_like(x)
+        vq[6:6 + nq] = x[6 + nq:6 + 2 * nq]
+        fd = (p_tip(x + H * vq) - p_tip(x - H * vq)) / (2 * H)
+        record("Jbar qdot vs FD of fingertip contact points (CHS 3.8)", _rel(Jb @ x[6 + nq:6 + 2 * nq], fd))
+
+        v = _motion(man, c, x, params)
+        Gd, Jbd = quantities(x, params)
+        fdG = (c.grasp_map(x + H * v, params) - c.grasp_map(x - H * v, params)) / (2 * H)
+        fdJ = (c.hand_jacobian(x + H * v, params) - c.hand_jacobian(x - H * v, params)) / (2 * H)
+        record("Gdot vs FD of G along the motion", _rel(Gd, fdG.reshape(Gd.shape)))
+        record("Jbardot vs FD of Jbar along the motion", _rel(Jbd, fdJ.reshape(Jbd.shape)))
+
+        va = _motion(man, c, x, params, acc)
+
+        def vel_constraint(y):
+            Gy = c.grasp_map(y, params).reshape(3, 2 * nc)
+            Jy = c.hand_jacobian(y, params).reshape(2 * nc, nq)
+            return Jy @ y[6 + nq:6 + 2 * nq] - Gy.T @ y[3:6]
+
+        h2 = 1e-5
+        d = (vel_constraint(x + h2 * va) - vel_constraint(x - h2 * va)) / (2 * h2)
+        record("acceleration constraint of the plant (CHS 4.9), FD", float(np.max(np.abs(d))) / max(1.0, float(np.max(np.abs(acc)))))
+
+        res = lambda y: float(np.max(np.abs(c.constraint_residual(y, params))))  # noqa: E731
+        r1, r2 = res(x + 1e-3 * v), res(x + 5e-4 * v)
+        record("contact rates: residual after a 1e-3 step (O(h^2))", r1)
+        record("contact rates: residual ratio r(h/2) / r(h) (O(h^2) gives 1/4)", r2 / r1 if r1 > 1e-13 else 0.0)
+
+        E = ref[0:3] - x[0:3]
+        Ed = ref[3:6] - x[3:6]
+        a = ref[6:9] + params[1] * Ed + params[0] * E
+        record("closed loop: Xddot = Xd_ddot + Kv Edot + Kp E (E1)", _rel(acc[:3], a))
+
+    tols = {
+        "C vs SymPy": 1e-10,
+        "FD of object": 1e-7,
+        "FD of fingertip": 1e-7,
+        "along the motion": 1e-6,
+        "acceleration constraint": 1e-6,
+        "after a 1e-3 step": 1e-5,
+        "residual ratio": 0.34,
+        "closed loop": 1e-9,
+    }
+    checks = []
+    for name, err in worst.items():
+        tol = next(v for k, v in tols.items() if k in name)
+        checks.append(Check(name, err, tol))
+    return checks
+
+
+def table(checks: list[Check]) -> str:
+    w = max(len(c.name) for c in checks)
+    lines = [f"{'check':<{w}}  {'worst error':>12}  {'tolerance':>10}  result", "-" * (w + 36)]
+    for c in checks:
+        lines.append(f"{c.name:<{w}}  {c.worst:>12.3e}  {c.tol:>10.1e}  {'ok' if c.ok else 'FAIL'}")
+    return "\n".join(lines)
+
+
+def as_json(checks: list[Check], samples: int) -> dict:
+    return {"samples": samples, "passed": all(c.ok for c in checks),
+            "checks": [{**asdict(c), "ok": c.ok} for c in checks]}
