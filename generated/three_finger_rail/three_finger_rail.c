@@ -98,11 +98,12 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real rf_f0_0 = -c_f_f0_1*s_q_f0_2 + w2;
     const three_finger_rail_real w3 = c_f_f0_0*s_q_f0_2;
     const three_finger_rail_real rf_f0_1 = c_f_f0_1*c_q_f0_2 + w3;
-    if (!(fabs(rf_f0_1) > THREE_FINGER_RAIL_SINGULAR_TOL * (0.5*(rf_f0_0*rf_f0_0) + 0.5*(rf_f0_1*rf_f0_1) + 0.5))) {
+    /* closed-form inverse: det(J-bar_f0), one reciprocal */
+    const three_finger_rail_real det_Jbar_f0 = rf_f0_1;
+    if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_SINGULAR_TOL * (0.5*(rf_f0_0*rf_f0_0) + 0.5*(rf_f0_1*rf_f0_1) + 0.5))) {
         return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) */
     }
-    /* closed-form inverse: det(J-bar_f0), one reciprocal */
-    const three_finger_rail_real idet_Jbar_f0 = (1.0/rf_f0_1);
+    const three_finger_rail_real idet_Jbar_f0 = (1.0/det_Jbar_f0);
     const three_finger_rail_real inv_Jbar_f0_0_0 = idet_Jbar_f0*rf_f0_0;
     const three_finger_rail_real inv_Jbar_f0_0_1 = idet_Jbar_f0*rf_f0_1;
     /* rolling at contact f0: contact parameter rates (ERRATA E2) */
@@ -444,11 +445,12 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real rf_f0_0 = -c_f_f0_1*s_q_f0_2 + w2;
     const three_finger_rail_real w3 = c_f_f0_0*s_q_f0_2;
     const three_finger_rail_real rf_f0_1 = c_f_f0_1*c_q_f0_2 + w3;
-    if (!(fabs(rf_f0_1) > THREE_FINGER_RAIL_SINGULAR_TOL * (0.5*(rf_f0_0*rf_f0_0) + 0.5*(rf_f0_1*rf_f0_1) + 0.5))) {
+    /* closed-form inverse: det(J-bar_f0), one reciprocal */
+    const three_finger_rail_real det_Jbar_f0 = rf_f0_1;
+    if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_SINGULAR_TOL * (0.5*(rf_f0_0*rf_f0_0) + 0.5*(rf_f0_1*rf_f0_1) + 0.5))) {
         return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) */
     }
-    /* closed-form inverse: det(J-bar_f0), one reciprocal */
-    const three_finger_rail_real idet_Jbar_f0 = (1.0/rf_f0_1);
+    const three_finger_rail_real idet_Jbar_f0 = (1.0/det_Jbar_f0);
     const three_finger_rail_real inv_Jbar_f0_0_0 = idet_Jbar_f0*rf_f0_0;
     const three_finger_rail_real inv_Jbar_f0_0_1 = idet_Jbar_f0*rf_f0_1;
     /* rolling at contact f0: contact parameter rates (ERRATA E2) */
@@ -902,9 +904,6 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const three_finger_rail_real rf_f0_0 = c_f_f0_0*c_q_f0_2 - c_f_f0_1*s_q_f0_2;
     const three_finger_rail_real rf_f0_1 = c_f_f0_0*s_q_f0_2 + c_f_f0_1*c_q_f0_2;
-    if (!(fabs(rf_f0_1) > THREE_FINGER_RAIL_SINGULAR_TOL * (0.5*(rf_f0_0*rf_f0_0) + 0.5*(rf_f0_1*rf_f0_1) + 0.5))) {
-        return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) */
-    }
     /* forward kinematics of finger f1 (CHS 3.7) */
     const three_finger_rail_real s_q_f1_2 = sin(q_f1_2);
     const three_finger_rail_real c_q_f1_2 = cos(q_f1_2);
@@ -1343,9 +1342,6 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     const three_finger_rail_real ro_f0_1 = c_o_f0_0*s_theta + c_o_f0_1*c_theta;
     const three_finger_rail_real rf_f0_0 = c_f_f0_0*c_q_f0_2 - c_f_f0_1*s_q_f0_2;
     const three_finger_rail_real rf_f0_1 = c_f_f0_0*s_q_f0_2 + c_f_f0_1*c_q_f0_2;
-    if (!(fabs(rf_f0_1) > THREE_FINGER_RAIL_SINGULAR_TOL * (0.5*(rf_f0_0*rf_f0_0) + 0.5*(rf_f0_1*rf_f0_1) + 0.5))) {
-        return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) */
-    }
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
     const three_finger_rail_real nin_f0_0 = -c_theta*n_o_f0_0 + n_o_f0_1*s_theta;
     const three_finger_rail_real nin_f0_1 = -c_theta*n_o_f0_1 - n_o_f0_0*s_theta;

@@ -196,7 +196,7 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
  *   Jbar    out [36] hand Jacobian, 2NC x NQ row-major
  *
  * Operations after common-subexpression elimination: 53.
- * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
+ * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *Jbar);
 
@@ -255,7 +255,7 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
  *   res     out [12] [p_o - p_f (2), R_o n_o + R_f n_f (2)] per contact (4 NC)
  *
  * Operations after common-subexpression elimination: 211.
- * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
+ * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_constraint_residual(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *res);
 

@@ -86,7 +86,7 @@ def rolling_rates(
     Example: a disk r_o on a fixed disk r_f (omega_f = 0), both circles in angle parameters:
     xi_o_dot = -omega_o r_f / (r_o + r_f)."""
     with g.stage(f"rolling at contact {name}: contact parameter rates (ERRATA E2)"):
-        ksum = g.let(f"ksum_{name}", obj.curvature + tip.curvature)
+        ksum = g.let(f"ksum_{name}", obj.curvature + tip.curvature, own=True)
         g.guard(ksum, obj.curvature * obj.curvature + tip.curvature * tip.curvature,
                 "DEGENERATE_ROLLING", f"kappa_o + kappa_f of contact {name}")
         iks = g.let(f"iksum_{name}", 1 / ksum)

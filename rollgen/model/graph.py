@@ -68,11 +68,17 @@ class Graph:
         """Keep input names from being used for intermediates."""
         self._names.update(names)
 
-    def let(self, name: str, expr) -> sympy.Expr:
+    def let(self, name: str, expr, own: bool = False) -> sympy.Expr:
         """Define an intermediate and return its symbol (atoms and known expressions are
-        returned as they are: no definition for ``x`` or ``-x`` or ``2``)."""
+        returned as they are: no definition for ``x`` or ``-x`` or ``2``).  ``own`` forces a
+        definition of its own for a non-constant value (a guarded determinant)."""
         expr = sympy.sympify(expr)
         expr = expr.xreplace(self._known) if self._known else expr
+        if own and not expr.is_Number:
+            sym = self._fresh(name)
+            self.defs[sym] = expr
+            self.notes[sym] = self._note
+            return sym
         if expr.is_Atom or (expr.is_Mul and len(expr.args) == 2 and expr.args[0] == -1 and expr.args[1].is_Atom):
             return expr
         if expr in self._known:

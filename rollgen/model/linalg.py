@@ -26,7 +26,7 @@ def inverse_2x2(g: Graph, A: sympy.Matrix, name: str, code: str, what: str) -> s
 
 def _inverse_2x2(g: Graph, A: sympy.Matrix, name: str, code: str, what: str) -> sympy.Matrix:
     a, b, c, d = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
-    det = g.let(f"det_{name}", a * d - b * c)
+    det = g.let(f"det_{name}", a * d - b * c, own=True)
     if det == 0:
         raise SingularError(f"{what} is identically zero: the joints cannot move the contact point in "
                             "two independent directions (e.g. two revolute joints on one axis)")
@@ -49,7 +49,7 @@ def _inverse_sym3(g: Graph, S: sympy.Matrix, name: str, code: str, what: str) ->
     c11 = g.let(f"cof_{name}_1_1", s(0, 0) * s(2, 2) - s(0, 2) * s(0, 2))
     c12 = g.let(f"cof_{name}_1_2", s(0, 1) * s(0, 2) - s(0, 0) * s(1, 2))
     c22 = g.let(f"cof_{name}_2_2", s(0, 0) * s(1, 1) - s(0, 1) * s(0, 1))
-    det = g.let(f"det_{name}", s(0, 0) * c00 + s(0, 1) * c01 + s(0, 2) * c02)
+    det = g.let(f"det_{name}", s(0, 0) * c00 + s(0, 1) * c01 + s(0, 2) * c02, own=True)
     if det == 0:
         raise SingularError(f"{what} is identically zero")
     g.guard(det, s(0, 0) * s(1, 1) * s(2, 2), code, what)

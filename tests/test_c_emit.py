@@ -1,0 +1,232 @@
+"""Generated C: strict compiles, float purity, agreement with the SymPy model, status codes,
+sanitizers, determinism and freshness of generated/ (issue 3)."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rollgen import pipeline
+from rollgen.runtime.build import STRICT_FLAGS, compile_c, find_compiler
+from conftest import ROOT, SPECS
+
+DOUBLE_MATH = {"sin", "cos", "tan", "sqrt", "fabs", "pow", "exp", "log", "sincos", "atan2"}
+COMPILERS = [c for c in ("gcc", "clang") if shutil.which(c)]
+
+
+def _sources(hand, real):
+    files = pipeline.c_files(hand.model, real)
+    return {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
+
+
+@pytest.mark.parametrize("real", ["double", "float"])
+@pytest.mark.parametrize("cc", COMPILERS)
+def test_strict_compile(hand, real, cc, tmp_path):
+    obj = tmp_path / "hand.o"
+    compile_c(_sources(hand, real), obj, ["-O2", *STRICT_FLAGS], compiler=cc, link=False)
+    undefined = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True, check=True).stdout.split()
+    undefined = {u for u in undefined if u not in ("U", "w")}
+    if real == "float":
+        assert not undefined & DOUBLE_MATH, f"double maths in the float build: {undefined & DOUBLE_MATH}"
+        assert undefined <= {s + "f" for s in DOUBLE_MATH}, undefined
+    else:
+        assert undefined <= DOUBLE_MATH, undefined
+
+
+def test_float_build_uses_float_literals_and_functions(hand):
+    src = pipeline.c_files(hand.model, "float")[f"{hand.name}.c"]
+    assert "sinf(" in src and "sqrtf(" in src and "fabsf(" in src
+    assert " sin(" not in src and " sqrt(" not in src and "pow(" not in src
+    import re
+    body = re.sub(r"/\*.*?\*/", "", src[src.index("static int"):], flags=re.S)
+    lits = re.findall(r"(?<![\w.])\d+\.\d*(?:e[-+]?\d+)?F?", body)
+    assert lits and all(lit.endswith("F") for lit in lits), [x for x in lits if not x.endswith("F")][:5]
+
+
+def test_double_build_has_no_pow_and_one_reciprocal_per_determinant(hand):
+    src = pipeline.c_files(hand.model, "double")[f"{hand.name}.c"]
+    assert "pow(" not in src
+    ctrl = src[src.index(f"int {hand.name}_control("):src.index(f"int {hand.name}_forward_dynamics(")]
+    # sin and cos of each independent angle once: theta, the revolute joints, every xi
+    assert ctrl.count("sin(theta)") == 1 and ctrl.count("cos(theta)") == 1
+    for name in hand.model.state[6:6 + hand.nq]:
+        assert ctrl.count(f"sin({name})") <= 1
+    dets = ctrl.count("const two_finger_ellipse_real det_") + ctrl.count("const three_finger_rail_real det_")
+    divisions = ctrl.count("1.0/")
+    # each determinant, |c'| and curvature sum has exactly one reciprocal, and nothing else divides
+    recips = ctrl.count("_real idet_") + ctrl.count("_real isp_") + ctrl.count("_real iksum_")
+    assert dets == hand.nc + 1 and divisions == recips
+
+
+def test_c_agrees_with_sympy_model(hand):
+    _, c, man = pipeline.compiled(hand.model)
+    rng = np.random.default_rng(5)
+    for x in hand.states:
+        t = rng.uniform(0, 10)
+        ref = c.reference(t, hand.params)
+        np.testing.assert_allclose(ref, hand.pm.reference(t, hand.params), rtol=1e-12, atol=1e-14)
+        tau = c.control(x, ref, hand.params)
+        np.testing.assert_allclose(tau, hand.pm.control(x, ref, hand.params), rtol=1e-10, atol=1e-12)
+        acc, fc = c.forward_dynamics(x, tau, hand.params)
+        macc, mfc = hand.pm.forward_dynamics(x, tau, hand.params)
+        np.testing.assert_allclose(acc, macc, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(fc, mfc, rtol=1e-10, atol=1e-12)
+        for fn in ("contact_rates", "grasp_map", "hand_jacobian", "contact_frames", "constraint_residual"):
+            np.testing.assert_allclose(getattr(c, fn)(x, hand.params), getattr(hand.pm, fn)(x, hand.params),
+                                       rtol=1e-10, atol=1e-12)
+
+
+def test_float_build_close_to_double(hand):
+    _, c32, _ = pipeline.compiled(hand.model, "float", harness=False)
+    _, c64, _ = pipeline.compiled(hand.model)
+    for x in hand.states[:5]:
+        ref = c64.reference(1.0, hand.params)
+        t64 = c64.control(x, ref, hand.params)
+        t32 = c32.control(x, ref, hand.params)
+        assert np.max(np.abs(t32 - t64)) / np.max(np.abs(t64)) < 1e-4
+
+
+def test_nonfinite_inputs_and_singular_jbar_give_status(hand):
+    _, c, man = pipeline.compiled(hand.model)
+    x = hand.x0.copy()
+    ref = c.reference(0.0, hand.params)
+    codes = {k: v["code"] for k, v in man["status"].items()}
+    for bad in (np.nan, np.inf, -np.inf):
+        for k in (0, 7, len(x) - 1):
+            y = x.copy()
+            y[k] = bad
+            for fn, args in (("control", (y, ref, hand.params)), ("contact_rates", (y, hand.params)),
+                             ("grasp_map", (y, hand.params)), ("forward_dynamics", (y, np.zeros(hand.nq), hand.params))):
+                status, outs = c.call(fn, *args)
+                assert status == codes["NONFINITE_INPUT"], (fn, k, bad, status)
+                assert all(np.all(np.isnan(o)) for o in outs)  # outputs untouched on error
+        p = hand.params.copy()
+        p[0] = bad
+        assert c.call("control", x, ref, p)[0] == codes["NONFINITE_INPUT"]
+        assert c.call("reference", bad, hand.params)[0] == codes["NONFINITE_INPUT"]
+    # a singular finger: move the first finger's second joint to a root of det(Jbar_1)
+    from scipy.optimize import brentq
+
+    def det1(v):
+        y = x.copy()
+        y[7] = v
+        return np.linalg.det(hand.pm.hand_jacobian(y, hand.params).reshape(2 * hand.nc, hand.nq)[0:2, 0:2])
+
+    grid = np.linspace(x[7] - np.pi, x[7] + np.pi, 73)
+    k = next(i for i in range(72) if det1(grid[i]) * det1(grid[i + 1]) < 0)
+    y = x.copy()
+    y[7] = brentq(det1, grid[k], grid[k + 1], xtol=1e-15)
+    assert abs(det1(y[7])) < 1e-12
+    assert c.call("control", y, ref, hand.params)[0] == codes["SINGULAR_JBAR"]
+    assert c.call("forward_dynamics", y, np.zeros(hand.nq), hand.params)[0] == codes["SINGULAR_JBAR"]
+    assert c.call("hand_jacobian", y, hand.params)[0] == 0  # J-bar itself is fine to evaluate
+
+
+def test_never_status_zero_with_nonfinite_output(hand):
+    _, c, man = pipeline.compiled(hand.model)
+    rng = np.random.default_rng(9)
+    for _ in range(300):
+        x = rng.normal(scale=rng.choice([1e-3, 1, 1e3, 1e150]), size=len(hand.x0))
+        ref = rng.normal(size=9)
+        for fn, args in (("control", (x, ref, hand.params)), ("forward_dynamics", (x, rng.normal(size=hand.nq), hand.params)),
+                         ("contact_rates", (x, hand.params)), ("internal_force", (x, ref, hand.params))):
+            status, outs = c.call(fn, *args)
+            if status == 0:
+                assert all(np.all(np.isfinite(o)) for o in outs), fn
+
+
+DRIVER = r"""
+#include "{name}.h"
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+typedef {name}_real real;
+static unsigned long long s = 88172645463325252ULL;
+static double u01(void) {{ s ^= s << 13; s ^= s >> 7; s ^= s << 17; return (double)(s >> 11) / 9007199254740992.0; }}
+static real pick(void) {{
+    double r = u01();
+    if (r < 0.05) return (real)NAN;
+    if (r < 0.10) return (real)INFINITY;
+    if (r < 0.15) return (real)0.0;
+    if (r < 0.20) return (real)(u01() * 1e300);
+    if (r < 0.25) return (real)(-1e-300);
+    return (real)(4.0 * u01() - 2.0);
+}}
+int main(void) {{
+    real state[{NAME}_NSTATE], ref[9], params[{NAME}_NPARAM], tau[{NAME}_NQ], acc[3 + {NAME}_NQ], fc[2 * {NAME}_NC];
+    real xid[2 * {NAME}_NC], G[3 * 2 * {NAME}_NC], J[2 * {NAME}_NC * {NAME}_NQ], fN[2 * {NAME}_NC], fr[4 * {NAME}_NC], res[4 * {NAME}_NC];
+    long n, bad = 0;
+    int i;
+    for (n = 0; n < 20000; ++n) {{
+        int garbage = (n % 2) == 0;
+        for (i = 0; i < {NAME}_NSTATE; ++i) state[i] = garbage ? pick() : (real)(4.0 * u01() - 2.0);
+        for (i = 0; i < 9; ++i) ref[i] = garbage ? pick() : (real)(u01() - 0.5);
+        for (i = 0; i < {NAME}_NPARAM; ++i) params[i] = garbage ? pick() : (real)(10.0 * u01());
+        for (i = 0; i < {NAME}_NQ; ++i) tau[i] = garbage ? pick() : (real)(u01() - 0.5);
+#define CHECK(call, out, len) do {{ if ((call) == 0) {{ for (i = 0; i < (len); ++i) if (!isfinite(out[i])) ++bad; }} }} while (0)
+        CHECK({name}_control(state, ref, params, tau), tau, {NAME}_NQ);
+        CHECK({name}_forward_dynamics(state, tau, params, acc, fc), acc, 3 + {NAME}_NQ);
+        CHECK({name}_contact_rates(state, params, xid), xid, 2 * {NAME}_NC);
+        CHECK({name}_grasp_map(state, params, G), G, 6 * {NAME}_NC);
+        CHECK({name}_hand_jacobian(state, params, J), J, 2 * {NAME}_NC * {NAME}_NQ);
+        CHECK({name}_reference(state[0], params, ref), ref, 9);
+        CHECK({name}_internal_force(state, ref, params, fN), fN, 2 * {NAME}_NC);
+        CHECK({name}_contact_frames(state, params, fr), fr, 4 * {NAME}_NC);
+        CHECK({name}_constraint_residual(state, params, res), res, 4 * {NAME}_NC);
+    }}
+    printf("nonfinite outputs with status 0: %ld\n", bad);
+    return bad != 0;
+}}
+"""
+
+
+@pytest.mark.skipif(not shutil.which("gcc"), reason="needs gcc")
+def test_sanitizers_on_random_and_garbage_inputs(hand, tmp_path):
+    srcs = _sources(hand, "double")
+    srcs["driver.c"] = DRIVER.format(name=hand.name, NAME=hand.name.upper())
+    exe = tmp_path / "driver"
+    compile_c(srcs, exe, ["-O1", "-g", "-std=c99", "-Wall", "-Wextra", "-fsanitize=address,undefined",
+                          "-fno-sanitize-recover=all"], compiler="gcc")
+    r = subprocess.run([str(exe)], capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "ASAN_OPTIONS": "detect_leaks=1", "UBSAN_OPTIONS": "print_stacktrace=1"})
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr
+
+
+def test_generated_folder_is_fresh(tmp_path):
+    """Regenerate both shipped specs into a temporary folder: byte-identical to generated/."""
+    for name, spec in SPECS.items():
+        r = subprocess.run([sys.executable, "-m", "rollgen", "generate", str(spec), "-o", str(tmp_path)],
+                           capture_output=True, text=True, env={**os.environ, "PYTHONHASHSEED": "7"})
+        assert r.returncode == 0, r.stderr
+        for f in sorted((ROOT / "generated" / name).iterdir()):
+            assert (tmp_path / name / f.name).read_bytes() == f.read_bytes(), f"generated/{name}/{f.name} is stale"
+        assert sorted(p.name for p in (tmp_path / name).iterdir()) == sorted(
+            p.name for p in (ROOT / "generated" / name).iterdir())
+
+
+def test_model_json_describes_the_interface(hand):
+    man = json.loads((ROOT / "generated" / hand.name / "model.json").read_text())
+    assert man["name"] == hand.name and man["nq"] == hand.nq and man["nc"] == hand.nc
+    assert man["state"] == [s.name for s in hand.model.state]
+    assert [p["name"] for p in man["params"]][:3] == ["kp", "kv", "grasp_force"]
+    import hashlib
+    assert man["spec_sha256"] == hashlib.sha256(SPECS[hand.name].read_bytes()).hexdigest()
+    f = man["functions"]
+    assert {"control", "forward_dynamics", "contact_rates", "grasp_map", "hand_jacobian", "reference",
+            "internal_force"} <= set(f)
+    assert [o["size"] for o in f["forward_dynamics"]["outputs"]] == [3 + hand.nq, 2 * hand.nc]
+    assert f["grasp_map"]["outputs"][0]["shape"] == [3, 2 * hand.nc]
+    assert f["hand_jacobian"]["outputs"][0]["shape"] == [2 * hand.nc, hand.nq]
+    assert all(v["ops"] > 0 for v in f.values())
+    header = (ROOT / "generated" / hand.name / f"{hand.name}.h").read_text()
+    assert man["spec_sha256"] in header
+    for k, v in f.items():
+        assert f"Operations after common-subexpression elimination: {v['ops']}." in header
+        assert f"int {hand.name}_{k}(" in header
