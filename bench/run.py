@@ -1,0 +1,121 @@
+"""rollgen benchmarks (numbers for the README; not a test).
+
+    python bench/run.py [--iters N] [--json FILE]
+
+For each memo hand, on the same seeded random consistent states, in one run:
+- derivation and emission time;
+- ns per call of NAME_control: rollgen's C in a C loop (-O2), and the SymPy model through
+  lambdify + NumPy (called per state);
+- wall time of a 4 pi s closed-loop simulation at 1 ms (the C harness) and of the whole
+  `rollgen simulate` command.
+Ratios are of times measured in the same run (the machine is shared and noisy)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import sympy
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from rollgen import pipeline  # noqa: E402
+from rollgen.model.hand import build_model  # noqa: E402
+from rollgen.runtime.assemble import assemble  # noqa: E402
+from rollgen.runtime.build import compile_c  # noqa: E402
+from rollgen.runtime.simulate import simulate  # noqa: E402
+from rollgen.spec.load import load_spec  # noqa: E402
+
+HANDS = ["two_finger_ellipse", "three_finger_rail"]
+
+
+def c_ns_per_call(model, states, refs, params, iters, tmp: Path, flags=("-O2",)) -> float:
+    files = pipeline.c_files(model)
+    srcs = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
+    srcs["control_loop.c"] = (ROOT / "bench" / "control_loop.c").read_text()
+    exe = tmp / f"loop_{model.name}"
+    compile_c(srcs, exe, [*flags, f"-DHAND={model.name}", "-include", f"{model.name}.h"])
+    table = tmp / f"states_{model.name}.txt"
+    with open(table, "w") as fh:
+        fh.write(f"{len(states)} {len(states[0])} {len(params)}\n")
+        fh.write(" ".join(repr(float(v)) for v in params) + "\n")
+        for x in states:
+            fh.write(" ".join(repr(float(v)) for v in x) + "\n")
+        for r in refs:
+            fh.write(" ".join(repr(float(v)) for v in r) + "\n")
+    out = subprocess.run([str(exe), str(table), str(iters)], capture_output=True, text=True, check=True).stdout
+    return float(out.split()[0])
+
+
+def lambdify_ns_per_call(model, states, refs, params, reps=3) -> float:
+    fn = model.functions["control"]
+    g = model.graph
+    outs = [list(m) for _, m, _ in fn.outputs]
+    defs = [(s, g.defs[s]) for s in g.closure([e for o in outs for e in o])]
+    f = sympy.lambdify([model.state, model.ref, model.params], outs, modules="numpy",
+                       cse=lambda exprs: (defs, exprs))
+    best = 1e30
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        for x, r in zip(states, refs):
+            f(x, r, params)
+        best = min(best, (time.perf_counter() - t0) / len(states) * 1e9)
+    return best
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--iters", type=int, default=200000)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmpd:
+        tmp = Path(tmpd)
+        for name in HANDS:
+            spec = load_spec(ROOT / "specs" / f"{name}.yaml")
+            t0 = time.perf_counter()
+            model = build_model(spec)
+            t1 = time.perf_counter()
+            pipeline.c_files(model)
+            t2 = time.perf_counter()
+            states = pipeline.random_states_for(model, 50, seed=11)
+            pm = pipeline.python_for(model)
+            params = pm.params
+            refs = [pm.reference(t, params) for t in np.linspace(0, 4 * np.pi, len(states))]
+            c_ns = c_ns_per_call(model, states, refs, params, args.iters, tmp)
+            lam_ns = lambdify_ns_per_call(model, states, refs, params)
+            path, c, man = pipeline.compiled(model)
+            x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
+            traj, summary = simulate(path, man, x0, params, 1e-3, 4 * np.pi)
+            t3 = time.perf_counter()
+            r = subprocess.run([sys.executable, "-m", "rollgen", "simulate", str(ROOT / "specs" / f"{name}.yaml"),
+                                "--out", str(tmp / f"sim_{name}")], capture_output=True, text=True, cwd=ROOT)
+            cmd_wall = time.perf_counter() - t3
+            assert r.returncode == 0, r.stderr
+            rows.append({
+                "hand": name, "derive_s": t1 - t0, "emit_s": t2 - t1,
+                "c_control_ns": c_ns, "lambdify_control_ns": lam_ns, "speedup_vs_lambdify": lam_ns / c_ns,
+                "sim_harness_wall_s": summary["wall_time_s"], "sim_command_wall_s": cmd_wall,
+                "simulated_s": 4 * np.pi, "steps": summary["steps"],
+            })
+    print("| hand | derive (s) | emit C (s) | C control (ns/call) | lambdify+NumPy (ns/call) | speed-up | "
+          "4π s sim at 1 ms, RK4 harness (s) | `rollgen simulate` total (s) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['hand']} | {r['derive_s']:.2f} | {r['emit_s']:.2f} | {r['c_control_ns']:.0f} | "
+              f"{r['lambdify_control_ns']:.0f} | {r['speedup_vs_lambdify']:.0f}x | {r['sim_harness_wall_s']:.3f} | "
+              f"{r['sim_command_wall_s']:.2f} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
