@@ -30,7 +30,8 @@ def test_strict_compile(hand, real, cc, tmp_path):
     obj = tmp_path / "hand.o"
     compile_c(_sources(hand, real), obj, ["-O2", *STRICT_FLAGS], compiler=cc, link=False)
     undefined = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True, check=True).stdout.split()
-    undefined = {u for u in undefined if u not in ("U", "w")}
+    # compilers may call memcpy/memset for the output copies; nothing else outside libm
+    undefined = {u for u in undefined if u not in ("U", "w", "memcpy", "memset", "memmove")}
     if real == "float":
         assert not undefined & DOUBLE_MATH, f"double maths in the float build: {undefined & DOUBLE_MATH}"
         assert undefined <= {s + "f" for s in DOUBLE_MATH}, undefined
