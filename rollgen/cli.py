@@ -62,12 +62,16 @@ def cmd_info(args) -> int:
 
 def cmd_generate(args) -> int:
     from .emit.writer import write_folder
-    from .pipeline import c_files, model_for
+    from .pipeline import BACKENDS, generated_files, model_for
     from .spec.load import load_spec
 
+    backends = [b.strip() for b in args.backend.split(",") if b.strip()]
+    bad = [b for b in backends if b not in BACKENDS]
+    if bad or not backends:
+        raise RollgenError(f"--backend: unknown backend {', '.join(bad) or '(none)'} (choose from {', '.join(BACKENDS)})")
     spec = load_spec(args.spec)
     model = model_for(spec, _progress(sys.stderr.isatty()))
-    files = c_files(model, args.real)
+    files = generated_files(model, args.real, backends)
     target = Path(args.out) / spec.name
     write_folder(target, files)
     print(f"wrote {target}/: " + ", ".join(sorted(files)))
@@ -99,12 +103,21 @@ def cmd_simulate(args) -> int:
     params = _params(man, args)
     x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
     duration = spec.duration if args.duration is None else args.duration
-    traj, summary = simulate(path, man, x0, params, args.dt, duration, progress=tty)
+    if args.backend == "casadi":
+        from .pipeline import casadi_for
+        from .runtime.casadi_sim import simulate_casadi
+
+        if not args.dt > 0 or not duration > 0:
+            raise RollgenError("--dt and --duration must be > 0")
+        traj, summary = simulate_casadi(casadi_for(model), man, x0, params, args.dt, duration)
+    else:
+        traj, summary = simulate(path, man, x0, params, args.dt, duration, progress=tty)
+    summary["backend"] = args.backend
     out = Path(args.out or Path("out") / spec.name)
     with atomic_folder(out) as tmp:
         write_outputs(tmp, traj, man, summary)
     s = summary
-    print(f"{spec.name}: {s['steps']} steps of {args.dt:g} s in {s['wall_time_s']:.3f} s wall "
+    print(f"{spec.name} ({args.backend}): {s['steps']} steps of {args.dt:g} s in {s['wall_time_s']:.3f} s wall "
           f"(status {s['status']}: {s['status_meaning']})")
     print(f"  tracking error: max {s['max_tracking_error']:.3e}, final {s['final_tracking_error']:.3e}; "
           f"deviation from the linear error dynamics {s['max_deviation_from_linear_error_dynamics']:.2e}")
@@ -140,7 +153,13 @@ def cmd_validate(args) -> int:
     states = random_states(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params, args.samples,
                            seed=args.seed)
     times = np.random.default_rng(args.seed).uniform(0, spec.duration, args.samples)
-    checks = validate(man, c, pm, pm.quantities(["Gdot", "Jbardot"]), states, params, times)
+    quantities = pm.quantities(["Gdot", "Jbardot"])
+    checks = validate(man, c, pm, quantities, states, params, times)
+    if not args.no_casadi:
+        from .pipeline import casadi_for
+        from .runtime.validate import validate_casadi
+
+        checks += validate_casadi(man, c, casadi_for(model), quantities, states, params, times)
     print(f"{spec.name}: {args.samples} random consistent states (seed {args.seed})")
     print(table(checks))
     ok = all(ch.ok for ch in checks)
@@ -169,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("spec", help="hand spec (YAML)")
     s.add_argument("-o", "--out", default="generated", help="output folder (default: generated/)")
     s.add_argument("--real", choices=["double", "float"], default="double", help="real type of the C")
+    s.add_argument("--backend", default="c,casadi", help="emitters, comma-separated: c, casadi (default both)")
     s.set_defaults(func=cmd_generate)
 
     s = sub.add_parser("simulate", help="closed-loop simulation on the compiled C")
@@ -177,6 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--dt", type=float, default=1e-3, help="RK4 step in seconds (default 0.001)")
     s.add_argument("--grasp-force", type=float, default=None, help="override the spec's grasp_force")
     s.add_argument("--out", default=None, help="output folder (default: out/NAME)")
+    s.add_argument("--backend", choices=["c", "casadi"], default="c",
+                   help="run the loop on the compiled C (default) or on the CasADi Functions")
     s.set_defaults(func=cmd_simulate)
 
     s = sub.add_parser("validate", help="check the generated C against finite differences and SymPy")
@@ -184,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--samples", type=int, default=20, help="random consistent states (default 20)")
     s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     s.add_argument("--json", default=None, help="also write the results as JSON")
+    s.add_argument("--no-casadi", action="store_true", help="skip the CasADi cross-checks")
     s.set_defaults(func=cmd_validate)
     return p
 

@@ -75,11 +75,47 @@ _sources: dict[tuple[int, str], dict[str, str]] = {}
 
 def c_files(model: HandModel, real: str = "double") -> dict[str, str]:
     """{NAME.h, NAME.c, model.json} of the C emitter (cached per model and real type)."""
-    from .emit.c import render_c
+    from .emit.c import CONFIGS, render_c
+    from .emit.manifest import dumps
 
     key = (id(model), real)
     if key not in _sources:
-        _sources[key] = render_c(model, programs_for(model), real)
+        files = render_c(model, programs_for(model), real)
+        files["model.json"] = dumps(manifest(model, programs_for(model), real, CONFIGS[real].singular_tol))
+        _sources[key] = files
+    return _sources[key]
+
+
+BACKENDS = ("c", "casadi")
+
+
+def generated_files(model: HandModel, real: str = "double", backends=BACKENDS) -> dict[str, str | bytes]:
+    """Everything ``rollgen generate`` writes for one hand, by backend; model.json always."""
+    from .emit.c import CONFIGS, render_c
+    from .emit.manifest import dumps
+
+    progs = programs_for(model)
+    files: dict[str, str | bytes] = {}
+    if "c" in backends:
+        files.update(render_c(model, progs, real))
+    cas = []
+    if "casadi" in backends:
+        from .emit.casadi import render_casadi
+
+        cf = render_casadi(model, progs)
+        files.update(cf)
+        cas = list(cf)
+    files["model.json"] = dumps(manifest(model, progs, real, CONFIGS[real].singular_tol, cas))
+    return files
+
+
+def casadi_for(model: HandModel) -> dict:
+    """The model's casadi.Functions, built in memory (cached per model)."""
+    from .emit.casadi import casadi_functions_of
+
+    key = (id(model), "casadi")
+    if key not in _sources:
+        _sources[key] = casadi_functions_of(model, programs_for(model))
     return _sources[key]
 
 

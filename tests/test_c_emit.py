@@ -206,7 +206,11 @@ def test_generated_folder_is_fresh(tmp_path):
         r = subprocess.run([sys.executable, "-m", "rollgen", "generate", str(spec), "-o", str(tmp_path)],
                            capture_output=True, text=True, env={**os.environ, "PYTHONHASHSEED": "7"})
         assert r.returncode == 0, r.stderr
+        committed = json.loads((ROOT / "generated" / name / "model.json").read_text())
+        import casadi
         for f in sorted((ROOT / "generated" / name).iterdir()):
+            if f.suffix == ".casadi" and committed["casadi"]["version"] != casadi.__version__:
+                continue  # serialized by another casadi version: compared by evaluation in test_casadi
             assert (tmp_path / name / f.name).read_bytes() == f.read_bytes(), f"generated/{name}/{f.name} is stale"
         assert sorted(p.name for p in (tmp_path / name).iterdir()) == sorted(
             p.name for p in (ROOT / "generated" / name).iterdir())

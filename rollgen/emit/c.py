@@ -17,7 +17,6 @@ from sympy.printing.c import C99CodePrinter
 
 from .. import __version__
 from ..model.hand import STATUS_CODES, HandModel
-from .manifest import dumps, manifest
 from .program import Assign, Check, Program
 from .templates import environment
 
@@ -156,12 +155,11 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
 
 
 def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "double") -> dict[str, str]:
-    """{filename: text} of the C emitter for one hand: NAME.h, NAME.c, model.json."""
+    """{filename: text} of the C emitter for one hand: NAME.h and NAME.c."""
     config = CONFIGS[real_type]
     spec = model.spec
     env = environment()
     functions = [describe_function(model, p, config) for p in programs.values()]
-    man = manifest(model, programs, real_type, config.singular_tol)
     ctx = {
         "name": spec.name,
         "NAME": spec.name.upper(),
@@ -185,7 +183,7 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
     }
     header = env.get_template("c/header.h.jinja").render(ctx)
     source = env.get_template("c/source.c.jinja").render(ctx)
-    return {f"{spec.name}.h": header, f"{spec.name}.c": source, "model.json": dumps(man)}
+    return {f"{spec.name}.h": header, f"{spec.name}.c": source}
 
 
 def content_hash(files: dict[str, str]) -> str:

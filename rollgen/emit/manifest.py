@@ -14,7 +14,7 @@ from .program import Program
 
 
 def manifest(model: HandModel, programs: dict[str, Program], real: str = "double",
-             singular_tol: float | None = None) -> dict:
+             singular_tol: float | None = None, casadi_files: list[str] | None = None) -> dict:
     spec = model.spec
     functions = {}
     for name, prog in programs.items():
@@ -50,7 +50,16 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
         "functions": functions,
         "status": {k: {"code": c, "meaning": m} for k, (c, m) in STATUS_CODES.items()},
         "singular_tol": singular_tol,
+        "casadi": _casadi_info(casadi_files),
     }
+
+
+def _casadi_info(files):
+    if not files:
+        return None
+    import casadi
+
+    return {"version": casadi.__version__, "files": sorted(files)}
 
 
 def dumps(doc: dict) -> str:

@@ -145,3 +145,41 @@ def table(checks: list[Check]) -> str:
 def as_json(checks: list[Check], samples: int) -> dict:
     return {"samples": samples, "passed": all(c.ok for c in checks),
             "checks": [{**asdict(c), "ok": c.ok} for c in checks]}
+
+
+def validate_casadi(man: dict, c, fns: dict, quantities: Callable, states: list[np.ndarray], params: np.ndarray,
+                    times: np.ndarray) -> list[Check]:
+    """CasADi Functions against the C (relative 1e-10), and CasADi's algorithmic derivatives of
+    G and J-bar along the motion (through the contact rates) against the symbolic Gdot, Jbardot."""
+    import casadi as ca
+
+    nq = man["nq"]
+    x = ca.SX.sym("x", man["nstate"])
+    p = ca.SX.sym("p", len(params))
+    v = ca.vertcat(x[3:6], ca.SX.zeros(3), x[6 + nq:6 + 2 * nq], ca.SX.zeros(nq), fns["contact_rates"](x, p))
+    ad = ca.Function("ad", [x, p], [ca.jtimes(fns["grasp_map"](x, p), x, v),
+                                    ca.jtimes(fns["hand_jacobian"](x, p), x, v)])
+    worst = {"CasADi vs C (all functions)": 0.0, "CasADi AD: dG/dt along the motion vs symbolic Gdot": 0.0,
+             "CasADi AD: dJbar/dt along the motion vs symbolic Jbardot": 0.0}
+    for xs, t in zip(states, times):
+        ref = c.reference(t, params)
+        tau = c.control(xs, ref, params)
+        pairs = [
+            (fns["reference"](t, params), c.reference(t, params)),
+            (fns["control"](xs, ref, params), tau),
+            (ca.vertcat(*fns["forward_dynamics"](xs, tau, params)), np.concatenate(c.forward_dynamics(xs, tau, params))),
+            (fns["internal_force"](xs, ref, params), c.internal_force(xs, ref, params)),
+        ]
+        for fn in ("contact_rates", "contact_frames", "constraint_residual"):
+            pairs.append((fns[fn](xs, params), getattr(c, fn)(xs, params)))
+        pairs.append((np.array(fns["grasp_map"](xs, params)).ravel(), c.grasp_map(xs, params)))
+        pairs.append((np.array(fns["hand_jacobian"](xs, params)).ravel(), c.hand_jacobian(xs, params)))
+        err = max(_rel(np.array(a, dtype=float).ravel(), b) for a, b in pairs)
+        worst["CasADi vs C (all functions)"] = max(worst["CasADi vs C (all functions)"], err)
+        Gd_ad, Jd_ad = ad(xs, params)
+        Gd, Jbd = quantities(xs, params)
+        worst["CasADi AD: dG/dt along the motion vs symbolic Gdot"] = max(
+            worst["CasADi AD: dG/dt along the motion vs symbolic Gdot"], _rel(np.array(Gd_ad), Gd))
+        worst["CasADi AD: dJbar/dt along the motion vs symbolic Jbardot"] = max(
+            worst["CasADi AD: dJbar/dt along the motion vs symbolic Jbardot"], _rel(np.array(Jd_ad), Jbd))
+    return [Check(k, v, 1e-10) for k, v in worst.items()]

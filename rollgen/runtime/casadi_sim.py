@@ -1,0 +1,68 @@
+"""Closed-loop simulation on the CasADi Functions: the C harness's RK4 step and velocity
+projection, written once with the casadi.Functions and run with ``mapaccum`` over all steps (one
+call into CasADi's virtual machine). A cross-check of the C path."""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from .simulate import Trajectory, summarize
+
+
+def _step_functions(fns: dict, man: dict):
+    nq, nc, ns = man["nq"], man["nc"], man["nstate"]
+    x = ca.SX.sym("x", ns)
+    t = ca.SX.sym("t")
+    dt = ca.SX.sym("dt")
+    p = ca.SX.sym("p", len(man["params"]))
+
+    def rhs(xx, tt):
+        ref = fns["reference"](tt, p)
+        tau = fns["control"](xx, ref, p)
+        acc, fc = fns["forward_dynamics"](xx, tau, p)
+        xid = fns["contact_rates"](xx, p)
+        return ca.vertcat(xx[3:6], acc[0:3], xx[6 + nq:6 + 2 * nq], acc[3:], xid), tau, fc, ref
+
+    k1, tau, fc, ref = rhs(x, t)
+    k2 = rhs(x + dt / 2 * k1, t + dt / 2)[0]
+    k3 = rhs(x + dt / 2 * k2, t + dt / 2)[0]
+    k4 = rhs(x + dt * k3, t + dt)[0]
+    xn = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    # project the finger velocities onto Jbar qdot = G^T Xdot (CHS 4.8), 2x2 block by block
+    G = fns["grasp_map"](xn, p)
+    J = fns["hand_jacobian"](xn, p)
+    v = ca.mtimes(G.T, xn[3:6])
+    qd = []
+    for i in range(nc):
+        a, b, c, d = J[2 * i, 2 * i], J[2 * i, 2 * i + 1], J[2 * i + 1, 2 * i], J[2 * i + 1, 2 * i + 1]
+        det = a * d - b * c
+        qd += [(d * v[2 * i] - b * v[2 * i + 1]) / det, (a * v[2 * i + 1] - c * v[2 * i]) / det]
+    xn = ca.vertcat(xn[0:6 + nq], *qd, xn[6 + 2 * nq:])
+    rec = ca.vertcat(x, tau, fc, ref, fns["internal_force"](x, ref, p), fns["contact_frames"](x, p),
+                     ca.reshape(fns["hand_jacobian"](x, p).T, -1, 1), fns["constraint_residual"](x, p))
+    step = ca.Function("step", [x, t, dt, p], [xn, rec])
+    record = ca.Function("record", [x, t, p], [ca.substitute(rec, dt, 0)])
+    return step, record, [ns, nq, 2 * nc, 9, 2 * nc, 4 * nc, 2 * nc * nq, 4 * nc]
+
+
+def simulate_casadi(fns: dict, man: dict, x0, params, dt: float, duration: float):
+    """(Trajectory, summary) of the closed loop on the CasADi Functions."""
+    t_start = time.perf_counter()
+    step, record, widths = _step_functions(fns, man)
+    n = int(round(duration / dt))
+    sim = step.mapaccum("sim", n, [0], [0])
+    times = dt * np.arange(n)
+    X, R = sim(x0, times.reshape(1, -1), dt, ca.repmat(params, 1, n))
+    R = np.hstack([np.array(R), np.array(record(X[:, -1], n * dt, params))]).T
+    cols = np.cumsum([0] + widths)
+    parts = [R[:, a:b] for a, b in zip(cols[:-1], cols[1:])]
+    traj = Trajectory(dt * np.arange(n + 1), *parts, status=0)
+    bad = ~np.all(np.isfinite(R), axis=1)
+    if bad.any():  # CasADi has no status codes: a singular step gives non-finite values
+        k = int(np.argmax(bad))
+        traj = Trajectory(traj.t[:k], *(q[:k] for q in parts), status=man["status"]["NONFINITE_OUTPUT"]["code"])
+    wall = time.perf_counter() - t_start
+    return traj, summarize(traj, man, np.asarray(params, float), wall)
