@@ -20,6 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import sympy
 
@@ -43,15 +44,49 @@ def c_ns_per_call(model, states, refs, params, iters, tmp: Path, flags=("-O2",))
     exe = tmp / f"loop_{model.name}"
     compile_c(srcs, exe, [*flags, f"-DHAND={model.name}", "-include", f"{model.name}.h"])
     table = tmp / f"states_{model.name}.txt"
-    with open(table, "w") as fh:
+    _state_table(table, states, refs, params)
+    out = subprocess.run([str(exe), str(table), str(iters)], capture_output=True, text=True, check=True).stdout
+    return float(out.split()[0])
+
+
+def _state_table(path: Path, states, refs, params) -> None:
+    with open(path, "w") as fh:
         fh.write(f"{len(states)} {len(states[0])} {len(params)}\n")
         fh.write(" ".join(repr(float(v)) for v in params) + "\n")
         for x in states:
             fh.write(" ".join(repr(float(v)) for v in x) + "\n")
         for r in refs:
             fh.write(" ".join(repr(float(v)) for v in r) + "\n")
+
+
+def casadi_c_ns_per_call(model, states, refs, params, iters, tmp: Path, flags=("-O2",)) -> float:
+    """CasADi's own generated C of the same control Function, same flags and driver loop."""
+    fn = pipeline.casadi_for(model)["control"]
+    cdir = tmp / f"casadi_{model.name}"
+    cdir.mkdir(exist_ok=True)
+    cg = ca.CodeGenerator(f"{model.name}_cas.c", {"with_header": True})
+    cg.add(fn)
+    cg.generate(str(cdir) + "/")
+    srcs = {f"{model.name}_cas.c": (cdir / f"{model.name}_cas.c").read_text(),
+            f"{model.name}_cas.h": (cdir / f"{model.name}_cas.h").read_text(),
+            "casadi_loop.c": (ROOT / "bench" / "casadi_loop.c").read_text()}
+    exe = tmp / f"casloop_{model.name}"
+    compile_c(srcs, exe, [*flags, f"-DHAND={model.name}", "-include", f"{model.name}_cas.h"])
+    table = tmp / f"states_{model.name}.txt"
+    _state_table(table, states, refs, params)
     out = subprocess.run([str(exe), str(table), str(iters)], capture_output=True, text=True, check=True).stdout
     return float(out.split()[0])
+
+
+def casadi_vm_ns_per_call(model, states, refs, params, reps=3) -> float:
+    fn = pipeline.casadi_for(model)["control"]
+    best = 1e30
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        for x, r in zip(states, refs):
+            fn(x, r, params)
+        best = min(best, (time.perf_counter() - t0) / len(states) * 1e9)
+    return best
 
 
 def lambdify_ns_per_call(model, states, refs, params, reps=3) -> float:
@@ -85,11 +120,18 @@ def main() -> int:
             t1 = time.perf_counter()
             pipeline.c_files(model)
             t2 = time.perf_counter()
+            pipeline.casadi_for(model)
+            t2c = time.perf_counter()
             states = pipeline.random_states_for(model, 50, seed=11)
             pm = pipeline.python_for(model)
             params = pm.params
             refs = [pm.reference(t, params) for t in np.linspace(0, 4 * np.pi, len(states))]
+            # interleaved: rollgen C, CasADi C, rollgen C again (best of each), then the VMs
             c_ns = c_ns_per_call(model, states, refs, params, args.iters, tmp)
+            cas_ns = casadi_c_ns_per_call(model, states, refs, params, args.iters, tmp)
+            c_ns = min(c_ns, c_ns_per_call(model, states, refs, params, args.iters, tmp))
+            cas_ns = min(cas_ns, casadi_c_ns_per_call(model, states, refs, params, args.iters, tmp))
+            vm_ns = casadi_vm_ns_per_call(model, states, refs, params)
             lam_ns = lambdify_ns_per_call(model, states, refs, params)
             path, c, man = pipeline.compiled(model)
             x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
@@ -100,18 +142,26 @@ def main() -> int:
             cmd_wall = time.perf_counter() - t3
             assert r.returncode == 0, r.stderr
             rows.append({
-                "hand": name, "derive_s": t1 - t0, "emit_s": t2 - t1,
-                "c_control_ns": c_ns, "lambdify_control_ns": lam_ns, "speedup_vs_lambdify": lam_ns / c_ns,
+                "hand": name, "derive_s": t1 - t0, "emit_s": t2 - t1, "emit_casadi_s": t2c - t2,
+                "c_control_ns": c_ns, "casadi_c_control_ns": cas_ns, "ratio_vs_casadi_c": c_ns / cas_ns,
+                "casadi_vm_control_ns": vm_ns,
+                "lambdify_control_ns": lam_ns, "speedup_vs_lambdify": lam_ns / c_ns,
                 "sim_harness_wall_s": summary["wall_time_s"], "sim_command_wall_s": cmd_wall,
                 "simulated_s": 4 * np.pi, "steps": summary["steps"],
             })
-    print("| hand | derive (s) | emit C (s) | C control (ns/call) | lambdify+NumPy (ns/call) | speed-up | "
-          "4π s sim at 1 ms, RK4 harness (s) | `rollgen simulate` total (s) |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| hand | rollgen C (ns/call) | CasADi generated C (ns/call) | ratio | CasADi VM from Python (ns/call) | "
+          "lambdify+NumPy (ns/call) | C vs lambdify |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['hand']} | {r['derive_s']:.2f} | {r['emit_s']:.2f} | {r['c_control_ns']:.0f} | "
-              f"{r['lambdify_control_ns']:.0f} | {r['speedup_vs_lambdify']:.0f}x | {r['sim_harness_wall_s']:.3f} | "
-              f"{r['sim_command_wall_s']:.2f} |")
+        print(f"| {r['hand']} | {r['c_control_ns']:.0f} | {r['casadi_c_control_ns']:.0f} | {r['ratio_vs_casadi_c']:.2f}x | "
+              f"{r['casadi_vm_control_ns']:.0f} | {r['lambdify_control_ns']:.0f} | {r['speedup_vs_lambdify']:.0f}x |")
+    print()
+    print("| hand | derive (s) | emit C (s) | emit CasADi (s) | 4π s sim at 1 ms, RK4 harness (s) | "
+          "`rollgen simulate` total (s) |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['hand']} | {r['derive_s']:.2f} | {r['emit_s']:.2f} | {r['emit_casadi_s']:.2f} | "
+              f"{r['sim_harness_wall_s']:.3f} | {r['sim_command_wall_s']:.2f} |")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
     return 0

@@ -44,7 +44,7 @@ def test_float_build_uses_float_literals_and_functions(hand):
     assert "sinf(" in src and "sqrtf(" in src and "fabsf(" in src
     assert " sin(" not in src and " sqrt(" not in src and "pow(" not in src
     import re
-    body = re.sub(r"/\*.*?\*/", "", src[src.index("static int"):], flags=re.S)
+    body = re.sub(r"/\*.*?\*/", "", src[src.index("#include <math.h>"):], flags=re.S)
     lits = re.findall(r"(?<![\w.])\d+\.\d*(?:e[-+]?\d+)?F?", body)
     assert lits and all(lit.endswith("F") for lit in lits), [x for x in lits if not x.endswith("F")][:5]
 

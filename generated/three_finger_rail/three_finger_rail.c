@@ -6,17 +6,8 @@
 
 #include <math.h>
 
-/* 1 when all n values are finite. */
-static int three_finger_rail_finite(const three_finger_rail_real *v, int n)
-{
-    int i;
-    for (i = 0; i < n; ++i) {
-        if (!isfinite(v[i])) {
-            return 0;
-        }
-    }
-    return 1;
-}
+/* Non-finite checks use probes: the sum of (v - v) over the values is 0 when all are finite and
+ * NaN otherwise (do not compile with -ffinite-math-only or -ffast-math, which assume no NaN). */
 
 /* three_finger_rail_control: Computed-torque control law with internal force: joint torques that make the object error obey Eddot + Kv Edot + Kp E = 0.
  *   tau = M qdd_d + N + Jbar^T f_c                       (ERRATA E1, CHS 4.12)
@@ -27,13 +18,8 @@ static int three_finger_rail_finite(const three_finger_rail_real *v, int n)
  */
 int three_finger_rail_control(const three_finger_rail_real *state, const three_finger_rail_real *ref, const three_finger_rail_real *params, three_finger_rail_real *tau)
 {
-    if (!three_finger_rail_finite(state, 24)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
-    }
-    if (!three_finger_rail_finite(ref, 9)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
-    }
-    if (!three_finger_rail_finite(params, 3)) {
+    const three_finger_rail_real input_probe = (((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((ref[0] - ref[0]) + (ref[1] - ref[1])) + ((ref[2] - ref[2]) + (ref[3] - ref[3]))) + (((ref[4] - ref[4]) + (ref[5] - ref[5])) + ((ref[6] - ref[6]) + (ref[7] - ref[7])))))) + (((ref[8] - ref[8]) + (params[0] - params[0])) + ((params[1] - params[1]) + (params[2] - params[2]))));
+    if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real x = state[0];
@@ -172,8 +158,6 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
     const three_finger_rail_real nin_f1_0 = -c_theta*n_o_f1_0 + n_o_f1_1*s_theta;
     const three_finger_rail_real nin_f1_1 = -c_theta*n_o_f1_1 - n_o_f1_0*s_theta;
-    /* finger inertia M_f1(q) (CHS 4.4) */
-    const three_finger_rail_real M_f1_0_0 = 0.25*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1) + 0.0625;
     /* forward kinematics of finger f2 (CHS 3.7) */
     const three_finger_rail_real s_q_f2_2 = sin(q_f2_2);
     const three_finger_rail_real c_q_f2_2 = cos(q_f2_2);
@@ -224,8 +208,6 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
     const three_finger_rail_real nin_f2_0 = -c_theta*n_o_f2_0 + n_o_f2_1*s_theta;
     const three_finger_rail_real nin_f2_1 = -c_theta*n_o_f2_1 - n_o_f2_0*s_theta;
-    /* finger inertia M_f2(q) (CHS 4.4) */
-    const three_finger_rail_real M_f2_0_0 = 0.25*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1) + 0.0625;
     /* Gdot: chain rule through theta and the contact rates */
     const three_finger_rail_real dro_f0_0_dtheta = -ro_f0_1;
     const three_finger_rail_real dro_f1_0_dtheta = -ro_f1_1;
@@ -355,9 +337,9 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     /* tau = M qdd_d + N + Jbar^T f_c (ERRATA E1) */
     const three_finger_rail_real tau_0 = fc_1 + 0.25*qdd_d_0;
     const three_finger_rail_real tau_1 = -fc_0*rf_f0_1 + fc_1*rf_f0_0 + 0.0005625*qdd_d_1;
-    const three_finger_rail_real tau_2 = M_f1_0_0*qdd_d_2 + dp_f1_j1_0_dq_f1_1*fc_2 - 0.5*fc_3;
+    const three_finger_rail_real tau_2 = dp_f1_j1_0_dq_f1_1*fc_2 - 0.5*fc_3 + 0.25*qdd_d_2;
     const three_finger_rail_real tau_3 = -fc_2*rf_f1_1 + fc_3*rf_f1_0 + 0.0005625*qdd_d_3;
-    const three_finger_rail_real tau_4 = M_f2_0_0*qdd_d_4 + dp_f2_j1_0_dq_f2_1*fc_4 - 0.5*fc_5;
+    const three_finger_rail_real tau_4 = dp_f2_j1_0_dq_f2_1*fc_4 - 0.5*fc_5 + 0.25*qdd_d_4;
     const three_finger_rail_real tau_5 = -fc_4*rf_f2_1 + fc_5*rf_f2_0 + 0.0005625*qdd_d_5;
     three_finger_rail_real tau_v[6];
     tau_v[0] = tau_0;
@@ -366,7 +348,8 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     tau_v[3] = tau_3;
     tau_v[4] = tau_4;
     tau_v[5] = tau_5;
-    if (!three_finger_rail_finite(tau_v, 6)) {
+    const three_finger_rail_real output_probe = ((((tau_v[0] - tau_v[0]) + (tau_v[1] - tau_v[1])) + ((tau_v[2] - tau_v[2]) + (tau_v[3] - tau_v[3]))) + ((tau_v[4] - tau_v[4]) + (tau_v[5] - tau_v[5])));
+    if (!(output_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -386,13 +369,8 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
  */
 int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, const three_finger_rail_real *tau, const three_finger_rail_real *params, three_finger_rail_real *acc, three_finger_rail_real *fc)
 {
-    if (!three_finger_rail_finite(state, 24)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
-    }
-    if (!three_finger_rail_finite(tau, 6)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
-    }
-    if (!three_finger_rail_finite(params, 3)) {
+    const three_finger_rail_real input_probe = (((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((tau[0] - tau[0]) + (tau[1] - tau[1])) + ((tau[2] - tau[2]) + (tau[3] - tau[3]))) + (((tau[4] - tau[4]) + (tau[5] - tau[5])) + ((params[0] - params[0]) + (params[1] - params[1])))))) + (params[2] - params[2]));
+    if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real theta = state[2];
@@ -511,8 +489,6 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real iksum_f1 = (1.0/ksum_f1);
     const three_finger_rail_real xidot_o_f1 = iksum_f1*isp_o_f1*(qdot_f1_2 + w5);
     const three_finger_rail_real xidot_f_f1 = -6.666666666666667*sp_o_f1*xidot_o_f1;
-    /* finger inertia M_f1(q) (CHS 4.4) */
-    const three_finger_rail_real M_f1_0_0 = 0.25*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1) + 0.0625;
     /* forward kinematics of finger f2 (CHS 3.7) */
     const three_finger_rail_real s_q_f2_2 = sin(q_f2_2);
     const three_finger_rail_real c_q_f2_2 = cos(q_f2_2);
@@ -558,8 +534,6 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real iksum_f2 = (1.0/ksum_f2);
     const three_finger_rail_real xidot_o_f2 = iksum_f2*isp_o_f2*(qdot_f2_2 + w5);
     const three_finger_rail_real xidot_f_f2 = -6.666666666666667*sp_o_f2*xidot_o_f2;
-    /* finger inertia M_f2(q) (CHS 4.4) */
-    const three_finger_rail_real M_f2_0_0 = 0.25*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1) + 0.0625;
     /* Gdot: chain rule through theta and the contact rates */
     const three_finger_rail_real dro_f0_0_dtheta = -ro_f0_1;
     const three_finger_rail_real dro_f1_0_dtheta = -ro_f1_1;
@@ -604,38 +578,40 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real w17 = 0.25*inv_Jbar_f0_0_0;
     const three_finger_rail_real Mc_0_1 = inv_Jbar_f0_0_1*w17;
     const three_finger_rail_real Mc_1_1 = 0.25*(inv_Jbar_f0_0_1*inv_Jbar_f0_0_1);
-    const three_finger_rail_real Mc_2_2 = M_f1_0_0*(inv_Jbar_f1_0_0*inv_Jbar_f1_0_0) + 0.0005625*(inv_Jbar_f1_1_0*inv_Jbar_f1_1_0);
-    const three_finger_rail_real w18 = 0.0005625*inv_Jbar_f1_1_0;
-    const three_finger_rail_real Mc_2_3 = M_f1_0_0*inv_Jbar_f1_0_0*inv_Jbar_f1_0_1 + inv_Jbar_f1_1_1*w18;
-    const three_finger_rail_real Mc_3_3 = M_f1_0_0*(inv_Jbar_f1_0_1*inv_Jbar_f1_0_1) + 0.0005625*(inv_Jbar_f1_1_1*inv_Jbar_f1_1_1);
-    const three_finger_rail_real Mc_4_4 = M_f2_0_0*(inv_Jbar_f2_0_0*inv_Jbar_f2_0_0) + 0.0005625*(inv_Jbar_f2_1_0*inv_Jbar_f2_1_0);
-    const three_finger_rail_real w19 = 0.0005625*inv_Jbar_f2_1_0;
-    const three_finger_rail_real Mc_4_5 = M_f2_0_0*inv_Jbar_f2_0_0*inv_Jbar_f2_0_1 + inv_Jbar_f2_1_1*w19;
-    const three_finger_rail_real Mc_5_5 = M_f2_0_0*(inv_Jbar_f2_0_1*inv_Jbar_f2_0_1) + 0.0005625*(inv_Jbar_f2_1_1*inv_Jbar_f2_1_1);
-    const three_finger_rail_real w20 = -b_0*w17 - 0.25*b_1*inv_Jbar_f0_0_1 + tau_f0_1;
-    const three_finger_rail_real gc_0 = -idet_Jbar_f0*(0.0005625*b_0*idet_Jbar_f0 + tau_f0_2) + inv_Jbar_f0_0_0*w20;
-    const three_finger_rail_real gc_1 = inv_Jbar_f0_0_1*w20;
-    const three_finger_rail_real w21 = -M_f1_0_0*(b_2*inv_Jbar_f1_0_0 + b_3*inv_Jbar_f1_0_1) + tau_f1_1;
-    const three_finger_rail_real w22 = -b_2*w18 - 0.0005625*b_3*inv_Jbar_f1_1_1 + tau_f1_2;
-    const three_finger_rail_real gc_2 = inv_Jbar_f1_0_0*w21 + inv_Jbar_f1_1_0*w22;
-    const three_finger_rail_real gc_3 = inv_Jbar_f1_0_1*w21 + inv_Jbar_f1_1_1*w22;
-    const three_finger_rail_real w23 = -M_f2_0_0*(b_4*inv_Jbar_f2_0_0 + b_5*inv_Jbar_f2_0_1) + tau_f2_1;
-    const three_finger_rail_real w24 = -b_4*w19 - 0.0005625*b_5*inv_Jbar_f2_1_1 + tau_f2_2;
-    const three_finger_rail_real gc_4 = inv_Jbar_f2_0_0*w23 + inv_Jbar_f2_1_0*w24;
-    const three_finger_rail_real gc_5 = inv_Jbar_f2_0_1*w23 + inv_Jbar_f2_1_1*w24;
+    const three_finger_rail_real Mc_2_2 = 0.25*(inv_Jbar_f1_0_0*inv_Jbar_f1_0_0) + 0.0005625*(inv_Jbar_f1_1_0*inv_Jbar_f1_1_0);
+    const three_finger_rail_real w18 = 0.25*inv_Jbar_f1_0_0;
+    const three_finger_rail_real w19 = 0.0005625*inv_Jbar_f1_1_0;
+    const three_finger_rail_real Mc_2_3 = inv_Jbar_f1_0_1*w18 + inv_Jbar_f1_1_1*w19;
+    const three_finger_rail_real Mc_3_3 = 0.25*(inv_Jbar_f1_0_1*inv_Jbar_f1_0_1) + 0.0005625*(inv_Jbar_f1_1_1*inv_Jbar_f1_1_1);
+    const three_finger_rail_real Mc_4_4 = 0.25*(inv_Jbar_f2_0_0*inv_Jbar_f2_0_0) + 0.0005625*(inv_Jbar_f2_1_0*inv_Jbar_f2_1_0);
+    const three_finger_rail_real w20 = 0.25*inv_Jbar_f2_0_0;
+    const three_finger_rail_real w21 = 0.0005625*inv_Jbar_f2_1_0;
+    const three_finger_rail_real Mc_4_5 = inv_Jbar_f2_0_1*w20 + inv_Jbar_f2_1_1*w21;
+    const three_finger_rail_real Mc_5_5 = 0.25*(inv_Jbar_f2_0_1*inv_Jbar_f2_0_1) + 0.0005625*(inv_Jbar_f2_1_1*inv_Jbar_f2_1_1);
+    const three_finger_rail_real w22 = -b_0*w17 - 0.25*b_1*inv_Jbar_f0_0_1 + tau_f0_1;
+    const three_finger_rail_real gc_0 = -idet_Jbar_f0*(0.0005625*b_0*idet_Jbar_f0 + tau_f0_2) + inv_Jbar_f0_0_0*w22;
+    const three_finger_rail_real gc_1 = inv_Jbar_f0_0_1*w22;
+    const three_finger_rail_real w23 = -b_2*w18 - 0.25*b_3*inv_Jbar_f1_0_1 + tau_f1_1;
+    const three_finger_rail_real w24 = -b_2*w19 - 0.0005625*b_3*inv_Jbar_f1_1_1 + tau_f1_2;
+    const three_finger_rail_real gc_2 = inv_Jbar_f1_0_0*w23 + inv_Jbar_f1_1_0*w24;
+    const three_finger_rail_real gc_3 = inv_Jbar_f1_0_1*w23 + inv_Jbar_f1_1_1*w24;
+    const three_finger_rail_real w25 = -b_4*w20 - 0.25*b_5*inv_Jbar_f2_0_1 + tau_f2_1;
+    const three_finger_rail_real w26 = -b_4*w21 - 0.0005625*b_5*inv_Jbar_f2_1_1 + tau_f2_2;
+    const three_finger_rail_real gc_4 = inv_Jbar_f2_0_0*w25 + inv_Jbar_f2_1_0*w26;
+    const three_finger_rail_real gc_5 = inv_Jbar_f2_0_1*w25 + inv_Jbar_f2_1_1*w26;
     /* M_o + G Mc G^T (3x3) */
     const three_finger_rail_real Aeff_0_0 = Mc_0_0 + Mc_2_2 + Mc_4_4 + 1;
     const three_finger_rail_real Aeff_0_1 = Mc_0_1 + Mc_2_3 + Mc_4_5;
-    const three_finger_rail_real w25 = Mc_0_0*ro_f0_1 - Mc_0_1*ro_f0_0;
-    const three_finger_rail_real w26 = Mc_2_2*ro_f1_1 - Mc_2_3*ro_f1_0;
-    const three_finger_rail_real w27 = Mc_4_4*ro_f2_1 - Mc_4_5*ro_f2_0;
-    const three_finger_rail_real Aeff_0_2 = -w25 - w26 - w27;
+    const three_finger_rail_real w27 = Mc_0_0*ro_f0_1 - Mc_0_1*ro_f0_0;
+    const three_finger_rail_real w28 = Mc_2_2*ro_f1_1 - Mc_2_3*ro_f1_0;
+    const three_finger_rail_real w29 = Mc_4_4*ro_f2_1 - Mc_4_5*ro_f2_0;
+    const three_finger_rail_real Aeff_0_2 = -w27 - w28 - w29;
     const three_finger_rail_real Aeff_1_1 = Mc_1_1 + Mc_3_3 + Mc_5_5 + 1;
-    const three_finger_rail_real w28 = Mc_0_1*ro_f0_1 - Mc_1_1*ro_f0_0;
-    const three_finger_rail_real w29 = Mc_2_3*ro_f1_1 - Mc_3_3*ro_f1_0;
-    const three_finger_rail_real w30 = Mc_4_5*ro_f2_1 - Mc_5_5*ro_f2_0;
-    const three_finger_rail_real Aeff_1_2 = -w28 - w29 - w30;
-    const three_finger_rail_real Aeff_2_2 = -ro_f0_0*w28 + ro_f0_1*w25 - ro_f1_0*w29 + ro_f1_1*w26 - ro_f2_0*w30 + ro_f2_1*w27 + 0.1;
+    const three_finger_rail_real w30 = Mc_0_1*ro_f0_1 - Mc_1_1*ro_f0_0;
+    const three_finger_rail_real w31 = Mc_2_3*ro_f1_1 - Mc_3_3*ro_f1_0;
+    const three_finger_rail_real w32 = Mc_4_5*ro_f2_1 - Mc_5_5*ro_f2_0;
+    const three_finger_rail_real Aeff_1_2 = -w30 - w31 - w32;
+    const three_finger_rail_real Aeff_2_2 = -ro_f0_0*w30 + ro_f0_1*w27 - ro_f1_0*w31 + ro_f1_1*w28 - ro_f2_0*w32 + ro_f2_1*w29 + 0.1;
     /* closed-form inverse by cofactors: det(M_o + G Mc G^T), one reciprocal */
     const three_finger_rail_real cof_Aeff_0_0 = Aeff_1_1*Aeff_2_2 - (Aeff_1_2*Aeff_1_2);
     const three_finger_rail_real cof_Aeff_0_1 = -Aeff_0_1*Aeff_2_2 + Aeff_0_2*Aeff_1_2;
@@ -654,36 +630,36 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real inv_Aeff_1_1 = cof_Aeff_1_1*idet_Aeff;
     const three_finger_rail_real inv_Aeff_1_2 = cof_Aeff_1_2*idet_Aeff;
     const three_finger_rail_real inv_Aeff_2_2 = cof_Aeff_2_2*idet_Aeff;
-    const three_finger_rail_real w31 = gc_0 + gc_2 + gc_4;
-    const three_finger_rail_real w32 = gc_1 + gc_3 + gc_5;
-    const three_finger_rail_real w33 = -gc_0*ro_f0_1 + gc_1*ro_f0_0 - gc_2*ro_f1_1 + gc_3*ro_f1_0 - gc_4*ro_f2_1 + gc_5*ro_f2_0;
+    const three_finger_rail_real w33 = gc_0 + gc_2 + gc_4;
+    const three_finger_rail_real w34 = gc_1 + gc_3 + gc_5;
+    const three_finger_rail_real w35 = -gc_0*ro_f0_1 + gc_1*ro_f0_0 - gc_2*ro_f1_1 + gc_3*ro_f1_0 - gc_4*ro_f2_1 + gc_5*ro_f2_0;
     /* Xddot from the 3x3 solve; qddot (CHS 4.10); f_c = gc - Mc G^T Xddot */
-    const three_finger_rail_real Xdd_0 = inv_Aeff_0_0*w31 + inv_Aeff_0_1*w32 + inv_Aeff_0_2*w33;
-    const three_finger_rail_real Xdd_1 = inv_Aeff_0_1*w31 + inv_Aeff_1_1*w32 + inv_Aeff_1_2*w33;
-    const three_finger_rail_real Xdd_2 = inv_Aeff_0_2*w31 + inv_Aeff_1_2*w32 + inv_Aeff_2_2*w33;
-    const three_finger_rail_real w34 = Xdd_0 - Xdd_2*ro_f0_1;
-    const three_finger_rail_real w35 = b_0 + w34;
-    const three_finger_rail_real w36 = Xdd_1 + Xdd_2*ro_f0_0;
-    const three_finger_rail_real qdd_0 = inv_Jbar_f0_0_0*w35 + inv_Jbar_f0_0_1*(b_1 + w36);
-    const three_finger_rail_real qdd_1 = -idet_Jbar_f0*w35;
-    const three_finger_rail_real w37 = Xdd_0 - Xdd_2*ro_f1_1;
-    const three_finger_rail_real w38 = b_2 + w37;
-    const three_finger_rail_real w39 = Xdd_1 + Xdd_2*ro_f1_0;
-    const three_finger_rail_real w40 = b_3 + w39;
-    const three_finger_rail_real qdd_2 = inv_Jbar_f1_0_0*w38 + inv_Jbar_f1_0_1*w40;
-    const three_finger_rail_real qdd_3 = inv_Jbar_f1_1_0*w38 + inv_Jbar_f1_1_1*w40;
-    const three_finger_rail_real w41 = Xdd_0 - Xdd_2*ro_f2_1;
-    const three_finger_rail_real w42 = b_4 + w41;
-    const three_finger_rail_real w43 = Xdd_1 + Xdd_2*ro_f2_0;
-    const three_finger_rail_real w44 = b_5 + w43;
-    const three_finger_rail_real qdd_4 = inv_Jbar_f2_0_0*w42 + inv_Jbar_f2_0_1*w44;
-    const three_finger_rail_real qdd_5 = inv_Jbar_f2_1_0*w42 + inv_Jbar_f2_1_1*w44;
-    const three_finger_rail_real fc_plant_0 = -Mc_0_0*w34 - Mc_0_1*w36 + gc_0;
-    const three_finger_rail_real fc_plant_1 = -Mc_0_1*w34 - Mc_1_1*w36 + gc_1;
-    const three_finger_rail_real fc_plant_2 = -Mc_2_2*w37 - Mc_2_3*w39 + gc_2;
-    const three_finger_rail_real fc_plant_3 = -Mc_2_3*w37 - Mc_3_3*w39 + gc_3;
-    const three_finger_rail_real fc_plant_4 = -Mc_4_4*w41 - Mc_4_5*w43 + gc_4;
-    const three_finger_rail_real fc_plant_5 = -Mc_4_5*w41 - Mc_5_5*w43 + gc_5;
+    const three_finger_rail_real Xdd_0 = inv_Aeff_0_0*w33 + inv_Aeff_0_1*w34 + inv_Aeff_0_2*w35;
+    const three_finger_rail_real Xdd_1 = inv_Aeff_0_1*w33 + inv_Aeff_1_1*w34 + inv_Aeff_1_2*w35;
+    const three_finger_rail_real Xdd_2 = inv_Aeff_0_2*w33 + inv_Aeff_1_2*w34 + inv_Aeff_2_2*w35;
+    const three_finger_rail_real w36 = Xdd_0 - Xdd_2*ro_f0_1;
+    const three_finger_rail_real w37 = b_0 + w36;
+    const three_finger_rail_real w38 = Xdd_1 + Xdd_2*ro_f0_0;
+    const three_finger_rail_real qdd_0 = inv_Jbar_f0_0_0*w37 + inv_Jbar_f0_0_1*(b_1 + w38);
+    const three_finger_rail_real qdd_1 = -idet_Jbar_f0*w37;
+    const three_finger_rail_real w39 = Xdd_0 - Xdd_2*ro_f1_1;
+    const three_finger_rail_real w40 = b_2 + w39;
+    const three_finger_rail_real w41 = Xdd_1 + Xdd_2*ro_f1_0;
+    const three_finger_rail_real w42 = b_3 + w41;
+    const three_finger_rail_real qdd_2 = inv_Jbar_f1_0_0*w40 + inv_Jbar_f1_0_1*w42;
+    const three_finger_rail_real qdd_3 = inv_Jbar_f1_1_0*w40 + inv_Jbar_f1_1_1*w42;
+    const three_finger_rail_real w43 = Xdd_0 - Xdd_2*ro_f2_1;
+    const three_finger_rail_real w44 = b_4 + w43;
+    const three_finger_rail_real w45 = Xdd_1 + Xdd_2*ro_f2_0;
+    const three_finger_rail_real w46 = b_5 + w45;
+    const three_finger_rail_real qdd_4 = inv_Jbar_f2_0_0*w44 + inv_Jbar_f2_0_1*w46;
+    const three_finger_rail_real qdd_5 = inv_Jbar_f2_1_0*w44 + inv_Jbar_f2_1_1*w46;
+    const three_finger_rail_real fc_plant_0 = -Mc_0_0*w36 - Mc_0_1*w38 + gc_0;
+    const three_finger_rail_real fc_plant_1 = -Mc_0_1*w36 - Mc_1_1*w38 + gc_1;
+    const three_finger_rail_real fc_plant_2 = -Mc_2_2*w39 - Mc_2_3*w41 + gc_2;
+    const three_finger_rail_real fc_plant_3 = -Mc_2_3*w39 - Mc_3_3*w41 + gc_3;
+    const three_finger_rail_real fc_plant_4 = -Mc_4_4*w43 - Mc_4_5*w45 + gc_4;
+    const three_finger_rail_real fc_plant_5 = -Mc_4_5*w43 - Mc_5_5*w45 + gc_5;
     three_finger_rail_real acc_v[9];
     acc_v[0] = Xdd_0;
     acc_v[1] = Xdd_1;
@@ -701,10 +677,8 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     fc_v[3] = fc_plant_3;
     fc_v[4] = fc_plant_4;
     fc_v[5] = fc_plant_5;
-    if (!three_finger_rail_finite(acc_v, 9)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
-    }
-    if (!three_finger_rail_finite(fc_v, 6)) {
+    const three_finger_rail_real output_probe = (((((acc_v[0] - acc_v[0]) + (acc_v[1] - acc_v[1])) + ((acc_v[2] - acc_v[2]) + (acc_v[3] - acc_v[3]))) + (((acc_v[4] - acc_v[4]) + (acc_v[5] - acc_v[5])) + ((acc_v[6] - acc_v[6]) + (acc_v[7] - acc_v[7])))) + ((((acc_v[8] - acc_v[8]) + (fc_v[0] - fc_v[0])) + ((fc_v[1] - fc_v[1]) + (fc_v[2] - fc_v[2]))) + (((fc_v[3] - fc_v[3]) + (fc_v[4] - fc_v[4])) + (fc_v[5] - fc_v[5]))));
+    if (!(output_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -728,10 +702,8 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
  */
 int three_finger_rail_contact_rates(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *xi_dot)
 {
-    if (!three_finger_rail_finite(state, 24)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
-    }
-    if (!three_finger_rail_finite(params, 3)) {
+    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + (((params[0] - params[0]) + (params[1] - params[1])) + (params[2] - params[2]))));
+    if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real thetadot = state[5];
@@ -791,7 +763,8 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     xi_dot_v[3] = xidot_f_f0;
     xi_dot_v[4] = xidot_f_f1;
     xi_dot_v[5] = xidot_f_f2;
-    if (!three_finger_rail_finite(xi_dot_v, 6)) {
+    const three_finger_rail_real output_probe = ((((xi_dot_v[0] - xi_dot_v[0]) + (xi_dot_v[1] - xi_dot_v[1])) + ((xi_dot_v[2] - xi_dot_v[2]) + (xi_dot_v[3] - xi_dot_v[3]))) + ((xi_dot_v[4] - xi_dot_v[4]) + (xi_dot_v[5] - xi_dot_v[5])));
+    if (!(output_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -808,10 +781,8 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
  */
 int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *G)
 {
-    if (!three_finger_rail_finite(state, 24)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
-    }
-    if (!three_finger_rail_finite(params, 3)) {
+    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + (((params[0] - params[0]) + (params[1] - params[1])) + (params[2] - params[2]))));
+    if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real theta = state[2];
@@ -864,7 +835,8 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
     G_v[15] = ro_f1_0;
     G_v[16] = -ro_f2_1;
     G_v[17] = ro_f2_0;
-    if (!three_finger_rail_finite(G_v, 18)) {
+    const three_finger_rail_real output_probe = ((((((G_v[0] - G_v[0]) + (G_v[1] - G_v[1])) + ((G_v[2] - G_v[2]) + (G_v[3] - G_v[3]))) + (((G_v[4] - G_v[4]) + (G_v[5] - G_v[5])) + ((G_v[6] - G_v[6]) + (G_v[7] - G_v[7])))) + ((((G_v[8] - G_v[8]) + (G_v[9] - G_v[9])) + ((G_v[10] - G_v[10]) + (G_v[11] - G_v[11]))) + (((G_v[12] - G_v[12]) + (G_v[13] - G_v[13])) + ((G_v[14] - G_v[14]) + (G_v[15] - G_v[15]))))) + ((G_v[16] - G_v[16]) + (G_v[17] - G_v[17])));
+    if (!(output_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -881,10 +853,8 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
  */
 int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *Jbar)
 {
-    if (!three_finger_rail_finite(state, 24)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
-    }
-    if (!three_finger_rail_finite(params, 3)) {
+    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + (((params[0] - params[0]) + (params[1] - params[1])) + (params[2] - params[2]))));
+    if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real q_f0_2 = state[7];
@@ -967,7 +937,8 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
     Jbar_v[33] = 0;
     Jbar_v[34] = -0.5;
     Jbar_v[35] = rf_f2_0;
-    if (!three_finger_rail_finite(Jbar_v, 36)) {
+    const three_finger_rail_real output_probe = (((((((Jbar_v[0] - Jbar_v[0]) + (Jbar_v[1] - Jbar_v[1])) + ((Jbar_v[2] - Jbar_v[2]) + (Jbar_v[3] - Jbar_v[3]))) + (((Jbar_v[4] - Jbar_v[4]) + (Jbar_v[5] - Jbar_v[5])) + ((Jbar_v[6] - Jbar_v[6]) + (Jbar_v[7] - Jbar_v[7])))) + ((((Jbar_v[8] - Jbar_v[8]) + (Jbar_v[9] - Jbar_v[9])) + ((Jbar_v[10] - Jbar_v[10]) + (Jbar_v[11] - Jbar_v[11]))) + (((Jbar_v[12] - Jbar_v[12]) + (Jbar_v[13] - Jbar_v[13])) + ((Jbar_v[14] - Jbar_v[14]) + (Jbar_v[15] - Jbar_v[15]))))) + (((((Jbar_v[16] - Jbar_v[16]) + (Jbar_v[17] - Jbar_v[17])) + ((Jbar_v[18] - Jbar_v[18]) + (Jbar_v[19] - Jbar_v[19]))) + (((Jbar_v[20] - Jbar_v[20]) + (Jbar_v[21] - Jbar_v[21])) + ((Jbar_v[22] - Jbar_v[22]) + (Jbar_v[23] - Jbar_v[23])))) + ((((Jbar_v[24] - Jbar_v[24]) + (Jbar_v[25] - Jbar_v[25])) + ((Jbar_v[26] - Jbar_v[26]) + (Jbar_v[27] - Jbar_v[27]))) + (((Jbar_v[28] - Jbar_v[28]) + (Jbar_v[29] - Jbar_v[29])) + ((Jbar_v[30] - Jbar_v[30]) + (Jbar_v[31] - Jbar_v[31])))))) + (((Jbar_v[32] - Jbar_v[32]) + (Jbar_v[33] - Jbar_v[33])) + ((Jbar_v[34] - Jbar_v[34]) + (Jbar_v[35] - Jbar_v[35]))));
+    if (!(output_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -984,10 +955,8 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
  */
 int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rail_real *params, three_finger_rail_real *ref)
 {
-    if (!isfinite(t)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
-    }
-    if (!three_finger_rail_finite(params, 3)) {
+    const three_finger_rail_real input_probe = (((t - t) + (params[0] - params[0])) + ((params[1] - params[1]) + (params[2] - params[2])));
+    if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real w0 = sin(t);
@@ -1014,7 +983,8 @@ int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rai
     ref_v[6] = ref_6;
     ref_v[7] = ref_7;
     ref_v[8] = ref_8;
-    if (!three_finger_rail_finite(ref_v, 9)) {
+    const three_finger_rail_real output_probe = (((((ref_v[0] - ref_v[0]) + (ref_v[1] - ref_v[1])) + ((ref_v[2] - ref_v[2]) + (ref_v[3] - ref_v[3]))) + (((ref_v[4] - ref_v[4]) + (ref_v[5] - ref_v[5])) + ((ref_v[6] - ref_v[6]) + (ref_v[7] - ref_v[7])))) + (ref_v[8] - ref_v[8]));
+    if (!(output_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1031,13 +1001,8 @@ int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rai
  */
 int three_finger_rail_internal_force(const three_finger_rail_real *state, const three_finger_rail_real *ref, const three_finger_rail_real *params, three_finger_rail_real *fN)
 {
-    if (!three_finger_rail_finite(state, 24)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
-    }
-    if (!three_finger_rail_finite(ref, 9)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
-    }
-    if (!three_finger_rail_finite(params, 3)) {
+    const three_finger_rail_real input_probe = (((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((ref[0] - ref[0]) + (ref[1] - ref[1])) + ((ref[2] - ref[2]) + (ref[3] - ref[3]))) + (((ref[4] - ref[4]) + (ref[5] - ref[5])) + ((ref[6] - ref[6]) + (ref[7] - ref[7])))))) + (((ref[8] - ref[8]) + (params[0] - params[0])) + ((params[1] - params[1]) + (params[2] - params[2]))));
+    if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real theta = state[2];
@@ -1166,7 +1131,8 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
     fN_v[3] = fN_3;
     fN_v[4] = fN_4;
     fN_v[5] = fN_5;
-    if (!three_finger_rail_finite(fN_v, 6)) {
+    const three_finger_rail_real output_probe = ((((fN_v[0] - fN_v[0]) + (fN_v[1] - fN_v[1])) + ((fN_v[2] - fN_v[2]) + (fN_v[3] - fN_v[3]))) + ((fN_v[4] - fN_v[4]) + (fN_v[5] - fN_v[5])));
+    if (!(output_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1184,10 +1150,8 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
  */
 int three_finger_rail_contact_frames(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *frames)
 {
-    if (!three_finger_rail_finite(state, 24)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
-    }
-    if (!three_finger_rail_finite(params, 3)) {
+    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + (((params[0] - params[0]) + (params[1] - params[1])) + (params[2] - params[2]))));
+    if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real x = state[0];
@@ -1272,7 +1236,8 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
     frames_v[9] = pc_f2_1;
     frames_v[10] = nin_f2_0;
     frames_v[11] = nin_f2_1;
-    if (!three_finger_rail_finite(frames_v, 12)) {
+    const three_finger_rail_real output_probe = (((((frames_v[0] - frames_v[0]) + (frames_v[1] - frames_v[1])) + ((frames_v[2] - frames_v[2]) + (frames_v[3] - frames_v[3]))) + (((frames_v[4] - frames_v[4]) + (frames_v[5] - frames_v[5])) + ((frames_v[6] - frames_v[6]) + (frames_v[7] - frames_v[7])))) + (((frames_v[8] - frames_v[8]) + (frames_v[9] - frames_v[9])) + ((frames_v[10] - frames_v[10]) + (frames_v[11] - frames_v[11]))));
+    if (!(output_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1290,10 +1255,8 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
  */
 int three_finger_rail_constraint_residual(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *res)
 {
-    if (!three_finger_rail_finite(state, 24)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
-    }
-    if (!three_finger_rail_finite(params, 3)) {
+    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + (((params[0] - params[0]) + (params[1] - params[1])) + (params[2] - params[2]))));
+    if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real x = state[0];
@@ -1433,7 +1396,8 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     res_v[9] = -p_f2_j1_1 + pc_f2_1 - rf_f2_1;
     res_v[10] = c_q_f2_2*n_f_f2_0 - n_f_f2_1*s_q_f2_2 - nin_f2_0;
     res_v[11] = c_q_f2_2*n_f_f2_1 + n_f_f2_0*s_q_f2_2 - nin_f2_1;
-    if (!three_finger_rail_finite(res_v, 12)) {
+    const three_finger_rail_real output_probe = (((((res_v[0] - res_v[0]) + (res_v[1] - res_v[1])) + ((res_v[2] - res_v[2]) + (res_v[3] - res_v[3]))) + (((res_v[4] - res_v[4]) + (res_v[5] - res_v[5])) + ((res_v[6] - res_v[6]) + (res_v[7] - res_v[7])))) + (((res_v[8] - res_v[8]) + (res_v[9] - res_v[9])) + ((res_v[10] - res_v[10]) + (res_v[11] - res_v[11]))));
+    if (!(output_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {

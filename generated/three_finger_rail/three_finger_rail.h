@@ -133,7 +133,7 @@ typedef double three_finger_rail_real;
  *   params  in  [3] runtime parameters
  *   tau     out [6] joint torques (NQ)
  *
- * Operations after common-subexpression elimination: 565.
+ * Operations after common-subexpression elimination: 557.
  * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, THREE_FINGER_RAIL_ERR_SINGULAR_GRASP, THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_control(const three_finger_rail_real *state, const three_finger_rail_real *ref, const three_finger_rail_real *params, three_finger_rail_real *tau);
@@ -152,7 +152,7 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
  *   acc     out [9] [Xddot(3), qddot(NQ)]
  *   fc      out [6] contact forces (2 NC), finger on object, base frame
  *
- * Operations after common-subexpression elimination: 540.
+ * Operations after common-subexpression elimination: 532.
  * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING, THREE_FINGER_RAIL_ERR_SINGULAR_DYNAMICS, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, const three_finger_rail_real *tau, const three_finger_rail_real *params, three_finger_rail_real *acc, three_finger_rail_real *fc);

@@ -6,17 +6,8 @@
 
 #include <math.h>
 
-/* 1 when all n values are finite. */
-static int two_finger_ellipse_finite(const two_finger_ellipse_real *v, int n)
-{
-    int i;
-    for (i = 0; i < n; ++i) {
-        if (!isfinite(v[i])) {
-            return 0;
-        }
-    }
-    return 1;
-}
+/* Non-finite checks use probes: the sum of (v - v) over the values is 0 when all are finite and
+ * NaN otherwise (do not compile with -ffinite-math-only or -ffast-math, which assume no NaN). */
 
 /* two_finger_ellipse_control: Computed-torque control law with internal force: joint torques that make the object error obey Eddot + Kv Edot + Kp E = 0.
  *   tau = M qdd_d + N + Jbar^T f_c                       (ERRATA E1, CHS 4.12)
@@ -27,13 +18,8 @@ static int two_finger_ellipse_finite(const two_finger_ellipse_real *v, int n)
  */
 int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_finger_ellipse_real *ref, const two_finger_ellipse_real *params, two_finger_ellipse_real *tau)
 {
-    if (!two_finger_ellipse_finite(state, 18)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
-    }
-    if (!two_finger_ellipse_finite(ref, 9)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
-    }
-    if (!two_finger_ellipse_finite(params, 3)) {
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((ref[0] - ref[0]) + (ref[1] - ref[1]))) + (((ref[2] - ref[2]) + (ref[3] - ref[3])) + ((ref[4] - ref[4]) + (ref[5] - ref[5])))) + ((((ref[6] - ref[6]) + (ref[7] - ref[7])) + ((ref[8] - ref[8]) + (params[0] - params[0]))) + ((params[1] - params[1]) + (params[2] - params[2])))));
+    if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real x = state[0];
@@ -78,8 +64,7 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
     /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const two_finger_ellipse_real dc_left_2_dq_left_1 = -s_left_2;
-    const two_finger_ellipse_real w2 = -s_q_left_1;
-    const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 + w2;
+    const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
     const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
     const two_finger_ellipse_real s_o_left = sin(xi_o_left);
@@ -108,14 +93,14 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const two_finger_ellipse_real ro_left_0 = c_o_left_0*c_theta - c_o_left_1*s_theta;
     const two_finger_ellipse_real ro_left_1 = c_o_left_0*s_theta + c_o_left_1*c_theta;
-    const two_finger_ellipse_real w4 = c_f_left_0*c_left_2;
-    const two_finger_ellipse_real rf_left_0 = -c_f_left_1*s_left_2 + w4;
-    const two_finger_ellipse_real w5 = c_f_left_1*c_left_2;
-    const two_finger_ellipse_real rf_left_1 = c_f_left_0*s_left_2 + w5;
-    const two_finger_ellipse_real w6 = -rf_left_1;
+    const two_finger_ellipse_real w3 = c_f_left_0*c_left_2;
+    const two_finger_ellipse_real rf_left_0 = -c_f_left_1*s_left_2 + w3;
+    const two_finger_ellipse_real w4 = c_f_left_1*c_left_2;
+    const two_finger_ellipse_real rf_left_1 = c_f_left_0*s_left_2 + w4;
+    const two_finger_ellipse_real w5 = -rf_left_1;
     /* J-bar_left = U_f J_left (CHS 3.8) */
-    const two_finger_ellipse_real Jbar_left_0_0 = dp_left_2_0_dq_left_1 + w6;
-    const two_finger_ellipse_real Jbar_left_0_1 = dc_left_2_dq_left_1 + w6;
+    const two_finger_ellipse_real Jbar_left_0_0 = dp_left_2_0_dq_left_1 + w5;
+    const two_finger_ellipse_real Jbar_left_0_1 = dc_left_2_dq_left_1 + w5;
     const two_finger_ellipse_real Jbar_left_1_0 = dp_left_2_1_dq_left_1 + rf_left_0;
     const two_finger_ellipse_real Jbar_left_1_1 = c_left_2 + rf_left_0;
     /* closed-form inverse: det(J-bar_left), one reciprocal */
@@ -136,47 +121,23 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
         return TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f of contact left */
     }
     const two_finger_ellipse_real iksum_left = (1.0/ksum_left);
-    const two_finger_ellipse_real w7 = -thetadot;
-    const two_finger_ellipse_real xidot_o_left = iksum_left*isp_o_left*(omega_f_left + w7);
+    const two_finger_ellipse_real w6 = -thetadot;
+    const two_finger_ellipse_real xidot_o_left = iksum_left*isp_o_left*(omega_f_left + w6);
     const two_finger_ellipse_real xidot_f_left = -isp_f_left*sp_o_left*xidot_o_left;
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
     const two_finger_ellipse_real nin_left_0 = -c_theta*n_o_left_0 + n_o_left_1*s_theta;
     const two_finger_ellipse_real nin_left_1 = -c_theta*n_o_left_1 - n_o_left_0*s_theta;
     /* finger inertia M_left(q) (CHS 4.4) */
-    const two_finger_ellipse_real dpcom_left_1_0_dq_left_1 = -0.5*s_q_left_1;
-    const two_finger_ellipse_real dpcom_left_1_1_dq_left_1 = 0.5*c_q_left_1;
-    const two_finger_ellipse_real dpcom_left_2_0_dq_left_2 = 0.5*dc_left_2_dq_left_1;
-    const two_finger_ellipse_real dpcom_left_2_0_dq_left_1 = dpcom_left_2_0_dq_left_2 + w2;
-    const two_finger_ellipse_real dpcom_left_2_1_dq_left_2 = 0.5*c_left_2;
-    const two_finger_ellipse_real dpcom_left_2_1_dq_left_1 = c_q_left_1 + dpcom_left_2_1_dq_left_2;
-    const two_finger_ellipse_real M_left_0_0 = 0.1*(dpcom_left_1_0_dq_left_1*dpcom_left_1_0_dq_left_1) + 0.1*(dpcom_left_1_1_dq_left_1*dpcom_left_1_1_dq_left_1) + 0.1*(dpcom_left_2_0_dq_left_1*dpcom_left_2_0_dq_left_1) + 0.1*(dpcom_left_2_1_dq_left_1*dpcom_left_2_1_dq_left_1) + 0.016666666666666666;
-    const two_finger_ellipse_real w11 = 0.1*dpcom_left_2_0_dq_left_2;
-    const two_finger_ellipse_real w12 = 0.1*dpcom_left_2_1_dq_left_2;
-    const two_finger_ellipse_real M_left_0_1 = dpcom_left_2_0_dq_left_1*w11 + dpcom_left_2_1_dq_left_1*w12 + 0.008333333333333333;
-    const two_finger_ellipse_real M_left_1_1 = 0.1*(dpcom_left_2_0_dq_left_2*dpcom_left_2_0_dq_left_2) + 0.1*(dpcom_left_2_1_dq_left_2*dpcom_left_2_1_dq_left_2) + 0.008333333333333333;
+    const two_finger_ellipse_real M_left_0_0 = 0.1*c_q_left_2 + 0.16666666666666666;
+    const two_finger_ellipse_real M_left_0_1 = 0.05*c_q_left_2 + 0.03333333333333333;
     /* N_left(q, qdot): Coriolis, centrifugal, gravity, friction by Lagrange (CHS 4.4) */
-    const two_finger_ellipse_real ddpcom_left_1_0_dq_left_1_dq_left_1 = -dpcom_left_1_1_dq_left_1;
-    const two_finger_ellipse_real ddc_left_2_dq_left_1_dq_left_1 = -c_left_2;
-    const two_finger_ellipse_real ddpcom_left_2_0_dq_left_1_dq_left_1 = -c_q_left_1 + 0.5*ddc_left_2_dq_left_1_dq_left_1;
-    const two_finger_ellipse_real w13 = 0.2*dpcom_left_1_0_dq_left_1;
-    const two_finger_ellipse_real w14 = 0.2*dpcom_left_2_0_dq_left_1;
-    const two_finger_ellipse_real dM_left_0_0_dq_left_1 = ddpcom_left_1_0_dq_left_1_dq_left_1*w13 + ddpcom_left_2_0_dq_left_1_dq_left_1*w14 + dpcom_left_1_1_dq_left_1*w13 + dpcom_left_2_1_dq_left_1*w14;
-    const two_finger_ellipse_real ddpcom_left_2_0_dq_left_2_dq_left_1 = 0.5*ddc_left_2_dq_left_1_dq_left_1;
-    const two_finger_ellipse_real w15 = 0.1*ddpcom_left_2_0_dq_left_2_dq_left_1*dpcom_left_2_0_dq_left_1 + dpcom_left_2_1_dq_left_1*w11;
-    const two_finger_ellipse_real dM_left_0_1_dq_left_1 = ddpcom_left_2_0_dq_left_1_dq_left_1*w11 + dpcom_left_2_0_dq_left_1*w12 + w15;
-    const two_finger_ellipse_real w16 = 0.2*dpcom_left_2_0_dq_left_2;
-    const two_finger_ellipse_real dM_left_1_1_dq_left_1 = ddpcom_left_2_0_dq_left_2_dq_left_1*w16 + dpcom_left_2_1_dq_left_2*w16;
-    const two_finger_ellipse_real dM_left_0_0_dq_left_2 = ddpcom_left_2_0_dq_left_2_dq_left_1*w14 + dpcom_left_2_1_dq_left_1*w16;
-    const two_finger_ellipse_real dM_left_0_1_dq_left_2 = ddpcom_left_2_0_dq_left_2_dq_left_1*w11 + dpcom_left_2_1_dq_left_2*w11 + w15;
-    const two_finger_ellipse_real w17 = dM_left_0_0_dq_left_1*qdot_left_1;
-    const two_finger_ellipse_real w18 = dM_left_0_1_dq_left_1*qdot_left_1;
-    const two_finger_ellipse_real w19 = dM_left_0_1_dq_left_2*qdot_left_2;
-    const two_finger_ellipse_real w20 = w18 + w19;
-    const two_finger_ellipse_real w21 = 0.5*qdot_left_1;
-    const two_finger_ellipse_real w22 = dM_left_1_1_dq_left_1*qdot_left_2;
-    const two_finger_ellipse_real w23 = 0.5*qdot_left_2;
-    const two_finger_ellipse_real N_left_0 = qdot_left_1*(dM_left_0_0_dq_left_2*qdot_left_2 + w17) + qdot_left_2*w20 - w21*(dM_left_0_1_dq_left_1*qdot_left_2 + w17) - w23*(w18 + w22);
-    const two_finger_ellipse_real N_left_1 = qdot_left_1*w20 + qdot_left_2*(dM_left_1_1_dq_left_1*qdot_left_1 + w22) - w21*(dM_left_0_0_dq_left_2*qdot_left_1 + w19) - w23*(dM_left_0_1_dq_left_2*qdot_left_1 + w22);
+    const two_finger_ellipse_real dM_left_0_0_dq_left_2 = -0.1*s_q_left_2;
+    const two_finger_ellipse_real dM_left_0_1_dq_left_2 = -0.05*s_q_left_2;
+    const two_finger_ellipse_real w7 = dM_left_0_0_dq_left_2*qdot_left_1;
+    const two_finger_ellipse_real N_left_0 = dM_left_0_1_dq_left_2*(qdot_left_2*qdot_left_2) + qdot_left_2*w7;
+    const two_finger_ellipse_real w8 = dM_left_0_1_dq_left_2*qdot_left_2;
+    const two_finger_ellipse_real w9 = 0.5*qdot_left_1;
+    const two_finger_ellipse_real N_left_1 = w8*w9 - w9*(w7 + w8);
     /* forward kinematics of finger right (CHS 3.7) */
     const two_finger_ellipse_real s_q_right_1 = sin(q_right_1);
     const two_finger_ellipse_real c_q_right_1 = cos(q_right_1);
@@ -186,8 +147,7 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
     /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const two_finger_ellipse_real dc_right_2_dq_right_1 = -s_right_2;
-    const two_finger_ellipse_real w26 = -s_q_right_1;
-    const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 + w26;
+    const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
     const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
     const two_finger_ellipse_real s_o_right = sin(xi_o_right);
@@ -216,14 +176,14 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const two_finger_ellipse_real ro_right_0 = c_o_right_0*c_theta - c_o_right_1*s_theta;
     const two_finger_ellipse_real ro_right_1 = c_o_right_0*s_theta + c_o_right_1*c_theta;
-    const two_finger_ellipse_real w28 = c_f_right_0*c_right_2;
-    const two_finger_ellipse_real rf_right_0 = -c_f_right_1*s_right_2 + w28;
-    const two_finger_ellipse_real w29 = c_f_right_1*c_right_2;
-    const two_finger_ellipse_real rf_right_1 = c_f_right_0*s_right_2 + w29;
-    const two_finger_ellipse_real w30 = -rf_right_1;
+    const two_finger_ellipse_real w13 = c_f_right_0*c_right_2;
+    const two_finger_ellipse_real rf_right_0 = -c_f_right_1*s_right_2 + w13;
+    const two_finger_ellipse_real w14 = c_f_right_1*c_right_2;
+    const two_finger_ellipse_real rf_right_1 = c_f_right_0*s_right_2 + w14;
+    const two_finger_ellipse_real w15 = -rf_right_1;
     /* J-bar_right = U_f J_right (CHS 3.8) */
-    const two_finger_ellipse_real Jbar_right_0_0 = dp_right_2_0_dq_right_1 + w30;
-    const two_finger_ellipse_real Jbar_right_0_1 = dc_right_2_dq_right_1 + w30;
+    const two_finger_ellipse_real Jbar_right_0_0 = dp_right_2_0_dq_right_1 + w15;
+    const two_finger_ellipse_real Jbar_right_0_1 = dc_right_2_dq_right_1 + w15;
     const two_finger_ellipse_real Jbar_right_1_0 = dp_right_2_1_dq_right_1 + rf_right_0;
     const two_finger_ellipse_real Jbar_right_1_1 = c_right_2 + rf_right_0;
     /* closed-form inverse: det(J-bar_right), one reciprocal */
@@ -244,46 +204,22 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
         return TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f of contact right */
     }
     const two_finger_ellipse_real iksum_right = (1.0/ksum_right);
-    const two_finger_ellipse_real xidot_o_right = iksum_right*isp_o_right*(omega_f_right + w7);
+    const two_finger_ellipse_real xidot_o_right = iksum_right*isp_o_right*(omega_f_right + w6);
     const two_finger_ellipse_real xidot_f_right = -isp_f_right*sp_o_right*xidot_o_right;
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
     const two_finger_ellipse_real nin_right_0 = -c_theta*n_o_right_0 + n_o_right_1*s_theta;
     const two_finger_ellipse_real nin_right_1 = -c_theta*n_o_right_1 - n_o_right_0*s_theta;
     /* finger inertia M_right(q) (CHS 4.4) */
-    const two_finger_ellipse_real dpcom_right_1_0_dq_right_1 = -0.5*s_q_right_1;
-    const two_finger_ellipse_real dpcom_right_1_1_dq_right_1 = 0.5*c_q_right_1;
-    const two_finger_ellipse_real dpcom_right_2_0_dq_right_2 = 0.5*dc_right_2_dq_right_1;
-    const two_finger_ellipse_real dpcom_right_2_0_dq_right_1 = dpcom_right_2_0_dq_right_2 + w26;
-    const two_finger_ellipse_real dpcom_right_2_1_dq_right_2 = 0.5*c_right_2;
-    const two_finger_ellipse_real dpcom_right_2_1_dq_right_1 = c_q_right_1 + dpcom_right_2_1_dq_right_2;
-    const two_finger_ellipse_real M_right_0_0 = 0.1*(dpcom_right_1_0_dq_right_1*dpcom_right_1_0_dq_right_1) + 0.1*(dpcom_right_1_1_dq_right_1*dpcom_right_1_1_dq_right_1) + 0.1*(dpcom_right_2_0_dq_right_1*dpcom_right_2_0_dq_right_1) + 0.1*(dpcom_right_2_1_dq_right_1*dpcom_right_2_1_dq_right_1) + 0.016666666666666666;
-    const two_finger_ellipse_real w34 = 0.1*dpcom_right_2_0_dq_right_2;
-    const two_finger_ellipse_real w35 = 0.1*dpcom_right_2_1_dq_right_2;
-    const two_finger_ellipse_real M_right_0_1 = dpcom_right_2_0_dq_right_1*w34 + dpcom_right_2_1_dq_right_1*w35 + 0.008333333333333333;
-    const two_finger_ellipse_real M_right_1_1 = 0.1*(dpcom_right_2_0_dq_right_2*dpcom_right_2_0_dq_right_2) + 0.1*(dpcom_right_2_1_dq_right_2*dpcom_right_2_1_dq_right_2) + 0.008333333333333333;
+    const two_finger_ellipse_real M_right_0_0 = 0.1*c_q_right_2 + 0.16666666666666666;
+    const two_finger_ellipse_real M_right_0_1 = 0.05*c_q_right_2 + 0.03333333333333333;
     /* N_right(q, qdot): Coriolis, centrifugal, gravity, friction by Lagrange (CHS 4.4) */
-    const two_finger_ellipse_real ddpcom_right_1_0_dq_right_1_dq_right_1 = -dpcom_right_1_1_dq_right_1;
-    const two_finger_ellipse_real ddc_right_2_dq_right_1_dq_right_1 = -c_right_2;
-    const two_finger_ellipse_real ddpcom_right_2_0_dq_right_1_dq_right_1 = -c_q_right_1 + 0.5*ddc_right_2_dq_right_1_dq_right_1;
-    const two_finger_ellipse_real w36 = 0.2*dpcom_right_1_0_dq_right_1;
-    const two_finger_ellipse_real w37 = 0.2*dpcom_right_2_0_dq_right_1;
-    const two_finger_ellipse_real dM_right_0_0_dq_right_1 = ddpcom_right_1_0_dq_right_1_dq_right_1*w36 + ddpcom_right_2_0_dq_right_1_dq_right_1*w37 + dpcom_right_1_1_dq_right_1*w36 + dpcom_right_2_1_dq_right_1*w37;
-    const two_finger_ellipse_real ddpcom_right_2_0_dq_right_2_dq_right_1 = 0.5*ddc_right_2_dq_right_1_dq_right_1;
-    const two_finger_ellipse_real w38 = 0.1*ddpcom_right_2_0_dq_right_2_dq_right_1*dpcom_right_2_0_dq_right_1 + dpcom_right_2_1_dq_right_1*w34;
-    const two_finger_ellipse_real dM_right_0_1_dq_right_1 = ddpcom_right_2_0_dq_right_1_dq_right_1*w34 + dpcom_right_2_0_dq_right_1*w35 + w38;
-    const two_finger_ellipse_real w39 = 0.2*dpcom_right_2_0_dq_right_2;
-    const two_finger_ellipse_real dM_right_1_1_dq_right_1 = ddpcom_right_2_0_dq_right_2_dq_right_1*w39 + dpcom_right_2_1_dq_right_2*w39;
-    const two_finger_ellipse_real dM_right_0_0_dq_right_2 = ddpcom_right_2_0_dq_right_2_dq_right_1*w37 + dpcom_right_2_1_dq_right_1*w39;
-    const two_finger_ellipse_real dM_right_0_1_dq_right_2 = ddpcom_right_2_0_dq_right_2_dq_right_1*w34 + dpcom_right_2_1_dq_right_2*w34 + w38;
-    const two_finger_ellipse_real w40 = dM_right_0_0_dq_right_1*qdot_right_1;
-    const two_finger_ellipse_real w41 = dM_right_0_1_dq_right_1*qdot_right_1;
-    const two_finger_ellipse_real w42 = dM_right_0_1_dq_right_2*qdot_right_2;
-    const two_finger_ellipse_real w43 = w41 + w42;
-    const two_finger_ellipse_real w44 = 0.5*qdot_right_1;
-    const two_finger_ellipse_real w45 = dM_right_1_1_dq_right_1*qdot_right_2;
-    const two_finger_ellipse_real w46 = 0.5*qdot_right_2;
-    const two_finger_ellipse_real N_right_0 = qdot_right_1*(dM_right_0_0_dq_right_2*qdot_right_2 + w40) + qdot_right_2*w43 - w44*(dM_right_0_1_dq_right_1*qdot_right_2 + w40) - w46*(w41 + w45);
-    const two_finger_ellipse_real N_right_1 = qdot_right_1*w43 + qdot_right_2*(dM_right_1_1_dq_right_1*qdot_right_1 + w45) - w44*(dM_right_0_0_dq_right_2*qdot_right_1 + w42) - w46*(dM_right_0_1_dq_right_2*qdot_right_1 + w45);
+    const two_finger_ellipse_real dM_right_0_0_dq_right_2 = -0.1*s_q_right_2;
+    const two_finger_ellipse_real dM_right_0_1_dq_right_2 = -0.05*s_q_right_2;
+    const two_finger_ellipse_real w16 = dM_right_0_0_dq_right_2*qdot_right_1;
+    const two_finger_ellipse_real N_right_0 = dM_right_0_1_dq_right_2*(qdot_right_2*qdot_right_2) + qdot_right_2*w16;
+    const two_finger_ellipse_real w17 = dM_right_0_1_dq_right_2*qdot_right_2;
+    const two_finger_ellipse_real w18 = 0.5*qdot_right_1;
+    const two_finger_ellipse_real N_right_1 = w17*w18 - w18*(w16 + w17);
     /* Gdot: chain rule through theta and the contact rates */
     const two_finger_ellipse_real dro_left_0_dtheta = -ro_left_1;
     const two_finger_ellipse_real dro_right_0_dtheta = -ro_right_1;
@@ -296,38 +232,40 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real Gdot_2_2 = -dro_right_1_dxi_o_right*xidot_o_right - ro_right_0*thetadot;
     const two_finger_ellipse_real Gdot_2_3 = dro_right_0_dtheta*thetadot + dro_right_0_dxi_o_right*xidot_o_right;
     /* Jbardot: chain rule through q and the contact rates */
+    const two_finger_ellipse_real ddc_left_2_dq_left_1_dq_left_1 = -c_left_2;
     const two_finger_ellipse_real ddp_left_2_0_dq_left_1_dq_left_1 = -c_q_left_1 + ddc_left_2_dq_left_1_dq_left_1;
-    const two_finger_ellipse_real drf_left_1_dq_left_1 = c_f_left_1*dc_left_2_dq_left_1 + w4;
-    const two_finger_ellipse_real w47 = -drf_left_1_dq_left_1;
-    const two_finger_ellipse_real dJbar_left_0_0_dq_left_1 = ddp_left_2_0_dq_left_1_dq_left_1 + w47;
-    const two_finger_ellipse_real dJbar_left_0_1_dq_left_1 = ddc_left_2_dq_left_1_dq_left_1 + w47;
-    const two_finger_ellipse_real drf_left_0_dq_left_1 = c_f_left_0*dc_left_2_dq_left_1 - w5;
+    const two_finger_ellipse_real drf_left_1_dq_left_1 = c_f_left_1*dc_left_2_dq_left_1 + w3;
+    const two_finger_ellipse_real w19 = -drf_left_1_dq_left_1;
+    const two_finger_ellipse_real dJbar_left_0_0_dq_left_1 = ddp_left_2_0_dq_left_1_dq_left_1 + w19;
+    const two_finger_ellipse_real dJbar_left_0_1_dq_left_1 = ddc_left_2_dq_left_1_dq_left_1 + w19;
+    const two_finger_ellipse_real drf_left_0_dq_left_1 = c_f_left_0*dc_left_2_dq_left_1 - w4;
     const two_finger_ellipse_real dJbar_left_1_0_dq_left_1 = dp_left_2_0_dq_left_1 + drf_left_0_dq_left_1;
     const two_finger_ellipse_real dJbar_left_1_1_dq_left_1 = dc_left_2_dq_left_1 + drf_left_0_dq_left_1;
+    const two_finger_ellipse_real ddc_right_2_dq_right_1_dq_right_1 = -c_right_2;
     const two_finger_ellipse_real ddp_right_2_0_dq_right_1_dq_right_1 = -c_q_right_1 + ddc_right_2_dq_right_1_dq_right_1;
-    const two_finger_ellipse_real drf_right_1_dq_right_1 = c_f_right_1*dc_right_2_dq_right_1 + w28;
-    const two_finger_ellipse_real w48 = -drf_right_1_dq_right_1;
-    const two_finger_ellipse_real dJbar_right_0_0_dq_right_1 = ddp_right_2_0_dq_right_1_dq_right_1 + w48;
-    const two_finger_ellipse_real dJbar_right_0_1_dq_right_1 = ddc_right_2_dq_right_1_dq_right_1 + w48;
-    const two_finger_ellipse_real drf_right_0_dq_right_1 = c_f_right_0*dc_right_2_dq_right_1 - w29;
+    const two_finger_ellipse_real drf_right_1_dq_right_1 = c_f_right_1*dc_right_2_dq_right_1 + w13;
+    const two_finger_ellipse_real w20 = -drf_right_1_dq_right_1;
+    const two_finger_ellipse_real dJbar_right_0_0_dq_right_1 = ddp_right_2_0_dq_right_1_dq_right_1 + w20;
+    const two_finger_ellipse_real dJbar_right_0_1_dq_right_1 = ddc_right_2_dq_right_1_dq_right_1 + w20;
+    const two_finger_ellipse_real drf_right_0_dq_right_1 = c_f_right_0*dc_right_2_dq_right_1 - w14;
     const two_finger_ellipse_real dJbar_right_1_0_dq_right_1 = dp_right_2_0_dq_right_1 + drf_right_0_dq_right_1;
     const two_finger_ellipse_real dJbar_right_1_1_dq_right_1 = dc_right_2_dq_right_1 + drf_right_0_dq_right_1;
     const two_finger_ellipse_real drf_left_1_dxi_f_left = c_left_2*dc_f_left_1 + dc_f_left_0*s_left_2;
     const two_finger_ellipse_real drf_left_0_dxi_f_left = c_left_2*dc_f_left_0 - dc_f_left_1*s_left_2;
     const two_finger_ellipse_real drf_right_1_dxi_f_right = c_right_2*dc_f_right_1 + dc_f_right_0*s_right_2;
     const two_finger_ellipse_real drf_right_0_dxi_f_right = c_right_2*dc_f_right_0 - dc_f_right_1*s_right_2;
-    const two_finger_ellipse_real w49 = dJbar_left_0_1_dq_left_1*qdot_left_2 - drf_left_1_dxi_f_left*xidot_f_left;
-    const two_finger_ellipse_real Jbardot_0_0 = dJbar_left_0_0_dq_left_1*qdot_left_1 + w49;
-    const two_finger_ellipse_real Jbardot_0_1 = dJbar_left_0_1_dq_left_1*qdot_left_1 + w49;
-    const two_finger_ellipse_real w50 = dJbar_left_1_1_dq_left_1*qdot_left_2 + drf_left_0_dxi_f_left*xidot_f_left;
-    const two_finger_ellipse_real Jbardot_1_0 = dJbar_left_1_0_dq_left_1*qdot_left_1 + w50;
-    const two_finger_ellipse_real Jbardot_1_1 = dJbar_left_1_1_dq_left_1*qdot_left_1 + w50;
-    const two_finger_ellipse_real w51 = dJbar_right_0_1_dq_right_1*qdot_right_2 - drf_right_1_dxi_f_right*xidot_f_right;
-    const two_finger_ellipse_real Jbardot_2_2 = dJbar_right_0_0_dq_right_1*qdot_right_1 + w51;
-    const two_finger_ellipse_real Jbardot_2_3 = dJbar_right_0_1_dq_right_1*qdot_right_1 + w51;
-    const two_finger_ellipse_real w52 = dJbar_right_1_1_dq_right_1*qdot_right_2 + drf_right_0_dxi_f_right*xidot_f_right;
-    const two_finger_ellipse_real Jbardot_3_2 = dJbar_right_1_0_dq_right_1*qdot_right_1 + w52;
-    const two_finger_ellipse_real Jbardot_3_3 = dJbar_right_1_1_dq_right_1*qdot_right_1 + w52;
+    const two_finger_ellipse_real w21 = dJbar_left_0_1_dq_left_1*qdot_left_2 - drf_left_1_dxi_f_left*xidot_f_left;
+    const two_finger_ellipse_real Jbardot_0_0 = dJbar_left_0_0_dq_left_1*qdot_left_1 + w21;
+    const two_finger_ellipse_real Jbardot_0_1 = dJbar_left_0_1_dq_left_1*qdot_left_1 + w21;
+    const two_finger_ellipse_real w22 = dJbar_left_1_1_dq_left_1*qdot_left_2 + drf_left_0_dxi_f_left*xidot_f_left;
+    const two_finger_ellipse_real Jbardot_1_0 = dJbar_left_1_0_dq_left_1*qdot_left_1 + w22;
+    const two_finger_ellipse_real Jbardot_1_1 = dJbar_left_1_1_dq_left_1*qdot_left_1 + w22;
+    const two_finger_ellipse_real w23 = dJbar_right_0_1_dq_right_1*qdot_right_2 - drf_right_1_dxi_f_right*xidot_f_right;
+    const two_finger_ellipse_real Jbardot_2_2 = dJbar_right_0_0_dq_right_1*qdot_right_1 + w23;
+    const two_finger_ellipse_real Jbardot_2_3 = dJbar_right_0_1_dq_right_1*qdot_right_1 + w23;
+    const two_finger_ellipse_real w24 = dJbar_right_1_1_dq_right_1*qdot_right_2 + drf_right_0_dxi_f_right*xidot_f_right;
+    const two_finger_ellipse_real Jbardot_3_2 = dJbar_right_1_0_dq_right_1*qdot_right_1 + w24;
+    const two_finger_ellipse_real Jbardot_3_3 = dJbar_right_1_1_dq_right_1*qdot_right_1 + w24;
     /* b = Gdot^T Xdot - Jbardot qdot (CHS 4.9) */
     const two_finger_ellipse_real b_0 = Gdot_2_0*thetadot - Jbardot_0_0*qdot_left_1 - Jbardot_0_1*qdot_left_2;
     const two_finger_ellipse_real b_1 = Gdot_2_1*thetadot - Jbardot_1_0*qdot_left_1 - Jbardot_1_1*qdot_left_2;
@@ -337,12 +275,12 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real GGt_0_2 = -ro_left_1 - ro_right_1;
     const two_finger_ellipse_real GGt_1_2 = ro_left_0 + ro_right_0;
     const two_finger_ellipse_real GGt_2_2 = (ro_left_0*ro_left_0) + (ro_left_1*ro_left_1) + (ro_right_0*ro_right_0) + (ro_right_1*ro_right_1);
-    const two_finger_ellipse_real w53 = -2*GGt_2_2;
+    const two_finger_ellipse_real w25 = -2*GGt_2_2;
     /* closed-form inverse by cofactors: det(G G^T), one reciprocal */
-    const two_finger_ellipse_real cof_GGt_0_0 = -(GGt_1_2*GGt_1_2) - w53;
+    const two_finger_ellipse_real cof_GGt_0_0 = -(GGt_1_2*GGt_1_2) - w25;
     const two_finger_ellipse_real cof_GGt_0_1 = GGt_0_2*GGt_1_2;
     const two_finger_ellipse_real cof_GGt_0_2 = -2*GGt_0_2;
-    const two_finger_ellipse_real cof_GGt_1_1 = -(GGt_0_2*GGt_0_2) - w53;
+    const two_finger_ellipse_real cof_GGt_1_1 = -(GGt_0_2*GGt_0_2) - w25;
     const two_finger_ellipse_real cof_GGt_1_2 = -2*GGt_1_2;
     const two_finger_ellipse_real det_GGt = GGt_0_2*cof_GGt_0_2 + 2*cof_GGt_0_0;
     if (!(fabs(det_GGt) > TWO_FINGER_ELLIPSE_SINGULAR_TOL * (4*GGt_2_2))) {
@@ -396,26 +334,27 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real fc_1 = Fo_2*Gp_1_2 + Gp_1_0*a_0 + Gp_1_1*a_1 + fN_1;
     const two_finger_ellipse_real fc_2 = Fo_2*Gp_2_2 + Gp_2_0*a_0 + Gp_2_1*a_1 + fN_2;
     const two_finger_ellipse_real fc_3 = Fo_2*Gp_3_2 + Gp_3_0*a_0 + Gp_3_1*a_1 + fN_3;
-    const two_finger_ellipse_real w54 = a_0 - a_2*ro_left_1 + b_0;
-    const two_finger_ellipse_real w55 = a_1 + a_2*ro_left_0 + b_1;
+    const two_finger_ellipse_real w26 = a_0 - a_2*ro_left_1 + b_0;
+    const two_finger_ellipse_real w27 = a_1 + a_2*ro_left_0 + b_1;
     /* joint accelerations qdd_d = Jbar^-1 (G^T a + b) (CHS 4.10) */
-    const two_finger_ellipse_real qdd_d_0 = inv_Jbar_left_0_0*w54 + inv_Jbar_left_0_1*w55;
-    const two_finger_ellipse_real qdd_d_1 = inv_Jbar_left_1_0*w54 + inv_Jbar_left_1_1*w55;
-    const two_finger_ellipse_real w56 = a_0 - a_2*ro_right_1 + b_2;
-    const two_finger_ellipse_real w57 = a_1 + a_2*ro_right_0 + b_3;
-    const two_finger_ellipse_real qdd_d_2 = inv_Jbar_right_0_0*w56 + inv_Jbar_right_0_1*w57;
-    const two_finger_ellipse_real qdd_d_3 = inv_Jbar_right_1_0*w56 + inv_Jbar_right_1_1*w57;
+    const two_finger_ellipse_real qdd_d_0 = inv_Jbar_left_0_0*w26 + inv_Jbar_left_0_1*w27;
+    const two_finger_ellipse_real qdd_d_1 = inv_Jbar_left_1_0*w26 + inv_Jbar_left_1_1*w27;
+    const two_finger_ellipse_real w28 = a_0 - a_2*ro_right_1 + b_2;
+    const two_finger_ellipse_real w29 = a_1 + a_2*ro_right_0 + b_3;
+    const two_finger_ellipse_real qdd_d_2 = inv_Jbar_right_0_0*w28 + inv_Jbar_right_0_1*w29;
+    const two_finger_ellipse_real qdd_d_3 = inv_Jbar_right_1_0*w28 + inv_Jbar_right_1_1*w29;
     /* tau = M qdd_d + N + Jbar^T f_c (ERRATA E1) */
     const two_finger_ellipse_real tau_0 = Jbar_left_0_0*fc_0 + Jbar_left_1_0*fc_1 + M_left_0_0*qdd_d_0 + M_left_0_1*qdd_d_1 + N_left_0;
-    const two_finger_ellipse_real tau_1 = Jbar_left_0_1*fc_0 + Jbar_left_1_1*fc_1 + M_left_0_1*qdd_d_0 + M_left_1_1*qdd_d_1 + N_left_1;
+    const two_finger_ellipse_real tau_1 = Jbar_left_0_1*fc_0 + Jbar_left_1_1*fc_1 + M_left_0_1*qdd_d_0 + N_left_1 + 0.03333333333333333*qdd_d_1;
     const two_finger_ellipse_real tau_2 = Jbar_right_0_0*fc_2 + Jbar_right_1_0*fc_3 + M_right_0_0*qdd_d_2 + M_right_0_1*qdd_d_3 + N_right_0;
-    const two_finger_ellipse_real tau_3 = Jbar_right_0_1*fc_2 + Jbar_right_1_1*fc_3 + M_right_0_1*qdd_d_2 + M_right_1_1*qdd_d_3 + N_right_1;
+    const two_finger_ellipse_real tau_3 = Jbar_right_0_1*fc_2 + Jbar_right_1_1*fc_3 + M_right_0_1*qdd_d_2 + N_right_1 + 0.03333333333333333*qdd_d_3;
     two_finger_ellipse_real tau_v[4];
     tau_v[0] = tau_0;
     tau_v[1] = tau_1;
     tau_v[2] = tau_2;
     tau_v[3] = tau_3;
-    if (!two_finger_ellipse_finite(tau_v, 4)) {
+    const two_finger_ellipse_real output_probe = (((tau_v[0] - tau_v[0]) + (tau_v[1] - tau_v[1])) + ((tau_v[2] - tau_v[2]) + (tau_v[3] - tau_v[3])));
+    if (!(output_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -435,13 +374,8 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
  */
 int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, const two_finger_ellipse_real *tau, const two_finger_ellipse_real *params, two_finger_ellipse_real *acc, two_finger_ellipse_real *fc)
 {
-    if (!two_finger_ellipse_finite(state, 18)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
-    }
-    if (!two_finger_ellipse_finite(tau, 4)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
-    }
-    if (!two_finger_ellipse_finite(params, 3)) {
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((tau[0] - tau[0]) + (tau[1] - tau[1]))) + (((tau[2] - tau[2]) + (tau[3] - tau[3])) + ((params[0] - params[0]) + (params[1] - params[1])))) + (params[2] - params[2])));
+    if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real theta = state[2];
@@ -474,8 +408,7 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
     /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const two_finger_ellipse_real dc_left_2_dq_left_1 = -s_left_2;
-    const two_finger_ellipse_real w2 = -s_q_left_1;
-    const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 + w2;
+    const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
     const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
     const two_finger_ellipse_real s_o_left = sin(xi_o_left);
@@ -502,14 +435,14 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const two_finger_ellipse_real ro_left_0 = c_o_left_0*c_theta - c_o_left_1*s_theta;
     const two_finger_ellipse_real ro_left_1 = c_o_left_0*s_theta + c_o_left_1*c_theta;
-    const two_finger_ellipse_real w4 = c_f_left_0*c_left_2;
-    const two_finger_ellipse_real rf_left_0 = -c_f_left_1*s_left_2 + w4;
-    const two_finger_ellipse_real w5 = c_f_left_1*c_left_2;
-    const two_finger_ellipse_real rf_left_1 = c_f_left_0*s_left_2 + w5;
-    const two_finger_ellipse_real w6 = -rf_left_1;
+    const two_finger_ellipse_real w3 = c_f_left_0*c_left_2;
+    const two_finger_ellipse_real rf_left_0 = -c_f_left_1*s_left_2 + w3;
+    const two_finger_ellipse_real w4 = c_f_left_1*c_left_2;
+    const two_finger_ellipse_real rf_left_1 = c_f_left_0*s_left_2 + w4;
+    const two_finger_ellipse_real w5 = -rf_left_1;
     /* J-bar_left = U_f J_left (CHS 3.8) */
-    const two_finger_ellipse_real Jbar_left_0_0 = dp_left_2_0_dq_left_1 + w6;
-    const two_finger_ellipse_real Jbar_left_0_1 = dc_left_2_dq_left_1 + w6;
+    const two_finger_ellipse_real Jbar_left_0_0 = dp_left_2_0_dq_left_1 + w5;
+    const two_finger_ellipse_real Jbar_left_0_1 = dc_left_2_dq_left_1 + w5;
     const two_finger_ellipse_real Jbar_left_1_0 = dp_left_2_1_dq_left_1 + rf_left_0;
     const two_finger_ellipse_real Jbar_left_1_1 = c_left_2 + rf_left_0;
     /* closed-form inverse: det(J-bar_left), one reciprocal */
@@ -530,44 +463,20 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
         return TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f of contact left */
     }
     const two_finger_ellipse_real iksum_left = (1.0/ksum_left);
-    const two_finger_ellipse_real w7 = -thetadot;
-    const two_finger_ellipse_real xidot_o_left = iksum_left*isp_o_left*(omega_f_left + w7);
+    const two_finger_ellipse_real w6 = -thetadot;
+    const two_finger_ellipse_real xidot_o_left = iksum_left*isp_o_left*(omega_f_left + w6);
     const two_finger_ellipse_real xidot_f_left = -isp_f_left*sp_o_left*xidot_o_left;
     /* finger inertia M_left(q) (CHS 4.4) */
-    const two_finger_ellipse_real dpcom_left_1_0_dq_left_1 = -0.5*s_q_left_1;
-    const two_finger_ellipse_real dpcom_left_1_1_dq_left_1 = 0.5*c_q_left_1;
-    const two_finger_ellipse_real dpcom_left_2_0_dq_left_2 = 0.5*dc_left_2_dq_left_1;
-    const two_finger_ellipse_real dpcom_left_2_0_dq_left_1 = dpcom_left_2_0_dq_left_2 + w2;
-    const two_finger_ellipse_real dpcom_left_2_1_dq_left_2 = 0.5*c_left_2;
-    const two_finger_ellipse_real dpcom_left_2_1_dq_left_1 = c_q_left_1 + dpcom_left_2_1_dq_left_2;
-    const two_finger_ellipse_real M_left_0_0 = 0.1*(dpcom_left_1_0_dq_left_1*dpcom_left_1_0_dq_left_1) + 0.1*(dpcom_left_1_1_dq_left_1*dpcom_left_1_1_dq_left_1) + 0.1*(dpcom_left_2_0_dq_left_1*dpcom_left_2_0_dq_left_1) + 0.1*(dpcom_left_2_1_dq_left_1*dpcom_left_2_1_dq_left_1) + 0.016666666666666666;
-    const two_finger_ellipse_real w11 = 0.1*dpcom_left_2_0_dq_left_2;
-    const two_finger_ellipse_real w12 = 0.1*dpcom_left_2_1_dq_left_2;
-    const two_finger_ellipse_real M_left_0_1 = dpcom_left_2_0_dq_left_1*w11 + dpcom_left_2_1_dq_left_1*w12 + 0.008333333333333333;
-    const two_finger_ellipse_real M_left_1_1 = 0.1*(dpcom_left_2_0_dq_left_2*dpcom_left_2_0_dq_left_2) + 0.1*(dpcom_left_2_1_dq_left_2*dpcom_left_2_1_dq_left_2) + 0.008333333333333333;
+    const two_finger_ellipse_real M_left_0_0 = 0.1*c_q_left_2 + 0.16666666666666666;
+    const two_finger_ellipse_real M_left_0_1 = 0.05*c_q_left_2 + 0.03333333333333333;
     /* N_left(q, qdot): Coriolis, centrifugal, gravity, friction by Lagrange (CHS 4.4) */
-    const two_finger_ellipse_real ddpcom_left_1_0_dq_left_1_dq_left_1 = -dpcom_left_1_1_dq_left_1;
-    const two_finger_ellipse_real ddc_left_2_dq_left_1_dq_left_1 = -c_left_2;
-    const two_finger_ellipse_real ddpcom_left_2_0_dq_left_1_dq_left_1 = -c_q_left_1 + 0.5*ddc_left_2_dq_left_1_dq_left_1;
-    const two_finger_ellipse_real w13 = 0.2*dpcom_left_1_0_dq_left_1;
-    const two_finger_ellipse_real w14 = 0.2*dpcom_left_2_0_dq_left_1;
-    const two_finger_ellipse_real dM_left_0_0_dq_left_1 = ddpcom_left_1_0_dq_left_1_dq_left_1*w13 + ddpcom_left_2_0_dq_left_1_dq_left_1*w14 + dpcom_left_1_1_dq_left_1*w13 + dpcom_left_2_1_dq_left_1*w14;
-    const two_finger_ellipse_real ddpcom_left_2_0_dq_left_2_dq_left_1 = 0.5*ddc_left_2_dq_left_1_dq_left_1;
-    const two_finger_ellipse_real w15 = 0.1*ddpcom_left_2_0_dq_left_2_dq_left_1*dpcom_left_2_0_dq_left_1 + dpcom_left_2_1_dq_left_1*w11;
-    const two_finger_ellipse_real dM_left_0_1_dq_left_1 = ddpcom_left_2_0_dq_left_1_dq_left_1*w11 + dpcom_left_2_0_dq_left_1*w12 + w15;
-    const two_finger_ellipse_real w16 = 0.2*dpcom_left_2_0_dq_left_2;
-    const two_finger_ellipse_real dM_left_1_1_dq_left_1 = ddpcom_left_2_0_dq_left_2_dq_left_1*w16 + dpcom_left_2_1_dq_left_2*w16;
-    const two_finger_ellipse_real dM_left_0_0_dq_left_2 = ddpcom_left_2_0_dq_left_2_dq_left_1*w14 + dpcom_left_2_1_dq_left_1*w16;
-    const two_finger_ellipse_real dM_left_0_1_dq_left_2 = ddpcom_left_2_0_dq_left_2_dq_left_1*w11 + dpcom_left_2_1_dq_left_2*w11 + w15;
-    const two_finger_ellipse_real w17 = dM_left_0_0_dq_left_1*qdot_left_1;
-    const two_finger_ellipse_real w18 = dM_left_0_1_dq_left_1*qdot_left_1;
-    const two_finger_ellipse_real w19 = dM_left_0_1_dq_left_2*qdot_left_2;
-    const two_finger_ellipse_real w20 = w18 + w19;
-    const two_finger_ellipse_real w21 = 0.5*qdot_left_1;
-    const two_finger_ellipse_real w22 = dM_left_1_1_dq_left_1*qdot_left_2;
-    const two_finger_ellipse_real w23 = 0.5*qdot_left_2;
-    const two_finger_ellipse_real N_left_0 = qdot_left_1*(dM_left_0_0_dq_left_2*qdot_left_2 + w17) + qdot_left_2*w20 - w21*(dM_left_0_1_dq_left_1*qdot_left_2 + w17) - w23*(w18 + w22);
-    const two_finger_ellipse_real N_left_1 = qdot_left_1*w20 + qdot_left_2*(dM_left_1_1_dq_left_1*qdot_left_1 + w22) - w21*(dM_left_0_0_dq_left_2*qdot_left_1 + w19) - w23*(dM_left_0_1_dq_left_2*qdot_left_1 + w22);
+    const two_finger_ellipse_real dM_left_0_0_dq_left_2 = -0.1*s_q_left_2;
+    const two_finger_ellipse_real dM_left_0_1_dq_left_2 = -0.05*s_q_left_2;
+    const two_finger_ellipse_real w7 = dM_left_0_0_dq_left_2*qdot_left_1;
+    const two_finger_ellipse_real N_left_0 = dM_left_0_1_dq_left_2*(qdot_left_2*qdot_left_2) + qdot_left_2*w7;
+    const two_finger_ellipse_real w8 = dM_left_0_1_dq_left_2*qdot_left_2;
+    const two_finger_ellipse_real w9 = 0.5*qdot_left_1;
+    const two_finger_ellipse_real N_left_1 = w8*w9 - w9*(w7 + w8);
     /* forward kinematics of finger right (CHS 3.7) */
     const two_finger_ellipse_real s_q_right_1 = sin(q_right_1);
     const two_finger_ellipse_real c_q_right_1 = cos(q_right_1);
@@ -577,8 +486,7 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
     /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const two_finger_ellipse_real dc_right_2_dq_right_1 = -s_right_2;
-    const two_finger_ellipse_real w26 = -s_q_right_1;
-    const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 + w26;
+    const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
     const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
     const two_finger_ellipse_real s_o_right = sin(xi_o_right);
@@ -605,14 +513,14 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const two_finger_ellipse_real ro_right_0 = c_o_right_0*c_theta - c_o_right_1*s_theta;
     const two_finger_ellipse_real ro_right_1 = c_o_right_0*s_theta + c_o_right_1*c_theta;
-    const two_finger_ellipse_real w28 = c_f_right_0*c_right_2;
-    const two_finger_ellipse_real rf_right_0 = -c_f_right_1*s_right_2 + w28;
-    const two_finger_ellipse_real w29 = c_f_right_1*c_right_2;
-    const two_finger_ellipse_real rf_right_1 = c_f_right_0*s_right_2 + w29;
-    const two_finger_ellipse_real w30 = -rf_right_1;
+    const two_finger_ellipse_real w13 = c_f_right_0*c_right_2;
+    const two_finger_ellipse_real rf_right_0 = -c_f_right_1*s_right_2 + w13;
+    const two_finger_ellipse_real w14 = c_f_right_1*c_right_2;
+    const two_finger_ellipse_real rf_right_1 = c_f_right_0*s_right_2 + w14;
+    const two_finger_ellipse_real w15 = -rf_right_1;
     /* J-bar_right = U_f J_right (CHS 3.8) */
-    const two_finger_ellipse_real Jbar_right_0_0 = dp_right_2_0_dq_right_1 + w30;
-    const two_finger_ellipse_real Jbar_right_0_1 = dc_right_2_dq_right_1 + w30;
+    const two_finger_ellipse_real Jbar_right_0_0 = dp_right_2_0_dq_right_1 + w15;
+    const two_finger_ellipse_real Jbar_right_0_1 = dc_right_2_dq_right_1 + w15;
     const two_finger_ellipse_real Jbar_right_1_0 = dp_right_2_1_dq_right_1 + rf_right_0;
     const two_finger_ellipse_real Jbar_right_1_1 = c_right_2 + rf_right_0;
     /* closed-form inverse: det(J-bar_right), one reciprocal */
@@ -633,43 +541,19 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
         return TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f of contact right */
     }
     const two_finger_ellipse_real iksum_right = (1.0/ksum_right);
-    const two_finger_ellipse_real xidot_o_right = iksum_right*isp_o_right*(omega_f_right + w7);
+    const two_finger_ellipse_real xidot_o_right = iksum_right*isp_o_right*(omega_f_right + w6);
     const two_finger_ellipse_real xidot_f_right = -isp_f_right*sp_o_right*xidot_o_right;
     /* finger inertia M_right(q) (CHS 4.4) */
-    const two_finger_ellipse_real dpcom_right_1_0_dq_right_1 = -0.5*s_q_right_1;
-    const two_finger_ellipse_real dpcom_right_1_1_dq_right_1 = 0.5*c_q_right_1;
-    const two_finger_ellipse_real dpcom_right_2_0_dq_right_2 = 0.5*dc_right_2_dq_right_1;
-    const two_finger_ellipse_real dpcom_right_2_0_dq_right_1 = dpcom_right_2_0_dq_right_2 + w26;
-    const two_finger_ellipse_real dpcom_right_2_1_dq_right_2 = 0.5*c_right_2;
-    const two_finger_ellipse_real dpcom_right_2_1_dq_right_1 = c_q_right_1 + dpcom_right_2_1_dq_right_2;
-    const two_finger_ellipse_real M_right_0_0 = 0.1*(dpcom_right_1_0_dq_right_1*dpcom_right_1_0_dq_right_1) + 0.1*(dpcom_right_1_1_dq_right_1*dpcom_right_1_1_dq_right_1) + 0.1*(dpcom_right_2_0_dq_right_1*dpcom_right_2_0_dq_right_1) + 0.1*(dpcom_right_2_1_dq_right_1*dpcom_right_2_1_dq_right_1) + 0.016666666666666666;
-    const two_finger_ellipse_real w34 = 0.1*dpcom_right_2_0_dq_right_2;
-    const two_finger_ellipse_real w35 = 0.1*dpcom_right_2_1_dq_right_2;
-    const two_finger_ellipse_real M_right_0_1 = dpcom_right_2_0_dq_right_1*w34 + dpcom_right_2_1_dq_right_1*w35 + 0.008333333333333333;
-    const two_finger_ellipse_real M_right_1_1 = 0.1*(dpcom_right_2_0_dq_right_2*dpcom_right_2_0_dq_right_2) + 0.1*(dpcom_right_2_1_dq_right_2*dpcom_right_2_1_dq_right_2) + 0.008333333333333333;
+    const two_finger_ellipse_real M_right_0_0 = 0.1*c_q_right_2 + 0.16666666666666666;
+    const two_finger_ellipse_real M_right_0_1 = 0.05*c_q_right_2 + 0.03333333333333333;
     /* N_right(q, qdot): Coriolis, centrifugal, gravity, friction by Lagrange (CHS 4.4) */
-    const two_finger_ellipse_real ddpcom_right_1_0_dq_right_1_dq_right_1 = -dpcom_right_1_1_dq_right_1;
-    const two_finger_ellipse_real ddc_right_2_dq_right_1_dq_right_1 = -c_right_2;
-    const two_finger_ellipse_real ddpcom_right_2_0_dq_right_1_dq_right_1 = -c_q_right_1 + 0.5*ddc_right_2_dq_right_1_dq_right_1;
-    const two_finger_ellipse_real w36 = 0.2*dpcom_right_1_0_dq_right_1;
-    const two_finger_ellipse_real w37 = 0.2*dpcom_right_2_0_dq_right_1;
-    const two_finger_ellipse_real dM_right_0_0_dq_right_1 = ddpcom_right_1_0_dq_right_1_dq_right_1*w36 + ddpcom_right_2_0_dq_right_1_dq_right_1*w37 + dpcom_right_1_1_dq_right_1*w36 + dpcom_right_2_1_dq_right_1*w37;
-    const two_finger_ellipse_real ddpcom_right_2_0_dq_right_2_dq_right_1 = 0.5*ddc_right_2_dq_right_1_dq_right_1;
-    const two_finger_ellipse_real w38 = 0.1*ddpcom_right_2_0_dq_right_2_dq_right_1*dpcom_right_2_0_dq_right_1 + dpcom_right_2_1_dq_right_1*w34;
-    const two_finger_ellipse_real dM_right_0_1_dq_right_1 = ddpcom_right_2_0_dq_right_1_dq_right_1*w34 + dpcom_right_2_0_dq_right_1*w35 + w38;
-    const two_finger_ellipse_real w39 = 0.2*dpcom_right_2_0_dq_right_2;
-    const two_finger_ellipse_real dM_right_1_1_dq_right_1 = ddpcom_right_2_0_dq_right_2_dq_right_1*w39 + dpcom_right_2_1_dq_right_2*w39;
-    const two_finger_ellipse_real dM_right_0_0_dq_right_2 = ddpcom_right_2_0_dq_right_2_dq_right_1*w37 + dpcom_right_2_1_dq_right_1*w39;
-    const two_finger_ellipse_real dM_right_0_1_dq_right_2 = ddpcom_right_2_0_dq_right_2_dq_right_1*w34 + dpcom_right_2_1_dq_right_2*w34 + w38;
-    const two_finger_ellipse_real w40 = dM_right_0_0_dq_right_1*qdot_right_1;
-    const two_finger_ellipse_real w41 = dM_right_0_1_dq_right_1*qdot_right_1;
-    const two_finger_ellipse_real w42 = dM_right_0_1_dq_right_2*qdot_right_2;
-    const two_finger_ellipse_real w43 = w41 + w42;
-    const two_finger_ellipse_real w44 = 0.5*qdot_right_1;
-    const two_finger_ellipse_real w45 = dM_right_1_1_dq_right_1*qdot_right_2;
-    const two_finger_ellipse_real w46 = 0.5*qdot_right_2;
-    const two_finger_ellipse_real N_right_0 = qdot_right_1*(dM_right_0_0_dq_right_2*qdot_right_2 + w40) + qdot_right_2*w43 - w44*(dM_right_0_1_dq_right_1*qdot_right_2 + w40) - w46*(w41 + w45);
-    const two_finger_ellipse_real N_right_1 = qdot_right_1*w43 + qdot_right_2*(dM_right_1_1_dq_right_1*qdot_right_1 + w45) - w44*(dM_right_0_0_dq_right_2*qdot_right_1 + w42) - w46*(dM_right_0_1_dq_right_2*qdot_right_1 + w45);
+    const two_finger_ellipse_real dM_right_0_0_dq_right_2 = -0.1*s_q_right_2;
+    const two_finger_ellipse_real dM_right_0_1_dq_right_2 = -0.05*s_q_right_2;
+    const two_finger_ellipse_real w16 = dM_right_0_0_dq_right_2*qdot_right_1;
+    const two_finger_ellipse_real N_right_0 = dM_right_0_1_dq_right_2*(qdot_right_2*qdot_right_2) + qdot_right_2*w16;
+    const two_finger_ellipse_real w17 = dM_right_0_1_dq_right_2*qdot_right_2;
+    const two_finger_ellipse_real w18 = 0.5*qdot_right_1;
+    const two_finger_ellipse_real N_right_1 = w17*w18 - w18*(w16 + w17);
     /* Gdot: chain rule through theta and the contact rates */
     const two_finger_ellipse_real dro_left_0_dtheta = -ro_left_1;
     const two_finger_ellipse_real dro_right_0_dtheta = -ro_right_1;
@@ -682,77 +566,81 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real Gdot_2_2 = -dro_right_1_dxi_o_right*xidot_o_right - ro_right_0*thetadot;
     const two_finger_ellipse_real Gdot_2_3 = dro_right_0_dtheta*thetadot + dro_right_0_dxi_o_right*xidot_o_right;
     /* Jbardot: chain rule through q and the contact rates */
+    const two_finger_ellipse_real ddc_left_2_dq_left_1_dq_left_1 = -c_left_2;
     const two_finger_ellipse_real ddp_left_2_0_dq_left_1_dq_left_1 = -c_q_left_1 + ddc_left_2_dq_left_1_dq_left_1;
-    const two_finger_ellipse_real drf_left_1_dq_left_1 = c_f_left_1*dc_left_2_dq_left_1 + w4;
-    const two_finger_ellipse_real w47 = -drf_left_1_dq_left_1;
-    const two_finger_ellipse_real dJbar_left_0_0_dq_left_1 = ddp_left_2_0_dq_left_1_dq_left_1 + w47;
-    const two_finger_ellipse_real dJbar_left_0_1_dq_left_1 = ddc_left_2_dq_left_1_dq_left_1 + w47;
-    const two_finger_ellipse_real drf_left_0_dq_left_1 = c_f_left_0*dc_left_2_dq_left_1 - w5;
+    const two_finger_ellipse_real drf_left_1_dq_left_1 = c_f_left_1*dc_left_2_dq_left_1 + w3;
+    const two_finger_ellipse_real w19 = -drf_left_1_dq_left_1;
+    const two_finger_ellipse_real dJbar_left_0_0_dq_left_1 = ddp_left_2_0_dq_left_1_dq_left_1 + w19;
+    const two_finger_ellipse_real dJbar_left_0_1_dq_left_1 = ddc_left_2_dq_left_1_dq_left_1 + w19;
+    const two_finger_ellipse_real drf_left_0_dq_left_1 = c_f_left_0*dc_left_2_dq_left_1 - w4;
     const two_finger_ellipse_real dJbar_left_1_0_dq_left_1 = dp_left_2_0_dq_left_1 + drf_left_0_dq_left_1;
     const two_finger_ellipse_real dJbar_left_1_1_dq_left_1 = dc_left_2_dq_left_1 + drf_left_0_dq_left_1;
+    const two_finger_ellipse_real ddc_right_2_dq_right_1_dq_right_1 = -c_right_2;
     const two_finger_ellipse_real ddp_right_2_0_dq_right_1_dq_right_1 = -c_q_right_1 + ddc_right_2_dq_right_1_dq_right_1;
-    const two_finger_ellipse_real drf_right_1_dq_right_1 = c_f_right_1*dc_right_2_dq_right_1 + w28;
-    const two_finger_ellipse_real w48 = -drf_right_1_dq_right_1;
-    const two_finger_ellipse_real dJbar_right_0_0_dq_right_1 = ddp_right_2_0_dq_right_1_dq_right_1 + w48;
-    const two_finger_ellipse_real dJbar_right_0_1_dq_right_1 = ddc_right_2_dq_right_1_dq_right_1 + w48;
-    const two_finger_ellipse_real drf_right_0_dq_right_1 = c_f_right_0*dc_right_2_dq_right_1 - w29;
+    const two_finger_ellipse_real drf_right_1_dq_right_1 = c_f_right_1*dc_right_2_dq_right_1 + w13;
+    const two_finger_ellipse_real w20 = -drf_right_1_dq_right_1;
+    const two_finger_ellipse_real dJbar_right_0_0_dq_right_1 = ddp_right_2_0_dq_right_1_dq_right_1 + w20;
+    const two_finger_ellipse_real dJbar_right_0_1_dq_right_1 = ddc_right_2_dq_right_1_dq_right_1 + w20;
+    const two_finger_ellipse_real drf_right_0_dq_right_1 = c_f_right_0*dc_right_2_dq_right_1 - w14;
     const two_finger_ellipse_real dJbar_right_1_0_dq_right_1 = dp_right_2_0_dq_right_1 + drf_right_0_dq_right_1;
     const two_finger_ellipse_real dJbar_right_1_1_dq_right_1 = dc_right_2_dq_right_1 + drf_right_0_dq_right_1;
     const two_finger_ellipse_real drf_left_1_dxi_f_left = c_left_2*dc_f_left_1 + dc_f_left_0*s_left_2;
     const two_finger_ellipse_real drf_left_0_dxi_f_left = c_left_2*dc_f_left_0 - dc_f_left_1*s_left_2;
     const two_finger_ellipse_real drf_right_1_dxi_f_right = c_right_2*dc_f_right_1 + dc_f_right_0*s_right_2;
     const two_finger_ellipse_real drf_right_0_dxi_f_right = c_right_2*dc_f_right_0 - dc_f_right_1*s_right_2;
-    const two_finger_ellipse_real w49 = dJbar_left_0_1_dq_left_1*qdot_left_2 - drf_left_1_dxi_f_left*xidot_f_left;
-    const two_finger_ellipse_real Jbardot_0_0 = dJbar_left_0_0_dq_left_1*qdot_left_1 + w49;
-    const two_finger_ellipse_real Jbardot_0_1 = dJbar_left_0_1_dq_left_1*qdot_left_1 + w49;
-    const two_finger_ellipse_real w50 = dJbar_left_1_1_dq_left_1*qdot_left_2 + drf_left_0_dxi_f_left*xidot_f_left;
-    const two_finger_ellipse_real Jbardot_1_0 = dJbar_left_1_0_dq_left_1*qdot_left_1 + w50;
-    const two_finger_ellipse_real Jbardot_1_1 = dJbar_left_1_1_dq_left_1*qdot_left_1 + w50;
-    const two_finger_ellipse_real w51 = dJbar_right_0_1_dq_right_1*qdot_right_2 - drf_right_1_dxi_f_right*xidot_f_right;
-    const two_finger_ellipse_real Jbardot_2_2 = dJbar_right_0_0_dq_right_1*qdot_right_1 + w51;
-    const two_finger_ellipse_real Jbardot_2_3 = dJbar_right_0_1_dq_right_1*qdot_right_1 + w51;
-    const two_finger_ellipse_real w52 = dJbar_right_1_1_dq_right_1*qdot_right_2 + drf_right_0_dxi_f_right*xidot_f_right;
-    const two_finger_ellipse_real Jbardot_3_2 = dJbar_right_1_0_dq_right_1*qdot_right_1 + w52;
-    const two_finger_ellipse_real Jbardot_3_3 = dJbar_right_1_1_dq_right_1*qdot_right_1 + w52;
+    const two_finger_ellipse_real w21 = dJbar_left_0_1_dq_left_1*qdot_left_2 - drf_left_1_dxi_f_left*xidot_f_left;
+    const two_finger_ellipse_real Jbardot_0_0 = dJbar_left_0_0_dq_left_1*qdot_left_1 + w21;
+    const two_finger_ellipse_real Jbardot_0_1 = dJbar_left_0_1_dq_left_1*qdot_left_1 + w21;
+    const two_finger_ellipse_real w22 = dJbar_left_1_1_dq_left_1*qdot_left_2 + drf_left_0_dxi_f_left*xidot_f_left;
+    const two_finger_ellipse_real Jbardot_1_0 = dJbar_left_1_0_dq_left_1*qdot_left_1 + w22;
+    const two_finger_ellipse_real Jbardot_1_1 = dJbar_left_1_1_dq_left_1*qdot_left_1 + w22;
+    const two_finger_ellipse_real w23 = dJbar_right_0_1_dq_right_1*qdot_right_2 - drf_right_1_dxi_f_right*xidot_f_right;
+    const two_finger_ellipse_real Jbardot_2_2 = dJbar_right_0_0_dq_right_1*qdot_right_1 + w23;
+    const two_finger_ellipse_real Jbardot_2_3 = dJbar_right_0_1_dq_right_1*qdot_right_1 + w23;
+    const two_finger_ellipse_real w24 = dJbar_right_1_1_dq_right_1*qdot_right_2 + drf_right_0_dxi_f_right*xidot_f_right;
+    const two_finger_ellipse_real Jbardot_3_2 = dJbar_right_1_0_dq_right_1*qdot_right_1 + w24;
+    const two_finger_ellipse_real Jbardot_3_3 = dJbar_right_1_1_dq_right_1*qdot_right_1 + w24;
     /* b = Gdot^T Xdot - Jbardot qdot (CHS 4.9) */
     const two_finger_ellipse_real b_0 = Gdot_2_0*thetadot - Jbardot_0_0*qdot_left_1 - Jbardot_0_1*qdot_left_2;
     const two_finger_ellipse_real b_1 = Gdot_2_1*thetadot - Jbardot_1_0*qdot_left_1 - Jbardot_1_1*qdot_left_2;
     const two_finger_ellipse_real b_2 = Gdot_2_2*thetadot - Jbardot_2_2*qdot_right_1 - Jbardot_2_3*qdot_right_2;
     const two_finger_ellipse_real b_3 = Gdot_2_3*thetadot - Jbardot_3_2*qdot_right_1 - Jbardot_3_3*qdot_right_2;
-    const two_finger_ellipse_real w53 = M_left_0_0*inv_Jbar_left_0_0 + M_left_0_1*inv_Jbar_left_1_0;
-    const two_finger_ellipse_real w54 = M_left_0_1*inv_Jbar_left_0_0 + M_left_1_1*inv_Jbar_left_1_0;
+    const two_finger_ellipse_real w25 = M_left_0_0*inv_Jbar_left_0_0 + M_left_0_1*inv_Jbar_left_1_0;
+    const two_finger_ellipse_real w26 = 0.03333333333333333*inv_Jbar_left_1_0;
+    const two_finger_ellipse_real w27 = M_left_0_1*inv_Jbar_left_0_0 + w26;
     /* Mc = Jbar^-T M Jbar^-1 and gc = Jbar^-T (tau - N - M Jbar^-1 b) */
-    const two_finger_ellipse_real Mc_0_0 = inv_Jbar_left_0_0*w53 + inv_Jbar_left_1_0*w54;
-    const two_finger_ellipse_real Mc_0_1 = inv_Jbar_left_0_1*w53 + inv_Jbar_left_1_1*w54;
-    const two_finger_ellipse_real Mc_1_1 = inv_Jbar_left_0_1*(M_left_0_0*inv_Jbar_left_0_1 + M_left_0_1*inv_Jbar_left_1_1) + inv_Jbar_left_1_1*(M_left_0_1*inv_Jbar_left_0_1 + M_left_1_1*inv_Jbar_left_1_1);
-    const two_finger_ellipse_real w55 = M_right_0_0*inv_Jbar_right_0_0 + M_right_0_1*inv_Jbar_right_1_0;
-    const two_finger_ellipse_real w56 = M_right_0_1*inv_Jbar_right_0_0 + M_right_1_1*inv_Jbar_right_1_0;
-    const two_finger_ellipse_real Mc_2_2 = inv_Jbar_right_0_0*w55 + inv_Jbar_right_1_0*w56;
-    const two_finger_ellipse_real Mc_2_3 = inv_Jbar_right_0_1*w55 + inv_Jbar_right_1_1*w56;
-    const two_finger_ellipse_real Mc_3_3 = inv_Jbar_right_0_1*(M_right_0_0*inv_Jbar_right_0_1 + M_right_0_1*inv_Jbar_right_1_1) + inv_Jbar_right_1_1*(M_right_0_1*inv_Jbar_right_0_1 + M_right_1_1*inv_Jbar_right_1_1);
-    const two_finger_ellipse_real w57 = b_0*inv_Jbar_left_0_0 + b_1*inv_Jbar_left_0_1;
-    const two_finger_ellipse_real w58 = b_0*inv_Jbar_left_1_0 + b_1*inv_Jbar_left_1_1;
-    const two_finger_ellipse_real w59 = -M_left_0_0*w57 - M_left_0_1*w58 - N_left_0 + tau_left_1;
-    const two_finger_ellipse_real w60 = -M_left_0_1*w57 - M_left_1_1*w58 - N_left_1 + tau_left_2;
-    const two_finger_ellipse_real gc_0 = inv_Jbar_left_0_0*w59 + inv_Jbar_left_1_0*w60;
-    const two_finger_ellipse_real gc_1 = inv_Jbar_left_0_1*w59 + inv_Jbar_left_1_1*w60;
-    const two_finger_ellipse_real w61 = b_2*inv_Jbar_right_0_0 + b_3*inv_Jbar_right_0_1;
-    const two_finger_ellipse_real w62 = b_2*inv_Jbar_right_1_0 + b_3*inv_Jbar_right_1_1;
-    const two_finger_ellipse_real w63 = -M_right_0_0*w61 - M_right_0_1*w62 - N_right_0 + tau_right_1;
-    const two_finger_ellipse_real w64 = -M_right_0_1*w61 - M_right_1_1*w62 - N_right_1 + tau_right_2;
-    const two_finger_ellipse_real gc_2 = inv_Jbar_right_0_0*w63 + inv_Jbar_right_1_0*w64;
-    const two_finger_ellipse_real gc_3 = inv_Jbar_right_0_1*w63 + inv_Jbar_right_1_1*w64;
+    const two_finger_ellipse_real Mc_0_0 = inv_Jbar_left_0_0*w25 + inv_Jbar_left_1_0*w27;
+    const two_finger_ellipse_real Mc_0_1 = inv_Jbar_left_0_1*w25 + inv_Jbar_left_1_1*w27;
+    const two_finger_ellipse_real w28 = 0.03333333333333333*inv_Jbar_left_1_1;
+    const two_finger_ellipse_real Mc_1_1 = inv_Jbar_left_0_1*(M_left_0_0*inv_Jbar_left_0_1 + M_left_0_1*inv_Jbar_left_1_1) + inv_Jbar_left_1_1*(M_left_0_1*inv_Jbar_left_0_1 + w28);
+    const two_finger_ellipse_real w29 = M_right_0_0*inv_Jbar_right_0_0 + M_right_0_1*inv_Jbar_right_1_0;
+    const two_finger_ellipse_real w30 = 0.03333333333333333*inv_Jbar_right_1_0;
+    const two_finger_ellipse_real w31 = M_right_0_1*inv_Jbar_right_0_0 + w30;
+    const two_finger_ellipse_real Mc_2_2 = inv_Jbar_right_0_0*w29 + inv_Jbar_right_1_0*w31;
+    const two_finger_ellipse_real Mc_2_3 = inv_Jbar_right_0_1*w29 + inv_Jbar_right_1_1*w31;
+    const two_finger_ellipse_real w32 = 0.03333333333333333*inv_Jbar_right_1_1;
+    const two_finger_ellipse_real Mc_3_3 = inv_Jbar_right_0_1*(M_right_0_0*inv_Jbar_right_0_1 + M_right_0_1*inv_Jbar_right_1_1) + inv_Jbar_right_1_1*(M_right_0_1*inv_Jbar_right_0_1 + w32);
+    const two_finger_ellipse_real w33 = b_0*inv_Jbar_left_0_0 + b_1*inv_Jbar_left_0_1;
+    const two_finger_ellipse_real w34 = -M_left_0_0*w33 - M_left_0_1*(b_0*inv_Jbar_left_1_0 + b_1*inv_Jbar_left_1_1) - N_left_0 + tau_left_1;
+    const two_finger_ellipse_real w35 = -M_left_0_1*w33 - N_left_1 - b_0*w26 - b_1*w28 + tau_left_2;
+    const two_finger_ellipse_real gc_0 = inv_Jbar_left_0_0*w34 + inv_Jbar_left_1_0*w35;
+    const two_finger_ellipse_real gc_1 = inv_Jbar_left_0_1*w34 + inv_Jbar_left_1_1*w35;
+    const two_finger_ellipse_real w36 = b_2*inv_Jbar_right_0_0 + b_3*inv_Jbar_right_0_1;
+    const two_finger_ellipse_real w37 = -M_right_0_0*w36 - M_right_0_1*(b_2*inv_Jbar_right_1_0 + b_3*inv_Jbar_right_1_1) - N_right_0 + tau_right_1;
+    const two_finger_ellipse_real w38 = -M_right_0_1*w36 - N_right_1 - b_2*w30 - b_3*w32 + tau_right_2;
+    const two_finger_ellipse_real gc_2 = inv_Jbar_right_0_0*w37 + inv_Jbar_right_1_0*w38;
+    const two_finger_ellipse_real gc_3 = inv_Jbar_right_0_1*w37 + inv_Jbar_right_1_1*w38;
     /* M_o + G Mc G^T (3x3) */
     const two_finger_ellipse_real Aeff_0_0 = Mc_0_0 + Mc_2_2 + 1;
     const two_finger_ellipse_real Aeff_0_1 = Mc_0_1 + Mc_2_3;
-    const two_finger_ellipse_real w65 = Mc_0_0*ro_left_1 - Mc_0_1*ro_left_0;
-    const two_finger_ellipse_real w66 = Mc_2_2*ro_right_1 - Mc_2_3*ro_right_0;
-    const two_finger_ellipse_real Aeff_0_2 = -w65 - w66;
+    const two_finger_ellipse_real w39 = Mc_0_0*ro_left_1 - Mc_0_1*ro_left_0;
+    const two_finger_ellipse_real w40 = Mc_2_2*ro_right_1 - Mc_2_3*ro_right_0;
+    const two_finger_ellipse_real Aeff_0_2 = -w39 - w40;
     const two_finger_ellipse_real Aeff_1_1 = Mc_1_1 + Mc_3_3 + 1;
-    const two_finger_ellipse_real w67 = Mc_0_1*ro_left_1 - Mc_1_1*ro_left_0;
-    const two_finger_ellipse_real w68 = Mc_2_3*ro_right_1 - Mc_3_3*ro_right_0;
-    const two_finger_ellipse_real Aeff_1_2 = -w67 - w68;
-    const two_finger_ellipse_real Aeff_2_2 = -ro_left_0*w67 + ro_left_1*w65 - ro_right_0*w68 + ro_right_1*w66 + 0.1;
+    const two_finger_ellipse_real w41 = Mc_0_1*ro_left_1 - Mc_1_1*ro_left_0;
+    const two_finger_ellipse_real w42 = Mc_2_3*ro_right_1 - Mc_3_3*ro_right_0;
+    const two_finger_ellipse_real Aeff_1_2 = -w41 - w42;
+    const two_finger_ellipse_real Aeff_2_2 = -ro_left_0*w41 + ro_left_1*w39 - ro_right_0*w42 + ro_right_1*w40 + 0.1;
     /* closed-form inverse by cofactors: det(M_o + G Mc G^T), one reciprocal */
     const two_finger_ellipse_real cof_Aeff_0_0 = Aeff_1_1*Aeff_2_2 - (Aeff_1_2*Aeff_1_2);
     const two_finger_ellipse_real cof_Aeff_0_1 = -Aeff_0_1*Aeff_2_2 + Aeff_0_2*Aeff_1_2;
@@ -771,29 +659,29 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real inv_Aeff_1_1 = cof_Aeff_1_1*idet_Aeff;
     const two_finger_ellipse_real inv_Aeff_1_2 = cof_Aeff_1_2*idet_Aeff;
     const two_finger_ellipse_real inv_Aeff_2_2 = cof_Aeff_2_2*idet_Aeff;
-    const two_finger_ellipse_real w69 = gc_0 + gc_2;
-    const two_finger_ellipse_real w70 = gc_1 + gc_3;
-    const two_finger_ellipse_real w71 = -gc_0*ro_left_1 + gc_1*ro_left_0 - gc_2*ro_right_1 + gc_3*ro_right_0;
+    const two_finger_ellipse_real w43 = gc_0 + gc_2;
+    const two_finger_ellipse_real w44 = gc_1 + gc_3;
+    const two_finger_ellipse_real w45 = -gc_0*ro_left_1 + gc_1*ro_left_0 - gc_2*ro_right_1 + gc_3*ro_right_0;
     /* Xddot from the 3x3 solve; qddot (CHS 4.10); f_c = gc - Mc G^T Xddot */
-    const two_finger_ellipse_real Xdd_0 = inv_Aeff_0_0*w69 + inv_Aeff_0_1*w70 + inv_Aeff_0_2*w71;
-    const two_finger_ellipse_real Xdd_1 = inv_Aeff_0_1*w69 + inv_Aeff_1_1*w70 + inv_Aeff_1_2*w71;
-    const two_finger_ellipse_real Xdd_2 = inv_Aeff_0_2*w69 + inv_Aeff_1_2*w70 + inv_Aeff_2_2*w71;
-    const two_finger_ellipse_real w72 = Xdd_0 - Xdd_2*ro_left_1;
-    const two_finger_ellipse_real w73 = b_0 + w72;
-    const two_finger_ellipse_real w74 = Xdd_1 + Xdd_2*ro_left_0;
-    const two_finger_ellipse_real w75 = b_1 + w74;
-    const two_finger_ellipse_real qdd_0 = inv_Jbar_left_0_0*w73 + inv_Jbar_left_0_1*w75;
-    const two_finger_ellipse_real qdd_1 = inv_Jbar_left_1_0*w73 + inv_Jbar_left_1_1*w75;
-    const two_finger_ellipse_real w76 = Xdd_0 - Xdd_2*ro_right_1;
-    const two_finger_ellipse_real w77 = b_2 + w76;
-    const two_finger_ellipse_real w78 = Xdd_1 + Xdd_2*ro_right_0;
-    const two_finger_ellipse_real w79 = b_3 + w78;
-    const two_finger_ellipse_real qdd_2 = inv_Jbar_right_0_0*w77 + inv_Jbar_right_0_1*w79;
-    const two_finger_ellipse_real qdd_3 = inv_Jbar_right_1_0*w77 + inv_Jbar_right_1_1*w79;
-    const two_finger_ellipse_real fc_plant_0 = -Mc_0_0*w72 - Mc_0_1*w74 + gc_0;
-    const two_finger_ellipse_real fc_plant_1 = -Mc_0_1*w72 - Mc_1_1*w74 + gc_1;
-    const two_finger_ellipse_real fc_plant_2 = -Mc_2_2*w76 - Mc_2_3*w78 + gc_2;
-    const two_finger_ellipse_real fc_plant_3 = -Mc_2_3*w76 - Mc_3_3*w78 + gc_3;
+    const two_finger_ellipse_real Xdd_0 = inv_Aeff_0_0*w43 + inv_Aeff_0_1*w44 + inv_Aeff_0_2*w45;
+    const two_finger_ellipse_real Xdd_1 = inv_Aeff_0_1*w43 + inv_Aeff_1_1*w44 + inv_Aeff_1_2*w45;
+    const two_finger_ellipse_real Xdd_2 = inv_Aeff_0_2*w43 + inv_Aeff_1_2*w44 + inv_Aeff_2_2*w45;
+    const two_finger_ellipse_real w46 = Xdd_0 - Xdd_2*ro_left_1;
+    const two_finger_ellipse_real w47 = b_0 + w46;
+    const two_finger_ellipse_real w48 = Xdd_1 + Xdd_2*ro_left_0;
+    const two_finger_ellipse_real w49 = b_1 + w48;
+    const two_finger_ellipse_real qdd_0 = inv_Jbar_left_0_0*w47 + inv_Jbar_left_0_1*w49;
+    const two_finger_ellipse_real qdd_1 = inv_Jbar_left_1_0*w47 + inv_Jbar_left_1_1*w49;
+    const two_finger_ellipse_real w50 = Xdd_0 - Xdd_2*ro_right_1;
+    const two_finger_ellipse_real w51 = b_2 + w50;
+    const two_finger_ellipse_real w52 = Xdd_1 + Xdd_2*ro_right_0;
+    const two_finger_ellipse_real w53 = b_3 + w52;
+    const two_finger_ellipse_real qdd_2 = inv_Jbar_right_0_0*w51 + inv_Jbar_right_0_1*w53;
+    const two_finger_ellipse_real qdd_3 = inv_Jbar_right_1_0*w51 + inv_Jbar_right_1_1*w53;
+    const two_finger_ellipse_real fc_plant_0 = -Mc_0_0*w46 - Mc_0_1*w48 + gc_0;
+    const two_finger_ellipse_real fc_plant_1 = -Mc_0_1*w46 - Mc_1_1*w48 + gc_1;
+    const two_finger_ellipse_real fc_plant_2 = -Mc_2_2*w50 - Mc_2_3*w52 + gc_2;
+    const two_finger_ellipse_real fc_plant_3 = -Mc_2_3*w50 - Mc_3_3*w52 + gc_3;
     two_finger_ellipse_real acc_v[7];
     acc_v[0] = Xdd_0;
     acc_v[1] = Xdd_1;
@@ -807,10 +695,8 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     fc_v[1] = fc_plant_1;
     fc_v[2] = fc_plant_2;
     fc_v[3] = fc_plant_3;
-    if (!two_finger_ellipse_finite(acc_v, 7)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
-    }
-    if (!two_finger_ellipse_finite(fc_v, 4)) {
+    const two_finger_ellipse_real output_probe = (((((acc_v[0] - acc_v[0]) + (acc_v[1] - acc_v[1])) + ((acc_v[2] - acc_v[2]) + (acc_v[3] - acc_v[3]))) + (((acc_v[4] - acc_v[4]) + (acc_v[5] - acc_v[5])) + ((acc_v[6] - acc_v[6]) + (fc_v[0] - fc_v[0])))) + (((fc_v[1] - fc_v[1]) + (fc_v[2] - fc_v[2])) + (fc_v[3] - fc_v[3])));
+    if (!(output_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -834,10 +720,8 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
  */
 int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *xi_dot)
 {
-    if (!two_finger_ellipse_finite(state, 18)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
-    }
-    if (!two_finger_ellipse_finite(params, 3)) {
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (params[2] - params[2])));
+    if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real thetadot = state[5];
@@ -899,7 +783,8 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
     xi_dot_v[1] = xidot_o_right;
     xi_dot_v[2] = xidot_f_left;
     xi_dot_v[3] = xidot_f_right;
-    if (!two_finger_ellipse_finite(xi_dot_v, 4)) {
+    const two_finger_ellipse_real output_probe = (((xi_dot_v[0] - xi_dot_v[0]) + (xi_dot_v[1] - xi_dot_v[1])) + ((xi_dot_v[2] - xi_dot_v[2]) + (xi_dot_v[3] - xi_dot_v[3])));
+    if (!(output_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -916,10 +801,8 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
  */
 int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *G)
 {
-    if (!two_finger_ellipse_finite(state, 18)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
-    }
-    if (!two_finger_ellipse_finite(params, 3)) {
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (params[2] - params[2])));
+    if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real theta = state[2];
@@ -957,7 +840,8 @@ int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two
     G_v[9] = ro_left_0;
     G_v[10] = -ro_right_1;
     G_v[11] = ro_right_0;
-    if (!two_finger_ellipse_finite(G_v, 12)) {
+    const two_finger_ellipse_real output_probe = (((((G_v[0] - G_v[0]) + (G_v[1] - G_v[1])) + ((G_v[2] - G_v[2]) + (G_v[3] - G_v[3]))) + (((G_v[4] - G_v[4]) + (G_v[5] - G_v[5])) + ((G_v[6] - G_v[6]) + (G_v[7] - G_v[7])))) + (((G_v[8] - G_v[8]) + (G_v[9] - G_v[9])) + ((G_v[10] - G_v[10]) + (G_v[11] - G_v[11]))));
+    if (!(output_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -974,10 +858,8 @@ int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two
  */
 int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *Jbar)
 {
-    if (!two_finger_ellipse_finite(state, 18)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
-    }
-    if (!two_finger_ellipse_finite(params, 3)) {
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (params[2] - params[2])));
+    if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real q_left_1 = state[6];
@@ -1053,7 +935,8 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
     Jbar_v[13] = 0;
     Jbar_v[14] = Jbar_right_1_0;
     Jbar_v[15] = Jbar_right_1_1;
-    if (!two_finger_ellipse_finite(Jbar_v, 16)) {
+    const two_finger_ellipse_real output_probe = (((((Jbar_v[0] - Jbar_v[0]) + (Jbar_v[1] - Jbar_v[1])) + ((Jbar_v[2] - Jbar_v[2]) + (Jbar_v[3] - Jbar_v[3]))) + (((Jbar_v[4] - Jbar_v[4]) + (Jbar_v[5] - Jbar_v[5])) + ((Jbar_v[6] - Jbar_v[6]) + (Jbar_v[7] - Jbar_v[7])))) + ((((Jbar_v[8] - Jbar_v[8]) + (Jbar_v[9] - Jbar_v[9])) + ((Jbar_v[10] - Jbar_v[10]) + (Jbar_v[11] - Jbar_v[11]))) + (((Jbar_v[12] - Jbar_v[12]) + (Jbar_v[13] - Jbar_v[13])) + ((Jbar_v[14] - Jbar_v[14]) + (Jbar_v[15] - Jbar_v[15])))));
+    if (!(output_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1070,10 +953,8 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
  */
 int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ellipse_real *params, two_finger_ellipse_real *ref)
 {
-    if (!isfinite(t)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
-    }
-    if (!two_finger_ellipse_finite(params, 3)) {
+    const two_finger_ellipse_real input_probe = (((t - t) + (params[0] - params[0])) + ((params[1] - params[1]) + (params[2] - params[2])));
+    if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real w0 = cos(t);
@@ -1097,7 +978,8 @@ int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ell
     ref_v[6] = ref_6;
     ref_v[7] = ref_3;
     ref_v[8] = ref_8;
-    if (!two_finger_ellipse_finite(ref_v, 9)) {
+    const two_finger_ellipse_real output_probe = (((((ref_v[0] - ref_v[0]) + (ref_v[1] - ref_v[1])) + ((ref_v[2] - ref_v[2]) + (ref_v[3] - ref_v[3]))) + (((ref_v[4] - ref_v[4]) + (ref_v[5] - ref_v[5])) + ((ref_v[6] - ref_v[6]) + (ref_v[7] - ref_v[7])))) + (ref_v[8] - ref_v[8]));
+    if (!(output_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1114,13 +996,8 @@ int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ell
  */
 int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, const two_finger_ellipse_real *ref, const two_finger_ellipse_real *params, two_finger_ellipse_real *fN)
 {
-    if (!two_finger_ellipse_finite(state, 18)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
-    }
-    if (!two_finger_ellipse_finite(ref, 9)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
-    }
-    if (!two_finger_ellipse_finite(params, 3)) {
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((ref[0] - ref[0]) + (ref[1] - ref[1]))) + (((ref[2] - ref[2]) + (ref[3] - ref[3])) + ((ref[4] - ref[4]) + (ref[5] - ref[5])))) + ((((ref[6] - ref[6]) + (ref[7] - ref[7])) + ((ref[8] - ref[8]) + (params[0] - params[0]))) + ((params[1] - params[1]) + (params[2] - params[2])))));
+    if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real theta = state[2];
@@ -1218,7 +1095,8 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
     fN_v[1] = fN_1;
     fN_v[2] = fN_2;
     fN_v[3] = fN_3;
-    if (!two_finger_ellipse_finite(fN_v, 4)) {
+    const two_finger_ellipse_real output_probe = (((fN_v[0] - fN_v[0]) + (fN_v[1] - fN_v[1])) + ((fN_v[2] - fN_v[2]) + (fN_v[3] - fN_v[3])));
+    if (!(output_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1236,10 +1114,8 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
  */
 int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *frames)
 {
-    if (!two_finger_ellipse_finite(state, 18)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
-    }
-    if (!two_finger_ellipse_finite(params, 3)) {
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (params[2] - params[2])));
+    if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real x = state[0];
@@ -1299,7 +1175,8 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
     frames_v[5] = pc_right_1;
     frames_v[6] = nin_right_0;
     frames_v[7] = nin_right_1;
-    if (!two_finger_ellipse_finite(frames_v, 8)) {
+    const two_finger_ellipse_real output_probe = ((((frames_v[0] - frames_v[0]) + (frames_v[1] - frames_v[1])) + ((frames_v[2] - frames_v[2]) + (frames_v[3] - frames_v[3]))) + (((frames_v[4] - frames_v[4]) + (frames_v[5] - frames_v[5])) + ((frames_v[6] - frames_v[6]) + (frames_v[7] - frames_v[7]))));
+    if (!(output_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1317,10 +1194,8 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
  */
 int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *res)
 {
-    if (!two_finger_ellipse_finite(state, 18)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
-    }
-    if (!two_finger_ellipse_finite(params, 3)) {
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (params[2] - params[2])));
+    if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real x = state[0];
@@ -1434,7 +1309,8 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
     res_v[5] = -p_right_2_1 + pc_right_1 - rf_right_1;
     res_v[6] = c_right_2*n_f_right_0 - n_f_right_1*s_right_2 - nin_right_0;
     res_v[7] = c_right_2*n_f_right_1 + n_f_right_0*s_right_2 - nin_right_1;
-    if (!two_finger_ellipse_finite(res_v, 8)) {
+    const two_finger_ellipse_real output_probe = ((((res_v[0] - res_v[0]) + (res_v[1] - res_v[1])) + ((res_v[2] - res_v[2]) + (res_v[3] - res_v[3]))) + (((res_v[4] - res_v[4]) + (res_v[5] - res_v[5])) + ((res_v[6] - res_v[6]) + (res_v[7] - res_v[7]))));
+    if (!(output_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {

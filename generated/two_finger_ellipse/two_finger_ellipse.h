@@ -121,7 +121,7 @@ typedef double two_finger_ellipse_real;
  *   params  in  [3] runtime parameters
  *   tau     out [4] joint torques (NQ)
  *
- * Operations after common-subexpression elimination: 698.
+ * Operations after common-subexpression elimination: 542.
  * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR, TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP, TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
  */
 int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_finger_ellipse_real *ref, const two_finger_ellipse_real *params, two_finger_ellipse_real *tau);
@@ -140,7 +140,7 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
  *   acc     out [7] [Xddot(3), qddot(NQ)]
  *   fc      out [4] contact forces (2 NC), finger on object, base frame
  *
- * Operations after common-subexpression elimination: 695.
+ * Operations after common-subexpression elimination: 543.
  * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR, TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING, TWO_FINGER_ELLIPSE_ERR_SINGULAR_DYNAMICS, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
  */
 int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, const two_finger_ellipse_real *tau, const two_finger_ellipse_real *params, two_finger_ellipse_real *acc, two_finger_ellipse_real *fc);

@@ -103,22 +103,32 @@ class Printer(C99CodePrinter):
         return f"{self._fn('pow')}({self._print(b)}, {self._print(e)})"
 
 
+def nan_probe(values: list[str]) -> str:
+    """A C expression that is 0 when every value is finite and NaN otherwise: the balanced sum
+    of (v - v), branch-free with short dependency chains (x - x is NaN exactly for NaN and inf)."""
+    terms = [f"({v} - {v})" for v in values]
+    while len(terms) > 1:
+        terms = [f"({terms[i]} + {terms[i + 1]})" if i + 1 < len(terms) else terms[i]
+                 for i in range(0, len(terms), 2)]
+    return terms[0]
+
+
 def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
     """The template's view of one function: everything decided, nothing formatted."""
     name = model.name
     fn = prog.fn
     names: dict[sympy.Symbol, str] = {}
-    unpack, args, checks = [], [], []
+    unpack, args, probes = [], [], []
     for arg, syms, doc in fn.inputs:
         if isinstance(syms, list):
             args.append({"name": arg, "const": True, "array": True, "doc": doc, "size": len(syms), "out": False})
-            checks.append({"name": arg, "size": len(syms)})
+            probes += [f"{arg}[{k}]" for k in range(len(syms))]
             for k, s in enumerate(syms):
                 if s in prog.used_inputs:
                     unpack.append({"name": s.name, "expr": f"{arg}[{k}]"})
         else:
             args.append({"name": arg, "const": False, "array": False, "doc": doc, "size": 1, "out": False})
-            checks.append({"name": arg, "size": 0})
+            probes.append(arg)
     pr = Printer(config, names)
     body, last_note = [], None
     for st in prog.body:
@@ -145,7 +155,8 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
         "doc": fn.doc,
         "equations": fn.equations,
         "args": args,
-        "checks": checks,
+        "input_probe": nan_probe(probes),
+        "output_probe": nan_probe([f"{o['name']}_v[{k}]" for o in outputs for k in range(o["size"])]),
         "unpack": unpack,
         "body": body,
         "outputs": outputs,

@@ -24,6 +24,8 @@ def finger_mass_matrix(g: Graph, coms: list[Frame], links: list[Link], q: list[s
             Jv = sympy.Matrix([[g.d(com.p[r], qk) for qk in q] for r in range(2)])
             Jw = sympy.Matrix([[sympy.diff(com.angle, qk) for qk in q]])
             M += link.mass * (Jv.T * Jv) + link.inertia * (Jw.T * Jw)
+        # in joint-relative form: c1 c12 + s1 s12 -> c2 (exact, modulo s^2 + c^2 = 1)
+        M = M.applyfunc(g.reduce_trig)
         return symmetric(g, M, f"M_{name}")
 
 

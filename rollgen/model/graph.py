@@ -132,6 +132,41 @@ class Graph:
             out += self.d_matrix(m, var) * vdot
         return out
 
+    # -- trigonometric reduction ---------------------------------------------------------------
+    def _trig_pairs(self) -> dict[sympy.Symbol, sympy.Symbol]:
+        """{sin placeholder: cos placeholder} for every angle given to ``sincos``."""
+        sines = {e.args[0]: s for s, e in self.defs.items() if isinstance(e, sympy.sin)}
+        return {sines[e.args[0]]: s for s, e in self.defs.items()
+                if isinstance(e, sympy.cos) and e.args[0] in sines}
+
+    def reduce_trig(self, expr, limit: int = 600) -> sympy.Expr:
+        """``expr`` written over the sine/cosine placeholders and reduced modulo
+        s^2 + c^2 = 1 for every angle (exact polynomial reduction; e.g. the c1 c12 + s1 s12 of
+        a 2-link inertia becomes c2).  Unchanged if it is not polynomial there or too large."""
+        pairs = self._trig_pairs()
+        leaves = set(pairs) | set(pairs.values())
+        full = sympy.sympify(expr)
+        for _ in range(64):  # inline intermediates down to the placeholders
+            inner = [s for s in full.free_symbols if s in self.defs and s not in leaves]
+            if not inner:
+                break
+            full = full.xreplace({s: self.defs[s] for s in inner})
+            if sympy.count_ops(full) > limit:
+                return sympy.sympify(expr)
+        used = [(s, c) for s, c in pairs.items() if full.has(s)]
+        gens = sorted(full.free_symbols, key=sympy.default_sort_key)
+        if not gens:
+            return full
+        try:
+            poly = sympy.Poly(sympy.expand(full), *gens)
+        except sympy.PolynomialError:
+            return sympy.sympify(expr)
+        ideal = [sympy.Poly(s**2 + c**2 - 1, *gens) for s, c in used]
+        if ideal:
+            _, poly = sympy.reduced(poly, ideal, *gens, order="lex")
+            poly = sympy.Poly(poly, *gens) if not isinstance(poly, sympy.Poly) else poly
+        return poly.as_expr()
+
     # -- reading ------------------------------------------------------------------------
     def closure(self, exprs) -> list[sympy.Symbol]:
         """The intermediates the expressions need, in definition order."""
