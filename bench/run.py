@@ -37,16 +37,48 @@ from rollgen.spec.load import load_spec  # noqa: E402
 HANDS = ["two_finger_ellipse", "three_finger_rail"]
 
 
-def c_ns_per_call(model, states, refs, params, iters, tmp: Path, flags=("-O2",)) -> float:
+def instructions_per_call(exe: Path, table: Path) -> float | None:
+    """Executed instructions per call (valgrind's callgrind; noise-free), or None without valgrind."""
+    import shutil
+
+    if not shutil.which("valgrind"):
+        return None
+    counts = []
+    for iters in (1000, 2000):
+        out = tempfile.mktemp(suffix=".cg")
+        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe), str(table), str(iters)],
+                       capture_output=True, check=True)
+        text = Path(out).read_text()
+        Path(out).unlink()
+        total = next(int(line.split()[1]) for line in text.splitlines() if line.startswith("summary:"))
+        counts.append(total)
+    return (counts[1] - counts[0]) / (7 * 1000)
+
+
+def rollgen_loop(model, tmp: Path, flags=("-O2",)) -> Path:
+    """The C timing loop over rollgen's generated NAME_control."""
     files = pipeline.c_files(model)
     srcs = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
     srcs["control_loop.c"] = (ROOT / "bench" / "control_loop.c").read_text()
     exe = tmp / f"loop_{model.name}"
     compile_c(srcs, exe, [*flags, f"-DHAND={model.name}", "-include", f"{model.name}.h"])
-    table = tmp / f"states_{model.name}.txt"
-    _state_table(table, states, refs, params)
-    out = subprocess.run([str(exe), str(table), str(iters)], capture_output=True, text=True, check=True).stdout
-    return float(out.split()[0])
+    return exe
+
+
+def casadi_loop(model, tmp: Path, flags=("-O2",)) -> Path:
+    """The same loop over CasADi's own generated C of the same control Function (same flags)."""
+    fn = pipeline.casadi_for(model)["control"]
+    cdir = tmp / f"casadi_{model.name}"
+    cdir.mkdir(exist_ok=True)
+    cg = ca.CodeGenerator(f"{model.name}_cas.c", {"with_header": True})
+    cg.add(fn)
+    cg.generate(str(cdir) + "/")
+    srcs = {f"{model.name}_cas.c": (cdir / f"{model.name}_cas.c").read_text(),
+            f"{model.name}_cas.h": (cdir / f"{model.name}_cas.h").read_text(),
+            "casadi_loop.c": (ROOT / "bench" / "casadi_loop.c").read_text()}
+    exe = tmp / f"casloop_{model.name}"
+    compile_c(srcs, exe, [*flags, f"-DHAND={model.name}", "-include", f"{model.name}_cas.h"])
+    return exe
 
 
 def _state_table(path: Path, states, refs, params) -> None:
@@ -59,21 +91,7 @@ def _state_table(path: Path, states, refs, params) -> None:
             fh.write(" ".join(repr(float(v)) for v in r) + "\n")
 
 
-def casadi_c_ns_per_call(model, states, refs, params, iters, tmp: Path, flags=("-O2",)) -> float:
-    """CasADi's own generated C of the same control Function, same flags and driver loop."""
-    fn = pipeline.casadi_for(model)["control"]
-    cdir = tmp / f"casadi_{model.name}"
-    cdir.mkdir(exist_ok=True)
-    cg = ca.CodeGenerator(f"{model.name}_cas.c", {"with_header": True})
-    cg.add(fn)
-    cg.generate(str(cdir) + "/")
-    srcs = {f"{model.name}_cas.c": (cdir / f"{model.name}_cas.c").read_text(),
-            f"{model.name}_cas.h": (cdir / f"{model.name}_cas.h").read_text(),
-            "casadi_loop.c": (ROOT / "bench" / "casadi_loop.c").read_text()}
-    exe = tmp / f"casloop_{model.name}"
-    compile_c(srcs, exe, [*flags, f"-DHAND={model.name}", "-include", f"{model.name}_cas.h"])
-    table = tmp / f"states_{model.name}.txt"
-    _state_table(table, states, refs, params)
+def time_loop(exe: Path, table: Path, iters: int) -> float:
     out = subprocess.run([str(exe), str(table), str(iters)], capture_output=True, text=True, check=True).stdout
     return float(out.split()[0])
 
@@ -109,6 +127,7 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--iters", type=int, default=200000)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--rounds", type=int, default=5)
     args = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmpd:
@@ -126,11 +145,15 @@ def main() -> int:
             pm = pipeline.python_for(model)
             params = pm.params
             refs = [pm.reference(t, params) for t in np.linspace(0, 4 * np.pi, len(states))]
-            # interleaved: rollgen C, CasADi C, rollgen C again (best of each), then the VMs
-            c_ns = c_ns_per_call(model, states, refs, params, args.iters, tmp)
-            cas_ns = casadi_c_ns_per_call(model, states, refs, params, args.iters, tmp)
-            c_ns = min(c_ns, c_ns_per_call(model, states, refs, params, args.iters, tmp))
-            cas_ns = min(cas_ns, casadi_c_ns_per_call(model, states, refs, params, args.iters, tmp))
+            # interleaved rounds of rollgen C and CasADi C (best of each), then the VMs
+            table = tmp / f"states_{name}.txt"
+            _state_table(table, states, refs, params)
+            exe_rg, exe_cas = rollgen_loop(model, tmp), casadi_loop(model, tmp)
+            c_ns = cas_ns = float("inf")
+            for _ in range(args.rounds):
+                c_ns = min(c_ns, time_loop(exe_rg, table, args.iters))
+                cas_ns = min(cas_ns, time_loop(exe_cas, table, args.iters))
+            c_ir, cas_ir = instructions_per_call(exe_rg, table), instructions_per_call(exe_cas, table)
             vm_ns = casadi_vm_ns_per_call(model, states, refs, params)
             lam_ns = lambdify_ns_per_call(model, states, refs, params)
             path, c, man = pipeline.compiled(model)
@@ -144,16 +167,18 @@ def main() -> int:
             rows.append({
                 "hand": name, "derive_s": t1 - t0, "emit_s": t2 - t1, "emit_casadi_s": t2c - t2,
                 "c_control_ns": c_ns, "casadi_c_control_ns": cas_ns, "ratio_vs_casadi_c": c_ns / cas_ns,
-                "casadi_vm_control_ns": vm_ns,
+                "casadi_vm_control_ns": vm_ns, "c_control_instructions": c_ir, "casadi_c_control_instructions": cas_ir,
                 "lambdify_control_ns": lam_ns, "speedup_vs_lambdify": lam_ns / c_ns,
                 "sim_harness_wall_s": summary["wall_time_s"], "sim_command_wall_s": cmd_wall,
                 "simulated_s": 4 * np.pi, "steps": summary["steps"],
             })
-    print("| hand | rollgen C (ns/call) | CasADi generated C (ns/call) | ratio | CasADi VM from Python (ns/call) | "
-          "lambdify+NumPy (ns/call) | C vs lambdify |")
-    print("|---|---|---|---|---|---|---|")
+    print("| hand | rollgen C (ns/call) | CasADi generated C (ns/call) | time ratio | instructions/call rollgen : CasADi "
+          "| CasADi VM from Python (ns/call) | lambdify+NumPy (ns/call) | C vs lambdify |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['hand']} | {r['c_control_ns']:.0f} | {r['casadi_c_control_ns']:.0f} | {r['ratio_vs_casadi_c']:.2f}x | "
+        ir = (f"{r['c_control_instructions']:.0f} : {r['casadi_c_control_instructions']:.0f} "
+              f"({r['c_control_instructions'] / r['casadi_c_control_instructions']:.2f}x)") if r["c_control_instructions"] else "n/a"
+        print(f"| {r['hand']} | {r['c_control_ns']:.0f} | {r['casadi_c_control_ns']:.0f} | {r['ratio_vs_casadi_c']:.2f}x | {ir} | "
               f"{r['casadi_vm_control_ns']:.0f} | {r['lambdify_control_ns']:.0f} | {r['speedup_vs_lambdify']:.0f}x |")
     print()
     print("| hand | derive (s) | emit C (s) | emit CasADi (s) | 4π s sim at 1 ms, RK4 harness (s) | "
