@@ -70,7 +70,7 @@ def cmd_generate(args) -> int:
     if bad or not backends:
         raise RollgenError(f"--backend: unknown backend {', '.join(bad) or '(none)'} (choose from {', '.join(BACKENDS)})")
     spec = load_spec(args.spec)
-    model = model_for(spec, _progress(sys.stderr.isatty()))
+    model = model_for(spec, _progress(sys.stderr.isatty()), args.internal_force)
     files = generated_files(model, args.real, backends)
     target = Path(args.out) / spec.name
     write_folder(target, files)
@@ -98,7 +98,7 @@ def cmd_simulate(args) -> int:
 
     spec = load_spec(args.spec)
     tty = sys.stderr.isatty()
-    model = model_for(spec, _progress(tty))
+    model = model_for(spec, _progress(tty), args.internal_force)
     path, c, man = compiled(model)
     params = _params(man, args)
     x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
@@ -113,17 +113,19 @@ def cmd_simulate(args) -> int:
     else:
         traj, summary = simulate(path, man, x0, params, args.dt, duration, progress=tty)
     summary["backend"] = args.backend
+    summary["internal_force"] = model.internal_force
     out = Path(args.out or Path("out") / spec.name)
     with atomic_folder(out) as tmp:
         write_outputs(tmp, traj, man, summary)
     s = summary
-    print(f"{spec.name} ({args.backend}): {s['steps']} steps of {args.dt:g} s in {s['wall_time_s']:.3f} s wall "
+    print(f"{spec.name} ({args.backend}, internal force {model.internal_force}): {s['steps']} steps of {args.dt:g} s in {s['wall_time_s']:.3f} s wall "
           f"(status {s['status']}: {s['status_meaning']})")
     print(f"  tracking error: max {s['max_tracking_error']:.3e}, final {s['final_tracking_error']:.3e}; "
           f"deviation from the linear error dynamics {s['max_deviation_from_linear_error_dynamics']:.2e}")
     print(f"  constraint residual max {s['max_constraint_residual']:.2e}; cond(Jbar) max {s['max_cond_jbar']:.3g}")
     ratios = ", ".join(f"{n} {r:.3g}" for n, r in zip(s["contacts"], s["worst_friction_ratio"]))
-    print(f"  grasp force {s['grasp_force']:g}: worst friction ratio {ratios}; outside the cone "
+    force = f"grasp force {s['grasp_force']:g}" if model.internal_force == "heuristic" else f"internal force {model.internal_force}"
+    print(f"  {force}: worst friction ratio {ratios}; outside the cone "
           f"{100 * s['fraction_outside_cone']:.1f}% of the time; min normal force {s['min_normal_force']:.3g}; "
           f"max |f_N| {s['max_internal_force']:.3g}")
     lost = sum(s["loss_of_contact_steps"])
@@ -189,6 +191,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--out", default="generated", help="output folder (default: generated/)")
     s.add_argument("--real", choices=["double", "float"], default="double", help="real type of the C")
     s.add_argument("--backend", default="c,casadi", help="emitters, comma-separated: c, casadi (default both)")
+    s.add_argument("--internal-force", choices=["none", "heuristic", "optimal"], default=None,
+                   help="how the control law picks f_N (default: the spec's, else heuristic)")
     s.set_defaults(func=cmd_generate)
 
     s = sub.add_parser("simulate", help="closed-loop simulation on the compiled C")
@@ -199,6 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default=None, help="output folder (default: out/NAME)")
     s.add_argument("--backend", choices=["c", "casadi"], default="c",
                    help="run the loop on the compiled C (default) or on the CasADi Functions")
+    s.add_argument("--internal-force", choices=["none", "heuristic", "optimal"], default=None,
+                   help="how the control law picks f_N (default: the spec's, else heuristic)")
     s.set_defaults(func=cmd_simulate)
 
     s = sub.add_parser("validate", help="check the generated C against finite differences and SymPy")

@@ -18,20 +18,21 @@ from .spec.load import HandSpec, load_spec_text
 
 
 @lru_cache(maxsize=16)
-def _model(text: str, source: str) -> HandModel:
-    return build_model(load_spec_text(text, source))
+def _model(text: str, source: str, internal_force: str | None) -> HandModel:
+    return build_model(load_spec_text(text, source), internal_force=internal_force)
 
 
-def model_for(spec: HandSpec | str, progress=None) -> HandModel:
-    """The derived model of a spec object or spec file path (cached by content)."""
+def model_for(spec: HandSpec | str, progress=None, internal_force: str | None = None) -> HandModel:
+    """The derived model of a spec object or spec file path (cached by content and mode);
+    ``internal_force`` overrides the spec's mode."""
     if isinstance(spec, HandSpec):
-        return build_model(spec, progress)
+        return build_model(spec, progress, internal_force)
     from pathlib import Path
 
     from .spec.load import load_spec
 
     load_spec(spec)  # clear errors for a missing or bad file before caching
-    return _model(Path(spec).read_text(encoding="utf-8"), str(spec))
+    return _model(Path(spec).read_text(encoding="utf-8"), str(spec), internal_force)
 
 
 _programs: dict[int, dict[str, Program]] = {}

@@ -6,6 +6,7 @@
 
 #include <math.h>
 
+
 /* Non-finite checks use probes: the sum of (v - v) over the values is 0 when all are finite and
  * NaN otherwise (do not compile with -ffinite-math-only or -ffast-math, which assume no NaN). */
 
@@ -14,11 +15,12 @@
  *   qdd_d = Jbar^-1 (G^T a + Gdot^T Xdot - Jbardot qdot) (CHS 4.10)
  *   f_c = G^+ (M_o a - F_g) + f_N,  G^+ = G^T (G G^T)^-1  (CHS 4.3)
  *   a = Xd_ddot + Kv (Xd_dot - Xdot) + Kp (Xd - X)      (CHS 4.12)
- *   f_N = grasp_force (I - G^+ G) f_normal              (Section 5)
+ *   f_N = grasp_force (I - G^+ G) f_normal              (Section 5, heuristic)
  */
 int three_finger_rail_control(const three_finger_rail_real *state, const three_finger_rail_real *ref, const three_finger_rail_real *params, three_finger_rail_real *tau)
 {
-    const three_finger_rail_real input_probe = (((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((ref[0] - ref[0]) + (ref[1] - ref[1])) + ((ref[2] - ref[2]) + (ref[3] - ref[3]))) + (((ref[4] - ref[4]) + (ref[5] - ref[5])) + ((ref[6] - ref[6]) + (ref[7] - ref[7])))))) + (((ref[8] - ref[8]) + (params[0] - params[0])) + ((params[1] - params[1]) + (params[2] - params[2]))));
+    int status = THREE_FINGER_RAIL_OK;
+    const three_finger_rail_real input_probe = (((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((ref[0] - ref[0]) + (ref[1] - ref[1])) + ((ref[2] - ref[2]) + (ref[3] - ref[3]))) + (((ref[4] - ref[4]) + (ref[5] - ref[5])) + ((ref[6] - ref[6]) + (ref[7] - ref[7])))))) + ((((ref[8] - ref[8]) + (params[0] - params[0])) + ((params[1] - params[1]) + (params[2] - params[2]))) + ((params[3] - params[3]) + (params[4] - params[4]))));
     if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
@@ -288,6 +290,24 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real Gp_5_0 = inv_GGt_0_1 + inv_GGt_0_2*ro_f2_0;
     const three_finger_rail_real Gp_5_1 = inv_GGt_1_1 + inv_GGt_1_2*ro_f2_0;
     const three_finger_rail_real Gp_5_2 = inv_GGt_1_2 + inv_GGt_2_2*ro_f2_0;
+    /* commanded object acceleration a = Xd_ddot + Kv Edot + Kp E, E = X_d - X (CHS 4.12) */
+    const three_finger_rail_real E_0 = -x + x_d;
+    const three_finger_rail_real E_1 = -y + y_d;
+    const three_finger_rail_real E_2 = -theta + theta_d;
+    const three_finger_rail_real Edot_0 = -xdot + xdot_d;
+    const three_finger_rail_real Edot_1 = -ydot + ydot_d;
+    const three_finger_rail_real Edot_2 = -thetadot + thetadot_d;
+    const three_finger_rail_real a_0 = E_0*kp + Edot_0*kv + xddot_d;
+    const three_finger_rail_real a_1 = E_1*kp + Edot_1*kv + yddot_d;
+    const three_finger_rail_real a_2 = E_2*kp + Edot_2*kv + thetaddot_d;
+    /* manipulation force f_A = G^+ (M_o a - F_g) (CHS 4.3) */
+    const three_finger_rail_real Fo_2 = 0.1*a_2;
+    const three_finger_rail_real fA_0 = Fo_2*Gp_0_2 + Gp_0_0*a_0 + Gp_0_1*a_1;
+    const three_finger_rail_real fA_1 = Fo_2*Gp_1_2 + Gp_1_0*a_0 + Gp_1_1*a_1;
+    const three_finger_rail_real fA_2 = Fo_2*Gp_2_2 + Gp_2_0*a_0 + Gp_2_1*a_1;
+    const three_finger_rail_real fA_3 = Fo_2*Gp_3_2 + Gp_3_0*a_0 + Gp_3_1*a_1;
+    const three_finger_rail_real fA_4 = Fo_2*Gp_4_2 + Gp_4_0*a_0 + Gp_4_1*a_1;
+    const three_finger_rail_real fA_5 = Fo_2*Gp_5_2 + Gp_5_0*a_0 + Gp_5_1*a_1;
     /* internal force f_N = grasp_force (I - G^+ G) f_normal (Section 5) */
     const three_finger_rail_real Gf_fNu_0 = nin_f0_0 + nin_f1_0 + nin_f2_0;
     const three_finger_rail_real Gf_fNu_1 = nin_f0_1 + nin_f1_1 + nin_f2_1;
@@ -304,24 +324,13 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real fN_3 = fNu_3*grasp_force;
     const three_finger_rail_real fN_4 = fNu_4*grasp_force;
     const three_finger_rail_real fN_5 = fNu_5*grasp_force;
-    /* commanded object acceleration a = Xd_ddot + Kv Edot + Kp E, E = X_d - X (CHS 4.12) */
-    const three_finger_rail_real E_0 = -x + x_d;
-    const three_finger_rail_real E_1 = -y + y_d;
-    const three_finger_rail_real E_2 = -theta + theta_d;
-    const three_finger_rail_real Edot_0 = -xdot + xdot_d;
-    const three_finger_rail_real Edot_1 = -ydot + ydot_d;
-    const three_finger_rail_real Edot_2 = -thetadot + thetadot_d;
-    const three_finger_rail_real a_0 = E_0*kp + Edot_0*kv + xddot_d;
-    const three_finger_rail_real a_1 = E_1*kp + Edot_1*kv + yddot_d;
-    const three_finger_rail_real a_2 = E_2*kp + Edot_2*kv + thetaddot_d;
-    /* contact forces f_c = G^+ (M_o a - F_g) + f_N (CHS 4.3, ERRATA E1) */
-    const three_finger_rail_real Fo_2 = 0.1*a_2;
-    const three_finger_rail_real fc_0 = Fo_2*Gp_0_2 + Gp_0_0*a_0 + Gp_0_1*a_1 + fN_0;
-    const three_finger_rail_real fc_1 = Fo_2*Gp_1_2 + Gp_1_0*a_0 + Gp_1_1*a_1 + fN_1;
-    const three_finger_rail_real fc_2 = Fo_2*Gp_2_2 + Gp_2_0*a_0 + Gp_2_1*a_1 + fN_2;
-    const three_finger_rail_real fc_3 = Fo_2*Gp_3_2 + Gp_3_0*a_0 + Gp_3_1*a_1 + fN_3;
-    const three_finger_rail_real fc_4 = Fo_2*Gp_4_2 + Gp_4_0*a_0 + Gp_4_1*a_1 + fN_4;
-    const three_finger_rail_real fc_5 = Fo_2*Gp_5_2 + Gp_5_0*a_0 + Gp_5_1*a_1 + fN_5;
+    /* contact forces f_c = f_A + f_N (CHS 4.3, ERRATA E1) */
+    const three_finger_rail_real fc_0 = fA_0 + fN_0;
+    const three_finger_rail_real fc_1 = fA_1 + fN_1;
+    const three_finger_rail_real fc_2 = fA_2 + fN_2;
+    const three_finger_rail_real fc_3 = fA_3 + fN_3;
+    const three_finger_rail_real fc_4 = fA_4 + fN_4;
+    const three_finger_rail_real fc_5 = fA_5 + fN_5;
     const three_finger_rail_real w18 = a_0 - a_2*ro_f0_1 + b_0;
     /* joint accelerations qdd_d = Jbar^-1 (G^T a + b) (CHS 4.10) */
     const three_finger_rail_real qdd_d_0 = inv_Jbar_f0_0_0*w18 + inv_Jbar_f0_0_1*(a_1 + a_2*ro_f0_0 + b_1);
@@ -358,7 +367,7 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
             tau[i] = tau_v[i];
         }
     }
-    return THREE_FINGER_RAIL_OK;
+    return status;
 }
 
 /* three_finger_rail_forward_dynamics: Plant dynamics under the rolling constraints: accelerations and contact forces for given joint torques.
@@ -369,7 +378,8 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
  */
 int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, const three_finger_rail_real *tau, const three_finger_rail_real *params, three_finger_rail_real *acc, three_finger_rail_real *fc)
 {
-    const three_finger_rail_real input_probe = (((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((tau[0] - tau[0]) + (tau[1] - tau[1])) + ((tau[2] - tau[2]) + (tau[3] - tau[3]))) + (((tau[4] - tau[4]) + (tau[5] - tau[5])) + ((params[0] - params[0]) + (params[1] - params[1])))))) + (params[2] - params[2]));
+    int status = THREE_FINGER_RAIL_OK;
+    const three_finger_rail_real input_probe = (((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((tau[0] - tau[0]) + (tau[1] - tau[1])) + ((tau[2] - tau[2]) + (tau[3] - tau[3]))) + (((tau[4] - tau[4]) + (tau[5] - tau[5])) + ((params[0] - params[0]) + (params[1] - params[1])))))) + (((params[2] - params[2]) + (params[3] - params[3])) + (params[4] - params[4])));
     if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
@@ -693,7 +703,7 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
             fc[i] = fc_v[i];
         }
     }
-    return THREE_FINGER_RAIL_OK;
+    return status;
 }
 
 /* three_finger_rail_contact_rates: Rates of the contact parameters under rolling.
@@ -702,7 +712,8 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
  */
 int three_finger_rail_contact_rates(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *xi_dot)
 {
-    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + (((params[0] - params[0]) + (params[1] - params[1])) + (params[2] - params[2]))));
+    int status = THREE_FINGER_RAIL_OK;
+    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((params[0] - params[0]) + (params[1] - params[1])) + ((params[2] - params[2]) + (params[3] - params[3]))) + (params[4] - params[4]))));
     if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
@@ -773,7 +784,7 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
             xi_dot[i] = xi_dot_v[i];
         }
     }
-    return THREE_FINGER_RAIL_OK;
+    return status;
 }
 
 /* three_finger_rail_grasp_map: The grasp map G (3 x 2NC, row-major).
@@ -781,7 +792,8 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
  */
 int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *G)
 {
-    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + (((params[0] - params[0]) + (params[1] - params[1])) + (params[2] - params[2]))));
+    int status = THREE_FINGER_RAIL_OK;
+    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((params[0] - params[0]) + (params[1] - params[1])) + ((params[2] - params[2]) + (params[3] - params[3]))) + (params[4] - params[4]))));
     if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
@@ -845,7 +857,7 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
             G[i] = G_v[i];
         }
     }
-    return THREE_FINGER_RAIL_OK;
+    return status;
 }
 
 /* three_finger_rail_hand_jacobian: The hand Jacobian J-bar (2NC x NQ, row-major, block diagonal).
@@ -853,7 +865,8 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
  */
 int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *Jbar)
 {
-    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + (((params[0] - params[0]) + (params[1] - params[1])) + (params[2] - params[2]))));
+    int status = THREE_FINGER_RAIL_OK;
+    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((params[0] - params[0]) + (params[1] - params[1])) + ((params[2] - params[2]) + (params[3] - params[3]))) + (params[4] - params[4]))));
     if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
@@ -947,7 +960,7 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
             Jbar[i] = Jbar_v[i];
         }
     }
-    return THREE_FINGER_RAIL_OK;
+    return status;
 }
 
 /* three_finger_rail_reference: The desired object motion and its first two derivatives at time t.
@@ -955,7 +968,8 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
  */
 int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rail_real *params, three_finger_rail_real *ref)
 {
-    const three_finger_rail_real input_probe = (((t - t) + (params[0] - params[0])) + ((params[1] - params[1]) + (params[2] - params[2])));
+    int status = THREE_FINGER_RAIL_OK;
+    const three_finger_rail_real input_probe = ((((t - t) + (params[0] - params[0])) + ((params[1] - params[1]) + (params[2] - params[2]))) + ((params[3] - params[3]) + (params[4] - params[4])));
     if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
@@ -993,15 +1007,16 @@ int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rai
             ref[i] = ref_v[i];
         }
     }
-    return THREE_FINGER_RAIL_OK;
+    return status;
 }
 
 /* three_finger_rail_internal_force: The internal force f_N the control law applies (G f_N = 0).
- *   f_N = grasp_force (I - G^+ G) f_normal   (Section 5, heuristic)
+ *   f_N = grasp_force (I - G^+ G) f_normal              (Section 5, heuristic)
  */
 int three_finger_rail_internal_force(const three_finger_rail_real *state, const three_finger_rail_real *ref, const three_finger_rail_real *params, three_finger_rail_real *fN)
 {
-    const three_finger_rail_real input_probe = (((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((ref[0] - ref[0]) + (ref[1] - ref[1])) + ((ref[2] - ref[2]) + (ref[3] - ref[3]))) + (((ref[4] - ref[4]) + (ref[5] - ref[5])) + ((ref[6] - ref[6]) + (ref[7] - ref[7])))))) + (((ref[8] - ref[8]) + (params[0] - params[0])) + ((params[1] - params[1]) + (params[2] - params[2]))));
+    int status = THREE_FINGER_RAIL_OK;
+    const three_finger_rail_real input_probe = (((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((ref[0] - ref[0]) + (ref[1] - ref[1])) + ((ref[2] - ref[2]) + (ref[3] - ref[3]))) + (((ref[4] - ref[4]) + (ref[5] - ref[5])) + ((ref[6] - ref[6]) + (ref[7] - ref[7])))))) + ((((ref[8] - ref[8]) + (params[0] - params[0])) + ((params[1] - params[1]) + (params[2] - params[2]))) + ((params[3] - params[3]) + (params[4] - params[4]))));
     if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
@@ -1141,7 +1156,7 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
             fN[i] = fN_v[i];
         }
     }
-    return THREE_FINGER_RAIL_OK;
+    return status;
 }
 
 /* three_finger_rail_contact_frames: Per contact: the contact point and the unit inward object normal -R_o n_o, base frame (for friction cones and pictures).
@@ -1150,7 +1165,8 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
  */
 int three_finger_rail_contact_frames(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *frames)
 {
-    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + (((params[0] - params[0]) + (params[1] - params[1])) + (params[2] - params[2]))));
+    int status = THREE_FINGER_RAIL_OK;
+    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((params[0] - params[0]) + (params[1] - params[1])) + ((params[2] - params[2]) + (params[3] - params[3]))) + (params[4] - params[4]))));
     if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
@@ -1246,7 +1262,7 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
             frames[i] = frames_v[i];
         }
     }
-    return THREE_FINGER_RAIL_OK;
+    return status;
 }
 
 /* three_finger_rail_constraint_residual: Residual of the contact constraints, zero on the grasp manifold.
@@ -1255,7 +1271,8 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
  */
 int three_finger_rail_constraint_residual(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *res)
 {
-    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + (((params[0] - params[0]) + (params[1] - params[1])) + (params[2] - params[2]))));
+    int status = THREE_FINGER_RAIL_OK;
+    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((params[0] - params[0]) + (params[1] - params[1])) + ((params[2] - params[2]) + (params[3] - params[3]))) + (params[4] - params[4]))));
     if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
@@ -1406,5 +1423,5 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
             res[i] = res_v[i];
         }
     }
-    return THREE_FINGER_RAIL_OK;
+    return status;
 }

@@ -48,10 +48,12 @@
  *   ref[6] xddot_d
  *   ref[7] yddot_d
  *   ref[8] thetaddot_d
- * Runtime parameters (THREE_FINGER_RAIL_NPARAM = 3), with the spec's defaults:
+ * Runtime parameters (THREE_FINGER_RAIL_NPARAM = 5), with the spec's defaults:
  *   params[0] kp = 25.0
  *   params[1] kv = 10.0
  *   params[2] grasp_force = 2.0
+ *   params[3] mu_margin = 0.05
+ *   params[4] f_min = 0.1
  *
  * Status codes (every function returns int; outputs are written only when it returns 0):
  *   0  THREE_FINGER_RAIL_OK: success
@@ -61,6 +63,7 @@
  *   4  THREE_FINGER_RAIL_ERR_SINGULAR_GRASP: G G^T is singular (the grasp map is not onto)
  *   5  THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING: kappa_o + kappa_f = 0 at a contact: rolling is undetermined
  *   6  THREE_FINGER_RAIL_ERR_SINGULAR_DYNAMICS: M_o + G Mc G^T is singular
+ *   7  THREE_FINGER_RAIL_ERR_INFEASIBLE_INTERNAL_FORCE: optimal internal force: no f_N keeps every contact in its cone; the outputs use the f_N that minimises the worst violation
  * Singularity threshold THREE_FINGER_RAIL_SINGULAR_TOL = 1e-10: a 2x2 block A of J-bar is singular when
  * |det A| <= TOL * |A|_F^2 / 2 (i.e. its 2-norm condition number exceeds about 2 / TOL); the
  * symmetric 3x3 G G^T and M_o + G Mc G^T are singular when det S <= TOL * S00 S11 S22; rolling
@@ -79,7 +82,7 @@ typedef double three_finger_rail_real;
 #define THREE_FINGER_RAIL_NC 3
 #define THREE_FINGER_RAIL_NSTATE 24
 #define THREE_FINGER_RAIL_NREF 9
-#define THREE_FINGER_RAIL_NPARAM 3
+#define THREE_FINGER_RAIL_NPARAM 5
 #define THREE_FINGER_RAIL_SINGULAR_TOL 1e-10
 
 #define THREE_FINGER_RAIL_OK 0
@@ -89,6 +92,7 @@ typedef double three_finger_rail_real;
 #define THREE_FINGER_RAIL_ERR_SINGULAR_GRASP 4
 #define THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING 5
 #define THREE_FINGER_RAIL_ERR_SINGULAR_DYNAMICS 6
+#define THREE_FINGER_RAIL_ERR_INFEASIBLE_INTERNAL_FORCE 7
 
 /* Indices into state[] and params[]. */
 #define THREE_FINGER_RAIL_STATE_X 0
@@ -118,6 +122,8 @@ typedef double three_finger_rail_real;
 #define THREE_FINGER_RAIL_PARAM_KP 0
 #define THREE_FINGER_RAIL_PARAM_KV 1
 #define THREE_FINGER_RAIL_PARAM_GRASP_FORCE 2
+#define THREE_FINGER_RAIL_PARAM_MU_MARGIN 3
+#define THREE_FINGER_RAIL_PARAM_F_MIN 4
 
 /*
  * three_finger_rail_control: Computed-torque control law with internal force: joint torques that make the object error obey Eddot + Kv Edot + Kp E = 0.
@@ -126,11 +132,11 @@ typedef double three_finger_rail_real;
  *   qdd_d = Jbar^-1 (G^T a + Gdot^T Xdot - Jbardot qdot) (CHS 4.10)
  *   f_c = G^+ (M_o a - F_g) + f_N,  G^+ = G^T (G G^T)^-1  (CHS 4.3)
  *   a = Xd_ddot + Kv (Xd_dot - Xdot) + Kp (Xd - X)      (CHS 4.12)
- *   f_N = grasp_force (I - G^+ G) f_normal              (Section 5)
+ *   f_N = grasp_force (I - G^+ G) f_normal              (Section 5, heuristic)
  *
  *   state   in  [24] state vector (layout in the header)
  *   ref     in  [9] reference [X_d, Xdot_d, Xddot_d]
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   tau     out [6] joint torques (NQ)
  *
  * Operations after common-subexpression elimination: 557.
@@ -148,7 +154,7 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
  *
  *   state   in  [24] state vector (layout in the header)
  *   tau     in  [6] joint torques (NQ)
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   acc     out [9] [Xddot(3), qddot(NQ)]
  *   fc      out [6] contact forces (2 NC), finger on object, base frame
  *
@@ -164,7 +170,7 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
  *   (kappa_o + kappa_f) |c_o'| xi_o_dot = omega_f - omega_o   (ERRATA E2, CHS 2.17)
  *
  *   state   in  [24] state vector (layout in the header)
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   xi_dot  out [6] [xi_o_dot(NC), xi_f_dot(NC)]
  *
  * Operations after common-subexpression elimination: 67.
@@ -178,7 +184,7 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
  *   G = [U_o1^T ... U_oNC^T],  U_oi = [I | J R_o c_o(xi_oi)]   (CHS 3.1, 2.13)
  *
  *   state   in  [24] state vector (layout in the header)
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   G       out [18] grasp map, 3 x 2NC row-major
  *
  * Operations after common-subexpression elimination: 38.
@@ -192,7 +198,7 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
  *   Jbar_i = U_fi J_i,  U_fi = [I | J R_fi c_fi(xi_fi)]   (CHS 3.8, 2.13)
  *
  *   state   in  [24] state vector (layout in the header)
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   Jbar    out [36] hand Jacobian, 2NC x NQ row-major
  *
  * Operations after common-subexpression elimination: 53.
@@ -206,7 +212,7 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
  *   ref = [X_d(t), Xdot_d(t), Xddot_d(t)]
  *
  *   t       in  [1] time (s)
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   ref     out [9] [X_d, Xdot_d, Xddot_d] (9)
  *
  * Operations after common-subexpression elimination: 15.
@@ -217,11 +223,11 @@ int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rai
 /*
  * three_finger_rail_internal_force: The internal force f_N the control law applies (G f_N = 0).
  *
- *   f_N = grasp_force (I - G^+ G) f_normal   (Section 5, heuristic)
+ *   f_N = grasp_force (I - G^+ G) f_normal              (Section 5, heuristic)
  *
  *   state   in  [24] state vector (layout in the header)
  *   ref     in  [9] reference [X_d, Xdot_d, Xddot_d]
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   fN      out [6] internal force (2 NC)
  *
  * Operations after common-subexpression elimination: 233.
@@ -236,7 +242,7 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
  *   n_i = -R_o n_o(xi_oi)
  *
  *   state   in  [24] state vector (layout in the header)
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   frames  out [12] [p_x, p_y, n_x, n_y] per contact (4 NC)
  *
  * Operations after common-subexpression elimination: 107.
@@ -251,7 +257,7 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
  *   R_o n_o + R_f n_f = 0   (CHS 2.10)
  *
  *   state   in  [24] state vector (layout in the header)
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   res     out [12] [p_o - p_f (2), R_o n_o + R_f n_f (2)] per contact (4 NC)
  *
  * Operations after common-subexpression elimination: 211.

@@ -6,6 +6,7 @@
 
 #include <math.h>
 
+
 /* Non-finite checks use probes: the sum of (v - v) over the values is 0 when all are finite and
  * NaN otherwise (do not compile with -ffinite-math-only or -ffast-math, which assume no NaN). */
 
@@ -14,11 +15,12 @@
  *   qdd_d = Jbar^-1 (G^T a + Gdot^T Xdot - Jbardot qdot) (CHS 4.10)
  *   f_c = G^+ (M_o a - F_g) + f_N,  G^+ = G^T (G G^T)^-1  (CHS 4.3)
  *   a = Xd_ddot + Kv (Xd_dot - Xdot) + Kp (Xd - X)      (CHS 4.12)
- *   f_N = grasp_force (I - G^+ G) f_normal              (Section 5)
+ *   f_N = grasp_force (I - G^+ G) f_normal              (Section 5, heuristic)
  */
 int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_finger_ellipse_real *ref, const two_finger_ellipse_real *params, two_finger_ellipse_real *tau)
 {
-    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((ref[0] - ref[0]) + (ref[1] - ref[1]))) + (((ref[2] - ref[2]) + (ref[3] - ref[3])) + ((ref[4] - ref[4]) + (ref[5] - ref[5])))) + ((((ref[6] - ref[6]) + (ref[7] - ref[7])) + ((ref[8] - ref[8]) + (params[0] - params[0]))) + ((params[1] - params[1]) + (params[2] - params[2])))));
+    int status = TWO_FINGER_ELLIPSE_OK;
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((ref[0] - ref[0]) + (ref[1] - ref[1]))) + (((ref[2] - ref[2]) + (ref[3] - ref[3])) + ((ref[4] - ref[4]) + (ref[5] - ref[5])))) + ((((ref[6] - ref[6]) + (ref[7] - ref[7])) + ((ref[8] - ref[8]) + (params[0] - params[0]))) + (((params[1] - params[1]) + (params[2] - params[2])) + ((params[3] - params[3]) + (params[4] - params[4]))))));
     if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
@@ -306,6 +308,22 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real Gp_3_0 = inv_GGt_0_1 + inv_GGt_0_2*ro_right_0;
     const two_finger_ellipse_real Gp_3_1 = inv_GGt_1_1 + inv_GGt_1_2*ro_right_0;
     const two_finger_ellipse_real Gp_3_2 = inv_GGt_1_2 + inv_GGt_2_2*ro_right_0;
+    /* commanded object acceleration a = Xd_ddot + Kv Edot + Kp E, E = X_d - X (CHS 4.12) */
+    const two_finger_ellipse_real E_0 = -x + x_d;
+    const two_finger_ellipse_real E_1 = -y + y_d;
+    const two_finger_ellipse_real E_2 = -theta + theta_d;
+    const two_finger_ellipse_real Edot_0 = -xdot + xdot_d;
+    const two_finger_ellipse_real Edot_1 = -ydot + ydot_d;
+    const two_finger_ellipse_real Edot_2 = -thetadot + thetadot_d;
+    const two_finger_ellipse_real a_0 = E_0*kp + Edot_0*kv + xddot_d;
+    const two_finger_ellipse_real a_1 = E_1*kp + Edot_1*kv + yddot_d;
+    const two_finger_ellipse_real a_2 = E_2*kp + Edot_2*kv + thetaddot_d;
+    /* manipulation force f_A = G^+ (M_o a - F_g) (CHS 4.3) */
+    const two_finger_ellipse_real Fo_2 = 0.1*a_2;
+    const two_finger_ellipse_real fA_0 = Fo_2*Gp_0_2 + Gp_0_0*a_0 + Gp_0_1*a_1;
+    const two_finger_ellipse_real fA_1 = Fo_2*Gp_1_2 + Gp_1_0*a_0 + Gp_1_1*a_1;
+    const two_finger_ellipse_real fA_2 = Fo_2*Gp_2_2 + Gp_2_0*a_0 + Gp_2_1*a_1;
+    const two_finger_ellipse_real fA_3 = Fo_2*Gp_3_2 + Gp_3_0*a_0 + Gp_3_1*a_1;
     /* internal force f_N = grasp_force (I - G^+ G) f_normal (Section 5) */
     const two_finger_ellipse_real Gf_fNu_0 = nin_left_0 + nin_right_0;
     const two_finger_ellipse_real Gf_fNu_1 = nin_left_1 + nin_right_1;
@@ -318,22 +336,11 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real fN_1 = fNu_1*grasp_force;
     const two_finger_ellipse_real fN_2 = fNu_2*grasp_force;
     const two_finger_ellipse_real fN_3 = fNu_3*grasp_force;
-    /* commanded object acceleration a = Xd_ddot + Kv Edot + Kp E, E = X_d - X (CHS 4.12) */
-    const two_finger_ellipse_real E_0 = -x + x_d;
-    const two_finger_ellipse_real E_1 = -y + y_d;
-    const two_finger_ellipse_real E_2 = -theta + theta_d;
-    const two_finger_ellipse_real Edot_0 = -xdot + xdot_d;
-    const two_finger_ellipse_real Edot_1 = -ydot + ydot_d;
-    const two_finger_ellipse_real Edot_2 = -thetadot + thetadot_d;
-    const two_finger_ellipse_real a_0 = E_0*kp + Edot_0*kv + xddot_d;
-    const two_finger_ellipse_real a_1 = E_1*kp + Edot_1*kv + yddot_d;
-    const two_finger_ellipse_real a_2 = E_2*kp + Edot_2*kv + thetaddot_d;
-    /* contact forces f_c = G^+ (M_o a - F_g) + f_N (CHS 4.3, ERRATA E1) */
-    const two_finger_ellipse_real Fo_2 = 0.1*a_2;
-    const two_finger_ellipse_real fc_0 = Fo_2*Gp_0_2 + Gp_0_0*a_0 + Gp_0_1*a_1 + fN_0;
-    const two_finger_ellipse_real fc_1 = Fo_2*Gp_1_2 + Gp_1_0*a_0 + Gp_1_1*a_1 + fN_1;
-    const two_finger_ellipse_real fc_2 = Fo_2*Gp_2_2 + Gp_2_0*a_0 + Gp_2_1*a_1 + fN_2;
-    const two_finger_ellipse_real fc_3 = Fo_2*Gp_3_2 + Gp_3_0*a_0 + Gp_3_1*a_1 + fN_3;
+    /* contact forces f_c = f_A + f_N (CHS 4.3, ERRATA E1) */
+    const two_finger_ellipse_real fc_0 = fA_0 + fN_0;
+    const two_finger_ellipse_real fc_1 = fA_1 + fN_1;
+    const two_finger_ellipse_real fc_2 = fA_2 + fN_2;
+    const two_finger_ellipse_real fc_3 = fA_3 + fN_3;
     const two_finger_ellipse_real w26 = a_0 - a_2*ro_left_1 + b_0;
     const two_finger_ellipse_real w27 = a_1 + a_2*ro_left_0 + b_1;
     /* joint accelerations qdd_d = Jbar^-1 (G^T a + b) (CHS 4.10) */
@@ -363,7 +370,7 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
             tau[i] = tau_v[i];
         }
     }
-    return TWO_FINGER_ELLIPSE_OK;
+    return status;
 }
 
 /* two_finger_ellipse_forward_dynamics: Plant dynamics under the rolling constraints: accelerations and contact forces for given joint torques.
@@ -374,7 +381,8 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
  */
 int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, const two_finger_ellipse_real *tau, const two_finger_ellipse_real *params, two_finger_ellipse_real *acc, two_finger_ellipse_real *fc)
 {
-    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((tau[0] - tau[0]) + (tau[1] - tau[1]))) + (((tau[2] - tau[2]) + (tau[3] - tau[3])) + ((params[0] - params[0]) + (params[1] - params[1])))) + (params[2] - params[2])));
+    int status = TWO_FINGER_ELLIPSE_OK;
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((tau[0] - tau[0]) + (tau[1] - tau[1]))) + (((tau[2] - tau[2]) + (tau[3] - tau[3])) + ((params[0] - params[0]) + (params[1] - params[1])))) + (((params[2] - params[2]) + (params[3] - params[3])) + (params[4] - params[4]))));
     if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
@@ -711,7 +719,7 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
             fc[i] = fc_v[i];
         }
     }
-    return TWO_FINGER_ELLIPSE_OK;
+    return status;
 }
 
 /* two_finger_ellipse_contact_rates: Rates of the contact parameters under rolling.
@@ -720,7 +728,8 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
  */
 int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *xi_dot)
 {
-    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (params[2] - params[2])));
+    int status = TWO_FINGER_ELLIPSE_OK;
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (((params[2] - params[2]) + (params[3] - params[3])) + (params[4] - params[4]))));
     if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
@@ -793,7 +802,7 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
             xi_dot[i] = xi_dot_v[i];
         }
     }
-    return TWO_FINGER_ELLIPSE_OK;
+    return status;
 }
 
 /* two_finger_ellipse_grasp_map: The grasp map G (3 x 2NC, row-major).
@@ -801,7 +810,8 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
  */
 int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *G)
 {
-    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (params[2] - params[2])));
+    int status = TWO_FINGER_ELLIPSE_OK;
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (((params[2] - params[2]) + (params[3] - params[3])) + (params[4] - params[4]))));
     if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
@@ -850,7 +860,7 @@ int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two
             G[i] = G_v[i];
         }
     }
-    return TWO_FINGER_ELLIPSE_OK;
+    return status;
 }
 
 /* two_finger_ellipse_hand_jacobian: The hand Jacobian J-bar (2NC x NQ, row-major, block diagonal).
@@ -858,7 +868,8 @@ int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two
  */
 int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *Jbar)
 {
-    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (params[2] - params[2])));
+    int status = TWO_FINGER_ELLIPSE_OK;
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (((params[2] - params[2]) + (params[3] - params[3])) + (params[4] - params[4]))));
     if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
@@ -945,7 +956,7 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
             Jbar[i] = Jbar_v[i];
         }
     }
-    return TWO_FINGER_ELLIPSE_OK;
+    return status;
 }
 
 /* two_finger_ellipse_reference: The desired object motion and its first two derivatives at time t.
@@ -953,7 +964,8 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
  */
 int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ellipse_real *params, two_finger_ellipse_real *ref)
 {
-    const two_finger_ellipse_real input_probe = (((t - t) + (params[0] - params[0])) + ((params[1] - params[1]) + (params[2] - params[2])));
+    int status = TWO_FINGER_ELLIPSE_OK;
+    const two_finger_ellipse_real input_probe = ((((t - t) + (params[0] - params[0])) + ((params[1] - params[1]) + (params[2] - params[2]))) + ((params[3] - params[3]) + (params[4] - params[4])));
     if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
@@ -988,15 +1000,16 @@ int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ell
             ref[i] = ref_v[i];
         }
     }
-    return TWO_FINGER_ELLIPSE_OK;
+    return status;
 }
 
 /* two_finger_ellipse_internal_force: The internal force f_N the control law applies (G f_N = 0).
- *   f_N = grasp_force (I - G^+ G) f_normal   (Section 5, heuristic)
+ *   f_N = grasp_force (I - G^+ G) f_normal              (Section 5, heuristic)
  */
 int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, const two_finger_ellipse_real *ref, const two_finger_ellipse_real *params, two_finger_ellipse_real *fN)
 {
-    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((ref[0] - ref[0]) + (ref[1] - ref[1]))) + (((ref[2] - ref[2]) + (ref[3] - ref[3])) + ((ref[4] - ref[4]) + (ref[5] - ref[5])))) + ((((ref[6] - ref[6]) + (ref[7] - ref[7])) + ((ref[8] - ref[8]) + (params[0] - params[0]))) + ((params[1] - params[1]) + (params[2] - params[2])))));
+    int status = TWO_FINGER_ELLIPSE_OK;
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((ref[0] - ref[0]) + (ref[1] - ref[1]))) + (((ref[2] - ref[2]) + (ref[3] - ref[3])) + ((ref[4] - ref[4]) + (ref[5] - ref[5])))) + ((((ref[6] - ref[6]) + (ref[7] - ref[7])) + ((ref[8] - ref[8]) + (params[0] - params[0]))) + (((params[1] - params[1]) + (params[2] - params[2])) + ((params[3] - params[3]) + (params[4] - params[4]))))));
     if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
@@ -1105,7 +1118,7 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
             fN[i] = fN_v[i];
         }
     }
-    return TWO_FINGER_ELLIPSE_OK;
+    return status;
 }
 
 /* two_finger_ellipse_contact_frames: Per contact: the contact point and the unit inward object normal -R_o n_o, base frame (for friction cones and pictures).
@@ -1114,7 +1127,8 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
  */
 int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *frames)
 {
-    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (params[2] - params[2])));
+    int status = TWO_FINGER_ELLIPSE_OK;
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (((params[2] - params[2]) + (params[3] - params[3])) + (params[4] - params[4]))));
     if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
@@ -1185,7 +1199,7 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
             frames[i] = frames_v[i];
         }
     }
-    return TWO_FINGER_ELLIPSE_OK;
+    return status;
 }
 
 /* two_finger_ellipse_constraint_residual: Residual of the contact constraints, zero on the grasp manifold.
@@ -1194,7 +1208,8 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
  */
 int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *res)
 {
-    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (params[2] - params[2])));
+    int status = TWO_FINGER_ELLIPSE_OK;
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (((params[2] - params[2]) + (params[3] - params[3])) + (params[4] - params[4]))));
     if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
@@ -1319,5 +1334,5 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
             res[i] = res_v[i];
         }
     }
-    return TWO_FINGER_ELLIPSE_OK;
+    return status;
 }

@@ -42,10 +42,12 @@
  *   ref[6] xddot_d
  *   ref[7] yddot_d
  *   ref[8] thetaddot_d
- * Runtime parameters (TWO_FINGER_ELLIPSE_NPARAM = 3), with the spec's defaults:
+ * Runtime parameters (TWO_FINGER_ELLIPSE_NPARAM = 5), with the spec's defaults:
  *   params[0] kp = 25.0
  *   params[1] kv = 10.0
  *   params[2] grasp_force = 2.0
+ *   params[3] mu_margin = 0.05
+ *   params[4] f_min = 0.1
  *
  * Status codes (every function returns int; outputs are written only when it returns 0):
  *   0  TWO_FINGER_ELLIPSE_OK: success
@@ -55,6 +57,7 @@
  *   4  TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP: G G^T is singular (the grasp map is not onto)
  *   5  TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING: kappa_o + kappa_f = 0 at a contact: rolling is undetermined
  *   6  TWO_FINGER_ELLIPSE_ERR_SINGULAR_DYNAMICS: M_o + G Mc G^T is singular
+ *   7  TWO_FINGER_ELLIPSE_ERR_INFEASIBLE_INTERNAL_FORCE: optimal internal force: no f_N keeps every contact in its cone; the outputs use the f_N that minimises the worst violation
  * Singularity threshold TWO_FINGER_ELLIPSE_SINGULAR_TOL = 1e-10: a 2x2 block A of J-bar is singular when
  * |det A| <= TOL * |A|_F^2 / 2 (i.e. its 2-norm condition number exceeds about 2 / TOL); the
  * symmetric 3x3 G G^T and M_o + G Mc G^T are singular when det S <= TOL * S00 S11 S22; rolling
@@ -73,7 +76,7 @@ typedef double two_finger_ellipse_real;
 #define TWO_FINGER_ELLIPSE_NC 2
 #define TWO_FINGER_ELLIPSE_NSTATE 18
 #define TWO_FINGER_ELLIPSE_NREF 9
-#define TWO_FINGER_ELLIPSE_NPARAM 3
+#define TWO_FINGER_ELLIPSE_NPARAM 5
 #define TWO_FINGER_ELLIPSE_SINGULAR_TOL 1e-10
 
 #define TWO_FINGER_ELLIPSE_OK 0
@@ -83,6 +86,7 @@ typedef double two_finger_ellipse_real;
 #define TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP 4
 #define TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING 5
 #define TWO_FINGER_ELLIPSE_ERR_SINGULAR_DYNAMICS 6
+#define TWO_FINGER_ELLIPSE_ERR_INFEASIBLE_INTERNAL_FORCE 7
 
 /* Indices into state[] and params[]. */
 #define TWO_FINGER_ELLIPSE_STATE_X 0
@@ -106,6 +110,8 @@ typedef double two_finger_ellipse_real;
 #define TWO_FINGER_ELLIPSE_PARAM_KP 0
 #define TWO_FINGER_ELLIPSE_PARAM_KV 1
 #define TWO_FINGER_ELLIPSE_PARAM_GRASP_FORCE 2
+#define TWO_FINGER_ELLIPSE_PARAM_MU_MARGIN 3
+#define TWO_FINGER_ELLIPSE_PARAM_F_MIN 4
 
 /*
  * two_finger_ellipse_control: Computed-torque control law with internal force: joint torques that make the object error obey Eddot + Kv Edot + Kp E = 0.
@@ -114,11 +120,11 @@ typedef double two_finger_ellipse_real;
  *   qdd_d = Jbar^-1 (G^T a + Gdot^T Xdot - Jbardot qdot) (CHS 4.10)
  *   f_c = G^+ (M_o a - F_g) + f_N,  G^+ = G^T (G G^T)^-1  (CHS 4.3)
  *   a = Xd_ddot + Kv (Xd_dot - Xdot) + Kp (Xd - X)      (CHS 4.12)
- *   f_N = grasp_force (I - G^+ G) f_normal              (Section 5)
+ *   f_N = grasp_force (I - G^+ G) f_normal              (Section 5, heuristic)
  *
  *   state   in  [18] state vector (layout in the header)
  *   ref     in  [9] reference [X_d, Xdot_d, Xddot_d]
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   tau     out [4] joint torques (NQ)
  *
  * Operations after common-subexpression elimination: 542.
@@ -136,7 +142,7 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
  *
  *   state   in  [18] state vector (layout in the header)
  *   tau     in  [4] joint torques (NQ)
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   acc     out [7] [Xddot(3), qddot(NQ)]
  *   fc      out [4] contact forces (2 NC), finger on object, base frame
  *
@@ -152,7 +158,7 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
  *   (kappa_o + kappa_f) |c_o'| xi_o_dot = omega_f - omega_o   (ERRATA E2, CHS 2.17)
  *
  *   state   in  [18] state vector (layout in the header)
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   xi_dot  out [4] [xi_o_dot(NC), xi_f_dot(NC)]
  *
  * Operations after common-subexpression elimination: 63.
@@ -166,7 +172,7 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
  *   G = [U_o1^T ... U_oNC^T],  U_oi = [I | J R_o c_o(xi_oi)]   (CHS 3.1, 2.13)
  *
  *   state   in  [18] state vector (layout in the header)
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   G       out [12] grasp map, 3 x 2NC row-major
  *
  * Operations after common-subexpression elimination: 28.
@@ -180,7 +186,7 @@ int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two
  *   Jbar_i = U_fi J_i,  U_fi = [I | J R_fi c_fi(xi_fi)]   (CHS 3.8, 2.13)
  *
  *   state   in  [18] state vector (layout in the header)
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   Jbar    out [16] hand Jacobian, 2NC x NQ row-major
  *
  * Operations after common-subexpression elimination: 56.
@@ -194,7 +200,7 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
  *   ref = [X_d(t), Xdot_d(t), Xddot_d(t)]
  *
  *   t       in  [1] time (s)
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   ref     out [9] [X_d, Xdot_d, Xddot_d] (9)
  *
  * Operations after common-subexpression elimination: 11.
@@ -205,11 +211,11 @@ int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ell
 /*
  * two_finger_ellipse_internal_force: The internal force f_N the control law applies (G f_N = 0).
  *
- *   f_N = grasp_force (I - G^+ G) f_normal   (Section 5, heuristic)
+ *   f_N = grasp_force (I - G^+ G) f_normal              (Section 5, heuristic)
  *
  *   state   in  [18] state vector (layout in the header)
  *   ref     in  [9] reference [X_d, Xdot_d, Xddot_d]
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   fN      out [4] internal force (2 NC)
  *
  * Operations after common-subexpression elimination: 164.
@@ -224,7 +230,7 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
  *   n_i = -R_o n_o(xi_oi)
  *
  *   state   in  [18] state vector (layout in the header)
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   frames  out [8] [p_x, p_y, n_x, n_y] per contact (4 NC)
  *
  * Operations after common-subexpression elimination: 74.
@@ -239,7 +245,7 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
  *   R_o n_o + R_f n_f = 0   (CHS 2.10)
  *
  *   state   in  [18] state vector (layout in the header)
- *   params  in  [3] runtime parameters
+ *   params  in  [5] runtime parameters
  *   res     out [8] [p_o - p_f (2), R_o n_o + R_f n_f (2)] per contact (4 NC)
  *
  * Operations after common-subexpression elimination: 172.

@@ -17,6 +17,7 @@ from sympy.printing.c import C99CodePrinter
 
 from .. import __version__
 from ..model.hand import STATUS_CODES, HandModel
+from ..model.internal import MinNormQP
 from .program import Assign, Check, Program
 from .templates import environment
 
@@ -130,19 +131,31 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
             args.append({"name": arg, "const": False, "array": False, "doc": doc, "size": 1, "out": False})
             probes.append(arg)
     pr = Printer(config, names)
-    body, last_note = [], None
+    body, last_note, qps = [], None, {}
     for st in prog.body:
         if isinstance(st, Assign):
             note = model.graph.notes.get(st.sym) if st.named else None
             if note and note != last_note:
                 body.append({"kind": "comment", "text": note})
                 last_note = note
+            if isinstance(st.expr, MinNormQP):
+                # one solver call per distinct QP; its components are read from the result
+                index, k, m, *rest = st.expr.args
+                key = tuple(rest)
+                if key not in qps:
+                    qps[key] = f"qp{len(qps)}"
+                    body.append({"kind": "qp", "id": qps[key], "k": int(k), "m": int(m),
+                                 "C": [pr.doprint(e) for e in rest[: int(k) * int(m)]],
+                                 "d": [pr.doprint(e) for e in rest[int(k) * int(m):]]})
+                value = f"{qps[key]}_y[{int(index)}]" if int(index) >= 0 else f"({config.real}){qps[key]}_status"
+                body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": value})
+                continue
             body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": pr.doprint(st.expr)})
         elif isinstance(st, Check):
             gd = st.guard
             code = f"{name.upper()}_ERR_{gd.code}"
-            body.append({"kind": "guard", "value": pr.doprint(gd.value), "scale": pr.doprint(gd.scale),
-                         "code": code, "what": gd.what})
+            body.append({"kind": "flag" if gd.soft else "guard", "value": pr.doprint(gd.value),
+                         "scale": pr.doprint(gd.scale), "code": code, "what": gd.what})
     outputs = []
     for (arg, exprs), (_, m, doc) in zip(prog.outputs, fn.outputs):
         args.append({"name": arg, "const": False, "array": True, "doc": doc, "size": len(exprs), "out": True})
@@ -171,6 +184,7 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
     spec = model.spec
     env = environment()
     functions = [describe_function(model, p, config) for p in programs.values()]
+    qp_sizes = {(b["k"], b["m"]) for f in functions for b in f["body"] if b["kind"] == "qp"}
     ctx = {
         "name": spec.name,
         "NAME": spec.name.upper(),
@@ -191,6 +205,10 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
         "functions": functions,
         "lit": config.literal,
         "fabs": "fabs" + ("f" if config.real == "float" else ""),
+        "qp": ({"k": max(k for k, _ in qp_sizes), "m": max(m for _, m in qp_sizes),
+                "tol": config.literal(1e-9 if config.real == "double" else 1e-5),
+                "pivot": config.literal(1e-14 if config.real == "double" else 1e-6)} if qp_sizes else None),
+        "internal_force": model.internal_force,
     }
     header = env.get_template("c/header.h.jinja").render(ctx)
     source = env.get_template("c/source.c.jinja").render(ctx)

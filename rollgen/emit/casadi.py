@@ -17,6 +17,7 @@ import casadi as ca
 import sympy
 
 from ..model.hand import HandModel
+from ..model.internal import MinNormQP
 from .program import Assign, Program
 
 _FUNCS = {
@@ -25,12 +26,55 @@ _FUNCS = {
 }
 
 
+def min_norm_qp_sx(k: int, m: int, C: list, d: list, tol: float = 1e-9):
+    """The QP of runtime/qp.py as an SX expression: the same enumeration of active sets, each
+    candidate's feasibility as a 0/1 expression, the least-norm feasible one selected with
+    if_else (then the least-violation vertex when none is feasible)."""
+    from itertools import combinations
+
+    Cm = ca.reshape(ca.vertcat(*C), k, m).T  # row-major m x k
+    dv = ca.vertcat(*d)
+    slack = dv - tol * (1 + ca.fabs(dv))
+    best_y, best_n, found = ca.SX.zeros(k), ca.SX(ca.inf), ca.SX(0)
+    for s in range(k + 1):
+        for S in combinations(range(m), s):
+            if s == 0:
+                y = ca.SX.zeros(k)
+                valid = ca.SX(1)
+            else:
+                Cs = Cm[list(S), :]
+                A = ca.mtimes(Cs, Cs.T)
+                det = ca.det(A)
+                valid = ca.fabs(det) > 1e-14 * ca.fmax(1, ca.mmax(ca.fabs(A))) ** s
+                y = ca.mtimes(Cs.T, ca.solve(A, dv[list(S)]))
+            feas = valid * ca.mmin(ca.mtimes(Cm, y) - slack >= 0)
+            n = ca.sumsqr(y)
+            better = feas * (n < best_n)
+            best_y = ca.if_else(better, y, best_y)
+            best_n = ca.if_else(better, n, best_n)
+            found = ca.fmax(found, feas)
+    lp_y, lp_t, lp_found = ca.SX.zeros(k), ca.SX(ca.inf), ca.SX(0)
+    Ct = ca.horzcat(Cm, ca.SX.ones(m))
+    for S in combinations(range(m), k + 1):
+        A = Ct[list(S), :]
+        valid = ca.fabs(ca.det(A)) > 1e-14
+        sol = ca.solve(A, dv[list(S)])
+        y, t = sol[:k], sol[k]
+        feas = valid * ca.mmin(ca.mtimes(Cm, y) + t - slack >= 0)
+        better = feas * (t < lp_t)
+        lp_y = ca.if_else(better, y, lp_y)
+        lp_t = ca.if_else(better, t, lp_t)
+    y = ca.if_else(found, best_y, lp_y)
+    return [y[i] for i in range(k)], 1 - found
+
+
 class SXTranslator:
     """SymPy expression -> CasADi SX, with symbols bound to SX values."""
 
     def __init__(self, env: dict):
         self.env = env
         self._memo: dict = {}
+        self._qp: dict = {}
 
     def __call__(self, expr):
         expr = sympy.sympify(expr)
@@ -74,6 +118,14 @@ class SXTranslator:
             if p == sympy.Rational(-1, 2):
                 return 1 / ca.sqrt(b)
             return b ** self(p)
+        if isinstance(e, MinNormQP):
+            index, k, m, *rest = e.args
+            key = tuple(rest)
+            if key not in self._qp:
+                vals = [self(a) for a in rest]
+                self._qp[key] = min_norm_qp_sx(int(k), int(m), vals[: int(k) * int(m)], vals[int(k) * int(m):])
+            y, status = self._qp[key]
+            return y[int(index)] if int(index) >= 0 else status
         for sf, cf in _FUNCS.items():
             if isinstance(e, sf):
                 return cf(self(e.args[0]))

@@ -14,6 +14,7 @@ import sympy
 
 from ..model.graph import Graph
 from ..model.hand import Function, HandModel
+from ..runtime.qp import qp_component
 
 
 def lambdify_program(graph: Graph, args: list, outputs: list[sympy.Matrix]) -> Callable:
@@ -22,7 +23,8 @@ def lambdify_program(graph: Graph, args: list, outputs: list[sympy.Matrix]) -> C
     flat = [list(m) for m in outputs]
     needed = graph.closure([e for f in flat for e in f])
     defs = [(s, graph.defs[s]) for s in needed]
-    fn = sympy.lambdify(args, flat, modules="math", cse=lambda exprs: (defs, exprs), docstring_limit=0)
+    fn = sympy.lambdify(args, flat, modules=[{"MinNormQP": qp_component}, "math"],
+                        cse=lambda exprs: (defs, exprs), docstring_limit=0)
     shapes = [m.shape for m in outputs]
 
     def call(*values):

@@ -37,12 +37,19 @@ def error_acceleration(g: Graph, X, Xdot, ref, kp, kv) -> sympy.Matrix:
         return g.let_matrix("a", sympy.Matrix(ref[6:9]) + kv * Ed + kp * E)
 
 
-def contact_force_command(g: Graph, h: HandTerms, a: sympy.Matrix, f_N: sympy.Matrix) -> sympy.Matrix:
-    """f_c = G^+ (M_o a - F_g) + f_N (CHS 4.3 with ERRATA E1): the contact forces that give the
-    object the acceleration a, plus the internal force f_N (G f_N = 0)."""
-    with g.stage("contact forces f_c = G^+ (M_o a - F_g) + f_N (CHS 4.3, ERRATA E1)"):
+def manipulation_force(g: Graph, h: HandTerms, a: sympy.Matrix) -> sympy.Matrix:
+    """f_A = G^+ (M_o a - F_g) (CHS 4.3): the least-norm contact forces that give the object
+    the acceleration a."""
+    with g.stage("manipulation force f_A = G^+ (M_o a - F_g) (CHS 4.3)"):
         Fo = g.let_matrix("Fo", h.M_o * a - h.F_g)
-        return g.let_matrix("fc", h.Gp * Fo + f_N)
+        return g.let_matrix("fA", h.Gp * Fo)
+
+
+def contact_force_command(g: Graph, f_A: sympy.Matrix, f_N: sympy.Matrix) -> sympy.Matrix:
+    """f_c = G^+ (M_o a - F_g) + f_N (CHS 4.3 with ERRATA E1): plus the internal force f_N
+    (G f_N = 0)."""
+    with g.stage("contact forces f_c = f_A + f_N (CHS 4.3, ERRATA E1)"):
+        return g.let_matrix("fc", f_A + f_N)
 
 
 def control_law(g: Graph, h: HandTerms, a: sympy.Matrix, f_c: sympy.Matrix) -> sympy.Matrix:

@@ -31,6 +31,7 @@ class Guard:
     scale: sympy.Expr
     code: str  # name of the status code, e.g. "SINGULAR_JBAR"
     what: str  # human description for comments and errors
+    soft: bool = False  # soft: ``value != 0`` sets the status but the function still completes
 
 
 class Graph:
@@ -43,6 +44,7 @@ class Graph:
         self._names: set[str] = set()
         self._dcache: dict[tuple[sympy.Symbol, sympy.Symbol], sympy.Expr] = {}
         self.notes: dict[sympy.Symbol, str] = {}  # the memo stage each definition belongs to
+        self.companions: dict[sympy.Symbol, list[sympy.Symbol]] = {}  # computed whenever the key is
         self._note = ""
 
     @contextmanager
@@ -104,6 +106,11 @@ class Graph:
         if not isinstance(value, sympy.Symbol) or value not in self.defs:
             raise ValueError(f"guard on {value!r}: only an intermediate can be guarded")
         self.guards[value] = Guard(value, sympy.sympify(scale), code, what)
+
+    def flag(self, value: sympy.Symbol, code: str, what: str) -> None:
+        """A soft check: when ``value`` is nonzero the function returns ``code`` -- with its
+        outputs computed (e.g. the least-violating internal force of an infeasible QP)."""
+        self.guards[value] = Guard(value, sympy.Integer(0), code, what, soft=True)
 
     # -- forward-mode differentiation --------------------------------------------------------
     def d(self, expr, var: sympy.Symbol) -> sympy.Expr:
@@ -178,4 +185,5 @@ class Graph:
                 continue
             need.add(s)
             stack.extend(t for t in self.defs[s].free_symbols if t in self.defs and t not in need)
+            stack.extend(t for t in self.companions.get(s, ()) if t not in need)
         return [s for s in self.defs if s in need]

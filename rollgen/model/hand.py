@@ -9,7 +9,8 @@ from dataclasses import dataclass, field
 import sympy
 
 from ..spec.load import HandSpec
-from . import contact, control, dynamics, grasp, kinematics
+from ..errors import SpecError
+from . import contact, control, dynamics, grasp, internal, kinematics
 from .graph import Graph
 from .kinematics import Frame
 from .linalg import block_diag, inverse_2x2
@@ -23,7 +24,10 @@ STATUS_CODES = {
     "SINGULAR_GRASP": (4, "G G^T is singular (the grasp map is not onto)"),
     "DEGENERATE_ROLLING": (5, "kappa_o + kappa_f = 0 at a contact: rolling is undetermined"),
     "SINGULAR_DYNAMICS": (6, "M_o + G Mc G^T is singular"),
+    "INFEASIBLE_INTERNAL_FORCE": (7, "optimal internal force: no f_N keeps every contact in its cone; the "
+                                  "outputs use the f_N that minimises the worst violation"),
 }
+INTERNAL_FORCE_MODES = ("none", "heuristic", "optimal")
 
 
 @dataclass
@@ -54,6 +58,7 @@ class HandModel:
     functions: dict[str, Function]
     quantities: dict[str, sympy.Matrix]  # named memo quantities for inspection and validation
     derive_seconds: float = 0.0
+    internal_force: str = "heuristic"
     layout: dict = field(default_factory=dict)
 
     @property
@@ -67,6 +72,13 @@ class HandModel:
     @property
     def nc(self) -> int:
         return self.spec.nc
+
+
+FN_DOC = {
+    "none": "f_N = 0                                             (internal force: none)",
+    "heuristic": "f_N = grasp_force (I - G^+ G) f_normal              (Section 5, heuristic)",
+    "optimal": "f_N = argmin |f_N| s.t. G f_N = 0, f_n >= f_min, |f_t| <= (mu - mu_margin) f_n (optimal)",
+}
 
 
 def state_names(spec: HandSpec) -> list[str]:
@@ -85,9 +97,13 @@ def reference_trajectory(spec: HandSpec) -> sympy.Matrix:
     return sympy.Matrix.vstack(Xd, Xd.diff(spec.t), Xd.diff(spec.t, 2))
 
 
-def build_model(spec: HandSpec, progress=None) -> HandModel:
-    """Derive every quantity of the method for ``spec``.  ``progress(msg)`` reports stages."""
+def build_model(spec: HandSpec, progress=None, internal_force: str | None = None) -> HandModel:
+    """Derive every quantity of the method for ``spec``.  ``progress(msg)`` reports stages;
+    ``internal_force`` (none | heuristic | optimal) overrides the spec's mode."""
     t0 = time.perf_counter()
+    mode = internal_force or spec.internal_force
+    if mode not in INTERNAL_FORCE_MODES:
+        raise SpecError("internal_force", f"unknown mode {mode!r} (choose from {', '.join(INTERNAL_FORCE_MODES)})")
     say = progress or (lambda msg: None)
     g = Graph()
     snames = state_names(spec)
@@ -112,7 +128,7 @@ def build_model(spec: HandSpec, progress=None) -> HandModel:
     gravity = sympy.Matrix(spec.gravity)
 
     U_o, Jbar_blocks, Jbar_inv_blocks, M_blocks, N_blocks = [], [], [], [], []
-    inward, residual, frames_out, rates_o, rates_f = [], [], [], [], []
+    inward, residual, frames_out, rates_o, rates_f, contact_points = [], [], [], [], [], []
     quantities: dict[str, sympy.Matrix] = {}
     k0 = 0
     for i, finger in enumerate(spec.fingers):
@@ -148,6 +164,7 @@ def build_model(spec: HandSpec, progress=None) -> HandModel:
         M_blocks.append(M_i)
         N_blocks.append(N_i)
         inward.append(nin)
+        contact_points.append(p_o)
         rates_o.append(xo)
         rates_f.append(xf)
         frames_out.append(sympy.Matrix.vstack(p_o, nin))
@@ -180,9 +197,16 @@ def build_model(spec: HandSpec, progress=None) -> HandModel:
                           N=sympy.Matrix.vstack(*N_blocks), M_o=M_o, F_g=F_g, b=b, Xdot=Xdot, qdot=qdot)
 
     say("control law and internal force")
-    f_N = grasp.heuristic_internal_force(g, G, Gp, inward, pmap["grasp_force"])
     a = control.error_acceleration(g, X, Xdot, ref, pmap["kp"], pmap["kv"])
-    f_c = control.contact_force_command(g, h, a, f_N)
+    f_A = control.manipulation_force(g, h, a)
+    if mode == "heuristic":
+        f_N = grasp.heuristic_internal_force(g, G, Gp, inward, pmap["grasp_force"])
+    elif mode == "optimal":
+        f_N = internal.optimal_internal_force(g, f_A, inward, contact_points, spec.mu - pmap["mu_margin"],
+                                              pmap["f_min"])
+    else:
+        f_N = sympy.zeros(2 * nc, 1)
+    f_c = control.contact_force_command(g, f_A, f_N)
     tau_cmd = control.control_law(g, h, a, f_c)
 
     say("forward dynamics")
@@ -209,7 +233,7 @@ def build_model(spec: HandSpec, progress=None) -> HandModel:
              "qdd_d = Jbar^-1 (G^T a + Gdot^T Xdot - Jbardot qdot) (CHS 4.10)",
              "f_c = G^+ (M_o a - F_g) + f_N,  G^+ = G^T (G G^T)^-1  (CHS 4.3)",
              "a = Xd_ddot + Kv (Xd_dot - Xdot) + Kp (Xd - X)      (CHS 4.12)",
-             "f_N = grasp_force (I - G^+ G) f_normal              (Section 5)"],
+             FN_DOC[mode]],
             [S, R, P], [("tau", tau_cmd, "joint torques (NQ)")]),
         "forward_dynamics": Function(
             "forward_dynamics", "Plant dynamics under the rolling constraints: accelerations and "
@@ -239,7 +263,7 @@ def build_model(spec: HandSpec, progress=None) -> HandModel:
             [("t", spec.t, "time (s)"), P], [("ref", ref_t, "[X_d, Xdot_d, Xddot_d] (9)")]),
         "internal_force": Function(
             "internal_force", "The internal force f_N the control law applies (G f_N = 0).",
-            ["f_N = grasp_force (I - G^+ G) f_normal   (Section 5, heuristic)"],
+            [FN_DOC[mode]],
             [S, R, P], [("fN", f_N, "internal force (2 NC)")]),
         "contact_frames": Function(
             "contact_frames", "Per contact: the contact point and the unit inward object normal "
@@ -252,6 +276,6 @@ def build_model(spec: HandSpec, progress=None) -> HandModel:
             [S, P], [("res", quantities["residual"], "[p_o - p_f (2), R_o n_o + R_f n_f (2)] per contact (4 NC)")]),
     }
     model = HandModel(spec=spec, graph=g, state=state, ref=ref, params=params, tau=tau, t=spec.t,
-                      functions=functions, quantities=quantities)
+                      functions=functions, quantities=quantities, internal_force=mode)
     model.derive_seconds = time.perf_counter() - t0
     return model

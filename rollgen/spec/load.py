@@ -20,7 +20,7 @@ from ..errors import SpecError
 from .expr import FUNCTIONS, parse_expr, scalar
 from .schema import SCHEMA, SPEC_VERSION
 
-ALWAYS_RUNTIME = {"kp": 25, "kv": 10, "grasp_force": 2}
+ALWAYS_RUNTIME = {"kp": 25, "kv": 10, "grasp_force": 2, "mu_margin": 0.05, "f_min": 0.1}
 RESERVED = {"t", "pi", *FUNCTIONS, *ALWAYS_RUNTIME}
 JOINTS_PER_FINGER = 2  # J-bar_i is 2 x n_i in the plane; the control law inverts it (CHS 4.10)
 
@@ -88,6 +88,7 @@ class HandSpec:
     initial_pose: tuple[float, float, float]
     initial_velocity: tuple[float, float, float]
     sha256: str
+    internal_force: str = "heuristic"
     source: str = ""
     defaults: dict = field(default_factory=dict)  # runtime symbol -> default value
 
@@ -306,7 +307,7 @@ def load_spec_text(text: str, source: str = "<spec>") -> HandSpec:
         val = r0.value(r0.expr(v, f"control.{pname}"), f"control.{pname}")
         if pname in ("kp", "kv") and not val > 0:
             raise SpecError(f"control.{pname}", f"must be > 0 so that s^2 + kv s + kp is Hurwitz (got {val:g})")
-        if pname == "grasp_force" and not val >= 0:
+        if pname in ("grasp_force", "mu_margin", "f_min") and not val >= 0:
             raise SpecError(f"control.{pname}", f"must be >= 0 (got {val:g})")
         params.append(Param(pname, sym, val))
         defaults[sym] = val
@@ -364,6 +365,7 @@ def load_spec_text(text: str, source: str = "<spec>") -> HandSpec:
         initial_pose=pose,
         initial_velocity=vel,
         sha256=hashlib.sha256(text.encode()).hexdigest(),
+        internal_force=doc.get("internal_force", "heuristic"),
         source=source,
         defaults=defaults,
     )

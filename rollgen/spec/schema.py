@@ -45,13 +45,22 @@ SCHEMA: dict = {
         "gravity": {**_VEC2, "description": "gravity acceleration in the base frame (default 0)"},
         "mu": {"$ref": "#/$defs/scalar", "description": "Coulomb friction coefficient"},
         "control": {
+            "description": "defaults of the always-runtime parameters",
             "type": "object",
             "additionalProperties": False,
             "properties": {
-                "kp": {"$ref": "#/$defs/scalar"},
-                "kv": {"$ref": "#/$defs/scalar"},
-                "grasp_force": {"$ref": "#/$defs/scalar"},
+                "kp": {"$ref": "#/$defs/scalar", "description": "position gain (default 25)"},
+                "kv": {"$ref": "#/$defs/scalar", "description": "velocity gain (default 10)"},
+                "grasp_force": {"$ref": "#/$defs/scalar", "description": "heuristic internal force scale (default 2)"},
+                "mu_margin": {"$ref": "#/$defs/scalar",
+                              "description": "optimal mode: friction cones tightened to mu - mu_margin (default 0.05)"},
+                "f_min": {"$ref": "#/$defs/scalar",
+                          "description": "optimal mode: smallest normal force per contact (default 0.1)"},
             },
+        },
+        "internal_force": {
+            "enum": ["none", "heuristic", "optimal"],
+            "description": "how the control law chooses f_N (default heuristic, the memo's Section 5)",
         },
         "object": {
             "type": "object",
