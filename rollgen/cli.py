@@ -117,6 +117,11 @@ def cmd_simulate(args) -> int:
     out = Path(args.out or Path("out") / spec.name)
     with atomic_folder(out) as tmp:
         write_outputs(tmp, traj, man, summary)
+        if args.plot:
+            from .pipeline import drawing_for
+            from .runtime.plot import write_pictures
+
+            write_pictures(tmp, drawing_for(model), traj, man, params, f"{spec.name}, internal force {model.internal_force}")
     s = summary
     print(f"{spec.name} ({args.backend}, internal force {model.internal_force}): {s['steps']} steps of {args.dt:g} s in {s['wall_time_s']:.3f} s wall "
           f"(status {s['status']}: {s['status_meaning']})")
@@ -133,8 +138,20 @@ def cmd_simulate(args) -> int:
     if lost or slip:
         print(f"  warning: contact would be lost at {lost} and slip at {slip} contact-steps "
               "(the simulation enforces rolling; a real hand would not)")
-    print(f"wrote {out}/trajectory.csv, {out}/summary.json")
+    extra = ", frames.png, animation.gif, tracking.png, friction.png, forces.png" if args.plot else ""
+    print(f"wrote {out}/: trajectory.csv, summary.json{extra}")
     return 0 if s["status"] == 0 else 1
+
+
+def cmd_reproduce(args) -> int:
+    from .emit.writer import atomic_folder
+    from .reproduce import reproduce
+
+    out = Path(args.out)
+    with atomic_folder(out) as tmp:
+        reproduce(tmp, Path(args.specs), progress=sys.stderr.isatty() or True, gif=not args.no_gif)
+    print(f"wrote {out}/report.md")
+    return 0
 
 
 def cmd_validate(args) -> int:
@@ -205,7 +222,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the loop on the compiled C (default) or on the CasADi Functions")
     s.add_argument("--internal-force", choices=["none", "heuristic", "optimal"], default=None,
                    help="how the control law picks f_N (default: the spec's, else heuristic)")
+    s.add_argument("--plot", action="store_true",
+                   help="also write frames.png, animation.gif, tracking.png, friction.png, forces.png")
     s.set_defaults(func=cmd_simulate)
+
+    s = sub.add_parser("reproduce", help="the memo's Section 5: both hands with f_N = 0, heuristic and optimal")
+    s.add_argument("--out", default="out/reproduce", help="output folder (default: out/reproduce)")
+    s.add_argument("--specs", default=str(Path(__file__).resolve().parent.parent / "specs"),
+                   help="folder with two_finger_ellipse.yaml and three_finger_rail.yaml")
+    s.add_argument("--no-gif", action="store_true", help="skip the animations (faster)")
+    s.set_defaults(func=cmd_reproduce)
 
     s = sub.add_parser("validate", help="check the generated C against finite differences and SymPy")
     s.add_argument("spec", help="hand spec (YAML)")

@@ -140,3 +140,30 @@ def compiled(model: HandModel, real: str = "double", harness: bool = True):
     path = build_shared(sources)
     man = json.loads(files["model.json"])
     return path, CFunctions(path, man, real), man
+
+
+def drawing_for(model: HandModel, samples: int = 160):
+    """Numbers to draw a hand with (runtime.plot.Drawing): body-frame outlines of the object and
+    fingertips, and a callable giving each finger's chain points and tip frame at a state."""
+    import sympy
+
+    from .runtime.plot import Drawing
+
+    spec = model.spec
+    s = np.linspace(0.0, 2 * np.pi, samples)
+
+    def outline(shape):
+        fx = sympy.lambdify(shape.s, shape.x.subs(spec.defaults), "numpy")
+        fy = sympy.lambdify(shape.s, shape.y.subs(spec.defaults), "numpy")
+        return np.column_stack([np.broadcast_to(fx(s), s.shape), np.broadcast_to(fy(s), s.shape)])
+
+    names = [f.name for f in spec.fingers]
+    ev = python_for(model).quantities([f"chain_{n}" for n in names] + [f"tip_frame_{n}" for n in names])
+    params = python_for(model).params
+
+    def pose(state):
+        vals = ev(state, params)
+        return vals[: len(names)], [v.ravel() for v in vals[len(names):]]
+
+    return Drawing(object_outline=outline(spec.object_shape), tip_outlines=[outline(f.tip) for f in spec.fingers],
+                   pose=pose, names=names)

@@ -55,7 +55,8 @@
  *   params[3] mu_margin = 0.05
  *   params[4] f_min = 0.1
  *
- * Status codes (every function returns int; outputs are written only when it returns 0):
+ * Status codes (every function returns int; outputs are written only when it returns 0, or 7:
+ * INFEASIBLE_INTERNAL_FORCE, whose outputs use the f_N of least worst violation):
  *   0  THREE_FINGER_RAIL_OK: success
  *   1  THREE_FINGER_RAIL_ERR_NONFINITE_INPUT: an input is NaN or infinite
  *   2  THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT: an output came out NaN or infinite

@@ -175,6 +175,8 @@ def build_model(spec: HandSpec, progress=None, internal_force: str | None = None
             f"speed_o_{fname}": sympy.Matrix([co.speed]), f"speed_f_{fname}": sympy.Matrix([cf.speed]),
             f"contact_point_o_{fname}": p_o, f"contact_point_f_{fname}": p_f,
             f"link_coms_{fname}": sympy.Matrix([[*c.p, c.angle] for c in kin.link_coms]),
+            f"chain_{fname}": sympy.Matrix([[p[0], p[1]] for p in kin.chain]),
+            f"tip_frame_{fname}": sympy.Matrix([[kin.tip.p[0], kin.tip.p[1], kin.tip.c, kin.tip.s]]),
         })
 
     say("grasp map, its derivative and pseudo-inverse")

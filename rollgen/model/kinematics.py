@@ -55,6 +55,7 @@ class FingerKinematics:
 
     link_coms: tuple[Frame, ...]
     tip: Frame
+    chain: tuple[sympy.Matrix, ...]  # base, each joint and link end, the tip origin (for drawing)
 
 
 def finger_forward_kinematics(g: Graph, finger: Finger, q: list[sympy.Symbol]) -> FingerKinematics:
@@ -75,7 +76,7 @@ def _chain(g: Graph, finger: Finger, q: list[sympy.Symbol]) -> FingerKinematics:
     fname = finger.name
     bc, bs = sympy.cos(finger.base_angle), sympy.sin(finger.base_angle)
     frame = Frame(sympy.Matrix(finger.base_position), bc, bs, finger.base_angle)
-    coms = []
+    coms, chain = [], [frame.p]
     for k, (joint, qk) in enumerate(zip(finger.joints, q), start=1):
         if joint.kind == "revolute":
             sq, cq = g.sincos(qk.name, qk)
@@ -86,12 +87,14 @@ def _chain(g: Graph, finger: Finger, q: list[sympy.Symbol]) -> FingerKinematics:
         com = Frame(g.let_matrix(f"pcom_{fname}_{k}", frame.point(sympy.Matrix(link.com))),
                     frame.c, frame.s, frame.angle)
         coms.append(com)
+        chain.append(frame.p)
         frame = translate(g, frame, sympy.Matrix([link.length, 0]), f"{fname}_{k}")
+        chain.append(frame.p)
     mc, ms = sympy.cos(finger.mount_angle), sympy.sin(finger.mount_angle)
     frame = translate(g, frame, sympy.Matrix(finger.mount_position), f"{fname}_mount")
     tip = rotate(g, frame, mc, ms, finger.mount_angle, f"{fname}_f")
-    tip = Frame(tip.p, tip.c, tip.s, tip.angle)
-    return FingerKinematics(tuple(coms), tip)
+    chain.append(tip.p)
+    return FingerKinematics(tuple(coms), tip, tuple(chain))
 
 
 def finger_jacobian(g: Graph, tip: Frame, q: list[sympy.Symbol], name: str) -> sympy.Matrix:

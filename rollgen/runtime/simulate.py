@@ -81,9 +81,15 @@ def run_harness(lib_path: Path, man: dict, x0: np.ndarray, params: np.ndarray, d
 def friction_ratios(traj: Trajectory, mu: float) -> tuple[np.ndarray, np.ndarray]:
     """Per step and contact: the normal force f_n = f . n (n the inward object normal) and the
     friction ratio |f_t| / (mu f_n), infinite when f_n <= 0 (CONVENTIONS 1)."""
-    K, nc = traj.fc.shape[0], traj.fc.shape[1] // 2
-    f = traj.fc.reshape(K, nc, 2)
-    n = traj.frames.reshape(K, nc, 4)[:, :, 2:4]
+    return cone_ratios(traj.fc, traj.frames, mu)
+
+
+def cone_ratios(fc: np.ndarray, frames: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray]:
+    """(f_n, friction ratio) from contact forces (K, 2NC) and contact frames (K, 4NC)."""
+    fc, frames = np.atleast_2d(fc), np.atleast_2d(frames)
+    K, nc = fc.shape[0], fc.shape[1] // 2
+    f = fc.reshape(K, nc, 2)
+    n = frames.reshape(K, nc, 4)[:, :, 2:4]
     fn = np.sum(f * n, axis=2)
     ft = f[:, :, 0] * (-n[:, :, 1]) + f[:, :, 1] * n[:, :, 0]
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -1,0 +1,77 @@
+"""``rollgen reproduce``: the memo's Section 5 experiments (Figures 5.1-5.4) -- both example
+hands with f_N = 0, with the heuristic grasping force and with the optimal internal force --
+with pictures and a report."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from . import pipeline
+from .errors import RollgenError
+from .runtime.assemble import assemble
+from .runtime.plot import write_pictures
+from .runtime.simulate import simulate, write_outputs
+
+HANDS = ["two_finger_ellipse", "three_finger_rail"]
+MODES = {"none": "f_N = 0 (memo Figures 5.1, 5.3)", "heuristic": "heuristic grasp force (Figures 5.2, 5.4)",
+         "optimal": "optimal internal force (beyond the memo)"}
+
+
+def run_one(spec_path: Path, mode: str, out: Path, gif: bool = True) -> dict:
+    model = pipeline.model_for(str(spec_path), internal_force=mode)
+    path, c, man = pipeline.compiled(model)
+    params = np.array([p["default"] for p in man["params"]])
+    x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
+    traj, summary = simulate(path, man, x0, params, 1e-3, man["duration"])
+    summary["internal_force"] = mode
+    out.mkdir(parents=True, exist_ok=True)
+    write_outputs(out, traj, man, summary)
+    write_pictures(out, pipeline.drawing_for(model), traj, man, params, f"{man['name']}: {MODES[mode]}", gif=gif)
+    return summary
+
+
+def _fmt(v: float) -> str:
+    return "∞" if not np.isfinite(v) else f"{v:.3f}"
+
+
+def reproduce(out: Path, specs: Path, progress: bool = True, gif: bool = True) -> dict:
+    results: dict = {}
+    for hand in HANDS:
+        spec = specs / f"{hand}.yaml"
+        if not spec.exists():
+            raise RollgenError(f"{spec}: no such spec (reproduce needs the shipped memo hands)")
+        for mode in MODES:
+            if progress:
+                print(f"  {hand}: {mode} ...", file=sys.stderr, flush=True)
+            results[(hand, mode)] = run_one(spec, mode, out / hand / mode, gif=gif)
+    lines = ["# The memo's Section 5, reproduced", "",
+             "Cole, Hauser & Sastry simulate two hands with the control law (4.12) and all rolling constraints",
+             "enforced, once with f_N = 0 (the contact forces stray outside the friction cones, Figures 5.1 and",
+             "5.3) and once with the heuristic grasping force (they stay inside, Figures 5.2 and 5.4). rollgen",
+             "runs both on its generated C (RK4, 1 ms, 4π s) and adds the optimal internal force: the least",
+             "|f_N| in N(G) with f_n ≥ f_min and |f_t| ≤ (μ − μ_margin) f_n at every contact.", ""]
+    for hand in HANDS:
+        s0 = results[(hand, "none")]
+        names = s0["contacts"]
+        lines += [f"## {hand}", "",
+                  "| internal force | worst friction ratio (" + ", ".join(names) + ") | outside the cone | "
+                  "peak \\|f_N\\| | mean \\|f_N\\| | min f_n | max tracking error |",
+                  "|---|---|---|---|---|---|---|"]
+        for mode, label in MODES.items():
+            s = results[(hand, mode)]
+            lines.append(f"| {label} | " + ", ".join(_fmt(r) for r in s["worst_friction_ratio"]) +
+                         f" | {100 * s['fraction_outside_cone']:.1f} % | {s['max_internal_force']:.3f} | "
+                         f"{s['mean_internal_force']:.3f} | {s['min_normal_force']:.3f} | {s['max_tracking_error']:.3e} |")
+        lines.append("")
+        for mode, label in MODES.items():
+            lines += [f"### {label}", "", f"![frames]({hand}/{mode}/frames.png)", "",
+                      f"![friction ratios]({hand}/{mode}/friction.png)", ""]
+            if gif:
+                lines += [f"Animation: [{hand}/{mode}/animation.gif]({hand}/{mode}/animation.gif)", ""]
+        lines += [f"Tracking (identical in every mode: the internal force does not move the object): "
+                  f"![tracking]({hand}/none/tracking.png)", ""]
+    (out / "report.md").write_text("\n".join(lines) + "\n")
+    return results

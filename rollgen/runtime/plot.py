@@ -1,0 +1,219 @@
+"""Pictures of a simulation (matplotlib; Pillow for the GIF): stick-figure frames like the memo's
+Figures 5.1-5.4, an animation, tracking error against the linear error dynamics, friction
+ratios and forces.  Numbers only: the geometry comes in as a ``Drawing``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .simulate import Trajectory, cone_ratios, friction_ratios, linear_error_prediction  # noqa: E402
+
+INSIDE, OUTSIDE, CONE = "#1f77b4", "#d62728", "0.45"
+COLORS = ["#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2"]
+
+
+@dataclass
+class Drawing:
+    object_outline: np.ndarray  # (P, 2) in the object frame
+    tip_outlines: list[np.ndarray]  # (P, 2) per finger, in its fingertip frame
+    pose: Callable  # state -> (chains [(n, 2)], tip frames [(x, y, c, s)])
+    names: list[str]
+
+
+def _rot(c, s, pts):
+    return pts @ np.array([[c, s], [-s, c]])
+
+
+def _extent(drawing: Drawing, traj: Trajectory, idx) -> tuple:
+    pts = []
+    for k in idx:
+        chains, _ = drawing.pose(traj.state[k])
+        pts += [c for c in chains]
+        x, y, th = traj.state[k][:3]
+        pts.append(_rot(np.cos(th), np.sin(th), drawing.object_outline) + [x, y])
+    allp = np.vstack(pts)
+    lo, hi = allp.min(axis=0), allp.max(axis=0)
+    pad = 0.12 * max(hi - lo)
+    return lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad
+
+
+def draw_hand(ax, drawing: Drawing, traj: Trajectory, k: int, mu: float, force_scale: float, t_label=True,
+              cone_len: float = 0.3):
+    """One snapshot: links as segments, joints as dots, outlines, contact forces with their
+    friction cones (dotted); a force outside its cone is red."""
+    x, y, th = traj.state[k][:3]
+    obj = _rot(np.cos(th), np.sin(th), drawing.object_outline) + [x, y]
+    ax.fill(obj[:, 0], obj[:, 1], color="0.88", zorder=1)
+    ax.plot(obj[:, 0], obj[:, 1], color="0.2", lw=1.2, zorder=2)
+    ax.plot([x], [y], "+", color="0.2", ms=6, zorder=3)
+    chains, tips = drawing.pose(traj.state[k])
+    for i, (chain, tip) in enumerate(zip(chains, tips)):
+        col = COLORS[i % len(COLORS)]
+        ax.plot(chain[:, 0], chain[:, 1], "-", color=col, lw=2.2, zorder=4)
+        ax.plot(chain[:-1, 0], chain[:-1, 1], "o", color=col, ms=4, zorder=5)
+        out = _rot(tip[2], tip[3], drawing.tip_outlines[i]) + tip[:2]
+        ax.plot(out[:, 0], out[:, 1], color=col, lw=1.4, zorder=4)
+    nc = len(chains)
+    frames = traj.frames[k].reshape(nc, 4)
+    fc = traj.fc[k].reshape(nc, 2)
+    _, ratio = cone_ratios(traj.fc[k], traj.frames[k], mu)
+    for i in range(nc):
+        p, n = frames[i, :2], frames[i, 2:]
+        t = np.array([-n[1], n[0]])
+        for sgn in (1, -1):  # cone edges: n +- mu t, drawn from the contact point, dotted
+            e = (n + sgn * mu * t) / np.hypot(1, mu)
+            ax.plot([p[0], p[0] + cone_len * e[0]], [p[1], p[1] + cone_len * e[1]], ":", color=CONE, lw=1.0, zorder=6)
+        f = fc[i] * force_scale
+        col = OUTSIDE if ratio[0, i] > 1 else INSIDE
+        ax.annotate("", xy=p + f, xytext=p, arrowprops=dict(arrowstyle="-|>", color=col, lw=1.8), zorder=7)
+    if t_label:
+        ax.set_title(f"t = {traj.t[k]:.2f} s", fontsize=9)
+    ax.set_aspect("equal")
+
+
+def _force_scale(traj: Trajectory, extent) -> float:
+    mags = np.linalg.norm(traj.fc.reshape(len(traj.t), -1, 2), axis=2)
+    peak = float(np.nanpercentile(mags, 95)) if mags.size else 1.0  # robust to the start-up transient
+    return 0.3 * max(extent[1] - extent[0], extent[3] - extent[2]) / max(peak, 1e-9)
+
+
+def plot_frames(drawing: Drawing, traj: Trajectory, man: dict, path: Path, title: str, n: int = 8) -> None:
+    idx = np.linspace(0, len(traj.t) - 1, n).astype(int)
+    ext = _extent(drawing, traj, idx)
+    scale = _force_scale(traj, ext)
+    cols = 4
+    rows = int(np.ceil(n / cols))
+    aspect = (ext[3] - ext[2]) / (ext[1] - ext[0])
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, (3.2 * aspect + 0.5) * rows + 0.5), squeeze=False)
+    for ax, k in zip(axes.ravel(), idx):
+        draw_hand(ax, drawing, traj, int(k), man["mu"], scale)
+        ax.set_xlim(ext[0], ext[1])
+        ax.set_ylim(ext[2], ext[3])
+        ax.tick_params(labelsize=7)
+    for ax in axes.ravel()[len(idx):]:
+        ax.axis("off")
+    for ax in axes[-1]:
+        ax.set_xlabel("x [m]", fontsize=8)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("y [m]", fontsize=8)
+    fig.suptitle(f"{title}   (arrows: contact forces, {1 / scale:.2g} N per m; dotted: friction cones; "
+                 "red: outside the cone)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def animate(drawing: Drawing, traj: Trajectory, man: dict, path: Path, title: str, frames: int = 50, fps: int = 10) -> None:
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    idx = np.linspace(0, len(traj.t) - 1, frames).astype(int)
+    ext = _extent(drawing, traj, idx)
+    scale = _force_scale(traj, ext)
+    fig, ax = plt.subplots(figsize=(4.6, 4.4))
+
+    def update(j):
+        ax.clear()
+        draw_hand(ax, drawing, traj, int(idx[j]), man["mu"], scale, t_label=False)
+        ax.set_xlim(ext[0], ext[1])
+        ax.set_ylim(ext[2], ext[3])
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_title(f"{title}  t = {traj.t[idx[j]]:.2f} s", fontsize=9)
+
+    anim = FuncAnimation(fig, update, frames=len(idx))
+    anim.save(str(path), writer=PillowWriter(fps=fps), dpi=60)
+    plt.close(fig)
+
+
+def plot_tracking(traj: Trajectory, man: dict, params, path: Path, title: str) -> None:
+    E = traj.ref[:, :3] - traj.state[:, :3]
+    Ed = traj.ref[:, 3:6] - traj.state[:, 3:6]
+    pred = linear_error_prediction(E[0], Ed[0], float(params[0]), float(params[1]), traj.t)
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    for j, (lab, unit) in enumerate((("x", "m"), ("y", "m"), ("θ", "rad"))):
+        ax.plot(traj.t, E[:, j], color=COLORS[j], lw=1.8, label=f"E_{lab} [{unit}]")
+        ax.plot(traj.t, pred[:, j], "--", color="k", lw=0.9, label="Ë + K_v Ė + K_p E = 0" if j == 0 else None)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("tracking error E = X_d − X")
+    dev = float(np.max(np.abs(E - pred)))
+    ax.set_title(f"{title}: tracking error (max deviation from the linear error dynamics {dev:.1e})", fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_friction(traj: Trajectory, man: dict, path: Path, title: str) -> None:
+    _, ratio = friction_ratios(traj, man["mu"])
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    cap = 3.0
+    for i, f in enumerate(man["fingers"]):
+        r = np.where(np.isfinite(ratio[:, i]), ratio[:, i], np.nan)
+        ax.plot(traj.t, np.clip(r, 0, cap), color=COLORS[i % len(COLORS)], lw=1.5, label=f"{f['name']}")
+        lost = ~np.isfinite(ratio[:, i])
+        if lost.any():
+            ax.plot(traj.t[lost], np.full(lost.sum(), cap), "|", color=COLORS[i % len(COLORS)], ms=8)
+    ax.axhline(1.0, color=OUTSIDE, lw=1.2, ls="--", label="cone edge (ratio 1)")
+    ax.set_ylim(0, cap * 1.05)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("|f_t| / (μ f_n)")
+    ax.set_title(f"{title}: friction ratio per contact (ticks at the top: f_n ≤ 0, contact lost)", fontsize=9)
+    ax.legend(fontsize=8, loc="upper right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_forces(traj: Trajectory, man: dict, path: Path, title: str) -> None:
+    fn, _ = friction_ratios(traj, man["mu"])
+    K, nc = fn.shape
+    f = traj.fc.reshape(K, nc, 2)
+    n = traj.frames.reshape(K, nc, 4)[:, :, 2:4]
+    ft = f[:, :, 0] * (-n[:, :, 1]) + f[:, :, 1] * n[:, :, 0]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for i, fi in enumerate(man["fingers"]):
+        col = COLORS[i % len(COLORS)]
+        axes[0].plot(traj.t, fn[:, i], color=col, lw=1.5, label=f"f_n {fi['name']}")
+        axes[0].plot(traj.t, ft[:, i], "--", color=col, lw=1.0, label=f"f_t {fi['name']}")
+    axes[0].axhline(0, color="k", lw=0.6)
+    axes[0].set_xlabel("t [s]")
+    axes[0].set_ylabel("contact force [N]")
+    axes[0].set_title("normal (solid) and tangential (dashed) contact forces", fontsize=9)
+    axes[0].legend(fontsize=7, ncol=2)
+    axes[1].plot(traj.t, np.linalg.norm(traj.fN, axis=1), color="k", lw=1.5, label="|f_N| (internal)")
+    axes[1].plot(traj.t, np.linalg.norm(traj.fc - traj.fN, axis=1), color=COLORS[2], lw=1.2,
+                 label="|f_c − f_N| (manipulation)")
+    axes[1].set_xlabel("t [s]")
+    axes[1].set_ylabel("force [N]")
+    axes[1].set_title("internal and manipulation force", fontsize=9)
+    axes[1].legend(fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def write_pictures(out: Path, drawing: Drawing, traj: Trajectory, man: dict, params, title: str,
+                   gif: bool = True) -> list[str]:
+    out = Path(out)
+    plot_frames(drawing, traj, man, out / "frames.png", title)
+    plot_tracking(traj, man, params, out / "tracking.png", title)
+    plot_friction(traj, man, out / "friction.png", title)
+    plot_forces(traj, man, out / "forces.png", title)
+    names = ["frames.png", "tracking.png", "friction.png", "forces.png"]
+    if gif:
+        animate(drawing, traj, man, out / "animation.gif", title)
+        names.append("animation.gif")
+    return names

@@ -1,0 +1,163 @@
+"""The optimal internal force (issue 5): the generated QP against SciPy's solution of the same
+problem, infeasible cases, and the closed-loop runs of both memo hands with pictures."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+from scipy.optimize import linprog, minimize
+
+from rollgen import pipeline
+from rollgen.runtime.qp import min_norm_qp
+from conftest import SPECS
+
+
+@pytest.fixture(scope="module", params=list(SPECS))
+def optimal(request):
+    model = pipeline.model_for(str(SPECS[request.param]), internal_force="optimal")
+    path, c, man = pipeline.compiled(model)
+    states = pipeline.random_states_for(model, 12, seed=4)
+    return request.param, model, c, man, states
+
+
+def _problem(c, man, x, ref, params):
+    """The QP written independently of rollgen's staging: variables f_N (2NC)."""
+    nc = man["nc"]
+    G = c.grasp_map(x, params).reshape(3, 2 * nc)
+    m_o, j_o = 1.0, 0.1  # both memo hands (CONVENTIONS 4); no gravity
+    kp, kv = params[0], params[1]
+    a = ref[6:9] + kv * (ref[3:6] - x[3:6]) + kp * (ref[0:3] - x[0:3])
+    fA = np.linalg.pinv(G) @ (np.diag([m_o, m_o, j_o]) @ a)
+    frames = c.contact_frames(x, params).reshape(nc, 4)
+    mu_eff, f_min = man["mu"] - params[3], params[4]
+    A, b = [], []
+    for i in range(nc):
+        n = frames[i, 2:]
+        t = np.array([-n[1], n[0]])
+        for row, lo in ((n, f_min), (mu_eff * n - t, 0.0), (mu_eff * n + t, 0.0)):
+            r = np.zeros(2 * nc)
+            r[2 * i:2 * i + 2] = row
+            A.append(r)
+            b.append(lo - row @ fA[2 * i:2 * i + 2])
+    return G, np.array(A), np.array(b)
+
+
+def test_optimal_internal_force_equals_scipy(optimal):
+    name, model, c, man, states = optimal
+    params = np.array([p["default"] for p in man["params"]])
+    rng = np.random.default_rng(0)
+    checked = 0
+    for x in states:
+        ref = c.reference(rng.uniform(0, 12), params)
+        status, (fN,) = c.call("internal_force", x, ref, params)
+        G, A, b = _problem(c, man, x, ref, params)
+        # SciPy: SLSQP on the scaled problem, started from a feasible point found by HiGHS
+        sc = max(1.0, np.max(np.abs(b)))
+        n = len(fN)
+        lp = linprog(np.zeros(n), A_ub=-A, b_ub=-b / sc, A_eq=G, b_eq=np.zeros(3), bounds=[(None, None)] * n,
+                     method="highs")
+        res = minimize(lambda u: u @ u, lp.x if lp.success else np.zeros(n), jac=lambda u: 2 * u, method="SLSQP",
+                       constraints=[{"type": "eq", "fun": lambda u: G @ u, "jac": lambda u: G},
+                                    {"type": "ineq", "fun": lambda u: A @ u - b / sc, "jac": lambda u: A}],
+                       options={"ftol": 1e-13, "maxiter": 1000})
+        if status == 0:
+            assert lp.success and res.success, res.message
+            assert np.max(np.abs(fN - sc * res.x)) <= 1e-6, (fN, sc * res.x)
+            assert np.min(A @ fN - b) >= -1e-9 and np.max(np.abs(G @ fN)) < 1e-12
+            checked += 1
+    assert checked >= 10
+
+
+def test_infeasible_gives_status_and_least_violation(optimal):
+    name, model, c, man, states = optimal
+    params = np.array([p["default"] for p in man["params"]])
+    params[3] = man["mu"] + 0.3  # mu - mu_margin < 0: no force is inside every tightened cone
+    x = states[0]
+    ref = c.reference(0.3, params)
+    status, (fN,) = c.call("internal_force", x, ref, params)
+    assert status == man["status"]["INFEASIBLE_INTERNAL_FORCE"]["code"]
+    assert np.all(np.isfinite(fN))
+    st_tau, (tau,) = c.call("control", x, ref, params)
+    assert st_tau == status and np.all(np.isfinite(tau))  # the control law still gives torques
+    G, A, b = _problem(c, man, x, ref, params)
+    # LP: min t s.t. A f + t >= b, G f = 0 (scipy's HiGHS)
+    n = len(fN)
+    lp = linprog(np.r_[np.zeros(n), 1.0], A_ub=-np.c_[A, np.ones(len(b))], b_ub=-b,
+                 A_eq=np.c_[G, np.zeros(3)], b_eq=np.zeros(3), bounds=[(None, None)] * (n + 1), method="highs")
+    assert lp.success
+    worst = np.max(b - A @ fN)
+    assert worst == pytest.approx(lp.x[-1], abs=1e-7)
+
+
+def test_numpy_qp_reference_matches_scipy_on_random_problems():
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        k, m = rng.integers(1, 4), rng.integers(3, 9)
+        C, d = rng.normal(size=(m, k)), rng.normal(size=m)
+        y, status = min_norm_qp(C, d)
+        if status == 0:
+            res = minimize(lambda v: v @ v, np.zeros(k), jac=lambda v: 2 * v, method="SLSQP",
+                           constraints=[{"type": "ineq", "fun": lambda v: C @ v - d, "jac": lambda v: C}],
+                           options={"ftol": 1e-16, "maxiter": 500})
+            assert np.max(np.abs(y - res.x)) < 1e-6
+        else:
+            lp = linprog(np.r_[np.zeros(k), 1.0], A_ub=-np.c_[C, np.ones(m)], b_ub=-d,
+                         bounds=[(None, None)] * (k + 1), method="highs")
+            assert lp.status in (0, 3)
+            if lp.status == 0:
+                assert np.max(d - C @ y) == pytest.approx(lp.x[-1], abs=1e-8)
+
+
+def test_casadi_optimal_internal_force_matches_c(optimal):
+    name, model, c, man, states = optimal
+    fns = pipeline.casadi_for(model)
+    params = np.array([p["default"] for p in man["params"]])
+    for x in states[:5]:
+        ref = c.reference(0.7, params)
+        np.testing.assert_allclose(np.array(fns["internal_force"](x, ref, params)).ravel(),
+                                   c.internal_force(x, ref, params), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(np.array(fns["control"](x, ref, params)).ravel(),
+                                   c.control(x, ref, params), rtol=1e-9, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory):
+    out = tmp_path_factory.mktemp("repro") / "run"
+    r = subprocess.run([sys.executable, "-m", "rollgen", "reproduce", "--out", str(out), "--no-gif"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+@pytest.mark.parametrize("hand", list(SPECS))
+def test_reproduce_memo_section_5(reproduced, hand):
+    s = {m: json.loads((reproduced / hand / m / "summary.json").read_text()) for m in ("none", "heuristic", "optimal")}
+    assert s["none"]["fraction_outside_cone"] > 0.5
+    assert max(s["heuristic"]["worst_friction_ratio"]) < 1
+    assert max(s["optimal"]["worst_friction_ratio"]) < 1 and s["optimal"]["fraction_outside_cone"] == 0
+    assert s["optimal"]["min_normal_force"] >= 0.1 - 1e-9  # f_min
+    assert s["optimal"]["max_internal_force"] < s["heuristic"]["max_internal_force"]
+    assert s["optimal"]["status"] == 0
+    for m in s:
+        for pic in ("frames.png", "tracking.png", "friction.png", "forces.png"):
+            with Image.open(reproduced / hand / m / pic) as im:
+                im.verify()
+            with Image.open(reproduced / hand / m / pic) as im:
+                assert im.size[0] > 300 and im.size[1] > 200
+    report = (reproduced / "report.md").read_text()
+    assert f"## {hand}" in report and f"{hand}/optimal/frames.png" in report
+
+
+def test_simulate_plot_writes_an_animation(tmp_path):
+    out = tmp_path / "o"
+    r = subprocess.run([sys.executable, "-m", "rollgen", "simulate", str(SPECS["three_finger_rail"]), "--plot",
+                        "--internal-force", "optimal", "--duration", "2", "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    with Image.open(out / "animation.gif") as im:
+        assert im.format == "GIF" and im.n_frames > 10
+    for pic in ("frames.png", "tracking.png", "friction.png", "forces.png"):
+        with Image.open(out / pic) as im:
+            im.verify()
