@@ -143,6 +143,56 @@ def cmd_simulate(args) -> int:
     return 0 if s["status"] == 0 else 1
 
 
+def cmd_analyze(args) -> int:
+    import numpy as np
+
+    from .pipeline import compiled, model_for
+    from .runtime.analysis import analyze_state
+    from .runtime.assemble import assemble
+    from .spec.load import load_spec
+
+    spec = load_spec(args.spec)
+    model = model_for(spec, _progress(sys.stderr.isatty()))
+    path, c, man = compiled(model)
+    params = np.array([p["default"] for p in man["params"]])
+    x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
+    rep = analyze_state(c, man, x0, params)
+    doc = rep.as_dict()
+    print(f"{spec.name}: grasp at the assembled initial state")
+    for key in ("rank_G", "prehensile", "force_closure", "manipulability_index", "force_closure_index",
+                "epsilon_l1", "cond_jbar", "prehensility_margin"):
+        v = doc[key]
+        print(f"  {key:<22} {v:.6g}" if isinstance(v, float) else f"  {key:<22} {v}")
+    for m in rep.messages:
+        print(f"  {m}")
+    if args.along_trajectory or args.plot:
+        from .runtime.simulate import simulate
+
+        traj, _ = simulate(path, man, x0, params, 1e-3, spec.duration, progress=sys.stderr.isatty())
+        idx = np.linspace(0, len(traj.t) - 1, args.samples).astype(int)
+        series = [analyze_state(c, man, traj.state[k], params).as_dict() for k in idx]
+        keys = ("rank_G", "prehensile", "force_closure", "manipulability_index", "force_closure_index",
+                "epsilon_l1", "cond_jbar", "prehensility_margin")
+        doc["trajectory"] = {"t": [float(traj.t[k]) for k in idx], **{k: [s[k] for s in series] for k in keys}}
+        lost = [t for t, fc in zip(doc["trajectory"]["t"], doc["trajectory"]["force_closure"]) if not fc]
+        print(f"  along the motion ({args.samples} samples): force closure "
+              f"{'throughout' if not lost else f'lost at {len(lost)} samples, first t = {lost[0]:.2f} s'}; "
+              f"manipulability index {min(doc['trajectory']['manipulability_index']):.4g}.."
+              f"{max(doc['trajectory']['manipulability_index']):.4g}; epsilon_l1 "
+              f"{min(doc['trajectory']['epsilon_l1']):.4g}..{max(doc['trajectory']['epsilon_l1']):.4g}")
+        if args.plot:
+            from .emit.writer import atomic_folder
+            from .runtime.plot import plot_grasp
+
+            with atomic_folder(Path(args.plot)) as tmp:
+                plot_grasp(doc["trajectory"], tmp / "grasp.png", spec.name)
+            print(f"wrote {args.plot}/grasp.png")
+    if args.json:
+        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
 def cmd_reproduce(args) -> int:
     from .emit.writer import atomic_folder
     from .reproduce import reproduce
@@ -225,6 +275,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plot", action="store_true",
                    help="also write frames.png, animation.gif, tracking.png, friction.png, forces.png")
     s.set_defaults(func=cmd_simulate)
+
+    s = sub.add_parser("analyze", help="grasp analysis (Section 3): force closure, prehensility, quality")
+    s.add_argument("spec", help="hand spec (YAML)")
+    s.add_argument("--json", default=None, help="write the results as JSON")
+    s.add_argument("--along-trajectory", action="store_true", help="also at samples of the simulated motion")
+    s.add_argument("--samples", type=int, default=200, help="samples along the motion (default 200)")
+    s.add_argument("--plot", default=None, metavar="DIR", help="write DIR/grasp.png (implies --along-trajectory)")
+    s.set_defaults(func=cmd_analyze)
 
     s = sub.add_parser("reproduce", help="the memo's Section 5: both hands with f_N = 0, heuristic and optimal")
     s.add_argument("--out", default="out/reproduce", help="output folder (default: out/reproduce)")

@@ -15,7 +15,7 @@ from rollgen import pipeline
 from rollgen.runtime.build import STRICT_FLAGS, compile_c, find_compiler
 from conftest import ROOT, SPECS
 
-DOUBLE_MATH = {"sin", "cos", "tan", "sqrt", "fabs", "pow", "exp", "log", "sincos", "atan2"}
+DOUBLE_MATH = {"sin", "cos", "tan", "sqrt", "fabs", "pow", "exp", "log", "sincos", "atan2", "acos", "fmax", "fmin"}
 COMPILERS = [c for c in ("gcc", "clang") if shutil.which(c)]
 
 

@@ -1265,6 +1265,181 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
     return status;
 }
 
+/* three_finger_rail_grasp_quality: Grasp quality for watching singularities at run time (Section 3).
+ *   out[0] = sigma_min(G Jbar^-T)   manipulability index   (CHS 3.12-3.13)
+ *   out[1] = sigma_max(G Jbar^-T)   force closure index
+ *   out[2] = cond_2(Jbar)            (closed form, no iteration)
+ */
+int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *out)
+{
+    int status = THREE_FINGER_RAIL_OK;
+    const three_finger_rail_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + (((((state[16] - state[16]) + (state[17] - state[17])) + ((state[18] - state[18]) + (state[19] - state[19]))) + (((state[20] - state[20]) + (state[21] - state[21])) + ((state[22] - state[22]) + (state[23] - state[23])))) + ((((params[0] - params[0]) + (params[1] - params[1])) + ((params[2] - params[2]) + (params[3] - params[3]))) + (params[4] - params[4]))));
+    if (!(input_probe == 0)) {
+        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
+    }
+    const three_finger_rail_real theta = state[2];
+    const three_finger_rail_real q_f0_2 = state[7];
+    const three_finger_rail_real q_f1_2 = state[9];
+    const three_finger_rail_real q_f2_2 = state[11];
+    const three_finger_rail_real xi_o_f0 = state[18];
+    const three_finger_rail_real xi_o_f1 = state[19];
+    const three_finger_rail_real xi_o_f2 = state[20];
+    const three_finger_rail_real xi_f_f0 = state[21];
+    const three_finger_rail_real xi_f_f1 = state[22];
+    const three_finger_rail_real xi_f_f2 = state[23];
+    /* object orientation R_o */
+    const three_finger_rail_real s_theta = sin(theta);
+    const three_finger_rail_real c_theta = cos(theta);
+    /* forward kinematics of finger f0 (CHS 3.7) */
+    const three_finger_rail_real s_q_f0_2 = sin(q_f0_2);
+    const three_finger_rail_real c_q_f0_2 = cos(q_f0_2);
+    /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    const three_finger_rail_real s_o_f0 = sin(xi_o_f0);
+    const three_finger_rail_real c_o_f0 = cos(xi_o_f0);
+    const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
+    const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
+    /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    const three_finger_rail_real s_f_f0 = sin(xi_f_f0);
+    const three_finger_rail_real c_f_f0 = cos(xi_f_f0);
+    const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
+    const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const three_finger_rail_real ro_f0_0 = c_o_f0_0*c_theta - c_o_f0_1*s_theta;
+    const three_finger_rail_real ro_f0_1 = c_o_f0_0*s_theta + c_o_f0_1*c_theta;
+    const three_finger_rail_real rf_f0_0 = c_f_f0_0*c_q_f0_2 - c_f_f0_1*s_q_f0_2;
+    const three_finger_rail_real rf_f0_1 = c_f_f0_0*s_q_f0_2 + c_f_f0_1*c_q_f0_2;
+    /* closed-form inverse: det(J-bar_f0), one reciprocal */
+    const three_finger_rail_real det_Jbar_f0 = rf_f0_1;
+    if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_SINGULAR_TOL * (0.5*(rf_f0_0*rf_f0_0) + 0.5*(rf_f0_1*rf_f0_1) + 0.5))) {
+        return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) */
+    }
+    const three_finger_rail_real idet_Jbar_f0 = (1.0/det_Jbar_f0);
+    const three_finger_rail_real inv_Jbar_f0_0_0 = idet_Jbar_f0*rf_f0_0;
+    const three_finger_rail_real inv_Jbar_f0_0_1 = idet_Jbar_f0*rf_f0_1;
+    /* forward kinematics of finger f1 (CHS 3.7) */
+    const three_finger_rail_real s_q_f1_2 = sin(q_f1_2);
+    const three_finger_rail_real c_q_f1_2 = cos(q_f1_2);
+    /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
+    const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
+    /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
+    const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
+    /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    const three_finger_rail_real s_o_f1 = sin(xi_o_f1);
+    const three_finger_rail_real c_o_f1 = cos(xi_o_f1);
+    const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
+    const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
+    /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    const three_finger_rail_real s_f_f1 = sin(xi_f_f1);
+    const three_finger_rail_real c_f_f1 = cos(xi_f_f1);
+    const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
+    const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const three_finger_rail_real ro_f1_0 = c_o_f1_0*c_theta - c_o_f1_1*s_theta;
+    const three_finger_rail_real ro_f1_1 = c_o_f1_0*s_theta + c_o_f1_1*c_theta;
+    const three_finger_rail_real rf_f1_0 = c_f_f1_0*c_q_f1_2 - c_f_f1_1*s_q_f1_2;
+    const three_finger_rail_real rf_f1_1 = c_f_f1_0*s_q_f1_2 + c_f_f1_1*c_q_f1_2;
+    const three_finger_rail_real w1 = dp_f1_j1_0_dq_f1_1*rf_f1_0;
+    /* closed-form inverse: det(J-bar_f1), one reciprocal */
+    const three_finger_rail_real det_Jbar_f1 = -0.5*rf_f1_1 + w1;
+    if (!(fabs(det_Jbar_f1) > THREE_FINGER_RAIL_SINGULAR_TOL * (0.5*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1) + 0.5*(rf_f1_0*rf_f1_0) + 0.5*(rf_f1_1*rf_f1_1) + 0.125))) {
+        return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f1) */
+    }
+    const three_finger_rail_real idet_Jbar_f1 = (1.0/det_Jbar_f1);
+    const three_finger_rail_real inv_Jbar_f1_0_0 = idet_Jbar_f1*rf_f1_0;
+    const three_finger_rail_real inv_Jbar_f1_0_1 = idet_Jbar_f1*rf_f1_1;
+    const three_finger_rail_real inv_Jbar_f1_1_0 = 0.5*idet_Jbar_f1;
+    const three_finger_rail_real inv_Jbar_f1_1_1 = dp_f1_j1_0_dq_f1_1*idet_Jbar_f1;
+    /* forward kinematics of finger f2 (CHS 3.7) */
+    const three_finger_rail_real s_q_f2_2 = sin(q_f2_2);
+    const three_finger_rail_real c_q_f2_2 = cos(q_f2_2);
+    /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    const three_finger_rail_real s_o_f2 = sin(xi_o_f2);
+    const three_finger_rail_real c_o_f2 = cos(xi_o_f2);
+    const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
+    const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
+    /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    const three_finger_rail_real s_f_f2 = sin(xi_f_f2);
+    const three_finger_rail_real c_f_f2 = cos(xi_f_f2);
+    const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
+    const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const three_finger_rail_real ro_f2_0 = c_o_f2_0*c_theta - c_o_f2_1*s_theta;
+    const three_finger_rail_real ro_f2_1 = c_o_f2_0*s_theta + c_o_f2_1*c_theta;
+    const three_finger_rail_real rf_f2_0 = c_f_f2_0*c_q_f2_2 - c_f_f2_1*s_q_f2_2;
+    const three_finger_rail_real rf_f2_1 = c_f_f2_0*s_q_f2_2 + c_f_f2_1*c_q_f2_2;
+    const three_finger_rail_real w3 = dp_f2_j1_0_dq_f2_1*rf_f2_0;
+    /* closed-form inverse: det(J-bar_f2), one reciprocal */
+    const three_finger_rail_real det_Jbar_f2 = -0.5*rf_f2_1 + w3;
+    if (!(fabs(det_Jbar_f2) > THREE_FINGER_RAIL_SINGULAR_TOL * (0.5*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1) + 0.5*(rf_f2_0*rf_f2_0) + 0.5*(rf_f2_1*rf_f2_1) + 0.125))) {
+        return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f2) */
+    }
+    const three_finger_rail_real idet_Jbar_f2 = (1.0/det_Jbar_f2);
+    const three_finger_rail_real inv_Jbar_f2_0_0 = idet_Jbar_f2*rf_f2_0;
+    const three_finger_rail_real inv_Jbar_f2_0_1 = idet_Jbar_f2*rf_f2_1;
+    const three_finger_rail_real inv_Jbar_f2_1_0 = 0.5*idet_Jbar_f2;
+    const three_finger_rail_real inv_Jbar_f2_1_1 = dp_f2_j1_0_dq_f2_1*idet_Jbar_f2;
+    /* G Jbar^-T and its Gram matrix (Section 3) */
+    const three_finger_rail_real GJiT_2_0 = -inv_Jbar_f0_0_0*ro_f0_1 + inv_Jbar_f0_0_1*ro_f0_0;
+    const three_finger_rail_real GJiT_2_1 = idet_Jbar_f0*ro_f0_1;
+    const three_finger_rail_real GJiT_2_2 = -inv_Jbar_f1_0_0*ro_f1_1 + inv_Jbar_f1_0_1*ro_f1_0;
+    const three_finger_rail_real GJiT_2_3 = -inv_Jbar_f1_1_0*ro_f1_1 + inv_Jbar_f1_1_1*ro_f1_0;
+    const three_finger_rail_real GJiT_2_4 = -inv_Jbar_f2_0_0*ro_f2_1 + inv_Jbar_f2_0_1*ro_f2_0;
+    const three_finger_rail_real GJiT_2_5 = -inv_Jbar_f2_1_0*ro_f2_1 + inv_Jbar_f2_1_1*ro_f2_0;
+    const three_finger_rail_real GJS_0_0 = (idet_Jbar_f0*idet_Jbar_f0) + (inv_Jbar_f0_0_0*inv_Jbar_f0_0_0) + (inv_Jbar_f1_0_0*inv_Jbar_f1_0_0) + (inv_Jbar_f1_1_0*inv_Jbar_f1_1_0) + (inv_Jbar_f2_0_0*inv_Jbar_f2_0_0) + (inv_Jbar_f2_1_0*inv_Jbar_f2_1_0);
+    const three_finger_rail_real GJS_0_1 = inv_Jbar_f0_0_0*inv_Jbar_f0_0_1 + inv_Jbar_f1_0_0*inv_Jbar_f1_0_1 + inv_Jbar_f1_1_0*inv_Jbar_f1_1_1 + inv_Jbar_f2_0_0*inv_Jbar_f2_0_1 + inv_Jbar_f2_1_0*inv_Jbar_f2_1_1;
+    const three_finger_rail_real GJS_0_2 = GJiT_2_0*inv_Jbar_f0_0_0 - GJiT_2_1*idet_Jbar_f0 + GJiT_2_2*inv_Jbar_f1_0_0 + GJiT_2_3*inv_Jbar_f1_1_0 + GJiT_2_4*inv_Jbar_f2_0_0 + GJiT_2_5*inv_Jbar_f2_1_0;
+    const three_finger_rail_real GJS_1_1 = (inv_Jbar_f0_0_1*inv_Jbar_f0_0_1) + (inv_Jbar_f1_0_1*inv_Jbar_f1_0_1) + (inv_Jbar_f1_1_1*inv_Jbar_f1_1_1) + (inv_Jbar_f2_0_1*inv_Jbar_f2_0_1) + (inv_Jbar_f2_1_1*inv_Jbar_f2_1_1);
+    const three_finger_rail_real GJS_1_2 = GJiT_2_0*inv_Jbar_f0_0_1 + GJiT_2_2*inv_Jbar_f1_0_1 + GJiT_2_3*inv_Jbar_f1_1_1 + GJiT_2_4*inv_Jbar_f2_0_1 + GJiT_2_5*inv_Jbar_f2_1_1;
+    const three_finger_rail_real GJS_2_2 = (GJiT_2_0*GJiT_2_0) + (GJiT_2_1*GJiT_2_1) + (GJiT_2_2*GJiT_2_2) + (GJiT_2_3*GJiT_2_3) + (GJiT_2_4*GJiT_2_4) + (GJiT_2_5*GJiT_2_5);
+    /* eigenvalues of the symmetric 3x3 GJS in closed form (trigonometric) */
+    const three_finger_rail_real GJS_q = 0.3333333333333333*GJS_0_0 + 0.3333333333333333*GJS_1_1 + 0.3333333333333333*GJS_2_2;
+    const three_finger_rail_real w5 = -GJS_q;
+    const three_finger_rail_real GJS_d0 = GJS_0_0 + w5;
+    const three_finger_rail_real GJS_d1 = GJS_1_1 + w5;
+    const three_finger_rail_real GJS_d2 = GJS_2_2 + w5;
+    const three_finger_rail_real w6 = (GJS_1_2*GJS_1_2);
+    const three_finger_rail_real GJS_p2 = 2*(GJS_0_1*GJS_0_1) + 2*(GJS_0_2*GJS_0_2) + (GJS_d0*GJS_d0) + (GJS_d1*GJS_d1) + (GJS_d2*GJS_d2) + 2*w6;
+    const three_finger_rail_real GJS_p = 0.408248290463863*sqrt(GJS_p2) + 1e-30;
+    const three_finger_rail_real GJS_ip = (1.0/GJS_p);
+    const three_finger_rail_real w7 = (GJS_ip*GJS_ip);
+    const three_finger_rail_real w8 = GJS_0_1*w7;
+    const three_finger_rail_real w9 = 0.5*GJS_ip;
+    const three_finger_rail_real GJS_r = fmax(-1, fmin(1, -GJS_0_1*w9*(-GJS_0_2*GJS_1_2*w7 + GJS_d2*w8) + GJS_0_2*w9*(-GJS_0_2*GJS_d1*w7 + GJS_1_2*w8) + GJS_d0*w9*(GJS_d1*GJS_d2*w7 - w6*w7)));
+    const three_finger_rail_real GJS_phi = 0.3333333333333333*acos(GJS_r);
+    const three_finger_rail_real w10 = 2*GJS_p;
+    const three_finger_rail_real GJS_lmax = GJS_q + w10*cos(GJS_phi);
+    const three_finger_rail_real GJS_lmin = -w10*sin(GJS_phi + 0.16666666666666666*3.141592653589793) - w5;
+    const three_finger_rail_real w11 = (rf_f0_1*rf_f0_1);
+    /* singular values and cond(Jbar) block by block */
+    const three_finger_rail_real JbF_0 = (rf_f0_0*rf_f0_0) + w11 + 1;
+    const three_finger_rail_real Jbsmax_0 = sqrt(0.5*JbF_0 + 0.5*sqrt(fmax(0, (JbF_0*JbF_0) - 4*w11)));
+    const three_finger_rail_real Jbsmin_0 = fabs(rf_f0_1)/Jbsmax_0;
+    const three_finger_rail_real JbF_1 = (dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1) + (rf_f1_0*rf_f1_0) + (rf_f1_1*rf_f1_1) + 0.25;
+    const three_finger_rail_real Jbsmax_1 = sqrt(0.5*JbF_1 + 0.5*sqrt(fmax(0, (JbF_1*JbF_1) - det_Jbar_f1*(-2*rf_f1_1 + 4*w1))));
+    const three_finger_rail_real Jbsmin_1 = fabs(det_Jbar_f1)/Jbsmax_1;
+    const three_finger_rail_real JbF_2 = (dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1) + (rf_f2_0*rf_f2_0) + (rf_f2_1*rf_f2_1) + 0.25;
+    const three_finger_rail_real Jbsmax_2 = sqrt(0.5*JbF_2 + 0.5*sqrt(fmax(0, (JbF_2*JbF_2) - det_Jbar_f2*(-2*rf_f2_1 + 4*w3))));
+    const three_finger_rail_real Jbsmin_2 = fabs(det_Jbar_f2)/Jbsmax_2;
+    const three_finger_rail_real cond_Jbar = fmax(Jbsmax_0, fmax(Jbsmax_1, Jbsmax_2))/fmin(Jbsmin_0, fmin(Jbsmin_1, Jbsmin_2));
+    const three_finger_rail_real sigma_min_GJiT = sqrt(fmax(0, GJS_lmin));
+    const three_finger_rail_real sigma_max_GJiT = sqrt(fmax(0, GJS_lmax));
+    three_finger_rail_real out_v[3];
+    out_v[0] = sigma_min_GJiT;
+    out_v[1] = sigma_max_GJiT;
+    out_v[2] = cond_Jbar;
+    const three_finger_rail_real output_probe = (((out_v[0] - out_v[0]) + (out_v[1] - out_v[1])) + (out_v[2] - out_v[2]));
+    if (!(output_probe == 0)) {
+        return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
+    }
+    {
+        int i;
+        for (i = 0; i < 3; ++i) {
+            out[i] = out_v[i];
+        }
+    }
+    return status;
+}
+
 /* three_finger_rail_constraint_residual: Residual of the contact constraints, zero on the grasp manifold.
  *   p_o - p_f = 0   (CHS 2.6)
  *   R_o n_o + R_f n_f = 0   (CHS 2.10)

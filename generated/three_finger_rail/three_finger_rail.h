@@ -252,6 +252,22 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
 int three_finger_rail_contact_frames(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *frames);
 
 /*
+ * three_finger_rail_grasp_quality: Grasp quality for watching singularities at run time (Section 3).
+ *
+ *   out[0] = sigma_min(G Jbar^-T)   manipulability index   (CHS 3.12-3.13)
+ *   out[1] = sigma_max(G Jbar^-T)   force closure index
+ *   out[2] = cond_2(Jbar)            (closed form, no iteration)
+ *
+ *   state   in  [24] state vector (layout in the header)
+ *   params  in  [5] runtime parameters
+ *   out     out [3] [sigma_min, sigma_max of G Jbar^-T, cond(Jbar)]
+ *
+ * Operations after common-subexpression elimination: 319.
+ * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
+ */
+int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *out);
+
+/*
  * three_finger_rail_constraint_residual: Residual of the contact constraints, zero on the grasp manifold.
  *
  *   p_o - p_f = 0   (CHS 2.6)

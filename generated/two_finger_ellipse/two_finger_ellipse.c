@@ -1202,6 +1202,174 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
     return status;
 }
 
+/* two_finger_ellipse_grasp_quality: Grasp quality for watching singularities at run time (Section 3).
+ *   out[0] = sigma_min(G Jbar^-T)   manipulability index   (CHS 3.12-3.13)
+ *   out[1] = sigma_max(G Jbar^-T)   force closure index
+ *   out[2] = cond_2(Jbar)            (closed form, no iteration)
+ */
+int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *out)
+{
+    int status = TWO_FINGER_ELLIPSE_OK;
+    const two_finger_ellipse_real input_probe = ((((((state[0] - state[0]) + (state[1] - state[1])) + ((state[2] - state[2]) + (state[3] - state[3]))) + (((state[4] - state[4]) + (state[5] - state[5])) + ((state[6] - state[6]) + (state[7] - state[7])))) + ((((state[8] - state[8]) + (state[9] - state[9])) + ((state[10] - state[10]) + (state[11] - state[11]))) + (((state[12] - state[12]) + (state[13] - state[13])) + ((state[14] - state[14]) + (state[15] - state[15]))))) + ((((state[16] - state[16]) + (state[17] - state[17])) + ((params[0] - params[0]) + (params[1] - params[1]))) + (((params[2] - params[2]) + (params[3] - params[3])) + (params[4] - params[4]))));
+    if (!(input_probe == 0)) {
+        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
+    }
+    const two_finger_ellipse_real theta = state[2];
+    const two_finger_ellipse_real q_left_1 = state[6];
+    const two_finger_ellipse_real q_left_2 = state[7];
+    const two_finger_ellipse_real q_right_1 = state[8];
+    const two_finger_ellipse_real q_right_2 = state[9];
+    const two_finger_ellipse_real xi_o_left = state[14];
+    const two_finger_ellipse_real xi_o_right = state[15];
+    const two_finger_ellipse_real xi_f_left = state[16];
+    const two_finger_ellipse_real xi_f_right = state[17];
+    /* object orientation R_o */
+    const two_finger_ellipse_real s_theta = sin(theta);
+    const two_finger_ellipse_real c_theta = cos(theta);
+    /* forward kinematics of finger left (CHS 3.7) */
+    const two_finger_ellipse_real s_q_left_1 = sin(q_left_1);
+    const two_finger_ellipse_real c_q_left_1 = cos(q_left_1);
+    const two_finger_ellipse_real s_q_left_2 = sin(q_left_2);
+    const two_finger_ellipse_real c_q_left_2 = cos(q_left_2);
+    const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
+    const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
+    /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
+    const two_finger_ellipse_real dc_left_2_dq_left_1 = -s_left_2;
+    const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
+    const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
+    /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    const two_finger_ellipse_real s_o_left = sin(xi_o_left);
+    const two_finger_ellipse_real c_o_left = cos(xi_o_left);
+    const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
+    const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
+    /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    const two_finger_ellipse_real s_f_left = sin(xi_f_left);
+    const two_finger_ellipse_real c_f_left = cos(xi_f_left);
+    const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
+    const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const two_finger_ellipse_real ro_left_0 = c_o_left_0*c_theta - c_o_left_1*s_theta;
+    const two_finger_ellipse_real ro_left_1 = c_o_left_0*s_theta + c_o_left_1*c_theta;
+    const two_finger_ellipse_real rf_left_0 = c_f_left_0*c_left_2 - c_f_left_1*s_left_2;
+    const two_finger_ellipse_real rf_left_1 = c_f_left_0*s_left_2 + c_f_left_1*c_left_2;
+    const two_finger_ellipse_real w1 = -rf_left_1;
+    /* J-bar_left = U_f J_left (CHS 3.8) */
+    const two_finger_ellipse_real Jbar_left_0_0 = dp_left_2_0_dq_left_1 + w1;
+    const two_finger_ellipse_real Jbar_left_0_1 = dc_left_2_dq_left_1 + w1;
+    const two_finger_ellipse_real Jbar_left_1_0 = dp_left_2_1_dq_left_1 + rf_left_0;
+    const two_finger_ellipse_real Jbar_left_1_1 = c_left_2 + rf_left_0;
+    const two_finger_ellipse_real w2 = Jbar_left_0_0*Jbar_left_1_1;
+    const two_finger_ellipse_real w3 = Jbar_left_0_1*Jbar_left_1_0;
+    /* closed-form inverse: det(J-bar_left), one reciprocal */
+    const two_finger_ellipse_real det_Jbar_left = w2 - w3;
+    if (!(fabs(det_Jbar_left) > TWO_FINGER_ELLIPSE_SINGULAR_TOL * (0.5*(Jbar_left_0_0*Jbar_left_0_0) + 0.5*(Jbar_left_0_1*Jbar_left_0_1) + 0.5*(Jbar_left_1_0*Jbar_left_1_0) + 0.5*(Jbar_left_1_1*Jbar_left_1_1)))) {
+        return TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR; /* det(J-bar_left) */
+    }
+    const two_finger_ellipse_real idet_Jbar_left = (1.0/det_Jbar_left);
+    const two_finger_ellipse_real inv_Jbar_left_0_0 = Jbar_left_1_1*idet_Jbar_left;
+    const two_finger_ellipse_real inv_Jbar_left_0_1 = -Jbar_left_0_1*idet_Jbar_left;
+    const two_finger_ellipse_real inv_Jbar_left_1_0 = -Jbar_left_1_0*idet_Jbar_left;
+    const two_finger_ellipse_real inv_Jbar_left_1_1 = Jbar_left_0_0*idet_Jbar_left;
+    /* forward kinematics of finger right (CHS 3.7) */
+    const two_finger_ellipse_real s_q_right_1 = sin(q_right_1);
+    const two_finger_ellipse_real c_q_right_1 = cos(q_right_1);
+    const two_finger_ellipse_real s_q_right_2 = sin(q_right_2);
+    const two_finger_ellipse_real c_q_right_2 = cos(q_right_2);
+    const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
+    const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
+    /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
+    const two_finger_ellipse_real dc_right_2_dq_right_1 = -s_right_2;
+    const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
+    const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
+    /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    const two_finger_ellipse_real s_o_right = sin(xi_o_right);
+    const two_finger_ellipse_real c_o_right = cos(xi_o_right);
+    const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
+    const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
+    /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    const two_finger_ellipse_real s_f_right = sin(xi_f_right);
+    const two_finger_ellipse_real c_f_right = cos(xi_f_right);
+    const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
+    const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const two_finger_ellipse_real ro_right_0 = c_o_right_0*c_theta - c_o_right_1*s_theta;
+    const two_finger_ellipse_real ro_right_1 = c_o_right_0*s_theta + c_o_right_1*c_theta;
+    const two_finger_ellipse_real rf_right_0 = c_f_right_0*c_right_2 - c_f_right_1*s_right_2;
+    const two_finger_ellipse_real rf_right_1 = c_f_right_0*s_right_2 + c_f_right_1*c_right_2;
+    const two_finger_ellipse_real w6 = -rf_right_1;
+    /* J-bar_right = U_f J_right (CHS 3.8) */
+    const two_finger_ellipse_real Jbar_right_0_0 = dp_right_2_0_dq_right_1 + w6;
+    const two_finger_ellipse_real Jbar_right_0_1 = dc_right_2_dq_right_1 + w6;
+    const two_finger_ellipse_real Jbar_right_1_0 = dp_right_2_1_dq_right_1 + rf_right_0;
+    const two_finger_ellipse_real Jbar_right_1_1 = c_right_2 + rf_right_0;
+    const two_finger_ellipse_real w7 = Jbar_right_0_0*Jbar_right_1_1;
+    const two_finger_ellipse_real w8 = Jbar_right_0_1*Jbar_right_1_0;
+    /* closed-form inverse: det(J-bar_right), one reciprocal */
+    const two_finger_ellipse_real det_Jbar_right = w7 - w8;
+    if (!(fabs(det_Jbar_right) > TWO_FINGER_ELLIPSE_SINGULAR_TOL * (0.5*(Jbar_right_0_0*Jbar_right_0_0) + 0.5*(Jbar_right_0_1*Jbar_right_0_1) + 0.5*(Jbar_right_1_0*Jbar_right_1_0) + 0.5*(Jbar_right_1_1*Jbar_right_1_1)))) {
+        return TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR; /* det(J-bar_right) */
+    }
+    const two_finger_ellipse_real idet_Jbar_right = (1.0/det_Jbar_right);
+    const two_finger_ellipse_real inv_Jbar_right_0_0 = Jbar_right_1_1*idet_Jbar_right;
+    const two_finger_ellipse_real inv_Jbar_right_0_1 = -Jbar_right_0_1*idet_Jbar_right;
+    const two_finger_ellipse_real inv_Jbar_right_1_0 = -Jbar_right_1_0*idet_Jbar_right;
+    const two_finger_ellipse_real inv_Jbar_right_1_1 = Jbar_right_0_0*idet_Jbar_right;
+    /* G Jbar^-T and its Gram matrix (Section 3) */
+    const two_finger_ellipse_real GJiT_2_0 = -inv_Jbar_left_0_0*ro_left_1 + inv_Jbar_left_0_1*ro_left_0;
+    const two_finger_ellipse_real GJiT_2_1 = -inv_Jbar_left_1_0*ro_left_1 + inv_Jbar_left_1_1*ro_left_0;
+    const two_finger_ellipse_real GJiT_2_2 = -inv_Jbar_right_0_0*ro_right_1 + inv_Jbar_right_0_1*ro_right_0;
+    const two_finger_ellipse_real GJiT_2_3 = -inv_Jbar_right_1_0*ro_right_1 + inv_Jbar_right_1_1*ro_right_0;
+    const two_finger_ellipse_real GJS_0_0 = (inv_Jbar_left_0_0*inv_Jbar_left_0_0) + (inv_Jbar_left_1_0*inv_Jbar_left_1_0) + (inv_Jbar_right_0_0*inv_Jbar_right_0_0) + (inv_Jbar_right_1_0*inv_Jbar_right_1_0);
+    const two_finger_ellipse_real GJS_0_1 = inv_Jbar_left_0_0*inv_Jbar_left_0_1 + inv_Jbar_left_1_0*inv_Jbar_left_1_1 + inv_Jbar_right_0_0*inv_Jbar_right_0_1 + inv_Jbar_right_1_0*inv_Jbar_right_1_1;
+    const two_finger_ellipse_real GJS_0_2 = GJiT_2_0*inv_Jbar_left_0_0 + GJiT_2_1*inv_Jbar_left_1_0 + GJiT_2_2*inv_Jbar_right_0_0 + GJiT_2_3*inv_Jbar_right_1_0;
+    const two_finger_ellipse_real GJS_1_1 = (inv_Jbar_left_0_1*inv_Jbar_left_0_1) + (inv_Jbar_left_1_1*inv_Jbar_left_1_1) + (inv_Jbar_right_0_1*inv_Jbar_right_0_1) + (inv_Jbar_right_1_1*inv_Jbar_right_1_1);
+    const two_finger_ellipse_real GJS_1_2 = GJiT_2_0*inv_Jbar_left_0_1 + GJiT_2_1*inv_Jbar_left_1_1 + GJiT_2_2*inv_Jbar_right_0_1 + GJiT_2_3*inv_Jbar_right_1_1;
+    const two_finger_ellipse_real GJS_2_2 = (GJiT_2_0*GJiT_2_0) + (GJiT_2_1*GJiT_2_1) + (GJiT_2_2*GJiT_2_2) + (GJiT_2_3*GJiT_2_3);
+    /* eigenvalues of the symmetric 3x3 GJS in closed form (trigonometric) */
+    const two_finger_ellipse_real GJS_q = 0.3333333333333333*GJS_0_0 + 0.3333333333333333*GJS_1_1 + 0.3333333333333333*GJS_2_2;
+    const two_finger_ellipse_real w10 = -GJS_q;
+    const two_finger_ellipse_real GJS_d0 = GJS_0_0 + w10;
+    const two_finger_ellipse_real GJS_d1 = GJS_1_1 + w10;
+    const two_finger_ellipse_real GJS_d2 = GJS_2_2 + w10;
+    const two_finger_ellipse_real w11 = (GJS_1_2*GJS_1_2);
+    const two_finger_ellipse_real GJS_p2 = 2*(GJS_0_1*GJS_0_1) + 2*(GJS_0_2*GJS_0_2) + (GJS_d0*GJS_d0) + (GJS_d1*GJS_d1) + (GJS_d2*GJS_d2) + 2*w11;
+    const two_finger_ellipse_real GJS_p = 0.408248290463863*sqrt(GJS_p2) + 1e-30;
+    const two_finger_ellipse_real GJS_ip = (1.0/GJS_p);
+    const two_finger_ellipse_real w12 = (GJS_ip*GJS_ip);
+    const two_finger_ellipse_real w13 = GJS_0_1*w12;
+    const two_finger_ellipse_real w14 = 0.5*GJS_ip;
+    const two_finger_ellipse_real GJS_r = fmax(-1, fmin(1, -GJS_0_1*w14*(-GJS_0_2*GJS_1_2*w12 + GJS_d2*w13) + GJS_0_2*w14*(-GJS_0_2*GJS_d1*w12 + GJS_1_2*w13) + GJS_d0*w14*(GJS_d1*GJS_d2*w12 - w11*w12)));
+    const two_finger_ellipse_real GJS_phi = 0.3333333333333333*acos(GJS_r);
+    const two_finger_ellipse_real w15 = 2*GJS_p;
+    const two_finger_ellipse_real GJS_lmax = GJS_q + w15*cos(GJS_phi);
+    const two_finger_ellipse_real GJS_lmin = -w10 - w15*sin(GJS_phi + 0.16666666666666666*3.141592653589793);
+    /* singular values and cond(Jbar) block by block */
+    const two_finger_ellipse_real JbF_0 = (Jbar_left_0_0*Jbar_left_0_0) + (Jbar_left_0_1*Jbar_left_0_1) + (Jbar_left_1_0*Jbar_left_1_0) + (Jbar_left_1_1*Jbar_left_1_1);
+    const two_finger_ellipse_real Jbsmax_0 = sqrt(0.5*JbF_0 + 0.5*sqrt(fmax(0, (JbF_0*JbF_0) - det_Jbar_left*(4*w2 - 4*w3))));
+    const two_finger_ellipse_real Jbsmin_0 = fabs(det_Jbar_left)/Jbsmax_0;
+    const two_finger_ellipse_real JbF_1 = (Jbar_right_0_0*Jbar_right_0_0) + (Jbar_right_0_1*Jbar_right_0_1) + (Jbar_right_1_0*Jbar_right_1_0) + (Jbar_right_1_1*Jbar_right_1_1);
+    const two_finger_ellipse_real Jbsmax_1 = sqrt(0.5*JbF_1 + 0.5*sqrt(fmax(0, (JbF_1*JbF_1) - det_Jbar_right*(4*w7 - 4*w8))));
+    const two_finger_ellipse_real Jbsmin_1 = fabs(det_Jbar_right)/Jbsmax_1;
+    const two_finger_ellipse_real cond_Jbar = fmax(Jbsmax_0, Jbsmax_1)/fmin(Jbsmin_0, Jbsmin_1);
+    const two_finger_ellipse_real sigma_min_GJiT = sqrt(fmax(0, GJS_lmin));
+    const two_finger_ellipse_real sigma_max_GJiT = sqrt(fmax(0, GJS_lmax));
+    two_finger_ellipse_real out_v[3];
+    out_v[0] = sigma_min_GJiT;
+    out_v[1] = sigma_max_GJiT;
+    out_v[2] = cond_Jbar;
+    const two_finger_ellipse_real output_probe = (((out_v[0] - out_v[0]) + (out_v[1] - out_v[1])) + (out_v[2] - out_v[2]));
+    if (!(output_probe == 0)) {
+        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
+    }
+    {
+        int i;
+        for (i = 0; i < 3; ++i) {
+            out[i] = out_v[i];
+        }
+    }
+    return status;
+}
+
 /* two_finger_ellipse_constraint_residual: Residual of the contact constraints, zero on the grasp manifold.
  *   p_o - p_f = 0   (CHS 2.6)
  *   R_o n_o + R_f n_f = 0   (CHS 2.10)

@@ -240,6 +240,22 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
 int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *frames);
 
 /*
+ * two_finger_ellipse_grasp_quality: Grasp quality for watching singularities at run time (Section 3).
+ *
+ *   out[0] = sigma_min(G Jbar^-T)   manipulability index   (CHS 3.12-3.13)
+ *   out[1] = sigma_max(G Jbar^-T)   force closure index
+ *   out[2] = cond_2(Jbar)            (closed form, no iteration)
+ *
+ *   state   in  [18] state vector (layout in the header)
+ *   params  in  [5] runtime parameters
+ *   out     out [3] [sigma_min, sigma_max of G Jbar^-T, cond(Jbar)]
+ *
+ * Operations after common-subexpression elimination: 280.
+ * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
+ */
+int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *out);
+
+/*
  * two_finger_ellipse_constraint_residual: Residual of the contact constraints, zero on the grasp manifold.
  *
  *   p_o - p_f = 0   (CHS 2.6)

@@ -22,7 +22,7 @@ from .program import Assign, Program
 
 _FUNCS = {
     sympy.sin: ca.sin, sympy.cos: ca.cos, sympy.tan: ca.tan, sympy.exp: ca.exp, sympy.log: ca.log,
-    sympy.Abs: ca.fabs,
+    sympy.Abs: ca.fabs, sympy.acos: ca.acos,
 }
 
 
@@ -118,6 +118,13 @@ class SXTranslator:
             if p == sympy.Rational(-1, 2):
                 return 1 / ca.sqrt(b)
             return b ** self(p)
+        if isinstance(e, (sympy.Max, sympy.Min)):
+            op = ca.fmax if isinstance(e, sympy.Max) else ca.fmin
+            args = [self(a) for a in e.args]
+            out = args[0]
+            for a in args[1:]:
+                out = op(out, a)
+            return out
         if isinstance(e, MinNormQP):
             index, k, m, *rest = e.args
             key = tuple(rest)
@@ -161,7 +168,7 @@ def casadi_function(model: HandModel, prog: Program) -> ca.Function:
 
 
 CASADI_FUNCTIONS = ["control", "forward_dynamics", "contact_rates", "grasp_map", "hand_jacobian", "reference",
-                    "internal_force", "contact_frames", "constraint_residual"]
+                    "internal_force", "grasp_quality", "contact_frames", "constraint_residual"]
 
 
 def casadi_functions_of(model: HandModel, programs: dict[str, Program]) -> dict[str, ca.Function]:

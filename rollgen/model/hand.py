@@ -211,6 +211,8 @@ def build_model(spec: HandSpec, progress=None, internal_force: str | None = None
     f_c = control.contact_force_command(g, f_A, f_N)
     tau_cmd = control.control_law(g, h, a, f_c)
 
+    quality = grasp.grasp_quality(g, G, Jbar_blocks, Jbar_inv)
+
     say("forward dynamics")
     Xdd, qdd, fc_plant = control.forward_dynamics(g, h, sympy.Matrix(tau))
 
@@ -272,6 +274,12 @@ def build_model(spec: HandSpec, progress=None, internal_force: str | None = None
             "-R_o n_o, base frame (for friction cones and pictures).",
             ["p_ci = x_o + R_o c_o(xi_oi)   (CHS 2.1)", "n_i = -R_o n_o(xi_oi)"],
             [S, P], [("frames", sympy.Matrix.vstack(*frames_out), "[p_x, p_y, n_x, n_y] per contact (4 NC)")]),
+        "grasp_quality": Function(
+            "grasp_quality", "Grasp quality for watching singularities at run time (Section 3).",
+            ["out[0] = sigma_min(G Jbar^-T)   manipulability index   (CHS 3.12-3.13)",
+             "out[1] = sigma_max(G Jbar^-T)   force closure index",
+             "out[2] = cond_2(Jbar)            (closed form, no iteration)"],
+            [S, P], [("out", quality, "[sigma_min, sigma_max of G Jbar^-T, cond(Jbar)]")]),
         "constraint_residual": Function(
             "constraint_residual", "Residual of the contact constraints, zero on the grasp manifold.",
             ["p_o - p_f = 0   (CHS 2.6)", "R_o n_o + R_f n_f = 0   (CHS 2.10)"],

@@ -217,3 +217,29 @@ def write_pictures(out: Path, drawing: Drawing, traj: Trajectory, man: dict, par
         animate(drawing, traj, man, out / "animation.gif", title)
         names.append("animation.gif")
     return names
+
+
+def plot_grasp(series: dict, path: Path, title: str) -> None:
+    """Grasp quality along the motion: the indices of Section 3, epsilon_l1 and cond(J-bar)."""
+    t = np.asarray(series["t"])
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    axes[0].plot(t, series["manipulability_index"], color=COLORS[0], label="σ_min(G J̄⁻ᵀ) manipulability")
+    axes[0].plot(t, series["force_closure_index"], color=COLORS[1], label="σ_max(G J̄⁻ᵀ) force closure")
+    axes[0].set_ylabel("singular value")
+    axes[1].plot(t, series["epsilon_l1"], color=COLORS[2], label="ε_L1 (Ferrari–Canny)")
+    axes[1].plot(t, series["prehensility_margin"], color=COLORS[3], ls="--", label="prehensility LP margin")
+    axes[1].set_ylabel("quality")
+    axes[2].plot(t, series["cond_jbar"], color="k", label="cond₂(J̄)")
+    axes[2].set_ylabel("condition number")
+    lost = [tk for tk, fc in zip(t, series["force_closure"]) if not fc]
+    for ax in axes:
+        for tk in lost:
+            ax.axvline(tk, color=OUTSIDE, alpha=0.15, lw=2)
+        ax.set_xlabel("t [s]")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{title}: grasp quality along the motion" + (" (red: not force closure)" if lost else
+                                                                 " (force closure throughout)"), fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
