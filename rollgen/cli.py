@@ -193,13 +193,66 @@ def cmd_analyze(args) -> int:
     return 0
 
 
+def cmd_firmware(args) -> int:
+    import numpy as np
+
+    from .emit.writer import atomic_folder
+    from .pipeline import c_files, compiled, model_for
+    from .runtime.assemble import assemble
+    from .runtime.firmware import build_and_run, report, write_report
+    from .runtime.simulate import simulate
+    from .spec.load import load_spec
+
+    if args.samples < 1:
+        raise RollgenError("--samples must be >= 1")
+    spec = load_spec(args.spec)
+    model = model_for(spec, _progress(sys.stderr.isatty()))
+    path, c, man = compiled(model)
+    params = np.array([p["default"] for p in man["params"]])
+    x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
+    traj, _ = simulate(path, man, x0, params, 1e-3, spec.duration)
+    idx = np.linspace(0, len(traj.t) - 1, args.samples).astype(int)
+    # the firmware sees float inputs; the host reference is the double C at the same inputs
+    states = traj.state[idx].astype(np.float32).astype(float)
+    refs = traj.ref[idx].astype(np.float32).astype(float)
+    p32 = params.astype(np.float32).astype(float)
+    host = np.array([c.control(x, r, p32) for x, r in zip(states, refs)])
+    float_c = {k: v for k, v in c_files(model, "float").items() if k.endswith((".c", ".h"))}
+    out = Path(args.out or Path("out") / "firmware" / spec.name)
+    with atomic_folder(out) as tmp:
+        raw = build_and_run(spec.name, float_c, states, refs, p32, man["nq"], tmp)
+        doc = report(spec.name, raw, host)
+        write_report(tmp, doc)
+    print(f"{spec.name} on a Cortex-M4F (QEMU mps2-an386): {doc['samples']} samples, "
+          f"max relative error vs the host's double {doc['max_rel_err_vs_host']:.2e}")
+    print(f"  text {doc['text_bytes']} B, data {doc['data_bytes']} B, bss {doc['bss_bytes']} B, "
+          f"stack {doc['stack_bytes']} B (worst generated function), heap {doc['heap_bytes']} B")
+    print(f"  {doc['instructions_per_control_call']:.0f} instructions per {spec.name}_control call "
+          f"(= {doc['instructions_per_control_call'] / 168:.1f} us at 168 MHz if one instruction per cycle)")
+    print(f"wrote {out}/report.json, {out}/{doc['elf']}")
+    return 0 if doc["exit_status"] == 0 and doc["nonzero_status_samples"] == 0 else 1
+
+
+def shipped_specs() -> Path:
+    """The memo hands' specs: specs/ of a checkout, or the copy installed as rollgen.specs."""
+    try:
+        from importlib.resources import files
+
+        d = Path(str(files("rollgen.specs")))
+        if (d / "two_finger_ellipse.yaml").exists():
+            return d
+    except (ModuleNotFoundError, TypeError):
+        pass
+    return Path(__file__).resolve().parent.parent / "specs"
+
+
 def cmd_reproduce(args) -> int:
     from .emit.writer import atomic_folder
     from .reproduce import reproduce
 
     out = Path(args.out)
     with atomic_folder(out) as tmp:
-        reproduce(tmp, Path(args.specs), progress=sys.stderr.isatty() or True, gif=not args.no_gif)
+        reproduce(tmp, Path(args.specs) if args.specs else shipped_specs(), progress=True, gif=not args.no_gif)
     print(f"wrote {out}/report.md")
     return 0
 
@@ -284,10 +337,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plot", default=None, metavar="DIR", help="write DIR/grasp.png (implies --along-trajectory)")
     s.set_defaults(func=cmd_analyze)
 
+    s = sub.add_parser("firmware", help="run the float controller on an emulated Cortex-M4F and measure it")
+    s.add_argument("spec", help="hand spec (YAML)")
+    s.add_argument("--out", default=None, help="output folder (default: out/firmware/NAME)")
+    s.add_argument("--samples", type=int, default=120, help="states from the host simulation (default 120)")
+    s.set_defaults(func=cmd_firmware)
+
     s = sub.add_parser("reproduce", help="the memo's Section 5: both hands with f_N = 0, heuristic and optimal")
     s.add_argument("--out", default="out/reproduce", help="output folder (default: out/reproduce)")
-    s.add_argument("--specs", default=str(Path(__file__).resolve().parent.parent / "specs"),
-                   help="folder with two_finger_ellipse.yaml and three_finger_rail.yaml")
+    s.add_argument("--specs", default=None,
+                   help="folder with two_finger_ellipse.yaml and three_finger_rail.yaml (default: the shipped specs)")
     s.add_argument("--no-gif", action="store_true", help="skip the animations (faster)")
     s.set_defaults(func=cmd_reproduce)
 

@@ -1,0 +1,58 @@
+/*
+ * Example firmware: evaluates the generated controller HAND_control (float build) on a table of
+ * states recorded from a host simulation and reports the torques to the host through ARM
+ * semihosting, as hexadecimal IEEE-754 bit patterns (exact, and no printf: nothing links
+ * malloc). Build with -DHAND=<name> and the generated <name>.h/.c plus samples.h beside it.
+ */
+#include <stdint.h>
+
+#include "semihost.h"
+#include "samples.h" /* RG_NSAMPLES, rg_states, rg_refs, rg_params (written by rollgen firmware) */
+
+#define CAT2(a, b) a##b
+#define CAT(a, b) CAT2(a, b)
+#define CONTROL CAT(HAND, _control)
+
+/* Markers around each call: the instruction-counting QEMU plugin starts and stops on them. */
+__attribute__((noinline)) void rg_mark_begin(void) { __asm__ volatile(""); }
+__attribute__((noinline)) void rg_mark_end(void) { __asm__ volatile(""); }
+
+static void put_hex(uint32_t v, char *out)
+{
+    static const char digits[] = "0123456789abcdef";
+    int i;
+    for (i = 7; i >= 0; --i) {
+        out[i] = digits[v & 0xF];
+        v >>= 4;
+    }
+}
+
+int main(void)
+{
+    int k, i, failures = 0;
+    char line[16 + 9 * 16];
+    for (k = 0; k < RG_NSAMPLES; ++k) {
+        rg_real tau[RG_NQ];
+        int status, n = 0;
+        rg_mark_begin();
+        status = CONTROL(rg_states[k], rg_refs[k], rg_params, tau);
+        rg_mark_end();
+        if (status != 0) ++failures;
+        line[n++] = 's';
+        line[n++] = (char)('0' + (status & 7));
+        for (i = 0; i < RG_NQ; ++i) {
+            union { float f; uint32_t u; } bits;
+            bits.f = tau[i];
+            line[n++] = ' ';
+            put_hex(bits.u, line + n);
+            n += 8;
+        }
+        line[n++] = '\n';
+        line[n] = 0;
+        semihost_write(line);
+    }
+    /* an empty marked region: the counting overhead to subtract */
+    rg_mark_begin();
+    rg_mark_end();
+    return failures;
+}
