@@ -235,15 +235,9 @@ def cmd_firmware(args) -> int:
 
 def shipped_specs() -> Path:
     """The memo hands' specs: specs/ of a checkout, or the copy installed as rollgen.specs."""
-    try:
-        from importlib.resources import files
+    from .resources import resource_dir
 
-        d = Path(str(files("rollgen.specs")))
-        if (d / "two_finger_ellipse.yaml").exists():
-            return d
-    except (ModuleNotFoundError, TypeError):
-        pass
-    return Path(__file__).resolve().parent.parent / "specs"
+    return resource_dir("specs")
 
 
 def cmd_reproduce(args) -> int:

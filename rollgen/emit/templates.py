@@ -7,17 +7,11 @@ from pathlib import Path
 
 import jinja2
 
+from ..resources import resource_dir
+
 
 def template_dir() -> Path:
-    try:
-        from importlib.resources import files
-
-        d = Path(str(files("rollgen.templates")))
-        if (d / "c").is_dir():
-            return d
-    except (ModuleNotFoundError, TypeError):
-        pass
-    return Path(__file__).resolve().parents[2] / "templates"
+    return resource_dir("templates")
 
 
 @lru_cache(maxsize=1)

@@ -28,15 +28,9 @@ INSTALL_HINT = "apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-s
 
 def firmware_dir() -> Path:
     """The example firmware sources (examples/firmware, installed as rollgen.firmware)."""
-    try:
-        from importlib.resources import files
+    from ..resources import resource_dir
 
-        d = Path(str(files("rollgen.firmware")))
-        if (d / "main.c").exists():
-            return d
-    except (ModuleNotFoundError, TypeError):
-        pass
-    return Path(__file__).resolve().parents[2] / "examples" / "firmware"
+    return resource_dir("firmware")
 
 
 def _tool(name: str) -> str:
