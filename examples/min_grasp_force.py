@@ -24,7 +24,6 @@ import numpy as np
 
 import rollgen
 from rollgen import pipeline
-from rollgen.runtime.assemble import assemble
 from rollgen.runtime.simulate import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -32,13 +31,10 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def motion_samples(hand: str, samples: int = 400):
     """States and references along the spec's motion (simulated once on the compiled C)."""
-    model = pipeline.model_for(str(ROOT / "specs" / f"{hand}.yaml"))
-    path, c, man = pipeline.compiled(model)
-    params = np.array([p["default"] for p in man["params"]])
-    x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
-    traj, _ = simulate(path, man, x0, params, 1e-3, man["duration"])
+    h = pipeline.prepare(str(ROOT / "specs" / f"{hand}.yaml"))
+    traj, _ = simulate(h.lib, h.man, h.x0, h.params, 1e-3, h.man["duration"])
     idx = np.linspace(0, len(traj.t) - 1, samples).astype(int)
-    return man, params, traj.state[idx], traj.ref[idx]
+    return h.man, h.params, traj.state[idx], traj.ref[idx]
 
 
 def min_grasp_force(hand: str = "two_finger_ellipse", samples: int = 400, margin: float = 0.0) -> dict:

@@ -91,17 +91,14 @@ def _params(man: dict, args) -> "np.ndarray":
 
 def cmd_simulate(args) -> int:
     from .emit.writer import atomic_folder
-    from .pipeline import compiled, model_for
-    from .runtime.assemble import assemble
+    from .pipeline import prepare
     from .runtime.simulate import simulate, write_outputs
-    from .spec.load import load_spec
 
-    spec = load_spec(args.spec)
     tty = sys.stderr.isatty()
-    model = model_for(spec, _progress(tty), args.internal_force)
-    path, c, man = compiled(model)
+    hand = prepare(args.spec, args.internal_force, _progress(tty))
+    spec, model, path, c, man = hand.spec, hand.model, hand.lib, hand.c, hand.man
     params = _params(man, args)
-    x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
+    x0 = hand.x0  # the grasp's geometry does not depend on the runtime parameters
     duration = spec.duration if args.duration is None else args.duration
     if args.backend == "casadi":
         from .pipeline import casadi_for
@@ -146,16 +143,11 @@ def cmd_simulate(args) -> int:
 def cmd_analyze(args) -> int:
     import numpy as np
 
-    from .pipeline import compiled, model_for
+    from .pipeline import prepare
     from .runtime.analysis import analyze_state
-    from .runtime.assemble import assemble
-    from .spec.load import load_spec
 
-    spec = load_spec(args.spec)
-    model = model_for(spec, _progress(sys.stderr.isatty()))
-    path, c, man = compiled(model)
-    params = np.array([p["default"] for p in man["params"]])
-    x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
+    hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
+    spec, path, c, man, params, x0 = hand.spec, hand.lib, hand.c, hand.man, hand.params, hand.x0
     rep = analyze_state(c, man, x0, params)
     doc = rep.as_dict()
     print(f"{spec.name}: grasp at the assembled initial state")
@@ -197,19 +189,14 @@ def cmd_firmware(args) -> int:
     import numpy as np
 
     from .emit.writer import atomic_folder
-    from .pipeline import c_files, compiled, model_for
-    from .runtime.assemble import assemble
+    from .pipeline import c_files, prepare
     from .runtime.firmware import build_and_run, report, write_report
     from .runtime.simulate import simulate
-    from .spec.load import load_spec
 
     if args.samples < 1:
         raise RollgenError("--samples must be >= 1")
-    spec = load_spec(args.spec)
-    model = model_for(spec, _progress(sys.stderr.isatty()))
-    path, c, man = compiled(model)
-    params = np.array([p["default"] for p in man["params"]])
-    x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
+    hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
+    spec, model, path, c, man, params, x0 = hand.spec, hand.model, hand.lib, hand.c, hand.man, hand.params, hand.x0
     traj, _ = simulate(path, man, x0, params, 1e-3, spec.duration)
     idx = np.linspace(0, len(traj.t) - 1, args.samples).astype(int)
     # the firmware sees float inputs; the host reference is the double C at the same inputs
@@ -254,18 +241,15 @@ def cmd_reproduce(args) -> int:
 def cmd_validate(args) -> int:
     import numpy as np
 
-    from .pipeline import compiled, model_for, python_for
+    from .pipeline import prepare, python_for
     from .runtime.assemble import random_states
     from .runtime.validate import as_json, table, validate
-    from .spec.load import load_spec
 
     if args.samples < 1:
         raise RollgenError("--samples must be >= 1")
-    spec = load_spec(args.spec)
-    model = model_for(spec, _progress(sys.stderr.isatty()))
-    path, c, man = compiled(model)
+    hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
+    spec, model, c, man, params = hand.spec, hand.model, hand.c, hand.man, hand.params
     pm = python_for(model)
-    params = np.array([p["default"] for p in man["params"]])
     states = random_states(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params, args.samples,
                            seed=args.seed)
     times = np.random.default_rng(args.seed).uniform(0, spec.duration, args.samples)

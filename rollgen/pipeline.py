@@ -5,6 +5,7 @@ once); nothing is cached across runs."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -167,3 +168,31 @@ def drawing_for(model: HandModel, samples: int = 160):
 
     return Drawing(object_outline=outline(spec.object_shape), tip_outlines=[outline(f.tip) for f in spec.fingers],
                    pose=pose, names=names)
+
+
+@dataclass
+class Hand:
+    """A spec taken through the pipeline up to running code: the model, its compiled C (with
+    the simulation harness), model.json, the default runtime parameters and the assembled
+    initial state."""
+
+    spec: HandSpec
+    model: HandModel
+    lib: object  # path of the shared library
+    c: object  # runtime.build.CFunctions
+    man: dict
+    params: np.ndarray
+    x0: np.ndarray
+
+
+def prepare(spec: HandSpec | str, internal_force: str | None = None, progress=None) -> Hand:
+    """Load (if a path), derive, emit, compile and assemble -- what every runtime command needs."""
+    from .runtime.assemble import assemble
+    from .spec.load import load_spec
+
+    spec_obj = load_spec(spec) if not isinstance(spec, HandSpec) else spec
+    model = model_for(spec if isinstance(spec, str) else spec_obj, progress, internal_force)
+    lib, c, man = compiled(model)
+    params = np.array([p["default"] for p in man["params"]], dtype=float)
+    x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
+    return Hand(spec_obj, model, lib, c, man, params, x0)

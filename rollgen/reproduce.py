@@ -11,7 +11,6 @@ import numpy as np
 
 from . import pipeline
 from .errors import RollgenError
-from .runtime.assemble import assemble
 from .runtime.plot import write_pictures
 from .runtime.simulate import simulate, write_outputs
 
@@ -21,15 +20,13 @@ MODES = {"none": "f_N = 0 (memo Figures 5.1, 5.3)", "heuristic": "heuristic gras
 
 
 def run_one(spec_path: Path, mode: str, out: Path, gif: bool = True) -> dict:
-    model = pipeline.model_for(str(spec_path), internal_force=mode)
-    path, c, man = pipeline.compiled(model)
-    params = np.array([p["default"] for p in man["params"]])
-    x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
-    traj, summary = simulate(path, man, x0, params, 1e-3, man["duration"])
+    hand = pipeline.prepare(str(spec_path), internal_force=mode)
+    man, params = hand.man, hand.params
+    traj, summary = simulate(hand.lib, man, hand.x0, params, 1e-3, man["duration"])
     summary["internal_force"] = mode
     out.mkdir(parents=True, exist_ok=True)
     write_outputs(out, traj, man, summary)
-    write_pictures(out, pipeline.drawing_for(model), traj, man, params, f"{man['name']}: {MODES[mode]}", gif=gif)
+    write_pictures(out, pipeline.drawing_for(hand.model), traj, man, params, f"{man['name']}: {MODES[mode]}", gif=gif)
     return summary
 
 
