@@ -53,10 +53,12 @@ def test_double_build_has_no_pow_and_one_reciprocal_per_determinant(hand):
     src = pipeline.c_files(hand.model, "double")[f"{hand.name}.c"]
     assert "pow(" not in src
     ctrl = src[src.index(f"int {hand.name}_control("):src.index(f"int {hand.name}_forward_dynamics(")]
-    # sin and cos of each independent angle once: theta, the revolute joints, every xi
-    assert ctrl.count("sin(theta)") == 1 and ctrl.count("cos(theta)") == 1
-    for name in hand.model.state[6:6 + hand.nq]:
-        assert ctrl.count(f"sin({name})") <= 1
+    # sin and cos of each independent angle once, from one sincos call: theta, the joints, every xi
+    import re
+    assert ctrl.count(f"{hand.name}_sincos(theta, ") == 1
+    assert not re.search(r"(?<!\w)(sin|cos|sinf|cosf)\(", ctrl)  # no separate libm calls
+    for name in hand.model.state[6:6 + 2 * hand.nq] + hand.model.state[6 + 2 * hand.nq:]:
+        assert ctrl.count(f"_sincos({name}, ") <= 1
     dets = ctrl.count("const two_finger_ellipse_real det_") + ctrl.count("const three_finger_rail_real det_")
     divisions = ctrl.count("1.0/")
     # each determinant, |c'| and curvature sum has exactly one reciprocal, and nothing else divides
@@ -80,6 +82,20 @@ def test_c_agrees_with_sympy_model(hand):
         for fn in ("contact_rates", "grasp_map", "hand_jacobian", "contact_frames", "constraint_residual"):
             np.testing.assert_allclose(getattr(c, fn)(x, hand.params), getattr(hand.pm, fn)(x, hand.params),
                                        rtol=1e-10, atol=1e-12)
+
+
+def test_emitted_sincos_matches_libm_everywhere(hand):
+    """The reference trajectory's sin/cos go through the emitted sincos: compare with NumPy at
+    many times, including near multiples of pi/2 and beyond the reduction limit (libm path)."""
+    _, c, _ = pipeline.compiled(hand.model)
+    ts = np.concatenate([np.linspace(-50, 50, 2001), np.pi / 4 * np.arange(-40, 41), [1e5 - 1, 1e5 + 1, 3e7]])
+    for t in ts:
+        ref = c.reference(t, hand.params)
+        if hand.name == "two_finger_ellipse":
+            expect = [0.1 * np.cos(t), 1.2 + 0.1 * np.sin(t), 0.2 * np.sin(t)]
+        else:
+            expect = [0.1 * np.sin(t), 0.05 * np.sin(2 * t), 0.2 * np.sin(t)]
+        np.testing.assert_allclose(ref[:3], expect, rtol=0, atol=1e-16 * max(1.0, abs(t)) + 1e-16)
 
 
 def test_float_build_close_to_double(hand):

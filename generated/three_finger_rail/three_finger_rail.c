@@ -7,6 +7,31 @@
 #include <math.h>
 
 
+/*
+ * sin and cos of x together: Cody-Waite reduction by pi/2 (k = nearest integer of x 2/pi,
+ * r = x - k pi/2 in three exact parts), polynomial kernels on [-pi/4, pi/4]
+ * (sin r = r + r^3 S(r^2), cos r = 1 - r^2/2 + r^4 C(r^2)), the quadrant k mod 4; libm beyond
+ * |x| > 100000.0. Every independent angle's sine and cosine come from one call.
+ */
+static void three_finger_rail_sincos(three_finger_rail_real x, three_finger_rail_real *s, three_finger_rail_real *c)
+{
+    if (!(fabs(x) <= 100000.0)) {
+        *s = sin(x);
+        *c = cos(x);
+        return;
+    }
+    {
+        const three_finger_rail_real k = (x * 0.6366197723675814 + 6755399441055744.0) - 6755399441055744.0;
+        const three_finger_rail_real r = ((x - k * 1.5707963276654482) - k * -8.705515692000731e-10) - k * -3.50343439808993e-19;
+        const three_finger_rail_real z = r * r;
+        const three_finger_rail_real sr = r + r * z * (-0.1666666666666663 + z * (0.008333333333321907 + z * (-0.00019841269829452244 + z * (2.755731358095979e-06 + z * (-2.505074222357712e-08 + z * 1.5895943103357368e-10)))));
+        const three_finger_rail_real cr = 1.0 - 0.5 * z + z * z * (0.04166666666666659 + z * (-0.0013888888888872505 + z * (2.480158728855358e-05 + z * (-2.755731410296429e-07 + z * (2.0875691483269687e-09 + z * -1.1358093609276402e-11)))));
+        const int q = ((int)k % 4 + 4) % 4;
+        *s = q == 0 ? sr : q == 1 ? cr : q == 2 ? -sr : -cr;
+        *c = q == 0 ? cr : q == 1 ? -sr : q == 2 ? -cr : sr;
+    }
+}
+
 /* Non-finite checks use probes: the sum of (v - v) over the values is 0 when all are finite and
  * NaN otherwise (do not compile with -ffinite-math-only or -ffast-math, which assume no NaN). */
 
@@ -55,14 +80,20 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real kv = params[1];
     const three_finger_rail_real grasp_force = params[2];
     /* object orientation R_o */
-    const three_finger_rail_real s_theta = sin(theta);
-    const three_finger_rail_real c_theta = cos(theta);
+    three_finger_rail_real sc0_s, sc0_c;
+    three_finger_rail_sincos(theta, &sc0_s, &sc0_c);
+    const three_finger_rail_real s_theta = sc0_s;
+    const three_finger_rail_real c_theta = sc0_c;
     /* forward kinematics of finger f0 (CHS 3.7) */
-    const three_finger_rail_real s_q_f0_2 = sin(q_f0_2);
-    const three_finger_rail_real c_q_f0_2 = cos(q_f0_2);
+    three_finger_rail_real sc1_s, sc1_c;
+    three_finger_rail_sincos(q_f0_2, &sc1_s, &sc1_c);
+    const three_finger_rail_real s_q_f0_2 = sc1_s;
+    const three_finger_rail_real c_q_f0_2 = sc1_c;
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f0 = sin(xi_o_f0);
-    const three_finger_rail_real c_o_f0 = cos(xi_o_f0);
+    three_finger_rail_real sc2_s, sc2_c;
+    three_finger_rail_sincos(xi_o_f0, &sc2_s, &sc2_c);
+    const three_finger_rail_real s_o_f0 = sc2_s;
+    const three_finger_rail_real c_o_f0 = sc2_c;
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
@@ -74,8 +105,10 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real n_o_f0_1 = -dc_o_f0_0*isp_o_f0;
     const three_finger_rail_real kappa_o_f0 = 0.175*(isp_o_f0*isp_o_f0*isp_o_f0);
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f0 = sin(xi_f_f0);
-    const three_finger_rail_real c_f_f0 = cos(xi_f_f0);
+    three_finger_rail_real sc3_s, sc3_c;
+    three_finger_rail_sincos(xi_f_f0, &sc3_s, &sc3_c);
+    const three_finger_rail_real s_f_f0 = sc3_s;
+    const three_finger_rail_real c_f_f0 = sc3_c;
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
     const three_finger_rail_real dc_f_f0_0 = -c_f_f0_1;
@@ -107,15 +140,19 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real nin_f0_0 = -c_theta*n_o_f0_0 + n_o_f0_1*s_theta;
     const three_finger_rail_real nin_f0_1 = -c_theta*n_o_f0_1 - n_o_f0_0*s_theta;
     /* forward kinematics of finger f1 (CHS 3.7) */
-    const three_finger_rail_real s_q_f1_2 = sin(q_f1_2);
-    const three_finger_rail_real c_q_f1_2 = cos(q_f1_2);
+    three_finger_rail_real sc4_s, sc4_c;
+    three_finger_rail_sincos(q_f1_2, &sc4_s, &sc4_c);
+    const three_finger_rail_real s_q_f1_2 = sc4_s;
+    const three_finger_rail_real c_q_f1_2 = sc4_c;
     /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
     /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f1 = sin(xi_o_f1);
-    const three_finger_rail_real c_o_f1 = cos(xi_o_f1);
+    three_finger_rail_real sc5_s, sc5_c;
+    three_finger_rail_sincos(xi_o_f1, &sc5_s, &sc5_c);
+    const three_finger_rail_real s_o_f1 = sc5_s;
+    const three_finger_rail_real c_o_f1 = sc5_c;
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
@@ -127,8 +164,10 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real n_o_f1_1 = -dc_o_f1_0*isp_o_f1;
     const three_finger_rail_real kappa_o_f1 = 0.175*(isp_o_f1*isp_o_f1*isp_o_f1);
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f1 = sin(xi_f_f1);
-    const three_finger_rail_real c_f_f1 = cos(xi_f_f1);
+    three_finger_rail_real sc6_s, sc6_c;
+    three_finger_rail_sincos(xi_f_f1, &sc6_s, &sc6_c);
+    const three_finger_rail_real s_f_f1 = sc6_s;
+    const three_finger_rail_real c_f_f1 = sc6_c;
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
     const three_finger_rail_real dc_f_f1_0 = -c_f_f1_1;
@@ -161,11 +200,15 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real nin_f1_0 = -c_theta*n_o_f1_0 + n_o_f1_1*s_theta;
     const three_finger_rail_real nin_f1_1 = -c_theta*n_o_f1_1 - n_o_f1_0*s_theta;
     /* forward kinematics of finger f2 (CHS 3.7) */
-    const three_finger_rail_real s_q_f2_2 = sin(q_f2_2);
-    const three_finger_rail_real c_q_f2_2 = cos(q_f2_2);
+    three_finger_rail_real sc7_s, sc7_c;
+    three_finger_rail_sincos(q_f2_2, &sc7_s, &sc7_c);
+    const three_finger_rail_real s_q_f2_2 = sc7_s;
+    const three_finger_rail_real c_q_f2_2 = sc7_c;
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f2 = sin(xi_o_f2);
-    const three_finger_rail_real c_o_f2 = cos(xi_o_f2);
+    three_finger_rail_real sc8_s, sc8_c;
+    three_finger_rail_sincos(xi_o_f2, &sc8_s, &sc8_c);
+    const three_finger_rail_real s_o_f2 = sc8_s;
+    const three_finger_rail_real c_o_f2 = sc8_c;
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
@@ -177,8 +220,10 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real n_o_f2_1 = -dc_o_f2_0*isp_o_f2;
     const three_finger_rail_real kappa_o_f2 = 0.175*(isp_o_f2*isp_o_f2*isp_o_f2);
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f2 = sin(xi_f_f2);
-    const three_finger_rail_real c_f_f2 = cos(xi_f_f2);
+    three_finger_rail_real sc9_s, sc9_c;
+    three_finger_rail_sincos(xi_f_f2, &sc9_s, &sc9_c);
+    const three_finger_rail_real s_f_f2 = sc9_s;
+    const three_finger_rail_real c_f_f2 = sc9_c;
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
     const three_finger_rail_real dc_f_f2_0 = -c_f_f2_1;
@@ -404,14 +449,20 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real tau_f2_1 = tau[4];
     const three_finger_rail_real tau_f2_2 = tau[5];
     /* object orientation R_o */
-    const three_finger_rail_real s_theta = sin(theta);
-    const three_finger_rail_real c_theta = cos(theta);
+    three_finger_rail_real sc0_s, sc0_c;
+    three_finger_rail_sincos(theta, &sc0_s, &sc0_c);
+    const three_finger_rail_real s_theta = sc0_s;
+    const three_finger_rail_real c_theta = sc0_c;
     /* forward kinematics of finger f0 (CHS 3.7) */
-    const three_finger_rail_real s_q_f0_2 = sin(q_f0_2);
-    const three_finger_rail_real c_q_f0_2 = cos(q_f0_2);
+    three_finger_rail_real sc1_s, sc1_c;
+    three_finger_rail_sincos(q_f0_2, &sc1_s, &sc1_c);
+    const three_finger_rail_real s_q_f0_2 = sc1_s;
+    const three_finger_rail_real c_q_f0_2 = sc1_c;
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f0 = sin(xi_o_f0);
-    const three_finger_rail_real c_o_f0 = cos(xi_o_f0);
+    three_finger_rail_real sc2_s, sc2_c;
+    three_finger_rail_sincos(xi_o_f0, &sc2_s, &sc2_c);
+    const three_finger_rail_real s_o_f0 = sc2_s;
+    const three_finger_rail_real c_o_f0 = sc2_c;
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
@@ -421,8 +472,10 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real isp_o_f0 = (1.0/sp_o_f0);
     const three_finger_rail_real kappa_o_f0 = 0.175*(isp_o_f0*isp_o_f0*isp_o_f0);
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f0 = sin(xi_f_f0);
-    const three_finger_rail_real c_f_f0 = cos(xi_f_f0);
+    three_finger_rail_real sc3_s, sc3_c;
+    three_finger_rail_sincos(xi_f_f0, &sc3_s, &sc3_c);
+    const three_finger_rail_real s_f_f0 = sc3_s;
+    const three_finger_rail_real c_f_f0 = sc3_c;
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
     const three_finger_rail_real dc_f_f0_0 = -c_f_f0_1;
@@ -451,15 +504,19 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real xidot_o_f0 = iksum_f0*isp_o_f0*(qdot_f0_2 + w5);
     const three_finger_rail_real xidot_f_f0 = -6.666666666666667*sp_o_f0*xidot_o_f0;
     /* forward kinematics of finger f1 (CHS 3.7) */
-    const three_finger_rail_real s_q_f1_2 = sin(q_f1_2);
-    const three_finger_rail_real c_q_f1_2 = cos(q_f1_2);
+    three_finger_rail_real sc4_s, sc4_c;
+    three_finger_rail_sincos(q_f1_2, &sc4_s, &sc4_c);
+    const three_finger_rail_real s_q_f1_2 = sc4_s;
+    const three_finger_rail_real c_q_f1_2 = sc4_c;
     /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
     /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f1 = sin(xi_o_f1);
-    const three_finger_rail_real c_o_f1 = cos(xi_o_f1);
+    three_finger_rail_real sc5_s, sc5_c;
+    three_finger_rail_sincos(xi_o_f1, &sc5_s, &sc5_c);
+    const three_finger_rail_real s_o_f1 = sc5_s;
+    const three_finger_rail_real c_o_f1 = sc5_c;
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
@@ -469,8 +526,10 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real isp_o_f1 = (1.0/sp_o_f1);
     const three_finger_rail_real kappa_o_f1 = 0.175*(isp_o_f1*isp_o_f1*isp_o_f1);
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f1 = sin(xi_f_f1);
-    const three_finger_rail_real c_f_f1 = cos(xi_f_f1);
+    three_finger_rail_real sc6_s, sc6_c;
+    three_finger_rail_sincos(xi_f_f1, &sc6_s, &sc6_c);
+    const three_finger_rail_real s_f_f1 = sc6_s;
+    const three_finger_rail_real c_f_f1 = sc6_c;
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
     const three_finger_rail_real dc_f_f1_0 = -c_f_f1_1;
@@ -500,11 +559,15 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real xidot_o_f1 = iksum_f1*isp_o_f1*(qdot_f1_2 + w5);
     const three_finger_rail_real xidot_f_f1 = -6.666666666666667*sp_o_f1*xidot_o_f1;
     /* forward kinematics of finger f2 (CHS 3.7) */
-    const three_finger_rail_real s_q_f2_2 = sin(q_f2_2);
-    const three_finger_rail_real c_q_f2_2 = cos(q_f2_2);
+    three_finger_rail_real sc7_s, sc7_c;
+    three_finger_rail_sincos(q_f2_2, &sc7_s, &sc7_c);
+    const three_finger_rail_real s_q_f2_2 = sc7_s;
+    const three_finger_rail_real c_q_f2_2 = sc7_c;
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f2 = sin(xi_o_f2);
-    const three_finger_rail_real c_o_f2 = cos(xi_o_f2);
+    three_finger_rail_real sc8_s, sc8_c;
+    three_finger_rail_sincos(xi_o_f2, &sc8_s, &sc8_c);
+    const three_finger_rail_real s_o_f2 = sc8_s;
+    const three_finger_rail_real c_o_f2 = sc8_c;
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
@@ -514,8 +577,10 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real isp_o_f2 = (1.0/sp_o_f2);
     const three_finger_rail_real kappa_o_f2 = 0.175*(isp_o_f2*isp_o_f2*isp_o_f2);
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f2 = sin(xi_f_f2);
-    const three_finger_rail_real c_f_f2 = cos(xi_f_f2);
+    three_finger_rail_real sc9_s, sc9_c;
+    three_finger_rail_sincos(xi_f_f2, &sc9_s, &sc9_c);
+    const three_finger_rail_real s_f_f2 = sc9_s;
+    const three_finger_rail_real c_f_f2 = sc9_c;
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
     const three_finger_rail_real dc_f_f2_0 = -c_f_f2_1;
@@ -725,7 +790,9 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     const three_finger_rail_real xi_o_f1 = state[19];
     const three_finger_rail_real xi_o_f2 = state[20];
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f0 = sin(xi_o_f0);
+    three_finger_rail_real sc0_s, sc0_c;
+    three_finger_rail_sincos(xi_o_f0, &sc0_s, &sc0_c);
+    const three_finger_rail_real s_o_f0 = sc0_s;
     const three_finger_rail_real sp2_o_f0 = 0.1275*(s_o_f0*s_o_f0) + 0.1225;
     const three_finger_rail_real sp_o_f0 = sqrt(sp2_o_f0);
     const three_finger_rail_real isp_o_f0 = (1.0/sp_o_f0);
@@ -740,7 +807,9 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     const three_finger_rail_real xidot_o_f0 = iksum_f0*isp_o_f0*(qdot_f0_2 + w0);
     const three_finger_rail_real xidot_f_f0 = -6.666666666666667*sp_o_f0*xidot_o_f0;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f1 = sin(xi_o_f1);
+    three_finger_rail_real sc1_s, sc1_c;
+    three_finger_rail_sincos(xi_o_f1, &sc1_s, &sc1_c);
+    const three_finger_rail_real s_o_f1 = sc1_s;
     const three_finger_rail_real sp2_o_f1 = 0.1275*(s_o_f1*s_o_f1) + 0.1225;
     const three_finger_rail_real sp_o_f1 = sqrt(sp2_o_f1);
     const three_finger_rail_real isp_o_f1 = (1.0/sp_o_f1);
@@ -754,7 +823,9 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     const three_finger_rail_real xidot_o_f1 = iksum_f1*isp_o_f1*(qdot_f1_2 + w0);
     const three_finger_rail_real xidot_f_f1 = -6.666666666666667*sp_o_f1*xidot_o_f1;
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f2 = sin(xi_o_f2);
+    three_finger_rail_real sc2_s, sc2_c;
+    three_finger_rail_sincos(xi_o_f2, &sc2_s, &sc2_c);
+    const three_finger_rail_real s_o_f2 = sc2_s;
     const three_finger_rail_real sp2_o_f2 = 0.1275*(s_o_f2*s_o_f2) + 0.1225;
     const three_finger_rail_real sp_o_f2 = sqrt(sp2_o_f2);
     const three_finger_rail_real isp_o_f2 = (1.0/sp_o_f2);
@@ -802,27 +873,35 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
     const three_finger_rail_real xi_o_f1 = state[19];
     const three_finger_rail_real xi_o_f2 = state[20];
     /* object orientation R_o */
-    const three_finger_rail_real s_theta = sin(theta);
-    const three_finger_rail_real c_theta = cos(theta);
+    three_finger_rail_real sc0_s, sc0_c;
+    three_finger_rail_sincos(theta, &sc0_s, &sc0_c);
+    const three_finger_rail_real s_theta = sc0_s;
+    const three_finger_rail_real c_theta = sc0_c;
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f0 = sin(xi_o_f0);
-    const three_finger_rail_real c_o_f0 = cos(xi_o_f0);
+    three_finger_rail_real sc1_s, sc1_c;
+    three_finger_rail_sincos(xi_o_f0, &sc1_s, &sc1_c);
+    const three_finger_rail_real s_o_f0 = sc1_s;
+    const three_finger_rail_real c_o_f0 = sc1_c;
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const three_finger_rail_real ro_f0_0 = c_o_f0_0*c_theta - c_o_f0_1*s_theta;
     const three_finger_rail_real ro_f0_1 = c_o_f0_0*s_theta + c_o_f0_1*c_theta;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f1 = sin(xi_o_f1);
-    const three_finger_rail_real c_o_f1 = cos(xi_o_f1);
+    three_finger_rail_real sc2_s, sc2_c;
+    three_finger_rail_sincos(xi_o_f1, &sc2_s, &sc2_c);
+    const three_finger_rail_real s_o_f1 = sc2_s;
+    const three_finger_rail_real c_o_f1 = sc2_c;
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const three_finger_rail_real ro_f1_0 = c_o_f1_0*c_theta - c_o_f1_1*s_theta;
     const three_finger_rail_real ro_f1_1 = c_o_f1_0*s_theta + c_o_f1_1*c_theta;
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f2 = sin(xi_o_f2);
-    const three_finger_rail_real c_o_f2 = cos(xi_o_f2);
+    three_finger_rail_real sc3_s, sc3_c;
+    three_finger_rail_sincos(xi_o_f2, &sc3_s, &sc3_c);
+    const three_finger_rail_real s_o_f2 = sc3_s;
+    const three_finger_rail_real c_o_f2 = sc3_c;
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -877,37 +956,49 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
     const three_finger_rail_real xi_f_f1 = state[22];
     const three_finger_rail_real xi_f_f2 = state[23];
     /* forward kinematics of finger f0 (CHS 3.7) */
-    const three_finger_rail_real s_q_f0_2 = sin(q_f0_2);
-    const three_finger_rail_real c_q_f0_2 = cos(q_f0_2);
+    three_finger_rail_real sc0_s, sc0_c;
+    three_finger_rail_sincos(q_f0_2, &sc0_s, &sc0_c);
+    const three_finger_rail_real s_q_f0_2 = sc0_s;
+    const three_finger_rail_real c_q_f0_2 = sc0_c;
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f0 = sin(xi_f_f0);
-    const three_finger_rail_real c_f_f0 = cos(xi_f_f0);
+    three_finger_rail_real sc1_s, sc1_c;
+    three_finger_rail_sincos(xi_f_f0, &sc1_s, &sc1_c);
+    const three_finger_rail_real s_f_f0 = sc1_s;
+    const three_finger_rail_real c_f_f0 = sc1_c;
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const three_finger_rail_real rf_f0_0 = c_f_f0_0*c_q_f0_2 - c_f_f0_1*s_q_f0_2;
     const three_finger_rail_real rf_f0_1 = c_f_f0_0*s_q_f0_2 + c_f_f0_1*c_q_f0_2;
     /* forward kinematics of finger f1 (CHS 3.7) */
-    const three_finger_rail_real s_q_f1_2 = sin(q_f1_2);
-    const three_finger_rail_real c_q_f1_2 = cos(q_f1_2);
+    three_finger_rail_real sc2_s, sc2_c;
+    three_finger_rail_sincos(q_f1_2, &sc2_s, &sc2_c);
+    const three_finger_rail_real s_q_f1_2 = sc2_s;
+    const three_finger_rail_real c_q_f1_2 = sc2_c;
     /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
     /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f1 = sin(xi_f_f1);
-    const three_finger_rail_real c_f_f1 = cos(xi_f_f1);
+    three_finger_rail_real sc3_s, sc3_c;
+    three_finger_rail_sincos(xi_f_f1, &sc3_s, &sc3_c);
+    const three_finger_rail_real s_f_f1 = sc3_s;
+    const three_finger_rail_real c_f_f1 = sc3_c;
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const three_finger_rail_real rf_f1_0 = c_f_f1_0*c_q_f1_2 - c_f_f1_1*s_q_f1_2;
     const three_finger_rail_real rf_f1_1 = c_f_f1_0*s_q_f1_2 + c_f_f1_1*c_q_f1_2;
     /* forward kinematics of finger f2 (CHS 3.7) */
-    const three_finger_rail_real s_q_f2_2 = sin(q_f2_2);
-    const three_finger_rail_real c_q_f2_2 = cos(q_f2_2);
+    three_finger_rail_real sc4_s, sc4_c;
+    three_finger_rail_sincos(q_f2_2, &sc4_s, &sc4_c);
+    const three_finger_rail_real s_q_f2_2 = sc4_s;
+    const three_finger_rail_real c_q_f2_2 = sc4_c;
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f2 = sin(xi_f_f2);
-    const three_finger_rail_real c_f_f2 = cos(xi_f_f2);
+    three_finger_rail_real sc5_s, sc5_c;
+    three_finger_rail_sincos(xi_f_f2, &sc5_s, &sc5_c);
+    const three_finger_rail_real s_f_f2 = sc5_s;
+    const three_finger_rail_real c_f_f2 = sc5_c;
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -973,16 +1064,20 @@ int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rai
     if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
-    const three_finger_rail_real w0 = sin(t);
+    three_finger_rail_real sc0_s, sc0_c;
+    three_finger_rail_sincos(t, &sc0_s, &sc0_c);
+    const three_finger_rail_real w0 = sc0_s;
     /* reference X_d(t) and its derivatives */
     const three_finger_rail_real ref_0 = 0.1*w0;
     const three_finger_rail_real w2 = 2*t;
-    const three_finger_rail_real w3 = sin(w2);
+    three_finger_rail_real sc1_s, sc1_c;
+    three_finger_rail_sincos(w2, &sc1_s, &sc1_c);
+    const three_finger_rail_real w3 = sc1_s;
     const three_finger_rail_real ref_1 = 0.05*w3;
     const three_finger_rail_real ref_2 = 0.2*w0;
-    const three_finger_rail_real w5 = cos(t);
+    const three_finger_rail_real w5 = sc0_c;
     const three_finger_rail_real ref_3 = 0.1*w5;
-    const three_finger_rail_real ref_4 = 0.1*cos(w2);
+    const three_finger_rail_real ref_4 = 0.1*sc1_c;
     const three_finger_rail_real ref_5 = 0.2*w5;
     const three_finger_rail_real ref_6 = -ref_0;
     const three_finger_rail_real ref_7 = -0.2*w3;
@@ -1026,11 +1121,15 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
     const three_finger_rail_real xi_o_f2 = state[20];
     const three_finger_rail_real grasp_force = params[2];
     /* object orientation R_o */
-    const three_finger_rail_real s_theta = sin(theta);
-    const three_finger_rail_real c_theta = cos(theta);
+    three_finger_rail_real sc0_s, sc0_c;
+    three_finger_rail_sincos(theta, &sc0_s, &sc0_c);
+    const three_finger_rail_real s_theta = sc0_s;
+    const three_finger_rail_real c_theta = sc0_c;
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f0 = sin(xi_o_f0);
-    const three_finger_rail_real c_o_f0 = cos(xi_o_f0);
+    three_finger_rail_real sc1_s, sc1_c;
+    three_finger_rail_sincos(xi_o_f0, &sc1_s, &sc1_c);
+    const three_finger_rail_real s_o_f0 = sc1_s;
+    const three_finger_rail_real c_o_f0 = sc1_c;
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
@@ -1047,8 +1146,10 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
     const three_finger_rail_real nin_f0_0 = -c_theta*n_o_f0_0 + n_o_f0_1*s_theta;
     const three_finger_rail_real nin_f0_1 = -c_theta*n_o_f0_1 - n_o_f0_0*s_theta;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f1 = sin(xi_o_f1);
-    const three_finger_rail_real c_o_f1 = cos(xi_o_f1);
+    three_finger_rail_real sc2_s, sc2_c;
+    three_finger_rail_sincos(xi_o_f1, &sc2_s, &sc2_c);
+    const three_finger_rail_real s_o_f1 = sc2_s;
+    const three_finger_rail_real c_o_f1 = sc2_c;
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
@@ -1065,8 +1166,10 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
     const three_finger_rail_real nin_f1_0 = -c_theta*n_o_f1_0 + n_o_f1_1*s_theta;
     const three_finger_rail_real nin_f1_1 = -c_theta*n_o_f1_1 - n_o_f1_0*s_theta;
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f2 = sin(xi_o_f2);
-    const three_finger_rail_real c_o_f2 = cos(xi_o_f2);
+    three_finger_rail_real sc3_s, sc3_c;
+    three_finger_rail_sincos(xi_o_f2, &sc3_s, &sc3_c);
+    const three_finger_rail_real s_o_f2 = sc3_s;
+    const three_finger_rail_real c_o_f2 = sc3_c;
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
@@ -1177,11 +1280,15 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
     const three_finger_rail_real xi_o_f1 = state[19];
     const three_finger_rail_real xi_o_f2 = state[20];
     /* object orientation R_o */
-    const three_finger_rail_real s_theta = sin(theta);
-    const three_finger_rail_real c_theta = cos(theta);
+    three_finger_rail_real sc0_s, sc0_c;
+    three_finger_rail_sincos(theta, &sc0_s, &sc0_c);
+    const three_finger_rail_real s_theta = sc0_s;
+    const three_finger_rail_real c_theta = sc0_c;
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f0 = sin(xi_o_f0);
-    const three_finger_rail_real c_o_f0 = cos(xi_o_f0);
+    three_finger_rail_real sc1_s, sc1_c;
+    three_finger_rail_sincos(xi_o_f0, &sc1_s, &sc1_c);
+    const three_finger_rail_real s_o_f0 = sc1_s;
+    const three_finger_rail_real c_o_f0 = sc1_c;
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
@@ -1200,8 +1307,10 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
     const three_finger_rail_real pc_f0_0 = ro_f0_0 + x;
     const three_finger_rail_real pc_f0_1 = ro_f0_1 + y;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f1 = sin(xi_o_f1);
-    const three_finger_rail_real c_o_f1 = cos(xi_o_f1);
+    three_finger_rail_real sc2_s, sc2_c;
+    three_finger_rail_sincos(xi_o_f1, &sc2_s, &sc2_c);
+    const three_finger_rail_real s_o_f1 = sc2_s;
+    const three_finger_rail_real c_o_f1 = sc2_c;
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
@@ -1220,8 +1329,10 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
     const three_finger_rail_real pc_f1_0 = ro_f1_0 + x;
     const three_finger_rail_real pc_f1_1 = ro_f1_1 + y;
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f2 = sin(xi_o_f2);
-    const three_finger_rail_real c_o_f2 = cos(xi_o_f2);
+    three_finger_rail_real sc3_s, sc3_c;
+    three_finger_rail_sincos(xi_o_f2, &sc3_s, &sc3_c);
+    const three_finger_rail_real s_o_f2 = sc3_s;
+    const three_finger_rail_real c_o_f2 = sc3_c;
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
@@ -1288,19 +1399,27 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     const three_finger_rail_real xi_f_f1 = state[22];
     const three_finger_rail_real xi_f_f2 = state[23];
     /* object orientation R_o */
-    const three_finger_rail_real s_theta = sin(theta);
-    const three_finger_rail_real c_theta = cos(theta);
+    three_finger_rail_real sc0_s, sc0_c;
+    three_finger_rail_sincos(theta, &sc0_s, &sc0_c);
+    const three_finger_rail_real s_theta = sc0_s;
+    const three_finger_rail_real c_theta = sc0_c;
     /* forward kinematics of finger f0 (CHS 3.7) */
-    const three_finger_rail_real s_q_f0_2 = sin(q_f0_2);
-    const three_finger_rail_real c_q_f0_2 = cos(q_f0_2);
+    three_finger_rail_real sc1_s, sc1_c;
+    three_finger_rail_sincos(q_f0_2, &sc1_s, &sc1_c);
+    const three_finger_rail_real s_q_f0_2 = sc1_s;
+    const three_finger_rail_real c_q_f0_2 = sc1_c;
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f0 = sin(xi_o_f0);
-    const three_finger_rail_real c_o_f0 = cos(xi_o_f0);
+    three_finger_rail_real sc2_s, sc2_c;
+    three_finger_rail_sincos(xi_o_f0, &sc2_s, &sc2_c);
+    const three_finger_rail_real s_o_f0 = sc2_s;
+    const three_finger_rail_real c_o_f0 = sc2_c;
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f0 = sin(xi_f_f0);
-    const three_finger_rail_real c_f_f0 = cos(xi_f_f0);
+    three_finger_rail_real sc3_s, sc3_c;
+    three_finger_rail_sincos(xi_f_f0, &sc3_s, &sc3_c);
+    const three_finger_rail_real s_f_f0 = sc3_s;
+    const three_finger_rail_real c_f_f0 = sc3_c;
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -1317,20 +1436,26 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     const three_finger_rail_real inv_Jbar_f0_0_0 = idet_Jbar_f0*rf_f0_0;
     const three_finger_rail_real inv_Jbar_f0_0_1 = idet_Jbar_f0*rf_f0_1;
     /* forward kinematics of finger f1 (CHS 3.7) */
-    const three_finger_rail_real s_q_f1_2 = sin(q_f1_2);
-    const three_finger_rail_real c_q_f1_2 = cos(q_f1_2);
+    three_finger_rail_real sc4_s, sc4_c;
+    three_finger_rail_sincos(q_f1_2, &sc4_s, &sc4_c);
+    const three_finger_rail_real s_q_f1_2 = sc4_s;
+    const three_finger_rail_real c_q_f1_2 = sc4_c;
     /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
     /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f1 = sin(xi_o_f1);
-    const three_finger_rail_real c_o_f1 = cos(xi_o_f1);
+    three_finger_rail_real sc5_s, sc5_c;
+    three_finger_rail_sincos(xi_o_f1, &sc5_s, &sc5_c);
+    const three_finger_rail_real s_o_f1 = sc5_s;
+    const three_finger_rail_real c_o_f1 = sc5_c;
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f1 = sin(xi_f_f1);
-    const three_finger_rail_real c_f_f1 = cos(xi_f_f1);
+    three_finger_rail_real sc6_s, sc6_c;
+    three_finger_rail_sincos(xi_f_f1, &sc6_s, &sc6_c);
+    const three_finger_rail_real s_f_f1 = sc6_s;
+    const three_finger_rail_real c_f_f1 = sc6_c;
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -1350,16 +1475,22 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     const three_finger_rail_real inv_Jbar_f1_1_0 = 0.5*idet_Jbar_f1;
     const three_finger_rail_real inv_Jbar_f1_1_1 = dp_f1_j1_0_dq_f1_1*idet_Jbar_f1;
     /* forward kinematics of finger f2 (CHS 3.7) */
-    const three_finger_rail_real s_q_f2_2 = sin(q_f2_2);
-    const three_finger_rail_real c_q_f2_2 = cos(q_f2_2);
+    three_finger_rail_real sc7_s, sc7_c;
+    three_finger_rail_sincos(q_f2_2, &sc7_s, &sc7_c);
+    const three_finger_rail_real s_q_f2_2 = sc7_s;
+    const three_finger_rail_real c_q_f2_2 = sc7_c;
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f2 = sin(xi_o_f2);
-    const three_finger_rail_real c_o_f2 = cos(xi_o_f2);
+    three_finger_rail_real sc8_s, sc8_c;
+    three_finger_rail_sincos(xi_o_f2, &sc8_s, &sc8_c);
+    const three_finger_rail_real s_o_f2 = sc8_s;
+    const three_finger_rail_real c_o_f2 = sc8_c;
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f2 = sin(xi_f_f2);
-    const three_finger_rail_real c_f_f2 = cos(xi_f_f2);
+    three_finger_rail_real sc9_s, sc9_c;
+    three_finger_rail_sincos(xi_f_f2, &sc9_s, &sc9_c);
+    const three_finger_rail_real s_f_f2 = sc9_s;
+    const three_finger_rail_real c_f_f2 = sc9_c;
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -1407,8 +1538,12 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     const three_finger_rail_real GJS_r = fmax(-1, fmin(1, -GJS_0_1*w9*(-GJS_0_2*GJS_1_2*w7 + GJS_d2*w8) + GJS_0_2*w9*(-GJS_0_2*GJS_d1*w7 + GJS_1_2*w8) + GJS_d0*w9*(GJS_d1*GJS_d2*w7 - w6*w7)));
     const three_finger_rail_real GJS_phi = 0.3333333333333333*acos(GJS_r);
     const three_finger_rail_real w10 = 2*GJS_p;
-    const three_finger_rail_real GJS_lmax = GJS_q + w10*cos(GJS_phi);
-    const three_finger_rail_real GJS_lmin = -w10*sin(GJS_phi + 0.16666666666666666*3.141592653589793) - w5;
+    three_finger_rail_real sc10_s, sc10_c;
+    three_finger_rail_sincos(GJS_phi, &sc10_s, &sc10_c);
+    const three_finger_rail_real GJS_lmax = GJS_q + sc10_c*w10;
+    three_finger_rail_real sc11_s, sc11_c;
+    three_finger_rail_sincos(GJS_phi + 0.16666666666666666*3.141592653589793, &sc11_s, &sc11_c);
+    const three_finger_rail_real GJS_lmin = -sc11_s*w10 - w5;
     const three_finger_rail_real w11 = (rf_f0_1*rf_f0_1);
     /* singular values and cond(Jbar) block by block */
     const three_finger_rail_real JbF_0 = (rf_f0_0*rf_f0_0) + w11 + 1;
@@ -1467,14 +1602,20 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     const three_finger_rail_real xi_f_f1 = state[22];
     const three_finger_rail_real xi_f_f2 = state[23];
     /* object orientation R_o */
-    const three_finger_rail_real s_theta = sin(theta);
-    const three_finger_rail_real c_theta = cos(theta);
+    three_finger_rail_real sc0_s, sc0_c;
+    three_finger_rail_sincos(theta, &sc0_s, &sc0_c);
+    const three_finger_rail_real s_theta = sc0_s;
+    const three_finger_rail_real c_theta = sc0_c;
     /* forward kinematics of finger f0 (CHS 3.7) */
-    const three_finger_rail_real s_q_f0_2 = sin(q_f0_2);
-    const three_finger_rail_real c_q_f0_2 = cos(q_f0_2);
+    three_finger_rail_real sc1_s, sc1_c;
+    three_finger_rail_sincos(q_f0_2, &sc1_s, &sc1_c);
+    const three_finger_rail_real s_q_f0_2 = sc1_s;
+    const three_finger_rail_real c_q_f0_2 = sc1_c;
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f0 = sin(xi_o_f0);
-    const three_finger_rail_real c_o_f0 = cos(xi_o_f0);
+    three_finger_rail_real sc2_s, sc2_c;
+    three_finger_rail_sincos(xi_o_f0, &sc2_s, &sc2_c);
+    const three_finger_rail_real s_o_f0 = sc2_s;
+    const three_finger_rail_real c_o_f0 = sc2_c;
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
@@ -1485,8 +1626,10 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     const three_finger_rail_real n_o_f0_0 = dc_o_f0_1*isp_o_f0;
     const three_finger_rail_real n_o_f0_1 = -dc_o_f0_0*isp_o_f0;
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f0 = sin(xi_f_f0);
-    const three_finger_rail_real c_f_f0 = cos(xi_f_f0);
+    three_finger_rail_real sc3_s, sc3_c;
+    three_finger_rail_sincos(xi_f_f0, &sc3_s, &sc3_c);
+    const three_finger_rail_real s_f_f0 = sc3_s;
+    const three_finger_rail_real c_f_f0 = sc3_c;
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
     const three_finger_rail_real dc_f_f0_0 = -c_f_f0_1;
@@ -1507,11 +1650,15 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     /* forward kinematics of finger f1 (CHS 3.7) */
     const three_finger_rail_real p_f1_j1_0 = -w1*w2;
     const three_finger_rail_real p_f1_j1_1 = -w2;
-    const three_finger_rail_real s_q_f1_2 = sin(q_f1_2);
-    const three_finger_rail_real c_q_f1_2 = cos(q_f1_2);
+    three_finger_rail_real sc4_s, sc4_c;
+    three_finger_rail_sincos(q_f1_2, &sc4_s, &sc4_c);
+    const three_finger_rail_real s_q_f1_2 = sc4_s;
+    const three_finger_rail_real c_q_f1_2 = sc4_c;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f1 = sin(xi_o_f1);
-    const three_finger_rail_real c_o_f1 = cos(xi_o_f1);
+    three_finger_rail_real sc5_s, sc5_c;
+    three_finger_rail_sincos(xi_o_f1, &sc5_s, &sc5_c);
+    const three_finger_rail_real s_o_f1 = sc5_s;
+    const three_finger_rail_real c_o_f1 = sc5_c;
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
@@ -1522,8 +1669,10 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     const three_finger_rail_real n_o_f1_0 = dc_o_f1_1*isp_o_f1;
     const three_finger_rail_real n_o_f1_1 = -dc_o_f1_0*isp_o_f1;
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f1 = sin(xi_f_f1);
-    const three_finger_rail_real c_f_f1 = cos(xi_f_f1);
+    three_finger_rail_real sc6_s, sc6_c;
+    three_finger_rail_sincos(xi_f_f1, &sc6_s, &sc6_c);
+    const three_finger_rail_real s_f_f1 = sc6_s;
+    const three_finger_rail_real c_f_f1 = sc6_c;
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
     const three_finger_rail_real dc_f_f1_0 = -c_f_f1_1;
@@ -1543,11 +1692,15 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     /* forward kinematics of finger f2 (CHS 3.7) */
     const three_finger_rail_real p_f2_j1_0 = w1*w4;
     const three_finger_rail_real p_f2_j1_1 = -w4;
-    const three_finger_rail_real s_q_f2_2 = sin(q_f2_2);
-    const three_finger_rail_real c_q_f2_2 = cos(q_f2_2);
+    three_finger_rail_real sc7_s, sc7_c;
+    three_finger_rail_sincos(q_f2_2, &sc7_s, &sc7_c);
+    const three_finger_rail_real s_q_f2_2 = sc7_s;
+    const three_finger_rail_real c_q_f2_2 = sc7_c;
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_o_f2 = sin(xi_o_f2);
-    const three_finger_rail_real c_o_f2 = cos(xi_o_f2);
+    three_finger_rail_real sc8_s, sc8_c;
+    three_finger_rail_sincos(xi_o_f2, &sc8_s, &sc8_c);
+    const three_finger_rail_real s_o_f2 = sc8_s;
+    const three_finger_rail_real c_o_f2 = sc8_c;
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
@@ -1558,8 +1711,10 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     const three_finger_rail_real n_o_f2_0 = dc_o_f2_1*isp_o_f2;
     const three_finger_rail_real n_o_f2_1 = -dc_o_f2_0*isp_o_f2;
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real s_f_f2 = sin(xi_f_f2);
-    const three_finger_rail_real c_f_f2 = cos(xi_f_f2);
+    three_finger_rail_real sc9_s, sc9_c;
+    three_finger_rail_sincos(xi_f_f2, &sc9_s, &sc9_c);
+    const three_finger_rail_real s_f_f2 = sc9_s;
+    const three_finger_rail_real c_f_f2 = sc9_c;
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
     const three_finger_rail_real dc_f_f2_0 = -c_f_f2_1;

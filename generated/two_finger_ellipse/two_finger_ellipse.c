@@ -7,6 +7,31 @@
 #include <math.h>
 
 
+/*
+ * sin and cos of x together: Cody-Waite reduction by pi/2 (k = nearest integer of x 2/pi,
+ * r = x - k pi/2 in three exact parts), polynomial kernels on [-pi/4, pi/4]
+ * (sin r = r + r^3 S(r^2), cos r = 1 - r^2/2 + r^4 C(r^2)), the quadrant k mod 4; libm beyond
+ * |x| > 100000.0. Every independent angle's sine and cosine come from one call.
+ */
+static void two_finger_ellipse_sincos(two_finger_ellipse_real x, two_finger_ellipse_real *s, two_finger_ellipse_real *c)
+{
+    if (!(fabs(x) <= 100000.0)) {
+        *s = sin(x);
+        *c = cos(x);
+        return;
+    }
+    {
+        const two_finger_ellipse_real k = (x * 0.6366197723675814 + 6755399441055744.0) - 6755399441055744.0;
+        const two_finger_ellipse_real r = ((x - k * 1.5707963276654482) - k * -8.705515692000731e-10) - k * -3.50343439808993e-19;
+        const two_finger_ellipse_real z = r * r;
+        const two_finger_ellipse_real sr = r + r * z * (-0.1666666666666663 + z * (0.008333333333321907 + z * (-0.00019841269829452244 + z * (2.755731358095979e-06 + z * (-2.505074222357712e-08 + z * 1.5895943103357368e-10)))));
+        const two_finger_ellipse_real cr = 1.0 - 0.5 * z + z * z * (0.04166666666666659 + z * (-0.0013888888888872505 + z * (2.480158728855358e-05 + z * (-2.755731410296429e-07 + z * (2.0875691483269687e-09 + z * -1.1358093609276402e-11)))));
+        const int q = ((int)k % 4 + 4) % 4;
+        *s = q == 0 ? sr : q == 1 ? cr : q == 2 ? -sr : -cr;
+        *c = q == 0 ? cr : q == 1 ? -sr : q == 2 ? -cr : sr;
+    }
+}
+
 /* Non-finite checks use probes: the sum of (v - v) over the values is 0 when all are finite and
  * NaN otherwise (do not compile with -ffinite-math-only or -ffast-math, which assume no NaN). */
 
@@ -55,13 +80,19 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real kv = params[1];
     const two_finger_ellipse_real grasp_force = params[2];
     /* object orientation R_o */
-    const two_finger_ellipse_real s_theta = sin(theta);
-    const two_finger_ellipse_real c_theta = cos(theta);
+    two_finger_ellipse_real sc0_s, sc0_c;
+    two_finger_ellipse_sincos(theta, &sc0_s, &sc0_c);
+    const two_finger_ellipse_real s_theta = sc0_s;
+    const two_finger_ellipse_real c_theta = sc0_c;
     /* forward kinematics of finger left (CHS 3.7) */
-    const two_finger_ellipse_real s_q_left_1 = sin(q_left_1);
-    const two_finger_ellipse_real c_q_left_1 = cos(q_left_1);
-    const two_finger_ellipse_real s_q_left_2 = sin(q_left_2);
-    const two_finger_ellipse_real c_q_left_2 = cos(q_left_2);
+    two_finger_ellipse_real sc1_s, sc1_c;
+    two_finger_ellipse_sincos(q_left_1, &sc1_s, &sc1_c);
+    const two_finger_ellipse_real s_q_left_1 = sc1_s;
+    const two_finger_ellipse_real c_q_left_1 = sc1_c;
+    two_finger_ellipse_real sc2_s, sc2_c;
+    two_finger_ellipse_sincos(q_left_2, &sc2_s, &sc2_c);
+    const two_finger_ellipse_real s_q_left_2 = sc2_s;
+    const two_finger_ellipse_real c_q_left_2 = sc2_c;
     const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
     const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
     /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -69,8 +100,10 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
     const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_left = sin(xi_o_left);
-    const two_finger_ellipse_real c_o_left = cos(xi_o_left);
+    two_finger_ellipse_real sc3_s, sc3_c;
+    two_finger_ellipse_sincos(xi_o_left, &sc3_s, &sc3_c);
+    const two_finger_ellipse_real s_o_left = sc3_s;
+    const two_finger_ellipse_real c_o_left = sc3_c;
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
@@ -82,8 +115,10 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real n_o_left_1 = -dc_o_left_0*isp_o_left;
     const two_finger_ellipse_real kappa_o_left = 0.24*(isp_o_left*isp_o_left*isp_o_left);
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_f_left = sin(xi_f_left);
-    const two_finger_ellipse_real c_f_left = cos(xi_f_left);
+    two_finger_ellipse_real sc4_s, sc4_c;
+    two_finger_ellipse_sincos(xi_f_left, &sc4_s, &sc4_c);
+    const two_finger_ellipse_real s_f_left = sc4_s;
+    const two_finger_ellipse_real c_f_left = sc4_c;
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     const two_finger_ellipse_real dc_f_left_0 = -0.2*s_f_left;
@@ -141,10 +176,14 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real w9 = 0.5*qdot_left_1;
     const two_finger_ellipse_real N_left_1 = w8*w9 - w9*(w7 + w8);
     /* forward kinematics of finger right (CHS 3.7) */
-    const two_finger_ellipse_real s_q_right_1 = sin(q_right_1);
-    const two_finger_ellipse_real c_q_right_1 = cos(q_right_1);
-    const two_finger_ellipse_real s_q_right_2 = sin(q_right_2);
-    const two_finger_ellipse_real c_q_right_2 = cos(q_right_2);
+    two_finger_ellipse_real sc5_s, sc5_c;
+    two_finger_ellipse_sincos(q_right_1, &sc5_s, &sc5_c);
+    const two_finger_ellipse_real s_q_right_1 = sc5_s;
+    const two_finger_ellipse_real c_q_right_1 = sc5_c;
+    two_finger_ellipse_real sc6_s, sc6_c;
+    two_finger_ellipse_sincos(q_right_2, &sc6_s, &sc6_c);
+    const two_finger_ellipse_real s_q_right_2 = sc6_s;
+    const two_finger_ellipse_real c_q_right_2 = sc6_c;
     const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
     const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
     /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -152,8 +191,10 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
     const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_right = sin(xi_o_right);
-    const two_finger_ellipse_real c_o_right = cos(xi_o_right);
+    two_finger_ellipse_real sc7_s, sc7_c;
+    two_finger_ellipse_sincos(xi_o_right, &sc7_s, &sc7_c);
+    const two_finger_ellipse_real s_o_right = sc7_s;
+    const two_finger_ellipse_real c_o_right = sc7_c;
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
@@ -165,8 +206,10 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real n_o_right_1 = -dc_o_right_0*isp_o_right;
     const two_finger_ellipse_real kappa_o_right = 0.24*(isp_o_right*isp_o_right*isp_o_right);
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_f_right = sin(xi_f_right);
-    const two_finger_ellipse_real c_f_right = cos(xi_f_right);
+    two_finger_ellipse_real sc8_s, sc8_c;
+    two_finger_ellipse_sincos(xi_f_right, &sc8_s, &sc8_c);
+    const two_finger_ellipse_real s_f_right = sc8_s;
+    const two_finger_ellipse_real c_f_right = sc8_c;
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     const two_finger_ellipse_real dc_f_right_0 = -0.2*s_f_right;
@@ -405,13 +448,19 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real tau_right_1 = tau[2];
     const two_finger_ellipse_real tau_right_2 = tau[3];
     /* object orientation R_o */
-    const two_finger_ellipse_real s_theta = sin(theta);
-    const two_finger_ellipse_real c_theta = cos(theta);
+    two_finger_ellipse_real sc0_s, sc0_c;
+    two_finger_ellipse_sincos(theta, &sc0_s, &sc0_c);
+    const two_finger_ellipse_real s_theta = sc0_s;
+    const two_finger_ellipse_real c_theta = sc0_c;
     /* forward kinematics of finger left (CHS 3.7) */
-    const two_finger_ellipse_real s_q_left_1 = sin(q_left_1);
-    const two_finger_ellipse_real c_q_left_1 = cos(q_left_1);
-    const two_finger_ellipse_real s_q_left_2 = sin(q_left_2);
-    const two_finger_ellipse_real c_q_left_2 = cos(q_left_2);
+    two_finger_ellipse_real sc1_s, sc1_c;
+    two_finger_ellipse_sincos(q_left_1, &sc1_s, &sc1_c);
+    const two_finger_ellipse_real s_q_left_1 = sc1_s;
+    const two_finger_ellipse_real c_q_left_1 = sc1_c;
+    two_finger_ellipse_real sc2_s, sc2_c;
+    two_finger_ellipse_sincos(q_left_2, &sc2_s, &sc2_c);
+    const two_finger_ellipse_real s_q_left_2 = sc2_s;
+    const two_finger_ellipse_real c_q_left_2 = sc2_c;
     const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
     const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
     /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -419,8 +468,10 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
     const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_left = sin(xi_o_left);
-    const two_finger_ellipse_real c_o_left = cos(xi_o_left);
+    two_finger_ellipse_real sc3_s, sc3_c;
+    two_finger_ellipse_sincos(xi_o_left, &sc3_s, &sc3_c);
+    const two_finger_ellipse_real s_o_left = sc3_s;
+    const two_finger_ellipse_real c_o_left = sc3_c;
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
@@ -430,8 +481,10 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real isp_o_left = (1.0/sp_o_left);
     const two_finger_ellipse_real kappa_o_left = 0.24*(isp_o_left*isp_o_left*isp_o_left);
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_f_left = sin(xi_f_left);
-    const two_finger_ellipse_real c_f_left = cos(xi_f_left);
+    two_finger_ellipse_real sc4_s, sc4_c;
+    two_finger_ellipse_sincos(xi_f_left, &sc4_s, &sc4_c);
+    const two_finger_ellipse_real s_f_left = sc4_s;
+    const two_finger_ellipse_real c_f_left = sc4_c;
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     const two_finger_ellipse_real dc_f_left_0 = -0.2*s_f_left;
@@ -486,10 +539,14 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real w9 = 0.5*qdot_left_1;
     const two_finger_ellipse_real N_left_1 = w8*w9 - w9*(w7 + w8);
     /* forward kinematics of finger right (CHS 3.7) */
-    const two_finger_ellipse_real s_q_right_1 = sin(q_right_1);
-    const two_finger_ellipse_real c_q_right_1 = cos(q_right_1);
-    const two_finger_ellipse_real s_q_right_2 = sin(q_right_2);
-    const two_finger_ellipse_real c_q_right_2 = cos(q_right_2);
+    two_finger_ellipse_real sc5_s, sc5_c;
+    two_finger_ellipse_sincos(q_right_1, &sc5_s, &sc5_c);
+    const two_finger_ellipse_real s_q_right_1 = sc5_s;
+    const two_finger_ellipse_real c_q_right_1 = sc5_c;
+    two_finger_ellipse_real sc6_s, sc6_c;
+    two_finger_ellipse_sincos(q_right_2, &sc6_s, &sc6_c);
+    const two_finger_ellipse_real s_q_right_2 = sc6_s;
+    const two_finger_ellipse_real c_q_right_2 = sc6_c;
     const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
     const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
     /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -497,8 +554,10 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
     const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_right = sin(xi_o_right);
-    const two_finger_ellipse_real c_o_right = cos(xi_o_right);
+    two_finger_ellipse_real sc7_s, sc7_c;
+    two_finger_ellipse_sincos(xi_o_right, &sc7_s, &sc7_c);
+    const two_finger_ellipse_real s_o_right = sc7_s;
+    const two_finger_ellipse_real c_o_right = sc7_c;
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
@@ -508,8 +567,10 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real isp_o_right = (1.0/sp_o_right);
     const two_finger_ellipse_real kappa_o_right = 0.24*(isp_o_right*isp_o_right*isp_o_right);
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_f_right = sin(xi_f_right);
-    const two_finger_ellipse_real c_f_right = cos(xi_f_right);
+    two_finger_ellipse_real sc8_s, sc8_c;
+    two_finger_ellipse_sincos(xi_f_right, &sc8_s, &sc8_c);
+    const two_finger_ellipse_real s_f_right = sc8_s;
+    const two_finger_ellipse_real c_f_right = sc8_c;
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     const two_finger_ellipse_real dc_f_right_0 = -0.2*s_f_right;
@@ -743,13 +804,17 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real xi_f_left = state[16];
     const two_finger_ellipse_real xi_f_right = state[17];
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_left = sin(xi_o_left);
+    two_finger_ellipse_real sc0_s, sc0_c;
+    two_finger_ellipse_sincos(xi_o_left, &sc0_s, &sc0_c);
+    const two_finger_ellipse_real s_o_left = sc0_s;
     const two_finger_ellipse_real sp2_o_left = 0.2*(s_o_left*s_o_left) + 0.16;
     const two_finger_ellipse_real sp_o_left = sqrt(sp2_o_left);
     const two_finger_ellipse_real isp_o_left = (1.0/sp_o_left);
     const two_finger_ellipse_real kappa_o_left = 0.24*(isp_o_left*isp_o_left*isp_o_left);
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_f_left = sin(xi_f_left);
+    two_finger_ellipse_real sc1_s, sc1_c;
+    two_finger_ellipse_sincos(xi_f_left, &sc1_s, &sc1_c);
+    const two_finger_ellipse_real s_f_left = sc1_s;
     const two_finger_ellipse_real sp2_f_left = 0.03*(s_f_left*s_f_left) + 0.01;
     const two_finger_ellipse_real sp_f_left = sqrt(sp2_f_left);
     const two_finger_ellipse_real isp_f_left = (1.0/sp_f_left);
@@ -766,13 +831,17 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real xidot_o_left = iksum_left*isp_o_left*(omega_f_left + w0);
     const two_finger_ellipse_real xidot_f_left = -isp_f_left*sp_o_left*xidot_o_left;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_right = sin(xi_o_right);
+    two_finger_ellipse_real sc2_s, sc2_c;
+    two_finger_ellipse_sincos(xi_o_right, &sc2_s, &sc2_c);
+    const two_finger_ellipse_real s_o_right = sc2_s;
     const two_finger_ellipse_real sp2_o_right = 0.2*(s_o_right*s_o_right) + 0.16;
     const two_finger_ellipse_real sp_o_right = sqrt(sp2_o_right);
     const two_finger_ellipse_real isp_o_right = (1.0/sp_o_right);
     const two_finger_ellipse_real kappa_o_right = 0.24*(isp_o_right*isp_o_right*isp_o_right);
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_f_right = sin(xi_f_right);
+    two_finger_ellipse_real sc3_s, sc3_c;
+    two_finger_ellipse_sincos(xi_f_right, &sc3_s, &sc3_c);
+    const two_finger_ellipse_real s_f_right = sc3_s;
     const two_finger_ellipse_real sp2_f_right = 0.03*(s_f_right*s_f_right) + 0.01;
     const two_finger_ellipse_real sp_f_right = sqrt(sp2_f_right);
     const two_finger_ellipse_real isp_f_right = (1.0/sp_f_right);
@@ -819,19 +888,25 @@ int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two
     const two_finger_ellipse_real xi_o_left = state[14];
     const two_finger_ellipse_real xi_o_right = state[15];
     /* object orientation R_o */
-    const two_finger_ellipse_real s_theta = sin(theta);
-    const two_finger_ellipse_real c_theta = cos(theta);
+    two_finger_ellipse_real sc0_s, sc0_c;
+    two_finger_ellipse_sincos(theta, &sc0_s, &sc0_c);
+    const two_finger_ellipse_real s_theta = sc0_s;
+    const two_finger_ellipse_real c_theta = sc0_c;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_left = sin(xi_o_left);
-    const two_finger_ellipse_real c_o_left = cos(xi_o_left);
+    two_finger_ellipse_real sc1_s, sc1_c;
+    two_finger_ellipse_sincos(xi_o_left, &sc1_s, &sc1_c);
+    const two_finger_ellipse_real s_o_left = sc1_s;
+    const two_finger_ellipse_real c_o_left = sc1_c;
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const two_finger_ellipse_real ro_left_0 = c_o_left_0*c_theta - c_o_left_1*s_theta;
     const two_finger_ellipse_real ro_left_1 = c_o_left_0*s_theta + c_o_left_1*c_theta;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_right = sin(xi_o_right);
-    const two_finger_ellipse_real c_o_right = cos(xi_o_right);
+    two_finger_ellipse_real sc2_s, sc2_c;
+    two_finger_ellipse_sincos(xi_o_right, &sc2_s, &sc2_c);
+    const two_finger_ellipse_real s_o_right = sc2_s;
+    const two_finger_ellipse_real c_o_right = sc2_c;
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -880,10 +955,14 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real xi_f_left = state[16];
     const two_finger_ellipse_real xi_f_right = state[17];
     /* forward kinematics of finger left (CHS 3.7) */
-    const two_finger_ellipse_real s_q_left_1 = sin(q_left_1);
-    const two_finger_ellipse_real c_q_left_1 = cos(q_left_1);
-    const two_finger_ellipse_real s_q_left_2 = sin(q_left_2);
-    const two_finger_ellipse_real c_q_left_2 = cos(q_left_2);
+    two_finger_ellipse_real sc0_s, sc0_c;
+    two_finger_ellipse_sincos(q_left_1, &sc0_s, &sc0_c);
+    const two_finger_ellipse_real s_q_left_1 = sc0_s;
+    const two_finger_ellipse_real c_q_left_1 = sc0_c;
+    two_finger_ellipse_real sc1_s, sc1_c;
+    two_finger_ellipse_sincos(q_left_2, &sc1_s, &sc1_c);
+    const two_finger_ellipse_real s_q_left_2 = sc1_s;
+    const two_finger_ellipse_real c_q_left_2 = sc1_c;
     const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
     const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
     /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -891,8 +970,10 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
     const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_f_left = sin(xi_f_left);
-    const two_finger_ellipse_real c_f_left = cos(xi_f_left);
+    two_finger_ellipse_real sc2_s, sc2_c;
+    two_finger_ellipse_sincos(xi_f_left, &sc2_s, &sc2_c);
+    const two_finger_ellipse_real s_f_left = sc2_s;
+    const two_finger_ellipse_real c_f_left = sc2_c;
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -905,10 +986,14 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real Jbar_left_1_0 = dp_left_2_1_dq_left_1 + rf_left_0;
     const two_finger_ellipse_real Jbar_left_1_1 = c_left_2 + rf_left_0;
     /* forward kinematics of finger right (CHS 3.7) */
-    const two_finger_ellipse_real s_q_right_1 = sin(q_right_1);
-    const two_finger_ellipse_real c_q_right_1 = cos(q_right_1);
-    const two_finger_ellipse_real s_q_right_2 = sin(q_right_2);
-    const two_finger_ellipse_real c_q_right_2 = cos(q_right_2);
+    two_finger_ellipse_real sc3_s, sc3_c;
+    two_finger_ellipse_sincos(q_right_1, &sc3_s, &sc3_c);
+    const two_finger_ellipse_real s_q_right_1 = sc3_s;
+    const two_finger_ellipse_real c_q_right_1 = sc3_c;
+    two_finger_ellipse_real sc4_s, sc4_c;
+    two_finger_ellipse_sincos(q_right_2, &sc4_s, &sc4_c);
+    const two_finger_ellipse_real s_q_right_2 = sc4_s;
+    const two_finger_ellipse_real c_q_right_2 = sc4_c;
     const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
     const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
     /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -916,8 +1001,10 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
     const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_f_right = sin(xi_f_right);
-    const two_finger_ellipse_real c_f_right = cos(xi_f_right);
+    two_finger_ellipse_real sc5_s, sc5_c;
+    two_finger_ellipse_sincos(xi_f_right, &sc5_s, &sc5_c);
+    const two_finger_ellipse_real s_f_right = sc5_s;
+    const two_finger_ellipse_real c_f_right = sc5_c;
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -969,10 +1056,12 @@ int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ell
     if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
-    const two_finger_ellipse_real w0 = cos(t);
+    two_finger_ellipse_real sc0_s, sc0_c;
+    two_finger_ellipse_sincos(t, &sc0_s, &sc0_c);
+    const two_finger_ellipse_real w0 = sc0_c;
     /* reference X_d(t) and its derivatives */
     const two_finger_ellipse_real ref_0 = 0.1*w0;
-    const two_finger_ellipse_real w2 = sin(t);
+    const two_finger_ellipse_real w2 = sc0_s;
     const two_finger_ellipse_real w3 = 0.1*w2;
     const two_finger_ellipse_real ref_1 = w3 + 1.2;
     const two_finger_ellipse_real ref_2 = 0.2*w2;
@@ -1018,11 +1107,15 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
     const two_finger_ellipse_real xi_o_right = state[15];
     const two_finger_ellipse_real grasp_force = params[2];
     /* object orientation R_o */
-    const two_finger_ellipse_real s_theta = sin(theta);
-    const two_finger_ellipse_real c_theta = cos(theta);
+    two_finger_ellipse_real sc0_s, sc0_c;
+    two_finger_ellipse_sincos(theta, &sc0_s, &sc0_c);
+    const two_finger_ellipse_real s_theta = sc0_s;
+    const two_finger_ellipse_real c_theta = sc0_c;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_left = sin(xi_o_left);
-    const two_finger_ellipse_real c_o_left = cos(xi_o_left);
+    two_finger_ellipse_real sc1_s, sc1_c;
+    two_finger_ellipse_sincos(xi_o_left, &sc1_s, &sc1_c);
+    const two_finger_ellipse_real s_o_left = sc1_s;
+    const two_finger_ellipse_real c_o_left = sc1_c;
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
@@ -1039,8 +1132,10 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
     const two_finger_ellipse_real nin_left_0 = -c_theta*n_o_left_0 + n_o_left_1*s_theta;
     const two_finger_ellipse_real nin_left_1 = -c_theta*n_o_left_1 - n_o_left_0*s_theta;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_right = sin(xi_o_right);
-    const two_finger_ellipse_real c_o_right = cos(xi_o_right);
+    two_finger_ellipse_real sc2_s, sc2_c;
+    two_finger_ellipse_sincos(xi_o_right, &sc2_s, &sc2_c);
+    const two_finger_ellipse_real s_o_right = sc2_s;
+    const two_finger_ellipse_real c_o_right = sc2_c;
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
@@ -1138,11 +1233,15 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
     const two_finger_ellipse_real xi_o_left = state[14];
     const two_finger_ellipse_real xi_o_right = state[15];
     /* object orientation R_o */
-    const two_finger_ellipse_real s_theta = sin(theta);
-    const two_finger_ellipse_real c_theta = cos(theta);
+    two_finger_ellipse_real sc0_s, sc0_c;
+    two_finger_ellipse_sincos(theta, &sc0_s, &sc0_c);
+    const two_finger_ellipse_real s_theta = sc0_s;
+    const two_finger_ellipse_real c_theta = sc0_c;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_left = sin(xi_o_left);
-    const two_finger_ellipse_real c_o_left = cos(xi_o_left);
+    two_finger_ellipse_real sc1_s, sc1_c;
+    two_finger_ellipse_sincos(xi_o_left, &sc1_s, &sc1_c);
+    const two_finger_ellipse_real s_o_left = sc1_s;
+    const two_finger_ellipse_real c_o_left = sc1_c;
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
@@ -1161,8 +1260,10 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
     const two_finger_ellipse_real pc_left_0 = ro_left_0 + x;
     const two_finger_ellipse_real pc_left_1 = ro_left_1 + y;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_right = sin(xi_o_right);
-    const two_finger_ellipse_real c_o_right = cos(xi_o_right);
+    two_finger_ellipse_real sc2_s, sc2_c;
+    two_finger_ellipse_sincos(xi_o_right, &sc2_s, &sc2_c);
+    const two_finger_ellipse_real s_o_right = sc2_s;
+    const two_finger_ellipse_real c_o_right = sc2_c;
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
@@ -1224,13 +1325,19 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real xi_f_left = state[16];
     const two_finger_ellipse_real xi_f_right = state[17];
     /* object orientation R_o */
-    const two_finger_ellipse_real s_theta = sin(theta);
-    const two_finger_ellipse_real c_theta = cos(theta);
+    two_finger_ellipse_real sc0_s, sc0_c;
+    two_finger_ellipse_sincos(theta, &sc0_s, &sc0_c);
+    const two_finger_ellipse_real s_theta = sc0_s;
+    const two_finger_ellipse_real c_theta = sc0_c;
     /* forward kinematics of finger left (CHS 3.7) */
-    const two_finger_ellipse_real s_q_left_1 = sin(q_left_1);
-    const two_finger_ellipse_real c_q_left_1 = cos(q_left_1);
-    const two_finger_ellipse_real s_q_left_2 = sin(q_left_2);
-    const two_finger_ellipse_real c_q_left_2 = cos(q_left_2);
+    two_finger_ellipse_real sc1_s, sc1_c;
+    two_finger_ellipse_sincos(q_left_1, &sc1_s, &sc1_c);
+    const two_finger_ellipse_real s_q_left_1 = sc1_s;
+    const two_finger_ellipse_real c_q_left_1 = sc1_c;
+    two_finger_ellipse_real sc2_s, sc2_c;
+    two_finger_ellipse_sincos(q_left_2, &sc2_s, &sc2_c);
+    const two_finger_ellipse_real s_q_left_2 = sc2_s;
+    const two_finger_ellipse_real c_q_left_2 = sc2_c;
     const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
     const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
     /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -1238,13 +1345,17 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
     const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_left = sin(xi_o_left);
-    const two_finger_ellipse_real c_o_left = cos(xi_o_left);
+    two_finger_ellipse_real sc3_s, sc3_c;
+    two_finger_ellipse_sincos(xi_o_left, &sc3_s, &sc3_c);
+    const two_finger_ellipse_real s_o_left = sc3_s;
+    const two_finger_ellipse_real c_o_left = sc3_c;
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_f_left = sin(xi_f_left);
-    const two_finger_ellipse_real c_f_left = cos(xi_f_left);
+    two_finger_ellipse_real sc4_s, sc4_c;
+    two_finger_ellipse_sincos(xi_f_left, &sc4_s, &sc4_c);
+    const two_finger_ellipse_real s_f_left = sc4_s;
+    const two_finger_ellipse_real c_f_left = sc4_c;
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -1271,10 +1382,14 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real inv_Jbar_left_1_0 = -Jbar_left_1_0*idet_Jbar_left;
     const two_finger_ellipse_real inv_Jbar_left_1_1 = Jbar_left_0_0*idet_Jbar_left;
     /* forward kinematics of finger right (CHS 3.7) */
-    const two_finger_ellipse_real s_q_right_1 = sin(q_right_1);
-    const two_finger_ellipse_real c_q_right_1 = cos(q_right_1);
-    const two_finger_ellipse_real s_q_right_2 = sin(q_right_2);
-    const two_finger_ellipse_real c_q_right_2 = cos(q_right_2);
+    two_finger_ellipse_real sc5_s, sc5_c;
+    two_finger_ellipse_sincos(q_right_1, &sc5_s, &sc5_c);
+    const two_finger_ellipse_real s_q_right_1 = sc5_s;
+    const two_finger_ellipse_real c_q_right_1 = sc5_c;
+    two_finger_ellipse_real sc6_s, sc6_c;
+    two_finger_ellipse_sincos(q_right_2, &sc6_s, &sc6_c);
+    const two_finger_ellipse_real s_q_right_2 = sc6_s;
+    const two_finger_ellipse_real c_q_right_2 = sc6_c;
     const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
     const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
     /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -1282,13 +1397,17 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
     const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_right = sin(xi_o_right);
-    const two_finger_ellipse_real c_o_right = cos(xi_o_right);
+    two_finger_ellipse_real sc7_s, sc7_c;
+    two_finger_ellipse_sincos(xi_o_right, &sc7_s, &sc7_c);
+    const two_finger_ellipse_real s_o_right = sc7_s;
+    const two_finger_ellipse_real c_o_right = sc7_c;
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_f_right = sin(xi_f_right);
-    const two_finger_ellipse_real c_f_right = cos(xi_f_right);
+    two_finger_ellipse_real sc8_s, sc8_c;
+    two_finger_ellipse_sincos(xi_f_right, &sc8_s, &sc8_c);
+    const two_finger_ellipse_real s_f_right = sc8_s;
+    const two_finger_ellipse_real c_f_right = sc8_c;
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -1341,8 +1460,12 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real GJS_r = fmax(-1, fmin(1, -GJS_0_1*w14*(-GJS_0_2*GJS_1_2*w12 + GJS_d2*w13) + GJS_0_2*w14*(-GJS_0_2*GJS_d1*w12 + GJS_1_2*w13) + GJS_d0*w14*(GJS_d1*GJS_d2*w12 - w11*w12)));
     const two_finger_ellipse_real GJS_phi = 0.3333333333333333*acos(GJS_r);
     const two_finger_ellipse_real w15 = 2*GJS_p;
-    const two_finger_ellipse_real GJS_lmax = GJS_q + w15*cos(GJS_phi);
-    const two_finger_ellipse_real GJS_lmin = -w10 - w15*sin(GJS_phi + 0.16666666666666666*3.141592653589793);
+    two_finger_ellipse_real sc9_s, sc9_c;
+    two_finger_ellipse_sincos(GJS_phi, &sc9_s, &sc9_c);
+    const two_finger_ellipse_real GJS_lmax = GJS_q + sc9_c*w15;
+    two_finger_ellipse_real sc10_s, sc10_c;
+    two_finger_ellipse_sincos(GJS_phi + 0.16666666666666666*3.141592653589793, &sc10_s, &sc10_c);
+    const two_finger_ellipse_real GJS_lmin = -sc10_s*w15 - w10;
     /* singular values and cond(Jbar) block by block */
     const two_finger_ellipse_real JbF_0 = (Jbar_left_0_0*Jbar_left_0_0) + (Jbar_left_0_1*Jbar_left_0_1) + (Jbar_left_1_0*Jbar_left_1_0) + (Jbar_left_1_1*Jbar_left_1_1);
     const two_finger_ellipse_real Jbsmax_0 = sqrt(0.5*JbF_0 + 0.5*sqrt(fmax(0, (JbF_0*JbF_0) - det_Jbar_left*(4*w2 - 4*w3))));
@@ -1393,21 +1516,29 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
     const two_finger_ellipse_real xi_f_left = state[16];
     const two_finger_ellipse_real xi_f_right = state[17];
     /* object orientation R_o */
-    const two_finger_ellipse_real s_theta = sin(theta);
-    const two_finger_ellipse_real c_theta = cos(theta);
+    two_finger_ellipse_real sc0_s, sc0_c;
+    two_finger_ellipse_sincos(theta, &sc0_s, &sc0_c);
+    const two_finger_ellipse_real s_theta = sc0_s;
+    const two_finger_ellipse_real c_theta = sc0_c;
     /* forward kinematics of finger left (CHS 3.7) */
-    const two_finger_ellipse_real s_q_left_1 = sin(q_left_1);
-    const two_finger_ellipse_real c_q_left_1 = cos(q_left_1);
+    two_finger_ellipse_real sc1_s, sc1_c;
+    two_finger_ellipse_sincos(q_left_1, &sc1_s, &sc1_c);
+    const two_finger_ellipse_real s_q_left_1 = sc1_s;
+    const two_finger_ellipse_real c_q_left_1 = sc1_c;
     const two_finger_ellipse_real p_left_1_0 = c_q_left_1 - 1;
-    const two_finger_ellipse_real s_q_left_2 = sin(q_left_2);
-    const two_finger_ellipse_real c_q_left_2 = cos(q_left_2);
+    two_finger_ellipse_real sc2_s, sc2_c;
+    two_finger_ellipse_sincos(q_left_2, &sc2_s, &sc2_c);
+    const two_finger_ellipse_real s_q_left_2 = sc2_s;
+    const two_finger_ellipse_real c_q_left_2 = sc2_c;
     const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
     const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
     const two_finger_ellipse_real p_left_2_0 = c_left_2 + p_left_1_0;
     const two_finger_ellipse_real p_left_2_1 = s_left_2 + s_q_left_1;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_left = sin(xi_o_left);
-    const two_finger_ellipse_real c_o_left = cos(xi_o_left);
+    two_finger_ellipse_real sc3_s, sc3_c;
+    two_finger_ellipse_sincos(xi_o_left, &sc3_s, &sc3_c);
+    const two_finger_ellipse_real s_o_left = sc3_s;
+    const two_finger_ellipse_real c_o_left = sc3_c;
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
@@ -1418,8 +1549,10 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
     const two_finger_ellipse_real n_o_left_0 = dc_o_left_1*isp_o_left;
     const two_finger_ellipse_real n_o_left_1 = -dc_o_left_0*isp_o_left;
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_f_left = sin(xi_f_left);
-    const two_finger_ellipse_real c_f_left = cos(xi_f_left);
+    two_finger_ellipse_real sc4_s, sc4_c;
+    two_finger_ellipse_sincos(xi_f_left, &sc4_s, &sc4_c);
+    const two_finger_ellipse_real s_f_left = sc4_s;
+    const two_finger_ellipse_real c_f_left = sc4_c;
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     const two_finger_ellipse_real dc_f_left_0 = -0.2*s_f_left;
@@ -1440,18 +1573,24 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
     const two_finger_ellipse_real pc_left_0 = ro_left_0 + x;
     const two_finger_ellipse_real pc_left_1 = ro_left_1 + y;
     /* forward kinematics of finger right (CHS 3.7) */
-    const two_finger_ellipse_real s_q_right_1 = sin(q_right_1);
-    const two_finger_ellipse_real c_q_right_1 = cos(q_right_1);
+    two_finger_ellipse_real sc5_s, sc5_c;
+    two_finger_ellipse_sincos(q_right_1, &sc5_s, &sc5_c);
+    const two_finger_ellipse_real s_q_right_1 = sc5_s;
+    const two_finger_ellipse_real c_q_right_1 = sc5_c;
     const two_finger_ellipse_real p_right_1_0 = c_q_right_1 + 1;
-    const two_finger_ellipse_real s_q_right_2 = sin(q_right_2);
-    const two_finger_ellipse_real c_q_right_2 = cos(q_right_2);
+    two_finger_ellipse_real sc6_s, sc6_c;
+    two_finger_ellipse_sincos(q_right_2, &sc6_s, &sc6_c);
+    const two_finger_ellipse_real s_q_right_2 = sc6_s;
+    const two_finger_ellipse_real c_q_right_2 = sc6_c;
     const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
     const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
     const two_finger_ellipse_real p_right_2_0 = c_right_2 + p_right_1_0;
     const two_finger_ellipse_real p_right_2_1 = s_q_right_1 + s_right_2;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_o_right = sin(xi_o_right);
-    const two_finger_ellipse_real c_o_right = cos(xi_o_right);
+    two_finger_ellipse_real sc7_s, sc7_c;
+    two_finger_ellipse_sincos(xi_o_right, &sc7_s, &sc7_c);
+    const two_finger_ellipse_real s_o_right = sc7_s;
+    const two_finger_ellipse_real c_o_right = sc7_c;
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
@@ -1462,8 +1601,10 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
     const two_finger_ellipse_real n_o_right_0 = dc_o_right_1*isp_o_right;
     const two_finger_ellipse_real n_o_right_1 = -dc_o_right_0*isp_o_right;
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const two_finger_ellipse_real s_f_right = sin(xi_f_right);
-    const two_finger_ellipse_real c_f_right = cos(xi_f_right);
+    two_finger_ellipse_real sc8_s, sc8_c;
+    two_finger_ellipse_sincos(xi_f_right, &sc8_s, &sc8_c);
+    const two_finger_ellipse_real s_f_right = sc8_s;
+    const two_finger_ellipse_real c_f_right = sc8_c;
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     const two_finger_ellipse_real dc_f_right_0 = -0.2*s_f_right;

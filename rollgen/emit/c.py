@@ -48,6 +48,30 @@ CONFIGS = {
     "float": CConfig("float", 1e-5),
 }
 
+# sin and cos kernels on [-pi/4, pi/4]: sin r = r + r^3 S(r^2), cos r = 1 - r^2/2 + r^4 C(r^2),
+# coefficients fitted by weighted least squares on Chebyshev nodes in 40-digit arithmetic (max
+# relative error 2.2e-16 and 1.6e-16 in double, 1.2e-7 in float), after a Cody-Waite reduction by
+# pi/2 whose three parts are exact for |x| <= limit; beyond it the emitted code calls libm.
+SINCOS = {
+    "double": {"S": [-0.1666666666666663, 0.008333333333321907, -0.00019841269829452244, 2.755731358095979e-06,
+                     -2.505074222357712e-08, 1.5895943103357368e-10],
+               "C": [0.04166666666666659, -0.0013888888888872505, 2.480158728855358e-05, -2.755731410296429e-07,
+                     2.0875691483269687e-09, -1.1358093609276402e-11],
+               "pio2": [1.5707963276654482, -8.705515692000731e-10, -3.50343439808993e-19],
+               "two_over_pi": 0.6366197723675814, "round": 6755399441055744.0, "limit": 1e5},
+    "float": {"S": [-0.16666654339337098, 0.008332148256325672, -0.00019513932562159234],
+              "C": [0.04166666661763362, -0.001388888337097561, 2.4799431579181647e-05, -2.720371851826126e-07],
+              "pio2": [1.5703125, 0.0004837512969970703, 7.549790126404332e-08],
+              "two_over_pi": 0.6366197723675814, "round": 12582912.0, "limit": 1e4},
+}
+
+
+def horner(coeffs: list[float], var: str, lit) -> str:
+    out = lit(coeffs[-1])
+    for c in reversed(coeffs[:-1]):
+        out = f"({lit(c)} + {var} * {out})"
+    return out
+
 class Printer(C99CodePrinter):
     """C99 printer for rollgen: no pow() for integer or half-integer powers up to 8, exact
     literals of the configured real type, named locals for symbols."""
@@ -132,6 +156,23 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
             probes.append(arg)
     pr = Printer(config, names)
     body, last_note, qps = [], None, {}
+    trig: dict = {}  # angle -> "scK": every sin/cos pair comes from one NAME_sincos call
+
+    def with_sincos(expr):
+        """Replace sin(a), cos(a) by the results of a NAME_sincos call, emitted on first use."""
+        found = sorted(expr.atoms(sympy.sin, sympy.cos), key=sympy.default_sort_key)
+        if not found:
+            return expr
+        subs = {}
+        for f in found:
+            arg = f.args[0]
+            if arg not in trig:
+                trig[arg] = f"sc{len(trig)}"
+                body.append({"kind": "sincos", "id": trig[arg], "arg": pr.doprint(arg)})
+            part = "s" if isinstance(f, sympy.sin) else "c"
+            subs[f] = sympy.Symbol(f"{trig[arg]}_{part}", real=True)
+        return expr.xreplace(subs)
+
     for st in prog.body:
         if isinstance(st, Assign):
             note = model.graph.notes.get(st.sym) if st.named else None
@@ -150,7 +191,7 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
                 value = f"{qps[key]}_y[{int(index)}]" if int(index) >= 0 else f"({config.real}){qps[key]}_status"
                 body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": value})
                 continue
-            body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": pr.doprint(st.expr)})
+            body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": pr.doprint(with_sincos(st.expr))})
         elif isinstance(st, Check):
             gd = st.guard
             code = f"{name.upper()}_ERR_{gd.code}"
@@ -160,7 +201,7 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
     for (arg, exprs), (_, m, doc) in zip(prog.outputs, fn.outputs):
         args.append({"name": arg, "const": False, "array": True, "doc": doc, "size": len(exprs), "out": True})
         outputs.append({"name": arg, "size": len(exprs), "shape": list(m.shape),
-                        "exprs": [pr.doprint(e) for e in exprs]})
+                        "exprs": [pr.doprint(with_sincos(sympy.sympify(e))) for e in exprs]})
     codes = sorted({g.code for g in prog.guards}, key=lambda c: STATUS_CODES[c][0])
     return {
         "name": fn.name,
@@ -205,6 +246,8 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
         "functions": functions,
         "lit": config.literal,
         "fabs": "fabs" + ("f" if config.real == "float" else ""),
+        "fn": (lambda n: n + ("f" if config.real == "float" else "")),
+        "sincos": _sincos_context(config),
         "qp": ({"k": max(k for k, _ in qp_sizes), "m": max(m for _, m in qp_sizes),
                 "tol": config.literal(1e-9 if config.real == "double" else 1e-5),
                 "pivot": config.literal(1e-14 if config.real == "double" else 1e-6)} if qp_sizes else None),
@@ -213,6 +256,14 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
     header = env.get_template("c/header.h.jinja").render(ctx)
     source = env.get_template("c/source.c.jinja").render(ctx)
     return {f"{spec.name}.h": header, f"{spec.name}.c": source}
+
+
+def _sincos_context(config: CConfig) -> dict:
+    k = SINCOS[config.real]
+    lit = config.literal
+    return {"S": horner(k["S"], "z", lit), "C": horner(k["C"], "z", lit), "P": [lit(p) for p in k["pio2"]],
+            "two_over_pi": lit(k["two_over_pi"]), "round": lit(k["round"]), "limit": lit(k["limit"]),
+            "half": lit(0.5), "one": lit(1.0)}
 
 
 def content_hash(files: dict[str, str]) -> str:
