@@ -24,11 +24,14 @@ def _sources(hand, real):
     return {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
 
 
+@pytest.mark.parametrize("mode", ["heuristic", "optimal"])
 @pytest.mark.parametrize("real", ["double", "float"])
 @pytest.mark.parametrize("cc", COMPILERS)
-def test_strict_compile(hand, real, cc, tmp_path):
+def test_strict_compile(hand, real, cc, mode, tmp_path):
     obj = tmp_path / "hand.o"
-    compile_c(_sources(hand, real), obj, ["-O2", *STRICT_FLAGS], compiler=cc, link=False)
+    model = hand.model if mode == "heuristic" else pipeline.model_for(str(SPECS[hand.name]), internal_force=mode)
+    srcs = {k: v for k, v in pipeline.c_files(model, real).items() if k.endswith((".c", ".h"))}
+    compile_c(srcs, obj, ["-O2", *STRICT_FLAGS], compiler=cc, link=False)
     undefined = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True, check=True).stdout.split()
     # compilers may call memcpy/memset for the output copies; nothing else outside libm
     undefined = {u for u in undefined if u not in ("U", "w", "memcpy", "memset", "memmove")}
@@ -177,7 +180,7 @@ static real pick(void) {{
 }}
 int main(void) {{
     real state[{NAME}_NSTATE], ref[9], params[{NAME}_NPARAM], tau[{NAME}_NQ], acc[3 + {NAME}_NQ], fc[2 * {NAME}_NC];
-    real xid[2 * {NAME}_NC], G[3 * 2 * {NAME}_NC], J[2 * {NAME}_NC * {NAME}_NQ], fN[2 * {NAME}_NC], fr[4 * {NAME}_NC], res[4 * {NAME}_NC];
+    real xid[2 * {NAME}_NC], G[3 * 2 * {NAME}_NC], J[2 * {NAME}_NC * {NAME}_NQ], fN[2 * {NAME}_NC], fr[4 * {NAME}_NC], res[4 * {NAME}_NC], gq[3];
     long n, bad = 0;
     int i;
     for (n = 0; n < 20000; ++n) {{
@@ -186,7 +189,7 @@ int main(void) {{
         for (i = 0; i < 9; ++i) ref[i] = garbage ? pick() : (real)(u01() - 0.5);
         for (i = 0; i < {NAME}_NPARAM; ++i) params[i] = garbage ? pick() : (real)(10.0 * u01());
         for (i = 0; i < {NAME}_NQ; ++i) tau[i] = garbage ? pick() : (real)(u01() - 0.5);
-#define CHECK(call, out, len) do {{ if ((call) == 0) {{ for (i = 0; i < (len); ++i) if (!isfinite(out[i])) ++bad; }} }} while (0)
+#define CHECK(call, out, len) do {{ int st_ = (call); if (st_ == 0 || st_ == 7) {{ for (i = 0; i < (len); ++i) if (!isfinite(out[i])) ++bad; }} }} while (0)
         CHECK({name}_control(state, ref, params, tau), tau, {NAME}_NQ);
         CHECK({name}_forward_dynamics(state, tau, params, acc, fc), acc, 3 + {NAME}_NQ);
         CHECK({name}_contact_rates(state, params, xid), xid, 2 * {NAME}_NC);
@@ -196,6 +199,7 @@ int main(void) {{
         CHECK({name}_internal_force(state, ref, params, fN), fN, 2 * {NAME}_NC);
         CHECK({name}_contact_frames(state, params, fr), fr, 4 * {NAME}_NC);
         CHECK({name}_constraint_residual(state, params, res), res, 4 * {NAME}_NC);
+        CHECK({name}_grasp_quality(state, params, gq), gq, 3);
     }}
     printf("nonfinite outputs with status 0: %ld\n", bad);
     return bad != 0;
@@ -204,8 +208,12 @@ int main(void) {{
 
 
 @pytest.mark.skipif(not shutil.which("gcc"), reason="needs gcc")
-def test_sanitizers_on_random_and_garbage_inputs(hand, tmp_path):
-    srcs = _sources(hand, "double")
+@pytest.mark.parametrize("mode", ["heuristic", "optimal"])
+def test_sanitizers_on_random_and_garbage_inputs(hand, mode, tmp_path):
+    """Every function (and, in optimal mode, the QP solver) under ASan and UBSan; status 0 (or
+    7, infeasible internal force, which still writes its outputs) never comes with a NaN."""
+    model = hand.model if mode == "heuristic" else pipeline.model_for(str(SPECS[hand.name]), internal_force=mode)
+    srcs = {k: v for k, v in pipeline.c_files(model, "double").items() if k.endswith((".c", ".h"))}
     srcs["driver.c"] = DRIVER.format(name=hand.name, NAME=hand.name.upper())
     exe = tmp_path / "driver"
     compile_c(srcs, exe, ["-O1", "-g", "-std=c99", "-Wall", "-Wextra", "-fsanitize=address,undefined",
