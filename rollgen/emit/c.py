@@ -8,7 +8,6 @@ in the float build."""
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 
 import sympy
@@ -266,8 +265,3 @@ def _sincos_context(config: CConfig) -> dict:
             "half": lit(0.5), "one": lit(1.0)}
 
 
-def content_hash(files: dict[str, str]) -> str:
-    h = hashlib.sha256()
-    for k in sorted(files):
-        h.update(k.encode() + b"\0" + files[k].encode() + b"\0")
-    return h.hexdigest()

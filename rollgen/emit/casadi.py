@@ -53,7 +53,7 @@ def min_norm_qp_sx(k: int, m: int, C: list, d: list, tol: float = 1e-9):
             best_y = ca.if_else(better, y, best_y)
             best_n = ca.if_else(better, n, best_n)
             found = ca.fmax(found, feas)
-    lp_y, lp_t, lp_found = ca.SX.zeros(k), ca.SX(ca.inf), ca.SX(0)
+    lp_y, lp_t = ca.SX.zeros(k), ca.SX(ca.inf)
     Ct = ca.horzcat(Cm, ca.SX.ones(m))
     for S in combinations(range(m), k + 1):
         A = Ct[list(S), :]

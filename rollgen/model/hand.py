@@ -4,7 +4,7 @@ and the functions of CONVENTIONS 3 as (inputs, outputs) over it."""
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import sympy
 
@@ -41,10 +41,6 @@ class Function:
     inputs: list[tuple[str, list[sympy.Symbol] | sympy.Symbol, str]]  # (arg, symbols, doc)
     outputs: list[tuple[str, sympy.Matrix, str]]  # (arg, matrix, doc)
 
-    def output_size(self, arg: str) -> int:
-        m = dict((a, m) for a, m, _ in self.outputs)[arg]
-        return m.rows * m.cols
-
 
 @dataclass
 class HandModel:
@@ -59,7 +55,6 @@ class HandModel:
     quantities: dict[str, sympy.Matrix]  # named memo quantities for inspection and validation
     derive_seconds: float = 0.0
     internal_force: str = "heuristic"
-    layout: dict = field(default_factory=dict)
 
     @property
     def name(self) -> str:
