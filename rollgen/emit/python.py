@@ -42,7 +42,7 @@ def function_callable(model: HandModel, fn: Function) -> Callable:
 
 
 def quantity_callable(model: HandModel, names: list[str]) -> Callable:
-    """Evaluate named model quantities (``model.quantities``) at (state, params[, ref])."""
+    """Evaluate named model quantities (``model.quantities``) at (state, params)."""
     return lambdify_program(model.graph, [model.state, model.params],
                             [model.quantities[n] for n in names])
 
@@ -57,10 +57,15 @@ class PythonModel:
 
     def __getattr__(self, name):
         fns = self.__dict__.get("_fns", {})
-        if name in fns:
-            f = fns[name]
-            return lambda *a: (lambda out: out[0].ravel() if len(out) == 1 else [o.ravel() for o in out])(f(*a))
-        raise AttributeError(name)
+        if name not in fns:
+            raise AttributeError(name)
+        f = fns[name]
+
+        def call(*args):
+            out = [o.ravel() for o in f(*args)]
+            return out[0] if len(out) == 1 else out
+
+        return call
 
     def quantities(self, names: list[str]) -> Callable:
         return quantity_callable(self.model, names)
