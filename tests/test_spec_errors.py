@@ -46,6 +46,18 @@ def test_bad_spec_has_clear_error(what, replace, message):
     assert message in str(exc.value)
 
 
+@pytest.mark.parametrize("what,replace,message", CASES, ids=[c[0] for c in CASES])
+def test_bad_spec_cli_prints_message_not_traceback(what, replace, message, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(spec_variant("two_finger_ellipse", replace))
+    out = tmp_path / "gen"
+    r = _cli("generate", str(bad), "-o", str(out))
+    assert r.returncode != 0
+    assert message in r.stderr and r.stderr.startswith("rollgen: error:")
+    assert "Traceback" not in r.stderr + r.stdout
+    assert not out.exists()  # never a partial output folder
+
+
 def test_empty_finger_list():
     text = spec_variant("two_finger_ellipse", {"fingers:\n  - name: left": "fingers: []\nunused:\n  - name: left"})
     text = text[: text.index("unused:")] + text[text.index("trajectory:"):]
