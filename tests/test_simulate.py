@@ -115,3 +115,14 @@ def test_bad_flags_are_clear_errors(tmp_path):
     assert r.returncode != 0 and "--dt and --duration must be > 0" in r.stderr and "Traceback" not in r.stderr
     r = _run("simulate", str(SPECS["two_finger_ellipse"]), "--grasp-force", "-2", "--out", str(tmp_path / "o"))
     assert r.returncode != 0 and "--grasp-force must be >= 0" in r.stderr
+
+
+def test_general_curve_example_validates_and_tracks(tmp_path):
+    """A hand whose object is a general parametric curve (examples/egg_grasp.yaml)."""
+    spec = ROOT / "examples" / "egg_grasp.yaml"
+    r = _run("validate", str(spec), "--samples", "8")
+    assert r.returncode == 0 and "all checks passed" in r.stdout, r.stdout + r.stderr
+    r = _run("simulate", str(spec), "--out", str(tmp_path / "egg"), "--duration", "3")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "egg" / "summary.json").read_text())
+    assert s["max_deviation_from_linear_error_dynamics"] <= 1e-6 and s["max_constraint_residual"] <= 1e-8
