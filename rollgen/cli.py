@@ -36,7 +36,7 @@ def cmd_info(args) -> int:
 
     spec = load_spec(args.spec)
     t0 = time.perf_counter()
-    model = model_for(spec, _progress(sys.stderr.isatty()))
+    model = model_for(spec, _progress(sys.stderr.isatty()), args.internal_force)
     derive = time.perf_counter() - t0
     t1 = time.perf_counter()
     programs = programs_for(model)
@@ -46,6 +46,8 @@ def cmd_info(args) -> int:
     print(f"  spec       {spec.source} (sha256 {spec.sha256[:16]}...)")
     print(f"  sizes      NQ = {spec.nq} joints, NC = {spec.nc} contacts, NSTATE = {len(model.state)}, "
           f"NREF = 9, NPARAM = {len(model.params)}")
+    print(f"  control    internal force {model.internal_force}; mu = {spec.numeric(spec.mu):g}; "
+          f"gravity ({spec.numeric(spec.gravity[0]):g}, {spec.numeric(spec.gravity[1]):g})")
     print(f"  derivation {derive:.2f} s symbolic model ({len(model.graph.defs)} staged definitions), "
           f"{cse:.2f} s common-subexpression elimination")
     print("  state      " + ", ".join(f"[{k}] {s.name}" for k, s in enumerate(model.state)))
@@ -282,6 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("info", help="sizes, layout, derivation time and operation counts of a spec")
     s.add_argument("spec", help="hand spec (YAML)")
+    s.add_argument("--internal-force", choices=["none", "heuristic", "optimal"], default=None,
+                   help="how the control law picks f_N (default: the spec's, else heuristic)")
     s.set_defaults(func=cmd_info)
 
     s = sub.add_parser("generate", help="write the generated C (NAME.h, NAME.c, model.json)")
