@@ -65,11 +65,16 @@ SINCOS = {
 }
 
 
-def horner(coeffs: list[float], var: str, lit) -> str:
-    out = lit(coeffs[-1])
-    for c in reversed(coeffs[:-1]):
-        out = f"({lit(c)} + {var} * {out})"
-    return out
+def estrin(coeffs: list[float], var: str, lit) -> str:
+    """sum c_i var^i by Estrin's scheme: pairs (c_2i + c_2i+1 var) combined with var^2, var^4, ...
+    -- the same operations as Horner's rule with a dependency chain of log2(n) instead of n."""
+    terms = [lit(c) for c in coeffs]
+    power = var
+    while len(terms) > 1:
+        terms = [f"({terms[i]} + {power} * {terms[i + 1]})" if i + 1 < len(terms) else terms[i]
+                 for i in range(0, len(terms), 2)]
+        power = f"({power} * {power})"
+    return terms[0]
 
 class Printer(C99CodePrinter):
     """C99 printer for rollgen: no pow() for integer or half-integer powers up to 8, exact
@@ -260,7 +265,7 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
 def _sincos_context(config: CConfig) -> dict:
     k = SINCOS[config.real]
     lit = config.literal
-    return {"S": horner(k["S"], "z", lit), "C": horner(k["C"], "z", lit), "P": [lit(p) for p in k["pio2"]],
+    return {"S": estrin(k["S"], "z", lit), "C": estrin(k["C"], "z", lit), "P": [lit(p) for p in k["pio2"]],
             "two_over_pi": lit(k["two_over_pi"]), "round": lit(k["round"]), "limit": lit(k["limit"]),
             "half": lit(0.5), "one": lit(1.0)}
 
