@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 
 from .simulate import Trajectory, cone_ratios, friction_ratios, linear_error_prediction  # noqa: E402
 
-INSIDE, OUTSIDE, CONE = "#1f77b4", "#d62728", "0.45"
+INSIDE, OUTSIDE, CONE = "#1f77b4", "#d62728", "0.25"
 COLORS = ["#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2"]
 
 
@@ -104,7 +104,7 @@ def plot_frames(drawing: Drawing, traj: Trajectory, man: dict, path: Path, title
         ax.set_xlabel("x [m]", fontsize=8)
     for ax in axes[:, 0]:
         ax.set_ylabel("y [m]", fontsize=8)
-    fig.suptitle(f"{title}   (arrows: contact forces, {1 / scale:.2g} N per m; dotted: friction cones; "
+    fig.suptitle(f"{title}   (arrows: contact forces, 1 m of arrow = {1 / scale:.2g} N; dotted: friction cones; "
                  "red: outside the cone)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
