@@ -71,7 +71,8 @@ def test_not_yaml():
 
 
 @pytest.mark.parametrize("text", ["__import__('os')", "(lambda: 1)()", "'a'*3", "[1][0]", "x if 1 else 2",
-                                  "sin(x, y)", "sin(x=1)", "2**(3**(4**(5**(6**(7**8)))))" * 0 + "1/0"])
+                                  "sin(x, y)", "sin(x=1)", "1/0", "9^9^9^9", "(" * 300 + "1" + ")" * 300,
+                                  "x" + "+x" * 3000])
 def test_expression_whitelist_rejects(text):
     import sympy
     with pytest.raises(SpecError):

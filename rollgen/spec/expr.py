@@ -34,6 +34,7 @@ FUNCTIONS = {
 CONSTANTS = {"pi": sympy.pi}
 MAX_LENGTH = 2000
 MAX_DEPTH = 60
+MAX_EXPONENT = 64  # a spec cannot ask for 9^9^9^9
 
 _BINOPS = {
     ast.Add: lambda a, b: a + b,
@@ -97,6 +98,8 @@ def parse_expr(text: str, names: Mapping[str, sympy.Expr], path: str = "") -> sy
             left, right = visit(node.left, depth + 1), visit(node.right, depth + 1)
             if type(node.op) is ast.Div and right == 0:
                 raise SpecError(path, f"division by zero in {text!r}")
+            if type(node.op) is ast.Pow and right.is_Number and abs(right) > MAX_EXPONENT:
+                raise SpecError(path, f"exponent {right} too large in {text!r} (at most {MAX_EXPONENT})")
             return _BINOPS[type(node.op)](left, right)
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
             operand = visit(node.operand, depth + 1)
