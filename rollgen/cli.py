@@ -249,7 +249,7 @@ def cmd_validate(args) -> int:
 
     if args.samples < 1:
         raise RollgenError("--samples must be >= 1")
-    hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
+    hand = prepare(args.spec, args.internal_force, progress=_progress(sys.stderr.isatty()))
     spec, model, c, man, params = hand.spec, hand.model, hand.c, hand.man, hand.params
     pm = python_for(model)
     states = random_states(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params, args.samples,
@@ -262,7 +262,8 @@ def cmd_validate(args) -> int:
         from .runtime.validate import validate_casadi
 
         checks += validate_casadi(man, c, casadi_for(model), quantities, states, params, times)
-    print(f"{spec.name}: {args.samples} random consistent states (seed {args.seed})")
+    print(f"{spec.name} (internal force {model.internal_force}): {args.samples} random consistent states "
+          f"(seed {args.seed})")
     print(table(checks))
     ok = all(ch.ok for ch in checks)
     if args.json:
@@ -338,6 +339,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     s.add_argument("--json", default=None, help="also write the results as JSON")
     s.add_argument("--no-casadi", action="store_true", help="skip the CasADi cross-checks")
+    s.add_argument("--internal-force", choices=["none", "heuristic", "optimal"], default=None,
+                   help="validate the code of this internal-force mode (default: the spec's)")
     s.set_defaults(func=cmd_validate)
     return p
 
