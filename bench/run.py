@@ -75,9 +75,9 @@ def casadi_loop(model, tmp: Path, flags=("-O2",)) -> Path:
     cg.generate(str(cdir) + "/")
     srcs = {f"{model.name}_cas.c": (cdir / f"{model.name}_cas.c").read_text(),
             f"{model.name}_cas.h": (cdir / f"{model.name}_cas.h").read_text(),
-            "casadi_loop.c": (ROOT / "bench" / "casadi_loop.c").read_text()}
+            "control_loop.c": (ROOT / "bench" / "control_loop.c").read_text()}
     exe = tmp / f"casloop_{model.name}"
-    compile_c(srcs, exe, [*flags, f"-DHAND={model.name}", "-include", f"{model.name}_cas.h"])
+    compile_c(srcs, exe, [*flags, f"-DHAND={model.name}", "-DCASADI_API", "-include", f"{model.name}_cas.h"])
     return exe
 
 
