@@ -142,6 +142,13 @@ def nan_probe(values: list[str]) -> str:
     return terms[0]
 
 
+def _qp_candidates(k: int, m: int) -> int:
+    """Active sets the QP solver enumerates: all subsets of at most k of the m rows."""
+    from math import comb
+
+    return sum(comb(m, s) for s in range(k + 1))
+
+
 def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
     """The template's view of one function: everything decided, nothing formatted."""
     name = model.name
@@ -219,6 +226,7 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
         "body": body,
         "outputs": outputs,
         "ops": prog.ops,
+        "qp_candidates": sum(_qp_candidates(b["k"], b["m"]) for b in body if b["kind"] == "qp"),
         "status": ["OK", "NONFINITE_INPUT", *codes, "NONFINITE_OUTPUT"],
     }
 
