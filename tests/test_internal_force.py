@@ -161,3 +161,17 @@ def test_simulate_plot_writes_an_animation(tmp_path):
     for pic in ("frames.png", "tracking.png", "friction.png", "forces.png"):
         with Image.open(out / pic) as im:
             im.verify()
+
+
+def test_float_build_of_the_optimal_internal_force(optimal):
+    """The float build's QP (tolerance 1e-5) picks the same active set as the double build at
+    well-conditioned states: f_N agrees to single precision."""
+    name, model, c, man, states = optimal
+    _, c32, _ = pipeline.compiled(model, "float", harness=False)
+    params = np.array([p["default"] for p in man["params"]])
+    for x in states:
+        ref = c.reference(0.4, params)
+        st64, (f64,) = c.call("internal_force", x, ref, params)
+        st32, (f32,) = c32.call("internal_force", x, ref, params)
+        assert st64 == st32 == 0
+        assert np.max(np.abs(f32 - f64)) <= 1e-4 * max(1.0, np.max(np.abs(f64)))
