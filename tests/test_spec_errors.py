@@ -36,6 +36,10 @@ CASES = [
     ("version", {"rollgen: 1": "rollgen: 2"}, "rollgen: unsupported spec version 2"),
     ("runtime not a parameter", {"mu: 0.5": "mu: 0.5\nruntime: [stiffness]"}, "runtime[0]: 'stiffness' is not a parameter"),
     ("kp not Hurwitz", {"kp: 25": "kp: -1"}, "control.kp: must be > 0"),
+    ("parameter named like a C keyword", {"  L: 1.0 ": "  double: 2\n  L: 1.0 "},
+     "parameters.double: 'double' is reserved: the generated code uses that name itself"),
+    ("parameter named like a generated local", {"  L: 1.0 ": "  w3: 2\n  L: 1.0 "},
+     "parameters.w3: 'w3' is reserved"),
 ]
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +22,18 @@ from .expr import FUNCTIONS, parse_expr, scalar
 from .schema import SCHEMA, SPEC_VERSION
 
 ALWAYS_RUNTIME = {"kp": 25, "kv": 10, "grasp_force": 2, "mu_margin": 0.05, "f_min": 0.1}
+# names the generated C uses for itself: C99 keywords, libm, the functions' arguments and locals
+C_RESERVED = {
+    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum", "extern",
+    "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict", "return", "short", "signed",
+    "sizeof", "static", "struct", "switch", "typedef", "union", "unsigned", "void", "volatile", "while", "real",
+    "state", "ref", "params", "tau", "acc", "fc", "xi_dot", "G", "Jbar", "fN", "out", "frames", "res", "status",
+    "input_probe", "output_probe", "isfinite", "fabs", "fabsf", "sqrt", "sqrtf", "sin", "sinf", "cos", "cosf",
+    "acos", "acosf", "fmax", "fmaxf", "fmin", "fminf", "pow", "powf", "exp", "log", "tan",
+    "x", "y", "theta", "xdot", "ydot", "thetadot", "x_d", "y_d", "theta_d", "xdot_d", "ydot_d", "thetadot_d",
+    "xddot_d", "yddot_d", "thetaddot_d",
+}
+C_RESERVED_PATTERN = re.compile(r"^(w\d+|sc\d+_[sc]|qp\d+_\w+|(q|qdot|tau)_\w+|xi_[of]_\w+)$")
 RESERVED = {"t", "pi", *FUNCTIONS, *ALWAYS_RUNTIME}
 JOINTS_PER_FINGER = 2  # J-bar_i is 2 x n_i in the plane; the control law inverts it (CHS 4.10)
 
@@ -315,6 +328,8 @@ def load_spec_text(text: str, source: str = "<spec>") -> HandSpec:
         ppath = f"parameters.{pname}"
         if pname in RESERVED:
             raise SpecError(ppath, f"'{pname}' is a reserved name")
+        if pname in C_RESERVED or C_RESERVED_PATTERN.match(pname):
+            raise SpecError(ppath, f"'{pname}' is reserved: the generated code uses that name itself")
         e = parse_expr(value, names, ppath) if isinstance(value, str) else scalar(value, names, ppath)
         if pname in runtime_names:
             sym = sympy.Symbol(pname, real=True)
