@@ -36,22 +36,20 @@ def model_for(spec: HandSpec | str, progress=None, internal_force: str | None = 
     return _model(Path(spec).read_text(encoding="utf-8"), str(spec), internal_force)
 
 
-_programs: dict[int, dict[str, Program]] = {}
-_python: dict[int, PythonModel] = {}
+def _cached(model: HandModel, key, make):
+    """Per-model memo: derived artefacts live on the model itself (never keyed by id(), which a
+    later model may reuse)."""
+    if key not in model.cache:
+        model.cache[key] = make()
+    return model.cache[key]
 
 
 def programs_for(model: HandModel) -> dict[str, Program]:
-    key = id(model)
-    if key not in _programs:
-        _programs[key] = {n: build_program(model, f) for n, f in model.functions.items()}
-    return _programs[key]
+    return _cached(model, "programs", lambda: {n: build_program(model, f) for n, f in model.functions.items()})
 
 
 def python_for(model: HandModel) -> PythonModel:
-    key = id(model)
-    if key not in _python:
-        _python[key] = PythonModel(model)
-    return _python[key]
+    return _cached(model, "python", lambda: PythonModel(model))
 
 
 def assembled_state(model: HandModel, params=None) -> np.ndarray:
@@ -72,20 +70,17 @@ def random_states_for(model: HandModel, n: int, seed: int = 0, params=None) -> l
     return random_states(man, pm.constraint_residual, pm.grasp_map, pm.hand_jacobian, p, n, seed)
 
 
-_sources: dict[tuple[int, str], dict[str, str]] = {}
-
-
 def c_files(model: HandModel, real: str = "double") -> dict[str, str]:
     """{NAME.h, NAME.c, model.json} of the C emitter (cached per model and real type)."""
     from .emit.c import CONFIGS, render_c
     from .emit.manifest import dumps
 
-    key = (id(model), real)
-    if key not in _sources:
+    def make():
         files = render_c(model, programs_for(model), real)
         files["model.json"] = dumps(manifest(model, programs_for(model), real, CONFIGS[real].singular_tol))
-        _sources[key] = files
-    return _sources[key]
+        return files
+
+    return _cached(model, ("c", real), make)
 
 
 BACKENDS = ("c", "casadi")
@@ -115,10 +110,7 @@ def casadi_for(model: HandModel) -> dict:
     """The model's casadi.Functions, built in memory (cached per model)."""
     from .emit.casadi import casadi_functions_of
 
-    key = (id(model), "casadi")
-    if key not in _sources:
-        _sources[key] = casadi_functions_of(model, programs_for(model))
-    return _sources[key]
+    return _cached(model, "casadi", lambda: casadi_functions_of(model, programs_for(model)))
 
 
 def harness_source(model: HandModel) -> str:

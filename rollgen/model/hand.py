@@ -4,7 +4,7 @@ and the functions of CONVENTIONS 3 as (inputs, outputs) over it."""
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import sympy
 
@@ -55,6 +55,7 @@ class HandModel:
     quantities: dict[str, sympy.Matrix]  # named memo quantities for inspection and validation
     derive_seconds: float = 0.0
     internal_force: str = "heuristic"
+    cache: dict = field(default_factory=dict, repr=False, compare=False)  # emitted artefacts (pipeline)
 
     @property
     def name(self) -> str:
