@@ -69,6 +69,15 @@ def test_empty_finger_list():
         load_spec_text(text)
 
 
+def test_yaml_aliases_and_huge_files_are_refused():
+    bomb = "a: &a [1, 1, 1, 1, 1, 1, 1, 1, 1]\n" + "".join(
+        f"{chr(98 + i)}: &{chr(98 + i)} [*{chr(97 + i)}, *{chr(97 + i)}, *{chr(97 + i)}, *{chr(97 + i)}]\n" for i in range(9))
+    with pytest.raises(SpecError, match="YAML aliases"):
+        load_spec_text(bomb)
+    with pytest.raises(SpecError, match="larger than"):
+        load_spec_text("# " + "x" * (1 << 21))
+
+
 def test_not_yaml():
     with pytest.raises(SpecError, match="not valid YAML at line"):
         load_spec_text("rollgen: 1\nname: [unclosed\n")

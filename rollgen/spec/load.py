@@ -296,10 +296,26 @@ def _finger(r: _Reader, doc: dict, path: str) -> Finger:
     )
 
 
+MAX_SPEC_BYTES = 1 << 20
+
+
+def _yaml(text: str, source: str):
+    """YAML with the safe loader, no aliases (a few nested aliases expand into billions of nodes
+    for the validators) and at most 1 MiB."""
+    if len(text) > MAX_SPEC_BYTES:
+        raise SpecError("", f"{source}: larger than {MAX_SPEC_BYTES // 1024} KiB; not a hand spec")
+    for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        if isinstance(event, yaml.AliasEvent):
+            mark = event.start_mark
+            raise SpecError("", f"{source}: YAML aliases (*name) are not allowed in a spec "
+                                f"(line {mark.line + 1}); use parameters instead")
+    return yaml.safe_load(text)
+
+
 def load_spec_text(text: str, source: str = "<spec>") -> HandSpec:
     """Parse and validate spec text. Raises SpecError naming the offending field."""
     try:
-        doc = yaml.safe_load(text)
+        doc = _yaml(text, source)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
