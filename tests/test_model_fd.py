@@ -137,3 +137,41 @@ def test_mass_matrix_symmetric_positive_definite_and_N_from_lagrangian(hand):
         close(N.ravel(), N_fd, 1e-5)
         # energy balance: with tau = f_c = 0 the kinetic energy is conserved
         assert qd @ N.ravel() == pytest.approx(0.5 * qd @ Mdot @ qd, abs=1e-6)
+
+
+def test_N_gravity_and_damping_terms_independently():
+    """With gravity and joint damping, N(q, 0) = dV/dq for V = -sum m g . p_com (by differences
+    of the link centres of mass), and N(q, qdot) - N_no_damping(q, qdot) = B qdot."""
+    from rollgen import pipeline
+    from rollgen.spec.load import load_spec_text
+    from conftest import spec_variant
+
+    g = (0.3, -9.81)
+    base = spec_variant("two_finger_ellipse", {"gravity: [0, 0]": f"gravity: [{g[0]}, {g[1]}]"})
+    damped = base.replace("      - {type: revolute, link: {length: L, mass: m_link, com: L/2, inertia: I_link}}\n    tip",
+                          "      - {type: revolute, damping: 0.05, link: {length: L, mass: m_link, com: L/2, inertia: I_link}}\n    tip")
+    assert damped != base
+    models = [pipeline.model_for(load_spec_text(t)) for t in (base, damped)]
+    pms = [pipeline.python_for(m) for m in models]
+    evN = [pm.quantities(["N"]) for pm in pms]
+    names = [f.name for f in models[0].spec.fingers]
+    ev_coms = pms[0].quantities([f"link_coms_{n}" for n in names])
+    params = pms[0].params
+    nq = models[0].nq
+
+    def V(x):
+        total = 0.0
+        for f, coms in zip(models[0].spec.fingers, ev_coms(x, params)):
+            for joint, com in zip(f.joints, coms):
+                total -= float(joint.link.mass) * (g[0] * com[0] + g[1] * com[1])
+        return total
+
+    for x in pipeline.random_states_for(models[0], 5, seed=8):
+        x0 = x.copy()
+        x0[6 + nq:6 + 2 * nq] = 0.0  # at rest: N is the gravity torque
+        dV = np.array([(V(x0 + 1e-6 * unit(len(x), 6 + k)) - V(x0 - 1e-6 * unit(len(x), 6 + k))) / 2e-6
+                       for k in range(nq)])
+        close(evN[0](x0, params)[0].ravel(), dV, 1e-7)
+        B = np.zeros(nq)
+        B[[1, 3]] = 0.05  # the second joint of each finger
+        close(evN[1](x, params)[0].ravel() - evN[0](x, params)[0].ravel(), B * x[6 + nq:6 + 2 * nq], 1e-12)
