@@ -80,20 +80,14 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real kv = params[1];
     const three_finger_rail_real grasp_force = params[2];
     /* object orientation R_o */
-    three_finger_rail_real sc0_s, sc0_c;
-    three_finger_rail_sincos(theta, &sc0_s, &sc0_c);
-    const three_finger_rail_real s_theta = sc0_s;
-    const three_finger_rail_real c_theta = sc0_c;
+    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger f0 (CHS 3.7) */
-    three_finger_rail_real sc1_s, sc1_c;
-    three_finger_rail_sincos(q_f0_2, &sc1_s, &sc1_c);
-    const three_finger_rail_real s_q_f0_2 = sc1_s;
-    const three_finger_rail_real c_q_f0_2 = sc1_c;
+    three_finger_rail_real s_q_f0_2, c_q_f0_2;
+    three_finger_rail_sincos(q_f0_2, &s_q_f0_2, &c_q_f0_2);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc2_s, sc2_c;
-    three_finger_rail_sincos(xi_o_f0, &sc2_s, &sc2_c);
-    const three_finger_rail_real s_o_f0 = sc2_s;
-    const three_finger_rail_real c_o_f0 = sc2_c;
+    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
@@ -105,10 +99,8 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real n_o_f0_1 = -dc_o_f0_0*isp_o_f0;
     const three_finger_rail_real kappa_o_f0 = 0.175*(isp_o_f0*isp_o_f0*isp_o_f0);
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc3_s, sc3_c;
-    three_finger_rail_sincos(xi_f_f0, &sc3_s, &sc3_c);
-    const three_finger_rail_real s_f_f0 = sc3_s;
-    const three_finger_rail_real c_f_f0 = sc3_c;
+    three_finger_rail_real s_f_f0, c_f_f0;
+    three_finger_rail_sincos(xi_f_f0, &s_f_f0, &c_f_f0);
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
     const three_finger_rail_real dc_f_f0_0 = -c_f_f0_1;
@@ -140,19 +132,15 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real nin_f0_0 = -c_theta*n_o_f0_0 + n_o_f0_1*s_theta;
     const three_finger_rail_real nin_f0_1 = -c_theta*n_o_f0_1 - n_o_f0_0*s_theta;
     /* forward kinematics of finger f1 (CHS 3.7) */
-    three_finger_rail_real sc4_s, sc4_c;
-    three_finger_rail_sincos(q_f1_2, &sc4_s, &sc4_c);
-    const three_finger_rail_real s_q_f1_2 = sc4_s;
-    const three_finger_rail_real c_q_f1_2 = sc4_c;
+    three_finger_rail_real s_q_f1_2, c_q_f1_2;
+    three_finger_rail_sincos(q_f1_2, &s_q_f1_2, &c_q_f1_2);
     /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
     /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc5_s, sc5_c;
-    three_finger_rail_sincos(xi_o_f1, &sc5_s, &sc5_c);
-    const three_finger_rail_real s_o_f1 = sc5_s;
-    const three_finger_rail_real c_o_f1 = sc5_c;
+    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
@@ -164,10 +152,8 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real n_o_f1_1 = -dc_o_f1_0*isp_o_f1;
     const three_finger_rail_real kappa_o_f1 = 0.175*(isp_o_f1*isp_o_f1*isp_o_f1);
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc6_s, sc6_c;
-    three_finger_rail_sincos(xi_f_f1, &sc6_s, &sc6_c);
-    const three_finger_rail_real s_f_f1 = sc6_s;
-    const three_finger_rail_real c_f_f1 = sc6_c;
+    three_finger_rail_real s_f_f1, c_f_f1;
+    three_finger_rail_sincos(xi_f_f1, &s_f_f1, &c_f_f1);
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
     const three_finger_rail_real dc_f_f1_0 = -c_f_f1_1;
@@ -200,15 +186,11 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real nin_f1_0 = -c_theta*n_o_f1_0 + n_o_f1_1*s_theta;
     const three_finger_rail_real nin_f1_1 = -c_theta*n_o_f1_1 - n_o_f1_0*s_theta;
     /* forward kinematics of finger f2 (CHS 3.7) */
-    three_finger_rail_real sc7_s, sc7_c;
-    three_finger_rail_sincos(q_f2_2, &sc7_s, &sc7_c);
-    const three_finger_rail_real s_q_f2_2 = sc7_s;
-    const three_finger_rail_real c_q_f2_2 = sc7_c;
+    three_finger_rail_real s_q_f2_2, c_q_f2_2;
+    three_finger_rail_sincos(q_f2_2, &s_q_f2_2, &c_q_f2_2);
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc8_s, sc8_c;
-    three_finger_rail_sincos(xi_o_f2, &sc8_s, &sc8_c);
-    const three_finger_rail_real s_o_f2 = sc8_s;
-    const three_finger_rail_real c_o_f2 = sc8_c;
+    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
@@ -220,10 +202,8 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real n_o_f2_1 = -dc_o_f2_0*isp_o_f2;
     const three_finger_rail_real kappa_o_f2 = 0.175*(isp_o_f2*isp_o_f2*isp_o_f2);
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc9_s, sc9_c;
-    three_finger_rail_sincos(xi_f_f2, &sc9_s, &sc9_c);
-    const three_finger_rail_real s_f_f2 = sc9_s;
-    const three_finger_rail_real c_f_f2 = sc9_c;
+    three_finger_rail_real s_f_f2, c_f_f2;
+    three_finger_rail_sincos(xi_f_f2, &s_f_f2, &c_f_f2);
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
     const three_finger_rail_real dc_f_f2_0 = -c_f_f2_1;
@@ -449,20 +429,14 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real tau_f2_1 = tau[4];
     const three_finger_rail_real tau_f2_2 = tau[5];
     /* object orientation R_o */
-    three_finger_rail_real sc0_s, sc0_c;
-    three_finger_rail_sincos(theta, &sc0_s, &sc0_c);
-    const three_finger_rail_real s_theta = sc0_s;
-    const three_finger_rail_real c_theta = sc0_c;
+    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger f0 (CHS 3.7) */
-    three_finger_rail_real sc1_s, sc1_c;
-    three_finger_rail_sincos(q_f0_2, &sc1_s, &sc1_c);
-    const three_finger_rail_real s_q_f0_2 = sc1_s;
-    const three_finger_rail_real c_q_f0_2 = sc1_c;
+    three_finger_rail_real s_q_f0_2, c_q_f0_2;
+    three_finger_rail_sincos(q_f0_2, &s_q_f0_2, &c_q_f0_2);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc2_s, sc2_c;
-    three_finger_rail_sincos(xi_o_f0, &sc2_s, &sc2_c);
-    const three_finger_rail_real s_o_f0 = sc2_s;
-    const three_finger_rail_real c_o_f0 = sc2_c;
+    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
@@ -472,10 +446,8 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real isp_o_f0 = (1.0/sp_o_f0);
     const three_finger_rail_real kappa_o_f0 = 0.175*(isp_o_f0*isp_o_f0*isp_o_f0);
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc3_s, sc3_c;
-    three_finger_rail_sincos(xi_f_f0, &sc3_s, &sc3_c);
-    const three_finger_rail_real s_f_f0 = sc3_s;
-    const three_finger_rail_real c_f_f0 = sc3_c;
+    three_finger_rail_real s_f_f0, c_f_f0;
+    three_finger_rail_sincos(xi_f_f0, &s_f_f0, &c_f_f0);
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
     const three_finger_rail_real dc_f_f0_0 = -c_f_f0_1;
@@ -504,19 +476,15 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real xidot_o_f0 = iksum_f0*isp_o_f0*(qdot_f0_2 + w5);
     const three_finger_rail_real xidot_f_f0 = -6.666666666666667*sp_o_f0*xidot_o_f0;
     /* forward kinematics of finger f1 (CHS 3.7) */
-    three_finger_rail_real sc4_s, sc4_c;
-    three_finger_rail_sincos(q_f1_2, &sc4_s, &sc4_c);
-    const three_finger_rail_real s_q_f1_2 = sc4_s;
-    const three_finger_rail_real c_q_f1_2 = sc4_c;
+    three_finger_rail_real s_q_f1_2, c_q_f1_2;
+    three_finger_rail_sincos(q_f1_2, &s_q_f1_2, &c_q_f1_2);
     /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
     /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc5_s, sc5_c;
-    three_finger_rail_sincos(xi_o_f1, &sc5_s, &sc5_c);
-    const three_finger_rail_real s_o_f1 = sc5_s;
-    const three_finger_rail_real c_o_f1 = sc5_c;
+    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
@@ -526,10 +494,8 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real isp_o_f1 = (1.0/sp_o_f1);
     const three_finger_rail_real kappa_o_f1 = 0.175*(isp_o_f1*isp_o_f1*isp_o_f1);
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc6_s, sc6_c;
-    three_finger_rail_sincos(xi_f_f1, &sc6_s, &sc6_c);
-    const three_finger_rail_real s_f_f1 = sc6_s;
-    const three_finger_rail_real c_f_f1 = sc6_c;
+    three_finger_rail_real s_f_f1, c_f_f1;
+    three_finger_rail_sincos(xi_f_f1, &s_f_f1, &c_f_f1);
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
     const three_finger_rail_real dc_f_f1_0 = -c_f_f1_1;
@@ -559,15 +525,11 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real xidot_o_f1 = iksum_f1*isp_o_f1*(qdot_f1_2 + w5);
     const three_finger_rail_real xidot_f_f1 = -6.666666666666667*sp_o_f1*xidot_o_f1;
     /* forward kinematics of finger f2 (CHS 3.7) */
-    three_finger_rail_real sc7_s, sc7_c;
-    three_finger_rail_sincos(q_f2_2, &sc7_s, &sc7_c);
-    const three_finger_rail_real s_q_f2_2 = sc7_s;
-    const three_finger_rail_real c_q_f2_2 = sc7_c;
+    three_finger_rail_real s_q_f2_2, c_q_f2_2;
+    three_finger_rail_sincos(q_f2_2, &s_q_f2_2, &c_q_f2_2);
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc8_s, sc8_c;
-    three_finger_rail_sincos(xi_o_f2, &sc8_s, &sc8_c);
-    const three_finger_rail_real s_o_f2 = sc8_s;
-    const three_finger_rail_real c_o_f2 = sc8_c;
+    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
@@ -577,10 +539,8 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real isp_o_f2 = (1.0/sp_o_f2);
     const three_finger_rail_real kappa_o_f2 = 0.175*(isp_o_f2*isp_o_f2*isp_o_f2);
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc9_s, sc9_c;
-    three_finger_rail_sincos(xi_f_f2, &sc9_s, &sc9_c);
-    const three_finger_rail_real s_f_f2 = sc9_s;
-    const three_finger_rail_real c_f_f2 = sc9_c;
+    three_finger_rail_real s_f_f2, c_f_f2;
+    three_finger_rail_sincos(xi_f_f2, &s_f_f2, &c_f_f2);
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
     const three_finger_rail_real dc_f_f2_0 = -c_f_f2_1;
@@ -790,9 +750,8 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     const three_finger_rail_real xi_o_f1 = state[19];
     const three_finger_rail_real xi_o_f2 = state[20];
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc0_s, sc0_c;
-    three_finger_rail_sincos(xi_o_f0, &sc0_s, &sc0_c);
-    const three_finger_rail_real s_o_f0 = sc0_s;
+    three_finger_rail_real s_o_f0, sc0_c;
+    three_finger_rail_sincos(xi_o_f0, &s_o_f0, &sc0_c);
     const three_finger_rail_real sp2_o_f0 = 0.1275*(s_o_f0*s_o_f0) + 0.1225;
     const three_finger_rail_real sp_o_f0 = sqrt(sp2_o_f0);
     const three_finger_rail_real isp_o_f0 = (1.0/sp_o_f0);
@@ -807,9 +766,8 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     const three_finger_rail_real xidot_o_f0 = iksum_f0*isp_o_f0*(qdot_f0_2 + w0);
     const three_finger_rail_real xidot_f_f0 = -6.666666666666667*sp_o_f0*xidot_o_f0;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc1_s, sc1_c;
-    three_finger_rail_sincos(xi_o_f1, &sc1_s, &sc1_c);
-    const three_finger_rail_real s_o_f1 = sc1_s;
+    three_finger_rail_real s_o_f1, sc1_c;
+    three_finger_rail_sincos(xi_o_f1, &s_o_f1, &sc1_c);
     const three_finger_rail_real sp2_o_f1 = 0.1275*(s_o_f1*s_o_f1) + 0.1225;
     const three_finger_rail_real sp_o_f1 = sqrt(sp2_o_f1);
     const three_finger_rail_real isp_o_f1 = (1.0/sp_o_f1);
@@ -823,9 +781,8 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     const three_finger_rail_real xidot_o_f1 = iksum_f1*isp_o_f1*(qdot_f1_2 + w0);
     const three_finger_rail_real xidot_f_f1 = -6.666666666666667*sp_o_f1*xidot_o_f1;
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc2_s, sc2_c;
-    three_finger_rail_sincos(xi_o_f2, &sc2_s, &sc2_c);
-    const three_finger_rail_real s_o_f2 = sc2_s;
+    three_finger_rail_real s_o_f2, sc2_c;
+    three_finger_rail_sincos(xi_o_f2, &s_o_f2, &sc2_c);
     const three_finger_rail_real sp2_o_f2 = 0.1275*(s_o_f2*s_o_f2) + 0.1225;
     const three_finger_rail_real sp_o_f2 = sqrt(sp2_o_f2);
     const three_finger_rail_real isp_o_f2 = (1.0/sp_o_f2);
@@ -873,35 +830,27 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
     const three_finger_rail_real xi_o_f1 = state[19];
     const three_finger_rail_real xi_o_f2 = state[20];
     /* object orientation R_o */
-    three_finger_rail_real sc0_s, sc0_c;
-    three_finger_rail_sincos(theta, &sc0_s, &sc0_c);
-    const three_finger_rail_real s_theta = sc0_s;
-    const three_finger_rail_real c_theta = sc0_c;
+    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc1_s, sc1_c;
-    three_finger_rail_sincos(xi_o_f0, &sc1_s, &sc1_c);
-    const three_finger_rail_real s_o_f0 = sc1_s;
-    const three_finger_rail_real c_o_f0 = sc1_c;
+    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const three_finger_rail_real ro_f0_0 = c_o_f0_0*c_theta - c_o_f0_1*s_theta;
     const three_finger_rail_real ro_f0_1 = c_o_f0_0*s_theta + c_o_f0_1*c_theta;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc2_s, sc2_c;
-    three_finger_rail_sincos(xi_o_f1, &sc2_s, &sc2_c);
-    const three_finger_rail_real s_o_f1 = sc2_s;
-    const three_finger_rail_real c_o_f1 = sc2_c;
+    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const three_finger_rail_real ro_f1_0 = c_o_f1_0*c_theta - c_o_f1_1*s_theta;
     const three_finger_rail_real ro_f1_1 = c_o_f1_0*s_theta + c_o_f1_1*c_theta;
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc3_s, sc3_c;
-    three_finger_rail_sincos(xi_o_f2, &sc3_s, &sc3_c);
-    const three_finger_rail_real s_o_f2 = sc3_s;
-    const three_finger_rail_real c_o_f2 = sc3_c;
+    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -956,49 +905,37 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
     const three_finger_rail_real xi_f_f1 = state[22];
     const three_finger_rail_real xi_f_f2 = state[23];
     /* forward kinematics of finger f0 (CHS 3.7) */
-    three_finger_rail_real sc0_s, sc0_c;
-    three_finger_rail_sincos(q_f0_2, &sc0_s, &sc0_c);
-    const three_finger_rail_real s_q_f0_2 = sc0_s;
-    const three_finger_rail_real c_q_f0_2 = sc0_c;
+    three_finger_rail_real s_q_f0_2, c_q_f0_2;
+    three_finger_rail_sincos(q_f0_2, &s_q_f0_2, &c_q_f0_2);
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc1_s, sc1_c;
-    three_finger_rail_sincos(xi_f_f0, &sc1_s, &sc1_c);
-    const three_finger_rail_real s_f_f0 = sc1_s;
-    const three_finger_rail_real c_f_f0 = sc1_c;
+    three_finger_rail_real s_f_f0, c_f_f0;
+    three_finger_rail_sincos(xi_f_f0, &s_f_f0, &c_f_f0);
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const three_finger_rail_real rf_f0_0 = c_f_f0_0*c_q_f0_2 - c_f_f0_1*s_q_f0_2;
     const three_finger_rail_real rf_f0_1 = c_f_f0_0*s_q_f0_2 + c_f_f0_1*c_q_f0_2;
     /* forward kinematics of finger f1 (CHS 3.7) */
-    three_finger_rail_real sc2_s, sc2_c;
-    three_finger_rail_sincos(q_f1_2, &sc2_s, &sc2_c);
-    const three_finger_rail_real s_q_f1_2 = sc2_s;
-    const three_finger_rail_real c_q_f1_2 = sc2_c;
+    three_finger_rail_real s_q_f1_2, c_q_f1_2;
+    three_finger_rail_sincos(q_f1_2, &s_q_f1_2, &c_q_f1_2);
     /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
     /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc3_s, sc3_c;
-    three_finger_rail_sincos(xi_f_f1, &sc3_s, &sc3_c);
-    const three_finger_rail_real s_f_f1 = sc3_s;
-    const three_finger_rail_real c_f_f1 = sc3_c;
+    three_finger_rail_real s_f_f1, c_f_f1;
+    three_finger_rail_sincos(xi_f_f1, &s_f_f1, &c_f_f1);
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const three_finger_rail_real rf_f1_0 = c_f_f1_0*c_q_f1_2 - c_f_f1_1*s_q_f1_2;
     const three_finger_rail_real rf_f1_1 = c_f_f1_0*s_q_f1_2 + c_f_f1_1*c_q_f1_2;
     /* forward kinematics of finger f2 (CHS 3.7) */
-    three_finger_rail_real sc4_s, sc4_c;
-    three_finger_rail_sincos(q_f2_2, &sc4_s, &sc4_c);
-    const three_finger_rail_real s_q_f2_2 = sc4_s;
-    const three_finger_rail_real c_q_f2_2 = sc4_c;
+    three_finger_rail_real s_q_f2_2, c_q_f2_2;
+    three_finger_rail_sincos(q_f2_2, &s_q_f2_2, &c_q_f2_2);
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc5_s, sc5_c;
-    three_finger_rail_sincos(xi_f_f2, &sc5_s, &sc5_c);
-    const three_finger_rail_real s_f_f2 = sc5_s;
-    const three_finger_rail_real c_f_f2 = sc5_c;
+    three_finger_rail_real s_f_f2, c_f_f2;
+    three_finger_rail_sincos(xi_f_f2, &s_f_f2, &c_f_f2);
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -1064,18 +1001,15 @@ int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rai
     if (!(input_probe == 0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
-    three_finger_rail_real sc0_s, sc0_c;
-    three_finger_rail_sincos(t, &sc0_s, &sc0_c);
-    const three_finger_rail_real w0 = sc0_s;
+    three_finger_rail_real w0, w5;
+    three_finger_rail_sincos(t, &w0, &w5);
     /* reference X_d(t) and its derivatives */
     const three_finger_rail_real ref_0 = 0.1*w0;
     const three_finger_rail_real w2 = 2*t;
-    three_finger_rail_real sc1_s, sc1_c;
-    three_finger_rail_sincos(w2, &sc1_s, &sc1_c);
-    const three_finger_rail_real w3 = sc1_s;
+    three_finger_rail_real w3, sc1_c;
+    three_finger_rail_sincos(w2, &w3, &sc1_c);
     const three_finger_rail_real ref_1 = 0.05*w3;
     const three_finger_rail_real ref_2 = 0.2*w0;
-    const three_finger_rail_real w5 = sc0_c;
     const three_finger_rail_real ref_3 = 0.1*w5;
     const three_finger_rail_real ref_4 = 0.1*sc1_c;
     const three_finger_rail_real ref_5 = 0.2*w5;
@@ -1121,15 +1055,11 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
     const three_finger_rail_real xi_o_f2 = state[20];
     const three_finger_rail_real grasp_force = params[2];
     /* object orientation R_o */
-    three_finger_rail_real sc0_s, sc0_c;
-    three_finger_rail_sincos(theta, &sc0_s, &sc0_c);
-    const three_finger_rail_real s_theta = sc0_s;
-    const three_finger_rail_real c_theta = sc0_c;
+    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc1_s, sc1_c;
-    three_finger_rail_sincos(xi_o_f0, &sc1_s, &sc1_c);
-    const three_finger_rail_real s_o_f0 = sc1_s;
-    const three_finger_rail_real c_o_f0 = sc1_c;
+    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
@@ -1146,10 +1076,8 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
     const three_finger_rail_real nin_f0_0 = -c_theta*n_o_f0_0 + n_o_f0_1*s_theta;
     const three_finger_rail_real nin_f0_1 = -c_theta*n_o_f0_1 - n_o_f0_0*s_theta;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc2_s, sc2_c;
-    three_finger_rail_sincos(xi_o_f1, &sc2_s, &sc2_c);
-    const three_finger_rail_real s_o_f1 = sc2_s;
-    const three_finger_rail_real c_o_f1 = sc2_c;
+    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
@@ -1166,10 +1094,8 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
     const three_finger_rail_real nin_f1_0 = -c_theta*n_o_f1_0 + n_o_f1_1*s_theta;
     const three_finger_rail_real nin_f1_1 = -c_theta*n_o_f1_1 - n_o_f1_0*s_theta;
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc3_s, sc3_c;
-    three_finger_rail_sincos(xi_o_f2, &sc3_s, &sc3_c);
-    const three_finger_rail_real s_o_f2 = sc3_s;
-    const three_finger_rail_real c_o_f2 = sc3_c;
+    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
@@ -1280,15 +1206,11 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
     const three_finger_rail_real xi_o_f1 = state[19];
     const three_finger_rail_real xi_o_f2 = state[20];
     /* object orientation R_o */
-    three_finger_rail_real sc0_s, sc0_c;
-    three_finger_rail_sincos(theta, &sc0_s, &sc0_c);
-    const three_finger_rail_real s_theta = sc0_s;
-    const three_finger_rail_real c_theta = sc0_c;
+    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc1_s, sc1_c;
-    three_finger_rail_sincos(xi_o_f0, &sc1_s, &sc1_c);
-    const three_finger_rail_real s_o_f0 = sc1_s;
-    const three_finger_rail_real c_o_f0 = sc1_c;
+    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
@@ -1307,10 +1229,8 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
     const three_finger_rail_real pc_f0_0 = ro_f0_0 + x;
     const three_finger_rail_real pc_f0_1 = ro_f0_1 + y;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc2_s, sc2_c;
-    three_finger_rail_sincos(xi_o_f1, &sc2_s, &sc2_c);
-    const three_finger_rail_real s_o_f1 = sc2_s;
-    const three_finger_rail_real c_o_f1 = sc2_c;
+    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
@@ -1329,10 +1249,8 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
     const three_finger_rail_real pc_f1_0 = ro_f1_0 + x;
     const three_finger_rail_real pc_f1_1 = ro_f1_1 + y;
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc3_s, sc3_c;
-    three_finger_rail_sincos(xi_o_f2, &sc3_s, &sc3_c);
-    const three_finger_rail_real s_o_f2 = sc3_s;
-    const three_finger_rail_real c_o_f2 = sc3_c;
+    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
@@ -1399,27 +1317,19 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     const three_finger_rail_real xi_f_f1 = state[22];
     const three_finger_rail_real xi_f_f2 = state[23];
     /* object orientation R_o */
-    three_finger_rail_real sc0_s, sc0_c;
-    three_finger_rail_sincos(theta, &sc0_s, &sc0_c);
-    const three_finger_rail_real s_theta = sc0_s;
-    const three_finger_rail_real c_theta = sc0_c;
+    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger f0 (CHS 3.7) */
-    three_finger_rail_real sc1_s, sc1_c;
-    three_finger_rail_sincos(q_f0_2, &sc1_s, &sc1_c);
-    const three_finger_rail_real s_q_f0_2 = sc1_s;
-    const three_finger_rail_real c_q_f0_2 = sc1_c;
+    three_finger_rail_real s_q_f0_2, c_q_f0_2;
+    three_finger_rail_sincos(q_f0_2, &s_q_f0_2, &c_q_f0_2);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc2_s, sc2_c;
-    three_finger_rail_sincos(xi_o_f0, &sc2_s, &sc2_c);
-    const three_finger_rail_real s_o_f0 = sc2_s;
-    const three_finger_rail_real c_o_f0 = sc2_c;
+    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc3_s, sc3_c;
-    three_finger_rail_sincos(xi_f_f0, &sc3_s, &sc3_c);
-    const three_finger_rail_real s_f_f0 = sc3_s;
-    const three_finger_rail_real c_f_f0 = sc3_c;
+    three_finger_rail_real s_f_f0, c_f_f0;
+    three_finger_rail_sincos(xi_f_f0, &s_f_f0, &c_f_f0);
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -1436,26 +1346,20 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     const three_finger_rail_real inv_Jbar_f0_0_0 = idet_Jbar_f0*rf_f0_0;
     const three_finger_rail_real inv_Jbar_f0_0_1 = idet_Jbar_f0*rf_f0_1;
     /* forward kinematics of finger f1 (CHS 3.7) */
-    three_finger_rail_real sc4_s, sc4_c;
-    three_finger_rail_sincos(q_f1_2, &sc4_s, &sc4_c);
-    const three_finger_rail_real s_q_f1_2 = sc4_s;
-    const three_finger_rail_real c_q_f1_2 = sc4_c;
+    three_finger_rail_real s_q_f1_2, c_q_f1_2;
+    three_finger_rail_sincos(q_f1_2, &s_q_f1_2, &c_q_f1_2);
     /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
     /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc5_s, sc5_c;
-    three_finger_rail_sincos(xi_o_f1, &sc5_s, &sc5_c);
-    const three_finger_rail_real s_o_f1 = sc5_s;
-    const three_finger_rail_real c_o_f1 = sc5_c;
+    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc6_s, sc6_c;
-    three_finger_rail_sincos(xi_f_f1, &sc6_s, &sc6_c);
-    const three_finger_rail_real s_f_f1 = sc6_s;
-    const three_finger_rail_real c_f_f1 = sc6_c;
+    three_finger_rail_real s_f_f1, c_f_f1;
+    three_finger_rail_sincos(xi_f_f1, &s_f_f1, &c_f_f1);
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -1475,22 +1379,16 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     const three_finger_rail_real inv_Jbar_f1_1_0 = 0.5*idet_Jbar_f1;
     const three_finger_rail_real inv_Jbar_f1_1_1 = dp_f1_j1_0_dq_f1_1*idet_Jbar_f1;
     /* forward kinematics of finger f2 (CHS 3.7) */
-    three_finger_rail_real sc7_s, sc7_c;
-    three_finger_rail_sincos(q_f2_2, &sc7_s, &sc7_c);
-    const three_finger_rail_real s_q_f2_2 = sc7_s;
-    const three_finger_rail_real c_q_f2_2 = sc7_c;
+    three_finger_rail_real s_q_f2_2, c_q_f2_2;
+    three_finger_rail_sincos(q_f2_2, &s_q_f2_2, &c_q_f2_2);
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc8_s, sc8_c;
-    three_finger_rail_sincos(xi_o_f2, &sc8_s, &sc8_c);
-    const three_finger_rail_real s_o_f2 = sc8_s;
-    const three_finger_rail_real c_o_f2 = sc8_c;
+    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc9_s, sc9_c;
-    three_finger_rail_sincos(xi_f_f2, &sc9_s, &sc9_c);
-    const three_finger_rail_real s_f_f2 = sc9_s;
-    const three_finger_rail_real c_f_f2 = sc9_c;
+    three_finger_rail_real s_f_f2, c_f_f2;
+    three_finger_rail_sincos(xi_f_f2, &s_f_f2, &c_f_f2);
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -1602,20 +1500,14 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     const three_finger_rail_real xi_f_f1 = state[22];
     const three_finger_rail_real xi_f_f2 = state[23];
     /* object orientation R_o */
-    three_finger_rail_real sc0_s, sc0_c;
-    three_finger_rail_sincos(theta, &sc0_s, &sc0_c);
-    const three_finger_rail_real s_theta = sc0_s;
-    const three_finger_rail_real c_theta = sc0_c;
+    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger f0 (CHS 3.7) */
-    three_finger_rail_real sc1_s, sc1_c;
-    three_finger_rail_sincos(q_f0_2, &sc1_s, &sc1_c);
-    const three_finger_rail_real s_q_f0_2 = sc1_s;
-    const three_finger_rail_real c_q_f0_2 = sc1_c;
+    three_finger_rail_real s_q_f0_2, c_q_f0_2;
+    three_finger_rail_sincos(q_f0_2, &s_q_f0_2, &c_q_f0_2);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc2_s, sc2_c;
-    three_finger_rail_sincos(xi_o_f0, &sc2_s, &sc2_c);
-    const three_finger_rail_real s_o_f0 = sc2_s;
-    const three_finger_rail_real c_o_f0 = sc2_c;
+    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
@@ -1626,10 +1518,8 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     const three_finger_rail_real n_o_f0_0 = dc_o_f0_1*isp_o_f0;
     const three_finger_rail_real n_o_f0_1 = -dc_o_f0_0*isp_o_f0;
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc3_s, sc3_c;
-    three_finger_rail_sincos(xi_f_f0, &sc3_s, &sc3_c);
-    const three_finger_rail_real s_f_f0 = sc3_s;
-    const three_finger_rail_real c_f_f0 = sc3_c;
+    three_finger_rail_real s_f_f0, c_f_f0;
+    three_finger_rail_sincos(xi_f_f0, &s_f_f0, &c_f_f0);
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
     const three_finger_rail_real dc_f_f0_0 = -c_f_f0_1;
@@ -1650,15 +1540,11 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     /* forward kinematics of finger f1 (CHS 3.7) */
     const three_finger_rail_real p_f1_j1_0 = -w1*w2;
     const three_finger_rail_real p_f1_j1_1 = -w2;
-    three_finger_rail_real sc4_s, sc4_c;
-    three_finger_rail_sincos(q_f1_2, &sc4_s, &sc4_c);
-    const three_finger_rail_real s_q_f1_2 = sc4_s;
-    const three_finger_rail_real c_q_f1_2 = sc4_c;
+    three_finger_rail_real s_q_f1_2, c_q_f1_2;
+    three_finger_rail_sincos(q_f1_2, &s_q_f1_2, &c_q_f1_2);
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc5_s, sc5_c;
-    three_finger_rail_sincos(xi_o_f1, &sc5_s, &sc5_c);
-    const three_finger_rail_real s_o_f1 = sc5_s;
-    const three_finger_rail_real c_o_f1 = sc5_c;
+    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
@@ -1669,10 +1555,8 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     const three_finger_rail_real n_o_f1_0 = dc_o_f1_1*isp_o_f1;
     const three_finger_rail_real n_o_f1_1 = -dc_o_f1_0*isp_o_f1;
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc6_s, sc6_c;
-    three_finger_rail_sincos(xi_f_f1, &sc6_s, &sc6_c);
-    const three_finger_rail_real s_f_f1 = sc6_s;
-    const three_finger_rail_real c_f_f1 = sc6_c;
+    three_finger_rail_real s_f_f1, c_f_f1;
+    three_finger_rail_sincos(xi_f_f1, &s_f_f1, &c_f_f1);
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
     const three_finger_rail_real dc_f_f1_0 = -c_f_f1_1;
@@ -1692,15 +1576,11 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     /* forward kinematics of finger f2 (CHS 3.7) */
     const three_finger_rail_real p_f2_j1_0 = w1*w4;
     const three_finger_rail_real p_f2_j1_1 = -w4;
-    three_finger_rail_real sc7_s, sc7_c;
-    three_finger_rail_sincos(q_f2_2, &sc7_s, &sc7_c);
-    const three_finger_rail_real s_q_f2_2 = sc7_s;
-    const three_finger_rail_real c_q_f2_2 = sc7_c;
+    three_finger_rail_real s_q_f2_2, c_q_f2_2;
+    three_finger_rail_sincos(q_f2_2, &s_q_f2_2, &c_q_f2_2);
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc8_s, sc8_c;
-    three_finger_rail_sincos(xi_o_f2, &sc8_s, &sc8_c);
-    const three_finger_rail_real s_o_f2 = sc8_s;
-    const three_finger_rail_real c_o_f2 = sc8_c;
+    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
@@ -1711,10 +1591,8 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     const three_finger_rail_real n_o_f2_0 = dc_o_f2_1*isp_o_f2;
     const three_finger_rail_real n_o_f2_1 = -dc_o_f2_0*isp_o_f2;
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real sc9_s, sc9_c;
-    three_finger_rail_sincos(xi_f_f2, &sc9_s, &sc9_c);
-    const three_finger_rail_real s_f_f2 = sc9_s;
-    const three_finger_rail_real c_f_f2 = sc9_c;
+    three_finger_rail_real s_f_f2, c_f_f2;
+    three_finger_rail_sincos(xi_f_f2, &s_f_f2, &c_f_f2);
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
     const three_finger_rail_real dc_f_f2_0 = -c_f_f2_1;

@@ -80,19 +80,13 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real kv = params[1];
     const two_finger_ellipse_real grasp_force = params[2];
     /* object orientation R_o */
-    two_finger_ellipse_real sc0_s, sc0_c;
-    two_finger_ellipse_sincos(theta, &sc0_s, &sc0_c);
-    const two_finger_ellipse_real s_theta = sc0_s;
-    const two_finger_ellipse_real c_theta = sc0_c;
+    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger left (CHS 3.7) */
-    two_finger_ellipse_real sc1_s, sc1_c;
-    two_finger_ellipse_sincos(q_left_1, &sc1_s, &sc1_c);
-    const two_finger_ellipse_real s_q_left_1 = sc1_s;
-    const two_finger_ellipse_real c_q_left_1 = sc1_c;
-    two_finger_ellipse_real sc2_s, sc2_c;
-    two_finger_ellipse_sincos(q_left_2, &sc2_s, &sc2_c);
-    const two_finger_ellipse_real s_q_left_2 = sc2_s;
-    const two_finger_ellipse_real c_q_left_2 = sc2_c;
+    two_finger_ellipse_real s_q_left_1, c_q_left_1;
+    two_finger_ellipse_sincos(q_left_1, &s_q_left_1, &c_q_left_1);
+    two_finger_ellipse_real s_q_left_2, c_q_left_2;
+    two_finger_ellipse_sincos(q_left_2, &s_q_left_2, &c_q_left_2);
     const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
     const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
     /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -100,10 +94,8 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
     const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc3_s, sc3_c;
-    two_finger_ellipse_sincos(xi_o_left, &sc3_s, &sc3_c);
-    const two_finger_ellipse_real s_o_left = sc3_s;
-    const two_finger_ellipse_real c_o_left = sc3_c;
+    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
@@ -115,10 +107,8 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real n_o_left_1 = -dc_o_left_0*isp_o_left;
     const two_finger_ellipse_real kappa_o_left = 0.24*(isp_o_left*isp_o_left*isp_o_left);
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc4_s, sc4_c;
-    two_finger_ellipse_sincos(xi_f_left, &sc4_s, &sc4_c);
-    const two_finger_ellipse_real s_f_left = sc4_s;
-    const two_finger_ellipse_real c_f_left = sc4_c;
+    two_finger_ellipse_real s_f_left, c_f_left;
+    two_finger_ellipse_sincos(xi_f_left, &s_f_left, &c_f_left);
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     const two_finger_ellipse_real dc_f_left_0 = -0.2*s_f_left;
@@ -176,14 +166,10 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real w9 = 0.5*qdot_left_1;
     const two_finger_ellipse_real N_left_1 = w8*w9 - w9*(w7 + w8);
     /* forward kinematics of finger right (CHS 3.7) */
-    two_finger_ellipse_real sc5_s, sc5_c;
-    two_finger_ellipse_sincos(q_right_1, &sc5_s, &sc5_c);
-    const two_finger_ellipse_real s_q_right_1 = sc5_s;
-    const two_finger_ellipse_real c_q_right_1 = sc5_c;
-    two_finger_ellipse_real sc6_s, sc6_c;
-    two_finger_ellipse_sincos(q_right_2, &sc6_s, &sc6_c);
-    const two_finger_ellipse_real s_q_right_2 = sc6_s;
-    const two_finger_ellipse_real c_q_right_2 = sc6_c;
+    two_finger_ellipse_real s_q_right_1, c_q_right_1;
+    two_finger_ellipse_sincos(q_right_1, &s_q_right_1, &c_q_right_1);
+    two_finger_ellipse_real s_q_right_2, c_q_right_2;
+    two_finger_ellipse_sincos(q_right_2, &s_q_right_2, &c_q_right_2);
     const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
     const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
     /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -191,10 +177,8 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
     const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc7_s, sc7_c;
-    two_finger_ellipse_sincos(xi_o_right, &sc7_s, &sc7_c);
-    const two_finger_ellipse_real s_o_right = sc7_s;
-    const two_finger_ellipse_real c_o_right = sc7_c;
+    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
@@ -206,10 +190,8 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real n_o_right_1 = -dc_o_right_0*isp_o_right;
     const two_finger_ellipse_real kappa_o_right = 0.24*(isp_o_right*isp_o_right*isp_o_right);
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc8_s, sc8_c;
-    two_finger_ellipse_sincos(xi_f_right, &sc8_s, &sc8_c);
-    const two_finger_ellipse_real s_f_right = sc8_s;
-    const two_finger_ellipse_real c_f_right = sc8_c;
+    two_finger_ellipse_real s_f_right, c_f_right;
+    two_finger_ellipse_sincos(xi_f_right, &s_f_right, &c_f_right);
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     const two_finger_ellipse_real dc_f_right_0 = -0.2*s_f_right;
@@ -448,19 +430,13 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real tau_right_1 = tau[2];
     const two_finger_ellipse_real tau_right_2 = tau[3];
     /* object orientation R_o */
-    two_finger_ellipse_real sc0_s, sc0_c;
-    two_finger_ellipse_sincos(theta, &sc0_s, &sc0_c);
-    const two_finger_ellipse_real s_theta = sc0_s;
-    const two_finger_ellipse_real c_theta = sc0_c;
+    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger left (CHS 3.7) */
-    two_finger_ellipse_real sc1_s, sc1_c;
-    two_finger_ellipse_sincos(q_left_1, &sc1_s, &sc1_c);
-    const two_finger_ellipse_real s_q_left_1 = sc1_s;
-    const two_finger_ellipse_real c_q_left_1 = sc1_c;
-    two_finger_ellipse_real sc2_s, sc2_c;
-    two_finger_ellipse_sincos(q_left_2, &sc2_s, &sc2_c);
-    const two_finger_ellipse_real s_q_left_2 = sc2_s;
-    const two_finger_ellipse_real c_q_left_2 = sc2_c;
+    two_finger_ellipse_real s_q_left_1, c_q_left_1;
+    two_finger_ellipse_sincos(q_left_1, &s_q_left_1, &c_q_left_1);
+    two_finger_ellipse_real s_q_left_2, c_q_left_2;
+    two_finger_ellipse_sincos(q_left_2, &s_q_left_2, &c_q_left_2);
     const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
     const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
     /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -468,10 +444,8 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
     const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc3_s, sc3_c;
-    two_finger_ellipse_sincos(xi_o_left, &sc3_s, &sc3_c);
-    const two_finger_ellipse_real s_o_left = sc3_s;
-    const two_finger_ellipse_real c_o_left = sc3_c;
+    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
@@ -481,10 +455,8 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real isp_o_left = (1.0/sp_o_left);
     const two_finger_ellipse_real kappa_o_left = 0.24*(isp_o_left*isp_o_left*isp_o_left);
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc4_s, sc4_c;
-    two_finger_ellipse_sincos(xi_f_left, &sc4_s, &sc4_c);
-    const two_finger_ellipse_real s_f_left = sc4_s;
-    const two_finger_ellipse_real c_f_left = sc4_c;
+    two_finger_ellipse_real s_f_left, c_f_left;
+    two_finger_ellipse_sincos(xi_f_left, &s_f_left, &c_f_left);
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     const two_finger_ellipse_real dc_f_left_0 = -0.2*s_f_left;
@@ -539,14 +511,10 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real w9 = 0.5*qdot_left_1;
     const two_finger_ellipse_real N_left_1 = w8*w9 - w9*(w7 + w8);
     /* forward kinematics of finger right (CHS 3.7) */
-    two_finger_ellipse_real sc5_s, sc5_c;
-    two_finger_ellipse_sincos(q_right_1, &sc5_s, &sc5_c);
-    const two_finger_ellipse_real s_q_right_1 = sc5_s;
-    const two_finger_ellipse_real c_q_right_1 = sc5_c;
-    two_finger_ellipse_real sc6_s, sc6_c;
-    two_finger_ellipse_sincos(q_right_2, &sc6_s, &sc6_c);
-    const two_finger_ellipse_real s_q_right_2 = sc6_s;
-    const two_finger_ellipse_real c_q_right_2 = sc6_c;
+    two_finger_ellipse_real s_q_right_1, c_q_right_1;
+    two_finger_ellipse_sincos(q_right_1, &s_q_right_1, &c_q_right_1);
+    two_finger_ellipse_real s_q_right_2, c_q_right_2;
+    two_finger_ellipse_sincos(q_right_2, &s_q_right_2, &c_q_right_2);
     const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
     const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
     /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -554,10 +522,8 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
     const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc7_s, sc7_c;
-    two_finger_ellipse_sincos(xi_o_right, &sc7_s, &sc7_c);
-    const two_finger_ellipse_real s_o_right = sc7_s;
-    const two_finger_ellipse_real c_o_right = sc7_c;
+    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
@@ -567,10 +533,8 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real isp_o_right = (1.0/sp_o_right);
     const two_finger_ellipse_real kappa_o_right = 0.24*(isp_o_right*isp_o_right*isp_o_right);
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc8_s, sc8_c;
-    two_finger_ellipse_sincos(xi_f_right, &sc8_s, &sc8_c);
-    const two_finger_ellipse_real s_f_right = sc8_s;
-    const two_finger_ellipse_real c_f_right = sc8_c;
+    two_finger_ellipse_real s_f_right, c_f_right;
+    two_finger_ellipse_sincos(xi_f_right, &s_f_right, &c_f_right);
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     const two_finger_ellipse_real dc_f_right_0 = -0.2*s_f_right;
@@ -804,17 +768,15 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real xi_f_left = state[16];
     const two_finger_ellipse_real xi_f_right = state[17];
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc0_s, sc0_c;
-    two_finger_ellipse_sincos(xi_o_left, &sc0_s, &sc0_c);
-    const two_finger_ellipse_real s_o_left = sc0_s;
+    two_finger_ellipse_real s_o_left, sc0_c;
+    two_finger_ellipse_sincos(xi_o_left, &s_o_left, &sc0_c);
     const two_finger_ellipse_real sp2_o_left = 0.2*(s_o_left*s_o_left) + 0.16;
     const two_finger_ellipse_real sp_o_left = sqrt(sp2_o_left);
     const two_finger_ellipse_real isp_o_left = (1.0/sp_o_left);
     const two_finger_ellipse_real kappa_o_left = 0.24*(isp_o_left*isp_o_left*isp_o_left);
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc1_s, sc1_c;
-    two_finger_ellipse_sincos(xi_f_left, &sc1_s, &sc1_c);
-    const two_finger_ellipse_real s_f_left = sc1_s;
+    two_finger_ellipse_real s_f_left, sc1_c;
+    two_finger_ellipse_sincos(xi_f_left, &s_f_left, &sc1_c);
     const two_finger_ellipse_real sp2_f_left = 0.03*(s_f_left*s_f_left) + 0.01;
     const two_finger_ellipse_real sp_f_left = sqrt(sp2_f_left);
     const two_finger_ellipse_real isp_f_left = (1.0/sp_f_left);
@@ -831,17 +793,15 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real xidot_o_left = iksum_left*isp_o_left*(omega_f_left + w0);
     const two_finger_ellipse_real xidot_f_left = -isp_f_left*sp_o_left*xidot_o_left;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc2_s, sc2_c;
-    two_finger_ellipse_sincos(xi_o_right, &sc2_s, &sc2_c);
-    const two_finger_ellipse_real s_o_right = sc2_s;
+    two_finger_ellipse_real s_o_right, sc2_c;
+    two_finger_ellipse_sincos(xi_o_right, &s_o_right, &sc2_c);
     const two_finger_ellipse_real sp2_o_right = 0.2*(s_o_right*s_o_right) + 0.16;
     const two_finger_ellipse_real sp_o_right = sqrt(sp2_o_right);
     const two_finger_ellipse_real isp_o_right = (1.0/sp_o_right);
     const two_finger_ellipse_real kappa_o_right = 0.24*(isp_o_right*isp_o_right*isp_o_right);
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc3_s, sc3_c;
-    two_finger_ellipse_sincos(xi_f_right, &sc3_s, &sc3_c);
-    const two_finger_ellipse_real s_f_right = sc3_s;
+    two_finger_ellipse_real s_f_right, sc3_c;
+    two_finger_ellipse_sincos(xi_f_right, &s_f_right, &sc3_c);
     const two_finger_ellipse_real sp2_f_right = 0.03*(s_f_right*s_f_right) + 0.01;
     const two_finger_ellipse_real sp_f_right = sqrt(sp2_f_right);
     const two_finger_ellipse_real isp_f_right = (1.0/sp_f_right);
@@ -888,25 +848,19 @@ int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two
     const two_finger_ellipse_real xi_o_left = state[14];
     const two_finger_ellipse_real xi_o_right = state[15];
     /* object orientation R_o */
-    two_finger_ellipse_real sc0_s, sc0_c;
-    two_finger_ellipse_sincos(theta, &sc0_s, &sc0_c);
-    const two_finger_ellipse_real s_theta = sc0_s;
-    const two_finger_ellipse_real c_theta = sc0_c;
+    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc1_s, sc1_c;
-    two_finger_ellipse_sincos(xi_o_left, &sc1_s, &sc1_c);
-    const two_finger_ellipse_real s_o_left = sc1_s;
-    const two_finger_ellipse_real c_o_left = sc1_c;
+    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
     const two_finger_ellipse_real ro_left_0 = c_o_left_0*c_theta - c_o_left_1*s_theta;
     const two_finger_ellipse_real ro_left_1 = c_o_left_0*s_theta + c_o_left_1*c_theta;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc2_s, sc2_c;
-    two_finger_ellipse_sincos(xi_o_right, &sc2_s, &sc2_c);
-    const two_finger_ellipse_real s_o_right = sc2_s;
-    const two_finger_ellipse_real c_o_right = sc2_c;
+    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -955,14 +909,10 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real xi_f_left = state[16];
     const two_finger_ellipse_real xi_f_right = state[17];
     /* forward kinematics of finger left (CHS 3.7) */
-    two_finger_ellipse_real sc0_s, sc0_c;
-    two_finger_ellipse_sincos(q_left_1, &sc0_s, &sc0_c);
-    const two_finger_ellipse_real s_q_left_1 = sc0_s;
-    const two_finger_ellipse_real c_q_left_1 = sc0_c;
-    two_finger_ellipse_real sc1_s, sc1_c;
-    two_finger_ellipse_sincos(q_left_2, &sc1_s, &sc1_c);
-    const two_finger_ellipse_real s_q_left_2 = sc1_s;
-    const two_finger_ellipse_real c_q_left_2 = sc1_c;
+    two_finger_ellipse_real s_q_left_1, c_q_left_1;
+    two_finger_ellipse_sincos(q_left_1, &s_q_left_1, &c_q_left_1);
+    two_finger_ellipse_real s_q_left_2, c_q_left_2;
+    two_finger_ellipse_sincos(q_left_2, &s_q_left_2, &c_q_left_2);
     const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
     const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
     /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -970,10 +920,8 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
     const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc2_s, sc2_c;
-    two_finger_ellipse_sincos(xi_f_left, &sc2_s, &sc2_c);
-    const two_finger_ellipse_real s_f_left = sc2_s;
-    const two_finger_ellipse_real c_f_left = sc2_c;
+    two_finger_ellipse_real s_f_left, c_f_left;
+    two_finger_ellipse_sincos(xi_f_left, &s_f_left, &c_f_left);
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -986,14 +934,10 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real Jbar_left_1_0 = dp_left_2_1_dq_left_1 + rf_left_0;
     const two_finger_ellipse_real Jbar_left_1_1 = c_left_2 + rf_left_0;
     /* forward kinematics of finger right (CHS 3.7) */
-    two_finger_ellipse_real sc3_s, sc3_c;
-    two_finger_ellipse_sincos(q_right_1, &sc3_s, &sc3_c);
-    const two_finger_ellipse_real s_q_right_1 = sc3_s;
-    const two_finger_ellipse_real c_q_right_1 = sc3_c;
-    two_finger_ellipse_real sc4_s, sc4_c;
-    two_finger_ellipse_sincos(q_right_2, &sc4_s, &sc4_c);
-    const two_finger_ellipse_real s_q_right_2 = sc4_s;
-    const two_finger_ellipse_real c_q_right_2 = sc4_c;
+    two_finger_ellipse_real s_q_right_1, c_q_right_1;
+    two_finger_ellipse_sincos(q_right_1, &s_q_right_1, &c_q_right_1);
+    two_finger_ellipse_real s_q_right_2, c_q_right_2;
+    two_finger_ellipse_sincos(q_right_2, &s_q_right_2, &c_q_right_2);
     const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
     const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
     /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -1001,10 +945,8 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
     const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc5_s, sc5_c;
-    two_finger_ellipse_sincos(xi_f_right, &sc5_s, &sc5_c);
-    const two_finger_ellipse_real s_f_right = sc5_s;
-    const two_finger_ellipse_real c_f_right = sc5_c;
+    two_finger_ellipse_real s_f_right, c_f_right;
+    two_finger_ellipse_sincos(xi_f_right, &s_f_right, &c_f_right);
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -1056,12 +998,10 @@ int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ell
     if (!(input_probe == 0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
-    two_finger_ellipse_real sc0_s, sc0_c;
-    two_finger_ellipse_sincos(t, &sc0_s, &sc0_c);
-    const two_finger_ellipse_real w0 = sc0_c;
+    two_finger_ellipse_real w2, w0;
+    two_finger_ellipse_sincos(t, &w2, &w0);
     /* reference X_d(t) and its derivatives */
     const two_finger_ellipse_real ref_0 = 0.1*w0;
-    const two_finger_ellipse_real w2 = sc0_s;
     const two_finger_ellipse_real w3 = 0.1*w2;
     const two_finger_ellipse_real ref_1 = w3 + 1.2;
     const two_finger_ellipse_real ref_2 = 0.2*w2;
@@ -1107,15 +1047,11 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
     const two_finger_ellipse_real xi_o_right = state[15];
     const two_finger_ellipse_real grasp_force = params[2];
     /* object orientation R_o */
-    two_finger_ellipse_real sc0_s, sc0_c;
-    two_finger_ellipse_sincos(theta, &sc0_s, &sc0_c);
-    const two_finger_ellipse_real s_theta = sc0_s;
-    const two_finger_ellipse_real c_theta = sc0_c;
+    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc1_s, sc1_c;
-    two_finger_ellipse_sincos(xi_o_left, &sc1_s, &sc1_c);
-    const two_finger_ellipse_real s_o_left = sc1_s;
-    const two_finger_ellipse_real c_o_left = sc1_c;
+    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
@@ -1132,10 +1068,8 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
     const two_finger_ellipse_real nin_left_0 = -c_theta*n_o_left_0 + n_o_left_1*s_theta;
     const two_finger_ellipse_real nin_left_1 = -c_theta*n_o_left_1 - n_o_left_0*s_theta;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc2_s, sc2_c;
-    two_finger_ellipse_sincos(xi_o_right, &sc2_s, &sc2_c);
-    const two_finger_ellipse_real s_o_right = sc2_s;
-    const two_finger_ellipse_real c_o_right = sc2_c;
+    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
@@ -1233,15 +1167,11 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
     const two_finger_ellipse_real xi_o_left = state[14];
     const two_finger_ellipse_real xi_o_right = state[15];
     /* object orientation R_o */
-    two_finger_ellipse_real sc0_s, sc0_c;
-    two_finger_ellipse_sincos(theta, &sc0_s, &sc0_c);
-    const two_finger_ellipse_real s_theta = sc0_s;
-    const two_finger_ellipse_real c_theta = sc0_c;
+    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc1_s, sc1_c;
-    two_finger_ellipse_sincos(xi_o_left, &sc1_s, &sc1_c);
-    const two_finger_ellipse_real s_o_left = sc1_s;
-    const two_finger_ellipse_real c_o_left = sc1_c;
+    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
@@ -1260,10 +1190,8 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
     const two_finger_ellipse_real pc_left_0 = ro_left_0 + x;
     const two_finger_ellipse_real pc_left_1 = ro_left_1 + y;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc2_s, sc2_c;
-    two_finger_ellipse_sincos(xi_o_right, &sc2_s, &sc2_c);
-    const two_finger_ellipse_real s_o_right = sc2_s;
-    const two_finger_ellipse_real c_o_right = sc2_c;
+    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
@@ -1325,19 +1253,13 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real xi_f_left = state[16];
     const two_finger_ellipse_real xi_f_right = state[17];
     /* object orientation R_o */
-    two_finger_ellipse_real sc0_s, sc0_c;
-    two_finger_ellipse_sincos(theta, &sc0_s, &sc0_c);
-    const two_finger_ellipse_real s_theta = sc0_s;
-    const two_finger_ellipse_real c_theta = sc0_c;
+    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger left (CHS 3.7) */
-    two_finger_ellipse_real sc1_s, sc1_c;
-    two_finger_ellipse_sincos(q_left_1, &sc1_s, &sc1_c);
-    const two_finger_ellipse_real s_q_left_1 = sc1_s;
-    const two_finger_ellipse_real c_q_left_1 = sc1_c;
-    two_finger_ellipse_real sc2_s, sc2_c;
-    two_finger_ellipse_sincos(q_left_2, &sc2_s, &sc2_c);
-    const two_finger_ellipse_real s_q_left_2 = sc2_s;
-    const two_finger_ellipse_real c_q_left_2 = sc2_c;
+    two_finger_ellipse_real s_q_left_1, c_q_left_1;
+    two_finger_ellipse_sincos(q_left_1, &s_q_left_1, &c_q_left_1);
+    two_finger_ellipse_real s_q_left_2, c_q_left_2;
+    two_finger_ellipse_sincos(q_left_2, &s_q_left_2, &c_q_left_2);
     const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
     const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
     /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -1345,17 +1267,13 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
     const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc3_s, sc3_c;
-    two_finger_ellipse_sincos(xi_o_left, &sc3_s, &sc3_c);
-    const two_finger_ellipse_real s_o_left = sc3_s;
-    const two_finger_ellipse_real c_o_left = sc3_c;
+    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc4_s, sc4_c;
-    two_finger_ellipse_sincos(xi_f_left, &sc4_s, &sc4_c);
-    const two_finger_ellipse_real s_f_left = sc4_s;
-    const two_finger_ellipse_real c_f_left = sc4_c;
+    two_finger_ellipse_real s_f_left, c_f_left;
+    two_finger_ellipse_sincos(xi_f_left, &s_f_left, &c_f_left);
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -1382,14 +1300,10 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real inv_Jbar_left_1_0 = -Jbar_left_1_0*idet_Jbar_left;
     const two_finger_ellipse_real inv_Jbar_left_1_1 = Jbar_left_0_0*idet_Jbar_left;
     /* forward kinematics of finger right (CHS 3.7) */
-    two_finger_ellipse_real sc5_s, sc5_c;
-    two_finger_ellipse_sincos(q_right_1, &sc5_s, &sc5_c);
-    const two_finger_ellipse_real s_q_right_1 = sc5_s;
-    const two_finger_ellipse_real c_q_right_1 = sc5_c;
-    two_finger_ellipse_real sc6_s, sc6_c;
-    two_finger_ellipse_sincos(q_right_2, &sc6_s, &sc6_c);
-    const two_finger_ellipse_real s_q_right_2 = sc6_s;
-    const two_finger_ellipse_real c_q_right_2 = sc6_c;
+    two_finger_ellipse_real s_q_right_1, c_q_right_1;
+    two_finger_ellipse_sincos(q_right_1, &s_q_right_1, &c_q_right_1);
+    two_finger_ellipse_real s_q_right_2, c_q_right_2;
+    two_finger_ellipse_sincos(q_right_2, &s_q_right_2, &c_q_right_2);
     const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
     const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
     /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
@@ -1397,17 +1311,13 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
     const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc7_s, sc7_c;
-    two_finger_ellipse_sincos(xi_o_right, &sc7_s, &sc7_c);
-    const two_finger_ellipse_real s_o_right = sc7_s;
-    const two_finger_ellipse_real c_o_right = sc7_c;
+    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc8_s, sc8_c;
-    two_finger_ellipse_sincos(xi_f_right, &sc8_s, &sc8_c);
-    const two_finger_ellipse_real s_f_right = sc8_s;
-    const two_finger_ellipse_real c_f_right = sc8_c;
+    two_finger_ellipse_real s_f_right, c_f_right;
+    two_finger_ellipse_sincos(xi_f_right, &s_f_right, &c_f_right);
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
@@ -1516,29 +1426,21 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
     const two_finger_ellipse_real xi_f_left = state[16];
     const two_finger_ellipse_real xi_f_right = state[17];
     /* object orientation R_o */
-    two_finger_ellipse_real sc0_s, sc0_c;
-    two_finger_ellipse_sincos(theta, &sc0_s, &sc0_c);
-    const two_finger_ellipse_real s_theta = sc0_s;
-    const two_finger_ellipse_real c_theta = sc0_c;
+    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger left (CHS 3.7) */
-    two_finger_ellipse_real sc1_s, sc1_c;
-    two_finger_ellipse_sincos(q_left_1, &sc1_s, &sc1_c);
-    const two_finger_ellipse_real s_q_left_1 = sc1_s;
-    const two_finger_ellipse_real c_q_left_1 = sc1_c;
+    two_finger_ellipse_real s_q_left_1, c_q_left_1;
+    two_finger_ellipse_sincos(q_left_1, &s_q_left_1, &c_q_left_1);
     const two_finger_ellipse_real p_left_1_0 = c_q_left_1 - 1;
-    two_finger_ellipse_real sc2_s, sc2_c;
-    two_finger_ellipse_sincos(q_left_2, &sc2_s, &sc2_c);
-    const two_finger_ellipse_real s_q_left_2 = sc2_s;
-    const two_finger_ellipse_real c_q_left_2 = sc2_c;
+    two_finger_ellipse_real s_q_left_2, c_q_left_2;
+    two_finger_ellipse_sincos(q_left_2, &s_q_left_2, &c_q_left_2);
     const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
     const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
     const two_finger_ellipse_real p_left_2_0 = c_left_2 + p_left_1_0;
     const two_finger_ellipse_real p_left_2_1 = s_left_2 + s_q_left_1;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc3_s, sc3_c;
-    two_finger_ellipse_sincos(xi_o_left, &sc3_s, &sc3_c);
-    const two_finger_ellipse_real s_o_left = sc3_s;
-    const two_finger_ellipse_real c_o_left = sc3_c;
+    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
@@ -1549,10 +1451,8 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
     const two_finger_ellipse_real n_o_left_0 = dc_o_left_1*isp_o_left;
     const two_finger_ellipse_real n_o_left_1 = -dc_o_left_0*isp_o_left;
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc4_s, sc4_c;
-    two_finger_ellipse_sincos(xi_f_left, &sc4_s, &sc4_c);
-    const two_finger_ellipse_real s_f_left = sc4_s;
-    const two_finger_ellipse_real c_f_left = sc4_c;
+    two_finger_ellipse_real s_f_left, c_f_left;
+    two_finger_ellipse_sincos(xi_f_left, &s_f_left, &c_f_left);
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     const two_finger_ellipse_real dc_f_left_0 = -0.2*s_f_left;
@@ -1573,24 +1473,18 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
     const two_finger_ellipse_real pc_left_0 = ro_left_0 + x;
     const two_finger_ellipse_real pc_left_1 = ro_left_1 + y;
     /* forward kinematics of finger right (CHS 3.7) */
-    two_finger_ellipse_real sc5_s, sc5_c;
-    two_finger_ellipse_sincos(q_right_1, &sc5_s, &sc5_c);
-    const two_finger_ellipse_real s_q_right_1 = sc5_s;
-    const two_finger_ellipse_real c_q_right_1 = sc5_c;
+    two_finger_ellipse_real s_q_right_1, c_q_right_1;
+    two_finger_ellipse_sincos(q_right_1, &s_q_right_1, &c_q_right_1);
     const two_finger_ellipse_real p_right_1_0 = c_q_right_1 + 1;
-    two_finger_ellipse_real sc6_s, sc6_c;
-    two_finger_ellipse_sincos(q_right_2, &sc6_s, &sc6_c);
-    const two_finger_ellipse_real s_q_right_2 = sc6_s;
-    const two_finger_ellipse_real c_q_right_2 = sc6_c;
+    two_finger_ellipse_real s_q_right_2, c_q_right_2;
+    two_finger_ellipse_sincos(q_right_2, &s_q_right_2, &c_q_right_2);
     const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
     const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
     const two_finger_ellipse_real p_right_2_0 = c_right_2 + p_right_1_0;
     const two_finger_ellipse_real p_right_2_1 = s_q_right_1 + s_right_2;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc7_s, sc7_c;
-    two_finger_ellipse_sincos(xi_o_right, &sc7_s, &sc7_c);
-    const two_finger_ellipse_real s_o_right = sc7_s;
-    const two_finger_ellipse_real c_o_right = sc7_c;
+    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
@@ -1601,10 +1495,8 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
     const two_finger_ellipse_real n_o_right_0 = dc_o_right_1*isp_o_right;
     const two_finger_ellipse_real n_o_right_1 = -dc_o_right_0*isp_o_right;
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real sc8_s, sc8_c;
-    two_finger_ellipse_sincos(xi_f_right, &sc8_s, &sc8_c);
-    const two_finger_ellipse_real s_f_right = sc8_s;
-    const two_finger_ellipse_real c_f_right = sc8_c;
+    two_finger_ellipse_real s_f_right, c_f_right;
+    two_finger_ellipse_sincos(xi_f_right, &s_f_right, &c_f_right);
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     const two_finger_ellipse_real dc_f_right_0 = -0.2*s_f_right;

@@ -167,7 +167,13 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
             probes.append(arg)
     pr = Printer(config, names)
     body, last_note, qps = [], None, {}
-    trig: dict = {}  # angle -> "scK": every sin/cos pair comes from one NAME_sincos call
+    # every sin/cos pair comes from one NAME_sincos call; where the model names the pair (s_theta,
+    # c_theta = sin, cos of theta) the call writes those variables directly
+    named_trig: dict = {}
+    for st in prog.body:
+        if isinstance(st, Assign) and isinstance(st.expr, (sympy.sin, sympy.cos)):
+            named_trig.setdefault(st.expr.args[0], {})["s" if isinstance(st.expr, sympy.sin) else "c"] = st.sym
+    trig: dict = {}  # angle -> {"s": symbol, "c": symbol} holding its sine and cosine
 
     def with_sincos(expr):
         """Replace sin(a), cos(a) by the results of a NAME_sincos call, emitted on first use."""
@@ -178,13 +184,24 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
         for f in found:
             arg = f.args[0]
             if arg not in trig:
-                trig[arg] = f"sc{len(trig)}"
-                body.append({"kind": "sincos", "id": trig[arg], "arg": pr.doprint(arg)})
-            part = "s" if isinstance(f, sympy.sin) else "c"
-            subs[f] = sympy.Symbol(f"{trig[arg]}_{part}", real=True)
+                k = len(trig)
+                names = named_trig.get(arg, {})
+                out = {p: names.get(p, sympy.Symbol(f"sc{k}_{p}", real=True)) for p in ("s", "c")}
+                trig[arg] = out
+                body.append({"kind": "sincos", "arg": pr.doprint(arg), "s": pr.doprint(out["s"]),
+                             "c": pr.doprint(out["c"])})
+            subs[f] = trig[arg]["s" if isinstance(f, sympy.sin) else "c"]
         return expr.xreplace(subs)
 
     for st in prog.body:
+        if isinstance(st, Assign) and isinstance(st.expr, (sympy.sin, sympy.cos)) and st.sym in named_trig.get(
+                st.expr.args[0], {}).values():
+            note = model.graph.notes.get(st.sym)
+            if note and note != last_note:
+                body.append({"kind": "comment", "text": note})
+                last_note = note
+            with_sincos(st.expr)  # defines this stage (and its partner) with one call
+            continue
         if isinstance(st, Assign):
             note = model.graph.notes.get(st.sym) if st.named else None
             if note and note != last_note:
