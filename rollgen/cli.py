@@ -84,6 +84,17 @@ def _params(man: dict, args) -> "np.ndarray":
     import numpy as np
 
     p = np.array([q["default"] for q in man["params"]], dtype=float)
+    names = [q["name"] for q in man["params"]]
+    for item in getattr(args, "param", None) or []:
+        key, sep, value = item.partition("=")
+        if not sep or key not in names:
+            raise RollgenError(f"--param {item!r}: expected NAME=VALUE with NAME one of {', '.join(names)}")
+        try:
+            p[names.index(key)] = float(value)
+        except ValueError:
+            raise RollgenError(f"--param {item!r}: {value!r} is not a number") from None
+        if not np.isfinite(p[names.index(key)]):
+            raise RollgenError(f"--param {item!r}: must be finite")
     if getattr(args, "grasp_force", None) is not None:
         if not args.grasp_force >= 0:
             raise RollgenError("--grasp-force must be >= 0")
@@ -132,6 +143,9 @@ def cmd_simulate(args) -> int:
     print(f"  {force}: worst friction ratio {ratios}; outside the cone "
           f"{100 * s['fraction_outside_cone']:.1f}% of the time; min normal force {s['min_normal_force']:.3g}; "
           f"max |f_N| {s['max_internal_force']:.3g}")
+    if s["infeasible_internal_force_steps"]:
+        print(f"  warning: no internal force kept every contact in its tightened cone at "
+              f"{s['infeasible_internal_force_steps']} steps (the least-violating one was applied)")
     lost = sum(s["loss_of_contact_steps"])
     slip = sum(s["slip_steps"])
     if lost or slip:
@@ -303,6 +317,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, default=None, help="seconds (default: the spec's)")
     s.add_argument("--dt", type=float, default=1e-3, help="RK4 step in seconds (default 0.001)")
     s.add_argument("--grasp-force", type=float, default=None, help="override the spec's grasp_force")
+    s.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="override a runtime parameter (repeatable), e.g. --param mu_margin=0.1")
     s.add_argument("--out", default=None, help="output folder (default: out/NAME)")
     s.add_argument("--backend", choices=["c", "casadi"], default="c",
                    help="run the loop on the compiled C (default) or on the CasADi Functions")

@@ -175,3 +175,21 @@ def test_float_build_of_the_optimal_internal_force(optimal):
         st32, (f32,) = c32.call("internal_force", x, ref, params)
         assert st64 == st32 == 0
         assert np.max(np.abs(f32 - f64)) <= 1e-4 * max(1.0, np.max(np.abs(f64)))
+
+
+def test_simulation_runs_through_an_infeasible_internal_force(tmp_path):
+    """mu_margin > mu leaves no admissible internal force: the loop goes on with the
+    least-violating one, and the summary counts the steps."""
+    out = tmp_path / "inf"
+    r = subprocess.run([sys.executable, "-m", "rollgen", "simulate", str(SPECS["two_finger_ellipse"]),
+                        "--internal-force", "optimal", "--param", "mu_margin=0.6", "--duration", "1",
+                        "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == 0 and s["steps"] == 1000
+    assert s["infeasible_internal_force_steps"] == 1001
+    assert "no internal force kept every contact" in r.stdout
+    assert s["max_deviation_from_linear_error_dynamics"] < 1e-6  # the motion itself is unaffected
+    bad = subprocess.run([sys.executable, "-m", "rollgen", "simulate", str(SPECS["two_finger_ellipse"]),
+                          "--param", "mu_margin", "--out", str(tmp_path / "x")], capture_output=True, text=True)
+    assert bad.returncode != 0 and "expected NAME=VALUE" in bad.stderr and "Traceback" not in bad.stderr

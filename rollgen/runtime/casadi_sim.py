@@ -59,6 +59,7 @@ def simulate_casadi(fns: dict, man: dict, x0, params, dt: float, duration: float
     R = np.hstack([np.array(R), np.array(record(X[:, -1], n * dt, params))]).T
     cols = np.cumsum([0] + widths)
     parts = [R[:, a:b] for a, b in zip(cols[:-1], cols[1:])]
+    parts.append(np.zeros((len(R), 1)))  # CasADi Functions report no status
     traj = Trajectory(dt * np.arange(n + 1), *parts, status=0)
     bad = ~np.all(np.isfinite(R), axis=1)
     if bad.any():  # CasADi has no status codes: a singular step gives non-finite values

@@ -29,6 +29,7 @@ class Trajectory:
     frames: np.ndarray  # (K, 4NC) contact point and inward normal per contact
     jbar: np.ndarray  # (K, 2NC*NQ)
     residual: np.ndarray  # (K, 4NC)
+    flag: np.ndarray  # (K, 1) the control law's status: 0, or 7 (infeasible optimal internal force)
     status: int = 0
 
 
@@ -40,11 +41,12 @@ def run_harness(lib_path: Path, man: dict, x0: np.ndarray, params: np.ndarray, d
     fn = getattr(lib, f"{man['name']}_sim_run")
     dp = ctypes.POINTER(ctypes.c_double)
     fn.restype = ctypes.c_int
-    fn.argtypes = [dp, dp, ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_int] + [dp] * 8 + \
+    fn.argtypes = [dp, dp, ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_int] + [dp] * 9 + \
                   [ctypes.POINTER(ctypes.c_long)]
     nq, nc, ns = man["nq"], man["nc"], man["nstate"]
     nsteps = int(round(duration / dt))
-    widths = dict(state=ns, tau=nq, fc=2 * nc, ref=9, fN=2 * nc, frames=4 * nc, jbar=2 * nc * nq, residual=4 * nc)
+    widths = dict(state=ns, tau=nq, fc=2 * nc, ref=9, fN=2 * nc, frames=4 * nc, jbar=2 * nc * nq, residual=4 * nc,
+                  flag=1)
     rec = {k: np.full((nsteps + 1, w), np.nan) for k, w in widths.items()}
     p = np.ascontiguousarray(params, dtype=float)
     x = np.ascontiguousarray(x0, dtype=float)
@@ -136,6 +138,7 @@ def summarize(traj: Trajectory, man: dict, params: np.ndarray, wall: float) -> d
         "max_internal_force": float(np.max(fN_norm)),
         "mean_internal_force": float(np.mean(fN_norm)),
         "loss_of_contact_steps": [int(np.sum(fn[:, i] <= 0)) for i in range(nc)],
+        "infeasible_internal_force_steps": int(np.sum(traj.flag == man["status"]["INFEASIBLE_INTERNAL_FORCE"]["code"])),
         "slip_steps": [int(np.sum((ratio[:, i] > 1) & (fn[:, i] > 0))) for i in range(nc)],
         "contacts": names,
         "steps": int(len(traj.t) - 1),
@@ -162,4 +165,7 @@ def simulate(lib_path: Path, man: dict, x0, params, dt: float, duration: float, 
     t0 = time.perf_counter()
     traj = run_harness(lib_path, man, x0, params, dt, duration, project=project, progress=progress)
     wall = time.perf_counter() - t0
+    if len(traj.t) < 2:
+        raise RollgenError(f"the simulation could not take a step from the initial state: status "
+                           f"{traj.status}, {status_meaning(man, traj.status)}")
     return traj, summarize(traj, man, np.asarray(params, float), wall)
