@@ -15,8 +15,14 @@ from .runtime.plot import write_pictures
 from .runtime.simulate import simulate, write_outputs
 
 HANDS = ["two_finger_ellipse", "three_finger_rail"]
-MODES = {"none": "f_N = 0 (memo Figures 5.1, 5.3)", "heuristic": "heuristic grasp force (Figures 5.2, 5.4)",
-         "optimal": "optimal internal force (beyond the memo)"}
+MODES = {"none": "f_N = 0", "heuristic": "heuristic grasp force", "optimal": "optimal internal force"}
+# the memo's figure of each run (ERRATA E5: its second run of example 2 is Figure 5.4)
+FIGURES = {("two_finger_ellipse", "none"): "memo Figure 5.1", ("two_finger_ellipse", "heuristic"): "memo Figure 5.2",
+           ("three_finger_rail", "none"): "memo Figure 5.3", ("three_finger_rail", "heuristic"): "memo Figure 5.4"}
+
+
+def label(hand: str, mode: str) -> str:
+    return f"{MODES[mode]} ({FIGURES.get((hand, mode), 'beyond the memo')})"
 
 
 def run_one(spec_path: Path, mode: str, out: Path, gif: bool = True) -> dict:
@@ -26,7 +32,8 @@ def run_one(spec_path: Path, mode: str, out: Path, gif: bool = True) -> dict:
     summary["internal_force"] = mode
     out.mkdir(parents=True, exist_ok=True)
     write_outputs(out, traj, man, summary)
-    write_pictures(out, pipeline.drawing_for(hand.model), traj, man, params, f"{man['name']}: {MODES[mode]}", gif=gif)
+    write_pictures(out, pipeline.drawing_for(hand.model), traj, man, params, f"{man['name']}: {label(man['name'], mode)}",
+                   gif=gif)
     return summary
 
 
@@ -57,14 +64,14 @@ def reproduce(out: Path, specs: Path, progress: bool = True, gif: bool = True) -
                   "| internal force | worst friction ratio (" + ", ".join(names) + ") | outside the cone | "
                   "peak \\|f_N\\| | mean \\|f_N\\| | min f_n | max tracking error |",
                   "|---|---|---|---|---|---|---|"]
-        for mode, label in MODES.items():
+        for mode in MODES:
             s = results[(hand, mode)]
-            lines.append(f"| {label} | " + ", ".join(_fmt(r) for r in s["worst_friction_ratio"]) +
+            lines.append(f"| {label(hand, mode)} | " + ", ".join(_fmt(r) for r in s["worst_friction_ratio"]) +
                          f" | {100 * s['fraction_outside_cone']:.1f} % | {s['max_internal_force']:.3f} | "
                          f"{s['mean_internal_force']:.3f} | {s['min_normal_force']:.3f} | {s['max_tracking_error']:.3e} |")
         lines.append("")
-        for mode, label in MODES.items():
-            lines += [f"### {label}", "", f"![frames]({hand}/{mode}/frames.png)", "",
+        for mode in MODES:
+            lines += [f"### {label(hand, mode)}", "", f"![frames]({hand}/{mode}/frames.png)", "",
                       f"![friction ratios]({hand}/{mode}/friction.png)", ""]
             if gif:
                 lines += [f"Animation: [{hand}/{mode}/animation.gif]({hand}/{mode}/animation.gif)", ""]
