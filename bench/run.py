@@ -96,8 +96,8 @@ def time_loop(exe: Path, table: Path, iters: int) -> float:
     return float(out.split()[0])
 
 
-def casadi_vm_ns_per_call(model, states, refs, params, reps=3) -> float:
-    fn = pipeline.casadi_for(model)["control"]
+def best_ns_per_call(fn, states, refs, params, reps=3) -> float:
+    """Best of ``reps`` passes over the states of a Python-callable control law, ns per call."""
     best = 1e30
     for _ in range(reps):
         t0 = time.perf_counter()
@@ -107,20 +107,18 @@ def casadi_vm_ns_per_call(model, states, refs, params, reps=3) -> float:
     return best
 
 
-def lambdify_ns_per_call(model, states, refs, params, reps=3) -> float:
+def casadi_vm_ns_per_call(model, states, refs, params) -> float:
+    return best_ns_per_call(pipeline.casadi_for(model)["control"], states, refs, params)
+
+
+def lambdify_ns_per_call(model, states, refs, params) -> float:
     fn = model.functions["control"]
     g = model.graph
     outs = [list(m) for _, m, _ in fn.outputs]
     defs = [(s, g.defs[s]) for s in g.closure([e for o in outs for e in o])]
     f = sympy.lambdify([model.state, model.ref, model.params], outs, modules="numpy",
                        cse=lambda exprs: (defs, exprs))
-    best = 1e30
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        for x, r in zip(states, refs):
-            f(x, r, params)
-        best = min(best, (time.perf_counter() - t0) / len(states) * 1e9)
-    return best
+    return best_ns_per_call(f, states, refs, params)
 
 
 def main() -> int:

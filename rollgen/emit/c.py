@@ -194,19 +194,14 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
         return expr.xreplace(subs)
 
     for st in prog.body:
-        if isinstance(st, Assign) and isinstance(st.expr, (sympy.sin, sympy.cos)) and st.sym in named_trig.get(
-                st.expr.args[0], {}).values():
-            note = model.graph.notes.get(st.sym)
-            if note and note != last_note:
-                body.append({"kind": "comment", "text": note})
-                last_note = note
-            with_sincos(st.expr)  # defines this stage (and its partner) with one call
-            continue
         if isinstance(st, Assign):
             note = model.graph.notes.get(st.sym) if st.named else None
             if note and note != last_note:
                 body.append({"kind": "comment", "text": note})
                 last_note = note
+            if isinstance(st.expr, (sympy.sin, sympy.cos)) and st.sym in named_trig[st.expr.args[0]].values():
+                with_sincos(st.expr)  # defines this stage (and its partner) with one call
+                continue
             if isinstance(st.expr, MinNormQP):
                 # one solver call per distinct QP; its components are read from the result
                 index, k, m, *rest = st.expr.args
