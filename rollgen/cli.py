@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -63,7 +64,7 @@ def cmd_info(args) -> int:
 
 
 def cmd_generate(args) -> int:
-    from .emit.writer import write_folder
+    from .emit.writer import check_target, write_folder
     from .pipeline import BACKENDS, generated_files, model_for
     from .spec.load import load_spec
 
@@ -72,60 +73,103 @@ def cmd_generate(args) -> int:
     if bad or not backends:
         raise RollgenError(f"--backend: unknown backend {', '.join(bad) or '(none)'} (choose from {', '.join(BACKENDS)})")
     spec = load_spec(args.spec)
+    target = Path(args.out) / spec.name
+    mode = args.internal_force or spec.internal_force
+    build = {"real": args.real, "internal_force": mode, "backends": ",".join(sorted(backends))}
+    check_target(target, "-o", build, args.replace)
     model = model_for(spec, _progress(sys.stderr.isatty()), args.internal_force)
     files = generated_files(model, args.real, backends)
-    target = Path(args.out) / spec.name
-    write_folder(target, files)
-    print(f"wrote {target}/: " + ", ".join(sorted(files)))
+    write_folder(target, files, "-o", "generate", build, args.replace)
+    print(f"wrote {target}/ ({args.real} build, internal force {mode}): " + ", ".join(sorted(files)))
     return 0
 
 
-def _params(man: dict, args) -> "np.ndarray":
-    import numpy as np
-
-    p = np.array([q["default"] for q in man["params"]], dtype=float)
+def _param_overrides(man: dict, args) -> dict[str, float]:
+    """{name: value} from --param NAME=VALUE (and --grasp-force)."""
     names = [q["name"] for q in man["params"]]
+    out: dict[str, float] = {}
     for item in getattr(args, "param", None) or []:
         key, sep, value = item.partition("=")
         if not sep or key not in names:
             raise RollgenError(f"--param {item!r}: expected NAME=VALUE with NAME one of {', '.join(names)}")
         try:
-            p[names.index(key)] = float(value)
+            out[key] = float(value)
         except ValueError:
             raise RollgenError(f"--param {item!r}: {value!r} is not a number") from None
-        if not np.isfinite(p[names.index(key)]):
+        if not math.isfinite(out[key]):
             raise RollgenError(f"--param {item!r}: must be finite")
     if getattr(args, "grasp_force", None) is not None:
         if not args.grasp_force >= 0:
             raise RollgenError("--grasp-force must be >= 0")
-        p[[q["name"] for q in man["params"]].index("grasp_force")] = args.grasp_force
-    return p
+        out["grasp_force"] = args.grasp_force
+    return out
+
+
+def _runtime_params(hand, args) -> tuple["np.ndarray", "np.ndarray"]:
+    """(params, x0): the runtime parameters with the command line's overrides, checked as the spec
+    would check them, and the initial grasp assembled for them (a parameter may change the
+    geometry)."""
+    import numpy as np
+
+    from .runtime.assemble import assemble
+    from .spec.load import load_spec
+    from .errors import SpecError
+
+    over = _param_overrides(hand.man, args)
+    if not over:
+        return hand.params, hand.x0
+    try:
+        spec = load_spec(hand.spec.source, over)
+    except SpecError as exc:
+        given = ", ".join(f"{k}={v:g}" for k, v in over.items())
+        raise RollgenError(f"--param {given}: the spec does not allow it: {exc}") from None
+    p = np.array([q.default for q in spec.params], dtype=float)
+    c = hand.c
+    return p, assemble(hand.man, c.constraint_residual, c.grasp_map, c.hand_jacobian, p)
+
+
+def _limits(args):
+    from .runtime.simulate import Limits
+
+    lim = Limits(args.max_residual, args.max_cond, args.max_joint_speed)
+    for name, v in (("--max-residual", lim.residual), ("--max-cond", lim.cond_jbar),
+                    ("--max-joint-speed", lim.joint_speed)):
+        if not v > 0:
+            raise RollgenError(f"{name} must be > 0")
+    return lim
 
 
 def cmd_simulate(args) -> int:
-    from .emit.writer import atomic_folder
-    from .pipeline import prepare
-    from .runtime.simulate import simulate, write_outputs
+    from .emit.writer import atomic_folder, check_target
+    from .pipeline import prepare, run_closed_loop
+    from .runtime.simulate import describe_stop, write_outputs
+    from .spec.load import load_spec
 
     tty = sys.stderr.isatty()
+    spec = load_spec(args.spec)
+    out = Path(args.out or Path("out") / spec.name)
+    check_target(out, "--out")
+    if not args.dt > 0 or not (args.duration is None or args.duration > 0):
+        raise RollgenError("--dt and --duration must be > 0")
+    limits = _limits(args)
     hand = prepare(args.spec, args.internal_force, _progress(tty))
-    spec, model, path, c, man = hand.spec, hand.model, hand.lib, hand.c, hand.man
-    params = _params(man, args)
-    x0 = hand.x0  # the grasp's geometry does not depend on the runtime parameters
+    spec, model, man = hand.spec, hand.model, hand.man
+    params, x0 = _runtime_params(hand, args)
     duration = spec.duration if args.duration is None else args.duration
     if args.backend == "casadi":
         from .pipeline import casadi_for
         from .runtime.casadi_sim import simulate_casadi
 
-        if not args.dt > 0 or not duration > 0:
-            raise RollgenError("--dt and --duration must be > 0")
-        traj, summary = simulate_casadi(casadi_for(model), man, x0, params, args.dt, duration)
+        from .runtime.simulate import hand_size
+
+        traj, summary = simulate_casadi(casadi_for(model), man, x0, params, args.dt, duration, limits,
+                                        hand_size(man, hand.c.contact_frames, x0, params))
     else:
-        traj, summary = simulate(path, man, x0, params, args.dt, duration, progress=tty)
+        traj, summary = run_closed_loop(hand, params, x0, duration, args.dt, limits, not args.no_reach_check, tty)
     summary["backend"] = args.backend
     summary["internal_force"] = model.internal_force
-    out = Path(args.out or Path("out") / spec.name)
-    with atomic_folder(out) as tmp:
+    summary["params"] = {q["name"]: float(v) for q, v in zip(man["params"], params)}
+    with atomic_folder(out, "--out", "simulate") as tmp:
         write_outputs(tmp, traj, man, summary)
         if args.plot:
             from .pipeline import drawing_for
@@ -135,6 +179,8 @@ def cmd_simulate(args) -> int:
     s = summary
     print(f"{spec.name} ({args.backend}, internal force {model.internal_force}): {s['steps']} steps of {args.dt:g} s in {s['wall_time_s']:.3f} s wall "
           f"(status {s['status']}: {s['status_meaning']})")
+    if s.get("stop"):
+        print(f"  FAILED: {describe_stop(s['stop'])}")
     print(f"  tracking error: max {s['max_tracking_error']:.3e}, final {s['final_tracking_error']:.3e}; "
           f"deviation from the linear error dynamics {s['max_deviation_from_linear_error_dynamics']:.2e}")
     print(f"  constraint residual max {s['max_constraint_residual']:.2e}; cond(Jbar) max {s['max_cond_jbar']:.3g}")
@@ -159,9 +205,16 @@ def cmd_simulate(args) -> int:
 def cmd_analyze(args) -> int:
     import numpy as np
 
-    from .pipeline import prepare
+    from .emit.writer import check_file, check_target
+    from .pipeline import prepare, run_closed_loop
     from .runtime.analysis import analyze_state
 
+    if args.plot:
+        check_target(Path(args.plot), "--plot")
+    if args.json:
+        check_file(Path(args.json), "--json")
+    if args.samples < 1:
+        raise RollgenError("--samples must be >= 1")
     hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
     spec, path, c, man, params, x0 = hand.spec, hand.lib, hand.c, hand.man, hand.params, hand.x0
     rep = analyze_state(c, man, x0, params)
@@ -174,9 +227,11 @@ def cmd_analyze(args) -> int:
     for m in rep.messages:
         print(f"  {m}")
     if args.along_trajectory or args.plot:
-        from .runtime.simulate import simulate
+        from .runtime.simulate import Limits, describe_stop
 
-        traj, _ = simulate(path, man, x0, params, 1e-3, spec.duration, progress=sys.stderr.isatty())
+        traj, summ = run_closed_loop(hand, params, x0, spec.duration, 1e-3, Limits(), progress=sys.stderr.isatty())
+        if summ["stop"]:
+            raise RollgenError(f"the motion cannot be analysed: the simulation {describe_stop(summ['stop'])}")
         idx = np.linspace(0, len(traj.t) - 1, args.samples).astype(int)
         series = [analyze_state(c, man, traj.state[k], params).as_dict() for k in idx]
         keys = ("rank_G", "prehensile", "force_closure", "manipulability_index", "force_closure_index",
@@ -192,11 +247,13 @@ def cmd_analyze(args) -> int:
             from .emit.writer import atomic_folder
             from .runtime.plot import plot_grasp
 
-            with atomic_folder(Path(args.plot)) as tmp:
+            with atomic_folder(Path(args.plot), "--plot", "analyze") as tmp:
                 plot_grasp(doc["trajectory"], tmp / "grasp.png", spec.name)
             print(f"wrote {args.plot}/grasp.png")
     if args.json:
-        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+        from .emit.writer import write_json
+
+        write_json(Path(args.json), doc, "--json")
         print(f"wrote {args.json}")
     return 0
 
@@ -204,16 +261,21 @@ def cmd_analyze(args) -> int:
 def cmd_firmware(args) -> int:
     import numpy as np
 
-    from .emit.writer import atomic_folder
-    from .pipeline import c_files, prepare
+    from .emit.writer import atomic_folder, check_target
+    from .pipeline import c_files, prepare, run_closed_loop
     from .runtime.firmware import build_and_run, report, write_report
-    from .runtime.simulate import simulate
+    from .runtime.simulate import Limits, describe_stop
+    from .spec.load import load_spec
 
     if args.samples < 1:
         raise RollgenError("--samples must be >= 1")
+    out = Path(args.out or Path("out") / "firmware" / load_spec(args.spec).name)
+    check_target(out, "--out")
     hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
     spec, model, path, c, man, params, x0 = hand.spec, hand.model, hand.lib, hand.c, hand.man, hand.params, hand.x0
-    traj, _ = simulate(path, man, x0, params, 1e-3, spec.duration)
+    traj, summ = run_closed_loop(hand, params, x0, spec.duration, 1e-3, Limits())
+    if summ["stop"]:
+        raise RollgenError(f"no host trajectory to sample: the simulation {describe_stop(summ['stop'])}")
     idx = np.linspace(0, len(traj.t) - 1, args.samples).astype(int)
     # the firmware sees float inputs; the host reference is the double C at the same inputs
     states = traj.state[idx].astype(np.float32).astype(float)
@@ -221,8 +283,7 @@ def cmd_firmware(args) -> int:
     p32 = params.astype(np.float32).astype(float)
     host = np.array([c.control(x, r, p32) for x, r in zip(states, refs)])
     float_c = {k: v for k, v in c_files(model, "float").items() if k.endswith((".c", ".h"))}
-    out = Path(args.out or Path("out") / "firmware" / spec.name)
-    with atomic_folder(out) as tmp:
+    with atomic_folder(out, "--out", "firmware") as tmp:
         raw = build_and_run(spec.name, float_c, states, refs, p32, man["nq"], tmp)
         doc = report(spec.name, raw, host)
         write_report(tmp, doc)
@@ -247,8 +308,11 @@ def cmd_reproduce(args) -> int:
     from .emit.writer import atomic_folder
     from .reproduce import reproduce
 
+    from .emit.writer import check_target
+
     out = Path(args.out)
-    with atomic_folder(out) as tmp:
+    check_target(out, "--out")
+    with atomic_folder(out, "--out", "reproduce") as tmp:
         reproduce(tmp, Path(args.specs) if args.specs else shipped_specs(), progress=True, gif=not args.no_gif)
     print(f"wrote {out}/report.md")
     return 0
@@ -261,8 +325,12 @@ def cmd_validate(args) -> int:
     from .runtime.assemble import random_states
     from .runtime.validate import as_json, table, validate
 
+    from .emit.writer import check_file, write_json
+
     if args.samples < 1:
         raise RollgenError("--samples must be >= 1")
+    if args.json:
+        check_file(Path(args.json), "--json")
     hand = prepare(args.spec, args.internal_force, progress=_progress(sys.stderr.isatty()))
     spec, model, c, man, params = hand.spec, hand.model, hand.c, hand.man, hand.params
     pm = python_for(model)
@@ -281,9 +349,25 @@ def cmd_validate(args) -> int:
     print(table(checks))
     ok = all(ch.ok for ch in checks)
     if args.json:
-        Path(args.json).write_text(json.dumps(as_json(checks, args.samples), indent=2) + "\n")
+        write_json(Path(args.json), as_json(checks, args.samples), "--json")
     print("all checks passed" if ok else "VALIDATION FAILED")
     return 0 if ok else 1
+
+
+def add_limit_flags(s) -> None:
+    from .runtime.simulate import Limits
+
+    d = Limits()
+    s.add_argument("--max-residual", type=float, default=d.residual,
+                   help=f"stop when the contact-constraint residual exceeds this times the hand's size "
+                        f"(positions) or this (normals) (default {d.residual:g})")
+    s.add_argument("--max-cond", type=float, default=d.cond_jbar,
+                   help=f"stop when cond(J-bar) of a finger exceeds this (default {d.cond_jbar:g})")
+    s.add_argument("--max-joint-speed", type=float, default=d.joint_speed,
+                   help=f"stop when a joint is faster than this, rad/s (prismatic: hand sizes/s) "
+                        f"(default {d.joint_speed:g})")
+    s.add_argument("--no-reach-check", action="store_true",
+                   help="skip the check that the desired motion is reachable before simulating")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -305,7 +389,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("generate", help="write the generated C (NAME.h, NAME.c, model.json)")
     s.add_argument("spec", help="hand spec (YAML)")
-    s.add_argument("-o", "--out", default="generated", help="output folder (default: generated/)")
+    s.add_argument("-o", "--out", default="generated",
+                   help="writes DIR/NAME/ (default: generated/, i.e. generated/NAME/)")
+    s.add_argument("--replace", action="store_true",
+                   help="replace DIR/NAME/ even if it holds another build (other --real, mode or backends)")
     s.add_argument("--real", choices=["double", "float"], default="double", help="real type of the C")
     s.add_argument("--backend", default="c,casadi", help="emitters, comma-separated: c, casadi (default both)")
     s.add_argument("--internal-force", choices=["none", "heuristic", "optimal"], default=None,
@@ -326,6 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how the control law picks f_N (default: the spec's, else heuristic)")
     s.add_argument("--plot", action="store_true",
                    help="also write frames.png, animation.gif, tracking.png, friction.png, forces.png")
+    add_limit_flags(s)
     s.set_defaults(func=cmd_simulate)
 
     s = sub.add_parser("analyze", help="grasp analysis (Section 3): force closure, prehensility, quality")

@@ -188,3 +188,17 @@ def prepare(spec: HandSpec | str, internal_force: str | None = None, progress=No
     params = np.array([p["default"] for p in man["params"]], dtype=float)
     x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
     return Hand(spec_obj, model, lib, c, man, params, x0)
+
+
+def run_closed_loop(hand: Hand, params, x0, duration: float, dt: float, limits, reach: bool = True, progress=False):
+    """The watched closed loop of a prepared hand: the reachability check of the desired motion,
+    then the simulation (``runtime.simulate``) scaled to the hand's size."""
+    from .runtime.assemble import check_reachable
+    from .runtime.simulate import hand_size, simulate
+
+    c, man = hand.c, hand.man
+    size = hand_size(man, c.contact_frames, x0, params)
+    if reach:
+        check_reachable(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, c.reference, params, x0,
+                        duration, limits.cond_jbar)
+    return simulate(hand.lib, man, x0, params, dt, duration, progress=progress, limits=limits, size=size)

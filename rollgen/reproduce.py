@@ -12,7 +12,7 @@ import numpy as np
 from . import pipeline
 from .errors import RollgenError
 from .runtime.plot import write_pictures
-from .runtime.simulate import simulate, write_outputs
+from .runtime.simulate import Limits, describe_stop, write_outputs
 
 HANDS = ["two_finger_ellipse", "three_finger_rail"]
 MODES = {"none": "f_N = 0", "heuristic": "heuristic grasp force", "optimal": "optimal internal force"}
@@ -28,7 +28,9 @@ def label(hand: str, mode: str) -> str:
 def run_one(spec_path: Path, mode: str, out: Path, gif: bool = True) -> dict:
     hand = pipeline.prepare(str(spec_path), internal_force=mode)
     man, params = hand.man, hand.params
-    traj, summary = simulate(hand.lib, man, hand.x0, params, 1e-3, man["duration"])
+    traj, summary = pipeline.run_closed_loop(hand, params, hand.x0, man["duration"], 1e-3, Limits())
+    if summary["stop"]:
+        raise RollgenError(f"{man['name']} ({mode}): the simulation {describe_stop(summary['stop'])}")
     summary["internal_force"] = mode
     out.mkdir(parents=True, exist_ok=True)
     write_outputs(out, traj, man, summary)

@@ -1,41 +1,189 @@
-"""Atomic output: a folder of generated files appears whole or not at all."""
+"""Output folders rollgen owns: written whole or not at all, and never over a user's files.
+
+Every folder rollgen writes (``generate``'s DIR/NAME/, ``simulate``/``firmware``/``reproduce``'s
+``--out``, ``analyze --plot``) carries a marker file, ``.rollgen-output.json``, listing the files
+rollgen wrote there and the build they belong to.  A target folder may be
+
+* missing, or an empty folder: it is created / filled;
+* a folder rollgen wrote (the marker lists every file in it): it is replaced atomically --
+  a temporary sibling is filled, then swapped in;
+* anything else -- a folder with files rollgen did not write, the current folder with your
+  spec in it, a file: refused with :class:`OutputError`, before any work is done and again
+  right before the swap, and nothing is touched.
+
+A folder written with another build (``generate --real float`` over the committed double
+build) is refused too unless the caller passes ``replace_build=True``.
+"""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
+from .. import __version__
+from ..errors import RollgenError
+
+MARKER = ".rollgen-output.json"
+_TMP_PREFIX = ".rollgen-tmp-"
+
+
+class OutputError(RollgenError):
+    """An output folder cannot be written without touching files rollgen did not write."""
+
+
+def _entries(folder: Path) -> list[str]:
+    """Relative paths of every file (and empty folder) below ``folder``, sorted."""
+    out = []
+    for root, dirs, files in os.walk(folder):
+        rel = Path(root).relative_to(folder)
+        out += [str(rel / f) if str(rel) != "." else f for f in files]
+        if not dirs and not files and Path(root) != folder:
+            out.append(str(rel) + "/")
+    return sorted(out)
+
+
+def read_marker(folder: Path) -> dict | None:
+    """The marker of a folder rollgen wrote, or None."""
+    try:
+        doc = json.loads((Path(folder) / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) and doc.get("written_by") == "rollgen" else None
+
+
+def _legacy_marker(folder: Path) -> dict | None:
+    """Folders ``rollgen generate`` wrote before markers existed: NAME.h, NAME.c, model.json (with
+    rollgen's version in it) and the Functions model.json lists, nothing else."""
+    try:
+        man = json.loads((folder / "model.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(man, dict) or "rollgen_version" not in man or not isinstance(man.get("name"), str):
+        return None
+    name = man["name"]
+    own = {"model.json", f"{name}.h", f"{name}.c", *man.get("casadi", {}).get("files", [])}
+    entries = _entries(folder)
+    if not set(entries) <= own and not all(e in own or (e.startswith(f"{name}_") and e.endswith(".casadi"))
+                                           for e in entries):
+        return None
+    return {"written_by": "rollgen", "files": entries, "build": {"real": man.get("real")}}
+
+
+def _describe(build: dict | None) -> str:
+    return ", ".join(f"{k} {v}" for k, v in sorted((build or {}).items())) or "no build"
+
+
+def check_target(target: Path, what: str, build: dict | None = None, replace_build: bool = False) -> None:
+    """Raise OutputError unless ``target`` is missing, empty, or a folder rollgen wrote (with
+    the same ``build``, unless ``replace_build``).  ``what`` names the option for messages."""
+    target = Path(target)
+    if not target.exists():
+        parent = target.absolute().parent
+        while not parent.exists():
+            parent = parent.parent
+        if not parent.is_dir():
+            raise OutputError(f"{what} {target}: {parent} is a file, not a folder")
+        return
+    if not target.is_dir():
+        raise OutputError(f"{what} {target}: is a file, not a folder; rollgen will not overwrite it")
+    entries = [e for e in _entries(target) if not e.startswith(_TMP_PREFIX)]
+    if not entries:
+        return
+    marker = read_marker(target) or _legacy_marker(target)
+    if marker is None:
+        shown = ", ".join(entries[:4]) + (f" and {len(entries) - 4} more" if len(entries) > 4 else "")
+        raise OutputError(
+            f"{what} {target}: the folder is not empty and was not written by rollgen (it holds {shown}); "
+            "rollgen never deletes or overwrites files it did not write -- choose a new or empty folder")
+    foreign = sorted(set(entries) - set(marker.get("files", [])) - {MARKER})
+    if foreign:
+        shown = ", ".join(foreign[:4]) + (f" and {len(foreign) - 4} more" if len(foreign) > 4 else "")
+        raise OutputError(
+            f"{what} {target}: holds files rollgen did not write ({shown}); replacing the folder would "
+            "delete them -- move them elsewhere or choose another folder")
+    old = marker.get("build")
+    common = set(old or {}) & set(build or {})
+    if common and any(old[k] != build[k] for k in common) and not replace_build:
+        raise OutputError(
+            f"{what} {target}: holds another build ({_describe(old)}); this one is {_describe(build)}. "
+            "Choose another folder, or pass --replace to overwrite it")
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    try:
+        path.relative_to(folder)
+        return True
+    except ValueError:
+        return False
+
 
 @contextmanager
-def atomic_folder(target: Path):
-    """Yield a temporary sibling of ``target`` to fill; on success it replaces ``target``.
+def atomic_folder(target: Path, what: str = "--out", command: str = "", build: dict | None = None,
+                  replace_build: bool = False):
+    """Yield a temporary folder to fill; on success it becomes ``target`` (see the module doc).
 
-    An error (or an interrupt) leaves either the old folder or the new one, never a partial
-    one."""
+    An error or an interrupt leaves the old folder as it was and no partial new one."""
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    check_target(target, what, build, replace_build)
+    resolved = target.resolve()
+    in_place = resolved.exists() and _inside(Path.cwd().resolve(), resolved)  # --out . or an ancestor
+    base = resolved if in_place else resolved.parent
+    base.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=_TMP_PREFIX if in_place else f".{resolved.name}.", dir=base))
     try:
         yield tmp
+        written = _entries(tmp)
+        marker = {"written_by": "rollgen", "version": __version__, "command": command, "build": build,
+                  "files": written}
+        (tmp / MARKER).write_text(json.dumps(marker, indent=2) + "\n", encoding="utf-8")
         os.chmod(tmp, 0o755)
-        old = None
-        if target.exists():
-            old = target.with_name(f".{target.name}.old{os.getpid()}")
-            os.replace(target, old)
-        os.replace(tmp, target)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        check_target(target, what, build, replace_build)  # nothing foreign arrived meanwhile
+        if in_place:
+            _replace_in_place(resolved, tmp, written)
+        else:
+            old = None
+            if resolved.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{resolved.name}.old.", dir=base))
+                os.replace(resolved, old / "x")
+            os.replace(tmp, resolved)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 
-def write_folder(target: Path, files: dict[str, str | bytes]) -> Path:
+def _replace_in_place(folder: Path, tmp: Path, written: list[str]) -> None:
+    """Replace the contents of ``folder`` (the current folder or one of its ancestors, which
+    cannot be renamed away under the user's shell): rollgen's old files go, the new ones move in,
+    the marker last."""
+    old = read_marker(folder)
+    for rel in (old or {}).get("files", []):
+        p = folder / rel
+        if p.is_file() and rel not in written:
+            p.unlink()
+    for rel in written:
+        if rel.endswith("/"):
+            (folder / rel).mkdir(parents=True, exist_ok=True)
+            continue
+        dest = folder / rel
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(tmp / rel, dest)
+    os.replace(tmp / MARKER, folder / MARKER)
+    shutil.rmtree(tmp, ignore_errors=True)
+    for root, dirs, files in os.walk(folder, topdown=False):  # folders emptied of rollgen's old files
+        if Path(root) != folder and not os.listdir(root):
+            os.rmdir(root)
+
+
+def write_folder(target: Path, files: dict[str, str | bytes], what: str = "-o", command: str = "",
+                 build: dict | None = None, replace_build: bool = False) -> Path:
     """Write ``files`` ({relative name: content}) as the folder ``target``, atomically."""
-    with atomic_folder(target) as tmp:
+    with atomic_folder(target, what, command, build, replace_build) as tmp:
         for name, content in files.items():
             p = tmp / name
             p.parent.mkdir(parents=True, exist_ok=True)
@@ -44,3 +192,32 @@ def write_folder(target: Path, files: dict[str, str | bytes]) -> Path:
             else:
                 p.write_text(content, encoding="utf-8")
     return Path(target)
+
+
+def check_file(path: Path, what: str) -> None:
+    """A single output file (``--json FILE``): refused if it exists and rollgen did not write it
+    (rollgen's JSON reports carry ``"written_by": "rollgen"``)."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{what} {path}: is a folder")
+    if path.exists():
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            doc = None
+        if not (isinstance(doc, dict) and doc.get("written_by") == "rollgen"):
+            raise OutputError(f"{what} {path}: exists and was not written by rollgen; rollgen will not "
+                              "overwrite it -- choose another file name")
+    parent = path.absolute().parent
+    if parent.exists() and not parent.is_dir():
+        raise OutputError(f"{what} {path}: {parent} is not a folder")
+
+
+def write_json(path: Path, doc: dict, what: str) -> None:
+    """Write a JSON report (marked as rollgen's), atomically, after ``check_file``."""
+    path = Path(path)
+    check_file(path, what)
+    path.absolute().parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps({"written_by": "rollgen", **doc}, indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, path)

@@ -42,16 +42,10 @@ def initial_guess(man: dict) -> np.ndarray:
     return x
 
 
-def assemble(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: Callable,
-             params: np.ndarray, guess: np.ndarray | None = None, Xdot=None,
-             max_iter: int = 60) -> np.ndarray:
-    """A state on the grasp manifold with residual <= 1e-12, or AssemblyError naming the finger.
-
-    ``residual(state, params)`` gives 4 values per contact; ``grasp_map`` and ``hand_jacobian``
-    give G and Jbar (flattened row-major).  ``guess`` replaces the spec's starting state and
-    ``Xdot`` its initial object velocity."""
-    x = initial_guess(man) if guess is None else np.array(guess, dtype=float)
-    nc, nq = man["nc"], man["nq"]
+def _solve_fingers(man: dict, residual: Callable, params: np.ndarray, x: np.ndarray,
+                   max_iter: int) -> tuple[int, float] | None:
+    """Solve each finger's contact constraints in place in x (Gauss-Newton, minimum-norm steps,
+    the held variables fixed); None, or (finger index, residual) of the first that fails."""
     for i, (f, idx) in enumerate(zip(man["fingers"], _layout(man))):
         free = [v for name, v in idx.items() if name not in f["hold"]]
         rows = slice(4 * i, 4 * i + 4)
@@ -75,20 +69,75 @@ def assemble(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: 
             r = np.asarray(residual(x, params))[rows]
         err = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else float("inf")
         if not err <= RESIDUAL_TOL:
-            raise AssemblyError(
-                f"fingers[{i}] ({f['name']}): cannot assemble the initial grasp: contact residual "
-                f"{err:.3g} after {max_iter} Newton steps from start {f['start']} "
-                f"(holding {f['hold'] or 'nothing'}); the fingertip cannot touch the object there "
-                "-- move the object pose or the starting guesses")
-    # velocities: finger rates that roll with the object's initial velocity (CHS 4.8)
-    Xdot = np.asarray(man["initial"]["velocity"] if Xdot is None else Xdot, dtype=float)
+            return i, err
+    return None
+
+
+def _rolling_velocities(man: dict, grasp_map: Callable, hand_jacobian: Callable, params, x: np.ndarray,
+                        Xdot) -> np.ndarray:
+    """Finger rates that roll with the object velocity Xdot (CHS 4.8); J-bar checked."""
+    nc, nq = man["nc"], man["nq"]
     x[3:6] = Xdot
     G = np.asarray(grasp_map(x, params)).reshape(3, 2 * nc)
     Jb = np.asarray(hand_jacobian(x, params)).reshape(2 * nc, nq)
-    if np.linalg.cond(Jb) > 1e10:
+    if not np.all(np.isfinite(Jb)) or np.linalg.cond(Jb) > 1e10:
         raise AssemblyError("the assembled grasp puts a finger at a singularity (J-bar is singular)")
-    x[6 + nq : 6 + 2 * nq] = np.linalg.solve(Jb, G.T @ Xdot)
+    x[6 + nq : 6 + 2 * nq] = np.linalg.solve(Jb, G.T @ np.asarray(Xdot, float))
     return x
+
+
+def assemble(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: Callable,
+             params: np.ndarray, guess: np.ndarray | None = None, Xdot=None,
+             max_iter: int = 60) -> np.ndarray:
+    """A state on the grasp manifold with residual <= 1e-12, or AssemblyError naming the finger.
+
+    ``residual(state, params)`` gives 4 values per contact; ``grasp_map`` and ``hand_jacobian``
+    give G and Jbar (flattened row-major).  ``guess`` replaces the spec's starting state and
+    ``Xdot`` its initial object velocity."""
+    x = initial_guess(man) if guess is None else np.array(guess, dtype=float)
+    failed = _solve_fingers(man, residual, params, x, max_iter)
+    if failed:
+        i, err = failed
+        f = man["fingers"][i]
+        raise AssemblyError(
+            f"fingers[{i}] ({f['name']}): cannot assemble the initial grasp: contact residual "
+            f"{err:.3g} after {max_iter} Newton steps from start {f['start']} "
+            f"(holding {f['hold'] or 'nothing'}); the fingertip cannot touch the object there "
+            "-- move the object pose or the starting guesses")
+    Xdot = np.asarray(man["initial"]["velocity"] if Xdot is None else Xdot, dtype=float)
+    return _rolling_velocities(man, grasp_map, hand_jacobian, params, x, Xdot)
+
+
+def check_reachable(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: Callable,
+                    reference: Callable, params: np.ndarray, x0: np.ndarray, duration: float,
+                    cond_limit: float, samples: int = 100) -> None:
+    """Before simulating: can the fingers follow the desired motion at all?  At ``samples``
+    times over [0, duration] the grasp is assembled with the object at its desired pose
+    X_d(t) (continuing from the previous time) and the finger rates that roll with Xdot_d(t)
+    are solved; AssemblyError names the first time and finger where no grasp exists or a
+    finger's J-bar block is past ``cond_limit``."""
+    nq, nc = man["nq"], man["nc"]
+    x = np.array(x0, dtype=float)
+    names = [f["name"] for f in man["fingers"]]
+    for t in np.linspace(0.0, duration, samples + 1):
+        ref = np.asarray(reference(t, params), float)
+        x[0:3] = ref[0:3]
+        failed = _solve_fingers(man, residual, params, x, 30)
+        if failed:
+            i, err = failed
+            raise AssemblyError(
+                f"the desired motion is not reachable: at t = {t:.4g} s finger '{names[i]}' cannot keep "
+                f"contact with the object at its desired pose (x, y, theta) = ({ref[0]:.4g}, {ref[1]:.4g}, "
+                f"{ref[2]:.4g}) (contact residual {err:.3g}); reduce the motion or move the fingers")
+        Jb = np.asarray(hand_jacobian(x, params)).reshape(2 * nc, nq)
+        conds = [np.linalg.cond(Jb[2 * i:2 * i + 2, 2 * i:2 * i + 2]) if np.all(np.isfinite(Jb)) else np.inf
+                 for i in range(nc)]
+        worst = int(np.argmax(conds))
+        if not conds[worst] <= cond_limit:
+            raise AssemblyError(
+                f"the desired motion is not reachable: at t = {t:.4g} s finger '{names[worst]}' is at a "
+                f"singularity (cond(J-bar) {conds[worst]:.3g} > {cond_limit:.3g}) with the object at "
+                f"({ref[0]:.4g}, {ref[1]:.4g}, {ref[2]:.4g})")
 
 
 def random_states(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: Callable,

@@ -9,7 +9,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from .simulate import Trajectory, summarize
+from .simulate import Limits, Trajectory, first_violation, stop_report, summarize
 
 
 def _step_functions(fns: dict, man: dict):
@@ -48,8 +48,10 @@ def _step_functions(fns: dict, man: dict):
     return step, record, [ns, nq, 2 * nc, 9, 2 * nc, 4 * nc, 2 * nc * nq, 4 * nc]
 
 
-def simulate_casadi(fns: dict, man: dict, x0, params, dt: float, duration: float):
-    """(Trajectory, summary) of the closed loop on the CasADi Functions."""
+def simulate_casadi(fns: dict, man: dict, x0, params, dt: float, duration: float, limits: Limits = Limits(),
+                    size: float = 1.0):
+    """(Trajectory, summary) of the closed loop on the CasADi Functions, cut at the first sample
+    past ``limits`` (for a hand of ``size`` m) as the C harness would stop there."""
     t_start = time.perf_counter()
     step, record, widths = _step_functions(fns, man)
     n = int(round(duration / dt))
@@ -65,5 +67,11 @@ def simulate_casadi(fns: dict, man: dict, x0, params, dt: float, duration: float
     if bad.any():  # CasADi has no status codes: a singular step gives non-finite values
         k = int(np.argmax(bad))
         traj = Trajectory(traj.t[:k], *(q[:k] for q in parts), status=man["status"]["NONFINITE_OUTPUT"]["code"])
+    lim = limits.vector(man, size)
+    hit = first_violation(traj, man, lim)
+    if hit is not None:
+        k, code, stop = hit
+        traj = Trajectory(traj.t[:k + 1], *(q[:k + 1] for q in parts), status=code)
+        traj.stop = stop_report(traj, man, code, stop, lim, dt)
     wall = time.perf_counter() - t_start
     return traj, summarize(traj, man, np.asarray(params, float), wall)

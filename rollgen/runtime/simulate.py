@@ -31,17 +31,56 @@ class Trajectory:
     residual: np.ndarray  # (K, 4NC)
     flag: np.ndarray  # (K, 1) the control law's status: 0, or 7 (infeasible optimal internal force)
     status: int = 0
+    stop: dict | None = None  # why the run ended early: see ``stop_report``
+
+
+# Harness stop codes (templates/runtime/simulate.c.jinja): a watched limit was passed.
+STOP_CODES = {-1: "contact-constraint residual", -2: "cond(J-bar) of a finger", -3: "joint speed"}
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What a physically meaningful run stays within; the first sample past one ends the run.
+
+    residual: contact-constraint residual (CHS 2.6, 2.10), relative: the contact points may
+        drift apart by ``residual`` times the hand's size (``hand_size``), the unit normals by
+        ``residual``.  The rolling constraints are enforced exactly, so a healthy run stays near
+        round-off; a grasp leaving its manifold (a fingertip larger than a concavity, a motion
+        the fingers cannot follow) passes this at once.
+    cond_jbar: 2-norm condition number of each finger's block of J-bar (a finger near a
+        singularity commands unbounded torques).
+    joint_speed: |qdot| in rad/s for revolute joints and in hand sizes per second for prismatic
+        ones."""
+
+    residual: float = 1e-6
+    cond_jbar: float = 1e4
+    joint_speed: float = 100.0
+
+    def vector(self, man: dict, size: float) -> np.ndarray:
+        """The harness's limits array for a hand of the given size (m)."""
+        speeds = [self.joint_speed * (size if kind == "prismatic" else 1.0)
+                  for f in man["fingers"] for kind in f["joints"]]
+        return np.array([self.residual * size, self.residual, self.cond_jbar, *speeds], dtype=float)
+
+
+def hand_size(man: dict, frames, x: np.ndarray, params: np.ndarray) -> float:
+    """The hand's length scale (m): the largest distance from the object's centre to a contact
+    point at state x (``frames`` is NAME_contact_frames).  Tolerances scale with it, so a 5 cm
+    and a 1 m hand are judged alike."""
+    fr = np.asarray(frames(x, params)).reshape(man["nc"], 4)
+    return float(max(np.max(np.hypot(fr[:, 0] - x[0], fr[:, 1] - x[1])), 1e-9))
 
 
 def run_harness(lib_path: Path, man: dict, x0: np.ndarray, params: np.ndarray, dt: float, duration: float,
-                project: bool = True, progress: bool = False) -> Trajectory:
+                limits: np.ndarray, project: bool = True, progress: bool = False) -> Trajectory:
     """Integrate from x0 over [0, duration] with step dt in the C harness, in chunks (for a
-    progress bar); stops early at the first nonzero status."""
+    progress bar); stops early at the first nonzero status or the first sample past ``limits``
+    (``Limits.vector``)."""
     lib = ctypes.CDLL(str(lib_path))
     fn = getattr(lib, f"{man['name']}_sim_run")
     dp = ctypes.POINTER(ctypes.c_double)
     fn.restype = ctypes.c_int
-    fn.argtypes = [dp, dp, ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_int] + [dp] * 9 + \
+    fn.argtypes = [dp, dp, ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_int] + [dp] * 11 + \
                   [ctypes.POINTER(ctypes.c_long)]
     nq, nc, ns = man["nq"], man["nc"], man["nstate"]
     nsteps = int(round(duration / dt))
@@ -57,13 +96,16 @@ def run_harness(lib_path: Path, man: dict, x0: np.ndarray, params: np.ndarray, d
         from tqdm import tqdm
 
         bar = tqdm(total=nsteps, unit="step", desc=f"simulate {man['name']}", file=sys.stderr, leave=False)
+    lim = np.ascontiguousarray(limits, dtype=float)
+    stop = np.zeros(3)
     status, filled = 0, 0
     for a, b in zip(bounds[:-1], bounds[1:]):
         n = int(b - a)
         bufs = {k: np.empty((n + 1, w)) for k, w in widths.items()}
         done = ctypes.c_long(0)
         status = fn(x.ctypes.data_as(dp), p.ctypes.data_as(dp), a * dt, dt, n, int(project),
-                    *[bufs[k].ctypes.data_as(dp) for k in widths], ctypes.byref(done))
+                    *[bufs[k].ctypes.data_as(dp) for k in widths], lim.ctypes.data_as(dp), stop.ctypes.data_as(dp),
+                    ctypes.byref(done))
         m = int(done.value)
         for k in widths:
             rec[k][a : a + m] = bufs[k][:m]
@@ -77,7 +119,85 @@ def run_harness(lib_path: Path, man: dict, x0: np.ndarray, params: np.ndarray, d
         bar.close()
     K = filled
     t = np.arange(K) * dt
-    return Trajectory(t, *(rec[k][:K] for k in widths), status=status)
+    traj = Trajectory(t, *(rec[k][:K] for k in widths), status=status)
+    if status != 0:
+        traj.stop = stop_report(traj, man, status, stop, lim, dt)
+    return traj
+
+
+def first_violation(traj: Trajectory, man: dict, limits: np.ndarray) -> tuple[int, int, np.ndarray] | None:
+    """(sample, stop code, stop) of the first recorded sample past ``limits``, by the harness's
+    rule (residual, then cond(J-bar_i), then joint speed); None if the run stays within them.
+    The CasADi path, which has no harness, is watched with this."""
+    nq, nc = man["nq"], man["nc"]
+    res = np.abs(traj.residual.reshape(len(traj.t), nc, 4))
+    dp, dn = res[:, :, :2].max(axis=2), res[:, :, 2:].max(axis=2)
+    conds = np.array([_block_conds(man, j) for j in traj.jbar]).reshape(len(traj.t), nc)
+    qd = np.abs(traj.state[:, 6 + nq:6 + 2 * nq])
+    with np.errstate(invalid="ignore"):
+        bad_res = ~(dp <= limits[0]) | ~(dn <= limits[1])
+        bad_cond = ~(conds <= limits[2])
+        bad_speed = ~(qd <= limits[3:3 + nq])
+    for k in range(len(traj.t)):
+        if bad_res[k].any():
+            i = int(np.argmax(bad_res[k]))
+            pos = not dp[k, i] <= limits[0]
+            return k, -1, np.array([i, dp[k, i] if pos else dn[k, i], 0.0 if pos else 1.0])
+        if bad_cond[k].any():
+            i = int(np.argmax(bad_cond[k]))
+            return k, -2, np.array([i, conds[k, i], 0.0])
+        if bad_speed[k].any():
+            j = int(np.argmax(bad_speed[k]))
+            return k, -3, np.array([j, traj.state[k, 6 + nq + j], 0.0])
+    return None
+
+
+def _block_conds(man: dict, jbar_row: np.ndarray) -> list[float]:
+    nq, nc = man["nq"], man["nc"]
+    J = jbar_row.reshape(2 * nc, nq)
+    return [float(np.linalg.cond(J[2 * i:2 * i + 2, 2 * i:2 * i + 2])) for i in range(nc)]
+
+
+def stop_report(traj: Trajectory, man: dict, status: int, stop: np.ndarray, limits: np.ndarray, dt: float) -> dict:
+    """Why and where a run ended early: time, which finger (and joint), which limit, the value."""
+    fingers = [f["name"] for f in man["fingers"]]
+    joints = [(f["name"], k + 1) for f in man["fingers"] for k in range(len(f["joints"]))]
+    k = len(traj.t) - 1
+    if status in STOP_CODES:
+        i = int(stop[0])
+        doc = {"t": float(traj.t[k]), "step": k, "limit": STOP_CODES[status], "value": float(stop[1])}
+        if status == -1:
+            normal = bool(stop[2])
+            doc.update(finger=fingers[i], threshold=float(limits[1] if normal else limits[0]),
+                       what="unit normals not opposite (CHS 2.10)" if normal else "contact points apart (CHS 2.6), m")
+        elif status == -2:
+            doc.update(finger=fingers[i], threshold=float(limits[2]))
+        else:
+            doc.update(finger=joints[i][0], joint=joints[i][1], threshold=float(limits[3 + i]),
+                       what="rad/s" if man["fingers"][fingers.index(joints[i][0])]["joints"][joints[i][1] - 1]
+                       == "revolute" else "m/s")
+        return doc
+    # a generated function refused a state inside step k -> k+1: name the likeliest finger
+    doc = {"t": float(traj.t[k] + dt) if k >= 0 else 0.0, "step": k + 1, "limit": status_meaning(man, status)}
+    if k >= 0 and status == man["status"]["SINGULAR_JBAR"]["code"]:
+        conds = _block_conds(man, traj.jbar[k])
+        doc.update(finger=fingers[int(np.argmax(conds))], value=float(max(conds)))
+    return doc
+
+
+def describe_stop(stop: dict) -> str:
+    """One line for the console: when, which finger, which limit."""
+    where = f"finger '{stop['finger']}'" if "finger" in stop else "the hand"
+    if "joint" in stop:
+        where += f", joint {stop['joint']}"
+    text = f"stopped at t = {stop['t']:.4g} s (step {stop['step']}): {where}: {stop['limit']}"
+    if "threshold" in stop:
+        text += f" {abs(stop['value']):.3g} past the limit {stop['threshold']:.3g}"
+        if stop.get("what"):
+            text += f" ({stop['what']})"
+    elif "value" in stop:
+        text += f" (cond(J-bar) {stop['value']:.3g} just before)"
+    return text
 
 
 def friction_ratios(traj: Trajectory, mu: float) -> tuple[np.ndarray, np.ndarray]:
@@ -126,7 +246,9 @@ def summarize(traj: Trajectory, man: dict, params: np.ndarray, wall: float) -> d
         "dt": float(traj.t[1] - traj.t[0]) if len(traj.t) > 1 else None,
         "grasp_force": float(params[2]),
         "status": int(traj.status),
-        "status_meaning": status_meaning(man, traj.status),
+        "status_meaning": (STOP_CODES[traj.status] + " past its limit") if traj.status in STOP_CODES
+        else status_meaning(man, traj.status),
+        "stop": traj.stop,
         "max_tracking_error": float(np.max(np.abs(E))),
         "final_tracking_error": float(np.max(np.abs(E[-1]))),
         "max_deviation_from_linear_error_dynamics": float(np.max(np.abs(E - pred))),
@@ -159,13 +281,24 @@ def write_outputs(out: Path, traj: Trajectory, man: dict, summary: dict) -> None
 
 
 def simulate(lib_path: Path, man: dict, x0, params, dt: float, duration: float, progress: bool = False,
-             project: bool = True) -> tuple[Trajectory, dict]:
+             project: bool = True, limits: Limits = Limits(), size: float | None = None) -> tuple[Trajectory, dict]:
+    """The closed loop from x0, watched against ``limits`` (scaled by the hand ``size``, m;
+    default: computed from x0 by ``hand_size``)."""
     if not dt > 0 or not duration > 0:
         raise RollgenError("--dt and --duration must be > 0")
+    if size is None:
+        from .build import CFunctions
+
+        size = hand_size(man, CFunctions(lib_path, man).contact_frames, np.asarray(x0, float), np.asarray(params, float))
     t0 = time.perf_counter()
-    traj = run_harness(lib_path, man, x0, params, dt, duration, project=project, progress=progress)
+    traj = run_harness(lib_path, man, x0, params, dt, duration, limits.vector(man, size), project=project,
+                       progress=progress)
     wall = time.perf_counter() - t0
     if len(traj.t) < 2:
+        why = describe_stop(traj.stop) if traj.stop else ""
         raise RollgenError(f"the simulation could not take a step from the initial state: status "
-                           f"{traj.status}, {status_meaning(man, traj.status)}")
-    return traj, summarize(traj, man, np.asarray(params, float), wall)
+                           f"{traj.status}, {status_meaning(man, traj.status)}" + (f"; {why}" if why else ""))
+    summary = summarize(traj, man, np.asarray(params, float), wall)
+    summary["hand_size_m"] = size
+    summary["limits"] = {"residual": limits.residual, "cond_jbar": limits.cond_jbar, "joint_speed": limits.joint_speed}
+    return traj, summary

@@ -19,7 +19,7 @@ import yaml
 
 from ..errors import SpecError
 from .expr import FUNCTIONS, parse_expr, scalar
-from .schema import SCHEMA, SPEC_VERSION
+from .schema import HOLD_PATTERN, SCHEMA, SPEC_VERSION
 
 ALWAYS_RUNTIME = {"kp": 25, "kv": 10, "grasp_force": 2, "mu_margin": 0.05, "f_min": 0.1}
 # names the generated C uses for itself: C99 keywords, libm, the functions' arguments and locals
@@ -33,6 +33,11 @@ C_RESERVED = {
     "x", "y", "theta", "xdot", "ydot", "thetadot", "x_d", "y_d", "theta_d", "xdot_d", "ydot_d", "thetadot_d",
     "xddot_d", "yddot_d", "thetaddot_d",
 }
+# object-like macros of <math.h> (C99, glibc, newlib) a local variable of that name would collide with
+C_MACROS = {"NAN", "INFINITY", "HUGE_VAL", "HUGE_VALF", "HUGE_VALL", "MATH_ERRNO", "MATH_ERREXCEPT",
+            "math_errhandling", "errno", "DOMAIN", "SING", "OVERFLOW", "UNDERFLOW", "TLOSS", "PLOSS",
+            "MAXFLOAT", "X_TLOSS", "NULL", "EOF", "EDOM", "ERANGE"}
+C_MACRO_PATTERN = re.compile(r"^(M_\w+|FP_\w+|FLT_\w+|DBL_\w+|LDBL_\w+|_\w*|__\w+|SIM_\w+)$")
 C_RESERVED_PATTERN = re.compile(r"^(w\d+|sc\d+_[sc]|qp\d+_\w+|(q|qdot|tau)_\w+|xi_[of]_\w+)$")
 RESERVED = {"t", "pi", *FUNCTIONS, *ALWAYS_RUNTIME}
 JOINTS_PER_FINGER = 2  # J-bar_i is 2 x n_i in the plane; the control law inverts it (CHS 4.10)
@@ -154,6 +159,8 @@ def _schema_message(err: jsonschema.ValidationError) -> tuple[str, str]:
         return path, f"needs {sch['minItems']} items, got {len(inst)}"
     if v == "maxItems":
         return path, f"takes at most {sch['maxItems']} items, got {len(inst)}"
+    if v == "pattern" and sch["pattern"] == HOLD_PATTERN:
+        return path, f"{inst!r} is not a variable of the finger: hold names xi_o, xi_f, q1, q2, ..."
     if v == "pattern":
         return path, f"{inst!r} is not a valid name (a letter, then letters, digits or _)"
     if v == "uniqueItems":
@@ -227,7 +234,67 @@ def _shape(r: _Reader, doc: dict, path: str) -> Shape:
     y = r.expr(body["y"], f"{path}.curve.y", {pname: s})
     if not (x.has(s) or y.has(s)):
         raise SpecError(f"{path}.curve", f"x and y do not depend on the parameter '{pname}'")
-    return Shape("curve", x, y, s)
+    for k, e in (("x", x), ("y", y)):
+        _smooth(e, s, 3, f"{path}.curve.{k}", "a boundary curve needs three continuous derivatives "
+                                              "(curvature and its rate)")
+    shape = Shape("curve", x, y, s)
+    check_boundary(shape, r.defaults, f"{path}.curve")
+    return shape
+
+
+CURVE_SAMPLES = 720
+
+
+def check_boundary(shape: Shape, defaults: dict, path: str) -> None:
+    """A body boundary must be a closed, regular, counter-clockwise curve over s in [0, 2 pi]:
+    c(0) = c(2 pi), c'(s) != 0, and positive signed area (1/2) \u222e (x y' - y x') ds, so that
+    n = (y', -x') / |c'| is the outward normal (docs/interface.md \u00a71).  Checked on 720
+    samples with the parameters at their defaults."""
+    import numpy as np
+
+    sub = {k: v for k, v in defaults.items()}
+    x, y = shape.x.subs(sub), shape.y.subs(sub)
+    fx = sympy.lambdify(shape.s, [x, y, x.diff(shape.s), y.diff(shape.s)], "numpy")
+    u = np.linspace(0.0, 2 * np.pi, CURVE_SAMPLES + 1)
+    with np.errstate(all="ignore"):
+        vals = [np.broadcast_to(np.asarray(v, dtype=float), u.shape) for v in fx(u)]
+    X, Y, dX, dY = vals
+    if not all(np.all(np.isfinite(v)) for v in vals):
+        k = int(np.argmin(np.all([np.isfinite(v) for v in vals], axis=0)))
+        raise SpecError(path, f"the curve is not finite at {shape.s} = {u[k]:.4g}")
+    size = float(np.max(np.hypot(X, Y))) or 1.0
+    if np.hypot(X[-1] - X[0], Y[-1] - Y[0]) > 1e-9 * size:
+        raise SpecError(path, f"the curve is not closed: c(0) = ({X[0]:.4g}, {Y[0]:.4g}) but c(2 pi) = "
+                              f"({X[-1]:.4g}, {Y[-1]:.4g}); a body boundary runs once around as "
+                              f"{shape.s} goes from 0 to 2 pi")
+    speed = np.hypot(dX, dY)
+    if np.min(speed) <= 1e-9 * size:
+        k = int(np.argmin(speed))
+        raise SpecError(path, f"the curve is not regular at {shape.s} = {u[k]:.4g} (c' = 0): its normal "
+                              "and curvature are undefined there")
+    area = 0.5 * float(np.mean((X * dY - Y * dX)[:-1])) * 2 * np.pi
+    if not area > 0:
+        raise SpecError(path, f"the curve runs clockwise (signed area {area:.4g} < 0): a boundary must "
+                              "run counter-clockwise so that (y', -x') is its outward normal -- reverse the "
+                              f"parameter (replace {shape.s} by -{shape.s}) or swap the sign of y")
+
+
+_NOT_SMOOTH = (sympy.DiracDelta, sympy.Heaviside, sympy.sign, sympy.Derivative, sympy.Subs)
+
+
+def _smooth(expr, var, order: int, path: str, why: str) -> None:
+    """Refuse an expression whose first ``order`` derivatives in ``var`` are not smooth
+    expressions (abs of a function that crosses zero has a kink: its derivative is a sign, its
+    second a DiracDelta, which no generated code can evaluate)."""
+    d = expr
+    for k in range(1, order + 1):
+        d = d.diff(var)
+        bad = d.atoms(*_NOT_SMOOTH)
+        if bad:
+            culprit = next(iter(expr.atoms(sympy.Abs)), None)
+            hint = f" ({sympy.sstr(culprit)} has a kink where its argument is 0)" if culprit is not None else ""
+            raise SpecError(path, f"not differentiable enough: its derivative of order {k} contains "
+                                  f"{sympy.sstr(next(iter(bad)))}{hint}; {why}")
 
 
 def _finger(r: _Reader, doc: dict, path: str) -> Finger:
@@ -296,6 +363,32 @@ def _finger(r: _Reader, doc: dict, path: str) -> Finger:
     )
 
 
+MOTION_SAMPLES = 64
+
+
+def _check_motion(expr, t, duration: float, defaults: dict, path: str) -> None:
+    """The desired motion and its first two derivatives (the reference the controller tracks,
+    CHS 4.12) must be smooth and finite on [0, duration]; the first time they are not is named."""
+    import numpy as np
+
+    _smooth(expr, t, 2, path, "the controller needs the desired velocity and acceleration")
+    derivs = [expr, expr.diff(t), expr.diff(t, 2)]
+    what = ["value", "velocity (first derivative)", "acceleration (second derivative)"]
+    times = np.linspace(0.0, duration, MOTION_SAMPLES + 1)
+    for name, d in zip(what, derivs):
+        f = sympy.lambdify(t, d.subs(defaults), "numpy")
+        with np.errstate(all="ignore"):
+            try:
+                v = np.broadcast_to(np.asarray(f(times), dtype=complex), times.shape)
+            except (TypeError, ValueError, ZeroDivisionError, OverflowError):
+                v = np.array([complex(sympy.N(d.subs(defaults).subs(t, tk))) for tk in times])
+        bad = ~np.isfinite(v) | (np.abs(v.imag) > 1e-12 * np.maximum(1.0, np.abs(v.real)))
+        if np.any(bad):
+            k = int(np.argmax(bad))
+            raise SpecError(path, f"the desired {name} is not a finite real number at t = {times[k]:.4g} s "
+                                  f"({sympy.sstr(d)}); the motion must be twice differentiable on [0, duration]")
+
+
 MAX_SPEC_BYTES = 1 << 20
 
 
@@ -312,8 +405,12 @@ def _yaml(text: str, source: str):
     return yaml.safe_load(text)
 
 
-def load_spec_text(text: str, source: str = "<spec>") -> HandSpec:
-    """Parse and validate spec text. Raises SpecError naming the offending field."""
+def load_spec_text(text: str, source: str = "<spec>", overrides: dict[str, float] | None = None) -> HandSpec:
+    """Parse and validate spec text. Raises SpecError naming the offending field.
+
+    ``overrides`` {runtime parameter: value} replaces defaults (``simulate --param``) before
+    validation, so a value the spec could not hold (a negative mass) is refused the same way."""
+    overrides = dict(overrides or {})
     try:
         doc = _yaml(text, source)
     except yaml.YAMLError as exc:
@@ -331,7 +428,7 @@ def load_spec_text(text: str, source: str = "<spec>") -> HandSpec:
     control = doc.get("control", {})
     for pname, dflt in ALWAYS_RUNTIME.items():
         sym = sympy.Symbol(pname, real=True)
-        v = control.get(pname, dflt)
+        v = overrides.pop(pname, control.get(pname, dflt))
         r0 = _Reader({}, {})
         val = r0.value(r0.expr(v, f"control.{pname}"), f"control.{pname}")
         if pname in ("kp", "kv") and not val > 0:
@@ -344,8 +441,14 @@ def load_spec_text(text: str, source: str = "<spec>") -> HandSpec:
         ppath = f"parameters.{pname}"
         if pname in RESERVED:
             raise SpecError(ppath, f"'{pname}' is a reserved name")
-        if pname in C_RESERVED or C_RESERVED_PATTERN.match(pname):
+        if pname in C_RESERVED or C_RESERVED_PATTERN.match(pname) or pname in C_MACROS or \
+                C_MACRO_PATTERN.match(pname):
             raise SpecError(ppath, f"'{pname}' is reserved: the generated code uses that name itself")
+        if pname.lower().startswith(doc["name"].lower() + "_"):
+            raise SpecError(ppath, f"'{pname}' is reserved: names beginning with the hand's name "
+                                   f"'{doc['name']}_' belong to the generated symbols and macros")
+        if pname in runtime_names and pname in overrides:
+            value = overrides.pop(pname)
         e = parse_expr(value, names, ppath) if isinstance(value, str) else scalar(value, names, ppath)
         if pname in runtime_names:
             sym = sympy.Symbol(pname, real=True)
@@ -358,6 +461,8 @@ def load_spec_text(text: str, source: str = "<spec>") -> HandSpec:
     for k, rn in enumerate(runtime_names):
         if rn not in doc.get("parameters", {}):
             raise SpecError(f"runtime[{k}]", f"'{rn}' is not a parameter (declare it under parameters)")
+    if overrides:
+        raise SpecError("", f"not runtime parameters: {', '.join(sorted(overrides))}")
     r = _Reader(names, defaults)
     t = sympy.Symbol("t", real=True)
 
@@ -371,9 +476,9 @@ def load_spec_text(text: str, source: str = "<spec>") -> HandSpec:
 
     tr = doc["trajectory"]
     traj = tuple(r.expr(tr[k], f"trajectory.{k}", {"t": t}) for k in ("x", "y", "theta"))
-    for k, e in zip(("x", "y", "theta"), traj):  # finite at t = 0
-        r.value(e.subs(t, 0), f"trajectory.{k}")
     duration = r.value(r.checked(tr["duration"], "trajectory.duration", positive=True), "trajectory.duration")
+    for k, e in zip(("x", "y", "theta"), traj):
+        _check_motion(e, t, duration, defaults, f"trajectory.{k}")
     ini = doc["initial"]
     pose = tuple(r.value(r.expr(v, f"initial.pose[{k}]"), f"initial.pose[{k}]") for k, v in enumerate(ini["pose"]))
     vel = tuple(
@@ -402,7 +507,7 @@ def load_spec_text(text: str, source: str = "<spec>") -> HandSpec:
     )
 
 
-def load_spec(path: str | Path) -> HandSpec:
+def load_spec(path: str | Path, overrides: dict[str, float] | None = None) -> HandSpec:
     """Read and validate a spec file."""
     p = Path(path)
     try:
@@ -411,4 +516,4 @@ def load_spec(path: str | Path) -> HandSpec:
         raise SpecError("", f"{path}: no such spec file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise SpecError("", f"{path}: cannot read spec ({exc})") from None
-    return load_spec_text(text, str(p))
+    return load_spec_text(text, str(p), overrides)

@@ -5,6 +5,7 @@ schema cannot express: expressions, physical signs, joint counts, an assemblable
 
 from __future__ import annotations
 
+HOLD_PATTERN = "^(xi_o|xi_f|q[0-9]+)$"
 SPEC_VERSION = 1
 
 _SCALAR = {
@@ -211,7 +212,7 @@ SCHEMA: dict = {
                         "hold": {
                             "type": "array",
                             "uniqueItems": True,
-                            "items": {"type": "string", "pattern": "^(xi_o|xi_f|q[0-9]+)$"},
+                            "items": {"type": "string", "pattern": HOLD_PATTERN},
                         },
                     },
                 },

@@ -1,0 +1,251 @@
+"""Every "OK" is physically meaningful and no user file is ever lost (issue 10).
+
+Output folders: rollgen writes only into folders it owns (marked by .rollgen-output.json) and
+refuses anything else before doing any work.  Physics: clockwise or open curves are refused by
+the loader; a run that leaves the grasp manifold, reaches a singular finger or spins a joint
+stops at the first such sample with a nonzero exit naming when, which finger and which limit; a
+desired motion the fingers cannot follow is refused before simulating; runtime parameters are
+checked like the spec and re-assemble the grasp."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rollgen import cli, pipeline
+from rollgen.errors import SpecError
+from rollgen.spec.load import load_spec_text
+from conftest import ROOT, SPECS, spec_variant
+
+TWO = str(SPECS["two_finger_ellipse"])
+
+
+def run(capsys, *argv, cwd=None):
+    """(exit code, stdout, stderr) of the CLI, in-process (derivations cached in the session)."""
+    old = Path.cwd()
+    if cwd:
+        os.chdir(cwd)
+    try:
+        code = cli.main([str(a) for a in argv])
+    finally:
+        os.chdir(old)
+    out, err = capsys.readouterr()
+    assert "Traceback" not in out + err
+    return code, out, err
+
+
+# -- data: never delete or overwrite what rollgen did not write -------------------------------
+
+def test_out_folder_with_user_files_is_refused_and_kept(tmp_path, capsys):
+    user = tmp_path / "mine"
+    (user / "data").mkdir(parents=True)
+    (user / "notes.txt").write_text("my notes")
+    (user / "data" / "x.csv").write_text("1,2")
+    for argv in (["simulate", TWO, "--out", user], ["firmware", TWO, "--out", user],
+                 ["reproduce", "--out", user], ["analyze", TWO, "--plot", user],
+                 ["generate", TWO, "-o", tmp_path, "--backend", "c"]):
+        if argv[0] == "generate":
+            (tmp_path / "two_finger_ellipse").mkdir()
+            (tmp_path / "two_finger_ellipse" / "notes.txt").write_text("keep")
+        code, out, err = run(capsys, *argv)
+        assert code != 0 and "not written by rollgen" in err, (argv, err)
+    assert (user / "notes.txt").read_text() == "my notes" and (user / "data" / "x.csv").read_text() == "1,2"
+    assert (tmp_path / "two_finger_ellipse" / "notes.txt").read_text() == "keep"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine", "two_finger_ellipse"]
+
+
+def test_out_pwd_never_deletes_the_spec(tmp_path, capsys):
+    spec = tmp_path / "my.yaml"
+    spec.write_text(Path(TWO).read_text())
+    code, _, err = run(capsys, "simulate", spec, "--out", tmp_path, "--duration", "0.1")
+    assert code != 0 and "my.yaml" in err
+    code, _, err = run(capsys, "simulate", "my.yaml", "--out", ".", "--duration", "0.1", cwd=tmp_path)
+    assert code != 0 and "not written by rollgen" in err
+    assert spec.read_text() == Path(TWO).read_text() and [p.name for p in tmp_path.iterdir()] == ["my.yaml"]
+
+
+def test_out_dot_in_an_empty_folder_and_again(tmp_path, capsys):
+    """--out . works in an empty folder and replaces only rollgen's own files the second time."""
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    for _ in range(2):
+        code, out, err = run(capsys, "simulate", TWO, "--out", ".", "--duration", "0.2", cwd=run_dir)
+        assert code == 0, err
+        assert sorted(p.name for p in run_dir.iterdir()) == [".rollgen-output.json", "summary.json", "trajectory.csv"]
+    marker = json.loads((run_dir / ".rollgen-output.json").read_text())
+    assert marker["written_by"] == "rollgen" and marker["files"] == ["summary.json", "trajectory.csv"]
+    (run_dir / "notes.txt").write_text("added later")
+    code, _, err = run(capsys, "simulate", TWO, "--out", ".", "--duration", "0.2", cwd=run_dir)
+    assert code != 0 and "notes.txt" in err and (run_dir / "notes.txt").exists()
+
+
+def test_owned_folder_is_replaced_atomically(tmp_path, capsys):
+    out = tmp_path / "o"
+    code, _, err = run(capsys, "simulate", TWO, "--out", out, "--duration", "0.2")
+    assert code == 0, err
+    first = (out / "summary.json").read_text()
+    code, _, err = run(capsys, "simulate", TWO, "--out", out, "--duration", "0.3")
+    assert code == 0, err
+    assert (out / "summary.json").read_text() != first
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]  # no temporary or old folder left
+
+
+def test_generate_float_does_not_replace_the_double_build(tmp_path, capsys):
+    code, out, err = run(capsys, "generate", TWO, "-o", tmp_path, "--backend", "c")
+    assert code == 0, err and "double build" in out
+    h = (tmp_path / "two_finger_ellipse" / "two_finger_ellipse.h").read_text()
+    code, _, err = run(capsys, "generate", TWO, "-o", tmp_path, "--backend", "c", "--real", "float")
+    assert code != 0 and "holds another build" in err and "--replace" in err
+    assert (tmp_path / "two_finger_ellipse" / "two_finger_ellipse.h").read_text() == h
+    code, out, err = run(capsys, "generate", TWO, "-o", tmp_path, "--backend", "c", "--real", "float", "--replace")
+    assert code == 0 and "float build" in out
+    assert "typedef float" in (tmp_path / "two_finger_ellipse" / "two_finger_ellipse.h").read_text()
+
+
+def test_committed_generated_folders_are_owned_by_rollgen():
+    """generate into the repository's generated/ replaces only what rollgen wrote there."""
+    from rollgen.emit.writer import check_target
+
+    for name in SPECS:
+        check_target(ROOT / "generated" / name, "-o", {"real": "double", "internal_force": "heuristic",
+                                                         "backends": "c,casadi"})
+
+
+def test_json_reports_never_overwrite_user_files(tmp_path, capsys):
+    mine = tmp_path / "results.json"
+    mine.write_text('{"my": "data"}')
+    code, _, err = run(capsys, "validate", TWO, "--samples", "1", "--no-casadi", "--json", mine)
+    assert code != 0 and "not written by rollgen" in err and json.loads(mine.read_text()) == {"my": "data"}
+    ours = tmp_path / "ours.json"
+    for _ in range(2):  # rollgen's own report may be rewritten
+        code, _, err = run(capsys, "analyze", TWO, "--json", ours)
+        assert code == 0, err
+    assert json.loads(ours.read_text())["written_by"] == "rollgen"
+
+
+# -- physics that cannot be ---------------------------------------------------------------------
+
+OBJECT = "  shape: {ellipse: {a: 0.6, b: 0.4}}"
+TIP = "shape: {ellipse: {a: 0.2, b: 0.1}}"
+
+
+@pytest.mark.parametrize("where,old,new,field", [
+    ("object", OBJECT, '  shape: {curve: {x: "0.6*cos(u)", y: "-0.4*sin(u)", parameter: u}}', "object.shape.curve"),
+    ("fingertip", TIP, 'shape: {curve: {x: "0.2*cos(u)", y: "-0.1*sin(u)", parameter: u}}', "fingers[0].tip.shape.curve"),
+])
+def test_clockwise_curves_are_refused(where, old, new, field):
+    text = Path(TWO).read_text().replace(old, new, 1)
+    with pytest.raises(SpecError, match="runs clockwise") as exc:
+        load_spec_text(text)
+    assert exc.value.path == field
+
+
+def test_open_and_irregular_curves_are_refused():
+    with pytest.raises(SpecError, match="not closed"):
+        load_spec_text(spec_variant("two_finger_ellipse", {OBJECT: '  shape: {curve: {x: "0.6*cos(u/2)", y: "0.4*sin(u/2)", parameter: u}}'}))
+    with pytest.raises(SpecError, match="not regular"):
+        load_spec_text(spec_variant("two_finger_ellipse", {OBJECT: '  shape: {curve: {x: "0.6*cos(u)^3", y: "0.4*sin(u)^3", parameter: u}}'}))
+
+
+# the fingertip (a disk r = 0.8, curvature 1.25) rests in a dent of curvature -1.7: kappa_o + kappa_f < 0
+DENT = {OBJECT: '  shape: {curve: {x: "0.6*(1 - 0.3*cos(2*u))*cos(u)", y: "0.6*(1 - 0.3*cos(2*u))*sin(u)", parameter: u}}',
+        TIP: "shape: {circle: {r: 0.8}}"}
+
+
+def _variant(tmp_path, name, replace):
+    text = Path(TWO).read_text()
+    for old, new in replace.items():
+        assert old in text
+        text = text.replace(old, new)
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(text)
+    return p
+
+
+def test_leaving_the_grasp_manifold_stops_the_run(tmp_path, capsys):
+    spec = _variant(tmp_path, "dent", DENT)
+    code, out, err = run(capsys, "simulate", spec, "--out", tmp_path / "o", "--no-reach-check")
+    assert code != 0
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    stop = s["stop"]
+    assert s["status"] != 0 and stop["finger"] in ("left", "right") and stop["t"] < 1.0, stop
+    assert "FAILED: stopped at t =" in out and f"finger '{stop['finger']}'" in out
+    # it stopped at the first sample past the limit: every earlier sample is within it
+    data = np.genfromtxt(tmp_path / "o" / "trajectory.csv", delimiter=",", names=True)
+    assert len(data) == stop["step"] + 1
+
+
+def test_ten_times_the_motion_is_not_reachable(tmp_path, capsys):
+    big = _variant(tmp_path, "big", {"x: 0.1*cos(t)": "x: 0.1 + 1.0*(cos(t) - 1)", "y: 1.2 + 0.1*sin(t)": "y: 1.2 + 1.0*sin(t)"})
+    code, out, err = run(capsys, "simulate", big, "--out", tmp_path / "o")
+    assert code != 0 and "not reachable: at t =" in err and "finger '" in err
+    assert not (tmp_path / "o").exists()
+    code, out, err = run(capsys, "simulate", big, "--out", tmp_path / "o", "--no-reach-check")
+    assert code != 0 and "FAILED: stopped at t =" in out
+
+
+def test_limits_are_tunable_and_scale_with_the_hand(tmp_path, capsys):
+    code, out, err = run(capsys, "simulate", TWO, "--out", tmp_path / "o", "--max-joint-speed", "0.05")
+    assert code != 0
+    stop = json.loads((tmp_path / "o" / "summary.json").read_text())["stop"]
+    assert stop["limit"] == "joint speed" and abs(stop["value"]) > 0.05 and "joint" in stop
+    code, out, err = run(capsys, "simulate", TWO, "--out", tmp_path / "o2", "--max-cond", "2")
+    assert code != 0 and "not reachable" in err and "singularity" in err
+
+
+def test_a_small_hand_validates_like_a_large_one(tmp_path, capsys):
+    """The memo hand scaled down 20x (5 cm links) runs as cleanly as the 1 m one: limits scale."""
+    text = Path(TWO).read_text()
+    small = (text.replace("L: 1.0", "L: 0.05").replace("{a: 0.6, b: 0.4}", "{a: 0.03, b: 0.02}")
+             .replace("{a: 0.2, b: 0.1}", "{a: 0.01, b: 0.005}").replace("[-1.0, 0.0]", "[-0.05, 0.0]")
+             .replace("[1.0, 0.0]", "[0.05, 0.0]").replace("0.1*cos(t)", "0.005*cos(t)")
+             .replace("1.2 + 0.1*sin(t)", "0.06 + 0.005*sin(t)").replace("[0.1, 1.2, 0]", "[0.005, 0.06, 0]"))
+    p = tmp_path / "small.yaml"
+    p.write_text(small)
+    code, out, err = run(capsys, "simulate", p, "--out", tmp_path / "o", "--duration", "2")
+    assert code == 0, out + err
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["hand_size_m"] == pytest.approx(0.03, rel=1e-6) and s["max_constraint_residual"] < 1e-6 * 0.03
+
+
+RUNTIME_R = {"  L: 1.0 ": "  L: 1.0 \n  r_obj: 0.3\n  m_obj: 1.0", "mu: 0.5": "mu: 0.5\nruntime: [r_obj, m_obj]",
+             "{a: 0.6, b: 0.4}": "{a: 2*r_obj, b: r_obj + 0.1}", "  mass: 1.0": "  mass: m_obj"}
+
+
+def test_runtime_geometry_parameter_reassembles(tmp_path, capsys):
+    spec = _variant(tmp_path, "rt", RUNTIME_R)
+    code, out, err = run(capsys, "simulate", spec, "--out", tmp_path / "o", "--param", "r_obj=0.32", "--duration", "1")
+    assert code == 0, out + err
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["params"]["r_obj"] == 0.32 and s["max_constraint_residual"] <= 1e-10
+    code, out, err = run(capsys, "simulate", spec, "--out", tmp_path / "o", "--param", "m_obj=-1")
+    assert code != 0 and "--param m_obj=-1" in err and "object.mass: must be > 0" in err
+
+
+# -- errors instead of tracebacks -----------------------------------------------------------
+
+@pytest.mark.parametrize("replace,message", [
+    ({"x: 0.1*cos(t)": "x: 0.05*abs(sin(t))"}, "trajectory.x: not differentiable enough"),
+    ({"x: 0.1*cos(t)": "x: 0.1*sqrt(t)"}, "trajectory.x: the desired velocity (first derivative) is not a finite real number at t = 0"),
+    ({"  L: 1.0 ": "  NAN: 2\n  L: 1.0 "}, "parameters.NAN: 'NAN' is reserved"),
+    ({"  L: 1.0 ": "  INFINITY: 2\n  L: 1.0 "}, "parameters.INFINITY: 'INFINITY' is reserved"),
+    ({"  L: 1.0 ": "  HUGE_VAL: 2\n  L: 1.0 "}, "parameters.HUGE_VAL: 'HUGE_VAL' is reserved"),
+    ({"  L: 1.0 ": "  TWO_FINGER_ELLIPSE_NQ: 2\n  L: 1.0 "}, "parameters.TWO_FINGER_ELLIPSE_NQ: 'TWO_FINGER_ELLIPSE_NQ' is reserved"),
+    ({"hold: [xi_o]}": "hold: [xio]}"}, "'xio' is not a variable of the finger: hold names xi_o, xi_f, q1, q2"),
+], ids=["abs-kink", "sqrt-at-0", "NAN", "INFINITY", "HUGE_VAL", "NAME_NQ", "hold-xio"])
+def test_bad_input_names_the_field_and_reason(replace, message, tmp_path, capsys):
+    text = Path(TWO).read_text()
+    for old, new in replace.items():
+        assert old in text
+        text = text.replace(old, new, 1)
+    with pytest.raises(SpecError) as exc:
+        load_spec_text(text)
+    assert message in str(exc.value)
+    p = tmp_path / "bad.yaml"
+    p.write_text(text)
+    code, out, err = run(capsys, "simulate", p, "--out", tmp_path / "o")
+    assert code != 0 and message in err and not (tmp_path / "o").exists()
