@@ -111,9 +111,10 @@ def _runtime_params(hand, args) -> tuple["np.ndarray", "np.ndarray"]:
     geometry)."""
     import numpy as np
 
-    from .runtime.assemble import assemble
-    from .spec.load import load_spec
     from .errors import SpecError
+    from .pipeline import curvature_sums
+    from .runtime.assemble import assemble, check_rolling_contact
+    from .spec.load import load_spec
 
     over = _param_overrides(hand.man, args)
     if not over:
@@ -125,7 +126,9 @@ def _runtime_params(hand, args) -> tuple["np.ndarray", "np.ndarray"]:
         raise RollgenError(f"--param {given}: the spec does not allow it: {exc}") from None
     p = np.array([q.default for q in spec.params], dtype=float)
     c = hand.c
-    return p, assemble(hand.man, c.constraint_residual, c.grasp_map, c.hand_jacobian, p)
+    x0 = assemble(hand.man, c.constraint_residual, c.grasp_map, c.hand_jacobian, p)
+    check_rolling_contact(hand.man, curvature_sums(hand.model), x0, p, "at the initial grasp")
+    return p, x0
 
 
 def _limits(args):
@@ -290,7 +293,10 @@ def cmd_firmware(args) -> int:
     print(f"{spec.name} on a Cortex-M4F (QEMU mps2-an386): {doc['samples']} samples, "
           f"max relative error vs the host's double {doc['max_rel_err_vs_host']:.2e}")
     print(f"  text {doc['text_bytes']} B, data {doc['data_bytes']} B, bss {doc['bss_bytes']} B, "
-          f"stack {doc['stack_bytes']} B (worst generated function), heap {doc['heap_bytes']} B")
+          f"heap {doc['heap_bytes']} B (allocation refused at build time)")
+    print(f"  stack {doc['stack_bytes']} B, worst call chain"
+          f"{'' if doc['stack_bound_exact'] else ' (NOT a bound: ' + '; '.join(doc['stack_bound_notes']) + ')'}: "
+          f"{doc['worst_stack_chain_text']}")
     print(f"  {doc['instructions_per_control_call']:.0f} instructions per {spec.name}_control call "
           f"(= {doc['instructions_per_control_call'] / 168:.1f} us at 168 MHz if one instruction per cycle)")
     print(f"wrote {out}/report.json, {out}/{doc['elf']}")

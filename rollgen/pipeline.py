@@ -52,6 +52,24 @@ def python_for(model: HandModel) -> PythonModel:
     return _cached(model, "python", lambda: PythonModel(model))
 
 
+def curvature_sums(model: HandModel):
+    """(state, params) -> kappa_o + kappa_f at every contact, from the model (ERRATA E2)."""
+    from .emit.python import quantity_callable
+
+    def make():
+        names = [f"kappa_{side}_{f.name}" for side in ("o", "f") for f in model.spec.fingers]
+        f = quantity_callable(model, names)
+        nc = model.nc
+
+        def ksum(x, p):
+            vals = [float(np.ravel(v)[0]) for v in f(x, p)]
+            return np.array(vals[:nc]) + np.array(vals[nc:])
+
+        return ksum
+
+    return _cached(model, "kappa_sum", make)
+
+
 def assembled_state(model: HandModel, params=None) -> np.ndarray:
     """The consistent initial state of the spec, assembled with the Python model."""
     pm = python_for(model)
@@ -179,7 +197,7 @@ class Hand:
 
 def prepare(spec: HandSpec | str, internal_force: str | None = None, progress=None) -> Hand:
     """Load (if a path), derive, emit, compile and assemble -- what every runtime command needs."""
-    from .runtime.assemble import assemble
+    from .runtime.assemble import assemble, check_rolling_contact
     from .spec.load import load_spec
 
     spec_obj = load_spec(spec) if not isinstance(spec, HandSpec) else spec
@@ -187,6 +205,7 @@ def prepare(spec: HandSpec | str, internal_force: str | None = None, progress=No
     lib, c, man = compiled(model)
     params = np.array([p["default"] for p in man["params"]], dtype=float)
     x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
+    check_rolling_contact(man, curvature_sums(model), x0, params, "at the initial grasp")
     return Hand(spec_obj, model, lib, c, man, params, x0)
 
 
@@ -200,5 +219,5 @@ def run_closed_loop(hand: Hand, params, x0, duration: float, dt: float, limits, 
     size = hand_size(man, c.contact_frames, x0, params)
     if reach:
         check_reachable(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, c.reference, params, x0,
-                        duration, limits.cond_jbar)
+                        duration, limits.cond_jbar, kappa_sum=curvature_sums(hand.model))
     return simulate(hand.lib, man, x0, params, dt, duration, progress=progress, limits=limits, size=size)

@@ -1,5 +1,5 @@
 # Memo example 2 (CHS Section 5, Figures 5.3-5.4): three circular fingertips on rails 120 degrees
-# apart, manipulating an elliptical object. Numbers: ../shared/CONVENTIONS.md section 4.
+# apart, manipulating an elliptical object. Numbers: docs/interface.md §5.
 # Finger i: a prismatic joint along the rail at alpha_i (q_i1 = distance of the fingertip centre
 # from the origin), then a revolute joint (q_i2 = the fingertip's absolute rotation angle: the
 # finger base angle is 0 and the prismatic joint does not turn the frame).

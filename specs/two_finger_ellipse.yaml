@@ -1,5 +1,5 @@
 # Memo example 1 (CHS Section 5, Figures 5.1-5.2): two 2-link fingers with elliptical
-# fingertips manipulating an elliptical object. Numbers: ../shared/CONVENTIONS.md section 4.
+# fingertips manipulating an elliptical object. Numbers: docs/interface.md §5.
 rollgen: 1
 name: two_finger_ellipse
 description: Elliptical fingertips on an elliptical object (memo example 1)

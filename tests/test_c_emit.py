@@ -1,5 +1,10 @@
-"""Generated C: strict compiles, float purity, agreement with the SymPy model, status codes,
-sanitizers, determinism and freshness of generated/ (issue 3)."""
+"""Generated C: strict compiles, float purity, consistency with the lambdified staged program,
+status codes, sanitizers, determinism and freshness of generated/ (issue 3).
+
+The C is compared here with the lambdified program of the same staged graph: a consistency check
+of the emitter (printer, CSE order, sincos, literals), not an independent reference. The physics
+is checked independently in tests/test_model_fd.py (finite differences and closed forms).
+Floating-point flags and the compile-time settings are in tests/test_c_flags.py."""
 
 import json
 import os
@@ -43,13 +48,17 @@ def test_strict_compile(hand, real, cc, mode, tmp_path):
 
 
 def test_float_build_uses_float_literals_and_functions(hand):
-    src = pipeline.c_files(hand.model, "float")[f"{hand.name}.c"]
+    files = pipeline.c_files(hand.model, "float")
+    src = files[f"{hand.name}.c"]
     assert "sinf(" in src and "sqrtf(" in src and "fabsf(" in src
-    assert " sin(" not in src and " sqrt(" not in src and "pow(" not in src
     import re
-    body = re.sub(r"/\*.*?\*/", "", src[src.index("#include <math.h>"):], flags=re.S)
-    lits = re.findall(r"(?<![\w.])\d+\.\d*(?:e[-+]?\d+)?F?", body)
-    assert lits and all(lit.endswith("F") for lit in lits), [x for x in lits if not x.endswith("F")][:5]
+    # the code of the source and of the header (its settings' defaults are literals too)
+    body = re.sub(r"/\*.*?\*/", "", files[f"{hand.name}.h"] + src, flags=re.S)
+    body = re.sub(r'^#error ".*"$', "", body, flags=re.M)
+    double_calls = re.findall(r"(?<![\w.])(sin|cos|tan|sqrt|fabs|pow|exp|log|acos|atan2|fmax|fmin)\s*\(", body)
+    assert not double_calls, double_calls
+    lits = re.findall(r"(?<![\w.])(?:\d+\.\d*|\.\d+|\d+(?=[eE]))(?:[eE][-+]?\d+)?[fFlL]?", body)
+    assert len(lits) > 100 and all(lit.endswith("F") for lit in lits), [x for x in lits if not x.endswith("F")][:5]
 
 
 def test_double_build_has_no_pow_and_one_reciprocal_per_determinant(hand):
@@ -62,14 +71,18 @@ def test_double_build_has_no_pow_and_one_reciprocal_per_determinant(hand):
     assert not re.search(r"(?<!\w)(sin|cos|sinf|cosf)\(", ctrl)  # no separate libm calls
     for name in hand.model.state[6:6 + 2 * hand.nq] + hand.model.state[6 + 2 * hand.nq:]:
         assert ctrl.count(f"_sincos({name}, ") <= 1
-    dets = ctrl.count("const two_finger_ellipse_real det_") + ctrl.count("const three_finger_rail_real det_")
-    divisions = ctrl.count("1.0/")
+    code = re.sub(r"/\*.*?\*/", "", ctrl, flags=re.S)
+    dets = code.count(f"const {hand.name}_real det_")
     # each determinant, |c'| and curvature sum has exactly one reciprocal, and nothing else divides
-    recips = ctrl.count("_real idet_") + ctrl.count("_real isp_") + ctrl.count("_real iksum_")
-    assert dets == hand.nc + 1 and divisions == recips
+    recips = code.count("_real idet_") + code.count("_real isp_") + code.count("_real iksum_")
+    assert dets == hand.nc + 1 and recips >= dets
+    assert code.count("/") == code.count("1.0/") == recips
 
 
-def test_c_agrees_with_sympy_model(hand):
+def test_c_consistent_with_lambdified_program(hand):
+    """The C and the lambdified Python evaluate the same staged graph at random states: this
+    finds emitter errors (printing, CSE order, the emitted sincos, literals), not modelling
+    errors -- both would share those (the model is checked in test_model_fd.py)."""
     _, c, man = pipeline.compiled(hand.model)
     rng = np.random.default_rng(5)
     for x in hand.states:
@@ -99,6 +112,22 @@ def test_emitted_sincos_matches_libm_everywhere(hand):
         else:
             expect = [0.1 * np.sin(t), 0.05 * np.sin(2 * t), 0.2 * np.sin(t)]
         np.testing.assert_allclose(ref[:3], expect, rtol=0, atol=1e-16 * max(1.0, abs(t)) + 1e-16)
+
+
+def test_emitted_sincos_of_the_float_build(hand):
+    """The float build's sincos (its own reduction constants and limit 1e4) against double NumPy at
+    the float32 times: within a few float ulps of the results, near multiples of pi/4 included."""
+    _, c, _ = pipeline.compiled(hand.model, "float", harness=False)
+    quadrants = np.pi / 4 * np.arange(-76, 77)
+    ts = np.concatenate([np.linspace(-60, 60, 2401), quadrants, quadrants + np.pi / 8,
+                         [1e4 - 1, 1e4 + 1, -3e7]]).astype(np.float32).astype(float)
+    for t in ts:
+        ref = c.reference(t, hand.params)
+        if hand.name == "two_finger_ellipse":
+            expect = [0.1 * np.cos(t), 1.2 + 0.1 * np.sin(t), 0.2 * np.sin(t)]
+        else:
+            expect = [0.1 * np.sin(t), 0.05 * np.sin(2 * t), 0.2 * np.sin(t)]
+        np.testing.assert_allclose(ref[:3], expect, rtol=0, atol=2e-7, err_msg=f"t={t}")
 
 
 def test_float_build_close_to_double(hand):
@@ -150,6 +179,7 @@ def test_nonfinite_inputs_and_singular_jbar_give_status(hand):
 def test_never_status_zero_with_nonfinite_output(hand):
     _, c, man = pipeline.compiled(hand.model)
     rng = np.random.default_rng(9)
+    ok = 0
     for _ in range(300):
         x = rng.normal(scale=rng.choice([1e-3, 1, 1e3, 1e150]), size=len(hand.x0))
         ref = rng.normal(size=9)
@@ -158,6 +188,8 @@ def test_never_status_zero_with_nonfinite_output(hand):
             status, outs = c.call(fn, *args)
             if status == 0:
                 assert all(np.all(np.isfinite(o)) for o in outs), fn
+                ok += 1
+    assert ok >= 200  # the check ran (of 1200 calls; the 1e150 states fail on their own)
 
 
 DRIVER = r"""
@@ -181,7 +213,7 @@ static real pick(void) {{
 int main(void) {{
     real state[{NAME}_NSTATE], ref[9], params[{NAME}_NPARAM], tau[{NAME}_NQ], acc[3 + {NAME}_NQ], fc[2 * {NAME}_NC];
     real xid[2 * {NAME}_NC], G[3 * 2 * {NAME}_NC], J[2 * {NAME}_NC * {NAME}_NQ], fN[2 * {NAME}_NC], fr[4 * {NAME}_NC], res[4 * {NAME}_NC], gq[3];
-    long n, bad = 0;
+    long n, bad = 0, ok = 0;
     int i;
     for (n = 0; n < 20000; ++n) {{
         int garbage = (n % 2) == 0;
@@ -189,7 +221,7 @@ int main(void) {{
         for (i = 0; i < 9; ++i) ref[i] = garbage ? pick() : (real)(u01() - 0.5);
         for (i = 0; i < {NAME}_NPARAM; ++i) params[i] = garbage ? pick() : (real)(10.0 * u01());
         for (i = 0; i < {NAME}_NQ; ++i) tau[i] = garbage ? pick() : (real)(u01() - 0.5);
-#define CHECK(call, out, len) do {{ int st_ = (call); if (st_ == 0 || st_ == 7) {{ for (i = 0; i < (len); ++i) if (!isfinite(out[i])) ++bad; }} }} while (0)
+#define CHECK(call, out, len) do {{ int st_ = (call); if (st_ == 0 || st_ == 7) {{ ++ok; for (i = 0; i < (len); ++i) if (!isfinite(out[i])) ++bad; }} }} while (0)
         CHECK({name}_control(state, ref, params, tau), tau, {NAME}_NQ);
         CHECK({name}_forward_dynamics(state, tau, params, acc, fc), acc, 3 + {NAME}_NQ);
         CHECK({name}_contact_rates(state, params, xid), xid, 2 * {NAME}_NC);
@@ -201,8 +233,8 @@ int main(void) {{
         CHECK({name}_constraint_residual(state, params, res), res, 4 * {NAME}_NC);
         CHECK({name}_grasp_quality(state, params, gq), gq, 3);
     }}
-    printf("nonfinite outputs with status 0: %ld\n", bad);
-    return bad != 0;
+    printf("nonfinite outputs with status 0: %ld\ncalls with status 0: %ld\n", bad, ok);
+    return bad != 0 || ok < 50000;
 }}
 """
 

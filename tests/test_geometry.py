@@ -1,4 +1,4 @@
-"""Curve geometry against closed forms (ERRATA E2, CONVENTIONS 1)."""
+"""Curve geometry against closed forms (ERRATA E2, docs/interface.md §1.2)."""
 
 import math
 

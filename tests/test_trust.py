@@ -166,17 +166,36 @@ def _variant(tmp_path, name, replace):
     return p
 
 
-def test_leaving_the_grasp_manifold_stops_the_run(tmp_path, capsys):
+def test_a_fingertip_flatter_than_the_concavity_is_refused(tmp_path, capsys):
     spec = _variant(tmp_path, "dent", DENT)
+    code, out, err = run(capsys, "simulate", spec, "--out", tmp_path / "o")
+    assert code != 0 and "fingers[0] (left): at the initial grasp kappa_o + kappa_f = -0.45" in err
+    assert not (tmp_path / "o").exists()
+
+
+# a dent at u = -0.2 (curvature down to -33) that the right contact rolls into as the object turns;
+# the disk fingertips (curvature 3.3) are flatter than it
+ROLL_INTO_DENT = {OBJECT: '  shape: {curve: {x: "0.5*(1 - 0.25*exp(40*(cos(u + 0.2) - 1)))*cos(u)", '
+                          'y: "0.5*(1 - 0.25*exp(40*(cos(u + 0.2) - 1)))*sin(u)", parameter: u}}',
+                  "theta: 0.2*sin(t)": "theta: 1.0*sin(t)", TIP: "shape: {circle: {r: 0.3}}"}
+
+
+def test_leaving_the_grasp_manifold_stops_the_run(tmp_path, capsys):
+    spec = _variant(tmp_path, "roll", ROLL_INTO_DENT)
     code, out, err = run(capsys, "simulate", spec, "--out", tmp_path / "o", "--no-reach-check")
     assert code != 0
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     stop = s["stop"]
-    assert s["status"] != 0 and stop["finger"] in ("left", "right") and stop["t"] < 1.0, stop
-    assert "FAILED: stopped at t =" in out and f"finger '{stop['finger']}'" in out
-    # it stopped at the first sample past the limit: every earlier sample is within it
+    assert s["status"] != 0 and stop["finger"] == "right" and 0.1 < stop["t"] < 1.0, stop
+    assert "FAILED: stopped at t =" in out and "finger 'right'" in out
+    # it stopped at the first sample past the limit: the recorded samples before it are within it
     data = np.genfromtxt(tmp_path / "o" / "trajectory.csv", delimiter=",", names=True)
     assert len(data) == stop["step"] + 1
+    from rollgen.runtime.simulate import Limits
+
+    h = pipeline.prepare(str(spec))
+    traj, summ = pipeline.run_closed_loop(h, h.params, h.x0, stop["t"] - 0.01, 1e-3, Limits(), reach=False)
+    assert summ["status"] == 0 and summ["max_constraint_residual"] <= 1e-6 * summ["hand_size_m"]
 
 
 def test_ten_times_the_motion_is_not_reachable(tmp_path, capsys):
@@ -197,19 +216,48 @@ def test_limits_are_tunable_and_scale_with_the_hand(tmp_path, capsys):
     assert code != 0 and "not reachable" in err and "singularity" in err
 
 
-def test_a_small_hand_validates_like_a_large_one(tmp_path, capsys):
-    """The memo hand scaled down 20x (5 cm links) runs as cleanly as the 1 m one: limits scale."""
+def _scaled(factor: float) -> str:
+    """The memo's two-finger hand with every length times ``factor`` (masses unchanged)."""
+    import re
+
     text = Path(TWO).read_text()
-    small = (text.replace("L: 1.0", "L: 0.05").replace("{a: 0.6, b: 0.4}", "{a: 0.03, b: 0.02}")
-             .replace("{a: 0.2, b: 0.1}", "{a: 0.01, b: 0.005}").replace("[-1.0, 0.0]", "[-0.05, 0.0]")
-             .replace("[1.0, 0.0]", "[0.05, 0.0]").replace("0.1*cos(t)", "0.005*cos(t)")
-             .replace("1.2 + 0.1*sin(t)", "0.06 + 0.005*sin(t)").replace("[0.1, 1.2, 0]", "[0.005, 0.06, 0]"))
-    p = tmp_path / "small.yaml"
-    p.write_text(small)
+    f = lambda v: f"{float(v) * factor:.12g}"  # noqa: E731
+    text = text.replace("L: 1.0", f"L: {f(1.0)}")
+    text = re.sub(r"\{a: ([0-9.]+), b: ([0-9.]+)\}", lambda m: f"{{a: {f(m[1])}, b: {f(m[2])}}}", text)
+    text = text.replace("[-1.0, 0.0]", f"[{f(-1.0)}, 0.0]").replace("[1.0, 0.0]", f"[{f(1.0)}, 0.0]")
+    text = text.replace("0.1*cos(t)", f"{f(0.1)}*cos(t)").replace("1.2 + 0.1*sin(t)", f"{f(1.2)} + {f(0.1)}*sin(t)")
+    return text.replace("[0.1, 1.2, 0]", f"[{f(0.1)}, {f(1.2)}, 0]")
+
+
+@pytest.mark.parametrize("factor", [0.05, 20.0])
+def test_a_small_and_a_large_hand_validate_and_run_alike(factor, tmp_path, capsys):
+    """The memo hand scaled to 5 cm links and to 20 m links validates and runs like the 1 m one:
+    tolerances, limits and random states scale with the hand."""
+    p = tmp_path / "scaled.yaml"
+    p.write_text(_scaled(factor))
+    code, out, err = run(capsys, "validate", p, "--samples", "4", "--no-casadi")
+    assert code == 0 and "all checks passed" in out, out + err
     code, out, err = run(capsys, "simulate", p, "--out", tmp_path / "o", "--duration", "2")
     assert code == 0, out + err
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
-    assert s["hand_size_m"] == pytest.approx(0.03, rel=1e-6) and s["max_constraint_residual"] < 1e-6 * 0.03
+    assert s["hand_size_m"] == pytest.approx(0.6 * factor, rel=1e-6)
+    assert s["max_constraint_residual"] < 1e-10 * max(1.0, 0.6 * factor)
+    assert s["max_deviation_from_linear_error_dynamics"] < 1e-9 * max(1.0, factor)
+
+
+def test_linear_error_prediction_matches_the_matrix_exponential():
+    """The closed-form E(t) (critical, under- and overdamped) against scipy's expm of the
+    companion matrix."""
+    import scipy.linalg
+
+    from rollgen.runtime.simulate import linear_error_prediction
+
+    t = np.linspace(0.0, 5.0, 101)
+    E0, Ed0 = np.array([0.3, -0.2, 1.0]), np.array([1.0, 0.5, -2.0])
+    for kp, kv in [(25, 10), (25, 3), (25, 20), (4, 4 + 1e-7)]:
+        A = np.array([[0.0, 1.0], [-kp, -kv]])
+        ref = np.array([scipy.linalg.expm(A * tk)[0, 0] * E0 + scipy.linalg.expm(A * tk)[0, 1] * Ed0 for tk in t])
+        np.testing.assert_allclose(linear_error_prediction(E0, Ed0, kp, kv, t), ref, atol=1e-12)
 
 
 RUNTIME_R = {"  L: 1.0 ": "  L: 1.0 \n  r_obj: 0.3\n  m_obj: 1.0", "mu: 0.5": "mu: 0.5\nruntime: [r_obj, m_obj]",

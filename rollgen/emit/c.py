@@ -15,7 +15,7 @@ from sympy.codegen.ast import float32, float64, real
 from sympy.printing.c import C99CodePrinter
 
 from .. import __version__
-from ..model.hand import STATUS_CODES, HandModel
+from ..model.hand import SINGULAR_COND_JBAR, SINGULAR_TOL, STATUS_CODES, HandModel
 from ..model.internal import MinNormQP
 from .program import Assign, Check, Program
 from .templates import environment
@@ -26,7 +26,8 @@ class CConfig:
     """What differs between the double and the float build."""
 
     real: str  # "double" | "float"
-    singular_tol: float
+    singular_tol: float  # NAME_SINGULAR_TOL: precision-based, every guard but the J-bar blocks'
+    singular_cond_jbar: float = SINGULAR_COND_JBAR  # NAME_SINGULAR_COND_JBAR: the same in both builds
 
     @property
     def sympy_type(self):
@@ -42,26 +43,32 @@ class CConfig:
         return text + ("F" if self.real == "float" else "")
 
 
-CONFIGS = {
-    "double": CConfig("double", 1e-10),
-    "float": CConfig("float", 1e-5),
-}
+CONFIGS = {real: CConfig(real, tol) for real, tol in SINGULAR_TOL.items()}
+
+# Guard tolerance per status code (macros of source.c.jinja, derived from the header's settings):
+# the J-bar blocks by their condition-number limit, everything else by the precision-based TOL.
+GUARD_TOL = {"SINGULAR_JBAR": "GUARD_TOL_JBAR"}
+# The optional policy limits of NAME_control (status 8 and 9), each enabled by defining its macro.
+POLICY_LIMITS = {"ILL_CONDITIONED_JBAR": "MAX_COND_JBAR", "TORQUE_LIMIT": "MAX_TORQUE"}
 
 # sin and cos kernels on [-pi/4, pi/4]: sin r = r + r^3 S(r^2), cos r = 1 - r^2/2 + r^4 C(r^2),
 # coefficients fitted by weighted least squares on Chebyshev nodes in 40-digit arithmetic (max
 # relative error 2.2e-16 and 1.6e-16 in double, 1.2e-7 in float), after a Cody-Waite reduction by
-# pi/2 whose three parts are exact for |x| <= limit; beyond it the emitted code calls libm.
+# pi/2 whose three parts are exact for |x| <= limit; beyond it the emitted code calls libm.  The
+# quadrant k = nearest integer of x 2/pi comes from an integer conversion, (long)(x 2/pi + offset +
+# 1/2) - offset with offset > limit 2/pi (a power of two): no floating-point identity that
+# reassociation could fold (the (y + 1.5 2^52) - 1.5 2^52 trick is y under -fassociative-math).
 SINCOS = {
     "double": {"S": [-0.1666666666666663, 0.008333333333321907, -0.00019841269829452244, 2.755731358095979e-06,
                      -2.505074222357712e-08, 1.5895943103357368e-10],
                "C": [0.04166666666666659, -0.0013888888888872505, 2.480158728855358e-05, -2.755731410296429e-07,
                      2.0875691483269687e-09, -1.1358093609276402e-11],
                "pio2": [1.5707963276654482, -8.705515692000731e-10, -3.50343439808993e-19],
-               "two_over_pi": 0.6366197723675814, "round": 6755399441055744.0, "limit": 1e5},
+               "two_over_pi": 0.6366197723675814, "offset": 65536, "limit": 1e5},
     "float": {"S": [-0.16666654339337098, 0.008332148256325672, -0.00019513932562159234],
               "C": [0.04166666661763362, -0.001388888337097561, 2.4799431579181647e-05, -2.720371851826126e-07],
               "pio2": [1.5703125, 0.0004837512969970703, 7.549790126404332e-08],
-              "two_over_pi": 0.6366197723675814, "round": 12582912.0, "limit": 1e4},
+              "two_over_pi": 0.6366197723675814, "offset": 8192, "limit": 1e4},
 }
 
 
@@ -132,10 +139,14 @@ class Printer(C99CodePrinter):
         return f"{self._fn('pow')}({self._print(b)}, {self._print(e)})"
 
 
-def nan_probe(values: list[str]) -> str:
+def nan_probe(values: list[str], zero: str = "0.0") -> str:
     """A C expression that is 0 when every value is finite and NaN otherwise: the balanced sum
-    of (v - v), branch-free with short dependency chains (x - x is NaN exactly for NaN and inf)."""
-    terms = [f"({v} - {v})" for v in values]
+    of (v * 0), branch-free with short dependency chains (v * 0 is NaN exactly for NaN and inf).
+    Not (v - v): reassociation (-fassociative-math, which clang reveals by no macro) cancels
+    v - v to 0, while v * 0 folds only where NaN is not honoured (-ffinite-math-only, refused by
+    an #error).  Regrouped by reassociation to (a + b + ...) * 0, the probe can only raise a false
+    alarm (a sum of huge finite values overflowing), never miss a NaN or an infinity."""
+    terms = [f"({v} * {zero})" for v in values]
     while len(terms) > 1:
         terms = [f"({terms[i]} + {terms[i + 1]})" if i + 1 < len(terms) else terms[i]
                  for i in range(0, len(terms), 2)]
@@ -166,6 +177,8 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
             args.append({"name": arg, "const": False, "array": False, "doc": doc, "size": 1, "out": False})
             probes.append(arg)
     pr = Printer(config, names)
+    NAME = name.upper()
+    policy = fn.name == "control"  # the optional limits (status 8, 9) are the controller's
     body, last_note, qps = [], None, {}
     # every sin/cos pair comes from one NAME_sincos call; where the model names the pair (s_theta,
     # c_theta = sin, cos of theta) the call writes those variables directly
@@ -219,27 +232,38 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
             gd = st.guard
             code = f"{name.upper()}_ERR_{gd.code}"
             body.append({"kind": "flag" if gd.soft else "guard", "value": pr.doprint(gd.value),
-                         "scale": pr.doprint(gd.scale), "code": code, "what": gd.what})
+                         "scale": pr.doprint(gd.scale), "code": code, "what": gd.what, "positive": gd.positive,
+                         "tol": f"{NAME}_{GUARD_TOL.get(gd.code, 'GUARD_TOL')}",
+                         "cond_limit": policy and gd.code == "SINGULAR_JBAR"})
     outputs = []
     for (arg, exprs), (_, m, doc) in zip(prog.outputs, fn.outputs):
         args.append({"name": arg, "const": False, "array": True, "doc": doc, "size": len(exprs), "out": True})
         outputs.append({"name": arg, "size": len(exprs), "shape": list(m.shape),
                         "exprs": [pr.doprint(with_sincos(sympy.sympify(e))) for e in exprs]})
     codes = sorted({g.code for g in prog.guards}, key=lambda c: STATUS_CODES[c][0])
+    optional = []
+    if policy and "SINGULAR_JBAR" in codes:
+        optional.append(("ILL_CONDITIONED_JBAR", POLICY_LIMITS["ILL_CONDITIONED_JBAR"]))
+    torque = outputs[0]["name"] if policy else None
+    if torque:
+        optional.append(("TORQUE_LIMIT", POLICY_LIMITS["TORQUE_LIMIT"]))
     return {
         "name": fn.name,
         "symbol": f"{name}_{fn.name}",
         "doc": fn.doc,
         "equations": fn.equations,
         "args": args,
-        "input_probe": nan_probe(probes),
-        "output_probe": nan_probe([f"{o['name']}_v[{k}]" for o in outputs for k in range(o["size"])]),
+        "input_probe": nan_probe(probes, config.literal(0.0)),
+        "output_probe": nan_probe([f"{o['name']}_v[{k}]" for o in outputs for k in range(o["size"])],
+                                  config.literal(0.0)),
         "unpack": unpack,
         "body": body,
         "outputs": outputs,
         "ops": prog.ops,
         "qp_candidates": sum(_qp_candidates(b["k"], b["m"]) for b in body if b["kind"] == "qp"),
         "status": ["OK", "NONFINITE_INPUT", *codes, "NONFINITE_OUTPUT"],
+        "optional_status": optional,  # (code, macro): returned only when the macro is defined
+        "torque_limit": torque,  # the output NAME_MAX_TORQUE bounds
     }
 
 
@@ -267,6 +291,7 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
         "params": [{"name": p.name, "default": config.literal(p.default)} for p in spec.params],
         "status": [{"name": k, "code": c, "meaning": m} for k, (c, m) in STATUS_CODES.items()],
         "tol": config.literal(config.singular_tol),
+        "cond_jbar": config.literal(config.singular_cond_jbar),
         "functions": functions,
         "lit": config.literal,
         "fabs": "fabs" + ("f" if config.real == "float" else ""),
@@ -285,8 +310,10 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
 def _sincos_context(config: CConfig) -> dict:
     k = SINCOS[config.real]
     lit = config.literal
+    assert k["limit"] * k["two_over_pi"] + 1 < k["offset"] < 2 ** 30  # truncation rounds; fits a long
     return {"S": estrin(k["S"], "z", lit), "C": estrin(k["C"], "z", lit), "P": [lit(p) for p in k["pio2"]],
-            "two_over_pi": lit(k["two_over_pi"]), "round": lit(k["round"]), "limit": lit(k["limit"]),
+            "two_over_pi": lit(k["two_over_pi"]), "offset": k["offset"], "offset_half": lit(k["offset"] + 0.5),
+            "limit": lit(k["limit"]),
             "half": lit(0.5), "one": lit(1.0)}
 
 

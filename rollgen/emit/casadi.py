@@ -3,8 +3,13 @@
 The same CSE'd programs the C backend prints (``program.py``) are translated node by node from
 SymPy to CasADi SX; every intermediate maps to one SX node, so common subexpressions stay
 shared and CasADi's algorithmic differentiation sees the same computation as the C.  Inputs and
-outputs are those of the C functions (dense column vectors; G and J-bar as matrices).  Guards
-have no CasADi counterpart: a singular configuration gives inf/nan outputs instead of a status.
+outputs are those of the C functions (dense column vectors; G and J-bar as matrices).  CasADi has
+no status codes: where a guard of the C fails (a J-bar block with condition number above
+SINGULAR_COND_JBAR, a singular G G^T or dynamics matrix, degenerate rolling, with the double
+build's thresholds) every output of the function is NaN, so a CasADi user sees exactly the
+states the C refuses.  Soft flags (the infeasible optimal internal force) keep their outputs, as
+in the C; the optional compile-time limits of the C controller (MAX_COND_JBAR, MAX_TORQUE) have
+no counterpart.
 """
 
 from __future__ import annotations
@@ -16,9 +21,9 @@ from pathlib import Path
 import casadi as ca
 import sympy
 
-from ..model.hand import HandModel
+from ..model.hand import SINGULAR_COND_JBAR, SINGULAR_TOL, HandModel
 from ..model.internal import MinNormQP
-from .program import Assign, Program
+from .program import Assign, Check, Program
 
 _FUNCS = {
     sympy.sin: ca.sin, sympy.cos: ca.cos, sympy.tan: ca.tan, sympy.exp: ca.exp, sympy.log: ca.log,
@@ -153,18 +158,33 @@ def casadi_function(model: HandModel, prog: Program) -> ca.Function:
         in_sx.append(v)
         in_names.append(arg)
     tr = SXTranslator(env)
+    valid = None  # 1 where every guard of the C passes
     for st in prog.body:
         if isinstance(st, Assign):
             env[st.sym] = tr(st.expr)
+        elif isinstance(st, Check) and not st.guard.soft:
+            gd = st.guard
+            value = tr(gd.value)
+            ok = (value if gd.positive else ca.fabs(value)) > guard_tolerance(gd.code) * tr(gd.scale)
+            valid = ok if valid is None else ca.logic_and(valid, ok)
     outs, out_names = [], []
     for (arg, exprs), (_, m, _) in zip(prog.outputs, prog.fn.outputs):
         flat = [tr(e) for e in exprs]
         mat = ca.vertcat(*flat) if flat else ca.SX(0, 1)
         if m.cols > 1:  # row-major flattened -> a rows x cols matrix
             mat = ca.reshape(mat, m.cols, m.rows).T
+        if valid is not None and mat.numel():
+            mat = ca.if_else(valid, mat, ca.SX.nan(*mat.shape))
         outs.append(mat)
         out_names.append(arg)
     return ca.Function(f"{model.name}_{prog.fn.name}", in_sx, outs, in_names, out_names)
+
+
+def guard_tolerance(code: str) -> float:
+    """The double C build's default tolerance for a guard of status ``code`` (source.c.jinja)."""
+    if code == "SINGULAR_JBAR":  # |det A| > 2 / (L + 1/L) * |A|_F^2 / 2  <=>  cond_2(A) < L
+        return 2.0 / (SINGULAR_COND_JBAR + 1.0 / SINGULAR_COND_JBAR)
+    return SINGULAR_TOL["double"]
 
 
 CASADI_FUNCTIONS = ["control", "forward_dynamics", "contact_rates", "grasp_map", "hand_jacobian", "reference",

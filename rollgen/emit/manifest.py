@@ -1,4 +1,4 @@
-"""model.json: the plain-data description of a generated hand (CONVENTIONS 3).
+"""model.json: the plain-data description of a generated hand (docs/interface.md §4).
 
 Everything the runtime needs to drive the generated code without SymPy: sizes, the state / ref /
 params layout, function signatures with sizes and operation counts, status codes, the finger
@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 
 from .. import __version__
-from ..model.hand import STATUS_CODES, HandModel
+from ..model.hand import SINGULAR_COND_JBAR, STATUS_CODES, HandModel
 from .program import Program
 
 
@@ -50,6 +50,7 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
         "functions": functions,
         "status": {k: {"code": c, "meaning": m} for k, (c, m) in STATUS_CODES.items()},
         "singular_tol": singular_tol,
+        "singular_cond_jbar": SINGULAR_COND_JBAR,
         "casadi": _casadi_info(casadi_files),
     }
 

@@ -61,7 +61,7 @@ def rotated(g: Graph, frame: Frame, v: sympy.Matrix, name: str) -> sympy.Matrix:
 
 def U_matrix(r: sympy.Matrix) -> sympy.Matrix:
     """U = [I | J R c] (2 x 3) with r = R c the contact point relative to the body origin in
-    base-frame orientation (CHS 2.13, CONVENTIONS 1).  U [v; omega] is the velocity of the
+    base-frame orientation (CHS 2.13, docs/interface.md §1.3).  U [v; omega] is the velocity of the
     body's material point at the contact."""
     Jr = J2 * r
     return sympy.Matrix([[1, 0, Jr[0]], [0, 1, Jr[1]]])
@@ -82,13 +82,15 @@ def rolling_rates(
         |c_o'| xi_o_dot = -|c_f'| xi_f_dot
         (kappa_o + kappa_f) |c_o'| xi_o_dot = omega_f - omega_o
 
-    The curvature sum is guarded: rolling needs kappa_o + kappa_f != 0.
+    The curvature sum is guarded: rolling needs kappa_o + kappa_f > 0 (zero leaves the rates
+    undetermined; below zero the fingertip is flatter than the concavity it touches and the
+    bodies overlap beside the contact point).
     Example: a disk r_o on a fixed disk r_f (omega_f = 0), both circles in angle parameters:
     xi_o_dot = -omega_o r_f / (r_o + r_f)."""
     with g.stage(f"rolling at contact {name}: contact parameter rates (ERRATA E2)"):
         ksum = g.let(f"ksum_{name}", obj.curvature + tip.curvature, own=True)
         g.guard(ksum, obj.curvature * obj.curvature + tip.curvature * tip.curvature,
-                "DEGENERATE_ROLLING", f"kappa_o + kappa_f of contact {name}")
+                "DEGENERATE_ROLLING", f"kappa_o + kappa_f > 0 at contact {name}", positive=True)
         iks = g.let(f"iksum_{name}", 1 / ksum)
         xo = g.let(f"xidot_o_{name}", (omega_f - omega_o) * iks * obj.inv_speed)
         xf = g.let(f"xidot_f_{name}", -obj.speed * xo * tip.inv_speed)

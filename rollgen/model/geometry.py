@@ -1,4 +1,4 @@
-"""Curve geometry of the contact boundaries (CHS Section 2.1, ERRATA E2, CONVENTIONS 1).
+"""Curve geometry of the contact boundaries (CHS Section 2.1, ERRATA E2, docs/interface.md §1.2).
 
 Every body boundary is a plane curve c(xi) in its body frame, counter-clockwise, with any
 regular parameter xi.  These functions work on one curve in its own parameter and return small
@@ -47,7 +47,7 @@ def curve_speed(shape: Shape) -> sympy.Expr:
 
 
 def outward_normal(shape: Shape) -> sympy.Matrix:
-    """Unit outward normal n = (y', -x') / |c'| of a counter-clockwise curve (CONVENTIONS 1)."""
+    """Unit outward normal n = (y', -x') / |c'| of a counter-clockwise curve (docs/interface.md §1.2)."""
     t = curve_tangent(shape)
     return sympy.Matrix([t[1], -t[0]]) / curve_speed(shape)
 

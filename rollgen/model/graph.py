@@ -32,6 +32,7 @@ class Guard:
     code: str  # name of the status code, e.g. "SINGULAR_JBAR"
     what: str  # human description for comments and errors
     soft: bool = False  # soft: ``value != 0`` sets the status but the function still completes
+    positive: bool = False  # ``value > tol * scale`` (a sign condition) instead of ``abs(value) > ...``
 
 
 class Graph:
@@ -100,12 +101,13 @@ class Graph:
         """sin and cos of an independent angle, each computed once."""
         return self.let(f"s_{name}", sympy.sin(angle)), self.let(f"c_{name}", sympy.cos(angle))
 
-    def guard(self, value: sympy.Expr, scale: sympy.Expr, code: str, what: str) -> None:
-        if value.is_Number and value != 0:
-            return  # a nonzero constant needs no check
+    def guard(self, value: sympy.Expr, scale: sympy.Expr, code: str, what: str, positive: bool = False) -> None:
+        """Check ``abs(value) > tol * scale`` (with ``positive``: ``value > tol * scale``)."""
+        if value.is_Number and (value > 0 if positive else value != 0):
+            return  # a constant that passes needs no check
         if not isinstance(value, sympy.Symbol) or value not in self.defs:
             raise ValueError(f"guard on {value!r}: only an intermediate can be guarded")
-        self.guards[value] = Guard(value, sympy.sympify(scale), code, what)
+        self.guards[value] = Guard(value, sympy.sympify(scale), code, what, positive=positive)
 
     def flag(self, value: sympy.Symbol, code: str, what: str) -> None:
         """A soft check: when ``value`` is nonzero the function returns ``code`` -- with its

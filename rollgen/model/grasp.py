@@ -41,7 +41,7 @@ def heuristic_internal_force(
     g: Graph, G: sympy.Matrix, Gp: sympy.Matrix, inward_normals: list[sympy.Matrix], grasp_force
 ) -> sympy.Matrix:
     """f_N = grasp_force (I - G^+ G) f_normal, f_normal the stacked unit inward object normals
-    -R_o n_o(xi_oi) (Section 5, CONVENTIONS 1)."""
+    -R_o n_o(xi_oi) (Section 5, docs/interface.md §1.6)."""
     with g.stage("internal force f_N = grasp_force (I - G^+ G) f_normal (Section 5)"):
         f_normal = sympy.Matrix.vstack(*inward_normals)
         proj = null_projection(g, G, Gp, f_normal, "fNu")

@@ -1,5 +1,5 @@
 """Assemble the whole symbolic hand model from a spec: every memo quantity as a staged Graph,
-and the functions of CONVENTIONS 3 as (inputs, outputs) over it."""
+and the functions of docs/interface.md §3 as (inputs, outputs) over it."""
 
 from __future__ import annotations
 
@@ -15,18 +15,33 @@ from .graph import Graph
 from .kinematics import Frame
 from .linalg import block_diag, inverse_2x2
 
-# Status codes of every generated function (CONVENTIONS 3); 0 is success.
+# Status codes of every generated function (docs/interface.md §3.3); 0 is success.  Codes 8 and 9 are
+# policy limits of NAME_control that exist only when the C is compiled with their macro defined.
 STATUS_CODES = {
     "OK": (0, "success"),
     "NONFINITE_INPUT": (1, "an input is NaN or infinite"),
     "NONFINITE_OUTPUT": (2, "an output came out NaN or infinite"),
-    "SINGULAR_JBAR": (3, "a 2x2 block of the hand Jacobian J-bar is singular (finger singularity)"),
+    "SINGULAR_JBAR": (3, "a 2x2 block of the hand Jacobian J-bar is singular: its 2-norm condition number exceeds "
+                         "<NAME>_SINGULAR_COND_JBAR (finger singularity)"),
     "SINGULAR_GRASP": (4, "G G^T is singular (the grasp map is not onto)"),
-    "DEGENERATE_ROLLING": (5, "kappa_o + kappa_f = 0 at a contact: rolling is undetermined"),
+    "DEGENERATE_ROLLING": (5, "kappa_o + kappa_f <= 0 at a contact: rolling is undetermined, or the fingertip "
+                              "is flatter than the object's concavity and the bodies overlap"),
     "SINGULAR_DYNAMICS": (6, "M_o + G Mc G^T is singular"),
     "INFEASIBLE_INTERNAL_FORCE": (7, "optimal internal force: no f_N keeps every contact in its cone; the "
                                   "outputs use the f_N that minimises the worst violation"),
+    "ILL_CONDITIONED_JBAR": (8, "control only, when compiled with -D<NAME>_MAX_COND_JBAR=L: a 2x2 block of J-bar "
+                                "has 2-norm condition number above L (near a finger singularity)"),
+    "TORQUE_LIMIT": (9, "control only, when compiled with -D<NAME>_MAX_TORQUE=T: some commanded |tau_i| "
+                        "exceeds T"),
 }
+
+# Guard thresholds, emitted as overridable C macros (the CasADi functions apply the double ones).
+# SINGULAR_TOL is precision-based (G G^T, M_o + G Mc G^T, the rolling curvature sum; the J-bar
+# blocks in neither); SINGULAR_COND_JBAR is one condition-number limit for the 2x2 J-bar blocks that
+# both builds apply: beyond it the float build's inverse has lost most of its digits (cond * eps_f
+# = 6e-3 at 1e5) and the commanded torques grow like cond (see linalg.inverse_2x2).
+SINGULAR_TOL = {"double": 1e-10, "float": 1e-5}
+SINGULAR_COND_JBAR = 1e5
 INTERNAL_FORCE_MODES = ("none", "heuristic", "optimal")
 
 
@@ -78,7 +93,7 @@ FN_DOC = {
 
 
 def state_names(spec: HandSpec) -> list[str]:
-    """State layout (CONVENTIONS 2): X, Xdot, q, qdot, xi_o, xi_f; fingers in spec order."""
+    """State layout (docs/interface.md §2.1): X, Xdot, q, qdot, xi_o, xi_f; fingers in spec order."""
     q = [f"q_{f.name}_{k + 1}" for f in spec.fingers for k in range(len(f.joints))]
     return (["x", "y", "theta", "xdot", "ydot", "thetadot"] + q + [n.replace("q_", "qdot_", 1) for n in q]
             + [f"xi_o_{f.name}" for f in spec.fingers] + [f"xi_f_{f.name}" for f in spec.fingers])

@@ -108,14 +108,29 @@ def assemble(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: 
     return _rolling_velocities(man, grasp_map, hand_jacobian, params, x, Xdot)
 
 
+def check_rolling_contact(man: dict, kappa_sum: Callable, x: np.ndarray, params: np.ndarray, where: str) -> None:
+    """Rolling contact needs kappa_o + kappa_f > 0 at every contact (ERRATA E2): a fingertip
+    flatter than the concave stretch of the object it touches (or a concave fingertip on a
+    flatter object) overlaps it next to the contact point.  AssemblyError names the finger."""
+    ks = np.asarray(kappa_sum(x, params), float)
+    for i, k in enumerate(ks):
+        if not k > 0:
+            f = man["fingers"][i]
+            raise AssemblyError(
+                f"fingers[{i}] ({f['name']}): {where} kappa_o + kappa_f = {k:.4g} <= 0 at the contact "
+                f"(xi_o = {x[6 + 2 * man['nq'] + i]:.4g}, xi_f = {x[6 + 2 * man['nq'] + man['nc'] + i]:.4g}): "
+                "the fingertip is flatter than the object's concavity there, so the two bodies overlap "
+                "beside the contact point; rolling contact needs kappa_o + kappa_f > 0")
+
+
 def check_reachable(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: Callable,
                     reference: Callable, params: np.ndarray, x0: np.ndarray, duration: float,
-                    cond_limit: float, samples: int = 100) -> None:
+                    cond_limit: float, samples: int = 100, kappa_sum: Callable | None = None) -> None:
     """Before simulating: can the fingers follow the desired motion at all?  At ``samples``
     times over [0, duration] the grasp is assembled with the object at its desired pose
     X_d(t) (continuing from the previous time) and the finger rates that roll with Xdot_d(t)
-    are solved; AssemblyError names the first time and finger where no grasp exists or a
-    finger's J-bar block is past ``cond_limit``."""
+    are solved; AssemblyError names the first time and finger where no grasp exists, a
+    finger's J-bar block is past ``cond_limit`` or (with ``kappa_sum``) a contact cannot roll."""
     nq, nc = man["nq"], man["nc"]
     x = np.array(x0, dtype=float)
     names = [f["name"] for f in man["fingers"]]
@@ -129,6 +144,9 @@ def check_reachable(man: dict, residual: Callable, grasp_map: Callable, hand_jac
                 f"the desired motion is not reachable: at t = {t:.4g} s finger '{names[i]}' cannot keep "
                 f"contact with the object at its desired pose (x, y, theta) = ({ref[0]:.4g}, {ref[1]:.4g}, "
                 f"{ref[2]:.4g}) (contact residual {err:.3g}); reduce the motion or move the fingers")
+        if kappa_sum is not None:
+            check_rolling_contact(man, kappa_sum, x, params,
+                                  f"the desired motion is not reachable: at t = {t:.4g} s")
         Jb = np.asarray(hand_jacobian(x, params)).reshape(2 * nc, nq)
         conds = [np.linalg.cond(Jb[2 * i:2 * i + 2, 2 * i:2 * i + 2]) if np.all(np.isfinite(Jb)) else np.inf
                  for i in range(nc)]
@@ -143,19 +161,24 @@ def check_reachable(man: dict, residual: Callable, grasp_map: Callable, hand_jac
 def random_states(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: Callable,
                   params: np.ndarray, n: int, seed: int = 0, spread: float = 1.0) -> list[np.ndarray]:
     """``n`` seeded random consistent states near the assembled grasp: the object pose, the
-    held variables and the object velocity are drawn at random, the rest re-assembled."""
+    held variables and the object velocity are drawn at random (positions and speeds in units of
+    the hand's size, so a 5 cm and a 1 m hand get alike states), the rest re-assembled."""
     rng = np.random.default_rng(seed)
     x0 = assemble(man, residual, grasp_map, hand_jacobian, params)
+    # lengths scale with the hand: the moment arms |R_o c_o| of the contacts are G's third row
+    G = np.asarray(grasp_map(x0, params)).reshape(3, 2 * man["nc"])
+    size = float(np.max(np.hypot(G[2, 0::2], G[2, 1::2])))
+    L = np.array([size, size, 1.0])
     out = []
     while len(out) < n:
         guess = x0.copy()
-        guess[0:3] += spread * rng.uniform([-0.05, -0.05, -0.15], [0.05, 0.05, 0.15])
+        guess[0:3] += spread * rng.uniform([-0.05, -0.05, -0.15], [0.05, 0.05, 0.15]) * L
         for f, idx in zip(man["fingers"], _layout(man)):
             for h in f["hold"]:
                 guess[idx[h]] += spread * rng.uniform(-0.1, 0.1)
         try:
             out.append(assemble(man, residual, grasp_map, hand_jacobian, params, guess=guess,
-                                Xdot=spread * rng.uniform(-0.5, 0.5, 3)))
+                                Xdot=spread * rng.uniform(-0.5, 0.5, 3) * L))
         except AssemblyError:
             continue
     return out

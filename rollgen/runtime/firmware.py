@@ -1,10 +1,13 @@
 """Cross-compile the generated float controller for a Cortex-M4F, run it under QEMU's
 mps2-an386 board with ARM semihosting, and measure it: agreement with the host's double
-results, text/data/bss, stack per function (-fstack-usage), heap (none may be linked), and the
-exact number of instructions per control call (a QEMU TCG plugin counting between markers)."""
+results, text/data/bss, the worst stack of every generated entry point (a static call-graph
+analysis: frames from -fstack-usage and, for newlib/libgcc, from the disassembly), heap (none
+may be referenced or linked) and the exact number of instructions per control call (a QEMU TCG
+plugin counting between markers)."""
 
 from __future__ import annotations
 
+import bisect
 import json
 import os
 import re
@@ -22,7 +25,8 @@ from .build import cache_dir, find_compiler
 ARM_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2", "-fno-math-errno",
              "-ffp-contract=off"]
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
-HEAP_SYMBOLS = ("malloc", "_malloc_r", "free", "_free_r", "_sbrk", "_sbrk_r", "calloc", "realloc")
+HEAP_SYMBOLS = ("malloc", "_malloc_r", "free", "_free_r", "_sbrk", "_sbrk_r", "calloc", "_calloc_r", "realloc",
+                "_realloc_r", "memalign", "_memalign_r", "aligned_alloc")
 INSTALL_HINT = "apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm"
 
 
@@ -104,22 +108,431 @@ def _symbols(elf: Path) -> dict[str, int]:
 
 
 def _stack_usage(build: Path, name: str) -> dict[str, int]:
-    su = {}
-    for f in build.glob("*.su"):
-        if not f.name.startswith(name):
-            continue
-        for line in f.read_text().splitlines():
-            m = re.match(r".*:(\w+)\s+(\d+)\s+(\w+)", line)
-            if m:
-                su[m.group(1)] = int(m.group(2))
+    """The frames -fstack-usage reports for the generated code (build/NAME.su)."""
+    return {fn: b for fn, (b, _) in stack_usage_files(build.glob(f"{name}*.su")).items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# Static stack analysis: the worst call chain from each entry point.
+#
+# A stack painted at run time only sees the paths the samples take (the control law's samples
+# never reach sinf's large-argument branch into __kernel_rem_pio2f), so the bound is static:
+# frame(f) + the worst chain of any function f calls. The frames of the compiled objects come
+# from their -fstack-usage files; newlib and libgcc have none, so their frames come from the
+# linked ELF's disassembly, following each function's control flow and adding up what it pushes
+# (push/stmdb sp!, vpush/vstmdb sp!, sub sp, #N, str rX, [sp, #-N]!) and subtracting what it
+# pops. Call edges are bl/blx to a function and branches (b, b.w, conditional, cbz) out of the
+# function (tail calls, made at the depth of the branch, normally after the epilogue). Indirect
+# calls and jumps, recursion, register-sized stack adjustments and unknown targets are reported:
+# the chain is then not a bound ("exact": false with the reasons).
+
+_CONDS = {"eq", "ne", "cs", "hs", "cc", "lo", "mi", "pl", "vs", "vc", "hi", "ls", "ge", "lt", "gt", "le", "al"}
+_BASES = {"b", "bl", "blx", "bx", "cbz", "cbnz", "push", "pop", "vpush", "vpop", "stmdb", "stmfd", "ldm", "ldmia",
+          "ldmfd", "vstmdb", "vldmia", "vldm", "add", "addw", "sub", "subw", "mov", "ldr", "str", "ldrd", "strd",
+          "vstr", "vldr", "tbb", "tbh", "ldr", "udf"}
+_NOT_SP_WRITES = {"cmp", "cmn", "tst", "teq"}
+_REGNUM = {"sl": 10, "fp": 11, "ip": 12, "sp": 13, "lr": 14, "pc": 15}
+HEAP_NOTE = ("0 by construction, not measured: the build is refused when a compiled object references any of "
+             + ", ".join(HEAP_SYMBOLS) + ", when the link needs one (through a C-library function) or when one is "
+             "in NAME.elf or build/NAME_entries.elf (which keeps every NAME_* entry point); the linker script "
+             "reserves no heap")
+STACK_METHOD = ("static worst call chain from each NAME_* entry point: frame(f) + the worst chain of its callees; "
+                "frames of the compiled objects from -fstack-usage (.su), of newlib/libgcc from arm-none-eabi-objdump "
+                "-d (push/vpush/sub sp followed through each function's branches); call edges from bl/blx and tail "
+                "branches. Excludes the caller's frame and, when called from an interrupt, the exception frame "
+                "(32 B, or 104 B with the FP context, + 4 B alignment)")
+
+
+def stack_usage_files(files) -> dict[str, tuple[int, str]]:
+    """function -> (bytes, qualifier) from -fstack-usage files (the largest if a name repeats)."""
+    su: dict[str, tuple[int, str]] = {}
+    for f in files:
+        for line in Path(f).read_text().splitlines():
+            m = re.match(r"^.*:(\S+)\s+(\d+)\s+(\S+)\s*$", line)
+            if m and int(m.group(2)) >= su.get(m.group(1), (-1, ""))[0]:
+                su[m.group(1)] = (int(m.group(2)), m.group(3))
     return su
+
+
+def _reglist_bytes(ops: str) -> tuple[int, bool]:
+    """Bytes of a register list "{r4, r5, lr}" / "{d8-d15}" and whether it holds pc."""
+    m = re.search(r"\{([^}]*)\}", ops)
+    if not m:
+        return 0, False
+    total, pc = 0, False
+    for tok in (t.strip() for t in m.group(1).split(",") if t.strip()):
+        lo, _, hi = tok.partition("-")
+        size = 8 if lo[0] == "d" else 4
+        num = (lambda r: _REGNUM[r] if r in _REGNUM else int(r[1:]))  # noqa: E731
+        first, last = num(lo), num(hi) if hi else num(lo)
+        pc |= lo == "pc" or hi == "pc"
+        total += size * (last - first + 1)
+    return total, pc
+
+
+def _split_mnemonic(m: str) -> tuple[str, bool]:
+    """(base mnemonic, has a condition suffix): "popeq" -> ("pop", True), "bls.n" -> ("b", True)."""
+    m = m.lower().split(".")[0]
+    if m in _BASES:
+        return m, False
+    if len(m) > 2 and m[-2:] in _CONDS and m[:-2] in _BASES:
+        return m[:-2], True
+    return m, False
+
+
+def _imm(text: str) -> int | None:
+    m = re.fullmatch(r"#(-?(?:0x[0-9a-f]+|\d+))", text.strip())
+    return int(m.group(1), 0) if m else None
+
+
+def _func_symbols(elf: Path) -> dict[int, tuple[str, int]]:
+    """start address -> (name, size) of the ELF's FUNC symbols (Thumb bit cleared)."""
+    out = _run([_tool("arm-none-eabi-readelf"), "-sW", str(elf)], "arm-none-eabi-readelf").stdout
+    funcs: dict[int, tuple[str, int]] = {}
+    rank: dict[int, tuple] = {}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) >= 8 and parts[3] == "FUNC" and parts[6] != "UND":
+            addr, name = int(parts[1], 16) & ~1, parts[7]
+            size = int(parts[2], 16) if parts[2].startswith("0x") else int(parts[2])
+            # aliases share an address: keep the largest, then a global, then a weak one
+            r = (size, parts[4] == "GLOBAL", parts[4] == "WEAK")
+            if addr not in funcs or r > rank[addr]:
+                funcs[addr], rank[addr] = (name, size), r
+    return funcs
+
+
+def _all_symbols(elf: Path) -> dict[int, list[str]]:
+    out = _run([_tool("arm-none-eabi-nm"), str(elf)], "arm-none-eabi-nm").stdout
+    at: dict[int, list[str]] = {}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 3:
+            at.setdefault(int(parts[0], 16) & ~1, []).append(parts[2])
+    return at
+
+
+def objdump_stack(elf: Path) -> dict[str, dict]:
+    """Every function of the ELF from its disassembly: frame (max stack depth), call edges
+    [(callee, "call"|"tail call"|"veneer", depth at the call)], and notes on what makes the frame
+    or the call graph unknown (indirect calls, register-sized sp changes, ...)."""
+    funcs = _func_symbols(elf)
+    text = _run([_tool("arm-none-eabi-objdump"), "-d", "--no-show-raw-insn", str(elf)],
+                "arm-none-eabi-objdump").stdout
+    insns: dict[int, tuple[str, str]] = {}
+    for line in text.splitlines():
+        m = re.match(r"^\s*([0-9a-f]+):\t(\S+)(?:\t(.*))?$", line)
+        if m and not m.group(2).startswith(".") and re.fullmatch(r"[a-z][a-z0-9.]*", m.group(2)):
+            insns[int(m.group(1), 16)] = (m.group(2), (m.group(3) or "").split("@")[0].strip())
+    starts = sorted(funcs)
+    by_name = {n: a for a, (n, _) in funcs.items()}
+    names_at = _all_symbols(elf)
+
+    def owner(addr: int) -> tuple[str, int] | None:
+        i = bisect.bisect_right(starts, addr) - 1
+        if i >= 0 and addr < starts[i] + max(funcs[starts[i]][1], 2):
+            return funcs[starts[i]][0], starts[i]
+        return None
+
+    result: dict[str, dict] = {}
+    for start, (fname, size) in funcs.items():
+        end = start + size
+        addrs = sorted(a for a in insns if start <= a < end)
+        nxt = {a: b for a, b in zip(addrs, addrs[1:])}
+        calls: list[tuple[str, str, int]] = []
+        notes: list[str] = []
+        seen_notes: set[str] = set()
+
+        def note(msg: str) -> None:
+            if msg not in seen_notes:
+                seen_notes.add(msg)
+                notes.append(msg)
+
+        # instructions inside an IT block are conditional
+        cond_addr: set[int] = set()
+        for a in addrs:
+            mn = insns[a][0].lower()
+            if re.fullmatch(r"it[te]{0,3}", mn):
+                b = a
+                for _ in range(len(mn) - 1):
+                    b = nxt.get(b)
+                    if b is None:
+                        break
+                    cond_addr.add(b)
+
+        def edge(target: int, kind: str, depth: int, at: int) -> None:
+            veneer = next((n for n in names_at.get(target, []) if re.fullmatch(r"__\w+_veneer", n)), None)
+            if veneer and veneer[2:-7] in by_name:  # a linker veneer: no frame, jumps to its target
+                calls.append((veneer[2:-7], "veneer", depth))
+            elif target in funcs:
+                calls.append((funcs[target][0], kind, depth))
+            elif (o := owner(target)) is not None:
+                note(f"branch into the middle of {o[0]} at {at:#x}")
+                calls.append((o[0], kind, depth))
+            else:
+                note(f"call to an unknown address {target:#x} at {at:#x}")
+
+        depth_at: dict[int, int] = {}
+        table_depth: int | None = None
+        work = [(start, 0)] if start in insns else []
+        seeded: set[int] = set()
+        while True:
+            while work:
+                a, d = work.pop()
+                if a not in insns or not (start <= a < end):
+                    continue
+                if a in depth_at and depth_at[a] >= d:
+                    continue
+                if a in depth_at:
+                    note(f"stack depth differs where paths join at {a:#x} (the larger is used)")
+                if d > 1 << 20:
+                    note(f"stack grows without bound in a loop at {a:#x}")
+                    continue
+                depth_at[a] = d
+                mn, ops = insns[a]
+                base, cond = _split_mnemonic(mn)
+                cond = cond or a in cond_addr
+                args = [x.strip() for x in re.split(r",(?![^{]*\})", ops)] if ops else []
+                dest = args[0] if args else ""
+                tgt = re.search(r"([0-9a-f]+) <[^>]*>\s*$", ops)
+                target = int(tgt.group(1), 16) if tgt else None
+                nd, falls, ret = d, True, False
+                if base in ("push", "vpush") or (base in ("stmdb", "stmfd", "vstmdb") and dest == "sp!"):
+                    nd = d + _reglist_bytes(ops)[0]
+                elif base in ("pop", "vpop") or (base in ("ldm", "ldmia", "ldmfd", "vldmia", "vldm") and dest == "sp!"):
+                    nbytes, pc = _reglist_bytes(ops)
+                    nd, ret = d - nbytes, pc
+                elif base in ("ldr", "str", "ldrd", "strd", "vstr", "vldr") and "[sp" in ops:
+                    pre = re.search(r"\[sp, #(-?\d+)\]!", ops)
+                    post = re.search(r"\[sp\], #(-?\d+)", ops)
+                    if pre:
+                        nd = d - int(pre.group(1))
+                    elif post:
+                        nd = d - int(post.group(1))
+                    ret = base == "ldr" and dest == "pc"
+                elif base == "ldr" and dest == "pc":
+                    note(f"indirect jump (ldr pc) at {a:#x}")
+                    ret = True
+                elif dest == "sp" and base not in _NOT_SP_WRITES:
+                    src = args[1:]
+                    n = _imm(src[-1]) if src else None
+                    if base in ("sub", "subw") and n is not None and (len(src) == 1 or src[0] == "sp"):
+                        nd = d + n
+                    elif base in ("add", "addw") and n is not None and (len(src) == 1 or src[0] == "sp"):
+                        nd = d - n
+                    elif base == "mov":
+                        pass  # sp restored from a frame pointer (an epilogue): no growth
+                    else:
+                        note(f"register-sized stack adjustment '{mn} {ops}' at {a:#x}")
+                elif base == "bx":
+                    if dest != "lr":
+                        note(f"indirect jump (bx {dest}) at {a:#x}")
+                    ret = True
+                elif base == "blx" and target is None:
+                    note(f"indirect call (blx {dest}) at {a:#x}")
+                elif base in ("bl", "blx") and target is not None:
+                    if start <= target < end and target != start:
+                        work.append((target, d))  # a long intra-function branch
+                    else:
+                        edge(target, "call", d, a)
+                elif base in ("b", "cbz", "cbnz") and target is not None:
+                    if start <= target < end:
+                        work.append((target, d))
+                    else:
+                        edge(target, "tail call", d, a)
+                    falls = cond or base != "b"
+                elif base in ("tbb", "tbh") or (dest == "pc" and base in ("add", "mov")):
+                    note(f"jump table at {a:#x}: its targets are analysed at the depth of the jump")
+                    table_depth = d if table_depth is None else max(table_depth, d)
+                    falls = False
+                elif base == "udf":
+                    falls = False
+                if ret and not cond:
+                    falls = False
+                if nd < 0:
+                    note(f"pops more than was pushed at {a:#x}")
+                    nd = 0
+                if falls and a in nxt:
+                    work.append((nxt[a], nd if not cond else max(nd, d)))
+                    if cond and nd != d:
+                        work.append((nxt[a], min(nd, d)))
+            # code not reached from the entry (jump-table targets, padding after a no-return call)
+            rest = [a for a in addrs if a not in depth_at and a not in seeded]
+            if not rest:
+                break
+            seeded.add(rest[0])
+            work.append((rest[0], table_depth if table_depth is not None else max(depth_at.values(), default=0)))
+        result[fname] = {"frame": max(depth_at.values(), default=0), "calls": calls, "notes": notes}
+    return result
+
+
+def stack_analysis(elf: Path, su: dict[str, tuple[int, str]], entries: list[str]) -> dict:
+    """The worst call chain from each entry point of ``elf``; ``su`` the -fstack-usage frames
+    (function -> (bytes, qualifier)) of the compiled objects, used where present."""
+    dis = objdump_stack(elf)
+    frames: dict[str, tuple[int, str, list[str]]] = {}
+    for fn, info in dis.items():
+        notes = list(info["notes"])
+        if fn in su:
+            b, qual = su[fn]
+            if qual != "static":
+                notes.append(f"-fstack-usage calls its frame '{qual}'" + ("" if "bounded" in qual else
+                                                                        ": allocation of run-time size"))
+            frames[fn] = (b, "su", notes)
+        else:
+            frames[fn] = (info["frame"], "objdump", notes)
+
+    def successors(fn: str):
+        return [c for c, _, _ in dis[fn]["calls"]] if fn in dis else []
+
+    # recursion: every cycle of the call graph (DFS back edges)
+    cyc: dict[str, list[str]] = {}
+    state: dict[str, int] = {}
+
+    def dfs(fn: str, path: list[str]) -> None:
+        state[fn] = 1
+        path.append(fn)
+        for c in successors(fn):
+            if state.get(c) == 1:
+                loop = path[path.index(c):] + [c]
+                for f in loop[:-1]:
+                    cyc.setdefault(f, []).append("recursion: " + " -> ".join(loop))
+            elif c not in state:
+                dfs(c, path)
+        path.pop()
+        state[fn] = 2
+
+    for e in entries:
+        if e in dis and e not in state:
+            dfs(e, [])
+
+    memo: dict[str, tuple[int, list[tuple[str, str | None]]]] = {}
+    onpath: set[str] = set()
+
+    def worst(fn: str) -> tuple[int, list[tuple[str, str | None]]]:
+        if fn in memo:
+            return memo[fn]
+        frame = frames[fn][0] if fn in frames else 0
+        best: tuple[int, list[tuple[str, str | None]]] = (frame, [(fn, None)])
+        onpath.add(fn)
+        for callee, kind, depth in (dis[fn]["calls"] if fn in dis else []):
+            if callee in onpath:
+                continue  # recursion: reported, not followed
+            w, chain = worst(callee)
+            at = min(depth, frame) if kind == "tail call" else frame  # a tail call follows the epilogue
+            if at + w > best[0]:
+                best = (at + w, [(fn, None)] + [(chain[0][0], kind)] + chain[1:])
+        onpath.discard(fn)
+        memo[fn] = best
+        return best
+
+    def reachable(fn: str) -> list[str]:
+        seen, todo = [], [fn]
+        while todo:
+            f = todo.pop()
+            if f not in seen:
+                seen.append(f)
+                todo.extend(successors(f))
+        return seen
+
+    out: dict[str, dict] = {}
+    used: dict[str, dict] = {}
+    for e in entries:
+        if e not in dis:
+            out[e] = {"bytes": None, "chain": [], "exact": False, "notes": [f"{e} is not in {elf.name}"]}
+            continue
+        total, chain = worst(e)
+        notes: list[str] = []
+        for f in reachable(e):
+            if f not in frames:
+                notes.append(f"{f}: no frame known")
+                continue
+            used[f] = {"bytes": frames[f][0], "from": frames[f][1]}
+            for n in frames[f][2] + cyc.get(f, []):
+                msg = n if n.startswith("recursion") else f"{f}: {n}"
+                if msg not in notes:
+                    notes.append(msg)
+        # notes that do not weaken the bound
+        weak = [n for n in notes if "differs where paths join" not in n and "jump table" not in n
+                and "bounded" not in n]
+        out[e] = {"bytes": int(total),
+                  "chain": [{"function": f, "frame_bytes": frames.get(f, (0,))[0],
+                             "frame_from": frames.get(f, (0, "unknown"))[1], "reached_by": k} for f, k in chain],
+                  "exact": not weak, "notes": notes}
+    return {"entries": out, "frames": dict(sorted(used.items())),
+            "objdump_frames": {f: i["frame"] for f, i in dis.items()},
+            "calls": {f: sorted({c for c, _, _ in i["calls"]}) for f, i in dis.items()}}
+
+
+def chain_text(entry: dict) -> str:
+    """One entry point of stack_analysis as "f 368 -> g 24 -> ... = N B" (frames in bytes)."""
+    return " -> ".join(f"{c['function']} {c['frame_bytes']}" for c in entry["chain"]) + f" = {entry['bytes']} B"
+
+
+def _heap_references(objs: list[str]) -> list[str]:
+    """"file: function -> malloc" for every reference of a compiled object to a heap function
+    (its relocations; with -ffunction-sections each section names the function)."""
+    found = []
+    for obj in objs:
+        out = _run([_tool("arm-none-eabi-objdump"), "-r", obj], "arm-none-eabi-objdump -r").stdout
+        section = ""
+        for line in out.splitlines():
+            m = re.match(r"RELOCATION RECORDS FOR \[(.*)\]:", line)
+            if m:
+                section = m.group(1)
+                continue
+            parts = line.split()
+            if len(parts) == 3 and parts[2] in HEAP_SYMBOLS:
+                where = re.sub(r"^\.text\.", "", section)
+                found.append(f"{Path(obj).stem}.c: {where} -> {parts[2]}")
+    return sorted(set(found))
+
+
+def _entry_points(obj: Path, name: str) -> list[str]:
+    """The generated code's public functions: global text symbols NAME_* of NAME.o."""
+    out = _run([_tool("arm-none-eabi-nm"), "--defined-only", str(obj)], "arm-none-eabi-nm").stdout
+    return sorted(p[2] for p in (ln.split() for ln in out.splitlines())
+                  if len(p) == 3 and p[1] == "T" and p[2].startswith(f"{name}_"))
+
+
+class HeapError(RollgenError):
+    """The firmware would allocate: a compiled object or a link references a heap function."""
+
+
+def _refuse_heap(what: str) -> None:
+    raise HeapError(f"the firmware is refused: {what}. The generated code must not allocate "
+                       f"(report.json's heap_bytes 0 rests on this check)")
+
+
+def _link(gcc: str, build: Path, objs: list[str], elf: Path, extra: list[str] = ()) -> None:
+    cmd = [gcc, *ARM_FLAGS, "-nostartfiles", "--specs=nano.specs", "-T", str(build / "mps2_an386.ld"),
+           "-Wl,--gc-sections", *extra, *objs, "-lm", "-lc", "-lgcc", "-o", str(elf)]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        err = (r.stderr or r.stdout).strip()
+        heap = [h for h in HEAP_SYMBOLS if re.search(rf"\b{h}\b", err)]
+        if heap:
+            lines = [ln.split(": ", 1)[-1] for ln in err.splitlines()
+                     if any(re.search(rf"\b{h}\b", ln) for h in HEAP_SYMBOLS)]
+            _refuse_heap(f"linking {elf.name} pulls in heap functions ({', '.join(heap)}) through the C library:\n  "
+                         + "\n  ".join(lines[:6]))
+        raise ToolchainError(f"linking the firmware failed:\n{err}")
+    syms = _symbols(elf)
+    heap = [h for h in HEAP_SYMBOLS if h in syms]
+    if heap:
+        callers = [f for f, callees in stack_analysis(elf, {}, [])["calls"].items()
+                   if f not in HEAP_SYMBOLS and set(callees) & set(HEAP_SYMBOLS)]
+        _refuse_heap(f"{elf.name} links heap functions ({', '.join(heap)}), called from {', '.join(callers) or '?'}")
 
 
 def build_and_run(name: str, c_files: dict[str, str], states: np.ndarray, refs: np.ndarray, params: np.ndarray,
                   nq: int, out: Path, timeout: float = 600) -> dict:
-    """Build the firmware into ``out`` (fw.elf and its build folder) and run it; the raw results."""
+    """Build the firmware into ``out`` (NAME.elf and its build folder) and run it; the raw results.
+
+    Every .c of ``c_files`` is compiled (NAME.c first). Refused (RollgenError) when any object
+    references a heap function or a link pulls one in. Besides NAME.elf (what main.c uses: the
+    control law), build/NAME_entries.elf keeps every NAME_* entry point for the stack analysis."""
     gcc = _tool("arm-none-eabi-gcc")
-    qemu = _tool("qemu-system-arm")
     fw = firmware_dir()
     out = Path(out).resolve()
     build = out / "build"
@@ -129,20 +542,25 @@ def build_and_run(name: str, c_files: dict[str, str], states: np.ndarray, refs: 
     for fname, text in c_files.items():
         (build / fname).write_text(text)
     (build / "samples.h").write_text(samples_header(name, states, refs, params, nq))
+    generated = sorted((f for f in c_files if f.endswith(".c")), key=lambda f: (f != f"{name}.c", f))
     objs = []
-    for src in (f"{name}.c", "startup.c", "semihost.c", "main.c"):
+    for src in (*generated, "startup.c", "semihost.c", "main.c"):
         obj = build / (Path(src).stem + ".o")
         _run([gcc, *ARM_FLAGS, *STRICT, "-ffunction-sections", "-fdata-sections", "-fstack-usage",
               f"-DHAND={name}", "-I", str(build), "-c", str(build / src), "-o", str(obj)],
              f"arm-none-eabi-gcc {src}", cwd=build)
         objs.append(str(obj))
+    refs_heap = _heap_references(objs)
+    if refs_heap:
+        _refuse_heap("the code calls heap functions (" + "; ".join(refs_heap) + ")")
     elf = out / f"{name}.elf"
-    _run([gcc, *ARM_FLAGS, "-nostartfiles", "--specs=nano.specs", "-T", str(build / "mps2_an386.ld"),
-          "-Wl,--gc-sections", *objs, "-lm", "-lc", "-lgcc", "-o", str(elf)], "linking the firmware")
+    _link(gcc, build, objs, elf)
+    entries = _entry_points(build / f"{name}.o", name)
+    stack_elf = build / f"{name}_entries.elf"
+    _link(gcc, build, objs, stack_elf, [f"-Wl,--undefined={e}" for e in entries])
+    stack = stack_analysis(stack_elf, stack_usage_files(build.glob("*.su")), entries)
+    qemu = _tool("qemu-system-arm")
     syms = _symbols(elf)
-    heap = [s for s in HEAP_SYMBOLS if s in syms]
-    if heap:
-        raise RollgenError(f"the firmware links heap functions ({', '.join(heap)}): the generated code must not allocate")
     begin, end = syms["rg_mark_begin"] & ~1, syms["rg_mark_end"] & ~1
     counts = out / "build" / "count.txt"
     cmd = [qemu, "-M", "mps2-an386", "-nographic", "-semihosting-config", "enable=on,target=native",
@@ -162,26 +580,37 @@ def build_and_run(name: str, c_files: dict[str, str], states: np.ndarray, refs: 
     sec = _sections(elf)
     su = _stack_usage(build, name)
     return {"exit_status": r.returncode, "status": status, "tau": tau, "regions": regions, "instructions": total,
-            "empty_region": last, "sections": sec, "stack": su, "elf": elf}
+            "empty_region": last, "sections": sec, "stack": su, "stack_analysis": stack, "elf": elf}
 
 
 def report(name: str, raw: dict, host_tau: np.ndarray) -> dict:
-    """report.json: sizes, stack, heap, instructions per call, agreement with the host."""
+    """report.json: sizes, stack (the worst call chain of every entry point), heap, instructions
+    per call, agreement with the host."""
     n = len(host_tau)
     per_call = (raw["instructions"] - raw["empty_region"]) / max(1, raw["regions"] - 1) - raw["empty_region"]
     scale = np.maximum(np.max(np.abs(host_tau), axis=1), 1e-6)
     rel = np.max(np.abs(raw["tau"] - host_tau), axis=1) / scale
     sec = raw["sections"]
     fn_stack = {k: v for k, v in raw["stack"].items() if k.startswith(name)}
+    chains = {e: {**c, "text": chain_text(c)} for e, c in raw["stack_analysis"]["entries"].items()}
+    worst = max(chains.values(), key=lambda c: c["bytes"] or 0)
     return {
         "hand": name,
         "target": "Cortex-M4F (QEMU mps2-an386), " + " ".join(ARM_FLAGS),
         "text_bytes": int(sec.get(".text", 0) + sec.get(".ARM.exidx", 0)),
         "data_bytes": int(sec.get(".data", 0)),
         "bss_bytes": int(sec.get(".bss", 0)),
-        "stack_bytes": int(max(fn_stack.values())) if fn_stack else 0,
+        "stack_bytes": worst["bytes"],
+        "worst_stack_chain": worst["chain"],
+        "worst_stack_chain_text": chain_text(worst),
+        "stack_bound_exact": all(e["exact"] for e in chains.values()),
+        "stack_bound_notes": sorted({n for e in chains.values() for n in e["notes"]}),
+        "stack_chains": chains,
+        "stack_method": STACK_METHOD,
         "stack_bytes_per_function": fn_stack,
+        "stack_frame_bytes": {f: v["bytes"] for f, v in raw["stack_analysis"]["frames"].items()},
         "heap_bytes": 0,
+        "heap_bytes_how": HEAP_NOTE,
         "instructions_per_control_call": float(per_call),
         "samples": int(n),
         "max_rel_err_vs_host": float(np.max(rel)),

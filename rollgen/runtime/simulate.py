@@ -202,7 +202,7 @@ def describe_stop(stop: dict) -> str:
 
 def friction_ratios(traj: Trajectory, mu: float) -> tuple[np.ndarray, np.ndarray]:
     """Per step and contact: the normal force f_n = f . n (n the inward object normal) and the
-    friction ratio |f_t| / (mu f_n), infinite when f_n <= 0 (CONVENTIONS 1)."""
+    friction ratio |f_t| / (mu f_n), infinite when f_n <= 0 (docs/interface.md §1.5)."""
     return cone_ratios(traj.fc, traj.frames, mu)
 
 
@@ -220,13 +220,26 @@ def cone_ratios(fc: np.ndarray, frames: np.ndarray, mu: float) -> tuple[np.ndarr
 
 
 def linear_error_prediction(E0: np.ndarray, Ed0: np.ndarray, kp: float, kv: float, t: np.ndarray) -> np.ndarray:
-    """E(t) of Eddot + kv Edot + kp E = 0 from E(0), Edot(0) (CHS 4.15), per coordinate."""
-    A = np.array([[0.0, 1.0], [-kp, -kv]])
-    out = np.empty((len(t), len(E0)))
-    for k, tk in enumerate(t):
-        Phi = scipy.linalg.expm(A * tk)
-        out[k] = Phi[0, 0] * E0 + Phi[0, 1] * Ed0
-    return out
+    """E(t) of Eddot + kv Edot + kp E = 0 from E(0), Edot(0) (CHS 4.15), per coordinate, in
+    closed form: with a = -kv/2 and w^2 = kp - kv^2/4,
+
+        E(t) = e^(a t) (E0 C(t) + (Ed0 - a E0) S(t)),
+
+    C = cos(w t), S = sin(w t)/w (underdamped); cosh, sinh/|w| (overdamped); 1, t (critical,
+    the memo's kp = 25, kv = 10).  Example: kp = 25, kv = 10, E0 = 1, Ed0 = 0 gives
+    (1 + 5 t) e^(-5 t)."""
+    t = np.asarray(t, float)[:, None]
+    a = -0.5 * kv
+    w2 = kp - 0.25 * kv * kv
+    if abs(w2) <= 1e-12 * kp:
+        C, S = np.ones_like(t), t
+    elif w2 > 0:
+        w = np.sqrt(w2)
+        C, S = np.cos(w * t), np.sin(w * t) / w
+    else:
+        w = np.sqrt(-w2)
+        C, S = np.cosh(w * t), np.sinh(w * t) / w
+    return np.exp(a * t) * (np.asarray(E0)[None, :] * C + (np.asarray(Ed0) - a * np.asarray(E0))[None, :] * S)
 
 
 def summarize(traj: Trajectory, man: dict, params: np.ndarray, wall: float) -> dict:

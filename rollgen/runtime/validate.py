@@ -1,11 +1,14 @@
 """Validation of generated code at seeded random consistent states.
 
 Checks, each with its worst error over the states and a stated tolerance:
-- every generated function against the SymPy model evaluated numerically (relative 1e-10);
+- every generated function against the SymPy model evaluated numerically (relative 1e-10) -- a
+  consistency check: both evaluate the same staged graph, so it catches emitter and printer
+  errors, not modelling errors; the physics is checked by the independent references below;
 - G and J-bar against finite differences of the material contact-point velocities (CHS 2.5, 3.8);
 - Gdot and J-bar-dot (the model's) against differences of the C's G and J-bar along the motion;
 - the acceleration constraint (CHS 4.9) of the C plant, by differences along the motion;
-- the contact rates, through the constraint residual staying O(h^2) (ERRATA E2);
+- the contact rates, through the constraint residual staying O(h^2) (ERRATA E2): the measured
+  order (log-log slope over h, 2h, 4h, where the residual is far above round-off);
 - the closed-loop identity Xddot = Xd_ddot + Kv Edot + Kp E (ERRATA E1, CHS 4.15).
 """
 
@@ -17,6 +20,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 H = 1e-6
+ORDER_FLOOR = 1e-10  # residuals below this are round-off, not a measurable O(h^2) term
 
 
 @dataclass
@@ -59,6 +63,7 @@ def validate(man: dict, c, model, quantities: Callable, states: list[np.ndarray]
     def record(name, err):
         worst[name] = max(worst.get(name, 0.0), float(err) if np.isfinite(err) else np.inf)
 
+    measured_order = 0
     for x, t in zip(states, times):
         ref = c.reference(t, params)
         record("reference: C vs SymPy", _rel(ref, model.reference(t, params)))
@@ -108,15 +113,26 @@ def validate(man: dict, c, model, quantities: Callable, states: list[np.ndarray]
         record("acceleration constraint of the plant (CHS 4.9), FD", float(np.max(np.abs(d))) / max(1.0, float(np.max(np.abs(acc)))))
 
         res = lambda y: float(np.max(np.abs(c.constraint_residual(y, params))))  # noqa: E731
-        r1, r2 = res(x + 1e-3 * v), res(x + 5e-4 * v)
-        record("contact rates: residual after a 1e-3 step (O(h^2))", r1)
-        record("contact rates: residual ratio r(h/2) / r(h) (O(h^2) gives 1/4)", r2 / r1 if r1 > 1e-13 else 0.0)
+        fr = c.contact_frames(x, params).reshape(nc, 4)
+        size = max(float(np.max(np.hypot(fr[:, 0] - x[0], fr[:, 1] - x[1]))), 1e-9)  # scale-free: per hand size
+        record("contact rates: residual after a 1e-3 step / hand size (O(h^2))", res(x + 1e-3 * v) / size)
+        h0 = 1e-3
+        while res(x + h0 * v) < ORDER_FLOOR and h0 < 0.1:  # a step long enough to see the h^2 term
+            h0 *= 4
+        hs = np.array([4 * h0, 2 * h0, h0])
+        r = np.array([res(x + h * v) for h in hs])
+        if np.all(r >= ORDER_FLOOR):
+            measured_order += 1
+            slope = float(np.polyfit(np.log(hs), np.log(r), 1)[0])
+            record("contact rates: order of the residual in h (|slope - 2|; O(h^2))", abs(slope - 2.0))
 
         E = ref[0:3] - x[0:3]
         Ed = ref[3:6] - x[3:6]
         a = ref[6:9] + params[1] * Ed + params[0] * E
         record("closed loop: Xddot = Xd_ddot + Kv Edot + Kp E (E1)", _rel(acc[:3], a))
 
+    if not measured_order:  # never passes by default: the order must have been measured somewhere
+        record("contact rates: order of the residual in h (|slope - 2|; O(h^2))", np.inf)
     tols = {
         "C vs SymPy": 1e-10,
         "FD of object": 1e-7,
@@ -124,13 +140,16 @@ def validate(man: dict, c, model, quantities: Callable, states: list[np.ndarray]
         "along the motion": 1e-6,
         "acceleration constraint": 1e-6,
         "after a 1e-3 step": 1e-5,
-        "residual ratio": 0.34,
+        "order of the residual": 0.15,
         "closed loop": 1e-9,
     }
     checks = []
     for name, err in worst.items():
         tol = next(v for k, v in tols.items() if k in name)
-        checks.append(Check(name, err, tol))
+        note = "consistency: the same staged graph" if "C vs SymPy" in name else ""
+        if "order of the residual" in name:
+            note = f"measured at {measured_order} of {len(states)} states"
+        checks.append(Check(name, err, tol, note))
     return checks
 
 
@@ -138,7 +157,8 @@ def table(checks: list[Check]) -> str:
     w = max(len(c.name) for c in checks)
     lines = [f"{'check':<{w}}  {'worst error':>12}  {'tolerance':>10}  result", "-" * (w + 36)]
     for c in checks:
-        lines.append(f"{c.name:<{w}}  {c.worst:>12.3e}  {c.tol:>10.1e}  {'ok' if c.ok else 'FAIL'}")
+        lines.append(f"{c.name:<{w}}  {c.worst:>12.3e}  {c.tol:>10.1e}  {'ok' if c.ok else 'FAIL'}"
+                     + (f"  ({c.note})" if c.note else ""))
     return "\n".join(lines)
 
 
