@@ -160,11 +160,12 @@ def cmd_simulate(args) -> int:
     params, x0 = _runtime_params(hand, args)
     duration = spec.duration if args.duration is None else args.duration
     if args.backend == "casadi":
-        from .pipeline import casadi_for
+        from .pipeline import casadi_for, check_motion
         from .runtime.casadi_sim import simulate_casadi
-
         from .runtime.simulate import hand_size
 
+        if not args.no_reach_check:
+            check_motion(hand, params, x0, duration, limits)
         traj, summary = simulate_casadi(casadi_for(model), man, x0, params, args.dt, duration, limits,
                                         hand_size(man, hand.c.contact_frames, x0, params))
     else:

@@ -209,15 +209,22 @@ def prepare(spec: HandSpec | str, internal_force: str | None = None, progress=No
     return Hand(spec_obj, model, lib, c, man, params, x0)
 
 
-def run_closed_loop(hand: Hand, params, x0, duration: float, dt: float, limits, reach: bool = True, progress=False):
-    """The watched closed loop of a prepared hand: the reachability check of the desired motion,
-    then the simulation (``runtime.simulate``) scaled to the hand's size."""
+def check_motion(hand: Hand, params, x0, duration: float, limits) -> None:
+    """Before simulating: is the desired motion reachable (runtime.assemble.check_reachable)?"""
     from .runtime.assemble import check_reachable
+
+    c = hand.c
+    check_reachable(hand.man, c.constraint_residual, c.grasp_map, c.hand_jacobian, c.reference, params, x0,
+                    duration, limits.cond_jbar, kappa_sum=curvature_sums(hand.model))
+
+
+def run_closed_loop(hand: Hand, params, x0, duration: float, dt: float, limits, reach: bool = True, progress=False):
+    """The watched closed loop of a prepared hand on its compiled C: the reachability check of
+    the desired motion (``check_motion``), then the simulation (``runtime.simulate``) with the
+    limits scaled to the hand's size."""
     from .runtime.simulate import hand_size, simulate
 
-    c, man = hand.c, hand.man
-    size = hand_size(man, c.contact_frames, x0, params)
+    size = hand_size(hand.man, hand.c.contact_frames, x0, params)
     if reach:
-        check_reachable(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, c.reference, params, x0,
-                        duration, limits.cond_jbar, kappa_sum=curvature_sums(hand.model))
-    return simulate(hand.lib, man, x0, params, dt, duration, progress=progress, limits=limits, size=size)
+        check_motion(hand, params, x0, duration, limits)
+    return simulate(hand.lib, hand.man, x0, params, dt, duration, progress=progress, limits=limits, size=size)

@@ -2,17 +2,16 @@
 generated grasp_quality against NumPy's SVD, and `rollgen analyze` on both memo hands."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from rollgen import pipeline
-from rollgen.runtime.analysis import analyze, analyze_state, null_basis
+from rollgen import cli, pipeline
+from rollgen.runtime.analysis import analyze, epsilon_l1, null_basis
 from rollgen.spec.load import load_spec_text
 from conftest import SPECS
+from test_independent import HANDS, Rail, grasp_map, hand_jacobian, rail_contacts_at_rest, two_finger_contacts_at_rest
 
 R = 0.3
 
@@ -83,29 +82,45 @@ def test_nguyen_two_contacts(mu, closure):
     rep = analyze(_G(points), np.eye(4), points, normals, mu, np.zeros(3), ["a", "b"])
     assert rep.rank_G == 3
     assert rep.force_closure is closure and rep.prehensile is closure
+    eps = epsilon_l1(points, normals, mu)  # the hull computation itself, not the report's shortcut
     if not closure:
-        assert rep.epsilon_l1 == 0
+        assert eps == 0 and rep.epsilon_l1 == 0
         assert any("binding cone is contact" in m for m in rep.messages)
+    else:
+        assert eps > 1e-2 and rep.epsilon_l1 == eps
 
 
 def test_three_frictionless_contacts_are_not_force_closure():
+    """Three radial contacts 120 degrees apart.  mu = 0 is refused (the early return for a cone
+    without interior); any mu > 0 is prehensile, through the LP: f_i = n_i / 3 is internal and
+    gives the optimal margin exactly mu / 3 (sum_i (mu n_i.f_i - |t_i.f_i|) <= mu sum n_i.f_i = mu
+    bounds the smallest term), checked to 1e-9 for mu = 1e-3 and 0.4.  Closed form of epsilon_l1:
+    the three primitive wrenches n_i + mu t_i all have moment -mu R / lambda = -mu, so they span
+    the facet at distance mu, the nearest one for these mu (the force triangle is far wider)."""
     ang = np.pi / 2 + 2 * np.pi * np.arange(3) / 3
     points = R * np.column_stack([np.cos(ang), np.sin(ang)])
     normals = -points / R
     rep = analyze(_G(points), np.eye(6), points, normals, 0.0, np.zeros(3), ["a", "b", "c"])
     assert rep.rank_G == 3 and not rep.prehensile and not rep.force_closure and rep.epsilon_l1 == 0
     assert any("mu = 0" in m for m in rep.messages)
-    rep = analyze(_G(points), np.eye(6), points, normals, 0.4, np.zeros(3), ["a", "b", "c"])
-    assert rep.force_closure  # with friction the same grasp is force closure
+    for mu in (1e-3, 0.4):  # with friction, however little, the same grasp is force closure
+        rep = analyze(_G(points), np.eye(6), points, normals, mu, np.zeros(3), ["a", "b", "c"])
+        assert rep.prehensile and rep.force_closure, rep.messages
+        assert abs(rep.prehensility_margin - mu / 3) <= 1e-9, rep.prehensility_margin
+        assert abs(epsilon_l1(points, normals, mu) - mu) <= 1e-12
 
 
 def test_generated_grasp_quality_matches_svd(hand):
+    """grasp_quality (C and CasADi) against numpy's SVD of G J-bar^-T and cond(J-bar) built from
+    the independent G and J-bar of test_independent (relative 1e-9)."""
     _, c, man = pipeline.compiled(hand.model)
     fns = pipeline.casadi_for(hand.model)
+    H = HANDS[hand.name]
     for x in hand.states:
-        G = c.grasp_map(x, hand.params).reshape(3, -1)
-        J = c.hand_jacobian(x, hand.params).reshape(2 * hand.nc, hand.nq)
+        G = grasp_map(H, x)
+        J = hand_jacobian(H, x)
         sv = np.linalg.svd(G @ np.linalg.inv(J).T, compute_uv=False)
+        assert sv.min() < 0.99 * sv.max()  # the two indices differ
         expect = [sv.min(), sv.max(), np.linalg.cond(J)]
         np.testing.assert_allclose(c.grasp_quality(x, hand.params), expect, rtol=1e-9)
         np.testing.assert_allclose(np.array(fns["grasp_quality"](x, hand.params)).ravel(), expect, rtol=1e-9)
@@ -126,19 +141,34 @@ def test_grasp_quality_isotropic_case_is_finite():
 
 
 @pytest.mark.parametrize("name", list(SPECS))
-def test_analyze_command_on_memo_hands(name, tmp_path):
+def test_analyze_command_on_memo_hands(name, tmp_path, capsys):
+    """`rollgen analyze` (in-process): the state it analyses is the initial grasp solved
+    independently (test_independent: brentq on the rails, fsolve for the 2-link fingers; 1e-9),
+    and its indices are numpy's SVD of G J-bar^-T and cond(J-bar) of the independent G and
+    J-bar at that state (relative 1e-9)."""
     js, pics = tmp_path / "a.json", tmp_path / "pics"
-    r = subprocess.run([sys.executable, "-m", "rollgen", "analyze", str(SPECS[name]), "--json", str(js),
-                        "--along-trajectory", "--samples", "40", "--plot", str(pics)], capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    code = cli.main(["analyze", str(SPECS[name]), "--json", str(js), "--along-trajectory", "--samples", "40",
+                     "--plot", str(pics)])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "force closure throughout" in out
     doc = json.loads(js.read_text())
     for key in ("state", "rank_G", "prehensile", "force_closure", "manipulability_index", "force_closure_index",
                 "epsilon_l1", "cond_jbar"):
         assert key in doc
     assert doc["force_closure"] and doc["prehensile"] and doc["rank_G"] == 3
-    assert 0 < doc["epsilon_l1"] < 1 and doc["manipulability_index"] <= doc["force_closure_index"]
-    model = pipeline.model_for(str(SPECS[name]))
-    np.testing.assert_allclose(doc["state"], pipeline.assembled_state(model), atol=1e-12)
+    assert 0 < doc["epsilon_l1"] < 1
+    H = HANDS[name]
+    x = rail_contacts_at_rest() if H is Rail else two_finger_contacts_at_rest()
+    d = np.asarray(doc["state"]) - x
+    d[6 + 2 * H.nq:] = (d[6 + 2 * H.nq:] + np.pi) % (2 * np.pi) - np.pi  # curve parameters mod 2 pi
+    assert np.max(np.abs(d)) <= 1e-9, d
+    G, J = grasp_map(H, x), hand_jacobian(H, x)
+    assert np.linalg.matrix_rank(G) == 3
+    sv = np.linalg.svd(G @ np.linalg.inv(J).T, compute_uv=False)
+    assert doc["manipulability_index"] == pytest.approx(sv.min(), rel=1e-9)
+    assert doc["force_closure_index"] == pytest.approx(sv.max(), rel=1e-9)
+    assert doc["cond_jbar"] == pytest.approx(np.linalg.cond(J), rel=1e-9)
     tr = doc["trajectory"]
     assert len(tr["t"]) == 40 and all(tr["force_closure"])
     with Image.open(pics / "grasp.png") as im:

@@ -100,6 +100,13 @@ def test_c_consistent_with_lambdified_program(hand):
                                        rtol=1e-10, atol=1e-12)
 
 
+def _desired_pose(name: str, t: float) -> list[float]:
+    """X_d(t) of the shipped specs, written out by hand (docs/interface.md §5)."""
+    if name == "two_finger_ellipse":
+        return [0.1 * np.cos(t), 1.2 + 0.1 * np.sin(t), 0.2 * np.sin(t)]
+    return [0.1 * np.sin(t), 0.05 * np.sin(2 * t), 0.2 * np.sin(t)]
+
+
 def test_emitted_sincos_matches_libm_everywhere(hand):
     """The reference trajectory's sin/cos go through the emitted sincos: compare with NumPy at
     many times, including near multiples of pi/2 and beyond the reduction limit (libm path)."""
@@ -107,10 +114,7 @@ def test_emitted_sincos_matches_libm_everywhere(hand):
     ts = np.concatenate([np.linspace(-50, 50, 2001), np.pi / 4 * np.arange(-40, 41), [1e5 - 1, 1e5 + 1, 3e7]])
     for t in ts:
         ref = c.reference(t, hand.params)
-        if hand.name == "two_finger_ellipse":
-            expect = [0.1 * np.cos(t), 1.2 + 0.1 * np.sin(t), 0.2 * np.sin(t)]
-        else:
-            expect = [0.1 * np.sin(t), 0.05 * np.sin(2 * t), 0.2 * np.sin(t)]
+        expect = _desired_pose(hand.name, t)
         np.testing.assert_allclose(ref[:3], expect, rtol=0, atol=1e-16 * max(1.0, abs(t)) + 1e-16)
 
 
@@ -123,10 +127,7 @@ def test_emitted_sincos_of_the_float_build(hand):
                          [1e4 - 1, 1e4 + 1, -3e7]]).astype(np.float32).astype(float)
     for t in ts:
         ref = c.reference(t, hand.params)
-        if hand.name == "two_finger_ellipse":
-            expect = [0.1 * np.cos(t), 1.2 + 0.1 * np.sin(t), 0.2 * np.sin(t)]
-        else:
-            expect = [0.1 * np.sin(t), 0.05 * np.sin(2 * t), 0.2 * np.sin(t)]
+        expect = _desired_pose(hand.name, t)
         np.testing.assert_allclose(ref[:3], expect, rtol=0, atol=2e-7, err_msg=f"t={t}")
 
 

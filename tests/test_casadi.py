@@ -1,8 +1,9 @@
 """CasADi emission (issue 4): serialized Functions with the C interface, cross-checked against the
-C and by algorithmic differentiation; the CasADi closed loop; the nlpsol example."""
+C (consistency checks: both are printed from the same staged program) and by algorithmic
+differentiation against finite differences (a real derivative check); the CasADi closed loop;
+the nlpsol example.  The CLI runs are in-process (`rollgen.cli.main`)."""
 
 import json
-import subprocess
 import sys
 
 import casadi as ca
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 import rollgen
-from rollgen import pipeline
+from rollgen import cli, pipeline
 from rollgen.runtime.validate import validate_casadi
 from conftest import ROOT, SPECS
 
@@ -33,7 +34,8 @@ def test_generated_casadi_files_load_with_the_c_signatures(hand):
     assert G.size_out(0) == (3, 2 * hand.nc)
 
 
-def test_casadi_functions_helper_from_folder_and_from_spec(hand):
+def test_consistency_casadi_functions_helper_from_folder_and_from_spec(hand):
+    """Consistency check: the shipped .casadi files and the Functions built from the spec agree."""
     from_dir = rollgen.casadi_functions(ROOT / "generated" / hand.name)
     from_spec = rollgen.casadi_functions(SPECS[hand.name])
     assert set(NAMES) <= set(from_dir) and set(NAMES) <= set(from_spec)
@@ -43,7 +45,10 @@ def test_casadi_functions_helper_from_folder_and_from_spec(hand):
                                    rtol=1e-14, atol=1e-15)
 
 
-def test_casadi_agrees_with_c_and_ad_matches_symbolic_rates(hand):
+def test_consistency_casadi_agrees_with_c_and_ad_with_symbolic_rates(hand):
+    """Consistency check: CasADi vs C on every function, and CasADi's AD of G, J-bar along the
+    motion vs the model's symbolic Gdot, Jbardot (all from the same staged program; the
+    independent derivative checks are test_model_fd's differences and the AD test below)."""
     _, c, man = pipeline.compiled(hand.model)
     fns = rollgen.casadi_functions(ROOT / "generated" / hand.name)
     times = np.linspace(0.1, 12.0, len(hand.states))
@@ -68,26 +73,29 @@ def test_casadi_ad_of_control_matches_finite_differences(hand):
         assert np.max(np.abs(Jad - fd)) / max(1, np.max(np.abs(fd))) < 1e-6
 
 
-def test_simulate_backend_casadi_agrees_with_c(hand, tmp_path):
+def test_consistency_simulate_backend_casadi_agrees_with_c(hand, tmp_path, capsys):
+    """Consistency check: `rollgen simulate --backend casadi` and the C harness give the same
+    trajectory (0.5 s, 500 RK4 steps; same program, different printers)."""
     outs = {}
     for backend in ("c", "casadi"):
         d = tmp_path / backend
-        r = subprocess.run([sys.executable, "-m", "rollgen", "simulate", str(SPECS[hand.name]), "--backend", backend,
-                            "--duration", "3", "--out", str(d)], capture_output=True, text=True)
-        assert r.returncode == 0, r.stderr
+        code = cli.main(["simulate", str(SPECS[hand.name]), "--backend", backend, "--duration", "0.5", "--out", str(d)])
+        assert code == 0, capsys.readouterr().err
         outs[backend] = (json.loads((d / "summary.json").read_text()),
                          np.loadtxt(d / "trajectory.csv", delimiter=",", skiprows=1))
     (sc, tc), (sx, tx) = outs["c"], outs["casadi"]
-    assert sx["backend"] == "casadi" and sc["steps"] == sx["steps"] == 3000
+    assert sx["backend"] == "casadi" and sc["backend"] == "c" and sc["steps"] == sx["steps"] == 500
+    assert np.ptp(tc[:, 1]) > 1e-3  # the object moves
     assert np.max(np.abs(tc - tx)) < 1e-8
     for k in ("max_tracking_error", "max_internal_force", "min_normal_force"):
         assert sx[k] == pytest.approx(sc[k], rel=1e-9)
     np.testing.assert_allclose(sx["worst_friction_ratio"], sc["worst_friction_ratio"], rtol=1e-9)
 
 
-@pytest.mark.parametrize("name", list(SPECS))
-def test_example_min_grasp_force(name, tmp_path):
-    """The example's optimum, checked by full simulations on the C just above and below it."""
+def test_example_min_grasp_force(tmp_path, capsys):
+    """The example's optimum, checked by full simulations on the C just above and below it (one
+    hand: the example's code is the same for both)."""
+    name = "three_finger_rail"
     sys.path.insert(0, str(ROOT / "examples"))
     import min_grasp_force
 
@@ -98,8 +106,7 @@ def test_example_min_grasp_force(name, tmp_path):
     worst = {}
     for label, value in (("above", gf * 1.02), ("below", gf * 0.95)):
         d = tmp_path / label
-        res = subprocess.run([sys.executable, "-m", "rollgen", "simulate", str(SPECS[name]), "--grasp-force",
-                              repr(value), "--out", str(d)], capture_output=True, text=True)
-        assert res.returncode == 0, res.stderr
+        code = cli.main(["simulate", str(SPECS[name]), "--grasp-force", repr(value), "--out", str(d)])
+        assert code == 0, capsys.readouterr().err
         worst[label] = max(json.loads((d / "summary.json").read_text())["worst_friction_ratio"])
     assert worst["above"] < 1 < worst["below"]

@@ -1,18 +1,19 @@
 """The optimal internal force (issue 5): the generated QP against SciPy's solution of the same
-problem, infeasible cases, and the closed-loop runs of both memo hands with pictures."""
+problem written independently (G and the contact normals from test_independent's NumPy model of
+the hands), infeasible cases, and the closed-loop runs of both memo hands with pictures.  The CLI
+runs are in-process (`rollgen.cli.main`), reusing the session's derivations."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 from PIL import Image
 from scipy.optimize import linprog, minimize
 
-from rollgen import pipeline
+from rollgen import cli, pipeline
 from rollgen.runtime.qp import min_norm_qp
 from conftest import SPECS
+from test_independent import HANDS, contacts, grasp_map
 
 
 @pytest.fixture(scope="module", params=list(SPECS))
@@ -24,18 +25,21 @@ def optimal(request):
 
 
 def _problem(c, man, x, ref, params):
-    """The QP written independently of rollgen's staging: variables f_N (2NC)."""
+    """The QP written independently of rollgen's staging: variables f_N (2NC); G and the inward
+    normals from the independent NumPy model (test_independent), mu = 0.5 from the spec."""
     nc = man["nc"]
-    G = c.grasp_map(x, params).reshape(3, 2 * nc)
-    m_o, j_o = 1.0, 0.1  # both memo hands (CONVENTIONS 4); no gravity
+    H = HANDS[man["name"]]
+    G = grasp_map(H, x)
+    m_o, j_o = H.m_o, H.j_o  # no gravity in the memo hands
     kp, kv = params[0], params[1]
     a = ref[6:9] + kv * (ref[3:6] - x[3:6]) + kp * (ref[0:3] - x[0:3])
     fA = np.linalg.pinv(G) @ (np.diag([m_o, m_o, j_o]) @ a)
-    frames = c.contact_frames(x, params).reshape(nc, 4)
-    mu_eff, f_min = man["mu"] - params[3], params[4]
+    normals = [k["n_in"] for k in contacts(H, x)]
+    assert man["mu"] == 0.5
+    mu_eff, f_min = 0.5 - params[3], params[4]
     A, b = [], []
     for i in range(nc):
-        n = frames[i, 2:]
+        n = normals[i]
         t = np.array([-n[1], n[0]])
         for row, lo in ((n, f_min), (mu_eff * n - t, 0.0), (mu_eff * n + t, 0.0)):
             r = np.zeros(2 * nc)
@@ -93,11 +97,17 @@ def test_infeasible_gives_status_and_least_violation(optimal):
 
 
 def test_numpy_qp_reference_matches_scipy_on_random_problems():
+    """Feasible: the min-norm point against SLSQP (1e-6).  Infeasible: the least worst violation
+    against HiGHS' LP min t s.t. C v + t >= d, which is then bounded (a recession direction with
+    t -> -inf would give C v > 0, making the QP feasible), so its status must be 0 (optimal) and
+    t > 0; 1e-8.  Both kinds occur among the 40 problems."""
     rng = np.random.default_rng(1)
+    kinds = {0: 0, 1: 0}
     for _ in range(40):
         k, m = rng.integers(1, 4), rng.integers(3, 9)
         C, d = rng.normal(size=(m, k)), rng.normal(size=m)
         y, status = min_norm_qp(C, d)
+        kinds[status] += 1
         if status == 0:
             res = minimize(lambda v: v @ v, np.zeros(k), jac=lambda v: 2 * v, method="SLSQP",
                            constraints=[{"type": "ineq", "fun": lambda v: C @ v - d, "jac": lambda v: C}],
@@ -106,12 +116,16 @@ def test_numpy_qp_reference_matches_scipy_on_random_problems():
         else:
             lp = linprog(np.r_[np.zeros(k), 1.0], A_ub=-np.c_[C, np.ones(m)], b_ub=-d,
                          bounds=[(None, None)] * (k + 1), method="highs")
-            assert lp.status in (0, 3)
-            if lp.status == 0:
-                assert np.max(d - C @ y) == pytest.approx(lp.x[-1], abs=1e-8)
+            assert lp.status == 0, lp.message
+            assert lp.x[-1] > 1e-9  # a real violation
+            assert np.max(d - C @ y) == pytest.approx(lp.x[-1], abs=1e-8)
+    assert kinds[0] >= 5 and kinds[1] >= 5, kinds
 
 
-def test_casadi_optimal_internal_force_matches_c(optimal):
+def test_consistency_casadi_optimal_internal_force_matches_c(optimal):
+    """Consistency check: the CasADi Functions and the C are printed from the same staged
+    program, so this tests the printers, not the physics (which test_optimal_internal_force_
+    equals_scipy does)."""
     name, model, c, man, states = optimal
     fns = pipeline.casadi_for(model)
     params = np.array([p["default"] for p in man["params"]])
@@ -126,9 +140,7 @@ def test_casadi_optimal_internal_force_matches_c(optimal):
 @pytest.fixture(scope="module")
 def reproduced(tmp_path_factory):
     out = tmp_path_factory.mktemp("repro") / "run"
-    r = subprocess.run([sys.executable, "-m", "rollgen", "reproduce", "--out", str(out), "--no-gif"],
-                       capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    assert cli.main(["reproduce", "--out", str(out), "--no-gif"]) == 0
     return out
 
 
@@ -151,11 +163,11 @@ def test_reproduce_memo_section_5(reproduced, hand):
     assert f"## {hand}" in report and f"{hand}/optimal/frames.png" in report
 
 
-def test_simulate_plot_writes_an_animation(tmp_path):
+def test_simulate_plot_writes_an_animation(tmp_path, capsys):
     out = tmp_path / "o"
-    r = subprocess.run([sys.executable, "-m", "rollgen", "simulate", str(SPECS["three_finger_rail"]), "--plot",
-                        "--internal-force", "optimal", "--duration", "2", "--out", str(out)], capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    code = cli.main(["simulate", str(SPECS["three_finger_rail"]), "--plot", "--internal-force", "optimal",
+                     "--duration", "2", "--out", str(out)])
+    assert code == 0, capsys.readouterr().err
     with Image.open(out / "animation.gif") as im:
         assert im.format == "GIF" and im.n_frames > 10
     for pic in ("frames.png", "tracking.png", "friction.png", "forces.png"):
@@ -163,9 +175,10 @@ def test_simulate_plot_writes_an_animation(tmp_path):
             im.verify()
 
 
-def test_float_build_of_the_optimal_internal_force(optimal):
-    """The float build's QP (tolerance 1e-5) picks the same active set as the double build at
-    well-conditioned states: f_N agrees to single precision."""
+def test_consistency_float_build_of_the_optimal_internal_force(optimal):
+    """Consistency check (float C against double C of the same program): the float build's QP
+    (tolerance 1e-5) picks the same active set as the double build at well-conditioned states:
+    f_N agrees to single precision."""
     name, model, c, man, states = optimal
     _, c32, _ = pipeline.compiled(model, "float", harness=False)
     params = np.array([p["default"] for p in man["params"]])
@@ -177,19 +190,19 @@ def test_float_build_of_the_optimal_internal_force(optimal):
         assert np.max(np.abs(f32 - f64)) <= 1e-4 * max(1.0, np.max(np.abs(f64)))
 
 
-def test_simulation_runs_through_an_infeasible_internal_force(tmp_path):
+def test_simulation_runs_through_an_infeasible_internal_force(tmp_path, capsys):
     """mu_margin > mu leaves no admissible internal force: the loop goes on with the
     least-violating one, and the summary counts the steps."""
     out = tmp_path / "inf"
-    r = subprocess.run([sys.executable, "-m", "rollgen", "simulate", str(SPECS["two_finger_ellipse"]),
-                        "--internal-force", "optimal", "--param", "mu_margin=0.6", "--duration", "1",
-                        "--out", str(out)], capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    code = cli.main(["simulate", str(SPECS["two_finger_ellipse"]), "--internal-force", "optimal", "--param",
+                     "mu_margin=0.6", "--duration", "1", "--out", str(out)])
+    stdout, stderr = capsys.readouterr()
+    assert code == 0, stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == 0 and s["steps"] == 1000
     assert s["infeasible_internal_force_steps"] == 1001
-    assert "no internal force kept every contact" in r.stdout
+    assert "no internal force kept every contact" in stdout
     assert s["max_deviation_from_linear_error_dynamics"] < 1e-6  # the motion itself is unaffected
-    bad = subprocess.run([sys.executable, "-m", "rollgen", "simulate", str(SPECS["two_finger_ellipse"]),
-                          "--param", "mu_margin", "--out", str(tmp_path / "x")], capture_output=True, text=True)
-    assert bad.returncode != 0 and "expected NAME=VALUE" in bad.stderr and "Traceback" not in bad.stderr
+    bad = cli.main(["simulate", str(SPECS["two_finger_ellipse"]), "--param", "mu_margin", "--out", str(tmp_path / "x")])
+    stdout, stderr = capsys.readouterr()
+    assert bad != 0 and "expected NAME=VALUE" in stderr and "Traceback" not in stdout + stderr

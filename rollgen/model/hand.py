@@ -112,6 +112,10 @@ def build_model(spec: HandSpec, progress=None, internal_force: str | None = None
     """Derive every quantity of the method for ``spec``.  ``progress(msg)`` reports stages;
     ``internal_force`` (none | heuristic | optimal) overrides the spec's mode."""
     t0 = time.perf_counter()
+    if getattr(spec, "space", 2) != 2:
+        raise SpecError("space", "this is a valid spatial hand spec, but rollgen does not derive spatial "
+                                 "models yet (in progress: the spatial symbolic model, emission and runtime "
+                                 "follow); planar hands (space 2) are supported")
     mode = internal_force or spec.internal_force
     if mode not in INTERNAL_FORCE_MODES:
         raise SpecError("internal_force", f"unknown mode {mode!r} (choose from {', '.join(INTERNAL_FORCE_MODES)})")
