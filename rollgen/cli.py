@@ -76,7 +76,7 @@ def cmd_generate(args) -> int:
     target = Path(args.out) / spec.name
     mode = args.internal_force or spec.internal_force
     build = {"real": args.real, "internal_force": mode, "backends": ",".join(sorted(backends))}
-    check_target(target, "-o", build, args.replace)
+    check_target(target, "-o", "generate", build, args.replace)
     model = model_for(spec, _progress(sys.stderr.isatty()), args.internal_force)
     files = generated_files(model, args.real, backends)
     write_folder(target, files, "-o", "generate", build, args.replace)
@@ -126,7 +126,11 @@ def _runtime_params(hand, args) -> tuple["np.ndarray", "np.ndarray"]:
         raise RollgenError(f"--param {given}: the spec does not allow it: {exc}") from None
     p = np.array([q.default for q in spec.params], dtype=float)
     c = hand.c
-    x0 = assemble(hand.man, c.constraint_residual, c.grasp_map, c.hand_jacobian, p)
+    # the starting pose and guesses may depend on the parameters too: take them from the spec as
+    # re-read with the new values
+    man = {**hand.man, "initial": {"pose": list(spec.initial_pose), "velocity": list(spec.initial_velocity)},
+           "fingers": [{**m, "start": f.start} for m, f in zip(hand.man["fingers"], spec.fingers)]}
+    x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, p)
     check_rolling_contact(hand.man, curvature_sums(hand.model), x0, p, "at the initial grasp")
     return p, x0
 
@@ -145,13 +149,13 @@ def _limits(args):
 def cmd_simulate(args) -> int:
     from .emit.writer import atomic_folder, check_target
     from .pipeline import prepare, run_closed_loop
-    from .runtime.simulate import describe_stop, write_outputs
+    from .runtime.simulate import check_steps, describe_stop, write_outputs
     from .spec.load import load_spec
 
     tty = sys.stderr.isatty()
     spec = load_spec(args.spec)
     out = Path(args.out or Path("out") / spec.name)
-    check_target(out, "--out")
+    check_target(out, "--out", "simulate")
     if not args.dt > 0 or not (args.duration is None or args.duration > 0):
         raise RollgenError("--dt and --duration must be > 0")
     limits = _limits(args)
@@ -159,6 +163,7 @@ def cmd_simulate(args) -> int:
     spec, model, man = hand.spec, hand.model, hand.man
     params, x0 = _runtime_params(hand, args)
     duration = spec.duration if args.duration is None else args.duration
+    check_steps(duration, args.dt)
     if args.backend == "casadi":
         from .pipeline import casadi_for, check_motion
         from .runtime.casadi_sim import simulate_casadi
@@ -198,12 +203,16 @@ def cmd_simulate(args) -> int:
               f"{s['infeasible_internal_force_steps']} steps (the least-violating one was applied)")
     lost = sum(s["loss_of_contact_steps"])
     slip = sum(s["slip_steps"])
-    if lost or slip:
-        print(f"  warning: contact would be lost at {lost} and slip at {slip} contact-steps "
-              "(the simulation enforces rolling; a real hand would not)")
+    cone = s["first_cone_violation"]
+    if cone:
+        tell = "  note" if args.allow_slip else "  FAILED"
+        print(f"{tell}: contact '{cone['contact']}' {cone['kind']} from t = {cone['t']:.4g} s; contact would be "
+              f"lost at {lost} and slip at {slip} contact-steps. The simulation enforces rolling, a real hand "
+              "would not" + ("" if args.allow_slip else
+                             " (raise the grasp force, or pass --allow-slip to accept an idealised run)"))
     extra = ", frames.png, animation.gif, tracking.png, friction.png, forces.png" if args.plot else ""
     print(f"wrote {out}/: trajectory.csv, summary.json{extra}")
-    return 0 if s["status"] == 0 else 1
+    return 0 if s["status"] == 0 and (args.allow_slip or not cone) else 1
 
 
 def cmd_analyze(args) -> int:
@@ -214,7 +223,7 @@ def cmd_analyze(args) -> int:
     from .runtime.analysis import analyze_state
 
     if args.plot:
-        check_target(Path(args.plot), "--plot")
+        check_target(Path(args.plot), "--plot", "analyze")
     if args.json:
         check_file(Path(args.json), "--json")
     if args.samples < 1:
@@ -274,7 +283,7 @@ def cmd_firmware(args) -> int:
     if args.samples < 1:
         raise RollgenError("--samples must be >= 1")
     out = Path(args.out or Path("out") / "firmware" / load_spec(args.spec).name)
-    check_target(out, "--out")
+    check_target(out, "--out", "firmware")
     hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
     spec, model, path, c, man, params, x0 = hand.spec, hand.model, hand.lib, hand.c, hand.man, hand.params, hand.x0
     traj, summ = run_closed_loop(hand, params, x0, spec.duration, 1e-3, Limits())
@@ -318,7 +327,7 @@ def cmd_reproduce(args) -> int:
     from .emit.writer import check_target
 
     out = Path(args.out)
-    check_target(out, "--out")
+    check_target(out, "--out", "reproduce")
     with atomic_folder(out, "--out", "reproduce") as tmp:
         reproduce(tmp, Path(args.specs) if args.specs else shipped_specs(), progress=True, gif=not args.no_gif)
     print(f"wrote {out}/report.md")
@@ -420,6 +429,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how the control law picks f_N (default: the spec's, else heuristic)")
     s.add_argument("--plot", action="store_true",
                    help="also write frames.png, animation.gif, tracking.png, friction.png, forces.png")
+    s.add_argument("--allow-slip", action="store_true",
+                   help="exit 0 even when contact forces leave the friction cones (an idealised run: the "
+                        "simulation enforces rolling, e.g. the memo's f_N = 0 experiments)")
     add_limit_flags(s)
     s.set_defaults(func=cmd_simulate)
 

@@ -26,7 +26,7 @@ def _model(text: str, source: str, internal_force: str | None) -> HandModel:
 def model_for(spec: HandSpec | str, progress=None, internal_force: str | None = None) -> HandModel:
     """The derived model of a spec object or spec file path (cached by content and mode);
     ``internal_force`` overrides the spec's mode."""
-    if isinstance(spec, HandSpec):
+    if isinstance(spec, HandSpec) or getattr(spec, "space", 2) == 3:
         return build_model(spec, progress, internal_force)
     from pathlib import Path
 
@@ -214,8 +214,8 @@ def check_motion(hand: Hand, params, x0, duration: float, limits) -> None:
     from .runtime.assemble import check_reachable
 
     c = hand.c
-    check_reachable(hand.man, c.constraint_residual, c.grasp_map, c.hand_jacobian, c.reference, params, x0,
-                    duration, limits.cond_jbar, kappa_sum=curvature_sums(hand.model))
+    check_reachable(hand.man, c.constraint_residual, c.grasp_map, c.hand_jacobian, c.contact_rates, c.reference,
+                    params, x0, duration, limits.cond_jbar, kappa_sum=curvature_sums(hand.model))
 
 
 def run_closed_loop(hand: Hand, params, x0, duration: float, dt: float, limits, reach: bool = True, progress=False):
@@ -227,4 +227,11 @@ def run_closed_loop(hand: Hand, params, x0, duration: float, dt: float, limits, 
     size = hand_size(hand.man, hand.c.contact_frames, x0, params)
     if reach:
         check_motion(hand, params, x0, duration, limits)
-    return simulate(hand.lib, hand.man, x0, params, dt, duration, progress=progress, limits=limits, size=size)
+    traj, summary = simulate(hand.lib, hand.man, x0, params, dt, duration, progress=progress, limits=limits,
+                             size=size)
+    stop = summary["stop"]
+    if stop and traj.status == hand.man["status"]["DEGENERATE_ROLLING"]["code"] and len(traj.t):
+        ks = curvature_sums(hand.model)(traj.state[-1], params)  # the contact about to stop rolling
+        i = int(np.argmin(ks))
+        stop.update(finger=hand.man["fingers"][i]["name"], value=float(ks[i]), what="kappa_o + kappa_f just before")
+    return traj, summary

@@ -107,6 +107,6 @@ def test_example_min_grasp_force(tmp_path, capsys):
     for label, value in (("above", gf * 1.02), ("below", gf * 0.95)):
         d = tmp_path / label
         code = cli.main(["simulate", str(SPECS[name]), "--grasp-force", repr(value), "--out", str(d)])
-        assert code == 0, capsys.readouterr().err
+        assert code == (0 if label == "above" else 1), capsys.readouterr().err  # below: the contacts slip
         worst[label] = max(json.loads((d / "summary.json").read_text())["worst_friction_ratio"])
     assert worst["above"] < 1 < worst["below"]

@@ -36,12 +36,14 @@ def test_ellipse_curvature_and_speed_closed_form(a, b):
 
 
 def test_custom_curve_written_as_circle_gives_circle_values():
-    # a circle of radius 0.3 in a non-arc-length, non-angle parameter u (angle = 2u + 0.1)
-    text = spec_variant("two_finger_ellipse", {
-        "  shape: {ellipse: {a: 0.6, b: 0.4}}":
-        '  shape: {curve: {x: "0.3*cos(2*u + 0.1)", y: "0.3*sin(2*u + 0.1)", parameter: u}}'})
-    spec = load_spec_text(text)
-    shape = spec.object_shape
+    # a circle of radius 0.3 in a non-arc-length, non-angle parameter u (angle = 2u + 0.1); it runs
+    # around twice over [0, 2 pi], which the loader refuses for a body boundary, so the geometry
+    # functions get the curve directly
+    from rollgen.spec.load import Shape
+
+    u_ = sympy.Symbol("u", real=True)
+    shape = Shape("curve", sympy.Rational(3, 10) * sympy.cos(2 * u_ + sympy.Rational(1, 10)),
+                  sympy.Rational(3, 10) * sympy.sin(2 * u_ + sympy.Rational(1, 10)), u_)
     kappa, speed = geometry.signed_curvature(shape), geometry.curve_speed(shape)
     for u in XI:
         assert _num(kappa, shape.s, u) == pytest.approx(1 / 0.3, rel=1e-13)

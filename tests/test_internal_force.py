@@ -191,18 +191,23 @@ def test_consistency_float_build_of_the_optimal_internal_force(optimal):
 
 
 def test_simulation_runs_through_an_infeasible_internal_force(tmp_path, capsys):
-    """mu_margin > mu leaves no admissible internal force: the loop goes on with the
-    least-violating one, and the summary counts the steps."""
+    """A cone tightened to mu - mu_margin = 0.01 leaves no admissible internal force once the
+    contacts are no longer antipodal: the loop goes on with the least-violating one, and the
+    summary counts the steps; mu_margin >= mu (an empty cone) is refused like a bad spec."""
     out = tmp_path / "inf"
     code = cli.main(["simulate", str(SPECS["two_finger_ellipse"]), "--internal-force", "optimal", "--param",
-                     "mu_margin=0.6", "--duration", "1", "--out", str(out)])
+                     "mu_margin=0.49", "--duration", "1", "--out", str(out), "--allow-slip"])
     stdout, stderr = capsys.readouterr()
     assert code == 0, stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == 0 and s["steps"] == 1000
-    assert s["infeasible_internal_force_steps"] == 1001
+    assert 100 < s["infeasible_internal_force_steps"] <= 1001
     assert "no internal force kept every contact" in stdout
     assert s["max_deviation_from_linear_error_dynamics"] < 1e-6  # the motion itself is unaffected
+    bad = cli.main(["simulate", str(SPECS["two_finger_ellipse"]), "--internal-force", "optimal", "--param",
+                    "mu_margin=0.6", "--out", str(tmp_path / "x")])
+    stdout, stderr = capsys.readouterr()
+    assert bad != 0 and "control.mu_margin: must be < mu = 0.5 (got 0.6)" in stderr
     bad = cli.main(["simulate", str(SPECS["two_finger_ellipse"]), "--param", "mu_margin", "--out", str(tmp_path / "x")])
     stdout, stderr = capsys.readouterr()
     assert bad != 0 and "expected NAME=VALUE" in stderr and "Traceback" not in stdout + stderr

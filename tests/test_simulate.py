@@ -39,7 +39,9 @@ def runs(tmp_path_factory):
         for label, extra in (("spec", []), ("zero", ["--grasp-force", "0"])):
             d = base / f"{name}-{label}"
             code, stdout, stderr = _cli("simulate", spec, "--out", d, *extra)
-            assert code == 0, stderr
+            # f_N = 0 needs forces outside the friction cones (memo Figures 5.1, 5.3): not a run a
+            # real hand could make, so it exits 1 (--allow-slip accepts it as an idealisation)
+            assert code == (1 if label == "zero" else 0), stderr
             out[(name, label)] = (d, json.loads((d / "summary.json").read_text()), stdout)
     return out
 
@@ -58,7 +60,8 @@ def test_tracking_follows_linear_error_dynamics(runs, name):
 def test_friction_cones_as_in_the_memo(runs, name):
     _, s0, out0 = runs[(name, "zero")]
     assert s0["fraction_outside_cone"] > 0.5  # Figures 5.1 / 5.3: forces stray outside the cones
-    assert "warning: contact would be lost" in out0
+    first = s0["first_cone_violation"]
+    assert "FAILED: contact '" in out0 and first["t"] < 0.1 and first["contact"] in s0["contacts"]
     _, s, _ = runs[(name, "spec")]
     assert all(r < 1 for r in s["worst_friction_ratio"])  # Figures 5.2 / 5.4: inside
     assert s["fraction_outside_cone"] == 0 and s["min_normal_force"] > 0

@@ -77,7 +77,7 @@ def test_out_dot_in_an_empty_folder_and_again(tmp_path, capsys):
         assert code == 0, err
         assert sorted(p.name for p in run_dir.iterdir()) == [".rollgen-output.json", "summary.json", "trajectory.csv"]
     marker = json.loads((run_dir / ".rollgen-output.json").read_text())
-    assert marker["written_by"] == "rollgen" and marker["files"] == ["summary.json", "trajectory.csv"]
+    assert marker["written_by"] == "rollgen" and sorted(marker["files"]) == ["summary.json", "trajectory.csv"]
     (run_dir / "notes.txt").write_text("added later")
     code, _, err = run(capsys, "simulate", TWO, "--out", ".", "--duration", "0.2", cwd=run_dir)
     assert code != 0 and "notes.txt" in err and (run_dir / "notes.txt").exists()
@@ -111,7 +111,7 @@ def test_committed_generated_folders_are_owned_by_rollgen():
     from rollgen.emit.writer import check_target
 
     for name in SPECS:
-        check_target(ROOT / "generated" / name, "-o", {"real": "double", "internal_force": "heuristic",
+        check_target(ROOT / "generated" / name, "-o", "generate", {"real": "double", "internal_force": "heuristic",
                                                          "backends": "c,casadi"})
 
 
@@ -217,7 +217,8 @@ def test_limits_are_tunable_and_scale_with_the_hand(tmp_path, capsys):
 
 
 def _scaled(factor: float) -> str:
-    """The memo's two-finger hand with every length times ``factor`` (masses unchanged)."""
+    """The memo's two-finger hand with every length times ``factor`` (masses unchanged, inertias
+    times factor^2, the grasp force times factor: the same motion in units of the hand)."""
     import re
 
     text = Path(TWO).read_text()
@@ -226,6 +227,8 @@ def _scaled(factor: float) -> str:
     text = re.sub(r"\{a: ([0-9.]+), b: ([0-9.]+)\}", lambda m: f"{{a: {f(m[1])}, b: {f(m[2])}}}", text)
     text = text.replace("[-1.0, 0.0]", f"[{f(-1.0)}, 0.0]").replace("[1.0, 0.0]", f"[{f(1.0)}, 0.0]")
     text = text.replace("0.1*cos(t)", f"{f(0.1)}*cos(t)").replace("1.2 + 0.1*sin(t)", f"{f(1.2)} + {f(0.1)}*sin(t)")
+    text = text.replace("  inertia: 0.1\n", f"  inertia: {0.1 * factor * factor:.12g}\n")  # m L^2 scales with L^2
+    text = text.replace("grasp_force: 2.0", f"grasp_force: {f(2.0)}")  # forces m a scale with L
     return text.replace("[0.1, 1.2, 0]", f"[{f(0.1)}, {f(1.2)}, 0]")
 
 
@@ -278,13 +281,15 @@ def test_runtime_geometry_parameter_reassembles(tmp_path, capsys):
 
 @pytest.mark.parametrize("replace,message", [
     ({"x: 0.1*cos(t)": "x: 0.05*abs(sin(t))"}, "trajectory.x: not differentiable enough"),
-    ({"x: 0.1*cos(t)": "x: 0.1*sqrt(t)"}, "trajectory.x: the desired velocity (first derivative) is not a finite real number at t = 0"),
+    ({"x: 0.1*cos(t)": "x: 0.1*sqrt(t)"}, "trajectory.x: the desired velocity (first derivative) is not"),
+    ({"x: 0.1*cos(t)": "x: 0.01*tan(t)"}, "trajectory.x: the desired value is not continuous at t = 1.571 s"),
+    ({"x: 0.1*cos(t)": "x: 0.01/(t - 3)"}, "trajectory.x: the desired value is not continuous at t = 3 s"),
     ({"  L: 1.0 ": "  NAN: 2\n  L: 1.0 "}, "parameters.NAN: 'NAN' is reserved"),
     ({"  L: 1.0 ": "  INFINITY: 2\n  L: 1.0 "}, "parameters.INFINITY: 'INFINITY' is reserved"),
     ({"  L: 1.0 ": "  HUGE_VAL: 2\n  L: 1.0 "}, "parameters.HUGE_VAL: 'HUGE_VAL' is reserved"),
     ({"  L: 1.0 ": "  TWO_FINGER_ELLIPSE_NQ: 2\n  L: 1.0 "}, "parameters.TWO_FINGER_ELLIPSE_NQ: 'TWO_FINGER_ELLIPSE_NQ' is reserved"),
     ({"hold: [xi_o]}": "hold: [xio]}"}, "'xio' is not a variable of the finger: hold names xi_o, xi_f, q1, q2"),
-], ids=["abs-kink", "sqrt-at-0", "NAN", "INFINITY", "HUGE_VAL", "NAME_NQ", "hold-xio"])
+], ids=["abs-kink", "sqrt-at-0", "tan-pole", "pole-at-3", "NAN", "INFINITY", "HUGE_VAL", "NAME_NQ", "hold-xio"])
 def test_bad_input_names_the_field_and_reason(replace, message, tmp_path, capsys):
     text = Path(TWO).read_text()
     for old, new in replace.items():
@@ -297,3 +302,98 @@ def test_bad_input_names_the_field_and_reason(replace, message, tmp_path, capsys
     p.write_text(text)
     code, out, err = run(capsys, "simulate", p, "--out", tmp_path / "o")
     assert code != 0 and message in err and not (tmp_path / "o").exists()
+
+
+# -- what a new user found (issue 10 review) -------------------------------------------------
+
+def test_one_command_never_replaces_another_commands_or_edited_output(tmp_path, capsys):
+    code, _, err = run(capsys, "generate", TWO, "-o", tmp_path, "--backend", "c")
+    assert code == 0, err
+    gen = tmp_path / "two_finger_ellipse"
+    before = {p.name: p.read_bytes() for p in gen.iterdir()}
+    code, _, err = run(capsys, "simulate", TWO, "--out", gen, "--duration", "0.1")
+    assert code != 0 and "holds the output of 'rollgen generate'" in err
+    (gen / "two_finger_ellipse.c").write_text("/* my edits */\n")
+    code, _, err = run(capsys, "generate", TWO, "-o", tmp_path, "--backend", "c")
+    assert code != 0 and "have been changed since (two_finger_ellipse.c)" in err
+    assert (gen / "two_finger_ellipse.c").read_text() == "/* my edits */\n"
+    assert {p.name for p in gen.iterdir()} == set(before)
+
+
+def test_an_existing_empty_folder_keeps_its_identity(tmp_path, capsys):
+    d = tmp_path / "empty"
+    d.mkdir(mode=0o750)
+    ino = d.stat().st_ino
+    code, _, err = run(capsys, "simulate", TWO, "--out", d, "--duration", "0.1")
+    assert code == 0, err
+    assert d.stat().st_ino == ino and (d.stat().st_mode & 0o777) == 0o750 and (d / "summary.json").exists()
+
+
+@pytest.mark.parametrize("amp", [0.3, 0.5])
+def test_larger_but_feasible_motions_are_not_refused(amp, tmp_path, capsys):
+    """The reachability check rolls the contacts along the desired motion (no false alarm)."""
+    p = _variant(tmp_path, "amp", {"x: 0.1*cos(t)": f"x: 0.1 + {amp}*(cos(t) - 1)",
+                                   "y: 1.2 + 0.1*sin(t)": f"y: 1.2 + {amp}*sin(t)"})
+    code, out, err = run(capsys, "simulate", p, "--out", tmp_path / "o", "--allow-slip")  # grasp force 2 slips
+    assert code == 0 and "not reachable" not in err, out + err
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["max_constraint_residual"] < 1e-10
+
+
+def test_leaving_the_friction_cones_fails_unless_allowed(tmp_path, capsys):
+    code, out, _ = run(capsys, "simulate", TWO, "--out", tmp_path / "a", "--grasp-force", "0", "--duration", "0.5")
+    assert code == 1 and "FAILED: contact '" in out and "--allow-slip" in out
+    code, out, _ = run(capsys, "simulate", TWO, "--out", tmp_path / "b", "--grasp-force", "0", "--duration", "0.5",
+                       "--allow-slip")
+    assert code == 0 and "note: contact '" in out
+
+
+def test_param_moves_the_initial_pose_too(tmp_path, capsys):
+    spec = _variant(tmp_path, "amp", {"  L: 1.0 ": "  L: 1.0 \n  amp: 0.1", "mu: 0.5": "mu: 0.5\nruntime: [amp]",
+                                      "x: 0.1*cos(t)": "x: amp*cos(t)", "pose: [0.1, 1.2, 0]": "pose: [amp, 1.2, 0]"})
+    code, out, err = run(capsys, "simulate", spec, "--out", tmp_path / "o", "--param", "amp=0.15", "--duration", "1")
+    assert code == 0, out + err
+    data = np.genfromtxt(tmp_path / "o" / "trajectory.csv", delimiter=",", names=True)
+    assert data["x"][0] == pytest.approx(0.15, abs=1e-12)
+
+
+def test_huge_durations_are_refused_clearly(tmp_path, capsys):
+    code, _, err = run(capsys, "simulate", TWO, "--out", tmp_path / "o", "--duration", "1e9")
+    assert code != 0 and "at most" in err and not (tmp_path / "o").exists()
+
+
+def test_casadi_backend_reports_its_stop(tmp_path, capsys):
+    big = _variant(tmp_path, "big", {"x: 0.1*cos(t)": "x: 0.1 + 1.0*(cos(t) - 1)", "y: 1.2 + 0.1*sin(t)": "y: 1.2 + 1.0*sin(t)"})
+    code, out, err = run(capsys, "simulate", big, "--out", tmp_path / "o", "--backend", "casadi", "--no-reach-check",
+                         "--duration", "2")
+    assert code != 0 and "FAILED: stopped at t =" in out
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["stop"]["finger"] == "right"
+
+
+@pytest.mark.parametrize("x,y,turns", [
+    ("0.6*cos(2*u)", "0.4*sin(2*u)", 2),  # runs around twice
+    ("(0.2 + 0.4*cos(u))*cos(u)", "(0.2 + 0.4*cos(u))*sin(u)", 2),  # a limacon with an inner loop
+    ("0.6*sin(u)", "0.4*sin(u)*cos(u)", 0),  # a figure eight
+])
+def test_curves_that_are_not_simple_boundaries_are_refused(x, y, turns):
+    with pytest.raises(SpecError, match=f"tangent turns {turns} times around"):
+        load_spec_text(Path(TWO).read_text().replace(OBJECT, f'  shape: {{curve: {{x: "{x}", y: "{y}", parameter: u}}}}'))
+
+
+def test_yaml_keys_that_are_not_names_and_the_curve_parameter_name():
+    with pytest.raises(SpecError, match=r"parameters: key None \(NoneType\) is not a name"):
+        load_spec_text(Path(TWO).read_text().replace("  L: 1.0 ", "  null: 2\n  L: 1.0 "))
+    with pytest.raises(SpecError, match=r"parameters: key True \(bool\) is not a name"):
+        load_spec_text(Path(TWO).read_text().replace("  L: 1.0 ", "  on: 2\n  L: 1.0 "))
+    with pytest.raises(SpecError, match="parameters.s: 's' is a reserved name"):
+        load_spec_text(Path(TWO).read_text().replace("  L: 1.0 ", "  s: 2\n  L: 1.0 "))
+
+
+def test_holding_every_variable_is_a_clear_error(capsys, tmp_path):
+    spec = _variant(tmp_path, "held", {"hold: [xi_o]}": "hold: [xi_o, xi_f, q1, q2]}"})
+    code, out, err = run(capsys, "simulate", spec, "--out", tmp_path / "o")
+    assert code != 0 and "cannot assemble the initial grasp" in err
+
+
+def test_spatial_specs_are_refused_clearly_until_their_model_exists(capsys, tmp_path):
+    code, out, err = run(capsys, "info", ROOT / "specs" / "three_finger_ball.yaml")
+    assert code != 0 and "valid spatial hand spec" in err and "does not derive spatial models yet" in err

@@ -4,9 +4,10 @@ Every folder rollgen writes (``generate``'s DIR/NAME/, ``simulate``/``firmware``
 ``--out``, ``analyze --plot``) carries a marker file, ``.rollgen-output.json``, listing the files
 rollgen wrote there and the build they belong to.  A target folder may be
 
-* missing, or an empty folder: it is created / filled;
-* a folder rollgen wrote (the marker lists every file in it): it is replaced atomically --
-  a temporary sibling is filled, then swapped in;
+* missing, or an empty folder: it is created / filled (an existing folder keeps its identity);
+* a folder the same rollgen command wrote (the marker lists every file in it with its sha256,
+  and none has been edited since): it is replaced atomically -- a temporary sibling is filled,
+  then swapped in;
 * anything else -- a folder with files rollgen did not write, the current folder with your
   spec in it, a file: refused with :class:`OutputError`, before any work is done and again
   right before the swap, and nothing is touched.
@@ -55,31 +56,21 @@ def read_marker(folder: Path) -> dict | None:
     return doc if isinstance(doc, dict) and doc.get("written_by") == "rollgen" else None
 
 
-def _legacy_marker(folder: Path) -> dict | None:
-    """Folders ``rollgen generate`` wrote before markers existed: NAME.h, NAME.c, model.json (with
-    rollgen's version in it) and the Functions model.json lists, nothing else."""
-    try:
-        man = json.loads((folder / "model.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    if not isinstance(man, dict) or "rollgen_version" not in man or not isinstance(man.get("name"), str):
-        return None
-    name = man["name"]
-    own = {"model.json", f"{name}.h", f"{name}.c", *man.get("casadi", {}).get("files", [])}
-    entries = _entries(folder)
-    if not set(entries) <= own and not all(e in own or (e.startswith(f"{name}_") and e.endswith(".casadi"))
-                                           for e in entries):
-        return None
-    return {"written_by": "rollgen", "files": entries, "build": {"real": man.get("real")}}
-
-
 def _describe(build: dict | None) -> str:
     return ", ".join(f"{k} {v}" for k, v in sorted((build or {}).items())) or "no build"
 
 
-def check_target(target: Path, what: str, build: dict | None = None, replace_build: bool = False) -> None:
-    """Raise OutputError unless ``target`` is missing, empty, or a folder rollgen wrote (with
-    the same ``build``, unless ``replace_build``).  ``what`` names the option for messages."""
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def check_target(target: Path, what: str, command: str = "", build: dict | None = None,
+                 replace_build: bool = False) -> None:
+    """Raise OutputError unless ``target`` is missing, empty, or a folder that ``rollgen command``
+    wrote, with every file as rollgen wrote it (same sha256) and the same ``build`` (unless
+    ``replace_build``).  ``what`` names the option for messages."""
     target = Path(target)
     if not target.exists():
         parent = target.absolute().parent
@@ -93,18 +84,29 @@ def check_target(target: Path, what: str, build: dict | None = None, replace_bui
     entries = [e for e in _entries(target) if not e.startswith(_TMP_PREFIX)]
     if not entries:
         return
-    marker = read_marker(target) or _legacy_marker(target)
+    marker = read_marker(target)
     if marker is None:
         shown = ", ".join(entries[:4]) + (f" and {len(entries) - 4} more" if len(entries) > 4 else "")
         raise OutputError(
             f"{what} {target}: the folder is not empty and was not written by rollgen (it holds {shown}); "
             "rollgen never deletes or overwrites files it did not write -- choose a new or empty folder")
-    foreign = sorted(set(entries) - set(marker.get("files", [])) - {MARKER})
+    files = marker.get("files", {})
+    foreign = sorted(set(entries) - set(files) - {MARKER})
     if foreign:
         shown = ", ".join(foreign[:4]) + (f" and {len(foreign) - 4} more" if len(foreign) > 4 else "")
         raise OutputError(
             f"{what} {target}: holds files rollgen did not write ({shown}); replacing the folder would "
             "delete them -- move them elsewhere or choose another folder")
+    changed = sorted(f for f in set(entries) & set(files) if not isinstance(files, dict) or _sha256(target / f) != files[f])
+    if changed:
+        shown = ", ".join(changed[:4]) + (f" and {len(changed) - 4} more" if len(changed) > 4 else "")
+        raise OutputError(
+            f"{what} {target}: files rollgen wrote there have been changed since ({shown}); rollgen will not "
+            "overwrite your edits -- move them elsewhere or choose another folder")
+    if command and marker.get("command") and marker["command"] != command:
+        raise OutputError(
+            f"{what} {target}: holds the output of 'rollgen {marker['command']}'; 'rollgen {command}' "
+            "will not replace it -- choose another folder")
     old = marker.get("build")
     common = set(old or {}) & set(build or {})
     if common and any(old[k] != build[k] for k in common) and not replace_build:
@@ -128,33 +130,52 @@ def atomic_folder(target: Path, what: str = "--out", command: str = "", build: d
 
     An error or an interrupt leaves the old folder as it was and no partial new one."""
     target = Path(target)
-    check_target(target, what, build, replace_build)
+    check_target(target, what, command, build, replace_build)
     resolved = target.resolve()
-    in_place = resolved.exists() and _inside(Path.cwd().resolve(), resolved)  # --out . or an ancestor
+    # fill an existing folder in place when it cannot or should not be swapped: the current folder
+    # (or an ancestor of it), and an empty folder of the user's (keeps its mode and identity)
+    in_place = resolved.exists() and (_inside(Path.cwd().resolve(), resolved) or read_marker(resolved) is None)
     base = resolved if in_place else resolved.parent
-    base.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=_TMP_PREFIX if in_place else f".{resolved.name}.", dir=base))
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=_TMP_PREFIX if in_place else f".{resolved.name}.", dir=base))
+    except OSError as exc:
+        raise OutputError(f"{what} {target}: cannot write there ({exc.strerror or exc})") from None
     try:
         yield tmp
         written = _entries(tmp)
         marker = {"written_by": "rollgen", "version": __version__, "command": command, "build": build,
-                  "files": written}
+                  "files": {f: _sha256(tmp / f) for f in written if not f.endswith("/")}}
         (tmp / MARKER).write_text(json.dumps(marker, indent=2) + "\n", encoding="utf-8")
         os.chmod(tmp, 0o755)
-        check_target(target, what, build, replace_build)  # nothing foreign arrived meanwhile
+        check_target(target, what, command, build, replace_build)  # nothing foreign arrived meanwhile
         if in_place:
             _replace_in_place(resolved, tmp, written)
         else:
-            old = None
-            if resolved.exists():
-                old = Path(tempfile.mkdtemp(prefix=f".{resolved.name}.old.", dir=base))
-                os.replace(resolved, old / "x")
-            os.replace(tmp, resolved)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
+            _swap(resolved, tmp, base)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise OutputError(f"{what} {target}: cannot write there ({exc.strerror or exc}); nothing was changed") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _swap(resolved: Path, tmp: Path, base: Path) -> None:
+    """Replace the folder ``resolved`` by ``tmp``; on failure the old folder is put back."""
+    old = None
+    if resolved.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{resolved.name}.old.", dir=base))
+        os.replace(resolved, old / "x")
+    try:
+        os.replace(tmp, resolved)
+    except OSError:
+        if old is not None:
+            os.replace(old / "x", resolved)
+            shutil.rmtree(old, ignore_errors=True)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def _replace_in_place(folder: Path, tmp: Path, written: list[str]) -> None:

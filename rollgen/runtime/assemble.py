@@ -50,7 +50,7 @@ def _solve_fingers(man: dict, residual: Callable, params: np.ndarray, x: np.ndar
         free = [v for name, v in idx.items() if name not in f["hold"]]
         rows = slice(4 * i, 4 * i + 4)
         r = np.asarray(residual(x, params))[rows]
-        for _ in range(max_iter):
+        for _ in range(max_iter if free else 0):  # everything held: only check
             if not np.all(np.isfinite(r)):
                 break
             if np.max(np.abs(r)) <= RESIDUAL_TOL:
@@ -124,38 +124,84 @@ def check_rolling_contact(man: dict, kappa_sum: Callable, x: np.ndarray, params:
 
 
 def check_reachable(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: Callable,
-                    reference: Callable, params: np.ndarray, x0: np.ndarray, duration: float,
-                    cond_limit: float, samples: int = 100, kappa_sum: Callable | None = None) -> None:
-    """Before simulating: can the fingers follow the desired motion at all?  At ``samples``
-    times over [0, duration] the grasp is assembled with the object at its desired pose
-    X_d(t) (continuing from the previous time) and the finger rates that roll with Xdot_d(t)
-    are solved; AssemblyError names the first time and finger where no grasp exists, a
-    finger's J-bar block is past ``cond_limit`` or (with ``kappa_sum``) a contact cannot roll."""
+                    contact_rates: Callable, reference: Callable, params: np.ndarray, x0: np.ndarray,
+                    duration: float, cond_limit: float, kappa_sum: Callable | None = None,
+                    step: float = 0.01) -> None:
+    """Before simulating: can the fingers follow the desired motion while rolling?
+
+    The grasp is assembled with the object at X_d(0) (from x0's configuration) and then moved
+    kinematically along the desired motion: the object exactly on X_d(t), the fingers with
+    qdot = J-bar^-1 G^T Xdot_d and the contacts with the rolling rates (RK4, ``step`` s, each
+    step projected back onto the contact constraints) -- the motion the controller will make once
+    it tracks.  AssemblyError names the first time and finger where the contact cannot be kept,
+    a finger's J-bar block is past ``cond_limit``, or (with ``kappa_sum``) a contact cannot roll
+    (kappa_o + kappa_f <= 0)."""
+    from ..errors import SingularError
+
     nq, nc = man["nq"], man["nc"]
-    x = np.array(x0, dtype=float)
+    free = {**man, "fingers": [{**f, "hold": []} for f in man["fingers"]]}  # the contacts roll
     names = [f["name"] for f in man["fingers"]]
-    for t in np.linspace(0.0, duration, samples + 1):
+    x = np.array(x0, dtype=float)
+    ks = slice(6 + 2 * nq, 6 + 2 * nq + 2 * nc)
+    qs = slice(6, 6 + nq)
+
+    def fail(t, what):
         ref = np.asarray(reference(t, params), float)
-        x[0:3] = ref[0:3]
-        failed = _solve_fingers(man, residual, params, x, 30)
+        raise AssemblyError(f"the desired motion is not reachable: at t = {t:.4g} s {what} (object at its "
+                            f"desired pose ({ref[0]:.4g}, {ref[1]:.4g}, {ref[2]:.4g})); reduce the motion or "
+                            "move the fingers (--no-reach-check skips this check)")
+
+    def project(t):
+        failed = _solve_fingers(free, residual, params, x, 30)
         if failed:
-            i, err = failed
-            raise AssemblyError(
-                f"the desired motion is not reachable: at t = {t:.4g} s finger '{names[i]}' cannot keep "
-                f"contact with the object at its desired pose (x, y, theta) = ({ref[0]:.4g}, {ref[1]:.4g}, "
-                f"{ref[2]:.4g}) (contact residual {err:.3g}); reduce the motion or move the fingers")
-        if kappa_sum is not None:
-            check_rolling_contact(man, kappa_sum, x, params,
-                                  f"the desired motion is not reachable: at t = {t:.4g} s")
+            fail(t, f"finger '{names[failed[0]]}' cannot keep contact with the object (contact residual "
+                    f"{failed[1]:.3g})")
+
+    def check(t):
         Jb = np.asarray(hand_jacobian(x, params)).reshape(2 * nc, nq)
-        conds = [np.linalg.cond(Jb[2 * i:2 * i + 2, 2 * i:2 * i + 2]) if np.all(np.isfinite(Jb)) else np.inf
-                 for i in range(nc)]
-        worst = int(np.argmax(conds))
-        if not conds[worst] <= cond_limit:
-            raise AssemblyError(
-                f"the desired motion is not reachable: at t = {t:.4g} s finger '{names[worst]}' is at a "
-                f"singularity (cond(J-bar) {conds[worst]:.3g} > {cond_limit:.3g}) with the object at "
-                f"({ref[0]:.4g}, {ref[1]:.4g}, {ref[2]:.4g})")
+        for i in range(nc):
+            k = np.linalg.cond(Jb[2 * i:2 * i + 2, 2 * i:2 * i + 2]) if np.all(np.isfinite(Jb)) else np.inf
+            if not k <= cond_limit:
+                fail(t, f"finger '{names[i]}' is at a singularity (cond(J-bar) {k:.3g} > {cond_limit:.3g})")
+        if kappa_sum is not None:
+            kk = np.asarray(kappa_sum(x, params), float)
+            for i in range(nc):
+                if not kk[i] > 0:
+                    fail(t, f"finger '{names[i]}' cannot roll there: kappa_o + kappa_f = {kk[i]:.4g} <= 0 (the "
+                            "fingertip is flatter than the object's concavity it reaches)")
+
+    def rates(t, y):
+        """d/dt of the fingers' q and the contact parameters, the object on X_d(t)."""
+        ref = np.asarray(reference(t, params), float)
+        z = x.copy()
+        z[0:6] = ref[0:6]
+        z[qs], z[ks] = y[:nq], y[nq:]
+        G = np.asarray(grasp_map(z, params)).reshape(3, 2 * nc)
+        Jb = np.asarray(hand_jacobian(z, params)).reshape(2 * nc, nq)
+        z[6 + nq:6 + 2 * nq] = np.linalg.solve(Jb, G.T @ ref[3:6])
+        return np.concatenate([z[6 + nq:6 + 2 * nq], np.asarray(contact_rates(z, params), float)]), z
+
+    x[0:6] = np.asarray(reference(0.0, params), float)[0:6]
+    project(0.0)
+    n = max(1, int(np.ceil(duration / step)))
+    h = duration / n
+    for k in range(n + 1):
+        t = k * h
+        check(t)
+        if k == n:
+            break
+        try:
+            y = np.concatenate([x[qs], x[ks]])
+            k1, _ = rates(t, y)
+            k2, _ = rates(t + h / 2, y + h / 2 * k1)
+            k3, _ = rates(t + h / 2, y + h / 2 * k2)
+            k4, _ = rates(t + h, y + h * k3)
+        except (SingularError, np.linalg.LinAlgError) as exc:
+            fail(t, f"the fingers cannot follow it ({exc})")
+        y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x[0:6] = np.asarray(reference(t + h, params), float)[0:6]
+        x[qs], x[ks] = y[:nq], y[nq:]
+        project(t + h)
 
 
 def random_states(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: Callable,

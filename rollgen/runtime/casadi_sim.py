@@ -66,7 +66,9 @@ def simulate_casadi(fns: dict, man: dict, x0, params, dt: float, duration: float
     bad = ~np.all(np.isfinite(R), axis=1)
     if bad.any():  # CasADi has no status codes: a singular step gives non-finite values
         k = int(np.argmax(bad))
-        traj = Trajectory(traj.t[:k], *(q[:k] for q in parts), status=man["status"]["NONFINITE_OUTPUT"]["code"])
+        code = man["status"]["NONFINITE_OUTPUT"]["code"]
+        traj = Trajectory(traj.t[:k], *(q[:k] for q in parts), status=code)
+        traj.stop = stop_report(traj, man, code, np.zeros(3), limits.vector(man, size), dt)
     lim = limits.vector(man, size)
     hit = first_violation(traj, man, lim)
     if hit is not None:

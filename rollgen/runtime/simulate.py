@@ -34,6 +34,8 @@ class Trajectory:
     stop: dict | None = None  # why the run ended early: see ``stop_report``
 
 
+MAX_STEPS = 2_000_000  # recorded samples per run (about 1.2 GB of trajectory for the memo hands)
+
 # Harness stop codes (templates/runtime/simulate.c.jinja): a watched limit was passed.
 STOP_CODES = {-1: "contact-constraint residual", -2: "cond(J-bar) of a finger", -3: "joint speed"}
 
@@ -196,7 +198,7 @@ def describe_stop(stop: dict) -> str:
         if stop.get("what"):
             text += f" ({stop['what']})"
     elif "value" in stop:
-        text += f" (cond(J-bar) {stop['value']:.3g} just before)"
+        text += f" ({stop.get('what', 'cond(J-bar) just before')} {stop['value']:.3g})"
     return text
 
 
@@ -275,10 +277,25 @@ def summarize(traj: Trajectory, man: dict, params: np.ndarray, wall: float) -> d
         "loss_of_contact_steps": [int(np.sum(fn[:, i] <= 0)) for i in range(nc)],
         "infeasible_internal_force_steps": int(np.sum(traj.flag == man["status"]["INFEASIBLE_INTERNAL_FORCE"]["code"])),
         "slip_steps": [int(np.sum((ratio[:, i] > 1) & (fn[:, i] > 0))) for i in range(nc)],
+        "first_cone_violation": _first_cone_violation(traj.t, fn, ratio, names),
         "contacts": names,
         "steps": int(len(traj.t) - 1),
         "wall_time_s": float(wall),
     }
+
+
+def _first_cone_violation(t: np.ndarray, fn: np.ndarray, ratio: np.ndarray, names: list[str]) -> dict | None:
+    """When and where a contact force first leaves its friction cone: the contact would separate
+    (f_n <= 0) or slip (|f_t| > mu f_n).  The simulation enforces rolling, so such a run is an
+    idealisation a real hand could not follow."""
+    bad = ratio > 1
+    if not bad.any():
+        return None
+    k = int(np.argmax(bad.any(axis=1)))
+    i = int(np.argmax(bad[k]))
+    kind = "separates (f_n <= 0)" if fn[k, i] <= 0 else "slips (|f_t| > mu f_n)"
+    return {"t": float(t[k]), "contact": names[i], "kind": kind, "f_n": float(fn[k, i]),
+            "friction_ratio": float(ratio[k, i]) if np.isfinite(ratio[k, i]) else None}
 
 
 def write_outputs(out: Path, traj: Trajectory, man: dict, summary: dict) -> None:
@@ -293,12 +310,20 @@ def write_outputs(out: Path, traj: Trajectory, man: dict, summary: dict) -> None
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
 
 
+def check_steps(duration: float, dt: float) -> None:
+    """--dt and --duration make a run that fits in memory."""
+    if not dt > 0 or not duration > 0:
+        raise RollgenError("--dt and --duration must be > 0")
+    if duration / dt > MAX_STEPS:
+        raise RollgenError(f"--duration {duration:g} at --dt {dt:g} is {duration / dt:.3g} steps; a run records "
+                           f"every step and takes at most {MAX_STEPS:.0e} -- shorten it or take larger steps")
+
+
 def simulate(lib_path: Path, man: dict, x0, params, dt: float, duration: float, progress: bool = False,
              project: bool = True, limits: Limits = Limits(), size: float | None = None) -> tuple[Trajectory, dict]:
     """The closed loop from x0, watched against ``limits`` (scaled by the hand ``size``, m;
     default: computed from x0 by ``hand_size``)."""
-    if not dt > 0 or not duration > 0:
-        raise RollgenError("--dt and --duration must be > 0")
+    check_steps(duration, dt)
     if size is None:
         from .build import CFunctions
 

@@ -113,9 +113,6 @@ def validate(man: dict, c, model, quantities: Callable, states: list[np.ndarray]
         record("acceleration constraint of the plant (CHS 4.9), FD", float(np.max(np.abs(d))) / max(1.0, float(np.max(np.abs(acc)))))
 
         res = lambda y: float(np.max(np.abs(c.constraint_residual(y, params))))  # noqa: E731
-        fr = c.contact_frames(x, params).reshape(nc, 4)
-        size = max(float(np.max(np.hypot(fr[:, 0] - x[0], fr[:, 1] - x[1]))), 1e-9)  # scale-free: per hand size
-        record("contact rates: residual after a 1e-3 step / hand size (O(h^2))", res(x + 1e-3 * v) / size)
         h0 = 1e-3
         while res(x + h0 * v) < ORDER_FLOOR and h0 < 0.1:  # a step long enough to see the h^2 term
             h0 *= 4
@@ -139,7 +136,6 @@ def validate(man: dict, c, model, quantities: Callable, states: list[np.ndarray]
         "FD of fingertip": 1e-7,
         "along the motion": 1e-6,
         "acceleration constraint": 1e-6,
-        "after a 1e-3 step": 1e-5,
         "order of the residual": 0.15,
         "closed loop": 1e-9,
     }

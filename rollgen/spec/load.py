@@ -3,6 +3,9 @@
 Structure is checked against the JSON Schema (``schema.py``); each schema error is reported as
 one line naming the field.  Then every scalar is parsed with the safe expression parser and the
 physical checks a schema cannot state are made (masses > 0, 2 joints per planar finger, ...).
+A spec with ``space: 3`` is a spatial hand: ``load_spec_text`` hands it to ``spatial.py``, which
+reuses this module's machinery (parameters, ``_Reader``, ``_smooth``, ``_check_motion``) and
+returns a ``SpatialHandSpec``.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, ClassVar
 
 import jsonschema
 import sympy
@@ -19,7 +23,10 @@ import yaml
 
 from ..errors import SpecError
 from .expr import FUNCTIONS, parse_expr, scalar
-from .schema import HOLD_PATTERN, SCHEMA, SPEC_VERSION
+from .schema import HOLD_PATTERN, PLANAR_SCHEMA, SPACES, SPATIAL_HOLD_PATTERN, SPEC_VERSION
+
+if TYPE_CHECKING:
+    from .spatial import SpatialHandSpec
 
 ALWAYS_RUNTIME = {"kp": 25, "kv": 10, "grasp_force": 2, "mu_margin": 0.05, "f_min": 0.1}
 # names the generated C uses for itself: C99 keywords, libm, the functions' arguments and locals
@@ -39,7 +46,7 @@ C_MACROS = {"NAN", "INFINITY", "HUGE_VAL", "HUGE_VALF", "HUGE_VALL", "MATH_ERRNO
             "MAXFLOAT", "X_TLOSS", "NULL", "EOF", "EDOM", "ERANGE"}
 C_MACRO_PATTERN = re.compile(r"^(M_\w+|FP_\w+|FLT_\w+|DBL_\w+|LDBL_\w+|_\w*|__\w+|SIM_\w+)$")
 C_RESERVED_PATTERN = re.compile(r"^(w\d+|sc\d+_[sc]|qp\d+_\w+|(q|qdot|tau)_\w+|xi_[of]_\w+)$")
-RESERVED = {"t", "pi", *FUNCTIONS, *ALWAYS_RUNTIME}
+RESERVED = {"t", "s", "pi", *FUNCTIONS, *ALWAYS_RUNTIME}  # s: the circle's and ellipse's curve parameter
 JOINTS_PER_FINGER = 2  # J-bar_i is 2 x n_i in the plane; the control law inverts it (CHS 4.10)
 
 
@@ -109,6 +116,7 @@ class HandSpec:
     internal_force: str = "heuristic"
     source: str = ""
     defaults: dict = field(default_factory=dict)  # runtime symbol -> default value
+    space: ClassVar[int] = 2  # a planar hand (SpatialHandSpec.space is 3)
 
     @property
     def nc(self) -> int:
@@ -143,12 +151,19 @@ def _schema_message(err: jsonschema.ValidationError) -> tuple[str, str]:
         return path, f"unknown key '{extra[0]}'{hint}"
     if v in ("maxProperties", "minProperties") and "circle" in sch.get("properties", {}):
         return path, "give exactly one shape: circle, ellipse or curve"
+    if v in ("maxProperties", "minProperties") and "sphere" in sch.get("properties", {}):
+        return path, "give exactly one surface: sphere, ellipsoid or surface"
+    if v == "not" and "quaternion" in sch.get("properties", {}):
+        return path, "give the orientation as rpy or as quaternion, not both"
     if v == "const" and err.absolute_path and list(err.absolute_path) == ["rollgen"]:
         return path, f"unsupported spec version {inst!r} (this rollgen reads version {SPEC_VERSION})"
     if v == "oneOf" and sch.get("description", "").startswith("a number"):
         return path, f"expected a number or an expression string, got {type(inst).__name__}"
     if v == "oneOf":
         return path, f"expected a number, an expression string or an [x, y] pair, got {type(inst).__name__}"
+    if v == "type" and sch["type"] == ["object", "array"] and "ixx" in sch.get("properties", {}):
+        return path, (f"expected an inertia tensor {{ixx, iyy, izz, ixy, ixz, iyz}} or a 3 x 3 matrix, "
+                      f"got {type(inst).__name__}")
     if v == "type":
         return path, f"expected {sch['type']}, got {type(inst).__name__}"
     if v == "enum":
@@ -161,6 +176,8 @@ def _schema_message(err: jsonschema.ValidationError) -> tuple[str, str]:
         return path, f"takes at most {sch['maxItems']} items, got {len(inst)}"
     if v == "pattern" and sch["pattern"] == HOLD_PATTERN:
         return path, f"{inst!r} is not a variable of the finger: hold names xi_o, xi_f, q1, q2, ..."
+    if v == "pattern" and sch["pattern"] == SPATIAL_HOLD_PATTERN:
+        return path, f"{inst!r} is not a variable of the finger: hold names u_o, v_o, u_f, v_f, q1, q2, q3"
     if v == "pattern":
         return path, f"{inst!r} is not a valid name (a letter, then letters, digits or _)"
     if v == "uniqueItems":
@@ -168,10 +185,10 @@ def _schema_message(err: jsonschema.ValidationError) -> tuple[str, str]:
     return path, err.message
 
 
-def _validate_structure(doc) -> None:
+def _validate_structure(doc, schema: dict = PLANAR_SCHEMA) -> None:
     if not isinstance(doc, dict):
         raise SpecError("", "a spec must be a YAML mapping at the top level")
-    validator = jsonschema.Draft202012Validator(SCHEMA)
+    validator = jsonschema.Draft202012Validator(schema)
     errors = sorted(validator.iter_errors(doc), key=lambda e: (len(list(e.absolute_path)), e.path))
     if errors:
         raise SpecError(*_schema_message(errors[0]))
@@ -211,6 +228,10 @@ class _Reader:
         return e
 
     def vec2(self, value, path, default=(0, 0)):
+        return self.vec(value, path, default)
+
+    def vec(self, value, path, default):
+        """A vector of checked scalars (its length is the schema's business)."""
         value = default if value is None else value
         return tuple(self.checked(c, f"{path}[{k}]") for k, c in enumerate(value))
 
@@ -273,7 +294,13 @@ def check_boundary(shape: Shape, defaults: dict, path: str) -> None:
         raise SpecError(path, f"the curve is not regular at {shape.s} = {u[k]:.4g} (c' = 0): its normal "
                               "and curvature are undefined there")
     area = 0.5 * float(np.mean((X * dY - Y * dX)[:-1])) * 2 * np.pi
-    if not area > 0:
+    turns = int(np.round((np.unwrap(np.arctan2(dY, dX))[-1] - np.arctan2(dY[0], dX[0])) / (2 * np.pi)))
+    if turns not in (1, -1):
+        raise SpecError(path, f"the curve's tangent turns {turns} times around as {shape.s} goes from 0 to 2 pi; "
+                              "a body boundary is a simple closed curve run once around counter-clockwise "
+                              "(turning number 1) -- a curve that runs around twice, loops inside itself or "
+                              "crosses itself is not the boundary of a body")
+    if not area > 0 or turns != 1:
         raise SpecError(path, f"the curve runs clockwise (signed area {area:.4g} < 0): a boundary must "
                               "run counter-clockwise so that (y', -x') is its outward normal -- reverse the "
                               f"parameter (replace {shape.s} by -{shape.s}) or swap the sign of y")
@@ -366,6 +393,23 @@ def _finger(r: _Reader, doc: dict, path: str) -> Finger:
 MOTION_SAMPLES = 64
 
 
+def _discontinuity(expr, t, duration: float) -> float | None:
+    """The first time in [0, duration] where ``expr`` is not continuous, if SymPy can tell."""
+    from sympy.calculus.util import continuous_domain
+
+    whole = sympy.Interval(0, sympy.nsimplify(duration))
+    try:
+        gap = whole - continuous_domain(expr, t, whole)
+    except Exception:  # noqa: BLE001 -- SymPy cannot decide: the sampled check below still runs
+        return None
+    if gap.is_empty:
+        return None
+    try:
+        return float(gap.inf)
+    except (TypeError, ValueError):
+        return None
+
+
 def _check_motion(expr, t, duration: float, defaults: dict, path: str) -> None:
     """The desired motion and its first two derivatives (the reference the controller tracks,
     CHS 4.12) must be smooth and finite on [0, duration]; the first time they are not is named."""
@@ -374,6 +418,11 @@ def _check_motion(expr, t, duration: float, defaults: dict, path: str) -> None:
     _smooth(expr, t, 2, path, "the controller needs the desired velocity and acceleration")
     derivs = [expr, expr.diff(t), expr.diff(t, 2)]
     what = ["value", "velocity (first derivative)", "acceleration (second derivative)"]
+    for name, d in zip(what, derivs):  # poles between samples (tan(t), 1/(t - 3)): SymPy's domain
+        gap = _discontinuity(d.subs(defaults), t, duration)
+        if gap is not None:
+            raise SpecError(path, f"the desired {name} is not continuous at t = {gap:.4g} s ({sympy.sstr(d)}); "
+                                  "the motion must be twice differentiable on [0, duration]")
     times = np.linspace(0.0, duration, MOTION_SAMPLES + 1)
     for name, d in zip(what, derivs):
         f = sympy.lambdify(t, d.subs(defaults), "numpy")
@@ -402,24 +451,40 @@ def _yaml(text: str, source: str):
             mark = event.start_mark
             raise SpecError("", f"{source}: YAML aliases (*name) are not allowed in a spec "
                                 f"(line {mark.line + 1}); use parameters instead")
-    return yaml.safe_load(text)
+    doc = yaml.safe_load(text)
+    _check_keys(doc, [])
+    return doc
 
 
-def load_spec_text(text: str, source: str = "<spec>", overrides: dict[str, float] | None = None) -> HandSpec:
-    """Parse and validate spec text. Raises SpecError naming the offending field.
+def _check_keys(node, path: list) -> None:
+    """Every mapping key must be a name: YAML reads `on`, `yes`, `null`, `1` as booleans, null
+    and numbers, which no field or parameter can be called."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            if not isinstance(k, str):
+                raise SpecError(_fmt_path(path), f"key {k!r} ({type(k).__name__}) is not a name: YAML reads "
+                                                 "on/off/yes/no/null and numbers as values -- quote the key")
+            _check_keys(v, path + [k])
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            _check_keys(v, path + [i])
 
-    ``overrides`` {runtime parameter: value} replaces defaults (``simulate --param``) before
-    validation, so a value the spec could not hold (a negative mass) is refused the same way."""
-    overrides = dict(overrides or {})
-    try:
-        doc = _yaml(text, source)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise SpecError("", f"{source}: not valid YAML{where}: {problem}") from None
-    _validate_structure(doc)
 
+def check_margin(spec) -> None:
+    """The tightened friction cone of the optimal internal force needs mu - mu_margin > 0."""
+    margin = next(p.default for p in spec.params if p.name == "mu_margin")
+    mu = spec.numeric(spec.mu)
+    if not margin < mu:
+        raise SpecError("control.mu_margin", f"must be < mu = {mu:g} (got {margin:g}): the optimal internal "
+                                             "force keeps |f_t| <= (mu - mu_margin) f_n, an empty cone otherwise")
+
+
+def _read_parameters(doc: dict, overrides: dict, reserved=frozenset(), reserved_pattern=None):
+    """The always-runtime parameters (from ``control``) and the spec's ``parameters``, in
+    declaration order, each value possibly using the earlier ones; ``overrides`` (consumed)
+    replace defaults of runtime parameters.  ``reserved`` / ``reserved_pattern`` name further
+    names the generated code of this kind of hand uses.  Returns the reader of the spec's
+    scalars, the runtime parameters in params order and their defaults {symbol: value}."""
     # parameters, in declaration order; each may use the earlier ones
     runtime_names = list(doc.get("runtime", []))
     names: dict[str, sympy.Expr] = {}
@@ -442,7 +507,8 @@ def load_spec_text(text: str, source: str = "<spec>", overrides: dict[str, float
         if pname in RESERVED:
             raise SpecError(ppath, f"'{pname}' is a reserved name")
         if pname in C_RESERVED or C_RESERVED_PATTERN.match(pname) or pname in C_MACROS or \
-                C_MACRO_PATTERN.match(pname):
+                C_MACRO_PATTERN.match(pname) or pname in reserved or \
+                (reserved_pattern is not None and reserved_pattern.match(pname)):
             raise SpecError(ppath, f"'{pname}' is reserved: the generated code uses that name itself")
         if pname.lower().startswith(doc["name"].lower() + "_"):
             raise SpecError(ppath, f"'{pname}' is reserved: names beginning with the hand's name "
@@ -463,7 +529,45 @@ def load_spec_text(text: str, source: str = "<spec>", overrides: dict[str, float
             raise SpecError(f"runtime[{k}]", f"'{rn}' is not a parameter (declare it under parameters)")
     if overrides:
         raise SpecError("", f"not runtime parameters: {', '.join(sorted(overrides))}")
-    r = _Reader(names, defaults)
+    return _Reader(names, defaults), params, defaults
+
+
+def is_spatial(doc) -> bool:
+    """Whether a parsed spec document describes a spatial hand (top-level ``space: 3``; absent
+    or 2 is planar, anything else is refused here, before the kind's schema)."""
+    if not isinstance(doc, dict) or "space" not in doc:
+        return False
+    space = doc["space"]
+    if isinstance(space, bool) or not isinstance(space, (int, float)) or space not in SPACES:
+        raise SpecError("space", f"must be 2 (a planar hand) or 3 (a spatial hand), got {space!r}")
+    return space == 3
+
+
+def load_spec_text(text: str, source: str = "<spec>",
+                   overrides: dict[str, float] | None = None) -> HandSpec | SpatialHandSpec:
+    """Parse and validate spec text. Raises SpecError naming the offending field.
+
+    A planar spec gives a ``HandSpec``; a spec with ``space: 3`` a ``SpatialHandSpec``
+    (``spatial.py``).  ``overrides`` {runtime parameter: value} replaces defaults
+    (``simulate --param``) before validation, so a value the spec could not hold (a negative
+    mass) is refused the same way."""
+    overrides = dict(overrides or {})
+    try:
+        doc = _yaml(text, source)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise SpecError("", f"{source}: not valid YAML{where}: {problem}") from None
+    if is_spatial(doc):
+        from .spatial import load_spatial
+
+        spec = load_spatial(doc, text, source, overrides)
+        check_margin(spec)
+        return spec
+    _validate_structure(doc)
+
+    r, params, defaults = _read_parameters(doc, overrides)
     t = sympy.Symbol("t", real=True)
 
     od = doc["object"]
@@ -485,7 +589,7 @@ def load_spec_text(text: str, source: str = "<spec>", overrides: dict[str, float
         r.value(r.expr(v, f"initial.velocity[{k}]"), f"initial.velocity[{k}]")
         for k, v in enumerate(ini.get("velocity", [0, 0, 0]))
     )
-    return HandSpec(
+    spec = HandSpec(
         name=doc["name"],
         description=doc.get("description", ""),
         params=params,
@@ -505,9 +609,11 @@ def load_spec_text(text: str, source: str = "<spec>", overrides: dict[str, float
         source=source,
         defaults=defaults,
     )
+    check_margin(spec)
+    return spec
 
 
-def load_spec(path: str | Path, overrides: dict[str, float] | None = None) -> HandSpec:
+def load_spec(path: str | Path, overrides: dict[str, float] | None = None) -> HandSpec | SpatialHandSpec:
     """Read and validate a spec file."""
     p = Path(path)
     try:
