@@ -713,3 +713,27 @@ def test_guards_of_a_contact(ellipsoids):
         st = random_contact_state(m, rng)
         for gd, (val, scale) in zip(guards, ev(st["p_o"], st["Q"], st["w_o"], st["q"], st["qd"], st["xi"])[0]):
             assert (val if gd.positive else abs(val)) > TOL_GUARD * scale, (gd.what, val, scale)
+
+
+def test_every_guard_is_emitted_with_its_scale():
+    """A program that needs the rolling rates of a contact computes each guard's value and every
+    intermediate of its scale before the check (the chart guards' E, G and the rolling matrix's
+    trace are used by no output; they must not be left out)."""
+    import sympy
+
+    from rollgen.model import space, spatial, surface
+    from rollgen.model.graph import Graph
+
+    g = Graph()
+    u_o, v_o, u_f, v_f = sympy.symbols("u_o v_o u_f v_f", real=True)
+    w = sympy.Matrix(sympy.symbols("w0:3", real=True))
+    so = surface.surface_at(g, surface.ellipsoid(sympy.Rational(4, 100), sympy.Rational(35, 1000), sympy.Rational(3, 100)), u_o, v_o, "o")
+    sf = surface.surface_at(g, surface.sphere(sympy.Rational(1, 100)), u_f, v_f, "f")
+    rates = spatial.rolling_rates(g, sympy.eye(3), so, sympy.eye(3), sf, sympy.zeros(3, 1), w, "c")
+    need = set(g.closure(list(rates.xi_o_dot) + list(rates.xi_f_dot)))
+    guarded = [s for s in need if s in g.guards]
+    codes = sorted(g.guards[s].code for s in guarded)
+    assert codes.count("DEGENERATE_ROLLING") == 2 and codes.count("DEGENERATE_CHART") >= 3, codes
+    for s in guarded:
+        missing = {t for t in g.guards[s].scale.free_symbols if t in g.defs} - need
+        assert not missing, (s, missing)

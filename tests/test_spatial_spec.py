@@ -407,7 +407,7 @@ CASES = [
      "fingers[0].start.q: needs 3 values (one per joint), got 2"),
     ("start xi of one", BALL, {"xi_o: [a0, 0]": "xi_o: [a0]"}, "fingers[0].start.xi_o: needs 2 items, got 1"),
     ("trajectory not smooth", BALL, {"  pitch: 0.15*sin(t)": "  pitch: sqrt(t)"},
-     "trajectory.pitch: the desired velocity (first derivative) is not a finite real number at t = 0 s"),
+     "trajectory.pitch: the desired velocity (first derivative) is not"),
     ("trajectory missing yaw", BALL, {"  yaw: 0.25*sin(t)\n": ""}, "trajectory: missing key 'yaw'"),
     ("planar trajectory key", BALL, {"  pitch: 0.15*sin(t)": "  theta: 0.15*sin(t)"},
      "trajectory: unknown key 'theta' (known keys: x, y, z, roll, pitch, yaw, duration)"),

@@ -178,7 +178,8 @@ class Graph:
 
     # -- reading ------------------------------------------------------------------------
     def closure(self, exprs) -> list[sympy.Symbol]:
-        """The intermediates the expressions need, in definition order."""
+        """The intermediates the expressions need, in definition order: with every guarded
+        value, what its guard's scale uses too (the check needs it), and the companions."""
         need: set[sympy.Symbol] = set()
         stack = [s for e in exprs for s in sympy.sympify(e).free_symbols if s in self.defs]
         while stack:
@@ -188,4 +189,6 @@ class Graph:
             need.add(s)
             stack.extend(t for t in self.defs[s].free_symbols if t in self.defs and t not in need)
             stack.extend(t for t in self.companions.get(s, ()) if t not in need)
+            if s in self.guards:
+                stack.extend(t for t in self.guards[s].scale.free_symbols if t in self.defs and t not in need)
         return [s for s in self.defs if s in need]

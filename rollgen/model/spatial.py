@@ -293,6 +293,7 @@ def _rolling_inverse(g: Graph, K: sympy.Matrix, P: sympy.Matrix, Q: sympy.Matrix
     tr = g.let(f"tr_Kroll_{name}", a + d, own=True)
     g.guard(tr, sympy.Abs(P[0, 0] + P[1, 1]) + sympy.Abs(Q[0, 0] + Q[1, 1]), DEGENERATE_ROLLING,
             f"trace of the rolling matrix > 0 at contact {name} (relative curvature positive)", positive=True)
+    g.companions.setdefault(det, []).append(tr)  # no output uses the trace: check it wherever det is computed
     idet = g.let(f"idet_Kroll_{name}", 1 / det)
     return stage_matrix(g, f"inv_Kroll_{name}", sympy.Matrix([[d * idet, -b * idet], [-c * idet, a * idet]]))
 
