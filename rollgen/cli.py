@@ -84,12 +84,17 @@ def cmd_generate(args) -> int:
     return 0
 
 
-def _param_overrides(man: dict, args) -> dict[str, float]:
-    """{name: value} from --param NAME=VALUE (and --grasp-force)."""
+def _param_overrides(man: dict, args, compiled=()) -> dict[str, float]:
+    """{name: value} from --param NAME=VALUE (and --grasp-force); ``compiled`` are the spec's
+    other parameters (folded into the generated code as constants)."""
     names = [q["name"] for q in man["params"]]
     out: dict[str, float] = {}
     for item in getattr(args, "param", None) or []:
         key, sep, value = item.partition("=")
+        if sep and key in compiled and key not in names:
+            raise RollgenError(f"--param {item!r}: '{key}' is compiled into the generated code as a constant; "
+                               f"list it under 'runtime:' in the spec to change it at run time "
+                               f"(runtime parameters: {', '.join(names)})")
         if not sep or key not in names:
             raise RollgenError(f"--param {item!r}: expected NAME=VALUE with NAME one of {', '.join(names)}")
         try:
@@ -116,7 +121,13 @@ def _runtime_params(hand, args) -> tuple["np.ndarray", "np.ndarray"]:
     from .runtime.assemble import assemble, check_rolling_contact
     from .spec.load import load_spec
 
-    over = _param_overrides(hand.man, args)
+    import yaml
+
+    try:
+        declared = yaml.safe_load(Path(hand.spec.source).read_text(encoding="utf-8")).get("parameters") or {}
+    except (OSError, AttributeError, yaml.YAMLError):
+        declared = {}
+    over = _param_overrides(hand.man, args, set(declared))
     if not over:
         return hand.params, hand.x0
     try:

@@ -397,3 +397,8 @@ def test_holding_every_variable_is_a_clear_error(capsys, tmp_path):
 def test_spatial_specs_are_refused_clearly_until_their_model_exists(capsys, tmp_path):
     code, out, err = run(capsys, "info", ROOT / "specs" / "three_finger_ball.yaml")
     assert code != 0 and "valid spatial hand spec" in err and "does not derive spatial models yet" in err
+
+
+def test_param_of_a_compiled_in_parameter_says_so(tmp_path, capsys):
+    code, _, err = run(capsys, "simulate", TWO, "--param", "L=2", "--out", tmp_path / "o")
+    assert code != 0 and "'L' is compiled into the generated code" in err and "runtime:" in err
