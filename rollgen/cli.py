@@ -42,18 +42,22 @@ def cmd_info(args) -> int:
     t1 = time.perf_counter()
     programs = programs_for(model)
     cse = time.perf_counter() - t1
-    x0 = assembled_state(model)
+    spatial = getattr(spec, "space", 2) == 3
+    x0 = None if spatial else assembled_state(model)
     print(f"hand {spec.name}: {spec.description}")
     print(f"  spec       {spec.source} (sha256 {spec.sha256[:16]}...)")
     print(f"  sizes      NQ = {spec.nq} joints, NC = {spec.nc} contacts, NSTATE = {len(model.state)}, "
-          f"NREF = 9, NPARAM = {len(model.params)}")
+          f"NREF = {len(model.ref)}, NPARAM = {len(model.params)}")
     print(f"  control    internal force {model.internal_force}; mu = {spec.numeric(spec.mu):g}; "
-          f"gravity ({spec.numeric(spec.gravity[0]):g}, {spec.numeric(spec.gravity[1]):g})")
+          f"gravity ({', '.join(f'{spec.numeric(e):g}' for e in spec.gravity)})")
     print(f"  derivation {derive:.2f} s symbolic model ({len(model.graph.defs)} staged definitions), "
           f"{cse:.2f} s common-subexpression elimination")
     print("  state      " + ", ".join(f"[{k}] {s.name}" for k, s in enumerate(model.state)))
     print("  params     " + ", ".join(f"[{k}] {p.name} = {p.default:g}" for k, p in enumerate(spec.params)))
-    print("  initial    " + ", ".join(f"{s.name} = {v:.6g}" for s, v in zip(model.state, x0)))
+    if x0 is not None:
+        print("  initial    " + ", ".join(f"{s.name} = {v:.6g}" for s, v in zip(model.state, x0)))
+    else:
+        print("  initial    (spatial: the grasp is assembled by the runtime, next step)")
     print("  functions  (operations after CSE)")
     for name, prog in programs.items():
         ins = ", ".join(f"{a}[{len(s) if isinstance(s, list) else 1}]" for a, s, _ in prog.fn.inputs)

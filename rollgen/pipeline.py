@@ -70,8 +70,19 @@ def curvature_sums(model: HandModel):
     return _cached(model, "kappa_sum", make)
 
 
+def require_planar_runtime(model: HandModel, what: str) -> None:
+    """The runtime (grasp assembly, simulation, analysis, firmware, validation) is planar so far."""
+    if getattr(model.spec, "space", 2) == 3:
+        from .errors import RollgenError
+
+        raise RollgenError(f"{what}: {model.name} is a spatial hand (space 3); its model and generated code "
+                           "exist (rollgen generate, rollgen info), but the runtime that assembles grasps and "
+                           "simulates is planar so far (the spatial runtime is the next step)")
+
+
 def assembled_state(model: HandModel, params=None) -> np.ndarray:
     """The consistent initial state of the spec, assembled with the Python model."""
+    require_planar_runtime(model, "assembling the initial grasp")
     pm = python_for(model)
     p = pm.params if params is None else np.asarray(params, float)
     man = manifest(model, programs_for(model))
@@ -202,6 +213,7 @@ def prepare(spec: HandSpec | str, internal_force: str | None = None, progress=No
 
     spec_obj = load_spec(spec) if not isinstance(spec, HandSpec) else spec
     model = model_for(spec if isinstance(spec, str) else spec_obj, progress, internal_force)
+    require_planar_runtime(model, "running the hand")
     lib, c, man = compiled(model)
     params = np.array([p["default"] for p in man["params"]], dtype=float)
     x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)

@@ -63,11 +63,12 @@
  *   2  THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT: an output came out NaN or infinite
  *   3  THREE_FINGER_RAIL_ERR_SINGULAR_JBAR: a 2x2 block of the hand Jacobian J-bar is singular: its 2-norm condition number exceeds THREE_FINGER_RAIL_SINGULAR_COND_JBAR (finger singularity)
  *   4  THREE_FINGER_RAIL_ERR_SINGULAR_GRASP: G G^T is singular (the grasp map is not onto)
- *   5  THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING: kappa_o + kappa_f <= 0 at a contact: rolling is undetermined, or the fingertip is flatter than the object's concavity and the bodies overlap
+ *   5  THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING: kappa_o + kappa_f <= 0 at a contact (spatial hands: the relative curvature matrix of ERRATA E7 is not positive definite): rolling is undetermined, or the fingertip is flatter than the object's concavity and the bodies overlap
  *   6  THREE_FINGER_RAIL_ERR_SINGULAR_DYNAMICS: M_o + G Mc G^T is singular
  *   7  THREE_FINGER_RAIL_ERR_INFEASIBLE_INTERNAL_FORCE: optimal internal force: no f_N keeps every contact in its cone; the outputs use the f_N that minimises the worst violation
  *   8  THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR: control only, when compiled with -DTHREE_FINGER_RAIL_MAX_COND_JBAR=L: a 2x2 block of J-bar has 2-norm condition number above L (near a finger singularity)
  *   9  THREE_FINGER_RAIL_ERR_TORQUE_LIMIT: control only, when compiled with -DTHREE_FINGER_RAIL_MAX_TORQUE=T: some commanded |tau_i| exceeds T
+ *   10 THREE_FINGER_RAIL_ERR_DEGENERATE_CHART: a surface chart degenerates at a contact (c_u x c_v = 0, as at a sphere's poles, or T_o^T T_f singular): spatial hands only
  *
  * Compile-time settings, read when three_finger_rail.c is compiled (e.g. -DTHREE_FINGER_RAIL_MAX_TORQUE=5.0) and
  * converted to three_finger_rail_real:
@@ -112,6 +113,7 @@ typedef double three_finger_rail_real;
 #define THREE_FINGER_RAIL_NC 3
 #define THREE_FINGER_RAIL_NSTATE 24
 #define THREE_FINGER_RAIL_NREF 9
+#define THREE_FINGER_RAIL_DIM 2
 #define THREE_FINGER_RAIL_NPARAM 5
 #ifndef THREE_FINGER_RAIL_SINGULAR_COND_JBAR
 #define THREE_FINGER_RAIL_SINGULAR_COND_JBAR 100000.0
@@ -133,6 +135,7 @@ typedef double three_finger_rail_real;
 #define THREE_FINGER_RAIL_ERR_INFEASIBLE_INTERNAL_FORCE 7
 #define THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR 8
 #define THREE_FINGER_RAIL_ERR_TORQUE_LIMIT 9
+#define THREE_FINGER_RAIL_ERR_DEGENERATE_CHART 10
 
 /* Indices into state[] and params[]. */
 #define THREE_FINGER_RAIL_STATE_X 0

@@ -57,11 +57,12 @@
  *   2  TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT: an output came out NaN or infinite
  *   3  TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR: a 2x2 block of the hand Jacobian J-bar is singular: its 2-norm condition number exceeds TWO_FINGER_ELLIPSE_SINGULAR_COND_JBAR (finger singularity)
  *   4  TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP: G G^T is singular (the grasp map is not onto)
- *   5  TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING: kappa_o + kappa_f <= 0 at a contact: rolling is undetermined, or the fingertip is flatter than the object's concavity and the bodies overlap
+ *   5  TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING: kappa_o + kappa_f <= 0 at a contact (spatial hands: the relative curvature matrix of ERRATA E7 is not positive definite): rolling is undetermined, or the fingertip is flatter than the object's concavity and the bodies overlap
  *   6  TWO_FINGER_ELLIPSE_ERR_SINGULAR_DYNAMICS: M_o + G Mc G^T is singular
  *   7  TWO_FINGER_ELLIPSE_ERR_INFEASIBLE_INTERNAL_FORCE: optimal internal force: no f_N keeps every contact in its cone; the outputs use the f_N that minimises the worst violation
  *   8  TWO_FINGER_ELLIPSE_ERR_ILL_CONDITIONED_JBAR: control only, when compiled with -DTWO_FINGER_ELLIPSE_MAX_COND_JBAR=L: a 2x2 block of J-bar has 2-norm condition number above L (near a finger singularity)
  *   9  TWO_FINGER_ELLIPSE_ERR_TORQUE_LIMIT: control only, when compiled with -DTWO_FINGER_ELLIPSE_MAX_TORQUE=T: some commanded |tau_i| exceeds T
+ *   10 TWO_FINGER_ELLIPSE_ERR_DEGENERATE_CHART: a surface chart degenerates at a contact (c_u x c_v = 0, as at a sphere's poles, or T_o^T T_f singular): spatial hands only
  *
  * Compile-time settings, read when two_finger_ellipse.c is compiled (e.g. -DTWO_FINGER_ELLIPSE_MAX_TORQUE=5.0) and
  * converted to two_finger_ellipse_real:
@@ -106,6 +107,7 @@ typedef double two_finger_ellipse_real;
 #define TWO_FINGER_ELLIPSE_NC 2
 #define TWO_FINGER_ELLIPSE_NSTATE 18
 #define TWO_FINGER_ELLIPSE_NREF 9
+#define TWO_FINGER_ELLIPSE_DIM 2
 #define TWO_FINGER_ELLIPSE_NPARAM 5
 #ifndef TWO_FINGER_ELLIPSE_SINGULAR_COND_JBAR
 #define TWO_FINGER_ELLIPSE_SINGULAR_COND_JBAR 100000.0
@@ -127,6 +129,7 @@ typedef double two_finger_ellipse_real;
 #define TWO_FINGER_ELLIPSE_ERR_INFEASIBLE_INTERNAL_FORCE 7
 #define TWO_FINGER_ELLIPSE_ERR_ILL_CONDITIONED_JBAR 8
 #define TWO_FINGER_ELLIPSE_ERR_TORQUE_LIMIT 9
+#define TWO_FINGER_ELLIPSE_ERR_DEGENERATE_CHART 10
 
 /* Indices into state[] and params[]. */
 #define TWO_FINGER_ELLIPSE_STATE_X 0

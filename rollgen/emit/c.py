@@ -283,6 +283,8 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
         "version": __version__,
         "sha256": spec.sha256,
         "nq": spec.nq,
+        "nref": len(model.ref),
+        "dim": getattr(spec, "space", 2),
         "nc": spec.nc,
         "nstate": len(model.state),
         "nparam": len(model.params),

@@ -32,6 +32,7 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
         "rollgen_version": __version__,
         "spec_sha256": spec.sha256,
         "real": real,
+        "space": getattr(spec, "space", 2),
         "nq": spec.nq,
         "nc": spec.nc,
         "nstate": len(model.state),
@@ -42,7 +43,7 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
         "params": [{"name": p.name, "default": p.default} for p in spec.params],
         "mu": spec.numeric(spec.mu),
         "duration": spec.duration,
-        "initial": {"pose": list(spec.initial_pose), "velocity": list(spec.initial_velocity)},
+        "initial": _initial(spec),
         "fingers": [
             {"name": f.name, "joints": [j.kind for j in f.joints], "start": f.start, "hold": list(f.hold)}
             for f in spec.fingers
@@ -53,6 +54,15 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
         "singular_cond_jbar": SINGULAR_COND_JBAR,
         "casadi": _casadi_info(casadi_files),
     }
+
+
+def _initial(spec) -> dict:
+    """The spec's initial object pose and velocity: planar {pose (x, y, theta), velocity (3)};
+    spatial {position (3), quaternion (w, x, y, z), velocity v (3), omega (3), base frame}."""
+    if getattr(spec, "space", 2) == 3:
+        return {"position": list(spec.initial_position), "quaternion": list(spec.initial_quaternion),
+                "velocity": list(spec.initial_velocity), "omega": list(spec.initial_angular_velocity)}
+    return {"pose": list(spec.initial_pose), "velocity": list(spec.initial_velocity)}
 
 
 def _casadi_info(files):

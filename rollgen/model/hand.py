@@ -24,8 +24,9 @@ STATUS_CODES = {
     "SINGULAR_JBAR": (3, "a 2x2 block of the hand Jacobian J-bar is singular: its 2-norm condition number exceeds "
                          "<NAME>_SINGULAR_COND_JBAR (finger singularity)"),
     "SINGULAR_GRASP": (4, "G G^T is singular (the grasp map is not onto)"),
-    "DEGENERATE_ROLLING": (5, "kappa_o + kappa_f <= 0 at a contact: rolling is undetermined, or the fingertip "
-                              "is flatter than the object's concavity and the bodies overlap"),
+    "DEGENERATE_ROLLING": (5, "kappa_o + kappa_f <= 0 at a contact (spatial hands: the relative curvature "
+                              "matrix of ERRATA E7 is not positive definite): rolling is undetermined, or the "
+                              "fingertip is flatter than the object's concavity and the bodies overlap"),
     "SINGULAR_DYNAMICS": (6, "M_o + G Mc G^T is singular"),
     "INFEASIBLE_INTERNAL_FORCE": (7, "optimal internal force: no f_N keeps every contact in its cone; the "
                                   "outputs use the f_N that minimises the worst violation"),
@@ -33,6 +34,8 @@ STATUS_CODES = {
                                 "has 2-norm condition number above L (near a finger singularity)"),
     "TORQUE_LIMIT": (9, "control only, when compiled with -D<NAME>_MAX_TORQUE=T: some commanded |tau_i| "
                         "exceeds T"),
+    "DEGENERATE_CHART": (10, "a surface chart degenerates at a contact (c_u x c_v = 0, as at a sphere's poles, "
+                             "or T_o^T T_f singular): spatial hands only"),
 }
 
 # Guard thresholds, emitted as overridable C macros (the CasADi functions apply the double ones).
@@ -112,10 +115,10 @@ def build_model(spec: HandSpec, progress=None, internal_force: str | None = None
     """Derive every quantity of the method for ``spec``.  ``progress(msg)`` reports stages;
     ``internal_force`` (none | heuristic | optimal) overrides the spec's mode."""
     t0 = time.perf_counter()
-    if getattr(spec, "space", 2) != 2:
-        raise SpecError("space", "this is a valid spatial hand spec, but rollgen does not derive spatial "
-                                 "models yet (in progress: the spatial symbolic model, emission and runtime "
-                                 "follow); planar hands (space 2) are supported")
+    if getattr(spec, "space", 2) == 3:
+        from .spatial_hand import build_spatial_model
+
+        return build_spatial_model(spec, progress, internal_force)
     mode = internal_force or spec.internal_force
     if mode not in INTERNAL_FORCE_MODES:
         raise SpecError("internal_force", f"unknown mode {mode!r} (choose from {', '.join(INTERNAL_FORCE_MODES)})")
