@@ -88,18 +88,14 @@ def cmd_generate(args) -> int:
     return 0
 
 
-def _param_overrides(man: dict, args, compiled=()) -> dict[str, float]:
-    """{name: value} from --param NAME=VALUE (and --grasp-force); ``compiled`` are the spec's
-    other parameters (folded into the generated code as constants)."""
+def _param_overrides(man: dict, args) -> dict[str, float]:
+    """{name: value} from --param NAME=VALUE (and --grasp-force); whether NAME is a runtime
+    parameter the spec loader decides (it knows the compiled-in ones)."""
     names = [q["name"] for q in man["params"]]
     out: dict[str, float] = {}
     for item in getattr(args, "param", None) or []:
         key, sep, value = item.partition("=")
-        if sep and key in compiled and key not in names:
-            raise RollgenError(f"--param {item!r}: '{key}' is compiled into the generated code as a constant; "
-                               f"list it under 'runtime:' in the spec to change it at run time "
-                               f"(runtime parameters: {', '.join(names)})")
-        if not sep or key not in names:
+        if not sep or not key:
             raise RollgenError(f"--param {item!r}: expected NAME=VALUE with NAME one of {', '.join(names)}")
         try:
             out[key] = float(value)
@@ -125,13 +121,7 @@ def _runtime_params(hand, args) -> tuple["np.ndarray", "np.ndarray"]:
     from .runtime.assemble import assemble, check_rolling_contact
     from .spec.load import load_spec
 
-    import yaml
-
-    try:
-        declared = yaml.safe_load(Path(hand.spec.source).read_text(encoding="utf-8")).get("parameters") or {}
-    except (OSError, AttributeError, yaml.YAMLError):
-        declared = {}
-    over = _param_overrides(hand.man, args, set(declared))
+    over = _param_overrides(hand.man, args)
     if not over:
         return hand.params, hand.x0
     try:
@@ -182,12 +172,12 @@ def cmd_simulate(args) -> int:
     if args.backend == "casadi":
         from .pipeline import casadi_for, check_motion
         from .runtime.casadi_sim import simulate_casadi
-        from .runtime.simulate import hand_size
+        from .runtime.assemble import hand_size
 
         if not args.no_reach_check:
             check_motion(hand, params, x0, duration, limits)
         traj, summary = simulate_casadi(casadi_for(model), man, x0, params, args.dt, duration, limits,
-                                        hand_size(man, hand.c.contact_frames, x0, params))
+                                        hand_size(man, hand.c.grasp_map, x0, params))
     else:
         traj, summary = run_closed_loop(hand, params, x0, duration, args.dt, limits, not args.no_reach_check, tty)
     summary["backend"] = args.backend
@@ -244,7 +234,7 @@ def cmd_analyze(args) -> int:
     if args.samples < 1:
         raise RollgenError("--samples must be >= 1")
     hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
-    spec, path, c, man, params, x0 = hand.spec, hand.lib, hand.c, hand.man, hand.params, hand.x0
+    spec, c, man, params, x0 = hand.spec, hand.c, hand.man, hand.params, hand.x0
     rep = analyze_state(c, man, x0, params)
     doc = rep.as_dict()
     print(f"{spec.name}: grasp at the assembled initial state")
@@ -300,7 +290,7 @@ def cmd_firmware(args) -> int:
     out = Path(args.out or Path("out") / "firmware" / load_spec(args.spec).name)
     check_target(out, "--out", "firmware")
     hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
-    spec, model, path, c, man, params, x0 = hand.spec, hand.model, hand.lib, hand.c, hand.man, hand.params, hand.x0
+    spec, model, c, man, params, x0 = hand.spec, hand.model, hand.c, hand.man, hand.params, hand.x0
     traj, summ = run_closed_loop(hand, params, x0, spec.duration, 1e-3, Limits())
     if summ["stop"]:
         raise RollgenError(f"no host trajectory to sample: the simulation {describe_stop(summ['stop'])}")

@@ -234,9 +234,10 @@ def run_closed_loop(hand: Hand, params, x0, duration: float, dt: float, limits, 
     """The watched closed loop of a prepared hand on its compiled C: the reachability check of
     the desired motion (``check_motion``), then the simulation (``runtime.simulate``) with the
     limits scaled to the hand's size."""
-    from .runtime.simulate import hand_size, simulate
+    from .runtime.assemble import hand_size
+    from .runtime.simulate import simulate
 
-    size = hand_size(hand.man, hand.c.contact_frames, x0, params)
+    size = hand_size(hand.man, hand.c.grasp_map, x0, params)
     if reach:
         check_motion(hand, params, x0, duration, limits)
     traj, summary = simulate(hand.lib, hand.man, x0, params, dt, duration, progress=progress, limits=limits,

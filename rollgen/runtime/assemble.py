@@ -30,6 +30,23 @@ def _layout(man: dict):
     return rows
 
 
+def hand_size(man: dict, grasp_map: Callable, x: np.ndarray, params: np.ndarray) -> float:
+    """The hand's length scale (m): the largest distance |R_o c_o| from the object's centre to a
+    contact point at state x -- the moment arms in G's third row (CHS 3.1).  Tolerances, limits
+    and random states scale with it, so a 5 cm and a 1 m hand are judged alike."""
+    G = np.asarray(grasp_map(x, params)).reshape(3, 2 * man["nc"])
+    return float(max(np.max(np.hypot(G[2, 0::2], G[2, 1::2])), 1e-9))
+
+
+def block_conds(man: dict, jbar: np.ndarray) -> list[float]:
+    """2-norm condition number of each finger's 2x2 block of J-bar (flattened row-major)."""
+    nq, nc = man["nq"], man["nc"]
+    J = np.asarray(jbar).reshape(2 * nc, nq)
+    if not np.all(np.isfinite(J)):
+        return [float("inf")] * nc
+    return [float(np.linalg.cond(J[2 * i:2 * i + 2, 2 * i:2 * i + 2])) for i in range(nc)]
+
+
 def initial_guess(man: dict) -> np.ndarray:
     """The state the spec's starting guesses describe (not yet consistent)."""
     x = np.zeros(man["nstate"])
@@ -158,9 +175,7 @@ def check_reachable(man: dict, residual: Callable, grasp_map: Callable, hand_jac
                     f"{failed[1]:.3g})")
 
     def check(t):
-        Jb = np.asarray(hand_jacobian(x, params)).reshape(2 * nc, nq)
-        for i in range(nc):
-            k = np.linalg.cond(Jb[2 * i:2 * i + 2, 2 * i:2 * i + 2]) if np.all(np.isfinite(Jb)) else np.inf
+        for i, k in enumerate(block_conds(man, hand_jacobian(x, params))):
             if not k <= cond_limit:
                 fail(t, f"finger '{names[i]}' is at a singularity (cond(J-bar) {k:.3g} > {cond_limit:.3g})")
         if kappa_sum is not None:
@@ -211,10 +226,8 @@ def random_states(man: dict, residual: Callable, grasp_map: Callable, hand_jacob
     the hand's size, so a 5 cm and a 1 m hand get alike states), the rest re-assembled."""
     rng = np.random.default_rng(seed)
     x0 = assemble(man, residual, grasp_map, hand_jacobian, params)
-    # lengths scale with the hand: the moment arms |R_o c_o| of the contacts are G's third row
-    G = np.asarray(grasp_map(x0, params)).reshape(3, 2 * man["nc"])
-    size = float(np.max(np.hypot(G[2, 0::2], G[2, 1::2])))
-    L = np.array([size, size, 1.0])
+    size = hand_size(man, grasp_map, x0, params)
+    L = np.array([size, size, 1.0])  # positions and speeds in units of the hand
     out = []
     while len(out) < n:
         guess = x0.copy()

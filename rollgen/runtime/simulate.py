@@ -12,9 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import scipy.linalg
 
 from ..errors import RollgenError
+from .assemble import block_conds, hand_size
 from .build import status_meaning
 
 
@@ -63,14 +63,6 @@ class Limits:
         speeds = [self.joint_speed * (size if kind == "prismatic" else 1.0)
                   for f in man["fingers"] for kind in f["joints"]]
         return np.array([self.residual * size, self.residual, self.cond_jbar, *speeds], dtype=float)
-
-
-def hand_size(man: dict, frames, x: np.ndarray, params: np.ndarray) -> float:
-    """The hand's length scale (m): the largest distance from the object's centre to a contact
-    point at state x (``frames`` is NAME_contact_frames).  Tolerances scale with it, so a 5 cm
-    and a 1 m hand are judged alike."""
-    fr = np.asarray(frames(x, params)).reshape(man["nc"], 4)
-    return float(max(np.max(np.hypot(fr[:, 0] - x[0], fr[:, 1] - x[1])), 1e-9))
 
 
 def run_harness(lib_path: Path, man: dict, x0: np.ndarray, params: np.ndarray, dt: float, duration: float,
@@ -134,7 +126,7 @@ def first_violation(traj: Trajectory, man: dict, limits: np.ndarray) -> tuple[in
     nq, nc = man["nq"], man["nc"]
     res = np.abs(traj.residual.reshape(len(traj.t), nc, 4))
     dp, dn = res[:, :, :2].max(axis=2), res[:, :, 2:].max(axis=2)
-    conds = np.array([_block_conds(man, j) for j in traj.jbar]).reshape(len(traj.t), nc)
+    conds = np.array([block_conds(man, j) for j in traj.jbar]).reshape(len(traj.t), nc)
     qd = np.abs(traj.state[:, 6 + nq:6 + 2 * nq])
     with np.errstate(invalid="ignore"):
         bad_res = ~(dp <= limits[0]) | ~(dn <= limits[1])
@@ -152,12 +144,6 @@ def first_violation(traj: Trajectory, man: dict, limits: np.ndarray) -> tuple[in
             j = int(np.argmax(bad_speed[k]))
             return k, -3, np.array([j, traj.state[k, 6 + nq + j], 0.0])
     return None
-
-
-def _block_conds(man: dict, jbar_row: np.ndarray) -> list[float]:
-    nq, nc = man["nq"], man["nc"]
-    J = jbar_row.reshape(2 * nc, nq)
-    return [float(np.linalg.cond(J[2 * i:2 * i + 2, 2 * i:2 * i + 2])) for i in range(nc)]
 
 
 def stop_report(traj: Trajectory, man: dict, status: int, stop: np.ndarray, limits: np.ndarray, dt: float) -> dict:
@@ -182,7 +168,7 @@ def stop_report(traj: Trajectory, man: dict, status: int, stop: np.ndarray, limi
     # a generated function refused a state inside step k -> k+1: name the likeliest finger
     doc = {"t": float(traj.t[k] + dt) if k >= 0 else 0.0, "step": k + 1, "limit": status_meaning(man, status)}
     if k >= 0 and status == man["status"]["SINGULAR_JBAR"]["code"]:
-        conds = _block_conds(man, traj.jbar[k])
+        conds = block_conds(man, traj.jbar[k])
         doc.update(finger=fingers[int(np.argmax(conds))], value=float(max(conds)))
     return doc
 
@@ -327,7 +313,7 @@ def simulate(lib_path: Path, man: dict, x0, params, dt: float, duration: float, 
     if size is None:
         from .build import CFunctions
 
-        size = hand_size(man, CFunctions(lib_path, man).contact_frames, np.asarray(x0, float), np.asarray(params, float))
+        size = hand_size(man, CFunctions(lib_path, man).grasp_map, np.asarray(x0, float), np.asarray(params, float))
     t0 = time.perf_counter()
     traj = run_harness(lib_path, man, x0, params, dt, duration, limits.vector(man, size), project=project,
                        progress=progress)

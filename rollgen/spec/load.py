@@ -96,8 +96,27 @@ class Param:
     default: float
 
 
+class SpecSizes:
+    """What planar and spatial specs share: sizes and numeric values at the defaults."""
+
+    fingers: list
+    defaults: dict
+
+    @property
+    def nc(self) -> int:
+        return len(self.fingers)
+
+    @property
+    def nq(self) -> int:
+        return sum(len(f.joints) for f in self.fingers)
+
+    def numeric(self, expr) -> float:
+        """The value of an expression with runtime parameters at their defaults."""
+        return float(sympy.sympify(expr).subs(self.defaults))
+
+
 @dataclass
-class HandSpec:
+class HandSpec(SpecSizes):
     name: str
     description: str
     params: list[Param]  # runtime parameters, in params-vector order
@@ -117,18 +136,6 @@ class HandSpec:
     source: str = ""
     defaults: dict = field(default_factory=dict)  # runtime symbol -> default value
     space: ClassVar[int] = 2  # a planar hand (SpatialHandSpec.space is 3)
-
-    @property
-    def nc(self) -> int:
-        return len(self.fingers)
-
-    @property
-    def nq(self) -> int:
-        return sum(len(f.joints) for f in self.fingers)
-
-    def numeric(self, expr) -> float:
-        """The value of an expression with runtime parameters at their defaults."""
-        return float(sympy.sympify(expr).subs(self.defaults))
 
 
 def _fmt_path(parts) -> str:
@@ -528,7 +535,12 @@ def _read_parameters(doc: dict, overrides: dict, reserved=frozenset(), reserved_
         if rn not in doc.get("parameters", {}):
             raise SpecError(f"runtime[{k}]", f"'{rn}' is not a parameter (declare it under parameters)")
     if overrides:
-        raise SpecError("", f"not runtime parameters: {', '.join(sorted(overrides))}")
+        declared = set(doc.get("parameters", {}))
+        compiled = sorted(k for k in overrides if k in declared)
+        why = (f"'{compiled[0]}' is compiled into the generated code as a constant; list it under 'runtime:' "
+               "in the spec to change it at run time" if compiled else "the spec has no such parameter")
+        raise SpecError("", f"not runtime parameters: {', '.join(sorted(overrides))} -- {why} "
+                            f"(runtime parameters: {', '.join(q.name for q in params)})")
     return _Reader(names, defaults), params, defaults
 
 

@@ -34,7 +34,7 @@ import numpy as np
 import sympy
 
 from ..errors import SpecError
-from .load import RESERVED, Param, _check_motion, _read_parameters, _Reader, _smooth, _validate_structure
+from .load import RESERVED, Param, SpecSizes, _check_motion, _read_parameters, _Reader, _smooth, _validate_structure
 from .schema import SPATIAL_SCHEMA
 
 SPACE = 3
@@ -174,7 +174,7 @@ class SpatialFinger:
 
 
 @dataclass
-class SpatialHandSpec:
+class SpatialHandSpec(SpecSizes):
     name: str
     description: str
     params: list[Param]  # runtime parameters, in params-vector order (load.ALWAYS_RUNTIME first)
@@ -196,18 +196,6 @@ class SpatialHandSpec:
     source: str = ""
     defaults: dict = field(default_factory=dict)  # runtime symbol -> default value
     space: ClassVar[int] = SPACE
-
-    @property
-    def nc(self) -> int:
-        return len(self.fingers)
-
-    @property
-    def nq(self) -> int:
-        return sum(len(f.joints) for f in self.fingers)
-
-    def numeric(self, expr) -> float:
-        """The value of an expression with runtime parameters at their defaults."""
-        return float(sympy.sympify(expr).subs(self.defaults))
 
 
 # -- reading -----------------------------------------------------------------------------------
