@@ -110,15 +110,22 @@ def _param_overrides(man: dict, args) -> dict[str, float]:
     return out
 
 
+def require_planar_runtime(model, what: str) -> None:
+    from .pipeline import require_planar_runtime as require
+
+    require(model, f"rollgen {what}")
+
+
 def _runtime_params(hand, args) -> tuple["np.ndarray", "np.ndarray"]:
     """(params, x0): the runtime parameters with the command line's overrides, checked as the spec
     would check them, and the initial grasp assembled for them (a parameter may change the
     geometry)."""
     import numpy as np
 
+    from .emit.manifest import initial_state_of
     from .errors import SpecError
-    from .pipeline import curvature_sums
-    from .runtime.assemble import assemble, check_rolling_contact
+    from .pipeline import check_rolling
+    from .runtime.assemble import assemble
     from .spec.load import load_spec
 
     over = _param_overrides(hand.man, args)
@@ -133,10 +140,10 @@ def _runtime_params(hand, args) -> tuple["np.ndarray", "np.ndarray"]:
     c = hand.c
     # the starting pose and guesses may depend on the parameters too: take them from the spec as
     # re-read with the new values
-    man = {**hand.man, "initial": {"pose": list(spec.initial_pose), "velocity": list(spec.initial_velocity)},
+    man = {**hand.man, "initial": initial_state_of(spec),
            "fingers": [{**m, "start": f.start} for m, f in zip(hand.man["fingers"], spec.fingers)]}
     x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, p)
-    check_rolling_contact(hand.man, curvature_sums(hand.model), x0, p, "at the initial grasp")
+    check_rolling(hand.model, c, hand.man, x0, p, "at the initial grasp")
     return p, x0
 
 
@@ -234,6 +241,7 @@ def cmd_analyze(args) -> int:
     if args.samples < 1:
         raise RollgenError("--samples must be >= 1")
     hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
+    require_planar_runtime(hand.model, args.command)
     spec, c, man, params, x0 = hand.spec, hand.c, hand.man, hand.params, hand.x0
     rep = analyze_state(c, man, x0, params)
     doc = rep.as_dict()
@@ -290,6 +298,7 @@ def cmd_firmware(args) -> int:
     out = Path(args.out or Path("out") / "firmware" / load_spec(args.spec).name)
     check_target(out, "--out", "firmware")
     hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
+    require_planar_runtime(hand.model, args.command)
     spec, model, c, man, params, x0 = hand.spec, hand.model, hand.c, hand.man, hand.params, hand.x0
     traj, summ = run_closed_loop(hand, params, x0, spec.duration, 1e-3, Limits())
     if summ["stop"]:

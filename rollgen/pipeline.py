@@ -70,19 +70,22 @@ def curvature_sums(model: HandModel):
     return _cached(model, "kappa_sum", make)
 
 
+def is_spatial(model: HandModel) -> bool:
+    return model.layout.dim == 3
+
+
 def require_planar_runtime(model: HandModel, what: str) -> None:
-    """The runtime (grasp assembly, simulation, analysis, firmware, validation) is planar so far."""
-    if getattr(model.spec, "space", 2) == 3:
+    """Grasp analysis, reproduce and the firmware example are planar so far (issue 12)."""
+    if is_spatial(model):
         from .errors import RollgenError
 
-        raise RollgenError(f"{what}: {model.name} is a spatial hand (space 3); its model and generated code "
-                           "exist (rollgen generate, rollgen info), but the runtime that assembles grasps and "
-                           "simulates is planar so far (the spatial runtime is the next step)")
+        raise RollgenError(f"{what}: {model.name} is a spatial hand (space 3); rollgen generate, info, simulate "
+                           "and validate work for it, grasp analysis, reproduce and the firmware example are "
+                           "planar so far")
 
 
 def assembled_state(model: HandModel, params=None) -> np.ndarray:
     """The consistent initial state of the spec, assembled with the Python model."""
-    require_planar_runtime(model, "assembling the initial grasp")
     pm = python_for(model)
     p = pm.params if params is None else np.asarray(params, float)
     man = manifest(model, programs_for(model))
@@ -146,7 +149,7 @@ def harness_source(model: HandModel) -> str:
     from .emit.templates import environment
 
     return environment().get_template("runtime/simulate.c.jinja").render(
-        name=model.name, NAME=model.name.upper())
+        name=model.name, NAME=model.name.upper(), dim=model.layout.dim)
 
 
 def compiled(model: HandModel, real: str = "double", harness: bool = True):
@@ -208,17 +211,31 @@ class Hand:
 
 def prepare(spec: HandSpec | str, internal_force: str | None = None, progress=None) -> Hand:
     """Load (if a path), derive, emit, compile and assemble -- what every runtime command needs."""
-    from .runtime.assemble import assemble, check_rolling_contact
+    from .runtime.assemble import assemble
     from .spec.load import load_spec
 
     spec_obj = load_spec(spec) if not isinstance(spec, HandSpec) else spec
     model = model_for(spec if isinstance(spec, str) else spec_obj, progress, internal_force)
-    require_planar_runtime(model, "running the hand")
     lib, c, man = compiled(model)
     params = np.array([p["default"] for p in man["params"]], dtype=float)
     x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
-    check_rolling_contact(man, curvature_sums(model), x0, params, "at the initial grasp")
+    check_rolling(model, c, man, x0, params, "at the initial grasp")
     return Hand(spec_obj, model, lib, c, man, params, x0)
+
+
+def check_rolling(model: HandModel, c, man: dict, x, params, where: str) -> None:
+    """Can every contact roll at state x?  Planar: kappa_o + kappa_f > 0 (ERRATA E2), naming the
+    finger; spatial: the rolling matrix of ERRATA E7 is invertible (the C's contact_rates)."""
+    from .errors import AssemblyError, SingularError
+    from .runtime.assemble import check_rolling_contact
+
+    if not is_spatial(model):
+        check_rolling_contact(man, curvature_sums(model), x, params, where)
+        return
+    try:
+        c.contact_rates(x, params)
+    except SingularError as exc:
+        raise AssemblyError(f"{where} the contacts cannot roll: {exc}") from None
 
 
 def check_motion(hand: Hand, params, x0, duration: float, limits) -> None:
@@ -227,7 +244,8 @@ def check_motion(hand: Hand, params, x0, duration: float, limits) -> None:
 
     c = hand.c
     check_reachable(hand.man, c.constraint_residual, c.grasp_map, c.hand_jacobian, c.contact_rates, c.reference,
-                    params, x0, duration, limits.cond_jbar, kappa_sum=curvature_sums(hand.model))
+                    params, x0, duration, limits.cond_jbar,
+                    kappa_sum=None if is_spatial(hand.model) else curvature_sums(hand.model))
 
 
 def run_closed_loop(hand: Hand, params, x0, duration: float, dt: float, limits, reach: bool = True, progress=False):
@@ -243,7 +261,8 @@ def run_closed_loop(hand: Hand, params, x0, duration: float, dt: float, limits, 
     traj, summary = simulate(hand.lib, hand.man, x0, params, dt, duration, progress=progress, limits=limits,
                              size=size)
     stop = summary["stop"]
-    if stop and traj.status == hand.man["status"]["DEGENERATE_ROLLING"]["code"] and len(traj.t):
+    if (stop and traj.status == hand.man["status"]["DEGENERATE_ROLLING"]["code"] and len(traj.t)
+            and not is_spatial(hand.model)):
         ks = curvature_sums(hand.model)(traj.state[-1], params)  # the contact about to stop rolling
         i = int(np.argmin(ks))
         stop.update(finger=hand.man["fingers"][i]["name"], value=float(ks[i]), what="kappa_o + kappa_f just before")

@@ -12,6 +12,8 @@ from rollgen import pipeline
 ROOT = Path(__file__).resolve().parent.parent
 SPECS = {"two_finger_ellipse": ROOT / "specs" / "two_finger_ellipse.yaml",
          "three_finger_rail": ROOT / "specs" / "three_finger_rail.yaml"}
+SPATIAL_SPECS = {"three_finger_ball": ROOT / "specs" / "three_finger_ball.yaml",
+                 "three_finger_ellipsoid": ROOT / "specs" / "three_finger_ellipsoid.yaml"}
 
 
 class Hand:

@@ -18,7 +18,7 @@ import pytest
 
 from rollgen import pipeline
 from rollgen.runtime.build import STRICT_FLAGS, compile_c, find_compiler
-from conftest import ROOT, SPECS
+from conftest import ROOT, SPATIAL_SPECS, SPECS
 
 DOUBLE_MATH = {"sin", "cos", "tan", "sqrt", "fabs", "pow", "exp", "log", "sincos", "atan2", "acos", "fmax", "fmin"}
 COMPILERS = [c for c in ("gcc", "clang") if shutil.which(c)]
@@ -258,8 +258,9 @@ def test_sanitizers_on_random_and_garbage_inputs(hand, mode, tmp_path):
 
 
 def test_generated_folder_is_fresh(tmp_path):
-    """Regenerate both shipped specs into a temporary folder: byte-identical to generated/."""
-    for name, spec in SPECS.items():
+    """Regenerate every shipped spec (planar and spatial) into a temporary folder: byte-identical
+    to generated/."""
+    for name, spec in {**SPECS, **SPATIAL_SPECS}.items():
         r = subprocess.run([sys.executable, "-m", "rollgen", "generate", str(spec), "-o", str(tmp_path)],
                            capture_output=True, text=True, env={**os.environ, "PYTHONHASHSEED": "7"})
         assert r.returncode == 0, r.stderr

@@ -394,11 +394,12 @@ def test_holding_every_variable_is_a_clear_error(capsys, tmp_path):
     assert code != 0 and "cannot assemble the initial grasp" in err
 
 
-def test_spatial_specs_info_works_and_the_runtime_refuses_clearly(capsys, tmp_path):
+def test_spatial_specs_info_works_and_analysis_refuses_clearly(capsys, tmp_path):
     code, out, err = run(capsys, "info", ROOT / "specs" / "three_finger_ball.yaml")
     assert code == 0 and "NREF = 19" in out and "three_finger_ball_control" in out
-    code, out, err = run(capsys, "simulate", ROOT / "specs" / "three_finger_ball.yaml", "--out", tmp_path / "o")
-    assert code != 0 and "spatial hand (space 3)" in err and "runtime" in err
+    code, out, err = run(capsys, "analyze", ROOT / "specs" / "three_finger_ball.yaml", "--plot", tmp_path / "o")
+    assert code != 0 and "spatial hand (space 3)" in err and "planar so far" in err
+    assert not (tmp_path / "o").exists()
 
 
 def test_param_of_a_compiled_in_parameter_says_so(tmp_path, capsys):

@@ -168,6 +168,32 @@ typedef double three_finger_rail_real;
 #define THREE_FINGER_RAIL_PARAM_MU_MARGIN 3
 #define THREE_FINGER_RAIL_PARAM_F_MIN 4
 
+/* Layout: offsets of the segments of state[] and ref[], and the lengths of the arrays. */
+#define THREE_FINGER_RAIL_STATE_POSITION_OFFSET         0   /* state[0:2] position */
+#define THREE_FINGER_RAIL_STATE_ORIENTATION_OFFSET      2   /* state[2:3] orientation */
+#define THREE_FINGER_RAIL_STATE_VELOCITY_OFFSET         3   /* state[3:5] velocity */
+#define THREE_FINGER_RAIL_STATE_ANGULAR_VELOCITY_OFFSET 5   /* state[5:6] angular_velocity */
+#define THREE_FINGER_RAIL_STATE_Q_OFFSET                6   /* state[6:12] q */
+#define THREE_FINGER_RAIL_STATE_QDOT_OFFSET             12  /* state[12:18] qdot */
+#define THREE_FINGER_RAIL_STATE_XI_O_OFFSET             18  /* state[18:21] xi_o */
+#define THREE_FINGER_RAIL_STATE_XI_F_OFFSET             21  /* state[21:24] xi_f */
+#define THREE_FINGER_RAIL_STATE_POSE_OFFSET             0   /* state[0:3] pose */
+#define THREE_FINGER_RAIL_STATE_TWIST_OFFSET            3   /* state[3:6] twist */
+#define THREE_FINGER_RAIL_STATE_XI_OFFSET               18  /* state[18:24] xi */
+#define THREE_FINGER_RAIL_REF_POSE_D_OFFSET             0   /* ref[0:3] pose_d */
+#define THREE_FINGER_RAIL_REF_TWIST_D_OFFSET            3   /* ref[3:6] twist_d */
+#define THREE_FINGER_RAIL_REF_ACCEL_D_OFFSET            6   /* ref[6:9] accel_d */
+#define THREE_FINGER_RAIL_NTWIST                        3   /* object velocity coordinates */
+#define THREE_FINGER_RAIL_NACC                          9   /* acc = [twist_dot, qddot] */
+#define THREE_FINGER_RAIL_NFC                           6   /* contact forces (also fN): DIM per contact */
+#define THREE_FINGER_RAIL_NXI_DOT                       6   /* contact-parameter rates */
+#define THREE_FINGER_RAIL_G_ROWS                        3   /* rows of G */
+#define THREE_FINGER_RAIL_G_COLS                        6   /* columns of G (= rows of Jbar) */
+#define THREE_FINGER_RAIL_JBAR_ROWS                     6   /* rows of Jbar */
+#define THREE_FINGER_RAIL_NFRAMES                       12  /* contact_frames: point and inward normal per contact */
+#define THREE_FINGER_RAIL_NRESIDUAL                     12  /* constraint_residual: 2 DIM per contact */
+#define THREE_FINGER_RAIL_NXI                           1   /* contact parameters per body and contact */
+
 /*
  * three_finger_rail_control: Computed-torque control law with internal force: joint torques that make the object error obey Eddot + Kv Edot + Kp E = 0.
  *

@@ -156,6 +156,32 @@ typedef double two_finger_ellipse_real;
 #define TWO_FINGER_ELLIPSE_PARAM_MU_MARGIN 3
 #define TWO_FINGER_ELLIPSE_PARAM_F_MIN 4
 
+/* Layout: offsets of the segments of state[] and ref[], and the lengths of the arrays. */
+#define TWO_FINGER_ELLIPSE_STATE_POSITION_OFFSET         0   /* state[0:2] position */
+#define TWO_FINGER_ELLIPSE_STATE_ORIENTATION_OFFSET      2   /* state[2:3] orientation */
+#define TWO_FINGER_ELLIPSE_STATE_VELOCITY_OFFSET         3   /* state[3:5] velocity */
+#define TWO_FINGER_ELLIPSE_STATE_ANGULAR_VELOCITY_OFFSET 5   /* state[5:6] angular_velocity */
+#define TWO_FINGER_ELLIPSE_STATE_Q_OFFSET                6   /* state[6:10] q */
+#define TWO_FINGER_ELLIPSE_STATE_QDOT_OFFSET             10  /* state[10:14] qdot */
+#define TWO_FINGER_ELLIPSE_STATE_XI_O_OFFSET             14  /* state[14:16] xi_o */
+#define TWO_FINGER_ELLIPSE_STATE_XI_F_OFFSET             16  /* state[16:18] xi_f */
+#define TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET             0   /* state[0:3] pose */
+#define TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET            3   /* state[3:6] twist */
+#define TWO_FINGER_ELLIPSE_STATE_XI_OFFSET               14  /* state[14:18] xi */
+#define TWO_FINGER_ELLIPSE_REF_POSE_D_OFFSET             0   /* ref[0:3] pose_d */
+#define TWO_FINGER_ELLIPSE_REF_TWIST_D_OFFSET            3   /* ref[3:6] twist_d */
+#define TWO_FINGER_ELLIPSE_REF_ACCEL_D_OFFSET            6   /* ref[6:9] accel_d */
+#define TWO_FINGER_ELLIPSE_NTWIST                        3   /* object velocity coordinates */
+#define TWO_FINGER_ELLIPSE_NACC                          7   /* acc = [twist_dot, qddot] */
+#define TWO_FINGER_ELLIPSE_NFC                           4   /* contact forces (also fN): DIM per contact */
+#define TWO_FINGER_ELLIPSE_NXI_DOT                       4   /* contact-parameter rates */
+#define TWO_FINGER_ELLIPSE_G_ROWS                        3   /* rows of G */
+#define TWO_FINGER_ELLIPSE_G_COLS                        4   /* columns of G (= rows of Jbar) */
+#define TWO_FINGER_ELLIPSE_JBAR_ROWS                     4   /* rows of Jbar */
+#define TWO_FINGER_ELLIPSE_NFRAMES                       8   /* contact_frames: point and inward normal per contact */
+#define TWO_FINGER_ELLIPSE_NRESIDUAL                     8   /* constraint_residual: 2 DIM per contact */
+#define TWO_FINGER_ELLIPSE_NXI                           1   /* contact parameters per body and contact */
+
 /*
  * two_finger_ellipse_control: Computed-torque control law with internal force: joint torques that make the object error obey Eddot + Kv Edot + Kp E = 0.
  *

@@ -289,6 +289,7 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
         "nstate": len(model.state),
         "nparam": len(model.params),
         "state": [s.name for s in model.state],
+        "layout": [{"name": n, "value": v, "doc": d} for n, v, d in model.layout.macros()],
         "ref": [s.name for s in model.ref],
         "params": [{"name": p.name, "default": config.literal(p.default)} for p in spec.params],
         "status": [{"name": k, "code": c, "meaning": m} for k, (c, m) in STATUS_CODES.items()],

@@ -39,11 +39,12 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
         "nref": len(model.ref),
         "nparam": len(model.params),
         "state": [s.name for s in model.state],
+        "layout": model.layout.to_json(),
         "ref": [s.name for s in model.ref],
         "params": [{"name": p.name, "default": p.default} for p in spec.params],
         "mu": spec.numeric(spec.mu),
         "duration": spec.duration,
-        "initial": _initial(spec),
+        "initial": initial_state_of(spec),
         "fingers": [
             {"name": f.name, "joints": [j.kind for j in f.joints], "start": f.start, "hold": list(f.hold)}
             for f in spec.fingers
@@ -56,7 +57,7 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
     }
 
 
-def _initial(spec) -> dict:
+def initial_state_of(spec) -> dict:
     """The spec's initial object pose and velocity: planar {pose (x, y, theta), velocity (3)};
     spatial {position (3), quaternion (w, x, y, z), velocity v (3), omega (3), base frame}."""
     if getattr(spec, "space", 2) == 3:

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import sympy
 
+from ..layout import Layout
 from ..spec.load import HandSpec
 from ..errors import SpecError
 from . import contact, control, dynamics, grasp, internal, kinematics
@@ -86,6 +87,11 @@ class HandModel:
     @property
     def nc(self) -> int:
         return self.spec.nc
+
+    @property
+    def layout(self) -> Layout:
+        """Offsets and sizes of every vector of the generated interface (rollgen.layout)."""
+        return Layout.of(getattr(self.spec, "space", 2), [len(f.joints) for f in self.spec.fingers])
 
 
 FN_DOC = {

@@ -13,49 +13,48 @@ from collections.abc import Callable
 import numpy as np
 
 from ..errors import AssemblyError
+from ..layout import Layout
 
 RESIDUAL_TOL = 1e-12
 
 
-def _layout(man: dict):
-    nq, nc = man["nq"], man["nc"]
-    q0 = 6
-    xo0, xf0 = 6 + 2 * nq, 6 + 2 * nq + nc
-    k, rows = 0, []
-    for i, f in enumerate(man["fingers"]):
-        n = len(f["joints"])
-        idx = {"xi_o": xo0 + i, "xi_f": xf0 + i, **{f"q{j + 1}": q0 + k + j for j in range(n)}}
-        rows.append(idx)
-        k += n
-    return rows
-
-
 def hand_size(man: dict, grasp_map: Callable, x: np.ndarray, params: np.ndarray) -> float:
     """The hand's length scale (m): the largest distance |R_o c_o| from the object's centre to a
-    contact point at state x -- the moment arms in G's third row (CHS 3.1).  Tolerances, limits
-    and random states scale with it, so a 5 cm and a 1 m hand are judged alike."""
-    G = np.asarray(grasp_map(x, params)).reshape(3, 2 * man["nc"])
-    return float(max(np.max(np.hypot(G[2, 0::2], G[2, 1::2])), 1e-9))
+    contact point at state x -- the moment arms in G's moment rows (CHS 3.1): planar the 1 x 2
+    row (-r_y, r_x), spatial the 3 x 3 block hat(r) with |hat(r)|_F = sqrt(2) |r|.  Tolerances,
+    limits and random states scale with it, so a 5 cm and a 1 m hand are judged alike."""
+    lay = Layout.from_manifest(man)
+    z = lay.sizes()
+    G = np.asarray(grasp_map(x, params)).reshape(z["g_rows"], z["g_cols"])
+    arms = [np.linalg.norm(G[lay.dim:, lay.rows_of(i)]) / np.sqrt(lay.dim - 1) for i in range(lay.nc)]
+    return float(max(max(arms), 1e-9))
 
 
 def block_conds(man: dict, jbar: np.ndarray) -> list[float]:
-    """2-norm condition number of each finger's 2x2 block of J-bar (flattened row-major)."""
-    nq, nc = man["nq"], man["nc"]
-    J = np.asarray(jbar).reshape(2 * nc, nq)
+    """2-norm condition number of each finger's DIM x DIM block of J-bar (flattened row-major)."""
+    lay = Layout.from_manifest(man)
+    J = np.asarray(jbar).reshape(lay.sizes()["jbar_rows"], lay.nq)
     if not np.all(np.isfinite(J)):
-        return [float("inf")] * nc
-    return [float(np.linalg.cond(J[2 * i:2 * i + 2, 2 * i:2 * i + 2])) for i in range(nc)]
+        return [float("inf")] * lay.nc
+    return [float(np.linalg.cond(J[lay.rows_of(i), lay.joints_of(i)])) for i in range(lay.nc)]
+
+
+def initial_twist(man: dict) -> np.ndarray:
+    """The spec's initial object velocity: planar (xdot, ydot, thetadot), spatial (v, omega)."""
+    ini = man["initial"]
+    return np.array(ini["velocity"] + ini.get("omega", []), dtype=float)
 
 
 def initial_guess(man: dict) -> np.ndarray:
     """The state the spec's starting guesses describe (not yet consistent)."""
-    x = np.zeros(man["nstate"])
-    x[0:3] = man["initial"]["pose"]
-    for f, idx in zip(man["fingers"], _layout(man)):
-        x[idx["xi_o"]] = f["start"]["xi_o"]
-        x[idx["xi_f"]] = f["start"]["xi_f"]
-        for j, v in enumerate(f["start"]["q"]):
-            x[idx[f"q{j + 1}"]] = v
+    lay = Layout.from_manifest(man)
+    x = np.zeros(lay.nstate)
+    ini = man["initial"]
+    x[lay.state["pose"]] = ini["pose"] if lay.dim == 2 else ini["position"] + ini["quaternion"]
+    for i, f in enumerate(man["fingers"]):
+        x[lay.xi_of(i, "o")] = f["start"]["xi_o"]
+        x[lay.xi_of(i, "f")] = f["start"]["xi_f"]
+        x[lay.state["q"].start + lay.joints_of(i).start + np.arange(lay.joints[i])] = f["start"]["q"]
     return x
 
 
@@ -63,16 +62,18 @@ def _solve_fingers(man: dict, residual: Callable, params: np.ndarray, x: np.ndar
                    max_iter: int) -> tuple[int, float] | None:
     """Solve each finger's contact constraints in place in x (Gauss-Newton, minimum-norm steps,
     the held variables fixed); None, or (finger index, residual) of the first that fails."""
-    for i, (f, idx) in enumerate(zip(man["fingers"], _layout(man))):
-        free = [v for name, v in idx.items() if name not in f["hold"]]
-        rows = slice(4 * i, 4 * i + 4)
+    lay = Layout.from_manifest(man)
+    nr = 2 * lay.dim
+    for i, f in enumerate(man["fingers"]):
+        free = [v for name, v in lay.finger_variables(i).items() if name not in f["hold"]]
+        rows = slice(nr * i, nr * i + nr)
         r = np.asarray(residual(x, params))[rows]
         for _ in range(max_iter if free else 0):  # everything held: only check
             if not np.all(np.isfinite(r)):
                 break
             if np.max(np.abs(r)) <= RESIDUAL_TOL:
                 break
-            Jr = np.empty((4, len(free)))
+            Jr = np.empty((nr, len(free)))
             for c, v in enumerate(free):
                 h = 1e-7 * max(1.0, abs(x[v]))
                 xp, xm = x.copy(), x.copy()
@@ -83,6 +84,7 @@ def _solve_fingers(man: dict, residual: Callable, params: np.ndarray, x: np.ndar
             # damp steps that would jump across the curve (Newton from a far guess)
             scale = min(1.0, 0.5 / max(1e-300, np.max(np.abs(step))))
             x[free] += scale * step
+            _normalize(lay, x)
             r = np.asarray(residual(x, params))[rows]
         err = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else float("inf")
         if not err <= RESIDUAL_TOL:
@@ -90,16 +92,24 @@ def _solve_fingers(man: dict, residual: Callable, params: np.ndarray, x: np.ndar
     return None
 
 
+def _normalize(lay: Layout, x: np.ndarray) -> None:
+    """A spatial state's quaternion back onto the unit sphere (in place)."""
+    if lay.dim == 3:
+        q = lay.state["orientation"]
+        x[q] /= np.linalg.norm(x[q])
+
+
 def _rolling_velocities(man: dict, grasp_map: Callable, hand_jacobian: Callable, params, x: np.ndarray,
                         Xdot) -> np.ndarray:
     """Finger rates that roll with the object velocity Xdot (CHS 4.8); J-bar checked."""
-    nc, nq = man["nc"], man["nq"]
-    x[3:6] = Xdot
-    G = np.asarray(grasp_map(x, params)).reshape(3, 2 * nc)
-    Jb = np.asarray(hand_jacobian(x, params)).reshape(2 * nc, nq)
+    lay = Layout.from_manifest(man)
+    z = lay.sizes()
+    x[lay.state["twist"]] = Xdot
+    G = np.asarray(grasp_map(x, params)).reshape(z["g_rows"], z["g_cols"])
+    Jb = np.asarray(hand_jacobian(x, params)).reshape(z["jbar_rows"], lay.nq)
     if not np.all(np.isfinite(Jb)) or np.linalg.cond(Jb) > 1e10:
         raise AssemblyError("the assembled grasp puts a finger at a singularity (J-bar is singular)")
-    x[6 + nq : 6 + 2 * nq] = np.linalg.solve(Jb, G.T @ np.asarray(Xdot, float))
+    x[lay.state["qdot"]] = np.linalg.solve(Jb, G.T @ np.asarray(Xdot, float))
     return x
 
 
@@ -121,7 +131,7 @@ def assemble(man: dict, residual: Callable, grasp_map: Callable, hand_jacobian: 
             f"{err:.3g} after {max_iter} Newton steps from start {f['start']} "
             f"(holding {f['hold'] or 'nothing'}); the fingertip cannot touch the object there "
             "-- move the object pose or the starting guesses")
-    Xdot = np.asarray(man["initial"]["velocity"] if Xdot is None else Xdot, dtype=float)
+    Xdot = initial_twist(man) if Xdot is None else np.asarray(Xdot, dtype=float)
     return _rolling_velocities(man, grasp_map, hand_jacobian, params, x, Xdot)
 
 
@@ -130,12 +140,13 @@ def check_rolling_contact(man: dict, kappa_sum: Callable, x: np.ndarray, params:
     flatter than the concave stretch of the object it touches (or a concave fingertip on a
     flatter object) overlaps it next to the contact point.  AssemblyError names the finger."""
     ks = np.asarray(kappa_sum(x, params), float)
+    lay = Layout.from_manifest(man)
     for i, k in enumerate(ks):
         if not k > 0:
             f = man["fingers"][i]
             raise AssemblyError(
                 f"fingers[{i}] ({f['name']}): {where} kappa_o + kappa_f = {k:.4g} <= 0 at the contact "
-                f"(xi_o = {x[6 + 2 * man['nq'] + i]:.4g}, xi_f = {x[6 + 2 * man['nq'] + man['nc'] + i]:.4g}): "
+                f"(xi_o = {x[lay.xi_of(i, 'o')][0]:.4g}, xi_f = {x[lay.xi_of(i, 'f')][0]:.4g}): "
                 "the fingertip is flatter than the object's concavity there, so the two bodies overlap "
                 "beside the contact point; rolling contact needs kappa_o + kappa_f > 0")
 
@@ -155,17 +166,20 @@ def check_reachable(man: dict, residual: Callable, grasp_map: Callable, hand_jac
     (kappa_o + kappa_f <= 0)."""
     from ..errors import SingularError
 
-    nq, nc = man["nq"], man["nc"]
+    lay = Layout.from_manifest(man)
+    nq, nc, z = lay.nq, lay.nc, lay.sizes()
     free = {**man, "fingers": [{**f, "hold": []} for f in man["fingers"]]}  # the contacts roll
     names = [f["name"] for f in man["fingers"]]
     x = np.array(x0, dtype=float)
-    ks = slice(6 + 2 * nq, 6 + 2 * nq + 2 * nc)
-    qs = slice(6, 6 + nq)
+    ks, qs, qd = lay.state["xi"], lay.state["q"], lay.state["qdot"]
+    pose, twist = lay.state["pose"], lay.state["twist"]
+    pose_d, twist_d = lay.ref["pose_d"], lay.ref["twist_d"]
 
     def fail(t, what):
         ref = np.asarray(reference(t, params), float)
+        where = ", ".join(f"{v:.4g}" for v in ref[pose_d])
         raise AssemblyError(f"the desired motion is not reachable: at t = {t:.4g} s {what} (object at its "
-                            f"desired pose ({ref[0]:.4g}, {ref[1]:.4g}, {ref[2]:.4g})); reduce the motion or "
+                            f"desired pose ({where})); reduce the motion or "
                             "move the fingers (--no-reach-check skips this check)")
 
     def project(t):
@@ -188,15 +202,20 @@ def check_reachable(man: dict, residual: Callable, grasp_map: Callable, hand_jac
     def rates(t, y):
         """d/dt of the fingers' q and the contact parameters, the object on X_d(t)."""
         ref = np.asarray(reference(t, params), float)
-        z = x.copy()
-        z[0:6] = ref[0:6]
-        z[qs], z[ks] = y[:nq], y[nq:]
-        G = np.asarray(grasp_map(z, params)).reshape(3, 2 * nc)
-        Jb = np.asarray(hand_jacobian(z, params)).reshape(2 * nc, nq)
-        z[6 + nq:6 + 2 * nq] = np.linalg.solve(Jb, G.T @ ref[3:6])
-        return np.concatenate([z[6 + nq:6 + 2 * nq], np.asarray(contact_rates(z, params), float)]), z
+        s = x.copy()
+        s[pose], s[twist] = ref[pose_d], ref[twist_d]
+        s[qs], s[ks] = y[:nq], y[nq:]
+        G = np.asarray(grasp_map(s, params)).reshape(z["g_rows"], z["g_cols"])
+        Jb = np.asarray(hand_jacobian(s, params)).reshape(z["jbar_rows"], nq)
+        s[qd] = np.linalg.solve(Jb, G.T @ ref[twist_d])
+        return np.concatenate([s[qd], np.asarray(contact_rates(s, params), float)]), s
 
-    x[0:6] = np.asarray(reference(0.0, params), float)[0:6]
+    def on_reference(t):
+        ref = np.asarray(reference(t, params), float)
+        x[pose], x[twist] = ref[pose_d], ref[twist_d]
+        _normalize(lay, x)
+
+    on_reference(0.0)
     project(0.0)
     n = max(1, int(np.ceil(duration / step)))
     h = duration / n
@@ -214,7 +233,7 @@ def check_reachable(man: dict, residual: Callable, grasp_map: Callable, hand_jac
         except (SingularError, np.linalg.LinAlgError) as exc:
             fail(t, f"the fingers cannot follow it ({exc})")
         y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        x[0:6] = np.asarray(reference(t + h, params), float)[0:6]
+        on_reference(t + h)
         x[qs], x[ks] = y[:nq], y[nq:]
         project(t + h)
 
@@ -225,19 +244,40 @@ def random_states(man: dict, residual: Callable, grasp_map: Callable, hand_jacob
     held variables and the object velocity are drawn at random (positions and speeds in units of
     the hand's size, so a 5 cm and a 1 m hand get alike states), the rest re-assembled."""
     rng = np.random.default_rng(seed)
+    lay = Layout.from_manifest(man)
     x0 = assemble(man, residual, grasp_map, hand_jacobian, params)
     size = hand_size(man, grasp_map, x0, params)
-    L = np.array([size, size, 1.0])  # positions and speeds in units of the hand
-    out = []
+    d = lay.dim
+    out, tries = [], 0
     while len(out) < n:
+        tries += 1
+        if tries > 50 * n + 100:
+            raise AssemblyError(f"could not assemble {n} random grasps near the initial one ({len(out)} after "
+                                f"{tries - 1} tries): the grasp has little room to move")
         guess = x0.copy()
-        guess[0:3] += spread * rng.uniform([-0.05, -0.05, -0.15], [0.05, 0.05, 0.15]) * L
-        for f, idx in zip(man["fingers"], _layout(man)):
+        # positions within 5 % of the hand's size, turns within 0.15 rad (a rotation vector in space)
+        dev = spread * rng.uniform(-1, 1, d + (1 if d == 2 else 3)) * np.r_[[0.05 * size] * d, [0.15] * (2 * d - 3)]
+        guess[lay.state["position"]] += dev[:d]
+        if d == 2:
+            guess[lay.state["orientation"]] += dev[d:]
+        else:
+            guess[lay.state["orientation"]] = _rotate_quaternion(guess[lay.state["orientation"]], dev[d:])
+        for i, f in enumerate(man["fingers"]):
+            idx = lay.finger_variables(i)
             for h in f["hold"]:
                 guess[idx[h]] += spread * rng.uniform(-0.1, 0.1)
+        v = spread * rng.uniform(-0.5, 0.5, lay.ntwist)
+        v[:d] *= size  # speeds in hand sizes per second, angular rates in rad/s
         try:
-            out.append(assemble(man, residual, grasp_map, hand_jacobian, params, guess=guess,
-                                Xdot=spread * rng.uniform(-0.5, 0.5, 3) * L))
+            out.append(assemble(man, residual, grasp_map, hand_jacobian, params, guess=guess, Xdot=v))
         except AssemblyError:
             continue
     return out
+
+
+def _rotate_quaternion(Q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """exp(r) * Q for a base-frame rotation vector r (unit quaternions, scalar first)."""
+    a = float(np.linalg.norm(r))
+    w, v = np.cos(a / 2), (np.sin(a / 2) / a * r if a > 0 else np.zeros(3))
+    q0, qv = Q[0], Q[1:]
+    return np.concatenate([[w * q0 - v @ qv], w * qv + q0 * v + np.cross(v, qv)])

@@ -9,12 +9,26 @@ import time
 import casadi as ca
 import numpy as np
 
-from .simulate import Limits, Trajectory, first_violation, stop_report, summarize
+from ..layout import Layout
+from .simulate import Limits, Trajectory, first_violation, record_widths, stop_report, summarize
+
+
+def _pose_rate(x, lay: Layout):
+    """d/dt of the pose: planar (xdot, ydot, thetadot); spatial (v, 1/2 (0, omega) * Q)."""
+    vel = x[lay.state["velocity"]]
+    if lay.dim == 2:
+        return ca.vertcat(vel, x[lay.state["angular_velocity"]])
+    Q, w = x[lay.state["orientation"]], x[lay.state["angular_velocity"]]
+    return ca.vertcat(vel, 0.5 * ca.vertcat(-w[0] * Q[1] - w[1] * Q[2] - w[2] * Q[3],
+                                            w[0] * Q[0] + w[1] * Q[3] - w[2] * Q[2],
+                                            -w[0] * Q[3] + w[1] * Q[0] + w[2] * Q[1],
+                                            w[0] * Q[2] - w[1] * Q[1] + w[2] * Q[0]))
 
 
 def _step_functions(fns: dict, man: dict):
-    nq, nc, ns = man["nq"], man["nc"], man["nstate"]
-    x = ca.SX.sym("x", ns)
+    lay = Layout.from_manifest(man)
+    S, d, ntw = lay.state, lay.dim, lay.ntwist
+    x = ca.SX.sym("x", lay.nstate)
     t = ca.SX.sym("t")
     dt = ca.SX.sym("dt")
     p = ca.SX.sym("p", len(man["params"]))
@@ -24,28 +38,28 @@ def _step_functions(fns: dict, man: dict):
         tau = fns["control"](xx, ref, p)
         acc, fc = fns["forward_dynamics"](xx, tau, p)
         xid = fns["contact_rates"](xx, p)
-        return ca.vertcat(xx[3:6], acc[0:3], xx[6 + nq:6 + 2 * nq], acc[3:], xid), tau, fc, ref
+        return ca.vertcat(_pose_rate(xx, lay), acc[0:ntw], xx[S["qdot"]], acc[ntw:], xid), tau, fc, ref
 
     k1, tau, fc, ref = rhs(x, t)
     k2 = rhs(x + dt / 2 * k1, t + dt / 2)[0]
     k3 = rhs(x + dt / 2 * k2, t + dt / 2)[0]
     k4 = rhs(x + dt * k3, t + dt)[0]
     xn = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    # project the finger velocities onto Jbar qdot = G^T Xdot (CHS 4.8), 2x2 block by block
+    if d == 3:  # the quaternion back onto the unit sphere, as the C harness does
+        Q = xn[S["orientation"]]
+        xn = ca.vertcat(xn[0:S["orientation"].start], Q / ca.norm_2(Q), xn[S["orientation"].stop:])
+    # project the finger velocities onto Jbar qdot = G^T Xdot (CHS 4.8), block by block
     G = fns["grasp_map"](xn, p)
     J = fns["hand_jacobian"](xn, p)
-    v = ca.mtimes(G.T, xn[3:6])
-    qd = []
-    for i in range(nc):
-        a, b, c, d = J[2 * i, 2 * i], J[2 * i, 2 * i + 1], J[2 * i + 1, 2 * i], J[2 * i + 1, 2 * i + 1]
-        det = a * d - b * c
-        qd += [(d * v[2 * i] - b * v[2 * i + 1]) / det, (a * v[2 * i + 1] - c * v[2 * i]) / det]
-    xn = ca.vertcat(xn[0:6 + nq], *qd, xn[6 + 2 * nq:])
+    v = ca.mtimes(G.T, xn[S["twist"]])
+    qd = [ca.solve(J[lay.rows_of(i), lay.joints_of(i)], v[lay.rows_of(i)]) for i in range(lay.nc)]
+    xn = ca.vertcat(xn[0:S["qdot"].start], *qd, xn[S["qdot"].stop:])
     rec = ca.vertcat(x, tau, fc, ref, fns["internal_force"](x, ref, p), fns["contact_frames"](x, p),
                      ca.reshape(fns["hand_jacobian"](x, p).T, -1, 1), fns["constraint_residual"](x, p))
     step = ca.Function("step", [x, t, dt, p], [xn, rec])
     record = ca.Function("record", [x, t, p], [ca.substitute(rec, dt, 0)])
-    return step, record, [ns, nq, 2 * nc, 9, 2 * nc, 4 * nc, 2 * nc * nq, 4 * nc]
+    widths = record_widths(lay)
+    return step, record, [w for k, w in widths.items() if k != "flag"]
 
 
 def simulate_casadi(fns: dict, man: dict, x0, params, dt: float, duration: float, limits: Limits = Limits(),

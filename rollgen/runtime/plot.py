@@ -153,7 +153,7 @@ def plot_tracking(traj: Trajectory, man: dict, params, path: Path, title: str) -
 
 
 def plot_friction(traj: Trajectory, man: dict, path: Path, title: str) -> None:
-    _, ratio = friction_ratios(traj, man["mu"])
+    _, ratio = friction_ratios(traj, man)
     fig, ax = plt.subplots(figsize=(7, 3.6))
     cap = 3.0
     for i, f in enumerate(man["fingers"]):
@@ -175,7 +175,7 @@ def plot_friction(traj: Trajectory, man: dict, path: Path, title: str) -> None:
 
 
 def plot_forces(traj: Trajectory, man: dict, path: Path, title: str) -> None:
-    fn, _ = friction_ratios(traj, man["mu"])
+    fn, _ = friction_ratios(traj, man)
     K, nc = fn.shape
     f = traj.fc.reshape(K, nc, 2)
     n = traj.frames.reshape(K, nc, 4)[:, :, 2:4]

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RollgenError
+from ..layout import Layout
 from .assemble import block_conds, hand_size
 from .build import status_meaning
 
@@ -23,12 +24,12 @@ class Trajectory:
     t: np.ndarray
     state: np.ndarray  # (K, NSTATE)
     tau: np.ndarray  # (K, NQ)
-    fc: np.ndarray  # (K, 2NC) plant contact forces
-    ref: np.ndarray  # (K, 9)
-    fN: np.ndarray  # (K, 2NC) internal force of the control law
-    frames: np.ndarray  # (K, 4NC) contact point and inward normal per contact
-    jbar: np.ndarray  # (K, 2NC*NQ)
-    residual: np.ndarray  # (K, 4NC)
+    fc: np.ndarray  # (K, DIM NC) plant contact forces
+    ref: np.ndarray  # (K, NREF)
+    fN: np.ndarray  # (K, DIM NC) internal force of the control law
+    frames: np.ndarray  # (K, 2 DIM NC) contact point and inward normal per contact
+    jbar: np.ndarray  # (K, DIM NC NQ)
+    residual: np.ndarray  # (K, 2 DIM NC)
     flag: np.ndarray  # (K, 1) the control law's status: 0, or 7 (infeasible optimal internal force)
     status: int = 0
     stop: dict | None = None  # why the run ended early: see ``stop_report``
@@ -65,6 +66,13 @@ class Limits:
         return np.array([self.residual * size, self.residual, self.cond_jbar, *speeds], dtype=float)
 
 
+def record_widths(lay: Layout) -> dict[str, int]:
+    """Columns of each recorded quantity per sample (the Trajectory's fields, in order)."""
+    z = lay.sizes()
+    return dict(state=lay.nstate, tau=lay.nq, fc=z["fc"], ref=lay.nref, fN=z["fc"], frames=z["frames"],
+                jbar=z["jbar_rows"] * lay.nq, residual=z["residual"], flag=1)
+
+
 def run_harness(lib_path: Path, man: dict, x0: np.ndarray, params: np.ndarray, dt: float, duration: float,
                 limits: np.ndarray, project: bool = True, progress: bool = False) -> Trajectory:
     """Integrate from x0 over [0, duration] with step dt in the C harness, in chunks (for a
@@ -76,10 +84,8 @@ def run_harness(lib_path: Path, man: dict, x0: np.ndarray, params: np.ndarray, d
     fn.restype = ctypes.c_int
     fn.argtypes = [dp, dp, ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_int] + [dp] * 11 + \
                   [ctypes.POINTER(ctypes.c_long)]
-    nq, nc, ns = man["nq"], man["nc"], man["nstate"]
     nsteps = int(round(duration / dt))
-    widths = dict(state=ns, tau=nq, fc=2 * nc, ref=9, fN=2 * nc, frames=4 * nc, jbar=2 * nc * nq, residual=4 * nc,
-                  flag=1)
+    widths = record_widths(Layout.from_manifest(man))
     rec = {k: np.full((nsteps + 1, w), np.nan) for k, w in widths.items()}
     p = np.ascontiguousarray(params, dtype=float)
     x = np.ascontiguousarray(x0, dtype=float)
@@ -123,11 +129,13 @@ def first_violation(traj: Trajectory, man: dict, limits: np.ndarray) -> tuple[in
     """(sample, stop code, stop) of the first recorded sample past ``limits``, by the harness's
     rule (residual, then cond(J-bar_i), then joint speed); None if the run stays within them.
     The CasADi path, which has no harness, is watched with this."""
-    nq, nc = man["nq"], man["nc"]
-    res = np.abs(traj.residual.reshape(len(traj.t), nc, 4))
-    dp, dn = res[:, :, :2].max(axis=2), res[:, :, 2:].max(axis=2)
+    lay = Layout.from_manifest(man)
+    nq, nc, d = lay.nq, lay.nc, lay.dim
+    res = np.abs(traj.residual.reshape(len(traj.t), nc, 2 * d))
+    dp, dn = res[:, :, :d].max(axis=2), res[:, :, d:].max(axis=2)
     conds = np.array([block_conds(man, j) for j in traj.jbar]).reshape(len(traj.t), nc)
-    qd = np.abs(traj.state[:, 6 + nq:6 + 2 * nq])
+    qd_all = traj.state[:, lay.state["qdot"]]
+    qd = np.abs(qd_all)
     with np.errstate(invalid="ignore"):
         bad_res = ~(dp <= limits[0]) | ~(dn <= limits[1])
         bad_cond = ~(conds <= limits[2])
@@ -142,7 +150,7 @@ def first_violation(traj: Trajectory, man: dict, limits: np.ndarray) -> tuple[in
             return k, -2, np.array([i, conds[k, i], 0.0])
         if bad_speed[k].any():
             j = int(np.argmax(bad_speed[k]))
-            return k, -3, np.array([j, traj.state[k, 6 + nq + j], 0.0])
+            return k, -3, np.array([j, qd_all[k, j], 0.0])
     return None
 
 
@@ -188,22 +196,30 @@ def describe_stop(stop: dict) -> str:
     return text
 
 
-def friction_ratios(traj: Trajectory, mu: float) -> tuple[np.ndarray, np.ndarray]:
+def contact_mu(man: dict) -> np.ndarray:
+    """Each contact's friction coefficient: the finger's ``mu`` if it has one, else the hand's."""
+    return np.array([float(f.get("mu", man["mu"])) for f in man["fingers"]])
+
+
+def friction_ratios(traj: Trajectory, man: dict) -> tuple[np.ndarray, np.ndarray]:
     """Per step and contact: the normal force f_n = f . n (n the inward object normal) and the
-    friction ratio |f_t| / (mu f_n), infinite when f_n <= 0 (docs/interface.md §1.5)."""
-    return cone_ratios(traj.fc, traj.frames, mu)
+    friction ratio |f_t| / (mu f_n), infinite when f_n <= 0 (docs/interface.md §1.5, §7)."""
+    return cone_ratios(traj.fc, traj.frames, contact_mu(man), man.get("space", 2))
 
 
-def cone_ratios(fc: np.ndarray, frames: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray]:
-    """(f_n, friction ratio) from contact forces (K, 2NC) and contact frames (K, 4NC)."""
+def cone_ratios(fc: np.ndarray, frames: np.ndarray, mu, dim: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """(f_n, friction ratio) from contact forces (K, DIM NC) and contact frames (K, 2 DIM NC)
+    (point, inward unit normal n per contact): f_n = f . n, f_t = f - f_n n, ratio
+    |f_t| / (mu f_n) with mu one value or one per contact (CHS 3.3)."""
     fc, frames = np.atleast_2d(fc), np.atleast_2d(frames)
-    K, nc = fc.shape[0], fc.shape[1] // 2
-    f = fc.reshape(K, nc, 2)
-    n = frames.reshape(K, nc, 4)[:, :, 2:4]
+    K, nc = fc.shape[0], fc.shape[1] // dim
+    f = fc.reshape(K, nc, dim)
+    n = frames.reshape(K, nc, 2 * dim)[:, :, dim:]
     fn = np.sum(f * n, axis=2)
-    ft = f[:, :, 0] * (-n[:, :, 1]) + f[:, :, 1] * n[:, :, 0]
+    ft = np.linalg.norm(f - fn[:, :, None] * n, axis=2)
+    mu = np.broadcast_to(np.asarray(mu, float), (nc,))
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(fn > 0, np.abs(ft) / (mu * fn), np.inf)
+        ratio = np.where(fn > 0, ft / (mu[None, :] * fn), np.inf)
     return fn, ratio
 
 
@@ -230,19 +246,53 @@ def linear_error_prediction(E0: np.ndarray, Ed0: np.ndarray, kp: float, kv: floa
     return np.exp(a * t) * (np.asarray(E0)[None, :] * C + (np.asarray(Ed0) - a * np.asarray(E0))[None, :] * S)
 
 
+def quaternion_error_angle(Q_d: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Rotation angle (rad, in [0, pi]) of R_d R^T for rows of unit quaternions (w, x, y, z):
+    2 atan2(|vec(Q_d Q*)|, |w(Q_d Q*)|), the same for -Q or -Q_d.  Example: Q = (1, 0, 0, 0),
+    Q_d = (cos 0.05, sin 0.05, 0, 0) gives 0.1."""
+    Q_d, Q = np.atleast_2d(Q_d), np.atleast_2d(Q)
+    w = np.sum(Q_d * Q, axis=1)  # scalar part of Q_d * conj(Q)
+    v = (Q[:, :1] * Q_d[:, 1:] - Q_d[:, :1] * Q[:, 1:] - np.cross(Q_d[:, 1:], Q[:, 1:]))
+    return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(w))
+
+
+def tracking_errors(traj: Trajectory, lay: Layout) -> dict[str, np.ndarray]:
+    """Per sample: position error p_d - p (m) and orientation error (planar theta_d - theta;
+    spatial the angle of R_d R^T, rad), and their rates where the error dynamics are linear
+    (CHS 4.15: the planar pose, the spatial position)."""
+    pos, ori = lay.state["position"], lay.state["orientation"]
+    pd = slice(0, lay.dim)
+    od = slice(lay.dim, lay.npose)
+    tw = lay.ref["twist_d"]
+    e_p = traj.ref[:, pd] - traj.state[:, pos]
+    ed_p = traj.ref[:, tw][:, :lay.dim] - traj.state[:, lay.state["velocity"]]
+    if lay.dim == 2:
+        e_o = traj.ref[:, od] - traj.state[:, ori]
+        ed_o = traj.ref[:, tw][:, 2:] - traj.state[:, lay.state["angular_velocity"]]
+        return {"position": e_p, "orientation": e_o[:, 0], "linear": np.hstack([e_p, e_o]),
+                "linear_rate": np.hstack([ed_p, ed_o])}
+    return {"position": e_p, "orientation": quaternion_error_angle(traj.ref[:, od], traj.state[:, ori]),
+            "linear": e_p, "linear_rate": ed_p}
+
+
 def summarize(traj: Trajectory, man: dict, params: np.ndarray, wall: float) -> dict:
-    nq, nc = man["nq"], man["nc"]
+    lay = Layout.from_manifest(man)
+    nq, nc, d = lay.nq, lay.nc, lay.dim
     kp, kv = float(params[0]), float(params[1])
-    E = traj.ref[:, 0:3] - traj.state[:, 0:3]
-    Ed = traj.ref[:, 3:6] - traj.state[:, 3:6]
-    pred = linear_error_prediction(E[0], Ed[0], kp, kv, traj.t)
-    fn, ratio = friction_ratios(traj, man["mu"])
+    err = tracking_errors(traj, lay)
+    E = err["linear"]
+    pred = linear_error_prediction(E[0], err["linear_rate"][0], kp, kv, traj.t)
+    fn, ratio = friction_ratios(traj, man)
     outside = np.any(ratio > 1, axis=1)
-    conds = [np.linalg.cond(j.reshape(2 * nc, nq)) for j in traj.jbar]
+    conds = [np.linalg.cond(j.reshape(d * nc, nq)) for j in traj.jbar]
     fN_norm = np.linalg.norm(traj.fN, axis=1)
     names = [f["name"] for f in man["fingers"]]
+    res = np.abs(traj.residual.reshape(len(traj.t), nc, 2 * d))
+    e_pos = np.linalg.norm(err["position"], axis=1)
+    e_ori = np.abs(err["orientation"])
     return {
         "hand": man["name"],
+        "space": d,
         "duration": float(traj.t[-1]) if len(traj.t) else 0.0,
         "dt": float(traj.t[1] - traj.t[0]) if len(traj.t) > 1 else None,
         "grasp_force": float(params[2]),
@@ -250,10 +300,17 @@ def summarize(traj: Trajectory, man: dict, params: np.ndarray, wall: float) -> d
         "status_meaning": (STOP_CODES[traj.status] + " past its limit") if traj.status in STOP_CODES
         else status_meaning(man, traj.status),
         "stop": traj.stop,
-        "max_tracking_error": float(np.max(np.abs(E))),
-        "final_tracking_error": float(np.max(np.abs(E[-1]))),
+        "max_tracking_error": float(max(np.max(np.abs(err["position"])), np.max(e_ori))),
+        "final_tracking_error": float(max(np.max(np.abs(err["position"][-1])), e_ori[-1])),
+        "max_position_error_m": float(np.max(e_pos)),
+        "final_position_error_m": float(e_pos[-1]),
+        "max_orientation_error_rad": float(np.max(e_ori)),
+        "final_orientation_error_rad": float(e_ori[-1]),
         "max_deviation_from_linear_error_dynamics": float(np.max(np.abs(E - pred))),
+        "linear_error_dynamics_of": "pose (x, y, theta)" if d == 2 else "position p (E8: orientation is not linear)",
         "max_constraint_residual": float(np.max(np.abs(traj.residual))),
+        "max_contact_drift_m": float(np.max(res[:, :, :d])),
+        "max_normal_drift": float(np.max(res[:, :, d:])),
         "worst_friction_ratio": [float(np.max(ratio[:, i])) for i in range(nc)],
         "fraction_outside_cone": float(np.mean(outside)),
         "min_normal_force": float(np.min(fn)),
@@ -287,9 +344,10 @@ def _first_cone_violation(t: np.ndarray, fn: np.ndarray, ratio: np.ndarray, name
 def write_outputs(out: Path, traj: Trajectory, man: dict, summary: dict) -> None:
     """DIR/trajectory.csv and DIR/summary.json."""
     names = [f["name"] for f in man["fingers"]]
-    _, ratio = friction_ratios(traj, man["mu"])
-    tau_names = [n.replace("q_", "tau_", 1) for n in man["state"][6 : 6 + man["nq"]]]
-    fc_names = [f"fc_{n}_{c}" for n in names for c in ("x", "y")]
+    lay = Layout.from_manifest(man)
+    _, ratio = friction_ratios(traj, man)
+    tau_names = [n.replace("q_", "tau_", 1) for n in man["state"][lay.state["q"]]]
+    fc_names = [f"fc_{n}_{c}" for n in names for c in "xyz"[:lay.dim]]
     cols = ["t", *man["state"], *tau_names, *fc_names, *[f"friction_ratio_{n}" for n in names]]
     data = np.column_stack([traj.t, traj.state, traj.tau, traj.fc, ratio])
     np.savetxt(out / "trajectory.csv", data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")

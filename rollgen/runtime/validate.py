@@ -19,7 +19,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..layout import Layout
+
 H = 1e-6
+CLOSED_LOOP = {2: "closed loop: Xddot = Xd_ddot + Kv Edot + Kp E (E1)",
+               3: "closed loop: (v_dot, omega_dot) = (a, alpha) with e_R (E8)"}
 ORDER_FLOOR = 1e-10  # residuals below this are round-off, not a measurable O(h^2) term
 
 
@@ -40,24 +44,61 @@ def _rel(a, b) -> float:
     return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
 
 
-def _motion(man: dict, c, x: np.ndarray, params, acc=None) -> np.ndarray:
-    """d(state)/dt: Xdot, qdot, contact rates, and (if given) the accelerations."""
-    nq = man["nq"]
+def pose_rate(lay: Layout, x: np.ndarray) -> np.ndarray:
+    """d/dt of the pose from the state's twist: planar (xdot, ydot, thetadot); spatial
+    (v, Q_dot = 1/2 (0, omega) * Q)."""
+    vel = x[lay.state["velocity"]]
+    w = x[lay.state["angular_velocity"]]
+    if lay.dim == 2:
+        return np.concatenate([vel, w])
+    Q = x[lay.state["orientation"]]
+    Qd = 0.5 * np.array([-w @ Q[1:], *(Q[0] * w + np.cross(w, Q[1:]))])
+    return np.concatenate([vel, Qd])
+
+
+def _motion(lay: Layout, c, x: np.ndarray, params, acc=None) -> np.ndarray:
+    """d(state)/dt: pose rate, qdot, contact rates, and (if given) the accelerations."""
+    S = lay.state
     v = np.zeros_like(x)
-    v[0:3] = x[3:6]
-    v[6:6 + nq] = x[6 + nq:6 + 2 * nq]
-    v[6 + 2 * nq:] = c.contact_rates(x, params)
+    v[S["pose"]] = pose_rate(lay, x)
+    v[S["q"]] = x[S["qdot"]]
+    v[S["xi"]] = c.contact_rates(x, params)
     if acc is not None:
-        v[3:6] = acc[:3]
-        v[6 + nq:6 + 2 * nq] = acc[3:]
+        v[S["twist"]] = acc[:lay.ntwist]
+        v[S["qdot"]] = acc[lay.ntwist:]
     return v
+
+
+def commanded_acceleration(lay: Layout, x: np.ndarray, ref: np.ndarray, kp: float, kv: float) -> np.ndarray:
+    """The object acceleration the control law commands, computed here from the state and the
+    reference alone: planar Xd_ddot + kv Edot + kp E (CHS 4.15, ERRATA E1); spatial (ERRATA E8)
+    a = a_d + kv (v_d - v) + kp (p_d - p), alpha = alpha_d + kv (omega_d - omega) + kp e_R,
+    e_R = (R_d R^T - R R_d^T)^vee / 2 with R, R_d from the quaternions."""
+    S, R = lay.state, lay.ref
+    E_twist = ref[R["twist_d"]] - x[S["twist"]]
+    if lay.dim == 2:
+        return ref[R["accel_d"]] + kv * E_twist + kp * (ref[R["pose_d"]] - x[S["pose"]])
+    pd = ref[R["pose_d"]]
+    Rd, Ro = rotation(pd[3:]), rotation(x[S["orientation"]])
+    M = Rd @ Ro.T - Ro @ Rd.T
+    e_R = 0.5 * np.array([M[2, 1], M[0, 2], M[1, 0]])
+    return ref[R["accel_d"]] + kv * E_twist + kp * np.concatenate([pd[:3] - x[S["position"]], e_R])
+
+
+def rotation(Q: np.ndarray) -> np.ndarray:
+    """R(Q) of a quaternion (w, x, y, z), normalised first."""
+    w, x, y, z = np.asarray(Q, float) / np.linalg.norm(Q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def validate(man: dict, c, model, quantities: Callable, states: list[np.ndarray], params: np.ndarray,
              times: np.ndarray) -> list[Check]:
     """Run every check; ``c`` is the compiled C (CFunctions), ``model`` the SymPy model's Python
     callables with the same methods, ``quantities(state, params)`` -> [Gdot, Jbardot]."""
-    nq, nc = man["nq"], man["nc"]
+    lay = Layout.from_manifest(man)
+    nq, nc, d, z, S = lay.nq, lay.nc, lay.dim, lay.sizes(), lay.state
     worst: dict[str, float] = {}
 
     def record(name, err):
@@ -76,41 +117,41 @@ def validate(man: dict, c, model, quantities: Callable, states: list[np.ndarray]
             record(f"{fn}: C vs SymPy", _rel(getattr(c, fn)(x, params), getattr(model, fn)(x, params)))
         record("internal_force: C vs SymPy", _rel(c.internal_force(x, ref, params), model.internal_force(x, ref, params)))
 
-        G = c.grasp_map(x, params).reshape(3, 2 * nc)
-        Jb = c.hand_jacobian(x, params).reshape(2 * nc, nq)
+        G = c.grasp_map(x, params).reshape(z["g_rows"], z["g_cols"])
+        Jb = c.hand_jacobian(x, params).reshape(z["jbar_rows"], nq)
 
         def p_obj(y):
-            return c.contact_frames(y, params).reshape(nc, 4)[:, :2].ravel()
+            return c.contact_frames(y, params).reshape(nc, 2 * d)[:, :d].ravel()
 
         def p_tip(y):
-            return p_obj(y) - c.constraint_residual(y, params).reshape(nc, 4)[:, :2].ravel()
+            return p_obj(y) - c.constraint_residual(y, params).reshape(nc, 2 * d)[:, :d].ravel()
 
         vo = np.zeros_like(x)
-        vo[0:3] = x[3:6]
+        vo[S["pose"]] = pose_rate(lay, x)
         fd = (p_obj(x + H * vo) - p_obj(x - H * vo)) / (2 * H)
-        record("G^T Xdot vs FD of object contact points (CHS 3.1)", _rel(G.T @ x[3:6], fd))
+        record("G^T Xdot vs FD of object contact points (CHS 3.1)", _rel(G.T @ x[S["twist"]], fd))
         vq = np.zeros_like(x)
-        vq[6:6 + nq] = x[6 + nq:6 + 2 * nq]
+        vq[S["q"]] = x[S["qdot"]]
         fd = (p_tip(x + H * vq) - p_tip(x - H * vq)) / (2 * H)
-        record("Jbar qdot vs FD of fingertip contact points (CHS 3.8)", _rel(Jb @ x[6 + nq:6 + 2 * nq], fd))
+        record("Jbar qdot vs FD of fingertip contact points (CHS 3.8)", _rel(Jb @ x[S["qdot"]], fd))
 
-        v = _motion(man, c, x, params)
+        v = _motion(lay, c, x, params)
         Gd, Jbd = quantities(x, params)
         fdG = (c.grasp_map(x + H * v, params) - c.grasp_map(x - H * v, params)) / (2 * H)
         fdJ = (c.hand_jacobian(x + H * v, params) - c.hand_jacobian(x - H * v, params)) / (2 * H)
         record("Gdot vs FD of G along the motion", _rel(Gd, fdG.reshape(Gd.shape)))
         record("Jbardot vs FD of Jbar along the motion", _rel(Jbd, fdJ.reshape(Jbd.shape)))
 
-        va = _motion(man, c, x, params, acc)
+        va = _motion(lay, c, x, params, acc)
 
         def vel_constraint(y):
-            Gy = c.grasp_map(y, params).reshape(3, 2 * nc)
-            Jy = c.hand_jacobian(y, params).reshape(2 * nc, nq)
-            return Jy @ y[6 + nq:6 + 2 * nq] - Gy.T @ y[3:6]
+            Gy = c.grasp_map(y, params).reshape(z["g_rows"], z["g_cols"])
+            Jy = c.hand_jacobian(y, params).reshape(z["jbar_rows"], nq)
+            return Jy @ y[S["qdot"]] - Gy.T @ y[S["twist"]]
 
         h2 = 1e-5
-        d = (vel_constraint(x + h2 * va) - vel_constraint(x - h2 * va)) / (2 * h2)
-        record("acceleration constraint of the plant (CHS 4.9), FD", float(np.max(np.abs(d))) / max(1.0, float(np.max(np.abs(acc)))))
+        dv = (vel_constraint(x + h2 * va) - vel_constraint(x - h2 * va)) / (2 * h2)
+        record("acceleration constraint of the plant (CHS 4.9), FD", float(np.max(np.abs(dv))) / max(1.0, float(np.max(np.abs(acc)))))
 
         res = lambda y: float(np.max(np.abs(c.constraint_residual(y, params))))  # noqa: E731
         h0 = 1e-3
@@ -123,10 +164,8 @@ def validate(man: dict, c, model, quantities: Callable, states: list[np.ndarray]
             slope = float(np.polyfit(np.log(hs), np.log(r), 1)[0])
             record("contact rates: order of the residual in h (|slope - 2|; O(h^2))", abs(slope - 2.0))
 
-        E = ref[0:3] - x[0:3]
-        Ed = ref[3:6] - x[3:6]
-        a = ref[6:9] + params[1] * Ed + params[0] * E
-        record("closed loop: Xddot = Xd_ddot + Kv Edot + Kp E (E1)", _rel(acc[:3], a))
+        a = commanded_acceleration(lay, x, ref, params[0], params[1])
+        record(CLOSED_LOOP[lay.dim], _rel(acc[:lay.ntwist], a))
 
     if not measured_order:  # never passes by default: the order must have been measured somewhere
         record("contact rates: order of the residual in h (|slope - 2|; O(h^2))", np.inf)
@@ -169,10 +208,13 @@ def validate_casadi(man: dict, c, fns: dict, quantities: Callable, states: list[
     G and J-bar along the motion (through the contact rates) against the symbolic Gdot, Jbardot."""
     import casadi as ca
 
-    nq = man["nq"]
-    x = ca.SX.sym("x", man["nstate"])
+    from .casadi_sim import _pose_rate
+
+    lay = Layout.from_manifest(man)
+    x = ca.SX.sym("x", lay.nstate)
     p = ca.SX.sym("p", len(params))
-    v = ca.vertcat(x[3:6], ca.SX.zeros(3), x[6 + nq:6 + 2 * nq], ca.SX.zeros(nq), fns["contact_rates"](x, p))
+    v = ca.vertcat(_pose_rate(x, lay), ca.SX.zeros(lay.ntwist), x[lay.state["qdot"]], ca.SX.zeros(lay.nq),
+                   fns["contact_rates"](x, p))
     ad = ca.Function("ad", [x, p], [ca.jtimes(fns["grasp_map"](x, p), x, v),
                                     ca.jtimes(fns["hand_jacobian"](x, p), x, v)])
     worst = {"CasADi vs C (all functions)": 0.0, "CasADi AD: dG/dt along the motion vs symbolic Gdot": 0.0,
