@@ -298,7 +298,6 @@ def cmd_firmware(args) -> int:
     out = Path(args.out or Path("out") / "firmware" / load_spec(args.spec).name)
     check_target(out, "--out", "firmware")
     hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
-    require_planar_runtime(hand.model, args.command)
     spec, model, c, man, params, x0 = hand.spec, hand.model, hand.c, hand.man, hand.params, hand.x0
     traj, summ = run_closed_loop(hand, params, x0, spec.duration, 1e-3, Limits())
     if summ["stop"]:

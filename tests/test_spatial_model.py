@@ -474,6 +474,28 @@ def test_finger_jacobian_against_finite_differences(which):
     print(f"J ({which}) against finite differences: {worst:.2g}")
 
 
+@pytest.mark.parametrize("which", ["salisbury_1", "general"])
+def test_fingertip_bias_acceleration_against_differences_of_J_qdot(which):
+    """Jdot qdot by the joint recursion (``spatial.frame_bias_acceleration``, revolute and
+    prismatic joints) against central differences of J(q) qdot along q + h qdot, qdot fixed."""
+    joints, coms, mount = ((GENERAL_JOINTS, GENERAL_COMS, GENERAL_MOUNT) if which == "general"
+                           else (salisbury_joints(1), SALISBURY_COMS, SALISBURY_MOUNT))
+    g = Graph()
+    q, qd = syms("q1 q2 q3"), syms("qd1 qd2 qd3")
+    kin = spatial.finger_forward_kinematics(g, joints, q, coms, mount[0], mount[1], "f")
+    J = spatial.finger_jacobian(g, kin, "f")
+    v_f, _ = spatial.frame_twist(g, J, qd, "f")
+    a_b, al_b = spatial.frame_bias_acceleration(g, kin, qd, v_f, "f")
+    ev = lambdify_program(g, [q, qd], [J, sympy.Matrix.vstack(a_b, al_b)])
+    rng = np.random.default_rng(RNG_SEED)
+    for _ in range(10):
+        qv, qdv = rng.uniform(-1.5, 1.5, 3), rng.uniform(-2, 2, 3)
+        _, bias = ev(qv, qdv)
+        fd = (ev(qv + H * qdv, qdv)[0] @ qdv - ev(qv - H * qdv, qdv)[0] @ qdv) / (2 * H)
+        close(bias.ravel(), fd, 1e-7)
+        assert np.max(np.abs(fd)) > 1e-3  # a real velocity-product acceleration
+
+
 def test_salisbury_jacobian_closed_form():
     """Finger 0 (base at (0, 0.08, 0) yawed by 3 pi / 2): with R1 = Rz(3 pi / 2 + q1) the angular
     rows of J are the base-frame axes z, R1 y, R1 y, and the tip is at

@@ -30,7 +30,7 @@ static void put_hex(uint32_t v, char *out)
 int main(void)
 {
     int k, i, failures = 0;
-    char line[16 + 9 * 16];
+    char line[4 + 9 * RG_NQ + 2]; /* "sN", then " xxxxxxxx" per torque, newline, NUL */
     for (k = 0; k < RG_NSAMPLES; ++k) {
         rg_real tau[RG_NQ];
         int status, n = 0;

@@ -259,7 +259,7 @@ typedef double three_finger_ellipsoid_real;
  *   params  in  [5] runtime parameters
  *   tau     out [9] joint torques (NQ)
  *
- * Operations after common-subexpression elimination: 4057.
+ * Operations after common-subexpression elimination: 3594.
  * Returns THREE_FINGER_ELLIPSOID_OK, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT, THREE_FINGER_ELLIPSOID_ERR_SINGULAR_JBAR, THREE_FINGER_ELLIPSOID_ERR_SINGULAR_GRASP, THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_ROLLING, THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_CHART, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT;
  * THREE_FINGER_ELLIPSOID_ERR_ILL_CONDITIONED_JBAR when compiled with THREE_FINGER_ELLIPSOID_MAX_COND_JBAR defined;
  * THREE_FINGER_ELLIPSOID_ERR_TORQUE_LIMIT when compiled with THREE_FINGER_ELLIPSOID_MAX_TORQUE defined.
@@ -280,7 +280,7 @@ int three_finger_ellipsoid_control(const three_finger_ellipsoid_real *state, con
  *   acc     out [15] [v_dot(3), omega_dot(3), qddot(NQ)]
  *   fc      out [9] contact forces (3 NC), finger on object, base frame
  *
- * Operations after common-subexpression elimination: 4319.
+ * Operations after common-subexpression elimination: 3856.
  * Returns THREE_FINGER_ELLIPSOID_OK, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT, THREE_FINGER_ELLIPSOID_ERR_SINGULAR_JBAR, THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_ROLLING, THREE_FINGER_ELLIPSOID_ERR_SINGULAR_DYNAMICS, THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_CHART, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ellipsoid_forward_dynamics(const three_finger_ellipsoid_real *state, const three_finger_ellipsoid_real *tau, const three_finger_ellipsoid_real *params, three_finger_ellipsoid_real *acc, three_finger_ellipsoid_real *fc);

@@ -168,6 +168,40 @@ def frame_twist(g: Graph, J: sympy.Matrix, qdot: Sequence, name: str) -> tuple[s
         return stage_matrix(g, f"vf_{name}", t[0:3, 0]), stage_matrix(g, f"wf_{name}", t[3:6, 0])
 
 
+def frame_bias_acceleration(g: Graph, kin: SpatialFingerKinematics, qdot: Sequence, v_tip: sympy.Matrix,
+                            name: str) -> tuple[sympy.Matrix, sympy.Matrix]:
+    """Jdot_i qdot_i of the fingertip frame: its origin's and its angular acceleration when
+    qddot = 0 (the velocity-product part of the time derivative of CHS 3.7), by the joint
+    recursion instead of differentiating J.  A joint axis a_k turns with the links before it,
+    a_k_dot = w_(k-1) x a_k (w_(k-1) = sum of a_j qdot_j over the revolute joints j < k), and its
+    point p_k moves with u_k = sum_(j<k) (revolute: a_j x (p_k - p_j); prismatic: a_j) qdot_j, so
+
+        revolute k:  alpha += a_k_dot qdot_k,  a += (a_k_dot x (p_t - p_k) + a_k x (v_t - u_k)) qdot_k
+        prismatic k: a += a_k_dot qdot_k
+
+    with p_t, v_t the tip origin and its velocity.  Staged ``abias_<name>``, ``wbias_<name>``.
+    Example: one revolute joint about z at the origin, tip at (l, 0, 0), qdot = w: a = (-l w^2, 0,
+    0) (the centripetal acceleration), alpha = 0."""
+    with g.stage(f"fingertip bias acceleration Jdot_{name} qdot (CHS 3.7, differentiated)"):
+        qd = list(qdot)
+        acc, alpha = sympy.zeros(3, 1), sympy.zeros(3, 1)
+        w = sympy.zeros(3, 1)
+        for k, kind in enumerate(kin.kinds):
+            a, pk = kin.joint_axes[k], kin.joint_points[k]
+            u = sympy.zeros(3, 1)
+            for j in range(k):
+                aj = kin.joint_axes[j]
+                u += (cross(aj, pk - kin.joint_points[j]) if kin.kinds[j] == "revolute" else aj) * qd[j]
+            a_dot = stage_matrix(g, f"adot_{name}_{k + 1}", cross(w, a))
+            if kind == "revolute":
+                alpha += a_dot * qd[k]
+                acc += (cross(a_dot, kin.tip.p - pk) + cross(a, v_tip - u)) * qd[k]
+                w = w + a * qd[k]
+            else:
+                acc += a_dot * qd[k]
+        return stage_matrix(g, f"abias_{name}", acc), stage_matrix(g, f"wbias_{name}", alpha)
+
+
 # -- (c)-(e) U, J-bar, G ----------------------------------------------------------------------
 def contact_offset(g: Graph, R: sympy.Matrix, s: SurfaceAt, name: str) -> sympy.Matrix:
     """r = R c(xi): the contact point from the body origin in base-frame orientation (the R c

@@ -304,12 +304,26 @@ def hand_jacobian_rate(g: Graph, Jbar_i: sympy.Matrix, q: Sequence[sympy.Symbol]
         return stage_matrix(g, f"Jbardot_{name}", g.rate(Jbar_i, rates))
 
 
-def velocity_product_term(g: Graph, Gdot: sympy.Matrix, Jbardot: sympy.Matrix, X: sympy.Matrix,
-                          qdot: sympy.Matrix) -> sympy.Matrix:
-    """b = Gdot^T X - Jbardot qdot (3m): the velocity-product term of the acceleration constraint
-    Jbar qdd = G^T Xdot + b (CHS 4.9), staged ``b``.  Example: hand and object at rest: b = 0."""
-    with g.stage("b = Gdot^T X - Jbardot qdot (CHS 4.9)"):
-        return g.let_matrix("b", Gdot.T * X - Jbardot * qdot)
+def velocity_product_term(g: Graph, omega: sympy.Matrix, contacts: Sequence) -> sympy.Matrix:
+    """b = Gdot^T X - Jbardot qdot (3m), the velocity-product term of the acceleration constraint
+    Jbar qdd = G^T Xdot + b (CHS 4.9), per contact as vectors instead of through the matrices
+    Gdot and Jbardot: with U (v, w) = v + w x r (CHS 2.5),
+
+        (Gdot^T X)_i      = omega x r_o_dot,          r_o_dot = omega x r_o + T_o xi_o_dot
+        (Jbardot qdot)_i  = a_b + alpha_b x r_f + w_f x r_f_dot,  r_f_dot = w_f x r_f + T_f xi_f_dot
+
+    (r = R c the contact offsets, T = R dc/dxi, xi_dot the rolling rates of ERRATA E7, (a_b,
+    alpha_b) = Jdot qdot the fingertip's bias acceleration ``spatial.frame_bias_acceleration``,
+    w_f its angular velocity).  ``contacts``: per contact (r_o, T_o, xi_o_dot, r_f, T_f, xi_f_dot,
+    w_f, a_b, alpha_b).  Staged ``b``; equal to the matrix form (tests/test_spatial_dynamics.py).
+    Example: hand and object at rest: b = 0."""
+    with g.stage("b = Gdot^T X - Jbardot qdot (CHS 4.9), by contact-point accelerations"):
+        out = []
+        for i, (r_o, T_o, xo, r_f, T_f, xf, w_f, a_b, al_b) in enumerate(contacts):
+            ro_dot = stage_matrix(g, f"rdot_o_{i}", cross(omega, r_o) + T_o * xo)
+            rf_dot = stage_matrix(g, f"rdot_f_{i}", cross(w_f, r_f) + T_f * xf)
+            out.append(cross(omega, ro_dot) - a_b - cross(al_b, r_f) - cross(w_f, rf_dot))
+        return g.let_matrix("b", sympy.Matrix.vstack(*out))
 
 
 # == the hand's shared terms =====================================================================
@@ -453,14 +467,14 @@ def hand_terms(
     Q_dot = space.quaternion_rate(g, st.Q, st.omega, "o")
     omega = sympy.Matrix(st.omega)
     obj_frame = space.RigidFrame(R_o, sympy.Matrix(st.p))
-    U_o, blocks, invs, dots, Ms, Ns, inward, res, rates_o, rates_f, Vs, Ts, Jcoms = ([] for _ in range(13))
+    U_o, blocks, invs, dots, Ms, Ns, inward, res, rates_o, rates_f, Vs, Ts, Jcoms, bterms = ([] for _ in range(14))
     extra = {}
     for i, f in enumerate(fingers):
         name = f.name
         q, qd = st.q[i], st.qd[i]
         kin = spatial.finger_forward_kinematics(g, f.joints, q, f.coms, f.mount[0], f.mount[1], name, base=f.base)
         J = spatial.finger_jacobian(g, kin, name)
-        _, w_f = spatial.frame_twist(g, J, qd, name)
+        v_f, w_f = spatial.frame_twist(g, J, qd, name)
         so = surface.surface_at(g, obj, st.xi_o[i][0], st.xi_o[i][1], f"o_{name}")
         sf = surface.surface_at(g, f.tip, st.xi_f[i][0], st.xi_f[i][1], f"f_{name}")
         r_o = spatial.contact_offset(g, R_o, so, f"ro_{name}")
@@ -478,6 +492,8 @@ def hand_terms(
         Vs.append(finger_potential(g, kin, f.masses, gravity, name))
         Ts.append(kinetic_energy(g, M_i, qd, name))
         dots.append(hand_jacobian_rate(g, Jb, q, qd, st.xi_f[i], rr.xi_f_dot, name))
+        a_b, al_b = spatial.frame_bias_acceleration(g, kin, qd, v_f, name)
+        bterms.append((r_o, rr.obj.T, rr.xi_o_dot, r_f, rr.tip.T, rr.xi_f_dot, w_f, a_b, al_b))
         U_o.append(Uo)
         blocks.append(Jb)
         invs.append(Jb_inv)
@@ -494,7 +510,7 @@ def hand_terms(
     Gdot = grasp_map_rate(g, G, st.Q, Q_dot, xi_o, xi_o_dot)
     X = sympy.Matrix([*st.v, *st.omega])
     qdot = sympy.Matrix([s for f in st.qd for s in f])
-    b = velocity_product_term(g, Gdot, block_diag(dots), X, qdot)
+    b = velocity_product_term(g, omega, bterms)
     with g.stage("object inertia in the base frame I_w = R_o I R_o^T (ERRATA E8)"):
         I_w = rotated_inertia(g, R_o, obj_inertia, "Iw_o")
     M_o = object_mass_matrix(obj_mass, I_w)

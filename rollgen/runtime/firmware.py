@@ -64,7 +64,7 @@ def samples_header(name: str, states: np.ndarray, refs: np.ndarray, params: np.n
             f"#ifndef RG_SAMPLES_H\n#define RG_SAMPLES_H\n#include \"{name}.h\"\n"
             f"typedef {name}_real rg_real;\n#define RG_NSAMPLES {len(states)}\n#define RG_NQ {nq}\n"
             f"static const rg_real rg_states[RG_NSAMPLES][{states.shape[1]}] = {{\n{rows(states)}\n}};\n"
-            f"static const rg_real rg_refs[RG_NSAMPLES][9] = {{\n{rows(refs)}\n}};\n"
+            f"static const rg_real rg_refs[RG_NSAMPLES][{refs.shape[1]}] = {{\n{rows(refs)}\n}};\n"
             f"static const rg_real rg_params[{len(params)}] = {{" + ", ".join(c_float_literal(v) for v in params)
             + "};\n#endif\n")
 
