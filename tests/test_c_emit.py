@@ -212,30 +212,31 @@ static real pick(void) {{
     return (real)(4.0 * u01() - 2.0);
 }}
 int main(void) {{
-    real state[{NAME}_NSTATE], ref[9], params[{NAME}_NPARAM], tau[{NAME}_NQ], acc[3 + {NAME}_NQ], fc[2 * {NAME}_NC];
-    real xid[2 * {NAME}_NC], G[3 * 2 * {NAME}_NC], J[2 * {NAME}_NC * {NAME}_NQ], fN[2 * {NAME}_NC], fr[4 * {NAME}_NC], res[4 * {NAME}_NC], gq[3];
+    real state[{NAME}_NSTATE], ref[{NAME}_NREF], params[{NAME}_NPARAM], tau[{NAME}_NQ], acc[{NAME}_NACC];
+    real fc[{NAME}_NFC], xid[{NAME}_NXI_DOT], G[{NAME}_G_ROWS * {NAME}_G_COLS], J[{NAME}_JBAR_ROWS * {NAME}_NQ];
+    real fN[{NAME}_NFC], fr[{NAME}_NFRAMES], res[{NAME}_NRESIDUAL], gq[3];
     long n, bad = 0, ok = 0;
     int i;
     for (n = 0; n < 20000; ++n) {{
         int garbage = (n % 2) == 0;
         for (i = 0; i < {NAME}_NSTATE; ++i) state[i] = garbage ? pick() : (real)(4.0 * u01() - 2.0);
-        for (i = 0; i < 9; ++i) ref[i] = garbage ? pick() : (real)(u01() - 0.5);
+        for (i = 0; i < {NAME}_NREF; ++i) ref[i] = garbage ? pick() : (real)(u01() - 0.5);
         for (i = 0; i < {NAME}_NPARAM; ++i) params[i] = garbage ? pick() : (real)(10.0 * u01());
         for (i = 0; i < {NAME}_NQ; ++i) tau[i] = garbage ? pick() : (real)(u01() - 0.5);
 #define CHECK(call, out, len) do {{ int st_ = (call); if (st_ == 0 || st_ == 7) {{ ++ok; for (i = 0; i < (len); ++i) if (!isfinite(out[i])) ++bad; }} }} while (0)
         CHECK({name}_control(state, ref, params, tau), tau, {NAME}_NQ);
-        CHECK({name}_forward_dynamics(state, tau, params, acc, fc), acc, 3 + {NAME}_NQ);
-        CHECK({name}_contact_rates(state, params, xid), xid, 2 * {NAME}_NC);
-        CHECK({name}_grasp_map(state, params, G), G, 6 * {NAME}_NC);
-        CHECK({name}_hand_jacobian(state, params, J), J, 2 * {NAME}_NC * {NAME}_NQ);
-        CHECK({name}_reference(state[0], params, ref), ref, 9);
-        CHECK({name}_internal_force(state, ref, params, fN), fN, 2 * {NAME}_NC);
-        CHECK({name}_contact_frames(state, params, fr), fr, 4 * {NAME}_NC);
-        CHECK({name}_constraint_residual(state, params, res), res, 4 * {NAME}_NC);
-        CHECK({name}_grasp_quality(state, params, gq), gq, 3);
+        CHECK({name}_forward_dynamics(state, tau, params, acc, fc), acc, {NAME}_NACC);
+        CHECK({name}_contact_rates(state, params, xid), xid, {NAME}_NXI_DOT);
+        CHECK({name}_grasp_map(state, params, G), G, {NAME}_G_ROWS * {NAME}_G_COLS);
+        CHECK({name}_hand_jacobian(state, params, J), J, {NAME}_JBAR_ROWS * {NAME}_NQ);
+        CHECK({name}_reference(state[0], params, ref), ref, {NAME}_NREF);
+        CHECK({name}_internal_force(state, ref, params, fN), fN, {NAME}_NFC);
+        CHECK({name}_contact_frames(state, params, fr), fr, {NAME}_NFRAMES);
+        CHECK({name}_constraint_residual(state, params, res), res, {NAME}_NRESIDUAL);
+        {quality}
     }}
     printf("nonfinite outputs with status 0: %ld\ncalls with status 0: %ld\n", bad, ok);
-    return bad != 0 || ok < 50000;
+    return bad != 0 || ok < {min_ok};
 }}
 """
 
@@ -246,8 +247,23 @@ def test_sanitizers_on_random_and_garbage_inputs(hand, mode, tmp_path):
     """Every function (and, in optimal mode, the QP solver) under ASan and UBSan; status 0 (or
     7, infeasible internal force, which still writes its outputs) never comes with a NaN."""
     model = hand.model if mode == "heuristic" else pipeline.model_for(str(SPECS[hand.name]), internal_force=mode)
+    run_under_sanitizers(model, tmp_path, min_ok=50000)
+
+
+@pytest.mark.skipif(not shutil.which("gcc"), reason="needs gcc")
+def test_sanitizers_on_a_spatial_hand(tmp_path):
+    """The same for the spatial ball hand (its sizes from the header's layout macros): random
+    inputs reach status 0 with finite outputs, garbage is refused, no sanitizer report.  Random
+    states are off the grasp manifold and quaternions not unit, so fewer calls succeed."""
+    run_under_sanitizers(pipeline.model_for(str(SPATIAL_SPECS["three_finger_ball"])), tmp_path, min_ok=20000)
+
+
+def run_under_sanitizers(model, tmp_path, min_ok: int) -> None:
+    name = model.name
     srcs = {k: v for k, v in pipeline.c_files(model, "double").items() if k.endswith((".c", ".h"))}
-    srcs["driver.c"] = DRIVER.format(name=hand.name, NAME=hand.name.upper())
+    quality = (f"CHECK({name}_grasp_quality(state, params, gq), gq, 3);" if "grasp_quality" in model.functions
+               else "(void)gq;")
+    srcs["driver.c"] = DRIVER.format(name=name, NAME=name.upper(), quality=quality, min_ok=min_ok)
     exe = tmp_path / "driver"
     compile_c(srcs, exe, ["-O1", "-g", "-std=c99", "-Wall", "-Wextra", "-fsanitize=address,undefined",
                           "-fno-sanitize-recover=all"], compiler="gcc")

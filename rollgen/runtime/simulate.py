@@ -378,6 +378,8 @@ def simulate(lib_path: Path, man: dict, x0, params, dt: float, duration: float, 
     wall = time.perf_counter() - t0
     if len(traj.t) < 2:
         why = describe_stop(traj.stop) if traj.stop else ""
+        if traj.status in STOP_CODES:
+            raise RollgenError(f"the initial state is already past a limit: {why}")
         raise RollgenError(f"the simulation could not take a step from the initial state: status "
                            f"{traj.status}, {status_meaning(man, traj.status)}" + (f"; {why}" if why else ""))
     summary = summarize(traj, man, np.asarray(params, float), wall)
