@@ -37,7 +37,7 @@ static real *read_table(FILE *f, int n)
 
 int main(int argc, char **argv)
 {
-    int nstates, nstate, nparam, rep;
+    int nstates, nstate, nparam, nref, rep;
     long iters, i;
     real *states, *refs, *params, tau[64], sink = 0;
     double best = 1e30;
@@ -50,10 +50,10 @@ int main(int argc, char **argv)
 #endif
     if (argc < 3 || !(f = fopen(argv[1], "r"))) return 2;
     iters = atol(argv[2]);
-    if (fscanf(f, "%d %d %d", &nstates, &nstate, &nparam) != 3) return 2;
+    if (fscanf(f, "%d %d %d %d", &nstates, &nstate, &nparam, &nref) != 4) return 2;
     params = read_table(f, nparam);
     states = read_table(f, nstates * nstate);
-    refs = read_table(f, nstates * 9);
+    refs = read_table(f, nstates * nref);
 #ifdef CASADI_API
     CAT(FN, _work)(&sz_arg, &sz_res, &sz_iw, &sz_w);
     iw = malloc(sizeof(*iw) * (sz_iw + 1));
@@ -66,12 +66,12 @@ int main(int argc, char **argv)
             const int s = (int)(i % nstates);
 #ifdef CASADI_API
             arg[0] = states + s * nstate;
-            arg[1] = refs + s * 9;
+            arg[1] = refs + s * nref;
             arg[2] = params;
             res[0] = tau;
             if (FN(arg, res, iw, w, 0) != 0) return 3;
 #else
-            if (FN(states + s * nstate, refs + s * 9, params, tau) != 0) return 3;
+            if (FN(states + s * nstate, refs + s * nref, params, tau) != 0) return 3;
 #endif
             sink += tau[0];
         }

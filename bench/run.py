@@ -28,13 +28,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from rollgen import pipeline  # noqa: E402
-from rollgen.model.hand import build_model  # noqa: E402
 from rollgen.runtime.assemble import assemble  # noqa: E402
 from rollgen.runtime.build import compile_c  # noqa: E402
 from rollgen.runtime.simulate import simulate  # noqa: E402
 from rollgen.spec.load import load_spec  # noqa: E402
 
-HANDS = ["two_finger_ellipse", "three_finger_rail"]
+HANDS = ["two_finger_ellipse", "three_finger_rail", "three_finger_ball", "three_finger_ellipsoid"]
 
 
 def instructions_per_call(exe: Path, table: Path) -> float | None:
@@ -83,7 +82,7 @@ def casadi_loop(model, tmp: Path, flags=("-O2",)) -> Path:
 
 def _state_table(path: Path, states, refs, params) -> None:
     with open(path, "w") as fh:
-        fh.write(f"{len(states)} {len(states[0])} {len(params)}\n")
+        fh.write(f"{len(states)} {len(states[0])} {len(params)} {len(refs[0])}\n")
         fh.write(" ".join(repr(float(v)) for v in params) + "\n")
         for x in states:
             fh.write(" ".join(repr(float(v)) for v in x) + "\n")
@@ -133,7 +132,7 @@ def main() -> int:
         for name in HANDS:
             spec = load_spec(ROOT / "specs" / f"{name}.yaml")
             t0 = time.perf_counter()
-            model = build_model(spec)
+            model = pipeline.model_for(spec)
             t1 = time.perf_counter()
             pipeline.c_files(model)
             t2 = time.perf_counter()
@@ -142,7 +141,7 @@ def main() -> int:
             states = pipeline.random_states_for(model, 50, seed=11)
             pm = pipeline.python_for(model)
             params = pm.params
-            refs = [pm.reference(t, params) for t in np.linspace(0, 4 * np.pi, len(states))]
+            refs = [pm.reference(t, params) for t in np.linspace(0, spec.duration, len(states))]
             # interleaved rounds of rollgen C and CasADi C (best of each), then the VMs
             table = tmp / f"states_{name}.txt"
             _state_table(table, states, refs, params)
@@ -156,7 +155,7 @@ def main() -> int:
             lam_ns = lambdify_ns_per_call(model, states, refs, params)
             path, c, man = pipeline.compiled(model)
             x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
-            traj, summary = simulate(path, man, x0, params, 1e-3, 4 * np.pi)
+            traj, summary = simulate(path, man, x0, params, 1e-3, spec.duration)
             t3 = time.perf_counter()
             r = subprocess.run([sys.executable, "-m", "rollgen", "simulate", str(ROOT / "specs" / f"{name}.yaml"),
                                 "--out", str(tmp / f"sim_{name}")], capture_output=True, text=True, cwd=ROOT)
@@ -168,7 +167,7 @@ def main() -> int:
                 "casadi_vm_control_ns": vm_ns, "c_control_instructions": c_ir, "casadi_c_control_instructions": cas_ir,
                 "lambdify_control_ns": lam_ns, "speedup_vs_lambdify": lam_ns / c_ns,
                 "sim_harness_wall_s": summary["wall_time_s"], "sim_command_wall_s": cmd_wall,
-                "simulated_s": 4 * np.pi, "steps": summary["steps"],
+                "simulated_s": spec.duration, "steps": summary["steps"], "ops": pipeline.programs_for(model)["control"].ops,
             })
     print("| hand | rollgen C (ns/call) | CasADi generated C (ns/call) | time ratio | instructions/call rollgen : CasADi "
           "| CasADi VM from Python (ns/call) | lambdify+NumPy (ns/call) | C vs lambdify |")
@@ -179,12 +178,12 @@ def main() -> int:
         print(f"| {r['hand']} | {r['c_control_ns']:.0f} | {r['casadi_c_control_ns']:.0f} | {r['ratio_vs_casadi_c']:.2f}x | {ir} | "
               f"{r['casadi_vm_control_ns']:.0f} | {r['lambdify_control_ns']:.0f} | {r['speedup_vs_lambdify']:.0f}x |")
     print()
-    print("| hand | derive (s) | emit C (s) | emit CasADi (s) | 4π s sim at 1 ms, RK4 harness (s) | "
+    print("| hand | control ops | derive (s) | emit C (s) | emit CasADi (s) | simulated (s) | sim at 1 ms, RK4 harness (s) | "
           "`rollgen simulate` total (s) |")
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['hand']} | {r['derive_s']:.2f} | {r['emit_s']:.2f} | {r['emit_casadi_s']:.2f} | "
-              f"{r['sim_harness_wall_s']:.3f} | {r['sim_command_wall_s']:.2f} |")
+        print(f"| {r['hand']} | {r['ops']} | {r['derive_s']:.2f} | {r['emit_s']:.2f} | {r['emit_casadi_s']:.2f} | "
+              f"{r['simulated_s']:.2f} | {r['sim_harness_wall_s']:.3f} | {r['sim_command_wall_s']:.2f} |")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
     return 0

@@ -361,6 +361,21 @@ def test_orientation_error_is_sin_phi_times_axis():
     assert np.allclose(ev(np.eye(3).ravel(), np.eye(3).ravel())[0], 0)
 
 
+def test_orientation_error_of_quaternions_is_sin_phi_times_axis_and_even():
+    """e_R = 2 w_e v_e of Q_e = Q_d conj(Q) equals sin(phi) k for R_d = expm(hat(k) phi) R (the
+    quaternions from scipy), for either sign of Q and of Q_d."""
+    g = Graph()
+    Qd_s, Q_s = syms("a0 a1 a2 a3"), syms("b0 b1 b2 b3")
+    ev = lambdify_program(g, [Qd_s, Q_s], [space.orientation_error_of_quaternions(g, Qd_s, Q_s, "o")])
+    rng = np.random.default_rng(RNG_SEED)
+    for phi in np.r_[rng.uniform(-np.pi, np.pi, 20), 2.5, -3.0, 1e-3]:
+        k, R = unit(rng.normal(size=3)), random_rotation(rng)
+        Rd = expm(np_hat(k) * phi) @ R
+        q, qd = (np.roll(Rotation.from_matrix(M).as_quat(), 1) for M in (R, Rd))  # (w, x, y, z)
+        for sq, sd in ((1, 1), (-1, 1), (1, -1)):
+            close(ev(sd * qd, sq * q)[0].ravel(), np.sin(phi) * k, 1e-14)
+
+
 # == surface.py ================================================================================
 def _surface_eval(surf):
     g = Graph()
@@ -755,7 +770,9 @@ def test_every_guard_is_emitted_with_its_scale():
     need = set(g.closure(list(rates.xi_o_dot) + list(rates.xi_f_dot)))
     guarded = [s for s in need if s in g.guards]
     codes = sorted(g.guards[s].code for s in guarded)
-    assert codes.count("DEGENERATE_ROLLING") == 2 and codes.count("DEGENERATE_CHART") >= 3, codes
+    # the ellipsoid's area element and T_o^T T_f (the sphere's closed-form normal needs no area:
+    # a degenerate sphere chart, at a pole, makes T_o^T T_f singular and is caught there)
+    assert codes.count("DEGENERATE_ROLLING") == 2 and codes.count("DEGENERATE_CHART") >= 2, codes
     for s in guarded:
         missing = {t for t in g.guards[s].scale.free_symbols if t in g.defs} - need
         assert not missing, (s, missing)

@@ -164,7 +164,7 @@ def test_cond_limit_stops_the_run_with_the_block_condition_number():
     assert stop["t"] == 0.0 and stop["limit"] == "cond(J-bar) of a finger"
     i = [f["name"] for f in h.man["fingers"]].index(stop["finger"])
     assert stop["value"] == pytest.approx(conds[i], rel=1e-10) and conds[i] > limit
-    assert int(np.argmax(conds)) == i
+    assert i == next(k for k, c in enumerate(conds) if c > limit)  # the first finger past it
 
 
 def test_a_run_stopped_at_its_first_sample_says_why(tmp_path, capsys):

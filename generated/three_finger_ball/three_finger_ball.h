@@ -259,7 +259,7 @@ typedef double three_finger_ball_real;
  *   params  in  [5] runtime parameters
  *   tau     out [9] joint torques (NQ)
  *
- * Operations after common-subexpression elimination: 3456.
+ * Operations after common-subexpression elimination: 2988.
  * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, THREE_FINGER_BALL_ERR_SINGULAR_GRASP, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT;
  * THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR when compiled with THREE_FINGER_BALL_MAX_COND_JBAR defined;
  * THREE_FINGER_BALL_ERR_TORQUE_LIMIT when compiled with THREE_FINGER_BALL_MAX_TORQUE defined.
@@ -280,7 +280,7 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
  *   acc     out [15] [v_dot(3), omega_dot(3), qddot(NQ)]
  *   fc      out [9] contact forces (3 NC), finger on object, base frame
  *
- * Operations after common-subexpression elimination: 3727.
+ * Operations after common-subexpression elimination: 3301.
  * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, THREE_FINGER_BALL_ERR_SINGULAR_DYNAMICS, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, const three_finger_ball_real *tau, const three_finger_ball_real *params, three_finger_ball_real *acc, three_finger_ball_real *fc);
@@ -295,7 +295,7 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
  *   params  in  [5] runtime parameters
  *   xi_dot  out [12] [xi_o_dot(2 NC), xi_f_dot(2 NC)], (u, v) pairs per contact
  *
- * Operations after common-subexpression elimination: 1516.
+ * Operations after common-subexpression elimination: 1087.
  * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ball_contact_rates(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *xi_dot);
@@ -354,8 +354,8 @@ int three_finger_ball_reference(three_finger_ball_real t, const three_finger_bal
  *   params  in  [5] runtime parameters
  *   fN      out [9] internal force (3 NC)
  *
- * Operations after common-subexpression elimination: 489.
- * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_SINGULAR_GRASP, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
+ * Operations after common-subexpression elimination: 405.
+ * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_SINGULAR_GRASP, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ball_internal_force(const three_finger_ball_real *state, const three_finger_ball_real *ref, const three_finger_ball_real *params, three_finger_ball_real *fN);
 
@@ -369,8 +369,8 @@ int three_finger_ball_internal_force(const three_finger_ball_real *state, const 
  *   params  in  [5] runtime parameters
  *   frames  out [18] [p_x, p_y, p_z, n_x, n_y, n_z] per contact (6 NC)
  *
- * Operations after common-subexpression elimination: 263.
- * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
+ * Operations after common-subexpression elimination: 179.
+ * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ball_contact_frames(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *frames);
 
@@ -384,8 +384,8 @@ int three_finger_ball_contact_frames(const three_finger_ball_real *state, const 
  *   params  in  [5] runtime parameters
  *   res     out [18] [p_o - p_f (3), R_o n_o + R_f n_f (3)] per contact (6 NC)
  *
- * Operations after common-subexpression elimination: 625.
- * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
+ * Operations after common-subexpression elimination: 454.
+ * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ball_constraint_residual(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *res);
 

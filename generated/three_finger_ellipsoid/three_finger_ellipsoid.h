@@ -259,7 +259,7 @@ typedef double three_finger_ellipsoid_real;
  *   params  in  [5] runtime parameters
  *   tau     out [9] joint torques (NQ)
  *
- * Operations after common-subexpression elimination: 3594.
+ * Operations after common-subexpression elimination: 3339.
  * Returns THREE_FINGER_ELLIPSOID_OK, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT, THREE_FINGER_ELLIPSOID_ERR_SINGULAR_JBAR, THREE_FINGER_ELLIPSOID_ERR_SINGULAR_GRASP, THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_ROLLING, THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_CHART, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT;
  * THREE_FINGER_ELLIPSOID_ERR_ILL_CONDITIONED_JBAR when compiled with THREE_FINGER_ELLIPSOID_MAX_COND_JBAR defined;
  * THREE_FINGER_ELLIPSOID_ERR_TORQUE_LIMIT when compiled with THREE_FINGER_ELLIPSOID_MAX_TORQUE defined.
@@ -280,7 +280,7 @@ int three_finger_ellipsoid_control(const three_finger_ellipsoid_real *state, con
  *   acc     out [15] [v_dot(3), omega_dot(3), qddot(NQ)]
  *   fc      out [9] contact forces (3 NC), finger on object, base frame
  *
- * Operations after common-subexpression elimination: 3856.
+ * Operations after common-subexpression elimination: 3643.
  * Returns THREE_FINGER_ELLIPSOID_OK, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT, THREE_FINGER_ELLIPSOID_ERR_SINGULAR_JBAR, THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_ROLLING, THREE_FINGER_ELLIPSOID_ERR_SINGULAR_DYNAMICS, THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_CHART, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ellipsoid_forward_dynamics(const three_finger_ellipsoid_real *state, const three_finger_ellipsoid_real *tau, const three_finger_ellipsoid_real *params, three_finger_ellipsoid_real *acc, three_finger_ellipsoid_real *fc);
@@ -295,7 +295,7 @@ int three_finger_ellipsoid_forward_dynamics(const three_finger_ellipsoid_real *s
  *   params  in  [5] runtime parameters
  *   xi_dot  out [12] [xi_o_dot(2 NC), xi_f_dot(2 NC)], (u, v) pairs per contact
  *
- * Operations after common-subexpression elimination: 1573.
+ * Operations after common-subexpression elimination: 1357.
  * Returns THREE_FINGER_ELLIPSOID_OK, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT, THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_ROLLING, THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_CHART, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ellipsoid_contact_rates(const three_finger_ellipsoid_real *state, const three_finger_ellipsoid_real *params, three_finger_ellipsoid_real *xi_dot);
@@ -384,7 +384,7 @@ int three_finger_ellipsoid_contact_frames(const three_finger_ellipsoid_real *sta
  *   params  in  [5] runtime parameters
  *   res     out [18] [p_o - p_f (3), R_o n_o + R_f n_f (3)] per contact (6 NC)
  *
- * Operations after common-subexpression elimination: 649.
+ * Operations after common-subexpression elimination: 562.
  * Returns THREE_FINGER_ELLIPSOID_OK, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT, THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_CHART, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ellipsoid_constraint_residual(const three_finger_ellipsoid_real *state, const three_finger_ellipsoid_real *params, three_finger_ellipsoid_real *res);

@@ -262,6 +262,25 @@ def orientation_error(g: Graph, R_d: sympy.Matrix, R: sympy.Matrix, name: str) -
         return stage_matrix(g, f"eR_{name}", e)
 
 
+def orientation_error_of_quaternions(g: Graph, Q_d, Q, name: str) -> sympy.Matrix:
+    """The same geometric orientation error e_R = 1/2 (R_d R^T - R R_d^T)^vee (ERRATA E8) from the
+    unit quaternions directly: with the error quaternion Q_e = Q_d * conj(Q) = (w_e, v_e),
+
+        w_e = w_d w + v_d . v,   v_e = w v_d - w_d v - v_d x v,   e_R = 2 w_e v_e
+
+    (R(Q_e) = R_d R^T and R(Q_e) - R(Q_e)^T = 4 w_e hat(v_e)); even in Q and in Q_d, about half the
+    operations of forming R_d and the six products of ``orientation_error``.
+    Inputs: Q_d, Q (4 each, unit, scalar first). Output: 3x1 staged as ``eR_<name>``.
+    Example: Q = (1, 0, 0, 0), Q_d = (cos phi/2, 0, 0, sin phi/2) gives (0, 0, sin phi)."""
+    with g.stage(f"orientation error eR_{name} = 2 w_e v_e, Q_e = Q_d conj(Q) (= (R_d R^T - R R_d^T)^vee / 2, "
+                 "ERRATA E8)"):
+        wd, vd = Q_d[0], as_vector(Q_d[1:])
+        w, v = Q[0], as_vector(Q[1:])
+        w_e = g.let(f"we_{name}", wd * w + vd.dot(v))
+        v_e = stage_matrix(g, f"ve_{name}", w * vd - wd * v - cross(vd, v))
+        return stage_matrix(g, f"eR_{name}", 2 * w_e * v_e)
+
+
 def as_vector(v: Sequence) -> sympy.Matrix:
     """A sequence of expressions as a column matrix (public form of the internal helper)."""
     return _vec(v)

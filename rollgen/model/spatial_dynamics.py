@@ -530,16 +530,17 @@ class PoseErrors:
     e_R: sympy.Matrix  # (R_d R^T - R R_d^T)^vee / 2
 
 
-def pose_errors(g: Graph, p, R_o: sympy.Matrix, v, omega, p_d, R_d: sympy.Matrix, v_d, omega_d) -> PoseErrors:
+def pose_errors(g: Graph, p, Q, v, omega, p_d, Q_d, v_d, omega_d) -> PoseErrors:
     """e_p = p_d - p, e_v = v_d - v, e_w = omega_d - omega and the geometric orientation error
-    e_R = (R_d R_o^T - R_o R_d^T)^vee / 2 (``space.orientation_error``), all base frame (ERRATA E8);
-    staged ``e_p``, ``e_v``, ``e_w``, ``eR_o``.
-    Example: p = p_d, R_o = I, R_d = Rz(phi): e_p = 0, e_R = (0, 0, sin phi)."""
+    e_R = (R_d R_o^T - R_o R_d^T)^vee / 2 (ERRATA E8), from the quaternions
+    (``space.orientation_error_of_quaternions``), all base frame; staged ``e_p``, ``e_v``, ``e_w``,
+    ``eR_o``.  Example: p = p_d, Q = (1, 0, 0, 0), Q_d the turn by phi about z: e_p = 0,
+    e_R = (0, 0, sin phi)."""
     with g.stage("object errors e_p = p_d - p, e_v = v_d - v, e_w = omega_d - omega (ERRATA E8)"):
         e_p = g.let_matrix("e_p", as_vector(p_d) - as_vector(p))
         e_v = g.let_matrix("e_v", as_vector(v_d) - as_vector(v))
         e_w = g.let_matrix("e_w", as_vector(omega_d) - as_vector(omega))
-    e_R = space.orientation_error(g, R_d, R_o, "o")
+    e_R = space.orientation_error_of_quaternions(g, Q_d, Q, "o")
     return PoseErrors(e_p, e_v, e_w, e_R)
 
 
@@ -621,8 +622,7 @@ def control_law(g: Graph, h: SpatialHandTerms, st: SpatialState, ref: SpatialRef
     Output: ``ControlLaw``.  Example: hand and object at rest at the desired pose, a_d = alpha_d = 0,
     no gravity, f_N = 0: tau = 0; with gravity, tau = Jbar^T G^+ (-m g, 0) + the fingers' gravity
     torques."""
-    R_d = space.rotation_from_quaternion(g, ref.Q_d, "d")
-    e = pose_errors(g, st.p, h.R_o, st.v, st.omega, ref.p_d, R_d, ref.v_d, ref.omega_d)
+    e = pose_errors(g, st.p, st.Q, st.v, st.omega, ref.p_d, ref.Q_d, ref.v_d, ref.omega_d)
     A = commanded_acceleration(g, e, ref.a_d, ref.alpha_d, kp, kv)
     W = object_wrench_command(g, h, A)
     f_c = contact_force_command(g, h, W, f_N)

@@ -38,7 +38,7 @@ FN_DOC = {
 def _surface(shape) -> surface.Surface:
     """The spec's surface (rollgen.spec.spatial.Surface) as the model's ``surface.Surface``."""
     x, y, z = shape.c
-    return surface.surface(x, y, z, shape.u, shape.v, kind=shape.kind)
+    return surface.surface(x, y, z, shape.u, shape.v, kind=shape.kind, normal=shape.normal)
 
 
 def finger_data(finger, g: Graph) -> sd.FingerData:
@@ -140,6 +140,8 @@ def build_spatial_model(spec, progress=None, internal_force: str | None = None) 
             f"M_{f}": h.M_blocks[i], f"N_{f}": h.N_blocks[i], f"tip_p_{f}": ex["kin"].tip.p,
             f"tip_R_{f}": ex["kin"].tip.R, f"contact_point_o_{f}": frames[i][0:3, 0],
             f"Kroll_{f}": ex["rolling"].K,
+            # for drawing: the finger's base, its joint origins and the fingertip frame origin (3 x k)
+            f"chain_{f}": sympy.Matrix.hstack(*ex["kin"].chain),
         })
 
     S = ("state", state, "state vector [p, Q, v, omega, q, qdot, xi_o, xi_f] (layout in the header)")

@@ -38,15 +38,19 @@ class Surface:
     c: sympy.Matrix  # 3x1
     u: sympy.Symbol
     v: sympy.Symbol
+    normal: sympy.Matrix | None = None  # closed-form outward unit normal (3x1), when known
 
 
-def surface(x, y, z, u: sympy.Symbol = U, v: sympy.Symbol = V, kind: str = "surface") -> Surface:
+
+
+def surface(x, y, z, u: sympy.Symbol = U, v: sympy.Symbol = V, kind: str = "surface", normal=None) -> Surface:
     """A general surface c(u, v) = (x, y, z) in its body frame (CHS 2.1).
 
     Inputs: three expressions in the parameter symbols u, v (order them so that c_u x c_v
-    points outward). Output: a ``Surface``.
+    points outward); optionally the outward unit normal in closed form (a sphere's c / r), which
+    ``surface_at`` then uses instead of normalising c_u x c_v. Output: a ``Surface``.
     Example: surface(u, v, 0) is the plane z = 0 with outward normal +z."""
-    return Surface(kind, sympy.Matrix([x, y, z]), u, v)
+    return Surface(kind, sympy.Matrix([x, y, z]), u, v, None if normal is None else sympy.Matrix(normal))
 
 
 def sphere(r) -> Surface:
@@ -56,7 +60,8 @@ def sphere(r) -> Surface:
 
     outward normal n = c / r, c_u x c_v = r^2 cos(v) (cos u cos v, sin u cos v, sin v).  The poles
     v = +-pi/2 are degenerate (c_u = 0).  Example: sphere(0.01) at (0, 0) is (0.01, 0, 0)."""
-    return ellipsoid(r, r, r, kind="sphere")
+    e = ellipsoid(r, r, r, kind="sphere")
+    return Surface("sphere", e.c, e.u, e.v, e.c / r)
 
 
 def ellipsoid(a, b, c, kind: str = "ellipsoid") -> Surface:
@@ -93,8 +98,8 @@ class SurfaceAt:
     c_v: sympy.Matrix
     cross: sympy.Matrix  # c_u x c_v
     area2: sympy.Expr  # |c_u x c_v|^2 (the guarded value)
-    area: sympy.Expr  # |c_u x c_v|
-    inv_area: sympy.Expr  # 1 / |c_u x c_v|
+    area: sympy.Expr | None  # |c_u x c_v| (None when the normal is known in closed form)
+    inv_area: sympy.Expr | None  # 1 / |c_u x c_v|
     normal: sympy.Matrix  # outward unit normal n
     n_u: sympy.Matrix  # dn/du
     n_v: sympy.Matrix  # dn/dv
@@ -128,6 +133,8 @@ def surface_at(g: Graph, surf: Surface, u: sympy.Symbol, v: sympy.Symbol, name: 
         n_v = (N_v - n (n . N_v)) / |N|,   N_v = c_uv x c_v + c_u x c_vv
 
     (the derivative of N / |N| with the normal component removed; only the one reciprocal).
+    A surface with a closed-form unit normal (a sphere: n = c / r) stages that and its partial
+    derivatives instead, keeping N and the guard.
 
     Inputs: the Graph, a ``Surface``, the contact's parameter symbols, a name for the stage.
     Output: ``SurfaceAt``.
@@ -153,6 +160,12 @@ def _surface_at(g: Graph, surf: Surface, u: sympy.Symbol, v: sympy.Symbol, name:
     half = (E + G) / 2
     g.guard(a2, half * half, DEGENERATE_CHART,
             f"|c_u x c_v| > 0: the chart of surface {name} is regular", positive=True)
+    if surf.normal is not None:  # the Gauss map in closed form: no square root, no quotient rule
+        gauss = surf.normal.xreplace(sub)
+        n = stage_matrix(g, f"n_{name}", gauss)
+        nu = stage_matrix(g, f"nu_{name}", surf.normal.diff(surf.u).xreplace(sub))
+        nv = stage_matrix(g, f"nv_{name}", surf.normal.diff(surf.v).xreplace(sub))
+        return SurfaceAt(u, v, P, cu, cv, N, a2, None, None, n, nu, nv)
     area = g.let(f"area_{name}", sympy.sqrt(a2))
     iarea = g.let(f"iarea_{name}", 1 / area)
     n = stage_matrix(g, f"n_{name}", N * iarea)

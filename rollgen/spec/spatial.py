@@ -99,6 +99,7 @@ class Surface:
     c: Vec3
     u: sympy.Symbol
     v: sympy.Symbol
+    normal: Vec3 | None = None  # the outward unit normal in closed form, where the shape has one
 
     def point(self) -> sympy.Matrix:
         return sympy.Matrix(self.c)
@@ -259,7 +260,8 @@ def _surface(r: _Reader, doc: dict, path: str) -> Surface:
             a, b, c = (r.checked(body[k], f"{path}.ellipsoid.{k}", positive=True) for k in ("a", "b", "c"))
         u, v = sympy.Symbol("u", real=True), sympy.Symbol("v", real=True)
         cu, su, cv, sv = sympy.cos(u), sympy.sin(u), sympy.cos(v), sympy.sin(v)
-        return Surface(kind, (a * cu * cv, b * su * cv, c * sv), u, v)
+        normal = (cu * cv, su * cv, sv) if kind == "sphere" else None  # a sphere's n = c / r
+        return Surface(kind, (a * cu * cv, b * su * cv, c * sv), u, v, normal)
     p = f"{path}.surface"
     names = body.get("parameters", ["u", "v"])
     for k, pname in enumerate(names):
