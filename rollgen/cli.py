@@ -42,8 +42,7 @@ def cmd_info(args) -> int:
     t1 = time.perf_counter()
     programs = programs_for(model)
     cse = time.perf_counter() - t1
-    spatial = getattr(spec, "space", 2) == 3
-    x0 = None if spatial else assembled_state(model)
+    x0 = assembled_state(model)
     print(f"hand {spec.name}: {spec.description}")
     print(f"  spec       {spec.source} (sha256 {spec.sha256[:16]}...)")
     print(f"  sizes      NQ = {spec.nq} joints, NC = {spec.nc} contacts, NSTATE = {len(model.state)}, "
@@ -54,10 +53,7 @@ def cmd_info(args) -> int:
           f"{cse:.2f} s common-subexpression elimination")
     print("  state      " + ", ".join(f"[{k}] {s.name}" for k, s in enumerate(model.state)))
     print("  params     " + ", ".join(f"[{k}] {p.name} = {p.default:g}" for k, p in enumerate(spec.params)))
-    if x0 is not None:
-        print("  initial    " + ", ".join(f"{s.name} = {v:.6g}" for s, v in zip(model.state, x0)))
-    else:
-        print("  initial    (spatial: the grasp is assembled by the runtime, next step)")
+    print("  initial    " + ", ".join(f"{s.name} = {v:.6g}" for s, v in zip(model.state, x0)))
     print("  functions  (operations after CSE)")
     for name, prog in programs.items():
         ins = ", ".join(f"{a}[{len(s) if isinstance(s, list) else 1}]" for a, s, _ in prog.fn.inputs)
