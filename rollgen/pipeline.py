@@ -169,7 +169,12 @@ def compiled(model: HandModel, real: str = "double", harness: bool = True):
 
 def drawing_for(model: HandModel, samples: int = 160):
     """Numbers to draw a hand with (runtime.plot.Drawing): body-frame outlines of the object and
-    fingertips, and a callable giving each finger's chain points and tip frame at a state."""
+    fingertips, and a callable giving each finger's chain points and tip frame at a state.
+    Spatial hands: a runtime.plot3d.Drawing3D (rollgen.emit.drawing), cached on the model."""
+    if is_spatial(model):
+        from .emit.drawing import spatial_drawing
+
+        return _cached(model, "drawing3d", lambda: spatial_drawing(model))
     import sympy
 
     from .runtime.plot import Drawing

@@ -14,7 +14,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .simulate import Trajectory, cone_ratios, friction_ratios, linear_error_prediction  # noqa: E402
+from ..layout import Layout  # noqa: E402
+from .simulate import (Trajectory, cone_ratios, contact_mu, friction_ratios,  # noqa: E402
+                       linear_error_prediction, tracking_errors)
 
 INSIDE, OUTSIDE, CONE = "#1f77b4", "#d62728", "0.25"
 COLORS = ["#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2"]
@@ -45,10 +47,11 @@ def _extent(drawing: Drawing, traj: Trajectory, idx) -> tuple:
     return lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad
 
 
-def draw_hand(ax, drawing: Drawing, traj: Trajectory, k: int, mu: float, force_scale: float, t_label=True,
+def draw_hand(ax, drawing: Drawing, traj: Trajectory, k: int, mu, force_scale: float, t_label=True,
               cone_len: float = 0.3):
     """One snapshot: links as segments, joints as dots, outlines, contact forces with their
-    friction cones (dotted); a force outside its cone is red."""
+    friction cones (dotted); a force outside its cone is red.  ``mu``: one value or one per
+    contact (``simulate.contact_mu``)."""
     x, y, th = traj.state[k][:3]
     obj = _rot(np.cos(th), np.sin(th), drawing.object_outline) + [x, y]
     ax.fill(obj[:, 0], obj[:, 1], color="0.88", zorder=1)
@@ -64,12 +67,13 @@ def draw_hand(ax, drawing: Drawing, traj: Trajectory, k: int, mu: float, force_s
     nc = len(chains)
     frames = traj.frames[k].reshape(nc, 4)
     fc = traj.fc[k].reshape(nc, 2)
+    mu = np.broadcast_to(np.asarray(mu, float), (nc,))
     _, ratio = cone_ratios(traj.fc[k], traj.frames[k], mu)
     for i in range(nc):
         p, n = frames[i, :2], frames[i, 2:]
         t = np.array([-n[1], n[0]])
         for sgn in (1, -1):  # cone edges: n +- mu t, drawn from the contact point, dotted
-            e = (n + sgn * mu * t) / np.hypot(1, mu)
+            e = (n + sgn * mu[i] * t) / np.hypot(1, mu[i])
             ax.plot([p[0], p[0] + cone_len * e[0]], [p[1], p[1] + cone_len * e[1]], ":", color=CONE, lw=1.0, zorder=6)
         f = fc[i] * force_scale
         col = OUTSIDE if ratio[0, i] > 1 else INSIDE
@@ -94,7 +98,7 @@ def plot_frames(drawing: Drawing, traj: Trajectory, man: dict, path: Path, title
     aspect = (ext[3] - ext[2]) / (ext[1] - ext[0])
     fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, (3.2 * aspect + 0.5) * rows + 0.5), squeeze=False)
     for ax, k in zip(axes.ravel(), idx):
-        draw_hand(ax, drawing, traj, int(k), man["mu"], scale)
+        draw_hand(ax, drawing, traj, int(k), contact_mu(man), scale)
         ax.set_xlim(ext[0], ext[1])
         ax.set_ylim(ext[2], ext[3])
         ax.tick_params(labelsize=7)
@@ -121,7 +125,7 @@ def animate(drawing: Drawing, traj: Trajectory, man: dict, path: Path, title: st
 
     def update(j):
         ax.clear()
-        draw_hand(ax, drawing, traj, int(idx[j]), man["mu"], scale, t_label=False)
+        draw_hand(ax, drawing, traj, int(idx[j]), contact_mu(man), scale, t_label=False)
         ax.set_xlim(ext[0], ext[1])
         ax.set_ylim(ext[2], ext[3])
         ax.set_xlabel("x [m]")
@@ -134,19 +138,44 @@ def animate(drawing: Drawing, traj: Trajectory, man: dict, path: Path, title: st
 
 
 def plot_tracking(traj: Trajectory, man: dict, params, path: Path, title: str) -> None:
-    E = traj.ref[:, :3] - traj.state[:, :3]
-    Ed = traj.ref[:, 3:6] - traj.state[:, 3:6]
-    pred = linear_error_prediction(E[0], Ed[0], float(params[0]), float(params[1]), traj.t)
-    fig, ax = plt.subplots(figsize=(7, 3.6))
-    for j, (lab, unit) in enumerate((("x", "m"), ("y", "m"), ("θ", "rad"))):
+    """Tracking error E = X_d - X against the linear error dynamics (CHS 4.15).  Planar: x, y,
+    theta on one axis.  Spatial: the position error (linear, ERRATA E8) and, on a second panel,
+    the angle of R_d R^T (not linear)."""
+    lay = Layout.from_manifest(man)
+    err = tracking_errors(traj, lay)
+    E = err["linear"]
+    pred = linear_error_prediction(E[0], err["linear_rate"][0], float(params[0]), float(params[1]), traj.t)
+    dev = float(np.max(np.abs(E - pred)))
+    if lay.dim == 2:
+        fig, ax = plt.subplots(figsize=(7, 3.6))
+        axes = [ax]
+        comps = (("x", "m"), ("y", "m"), ("θ", "rad"))
+    else:
+        fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
+        ax = axes[0]
+        comps = (("x", "m"), ("y", "m"), ("z", "m"))
+    for j, (lab, unit) in enumerate(comps):
         ax.plot(traj.t, E[:, j], color=COLORS[j], lw=1.8, label=f"E_{lab} [{unit}]")
         ax.plot(traj.t, pred[:, j], "--", color="k", lw=0.9, label="Ë + K_v Ė + K_p E = 0" if j == 0 else None)
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("tracking error E = X_d − X")
-    dev = float(np.max(np.abs(E - pred)))
-    ax.set_title(f"{title}: tracking error (max deviation from the linear error dynamics {dev:.1e})", fontsize=9)
     ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+    if lay.dim == 2:
+        ax.set_ylabel("tracking error E = X_d − X")
+        ax.set_title(f"{title}: tracking error (max deviation from the linear error dynamics {dev:.1e})", fontsize=9)
+    else:
+        ax.set_ylabel("position error p_d − p [m]")
+        ax.set_title(f"position error (max deviation from the linear error dynamics {dev:.1e})", fontsize=9)
+        ang = err["orientation"]
+        axes[1].plot(traj.t, ang, color=COLORS[3], lw=1.8, label="angle of R_d Rᵀ [rad]")
+        axes[1].set_xlabel("t [s]")
+        axes[1].set_ylabel("orientation error [rad]")
+        axes[1].set_title(f"orientation error (max {float(np.max(ang)):.2e} rad, final {float(ang[-1]):.1e})",
+                          fontsize=9)
+        axes[1].set_ylim(bottom=0)
+        axes[1].legend(fontsize=8)
+        fig.suptitle(f"{title}: tracking error", fontsize=10)
+    for a in axes:
+        a.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -175,20 +204,27 @@ def plot_friction(traj: Trajectory, man: dict, path: Path, title: str) -> None:
 
 
 def plot_forces(traj: Trajectory, man: dict, path: Path, title: str) -> None:
+    """Per contact the normal force f_n and the tangential force (planar: signed f_t along the
+    tangent (-n_y, n_x); spatial: |f_t|), and the internal and manipulation force."""
     fn, _ = friction_ratios(traj, man)
     K, nc = fn.shape
-    f = traj.fc.reshape(K, nc, 2)
-    n = traj.frames.reshape(K, nc, 4)[:, :, 2:4]
-    ft = f[:, :, 0] * (-n[:, :, 1]) + f[:, :, 1] * n[:, :, 0]
+    d = Layout.from_manifest(man).dim
+    f = traj.fc.reshape(K, nc, d)
+    n = traj.frames.reshape(K, nc, 2 * d)[:, :, d:]
+    if d == 2:
+        ft, ft_name = f[:, :, 0] * (-n[:, :, 1]) + f[:, :, 1] * n[:, :, 0], "f_t"
+    else:
+        ft, ft_name = np.linalg.norm(f - fn[:, :, None] * n, axis=2), "|f_t|"
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for i, fi in enumerate(man["fingers"]):
         col = COLORS[i % len(COLORS)]
         axes[0].plot(traj.t, fn[:, i], color=col, lw=1.5, label=f"f_n {fi['name']}")
-        axes[0].plot(traj.t, ft[:, i], "--", color=col, lw=1.0, label=f"f_t {fi['name']}")
+        axes[0].plot(traj.t, ft[:, i], "--", color=col, lw=1.0, label=f"{ft_name} {fi['name']}")
     axes[0].axhline(0, color="k", lw=0.6)
     axes[0].set_xlabel("t [s]")
     axes[0].set_ylabel("contact force [N]")
-    axes[0].set_title("normal (solid) and tangential (dashed) contact forces", fontsize=9)
+    axes[0].set_title("normal (solid) and tangential (dashed) contact forces" if d == 2 else
+                      "normal f_n (solid) and tangential |f_t| (dashed) contact forces", fontsize=9)
     axes[0].legend(fontsize=7, ncol=2)
     axes[1].plot(traj.t, np.linalg.norm(traj.fN, axis=1), color="k", lw=1.5, label="|f_N| (internal)")
     axes[1].plot(traj.t, np.linalg.norm(traj.fc - traj.fN, axis=1), color=COLORS[2], lw=1.2,
@@ -207,14 +243,25 @@ def plot_forces(traj: Trajectory, man: dict, path: Path, title: str) -> None:
 
 def write_pictures(out: Path, drawing: Drawing, traj: Trajectory, man: dict, params, title: str,
                    gif: bool = True) -> list[str]:
+    """frames.png, tracking.png, friction.png, forces.png (and animation.gif) in ``out``; a
+    spatial hand's ``drawing`` is a ``plot3d.Drawing3D`` and its scenes are drawn in 3-D."""
     out = Path(out)
-    plot_frames(drawing, traj, man, out / "frames.png", title)
+    from .plot3d import Drawing3D, animate_3d, plot_frames_3d
+
+    spatial = isinstance(drawing, Drawing3D)
+    if spatial:
+        plot_frames_3d(drawing, traj, man, params, out / "frames.png", title)
+    else:
+        plot_frames(drawing, traj, man, out / "frames.png", title)
     plot_tracking(traj, man, params, out / "tracking.png", title)
     plot_friction(traj, man, out / "friction.png", title)
     plot_forces(traj, man, out / "forces.png", title)
     names = ["frames.png", "tracking.png", "friction.png", "forces.png"]
     if gif:
-        animate(drawing, traj, man, out / "animation.gif", title)
+        if spatial:
+            animate_3d(drawing, traj, man, params, out / "animation.gif", title)
+        else:
+            animate(drawing, traj, man, out / "animation.gif", title)
         names.append("animation.gif")
     return names
 
