@@ -17,10 +17,19 @@ _SIMPLIFY_LIMIT = 200  # operation count up to which a curve quantity is trigsim
 
 
 def _tidy(expr: sympy.Expr) -> sympy.Expr:
-    """Simplify a small one-variable curve expression (e.g. a b (sin^2 + cos^2) -> a b)."""
+    """Simplify a small one-variable curve expression (e.g. a b (sin^2 + cos^2) -> a b).
+
+    Only a polynomial in sines and cosines is given to ``trigsimp``: with other functions in it
+    (a bump exp(40 (cos u - 1)) on a circle) trigsimp's factorisations can take minutes or, with
+    some hash orders, hours, and gain nothing the common-subexpression pass would not."""
     if sympy.count_ops(expr) > _SIMPLIFY_LIMIT:
         return expr
-    return sympy.trigsimp(sympy.expand(expr))
+    e = sympy.expand(expr)
+    others = [f for f in e.atoms(sympy.Function) if not isinstance(f, (sympy.sin, sympy.cos))]
+    roots = [p for p in e.atoms(sympy.Pow) if not p.exp.is_Integer]
+    if others or roots:
+        return e
+    return sympy.trigsimp(e)
 
 
 def curve_point(shape: Shape) -> sympy.Matrix:
