@@ -40,6 +40,21 @@ CASES = [
      "parameters.double: 'double' is reserved: the generated code uses that name itself"),
     ("parameter named like a generated local", {"  L: 1.0 ": "  w3: 2\n  L: 1.0 "},
      "parameters.w3: 'w3' is reserved"),
+    # the optional planar keys of issue 11 (joint origin, finger mu, fingertip body, object com)
+    ("finger mu zero", {"    base: {position: [1.0, 0.0], angle: 0}\n": "    base: {position: [1.0, 0.0], angle: 0}\n    mu: 0\n"},
+     "fingers[1].mu: must be > 0 (got 0)"),
+    ("mu_margin not below a finger's mu", {"    base: {position: [1.0, 0.0], angle: 0}\n": "    base: {position: [1.0, 0.0], angle: 0}\n    mu: 0.05\n"},
+     "control.mu_margin: must be < mu = 0.05 of finger 'right' (fingers[1].mu) (got 0.05)"),
+    ("negative fingertip mass", {"      shape: {ellipse: {a: 0.2, b: 0.1}}   #": "      mass: -0.01\n      shape: {ellipse: {a: 0.2, b: 0.1}}   #"},
+     "fingers[0].tip.mass: must be >= 0 (got -0.01)"),
+    ("negative fingertip inertia", {"      shape: {ellipse: {a: 0.2, b: 0.1}}   #": "      mass: 0.01\n      inertia: -1e-5\n      shape: {ellipse: {a: 0.2, b: 0.1}}   #"},
+     "fingers[0].tip.inertia: must be >= 0 (got -1e-05)"),
+    ("fingertip com without a mass", {"      shape: {ellipse: {a: 0.2, b: 0.1}}   #": "      com: [0.01, 0]\n      shape: {ellipse: {a: 0.2, b: 0.1}}   #"},
+     "fingers[0].tip.com: a fingertip centre of mass needs the fingertip's mass"),
+    ("object com outside the object", {"  mass: 1.0\n  inertia: 0.1": "  com: [0.5, 0.35]\n  mass: 1.0\n  inertia: 0.1"},
+     "object.com: (0.5, 0.35) lies outside the object"),
+    ("joint origin wrong shape", {LEFT_LINK: LEFT_LINK.replace("revolute, link", "revolute, origin: {position: [0.1]}, link")},
+     "fingers[0].joints[1].origin.position: needs 2 items, got 1"),
 ]
 
 

@@ -45,16 +45,23 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
         "mu": spec.numeric(spec.mu),
         "duration": spec.duration,
         "initial": initial_state_of(spec),
-        "fingers": [
-            {"name": f.name, "joints": [j.kind for j in f.joints], "start": f.start, "hold": list(f.hold)}
-            for f in spec.fingers
-        ],
+        "fingers": [finger_entry(spec, f) for f in spec.fingers],
         "functions": functions,
         "status": {k: {"code": c, "meaning": m} for k, (c, m) in STATUS_CODES.items()},
         "singular_tol": singular_tol,
         "singular_cond_jbar": SINGULAR_COND_JBAR,
         "casadi": _casadi_info(casadi_files),
     }
+
+
+def finger_entry(spec, f) -> dict:
+    """A finger's model.json entry: name, joint kinds, start guesses, held variables, and its
+    own friction coefficient ``mu`` when the spec gives one (else the contact has the top-level
+    ``mu``; runtime.simulate.contact_mu reads it so)."""
+    entry = {"name": f.name, "joints": [j.kind for j in f.joints], "start": f.start, "hold": list(f.hold)}
+    if getattr(f, "mu", None) is not None:
+        entry["mu"] = spec.numeric(f.mu)
+    return entry
 
 
 def initial_state_of(spec) -> dict:

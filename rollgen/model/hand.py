@@ -179,8 +179,9 @@ def build_model(spec: HandSpec, progress=None, internal_force: str | None = None
         p_f = kin.tip.p + r_f
         n_f = kin.tip.R * cf.normal
         residual.append(contact.contact_residual(p_o, -nin, p_f, n_f))
-        M_i = dynamics.finger_mass_matrix(g, list(kin.link_coms), [j.link for j in finger.joints], q, fname)
-        V_i = dynamics.finger_potential(list(kin.link_coms), [j.link for j in finger.joints], gravity)
+        body_frames, bodies = kin.bodies(finger)
+        M_i = dynamics.finger_mass_matrix(g, body_frames, bodies, q, fname)
+        V_i = dynamics.finger_potential(body_frames, bodies, gravity)
         N_i = dynamics.finger_bias(g, M_i, V_i, [j.damping for j in finger.joints], q, qd, fname)
         U_o.append(Uo)
         Jbar_blocks.append(Jb)
@@ -228,7 +229,8 @@ def build_model(spec: HandSpec, progress=None, internal_force: str | None = None
     if mode == "heuristic":
         f_N = grasp.heuristic_internal_force(g, G, Gp, inward, pmap["grasp_force"])
     elif mode == "optimal":
-        f_N = internal.optimal_internal_force(g, f_A, inward, contact_points, spec.mu - pmap["mu_margin"],
+        f_N = internal.optimal_internal_force(g, f_A, inward, contact_points,
+                                              [spec.finger_mu(f) - pmap["mu_margin"] for f in spec.fingers],
                                               pmap["f_min"])
     else:
         f_N = sympy.zeros(2 * nc, 1)

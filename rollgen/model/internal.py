@@ -3,7 +3,7 @@
 Choose f_N in the null space of G with the least norm |f_N| such that every contact force
 f_c = f_A + f_N (f_A = G^+ (M_o a - F_g), the particular solution) satisfies
 
-    f_n >= f_min   and   |f_t| <= (mu - mu_margin) f_n,
+    f_n >= f_min   and   |f_t| <= (mu_i - mu_margin) f_n      (mu_i: contact i's friction coefficient),
 
 a planar friction cone being exactly two linear inequalities.  The null space is spanned by
 "squeeze" forces along the lines joining contacts (an internal force pair +d, -d along
@@ -75,8 +75,9 @@ def cone_rows(n: sympy.Matrix, mu_eff, f_min) -> list[tuple[sympy.Matrix, sympy.
 
 
 def optimal_internal_force(g: Graph, f_A: sympy.Matrix, normals: list[sympy.Matrix], points: list[sympy.Matrix],
-                           mu_eff, f_min) -> sympy.Matrix:
-    """f_N of least norm keeping every contact force in its (tightened) friction cone."""
+                           mu_eff: list, f_min) -> sympy.Matrix:
+    """f_N of least norm keeping every contact force in its (tightened) friction cone;
+    ``mu_eff[i]`` = mu_i - mu_margin is contact i's (each finger may have its own mu)."""
     nc = len(normals)
     if nc < 2:
         raise SpecError("internal_force", "the optimal internal force needs at least 2 contacts "
@@ -91,7 +92,7 @@ def optimal_internal_force(g: Graph, f_A: sympy.Matrix, normals: list[sympy.Matr
         for i in range(nc):
             Ni = N[2 * i: 2 * i + 2, :]
             fi = f_A[2 * i: 2 * i + 2, 0]
-            for a, b in cone_rows(normals[i], mu_eff, f_min):
+            for a, b in cone_rows(normals[i], mu_eff[i], f_min):
                 c = (a.T * Ni)  # 1 x k
                 cp = []
                 for j in range(k):  # L c'^T = c^T

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import sympy
 
-from ..spec.load import Finger
+from ..spec.load import Finger, Link
 from .graph import Graph
 
 
@@ -49,22 +49,49 @@ def translate(g: Graph, frame: Frame, local: sympy.Matrix, name: str) -> Frame:
     return Frame(g.let_matrix(f"p_{name}", frame.point(local)), frame.c, frame.s, frame.angle)
 
 
+def place(g: Graph, frame: Frame, position, angle, tname: str, rname: str) -> Frame:
+    """A fixed planar pose on ``frame``: moved by ``position`` (in the frame's axes), then turned
+    by ``angle`` -- a joint's origin, a fingertip's mount.  The zero pose is the frame itself."""
+    moved = translate(g, frame, sympy.Matrix(position), tname)
+    return rotate(g, moved, sympy.cos(angle), sympy.sin(angle), angle, rname)
+
+
+def body_frame(g: Graph, frame: Frame, com, name: str) -> Frame:
+    """The frame of a rigid body's centre of mass at ``com`` (in ``frame``'s axes), with the
+    angle of the body it is rigid on (for M_i, CHS 4.4)."""
+    return Frame(g.let_matrix(f"pcom_{name}", frame.point(sympy.Matrix(com))), frame.c, frame.s, frame.angle)
+
+
 @dataclass(frozen=True)
 class FingerKinematics:
-    """Frames of one finger: each link's centre of mass frame, and the fingertip frame C_f."""
+    """Frames of one finger: each link's centre of mass frame, the fingertip frame C_f and, when
+    the fingertip has mass or inertia, its centre of mass frame."""
 
     link_coms: tuple[Frame, ...]
     tip: Frame
     chain: tuple[sympy.Matrix, ...]  # base, each joint and link end, the tip origin (for drawing)
+    tip_com: Frame | None = None
+
+    def bodies(self, finger: Finger) -> tuple[list[Frame], list[Link]]:
+        """The finger's rigid bodies for its dynamics (CHS 4.4): each link at its centre of mass,
+        then the fingertip body (rigid on the last link) if it has one."""
+        frames, links = list(self.link_coms), [j.link for j in finger.joints]
+        if self.tip_com is not None:
+            frames.append(self.tip_com)
+            links.append(finger.tip_body)
+        return frames, links
 
 
 def finger_forward_kinematics(g: Graph, finger: Finger, q: list[sympy.Symbol]) -> FingerKinematics:
     """Forward kinematics of a planar joint chain (CHS 3.7).
 
-    Revolute joint k turns by q_k relative to the previous link (the first relative to the base
-    angle); a prismatic joint moves by q_k along its axis.  Link k then extends ``length`` along
-    its x axis; its centre of mass sits at ``com`` in the joint frame.  The fingertip frame is
-    the mount pose on the end of the last link.
+    Joint k's frame is its ``origin`` pose on the end of the previous link (the first joint's on
+    the base frame; default the identity), so a joint may sit off the link's axis and at a fixed
+    angle to it.  Revolute joint k then turns by q_k (the first relative to the base angle); a
+    prismatic joint moves by q_k along its axis (in the origin's axes).  Link k then extends
+    ``length`` along its x axis; its centre of mass sits at ``com`` in the joint frame.  The
+    fingertip frame is the mount pose on the end of the last link; the fingertip body's centre
+    of mass sits at its ``com`` in the fingertip frame.
 
     Example (memo example 1, E4): unit links, base at the origin, tip at the end of link 2:
     p_f = (c1 + c12, s1 + s12), angle q1 + q2."""
@@ -78,23 +105,24 @@ def _chain(g: Graph, finger: Finger, q: list[sympy.Symbol]) -> FingerKinematics:
     frame = Frame(sympy.Matrix(finger.base_position), bc, bs, finger.base_angle)
     coms, chain = [], [frame.p]
     for k, (joint, qk) in enumerate(zip(finger.joints, q), start=1):
+        placed = place(g, frame, joint.origin_position, joint.origin_angle, f"{fname}_o{k}", f"{fname}_o{k}")
+        if placed.p != frame.p:  # a joint off the previous link's end: draw the bend
+            chain.append(placed.p)
+        frame = placed
         if joint.kind == "revolute":
             sq, cq = g.sincos(qk.name, qk)
             frame = rotate(g, frame, cq, sq, qk, f"{fname}_{k}")
         else:
             frame = translate(g, frame, sympy.Matrix(joint.axis) * qk, f"{fname}_j{k}")
         link = joint.link
-        com = Frame(g.let_matrix(f"pcom_{fname}_{k}", frame.point(sympy.Matrix(link.com))),
-                    frame.c, frame.s, frame.angle)
-        coms.append(com)
+        coms.append(body_frame(g, frame, link.com, f"{fname}_{k}"))
         chain.append(frame.p)
         frame = translate(g, frame, sympy.Matrix([link.length, 0]), f"{fname}_{k}")
         chain.append(frame.p)
-    mc, ms = sympy.cos(finger.mount_angle), sympy.sin(finger.mount_angle)
-    frame = translate(g, frame, sympy.Matrix(finger.mount_position), f"{fname}_mount")
-    tip = rotate(g, frame, mc, ms, finger.mount_angle, f"{fname}_f")
+    tip = place(g, frame, finger.mount_position, finger.mount_angle, f"{fname}_mount", f"{fname}_f")
     chain.append(tip.p)
-    return FingerKinematics(tuple(coms), tip, tuple(chain))
+    tip_com = None if finger.tip_body is None else body_frame(g, tip, finger.tip_body.com, f"{fname}_tip")
+    return FingerKinematics(tuple(coms), tip, tuple(chain), tip_com)
 
 
 def finger_jacobian(g: Graph, tip: Frame, q: list[sympy.Symbol], name: str) -> sympy.Matrix:

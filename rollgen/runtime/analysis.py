@@ -10,6 +10,8 @@ import numpy as np
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, QhullError
 
+from .simulate import contact_mu
+
 RANK_TOL = 1e-9
 INTERIOR_TOL = 1e-9
 
@@ -27,28 +29,35 @@ def null_basis(G: np.ndarray) -> np.ndarray:
     return vt[r:].T
 
 
-def prehensility(G: np.ndarray, normals: np.ndarray, mu: float) -> tuple[bool, float, int | None]:
+def contact_mus(mu, nc: int) -> np.ndarray:
+    """The friction coefficient of each of ``nc`` contacts from one value or one per contact."""
+    return np.broadcast_to(np.asarray(mu, dtype=float), (nc,))
+
+
+def prehensility(G: np.ndarray, normals: np.ndarray, mu) -> tuple[bool, float, int | None]:
     """Is N(G) intersect int(FC) nonempty (CHS 3.5)?  Decided exactly by the LP
 
-        maximise s  subject to  f = N z,  (mu n_i -+ t_i) . f_i >= s  for every contact,
+        maximise s  subject to  f = N z,  (mu_i n_i -+ t_i) . f_i >= s  for every contact,
                                  sum_i n_i . f_i = 1,
 
-    (interior of a planar cone: both edge inequalities strict; the normalisation excludes 0).
+    (interior of a planar cone: both edge inequalities strict; the normalisation excludes 0),
+    mu_i contact i's friction coefficient (``mu``: one value or one per contact).
     Returns (prehensile, the optimal margin s, the binding contact: the one whose cone limits s
     -- None when prehensile)."""
     nc = len(normals)
+    mus = contact_mus(mu, nc)
     N = null_basis(G)
     k = N.shape[1]
     if k == 0:
         return False, float("-inf"), 0
-    if mu <= 0:
-        return False, 0.0, 0  # a frictionless cone is a ray: it has no interior in the plane
+    if np.any(mus <= 0):  # a frictionless cone is a ray: it has no interior in the plane
+        return False, 0.0, int(np.argmax(mus <= 0))
     rows, owner = [], []
     norm_row = np.zeros(k)
-    for i, n in enumerate(normals):
+    for i, (n, mu_i) in enumerate(zip(normals, mus)):
         t = np.array([-n[1], n[0]])
         Ni = N[2 * i:2 * i + 2]
-        for a in (mu * n - t, mu * n + t):
+        for a in (mu_i * n - t, mu_i * n + t):
             rows.append(-(a @ Ni))  # -(a.f) + s <= 0
             owner.append(i)
         norm_row += n @ Ni
@@ -65,20 +74,21 @@ def prehensility(G: np.ndarray, normals: np.ndarray, mu: float) -> tuple[bool, f
     return ok, s, (None if ok else binding)
 
 
-def primitive_wrenches(points: np.ndarray, normals: np.ndarray, mu: float) -> np.ndarray:
-    """(f, (p x f) / lambda) for f = n +- mu t at every contact, p relative to the object's
-    centre (base orientation), lambda = max |p| (the Ferrari-Canny construction)."""
+def primitive_wrenches(points: np.ndarray, normals: np.ndarray, mu) -> np.ndarray:
+    """(f, (p x f) / lambda) for f = n +- mu_i t at every contact, p relative to the object's
+    centre of mass (base orientation), lambda = max |p| (the Ferrari-Canny construction);
+    ``mu`` one value or one per contact."""
     lam = max(float(np.max(np.linalg.norm(points, axis=1))), 1e-12)
     W = []
-    for p, n in zip(points, normals):
+    for p, n, mu_i in zip(points, normals, contact_mus(mu, len(normals))):
         t = np.array([-n[1], n[0]])
         for sgn in (1, -1):
-            f = n + sgn * mu * t
+            f = n + sgn * mu_i * t
             W.append([f[0], f[1], (p[0] * f[1] - p[1] * f[0]) / lam])
     return np.array(W)
 
 
-def epsilon_l1(points: np.ndarray, normals: np.ndarray, mu: float) -> float:
+def epsilon_l1(points: np.ndarray, normals: np.ndarray, mu) -> float:
     """Radius of the largest origin-centred ball inside the convex hull of the primitive
     wrenches; 0 when the origin is not strictly inside (no force closure)."""
     W = primitive_wrenches(points, normals, mu)
@@ -107,9 +117,10 @@ class GraspReport:
         return asdict(self)
 
 
-def analyze(G: np.ndarray, Jbar: np.ndarray, points: np.ndarray, normals: np.ndarray, mu: float,
+def analyze(G: np.ndarray, Jbar: np.ndarray, points: np.ndarray, normals: np.ndarray, mu,
             state, contact_names: list[str]) -> GraspReport:
-    """All of Section 3 at one configuration."""
+    """All of Section 3 at one configuration; ``mu`` is one friction coefficient or one per
+    contact."""
     r = rank_G(G)
     pre, margin, binding = prehensility(G, normals, mu)
     onto = r == 3
@@ -121,8 +132,8 @@ def analyze(G: np.ndarray, Jbar: np.ndarray, points: np.ndarray, normals: np.nda
                     "resisted (ERRATA E3)")
     if not pre:
         who = contact_names[binding] if binding is not None and binding < len(contact_names) else "?"
-        if mu <= 0:
-            msgs.append("not prehensile: with mu = 0 the friction cones have no interior")
+        if np.any(contact_mus(mu, len(normals)) <= 0):
+            msgs.append(f"not prehensile: with mu = 0 the friction cones have no interior (contact '{who}')")
         else:
             msgs.append(f"not prehensile: no internal force lies strictly inside every friction cone "
                         f"(best margin {margin:.3g}); the binding cone is contact '{who}'")
@@ -134,10 +145,11 @@ def analyze(G: np.ndarray, Jbar: np.ndarray, points: np.ndarray, normals: np.nda
 
 
 def analyze_state(c, man: dict, x: np.ndarray, params: np.ndarray) -> GraspReport:
-    """Analysis at state x from the compiled functions ``c`` (CFunctions)."""
+    """Analysis at state x from the compiled functions ``c`` (CFunctions), each contact with its
+    finger's friction coefficient (model.json ``fingers[i].mu``, else ``mu``)."""
     nc, nq = man["nc"], man["nq"]
     G = c.grasp_map(x, params).reshape(3, 2 * nc)
     J = c.hand_jacobian(x, params).reshape(2 * nc, nq)
     fr = c.contact_frames(x, params).reshape(nc, 4)
     points = fr[:, :2] - x[0:2]
-    return analyze(G, J, points, fr[:, 2:], man["mu"], x, [f["name"] for f in man["fingers"]])
+    return analyze(G, J, points, fr[:, 2:], contact_mu(man), x, [f["name"] for f in man["fingers"]])

@@ -71,9 +71,12 @@ class Link:
 @dataclass(frozen=True)
 class Joint:
     kind: str  # revolute | prismatic
-    axis: tuple[sympy.Expr, sympy.Expr]
+    axis: tuple[sympy.Expr, sympy.Expr]  # prismatic: unit direction in the joint frame (after origin)
     damping: sympy.Expr
     link: Link
+    # the joint frame at q = 0 relative to the previous link's end (the first joint's: the base frame)
+    origin_position: tuple[sympy.Expr, sympy.Expr] = (sympy.Integer(0), sympy.Integer(0))
+    origin_angle: sympy.Expr = sympy.Integer(0)
 
 
 @dataclass(frozen=True)
@@ -87,6 +90,8 @@ class Finger:
     mount_angle: sympy.Expr
     start: dict  # {"xi_o": float, "xi_f": float, "q": [float...]}
     hold: tuple[str, ...]
+    mu: sympy.Expr | None = None  # this contact's friction coefficient; None: the hand's ``mu``
+    tip_body: Link | None = None  # the fingertip's mass, com (fingertip frame) and inertia about it
 
 
 @dataclass(frozen=True)
@@ -135,7 +140,14 @@ class HandSpec(SpecSizes):
     internal_force: str = "heuristic"
     source: str = ""
     defaults: dict = field(default_factory=dict)  # runtime symbol -> default value
+    # where the centre of mass sits in the coordinates the spec gives the shape in;
+    # ``object_shape`` is already the boundary relative to it (``about_centre_of_mass``)
+    object_com: tuple[sympy.Expr, sympy.Expr] = (sympy.Integer(0), sympy.Integer(0))
     space: ClassVar[int] = 2  # a planar hand (SpatialHandSpec.space is 3)
+
+    def finger_mu(self, finger: Finger) -> sympy.Expr:
+        """The friction coefficient of ``finger``'s contact: its own ``mu``, else the hand's."""
+        return self.mu if finger.mu is None else finger.mu
 
 
 def _fmt_path(parts) -> str:
@@ -331,6 +343,33 @@ def _smooth(expr, var, order: int, path: str, why: str) -> None:
                                   f"{sympy.sstr(next(iter(bad)))}{hint}; {why}")
 
 
+def about_centre_of_mass(shape: Shape, com) -> Shape:
+    """The boundary in the object frame, whose origin is the centre of mass (docs/interface.md
+    §1.1, CONVENTIONS §1): c(s) - com, with ``com`` where the centre of mass sits in the
+    coordinates the shape is given in.  The state's X stays the centre of mass's pose, so G's
+    moment rows (CHS 3.1) are moment arms about it; com = 0 returns the shape unchanged."""
+    if all(sympy.sympify(v) == 0 for v in com):
+        return shape
+    return Shape(shape.kind, shape.x - com[0], shape.y - com[1], shape.s)
+
+
+def check_centre_of_mass(shape: Shape, com, defaults: dict, path: str) -> None:
+    """A rigid body's centre of mass lies in the convex hull of the body: inside the convex hull
+    of its boundary (checked on 720 samples with the parameters at their defaults)."""
+    import numpy as np
+    from scipy.spatial import ConvexHull
+
+    fx = sympy.lambdify(shape.s, [shape.x.subs(defaults), shape.y.subs(defaults)], "numpy")
+    u = np.linspace(0.0, 2 * np.pi, CURVE_SAMPLES, endpoint=False)
+    pts = np.column_stack([np.broadcast_to(np.asarray(v, dtype=float), u.shape) for v in fx(u)])
+    c = np.array([float(sympy.sympify(v).subs(defaults)) for v in com])
+    hull = ConvexHull(pts)
+    size = float(np.max(np.hypot(*pts.T)))
+    if np.max(hull.equations[:, :2] @ c + hull.equations[:, 2]) > 1e-12 * size:
+        raise SpecError(path, f"({c[0]:.4g}, {c[1]:.4g}) lies outside the object (its convex hull): a rigid "
+                              "body's centre of mass lies within it; com is given in the shape's coordinates")
+
+
 def _finger(r: _Reader, doc: dict, path: str) -> Finger:
     joints = []
     njoints = len(doc["joints"])
@@ -367,10 +406,11 @@ def _finger(r: _Reader, doc: dict, path: str) -> Finger:
         elif "axis" in jd:
             raise SpecError(f"{jp}.axis", "only a prismatic joint has an axis")
         damping = r.checked(jd.get("damping"), f"{jp}.damping", nonneg=True, default=0)
-        joints.append(Joint(jd["type"], axis, damping, link))
-    base = doc.get("base", {})
+        origin_position, origin_angle = _pose(r, jd.get("origin", {}), f"{jp}.origin")
+        joints.append(Joint(jd["type"], axis, damping, link, origin_position, origin_angle))
+    base_position, base_angle = _pose(r, doc.get("base", {}), f"{path}.base")
     tip = doc["tip"]
-    mount = tip.get("mount", {})
+    mount_position, mount_angle = _pose(r, tip.get("mount", {}), f"{path}.tip.mount")
     st = doc["start"]
     sp = f"{path}.start"
     if len(st["q"]) != njoints:
@@ -386,15 +426,37 @@ def _finger(r: _Reader, doc: dict, path: str) -> Finger:
             raise SpecError(f"{sp}.hold", f"'{h}' names no joint (joints are q1..q{njoints})")
     return Finger(
         name=doc["name"],
-        base_position=r.vec2(base.get("position"), f"{path}.base.position"),
-        base_angle=r.checked(base.get("angle"), f"{path}.base.angle", default=0),
+        base_position=base_position,
+        base_angle=base_angle,
         joints=tuple(joints),
         tip=_shape(r, tip["shape"], f"{path}.tip.shape"),
-        mount_position=r.vec2(mount.get("position"), f"{path}.tip.mount.position"),
-        mount_angle=r.checked(mount.get("angle"), f"{path}.tip.mount.angle", default=0),
+        mount_position=mount_position,
+        mount_angle=mount_angle,
         start=start,
         hold=hold,
+        mu=r.checked(doc["mu"], f"{path}.mu", positive=True) if "mu" in doc else None,
+        tip_body=_tip_body(r, tip, f"{path}.tip"),
     )
+
+
+def _pose(r: _Reader, doc: dict, path: str) -> tuple[tuple[sympy.Expr, sympy.Expr], sympy.Expr]:
+    """A planar pose {position: [x, y], angle} (both default 0): a finger's base, a joint's
+    origin, a fingertip's mount."""
+    return r.vec2(doc.get("position"), f"{path}.position"), r.checked(doc.get("angle"), f"{path}.angle", default=0)
+
+
+def _tip_body(r: _Reader, tip: dict, path: str) -> Link | None:
+    """The fingertip as a rigid body on the last link: ``mass`` (>= 0), ``com`` ([x, y] in the
+    fingertip frame) and ``inertia`` about that point (>= 0); None when the spec gives neither a
+    mass nor an inertia (a massless fingertip, as before)."""
+    if "mass" not in tip and "inertia" not in tip:
+        if "com" in tip:
+            raise SpecError(f"{path}.com", "a fingertip centre of mass needs the fingertip's mass (tip.mass)")
+        return None
+    return Link(length=sympy.Integer(0),
+                mass=r.checked(tip.get("mass"), f"{path}.mass", nonneg=True, default=0),
+                com=r.vec2(tip.get("com"), f"{path}.com"),
+                inertia=r.checked(tip.get("inertia"), f"{path}.inertia", nonneg=True, default=0))
 
 
 MOTION_SAMPLES = 64
@@ -478,11 +540,17 @@ def _check_keys(node, path: list) -> None:
 
 
 def check_margin(spec) -> None:
-    """The tightened friction cone of the optimal internal force needs mu - mu_margin > 0."""
+    """The tightened friction cones of the optimal internal force need mu_i - mu_margin > 0 at
+    every contact, mu_i the finger's own ``mu`` or else the hand's; the smallest is named."""
     margin = next(p.default for p in spec.params if p.name == "mu_margin")
-    mu = spec.numeric(spec.mu)
+    contact_mus = []
+    for i, f in enumerate(spec.fingers):
+        own = getattr(f, "mu", None)  # a planar finger may have its own mu; a spatial one has not
+        contact_mus.append((spec.numeric(spec.mu), "") if own is None else
+                           (spec.numeric(own), f" of finger '{f.name}' (fingers[{i}].mu)"))
+    mu, where = min(contact_mus, key=lambda m: m[0])
     if not margin < mu:
-        raise SpecError("control.mu_margin", f"must be < mu = {mu:g} (got {margin:g}): the optimal internal "
+        raise SpecError("control.mu_margin", f"must be < mu = {mu:g}{where} (got {margin:g}): the optimal internal "
                                              "force keeps |f_t| <= (mu - mu_margin) f_n, an empty cone otherwise")
 
 
@@ -583,6 +651,10 @@ def load_spec_text(text: str, source: str = "<spec>",
     t = sympy.Symbol("t", real=True)
 
     od = doc["object"]
+    object_shape = _shape(r, od["shape"], "object.shape")
+    object_com = r.vec2(od.get("com"), "object.com")
+    if "com" in od:
+        check_centre_of_mass(object_shape, object_com, defaults, "object.com")
     fingers = [_finger(r, fd, f"fingers[{i}]") for i, fd in enumerate(doc["fingers"])]
     seen = set()
     for i, f in enumerate(fingers):
@@ -607,7 +679,7 @@ def load_spec_text(text: str, source: str = "<spec>",
         params=params,
         gravity=r.vec2(doc.get("gravity"), "gravity"),
         mu=r.checked(doc.get("mu"), "mu", positive=True, default=0.5),
-        object_shape=_shape(r, od["shape"], "object.shape"),
+        object_shape=about_centre_of_mass(object_shape, object_com),
         object_mass=r.checked(od["mass"], "object.mass", positive=True),
         object_inertia=r.checked(od["inertia"], "object.inertia", positive=True),
         fingers=fingers,
@@ -620,6 +692,7 @@ def load_spec_text(text: str, source: str = "<spec>",
         internal_force=doc.get("internal_force", "heuristic"),
         source=source,
         defaults=defaults,
+        object_com=object_com,
     )
     check_margin(spec)
     return spec

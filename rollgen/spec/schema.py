@@ -85,6 +85,9 @@ PLANAR_SCHEMA: dict = {
                 "shape": {"$ref": "#/$defs/shape"},
                 "mass": {"$ref": "#/$defs/scalar"},
                 "inertia": {"$ref": "#/$defs/scalar", "description": "about the centre of mass"},
+                "com": {"$ref": "#/$defs/vec2",
+                        "description": "where the centre of mass sits in the shape's coordinates (default "
+                        "[0, 0]); the object frame, the pose X and the trajectory are the centre of mass's"},
             },
         },
         "fingers": {"type": "array", "minItems": 1, "items": {"$ref": "#/$defs/finger"}},
@@ -190,6 +193,11 @@ PLANAR_SCHEMA: dict = {
                     "description": "prismatic: direction of travel in the previous frame (default [1, 0])",
                 },
                 "damping": {"$ref": "#/$defs/scalar", "description": "viscous joint friction"},
+                "origin": {
+                    "$ref": "#/$defs/pose",
+                    "description": "the joint frame at q = 0 relative to the end of the previous link "
+                    "(the first joint's: the finger's base frame); default position [0, 0], angle 0",
+                },
                 "link": {"$ref": "#/$defs/link"},
             },
         },
@@ -200,6 +208,8 @@ PLANAR_SCHEMA: dict = {
             "properties": {
                 "name": _IDENT,
                 "base": {"$ref": "#/$defs/pose"},
+                "mu": {"$ref": "#/$defs/scalar",
+                       "description": "this contact's friction coefficient (default: the hand's mu)"},
                 "joints": {"type": "array", "minItems": 1, "items": {"$ref": "#/$defs/joint"}},
                 "tip": {
                     "type": "object",
@@ -211,6 +221,12 @@ PLANAR_SCHEMA: dict = {
                             "$ref": "#/$defs/pose",
                             "description": "fingertip frame relative to the end of the last link",
                         },
+                        "mass": {"$ref": "#/$defs/scalar",
+                                 "description": "the fingertip body's mass, rigid on the last link (default 0)"},
+                        "com": {"$ref": "#/$defs/vec2",
+                                "description": "its centre of mass in the fingertip frame (default [0, 0])"},
+                        "inertia": {"$ref": "#/$defs/scalar",
+                                    "description": "its inertia about that centre of mass (default 0)"},
                     },
                 },
                 "start": {
