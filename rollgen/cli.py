@@ -112,11 +112,14 @@ def require_planar_runtime(model, what: str) -> None:
     require(model, f"rollgen {what}")
 
 
-def _runtime_params(hand, args) -> tuple["np.ndarray", "np.ndarray"]:
-    """(params, x0): the runtime parameters with the command line's overrides, checked as the spec
-    would check them, and the initial grasp assembled for them (a parameter may change the
-    geometry)."""
+def _runtime_params(hand, args):
+    """The prepared hand with the command line's --param overrides: the runtime parameters checked
+    as the spec would check them, the initial grasp assembled for them (a parameter may change the
+    geometry) and model.json's friction coefficients re-evaluated (a runtime mu changes the cones
+    the friction ratios are measured against)."""
     import numpy as np
+
+    import dataclasses
 
     from .emit.manifest import initial_state_of
     from .errors import SpecError
@@ -126,7 +129,7 @@ def _runtime_params(hand, args) -> tuple["np.ndarray", "np.ndarray"]:
 
     over = _param_overrides(hand.man, args)
     if not over:
-        return hand.params, hand.x0
+        return hand
     try:
         spec = load_spec(hand.spec.source, over)
     except SpecError as exc:
@@ -140,7 +143,9 @@ def _runtime_params(hand, args) -> tuple["np.ndarray", "np.ndarray"]:
            "fingers": [{**m, "start": f.start} for m, f in zip(hand.man["fingers"], spec.fingers)]}
     x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, p)
     check_rolling(hand.model, c, hand.man, x0, p, "at the initial grasp")
-    return p, x0
+    fingers = [{**{k: v for k, v in m.items() if k != "mu"}, **({"mu": spec.numeric(f.mu)} if f.mu is not None else {})}
+               for m, f in zip(hand.man["fingers"], spec.fingers)]
+    return dataclasses.replace(hand, man={**hand.man, "mu": spec.numeric(spec.mu), "fingers": fingers}, params=p, x0=x0)
 
 
 def _limits(args):
@@ -167,9 +172,8 @@ def cmd_simulate(args) -> int:
     if not args.dt > 0 or not (args.duration is None or args.duration > 0):
         raise RollgenError("--dt and --duration must be > 0")
     limits = _limits(args)
-    hand = prepare(args.spec, args.internal_force, _progress(tty))
-    spec, model, man = hand.spec, hand.model, hand.man
-    params, x0 = _runtime_params(hand, args)
+    hand = _runtime_params(prepare(args.spec, args.internal_force, _progress(tty)), args)
+    spec, model, man, params, x0 = hand.spec, hand.model, hand.man, hand.params, hand.x0
     duration = spec.duration if args.duration is None else args.duration
     check_steps(duration, args.dt)
     if args.backend == "casadi":

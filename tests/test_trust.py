@@ -405,3 +405,15 @@ def test_spatial_specs_info_works_and_analysis_refuses_clearly(capsys, tmp_path)
 def test_param_of_a_compiled_in_parameter_says_so(tmp_path, capsys):
     code, _, err = run(capsys, "simulate", TWO, "--param", "L=2", "--out", tmp_path / "o")
     assert code != 0 and "'L' is compiled into the generated code" in err and "runtime:" in err
+
+
+def test_a_runtime_mu_given_by_param_sets_the_cones_of_the_friction_ratios(tmp_path, capsys):
+    """mu as a runtime parameter: --param mu0=1.0 doubles mu, the forces are the same (the heuristic
+    force does not use mu), so every friction ratio in summary.json halves."""
+    spec = _variant(tmp_path, "mu_rt", {"mu: 0.5": "mu: mu0\nruntime: [mu0]", "parameters:\n": "parameters:\n  mu0: 0.5\n"})
+    ratios = []
+    for k, extra in enumerate(([], ["--param", "mu0=1.0"])):
+        code, out, err = run(capsys, "simulate", spec, "--duration", "1", *extra, "--out", tmp_path / f"o{k}")
+        assert code == 0, err
+        ratios.append(json.loads((tmp_path / f"o{k}" / "summary.json").read_text())["worst_friction_ratio"])
+    assert np.allclose(np.array(ratios[1]) * 2, ratios[0], rtol=1e-9)
