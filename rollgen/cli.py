@@ -143,7 +143,7 @@ def _runtime_params(hand, args):
            "fingers": [{**m, "start": f.start} for m, f in zip(hand.man["fingers"], spec.fingers)]}
     x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, p)
     check_rolling(hand.model, c, hand.man, x0, p, "at the initial grasp")
-    fingers = [{**{k: v for k, v in m.items() if k != "mu"}, **({"mu": spec.numeric(f.mu)} if f.mu is not None else {})}
+    fingers = [{**{k: v for k, v in m.items() if k != "mu"}, **({"mu": spec.numeric(f.mu)} if getattr(f, "mu", None) is not None else {})}
                for m, f in zip(hand.man["fingers"], spec.fingers)]
     return dataclasses.replace(hand, man={**hand.man, "mu": spec.numeric(spec.mu), "fingers": fingers}, params=p, x0=x0)
 
