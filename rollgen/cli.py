@@ -232,7 +232,6 @@ def cmd_analyze(args) -> int:
 
     from .emit.writer import check_file, check_target
     from .pipeline import prepare, run_closed_loop
-    from .runtime.analysis import analyze_state
 
     if args.plot:
         check_target(Path(args.plot), "--plot", "analyze")
@@ -241,15 +240,24 @@ def cmd_analyze(args) -> int:
     if args.samples < 1:
         raise RollgenError("--samples must be >= 1")
     hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
-    require_planar_runtime(hand.model, args.command)
     spec, c, man, params, x0 = hand.spec, hand.c, hand.man, hand.params, hand.x0
-    rep = analyze_state(c, man, x0, params)
+    if man.get("space", 2) == 3:  # spatial: 6 x 3m G, 3-D friction cones (SOCP), cones by k edges
+        from .runtime.analysis3d import EDGE_SERIES, analyze_state
+
+        rep = analyze_state(c, man, x0, params, edge_series=EDGE_SERIES)
+    else:
+        from .runtime.analysis import analyze_state
+
+        rep = analyze_state(c, man, x0, params)
     doc = rep.as_dict()
     print(f"{spec.name}: grasp at the assembled initial state")
     for key in ("rank_G", "prehensile", "force_closure", "manipulability_index", "force_closure_index",
                 "epsilon_l1", "cond_jbar", "prehensility_margin"):
         v = doc[key]
         print(f"  {key:<22} {v:.6g}" if isinstance(v, float) else f"  {key:<22} {v}")
+    if doc.get("epsilon_by_edges"):
+        print(f"  epsilon_l1 by cone edges (k): "
+              + ", ".join(f"k={k}: {v:.6g}" for k, v in doc["epsilon_by_edges"].items()))
     for m in rep.messages:
         print(f"  {m}")
     if args.along_trajectory or args.plot:

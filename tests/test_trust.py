@@ -394,12 +394,13 @@ def test_holding_every_variable_is_a_clear_error(capsys, tmp_path):
     assert code != 0 and "cannot assemble the initial grasp" in err
 
 
-def test_spatial_specs_info_works_and_analysis_refuses_clearly(capsys, tmp_path):
+def test_spatial_specs_info_and_analysis_work(capsys, tmp_path):
     code, out, err = run(capsys, "info", ROOT / "specs" / "three_finger_ball.yaml")
     assert code == 0 and "NREF = 19" in out and "three_finger_ball_control" in out
-    code, out, err = run(capsys, "analyze", ROOT / "specs" / "three_finger_ball.yaml", "--plot", tmp_path / "o")
-    assert code != 0 and "spatial hand (space 3)" in err and "planar so far" in err
-    assert not (tmp_path / "o").exists()
+    code, out, err = run(capsys, "analyze", ROOT / "specs" / "three_finger_ball.yaml", "--json", tmp_path / "g.json")
+    assert code == 0, err
+    assert "rank_G                 6" in out and "force_closure          True" in out
+    assert json.loads((tmp_path / "g.json").read_text())["force_closure"] is True
 
 
 def test_param_of_a_compiled_in_parameter_says_so(tmp_path, capsys):
