@@ -117,6 +117,24 @@ class GraspReport:
         return asdict(self)
 
 
+def grasp_messages(rank: int, full: int, prehensile: bool, margin: float, binding, mu, nc: int,
+                   contact_names: list[str]) -> tuple[list[str], str | None]:
+    """Why a grasp is not force closure (ERRATA E3: G onto and prehensile), naming the binding
+    contact; (messages, that contact's name or None).  Planar and spatial analyses share it."""
+    msgs, who = [], None
+    if rank < full:
+        msgs.append(f"not force closure: G is not onto (rank {rank} < {full}), so some wrench on the object "
+                    "cannot be resisted (ERRATA E3)")
+    if not prehensile:
+        who = contact_names[binding] if binding is not None and binding < len(contact_names) else "?"
+        if np.any(contact_mus(mu, nc) <= 0):
+            msgs.append(f"not prehensile: with mu = 0 the friction cones have no interior (contact '{who}')")
+        else:
+            msgs.append(f"not prehensile: no internal force lies strictly inside every friction cone "
+                        f"(best margin {margin:.3g}); the binding cone is contact '{who}'")
+    return msgs, who
+
+
 def analyze(G: np.ndarray, Jbar: np.ndarray, points: np.ndarray, normals: np.ndarray, mu,
             state, contact_names: list[str]) -> GraspReport:
     """All of Section 3 at one configuration; ``mu`` is one friction coefficient or one per
@@ -126,17 +144,7 @@ def analyze(G: np.ndarray, Jbar: np.ndarray, points: np.ndarray, normals: np.nda
     onto = r == 3
     fc = bool(onto and pre)
     sv = np.linalg.svd(G @ np.linalg.inv(Jbar).T, compute_uv=False)
-    msgs = []
-    if not onto:
-        msgs.append(f"not force closure: G is not onto (rank {r} < 3), so some wrench on the object cannot be "
-                    "resisted (ERRATA E3)")
-    if not pre:
-        who = contact_names[binding] if binding is not None and binding < len(contact_names) else "?"
-        if np.any(contact_mus(mu, len(normals)) <= 0):
-            msgs.append(f"not prehensile: with mu = 0 the friction cones have no interior (contact '{who}')")
-        else:
-            msgs.append(f"not prehensile: no internal force lies strictly inside every friction cone "
-                        f"(best margin {margin:.3g}); the binding cone is contact '{who}'")
+    msgs, _ = grasp_messages(r, 3, pre, margin, binding, mu, len(normals), contact_names)
     return GraspReport(
         state=[float(v) for v in state], rank_G=r, prehensile=bool(pre), prehensility_margin=float(margin),
         force_closure=fc, manipulability_index=float(sv.min()), force_closure_index=float(sv.max()),

@@ -18,6 +18,7 @@ from scipy import sparse
 from scipy.spatial import ConvexHull, QhullError
 
 from ..layout import Layout
+from .analysis import contact_mus, grasp_messages
 from .simulate import contact_mu
 
 RANK_TOL = 1e-9
@@ -63,11 +64,6 @@ def null_basis(G: np.ndarray, scale: float | None = None) -> np.ndarray:
     u, s, vt = np.linalg.svd(Gs)
     r = int(np.sum(s > RANK_TOL * max(1.0, s[0])))
     return vt[r:].T
-
-
-def contact_mus(mu, nc: int) -> np.ndarray:
-    """The friction coefficient of each of ``nc`` contacts from one value or one per contact."""
-    return np.broadcast_to(np.asarray(mu, dtype=float), (nc,))
 
 
 def tangent_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -210,18 +206,7 @@ def analyze(G: np.ndarray, Jbar: np.ndarray, points: np.ndarray, normals: np.nda
     onto = r == 6
     fc = bool(onto and pre)
     sv = np.linalg.svd(G @ np.linalg.inv(Jbar).T, compute_uv=False)
-    who = None
-    msgs = []
-    if not onto:
-        msgs.append(f"not force closure: G is not onto (rank {r} < 6), so some wrench on the object cannot be "
-                    "resisted (ERRATA E3)")
-    if not pre:
-        who = contact_names[binding] if binding is not None and binding < len(contact_names) else "?"
-        if np.any(contact_mus(mu, len(normals)) <= 0):
-            msgs.append(f"not prehensile: with mu = 0 the friction cones have no interior (contact '{who}')")
-        else:
-            msgs.append(f"not prehensile: no internal force lies strictly inside every friction cone "
-                        f"(best margin {margin:.3g}); the binding cone is contact '{who}'")
+    msgs, who = grasp_messages(r, 6, pre, margin, binding, mu, len(normals), contact_names)
     eps = {int(k): (float(epsilon_l1(points, normals, mu, k, lam)) if fc else 0.0) for k in edge_series}
     return GraspReport3D(
         state=[float(v) for v in state], rank_G=r, prehensile=bool(pre), prehensility_margin=float(margin),
