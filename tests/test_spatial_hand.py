@@ -141,11 +141,12 @@ SIZES = {  # function: ([input sizes], [output shapes]) (docs/interface.md §7)
     "internal_force": ([NSTATE, 19, 5], [(3 * NC, 1)]),
     "contact_frames": ([NSTATE, 5], [(6 * NC, 1)]),
     "constraint_residual": ([NSTATE, 5], [(6 * NC, 1)]),
+    "grasp_quality": ([NSTATE, 5], [(3, 1)]),
 }
 
 
 def test_functions_and_sizes(model):
-    assert set(model.functions) == set(SIZES)  # grasp_quality: not yet for spatial hands
+    assert set(model.functions) == set(SIZES)
     for name, (ins, outs) in SIZES.items():
         fn = model.functions[name]
         assert [len(s) if isinstance(s, list) else 1 for _, s, _ in fn.inputs] == ins, name
@@ -282,6 +283,7 @@ def test_c_and_casadi_agree_with_python(model, pm, states):
             "contact_rates": (x, pm.params), "grasp_map": (x, pm.params), "hand_jacobian": (x, pm.params),
             "reference": (0.5 + k, pm.params), "internal_force": (x, ref, pm.params),
             "contact_frames": (x, pm.params), "constraint_residual": (x, pm.params),
+            "grasp_quality": (x, pm.params),
         }
         assert set(calls) == set(model.functions)
         for name, args in calls.items():

@@ -92,30 +92,31 @@
  *   0  THREE_FINGER_ELLIPSOID_OK: success
  *   1  THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT: an input is NaN or infinite
  *   2  THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT: an output came out NaN or infinite
- *   3  THREE_FINGER_ELLIPSOID_ERR_SINGULAR_JBAR: a 2x2 block of the hand Jacobian J-bar is singular: its 2-norm condition number exceeds THREE_FINGER_ELLIPSOID_SINGULAR_COND_JBAR (finger singularity)
+ *   3  THREE_FINGER_ELLIPSOID_ERR_SINGULAR_JBAR: a 3x3 block of the hand Jacobian J-bar is singular: its Frobenius condition number exceeds THREE_FINGER_ELLIPSOID_SINGULAR_COND_JBAR (finger singularity)
  *   4  THREE_FINGER_ELLIPSOID_ERR_SINGULAR_GRASP: G G^T is singular (the grasp map is not onto)
  *   5  THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_ROLLING: kappa_o + kappa_f <= 0 at a contact (spatial hands: the relative curvature matrix of ERRATA E7 is not positive definite): rolling is undetermined, or the fingertip is flatter than the object's concavity and the bodies overlap
  *   6  THREE_FINGER_ELLIPSOID_ERR_SINGULAR_DYNAMICS: M_o + G Mc G^T is singular
  *   7  THREE_FINGER_ELLIPSOID_ERR_INFEASIBLE_INTERNAL_FORCE: optimal internal force: no f_N keeps every contact in its cone; the outputs use the f_N that minimises the worst violation
- *   8  THREE_FINGER_ELLIPSOID_ERR_ILL_CONDITIONED_JBAR: control only, when compiled with -DTHREE_FINGER_ELLIPSOID_MAX_COND_JBAR=L: a 2x2 block of J-bar has 2-norm condition number above L (near a finger singularity)
+ *   8  THREE_FINGER_ELLIPSOID_ERR_ILL_CONDITIONED_JBAR: control only, when compiled with -DTHREE_FINGER_ELLIPSOID_MAX_COND_JBAR=L: a 3x3 block of J-bar has Frobenius condition number above L (near a finger singularity)
  *   9  THREE_FINGER_ELLIPSOID_ERR_TORQUE_LIMIT: control only, when compiled with -DTHREE_FINGER_ELLIPSOID_MAX_TORQUE=T: some commanded |tau_i| exceeds T
  *   10 THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_CHART: a surface chart degenerates at a contact (c_u x c_v = 0, as at a sphere's poles, or T_o^T T_f singular): spatial hands only
  *
  * Compile-time settings, read when three_finger_ellipsoid.c is compiled (e.g. -DTHREE_FINGER_ELLIPSOID_MAX_TORQUE=5.0) and
  * converted to three_finger_ellipsoid_real:
- *   THREE_FINGER_ELLIPSOID_SINGULAR_COND_JBAR, default 100000.0 in the double and the float build: a 2x2
+ *   THREE_FINGER_ELLIPSOID_SINGULAR_COND_JBAR, default 100000.0 in the double and the float build: a 3x3
  *     block A of J-bar is singular (THREE_FINGER_ELLIPSOID_ERR_SINGULAR_JBAR, in every function that inverts
- *     J-bar) when its 2-norm condition number exceeds this limit L > 1, tested without a square
- *     root as |det A| <= 2 / (L + 1/L) * |A|_F^2 / 2 (for a 2x2 matrix cond + 1/cond =
- *     |A|_F^2 / |det A|). Near a finger singularity the torques grow like cond; at 1e5 the float
- *     inverse keeps about 2 digits.
- *   THREE_FINGER_ELLIPSOID_SINGULAR_TOL, default 1e-10 (precision-based): the symmetric 3x3 G G^T and
- *     M_o + G Mc G^T are singular when det S <= TOL * S00 S11 S22 (a ratio in (0, 1] by Hadamard's
- *     inequality, independent of units); rolling is degenerate when |kappa_o + kappa_f| <=
- *     TOL * (kappa_o^2 + kappa_f^2); a Cholesky pivot of the optimal internal force's basis W is
- *     zero when pivot <= TOL * W_jj.
+ *     J-bar) when its Frobenius condition number |A|_F |A^-1|_F = |A|_F |adj A|_F / |det A|
+ *     exceeds L + 1/L (L > 1 this limit; cond_2 <= cond_F <= 3 cond_2), tested as
+ *     |det A| <= 2 / (L + 1/L) * |A|_F |adj A|_F / 2, after |adj A|_F has been checked against
+ *     |A|_F^2 (a rank-1 block's cofactors are rounding noise).
+ *   THREE_FINGER_ELLIPSOID_SINGULAR_TOL, default 1e-10 (precision-based): the symmetric 6x6 G G^T and
+ *     M_o + G Mc G^T are singular when det S <= TOL * S00 S11 ... S55 (and their 3x3 pivot
+ *     blocks likewise; a ratio in (0, 1] by Hadamard's inequality, independent of units); a
+ *     surface chart is degenerate when |c_u x c_v|^2 <= TOL * ((|c_u|^2 + |c_v|^2) / 2)^2 or
+ *     T_o^T T_f is singular; rolling is degenerate when the rolling matrix K of ERRATA E7 fails
+ *     det K > TOL (|P|_F^2 + |Q|_F^2) / 2 or tr K > TOL (|tr P| + |tr Q|).
  *   THREE_FINGER_ELLIPSOID_MAX_COND_JBAR, undefined by default: three_finger_ellipsoid_control returns
- *     THREE_FINGER_ELLIPSOID_ERR_ILL_CONDITIONED_JBAR, writing no outputs, when a J-bar block's 2-norm
+ *     THREE_FINGER_ELLIPSOID_ERR_ILL_CONDITIONED_JBAR, writing no outputs, when a J-bar block's Frobenius
  *     condition number exceeds it (the same test, after the singularity test: a value at or above
  *     THREE_FINGER_ELLIPSOID_SINGULAR_COND_JBAR changes nothing). The other functions are not affected.
  *   THREE_FINGER_ELLIPSOID_MAX_TORQUE, undefined by default: three_finger_ellipsoid_control returns
@@ -373,6 +374,22 @@ int three_finger_ellipsoid_internal_force(const three_finger_ellipsoid_real *sta
  * Returns THREE_FINGER_ELLIPSOID_OK, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT, THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_CHART, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ellipsoid_contact_frames(const three_finger_ellipsoid_real *state, const three_finger_ellipsoid_real *params, three_finger_ellipsoid_real *frames);
+
+/*
+ * three_finger_ellipsoid_grasp_quality: Grasp quality for watching singularities at run time (Section 3).
+ *
+ *   out[0] = sigma_min(G Jbar^-T)   manipulability index   (CHS 3.12-3.13)
+ *   out[1] = sigma_max(G Jbar^-T)   force closure index
+ *   out[2] = cond_2(Jbar)            (singular values of G Jbar^-T by 6 unrolled Jacobi sweeps of the 6x6 Gram matrix; Jbar's 3x3 blocks in closed form)
+ *
+ *   state   in  [43] state vector [p, Q, v, omega, q, qdot, xi_o, xi_f] (layout in the header)
+ *   params  in  [5] runtime parameters
+ *   out     out [3] [sigma_min, sigma_max of G Jbar^-T, cond(Jbar)]
+ *
+ * Operations after common-subexpression elimination: 5237.
+ * Returns THREE_FINGER_ELLIPSOID_OK, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT, THREE_FINGER_ELLIPSOID_ERR_SINGULAR_JBAR, THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT.
+ */
+int three_finger_ellipsoid_grasp_quality(const three_finger_ellipsoid_real *state, const three_finger_ellipsoid_real *params, three_finger_ellipsoid_real *out);
 
 /*
  * three_finger_ellipsoid_constraint_residual: Residual of the contact constraints, zero on the grasp manifold.

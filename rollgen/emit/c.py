@@ -15,7 +15,7 @@ from sympy.codegen.ast import float32, float64, real
 from sympy.printing.c import C99CodePrinter
 
 from .. import __version__
-from ..model.hand import SINGULAR_COND_JBAR, SINGULAR_TOL, STATUS_CODES, HandModel
+from ..model.hand import SINGULAR_COND_JBAR, SINGULAR_TOL, STATUS_CODES, HandModel, status_codes
 from ..model.internal import MinNormQP
 from .program import Assign, Check, Program
 from .templates import environment
@@ -115,6 +115,14 @@ class Printer(C99CodePrinter):
 
     _print_Pi = _print_NumberSymbol
     _print_Exp1 = _print_NumberSymbol
+
+    def _print_Piecewise(self, expr):
+        """Inline ((c1) ? (v1) : ... (vn)), the last condition True (no statement form)."""
+        *pairs, (last, _) = expr.args
+        out = f"({self._print(last)})"
+        for val, cond in reversed(pairs):
+            out = f"(({self._print(cond)}) ? ({self._print(val)}) : {out})"
+        return out
 
     def _fn(self, name: str) -> str:
         return name + ("f" if self.config.real == "float" else "")
@@ -292,7 +300,7 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
         "layout": [{"name": n, "value": v, "doc": d} for n, v, d in model.layout.macros()],
         "ref": [s.name for s in model.ref],
         "params": [{"name": p.name, "default": config.literal(p.default)} for p in spec.params],
-        "status": [{"name": k, "code": c, "meaning": m} for k, (c, m) in STATUS_CODES.items()],
+        "status": [{"name": k, "code": c, "meaning": m} for k, (c, m) in status_codes(model.layout.dim).items()],
         "tol": config.literal(config.singular_tol),
         "cond_jbar": config.literal(config.singular_cond_jbar),
         "functions": functions,

@@ -123,6 +123,15 @@ class SXTranslator:
             if p == sympy.Rational(-1, 2):
                 return 1 / ca.sqrt(b)
             return b ** self(p)
+        if isinstance(e, sympy.Piecewise):  # (value, condition) pairs, the last condition True
+            out = self(e.args[-1][0])
+            for val, cond in reversed(e.args[:-1]):
+                out = ca.if_else(self(cond), self(val), out)
+            return out
+        if isinstance(e, sympy.core.relational.Relational):
+            lhs, rhs = self(e.lhs), self(e.rhs)
+            ops = {">=": lambda a, b: a >= b, ">": lambda a, b: a > b, "<=": lambda a, b: a <= b, "<": lambda a, b: a < b}
+            return ops[e.rel_op](lhs, rhs)
         if isinstance(e, (sympy.Max, sympy.Min)):
             op = ca.fmax if isinstance(e, sympy.Max) else ca.fmin
             args = [self(a) for a in e.args]

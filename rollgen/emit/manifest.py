@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 
 from .. import __version__
-from ..model.hand import SINGULAR_COND_JBAR, STATUS_CODES, HandModel
+from ..model.hand import SINGULAR_COND_JBAR, HandModel, status_codes
 from .program import Program
 
 
@@ -47,7 +47,7 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
         "initial": initial_state_of(spec),
         "fingers": [finger_entry(spec, f) for f in spec.fingers],
         "functions": functions,
-        "status": {k: {"code": c, "meaning": m} for k, (c, m) in STATUS_CODES.items()},
+        "status": {k: {"code": c, "meaning": m} for k, (c, m) in status_codes(model.layout.dim).items()},
         "singular_tol": singular_tol,
         "singular_cond_jbar": SINGULAR_COND_JBAR,
         "casadi": _casadi_info(casadi_files),

@@ -22,7 +22,7 @@ STATUS_CODES = {
     "OK": (0, "success"),
     "NONFINITE_INPUT": (1, "an input is NaN or infinite"),
     "NONFINITE_OUTPUT": (2, "an output came out NaN or infinite"),
-    "SINGULAR_JBAR": (3, "a 2x2 block of the hand Jacobian J-bar is singular: its 2-norm condition number exceeds "
+    "SINGULAR_JBAR": (3, "a <BLOCK> block of the hand Jacobian J-bar is singular: its <COND> condition number exceeds "
                          "<NAME>_SINGULAR_COND_JBAR (finger singularity)"),
     "SINGULAR_GRASP": (4, "G G^T is singular (the grasp map is not onto)"),
     "DEGENERATE_ROLLING": (5, "kappa_o + kappa_f <= 0 at a contact (spatial hands: the relative curvature "
@@ -31,8 +31,8 @@ STATUS_CODES = {
     "SINGULAR_DYNAMICS": (6, "M_o + G Mc G^T is singular"),
     "INFEASIBLE_INTERNAL_FORCE": (7, "optimal internal force: no f_N keeps every contact in its cone; the "
                                   "outputs use the f_N that minimises the worst violation"),
-    "ILL_CONDITIONED_JBAR": (8, "control only, when compiled with -D<NAME>_MAX_COND_JBAR=L: a 2x2 block of J-bar "
-                                "has 2-norm condition number above L (near a finger singularity)"),
+    "ILL_CONDITIONED_JBAR": (8, "control only, when compiled with -D<NAME>_MAX_COND_JBAR=L: a <BLOCK> block of J-bar "
+                                "has <COND> condition number above L (near a finger singularity)"),
     "TORQUE_LIMIT": (9, "control only, when compiled with -D<NAME>_MAX_TORQUE=T: some commanded |tau_i| "
                         "exceeds T"),
     "DEGENERATE_CHART": (10, "a surface chart degenerates at a contact (c_u x c_v = 0, as at a sphere's poles, "
@@ -59,6 +59,19 @@ class Function:
     equations: list[str]
     inputs: list[tuple[str, list[sympy.Symbol] | sympy.Symbol, str]]  # (arg, symbols, doc)
     outputs: list[tuple[str, sympy.Matrix, str]]  # (arg, matrix, doc)
+
+
+def status_codes(dim: int) -> dict[str, tuple[int, str]]:
+    """STATUS_CODES with their meanings for a hand of dimension ``dim`` (J-bar's blocks are
+    DIM x DIM, tested by the 2-norm condition number in the plane and the Frobenius one in space);
+    ``<NAME>`` is left for the emitter."""
+    words = {"<BLOCK>": f"{dim}x{dim}", "<COND>": "2-norm" if dim == 2 else "Frobenius"}
+    out = {}
+    for k, (c, m) in STATUS_CODES.items():
+        for key, word in words.items():
+            m = m.replace(key, word)
+        out[k] = (c, m)
+    return out
 
 
 @dataclass

@@ -219,3 +219,48 @@ def spd6_inverse(g: Graph, F: SPD6, name: str) -> sympy.Matrix:
         top = F.A_inv + W * F.X.T
         full = sympy.Matrix(sympy.BlockMatrix([[top, -W], [-W.T, F.Sc_inv]]).as_explicit())
         return symmetric(g, full, f"inv_{name}")
+
+
+# -- eigenvalues of a symmetric matrix by a fixed number of Jacobi sweeps --------------------------
+JACOBI_SWEEPS = 6  # 6 x 6: converged to ~1e-12 relative (5 suffice for eigenvalue ratios up to 1e4)
+
+
+def symmetric_eigenvalues_jacobi(g: Graph, S: sympy.Matrix, name: str, sweeps: int = JACOBI_SWEEPS) -> list:
+    """The eigenvalues of a symmetric n x n S by ``sweeps`` cyclic Jacobi sweeps, unrolled
+    (straight-line code, no data-dependent loop): each rotation in the (p, q) plane zeroes S_pq
+    with the stable tangent (Numerical Recipes' sign convention)
+
+        d = S_qq - S_pp,  t = 2 S_pq sgn(d) / (|d| + sqrt(d^2 + 4 S_pq^2)),  c = 1/sqrt(1 + t^2), s = t c,
+        S_pp -= t S_pq,  S_qq += t S_pq,  S_kp, S_kq <- c S_kp - s S_kq, s S_kp + c S_kq  (k != p, q),
+
+    sgn(0) = +1 and a floor of 1e-30 in the denominator (representable in float), so an already
+    diagonal pair gives t = 0.
+    Jacobi converges quadratically; for 6 x 6 six sweeps reach round-off (tests/test_spatial_quality.py
+    against numpy's eigvalsh).  Output: the n diagonal entries after the last sweep (unordered).
+    Example: [[2, 1], [1, 2]] gives 1 and 3 after one rotation."""
+    n = S.rows
+    A = {(i, j): S[min(i, j), max(i, j)] for i in range(n) for j in range(n)}
+    k = 0
+    with g.stage(f"eigenvalues of the symmetric {n}x{n} {name}: {sweeps} Jacobi sweeps, unrolled"):
+        for _ in range(sweeps):
+            for p in range(n):
+                for q in range(p + 1, n):
+                    k += 1
+                    app, aqq, apq = A[p, p], A[q, q], A[p, q]
+                    d = g.let(f"{name}_d{k}", aqq - app)
+                    sg = sympy.Piecewise((sympy.Integer(1), d >= 0), (sympy.Integer(-1), True))
+                    t = g.let(f"{name}_t{k}", 2 * apq * sg / (sympy.Abs(d) + sympy.sqrt(d * d + 4 * apq * apq)
+                                                              + sympy.Float(1e-30)))
+                    c = g.let(f"{name}_c{k}", 1 / sympy.sqrt(1 + t * t))
+                    s = g.let(f"{name}_s{k}", t * c)
+                    new = {(p, p): g.let(f"{name}_{k}_{p}{p}", app - t * apq),
+                           (q, q): g.let(f"{name}_{k}_{q}{q}", aqq + t * apq), (p, q): sympy.Integer(0)}
+                    for r in range(n):
+                        if r in (p, q):
+                            continue
+                        arp, arq = A[r, p], A[r, q]
+                        new[r, p] = g.let(f"{name}_{k}_{r}{p}", c * arp - s * arq)
+                        new[r, q] = g.let(f"{name}_{k}_{r}{q}", s * arp + c * arq)
+                    for (i, j), v in new.items():
+                        A[i, j] = A[j, i] = v
+    return [A[i, i] for i in range(n)]

@@ -39,7 +39,8 @@ import sympy
 
 from . import space, spatial, surface
 from .graph import Graph
-from .linalg import SPD6, block_diag, inverse_3x3, spd6_factor, spd6_inverse, spd6_solve, symmetric
+from .linalg import (SPD6, block_diag, inverse_3x3, spd6_factor, spd6_inverse, spd6_solve, symmetric,
+                     symmetric_eigenvalues_jacobi)
 from .space import as_vector, cross, stage_matrix
 
 SINGULAR_JBAR = "SINGULAR_JBAR"
@@ -677,3 +678,34 @@ def forward_dynamics(g: Graph, h: SpatialHandTerms, tau: sympy.Matrix) -> PlantA
         qdd = g.let_matrix("qdd", sympy.Matrix.vstack(*out))
         fc = g.let_matrix("fc_plant", gc - Mc * GtX)
     return PlantAccelerations(Xd, qdd, fc)
+
+
+# == grasp quality (CHS 3.12-3.13) ===============================================================
+def grasp_quality(g: Graph, h: SpatialHandTerms) -> sympy.Matrix:
+    """[sigma_min, sigma_max] of G Jbar^-T (6 x 3m) -- the manipulability and force-closure indices
+    of CHS 3.12-3.13 -- and the 2-norm condition number of the whole Jbar:
+
+        S = (G Jbar^-T)(G Jbar^-T)^T (6 x 6),  sigma = sqrt(eigenvalues of S) by Jacobi sweeps
+        (``linalg.symmetric_eigenvalues_jacobi``);  cond(Jbar) = max_i sigma_max(Jbar_i) /
+        min_i sigma_min(Jbar_i) over the 3x3 blocks, from the closed-form eigenvalues of Jbar_i^T Jbar_i
+        (``grasp.symmetric3_eigenvalues``).
+
+    Staged ``sigma_min_GJiT``, ``sigma_max_GJiT``, ``cond_Jbar``.  Example: three fingers with
+    Jbar_i = I holding a sphere r on its equator: S = G G^T = diag(3/2, 3/2, 3, 3r^2, 3r^2, ...)."""
+    from .grasp import symmetric3_eigenvalues
+
+    with g.stage("G Jbar^-T and its Gram matrix (CHS 3.12-3.13)"):
+        H = g.let_matrix("GJiT", h.G * h.Jbar_inv.T)
+        S = symmetric(g, H * H.T, "GJS")
+    lam = symmetric_eigenvalues_jacobi(g, S, "GJS")
+    smax, smin = [], []
+    for i, B in enumerate(h.Jbar_blocks):
+        with g.stage(f"Jbar_{i}^T Jbar_{i} for cond(Jbar)"):
+            BtB = symmetric(g, B.T * B, f"JtJ_{i}")
+        lmax, lmin = symmetric3_eigenvalues(g, BtB, f"JtJ_{i}")
+        smax.append(sympy.sqrt(sympy.Max(0, lmax)))
+        smin.append(sympy.sqrt(sympy.Max(0, lmin)))
+    with g.stage("singular values and cond(Jbar)"):
+        return sympy.Matrix([g.let("sigma_min_GJiT", sympy.sqrt(sympy.Max(0, sympy.Min(*lam)))),
+                             g.let("sigma_max_GJiT", sympy.sqrt(sympy.Max(0, *lam))),
+                             g.let("cond_Jbar", sympy.Max(*smax) / sympy.Min(*smin))])

@@ -12,8 +12,8 @@ alpha_d(3)] (19).  The reference is derived from the spec's x, y, z, roll, pitch
 Q_d = q_z(yaw) q_y(pitch) q_x(roll) (half angles), omega_d the base-frame angular velocity of
 R_d = Rz(yaw) Ry(pitch) Rx(roll), alpha_d its time derivative (both symbolic in t).
 
-Not yet here: ``grasp_quality`` (the singular values of the 6 x 3NC matrix G Jbar^-T need an
-eigen-solver in the generated code) and the optimal internal force (issue 12)."""
+``grasp_quality`` takes the singular values of the 6 x 3NC matrix G Jbar^-T from unrolled Jacobi
+sweeps of its 6 x 6 Gram matrix.  Not yet here: the optimal internal force (issue 12)."""
 
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ from . import space, surface
 from . import spatial_dynamics as sd
 from .graph import Graph
 from .hand import INTERNAL_FORCE_MODES, Function, HandModel
+from .linalg import JACOBI_SWEEPS
 
 SPATIAL_INTERNAL_FORCE = ("none", "heuristic")
 
@@ -75,7 +76,7 @@ def reference_trajectory(spec) -> sympy.Matrix:
 
 def build_spatial_model(spec, progress=None, internal_force: str | None = None) -> HandModel:
     """Derive the spatial model of ``spec`` (a ``SpatialHandSpec``): every function of
-    docs/interface.md §3 except grasp_quality, in the sizes of §7.  ``progress(msg)`` reports
+    docs/interface.md §3, in the sizes of §7.  ``progress(msg)`` reports
     stages; ``internal_force`` (none | heuristic) overrides the spec's mode."""
     t0 = time.perf_counter()
     mode = internal_force or spec.internal_force
@@ -197,6 +198,13 @@ def build_spatial_model(spec, progress=None, internal_force: str | None = None) 
             "-R_o n_o, base frame (for friction cones and pictures).",
             ["p_ci = p + R_o c_o(xi_oi)   (CHS 2.6)", "n_i = -R_o n_o(xi_oi)"],
             [S, P], [("frames", sympy.Matrix.vstack(*frames), "[p_x, p_y, p_z, n_x, n_y, n_z] per contact (6 NC)")]),
+        "grasp_quality": Function(
+            "grasp_quality", "Grasp quality for watching singularities at run time (Section 3).",
+            ["out[0] = sigma_min(G Jbar^-T)   manipulability index   (CHS 3.12-3.13)",
+             "out[1] = sigma_max(G Jbar^-T)   force closure index",
+             f"out[2] = cond_2(Jbar)            (singular values of G Jbar^-T by {JACOBI_SWEEPS} unrolled Jacobi "
+             "sweeps of the 6x6 Gram matrix; Jbar's 3x3 blocks in closed form)"],
+            [S, P], [("out", sd.grasp_quality(g, h), "[sigma_min, sigma_max of G Jbar^-T, cond(Jbar)]")]),
         "constraint_residual": Function(
             "constraint_residual", "Residual of the contact constraints, zero on the grasp manifold.",
             ["p_o - p_f = 0   (CHS 2.6)", "R_o n_o + R_f n_f = 0   (CHS 2.10)"],
