@@ -11,14 +11,14 @@ measured, so a 5 cm and a 1 m hand are judged alike."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import sparse
 from scipy.spatial import ConvexHull, QhullError
 
 from ..layout import Layout
-from .analysis import contact_mus, grasp_messages
+from .analysis import GraspReport, contact_mus, grasp_messages
 from .simulate import contact_mu
 
 RANK_TOL = 1e-9
@@ -176,24 +176,13 @@ def epsilon_l1(points: np.ndarray, normals: np.ndarray, mu, edges: int = DEFAULT
 
 
 @dataclass
-class GraspReport3D:
-    state: list
-    rank_G: int
-    prehensile: bool
-    prehensility_margin: float
-    force_closure: bool
-    manipulability_index: float
-    force_closure_index: float
-    epsilon_l1: float
-    cond_jbar: float
+class GraspReport3D(GraspReport):
+    """The planar report's fields (``analysis.GraspReport``) and what the cones by k edges add."""
+
     binding_contact: str | None = None
     edges: int = DEFAULT_EDGES
     epsilon_by_edges: dict = field(default_factory=dict)
     hand_size: float = 0.0
-    messages: list = field(default_factory=list)
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def analyze(G: np.ndarray, Jbar: np.ndarray, points: np.ndarray, normals: np.ndarray, mu, state,
