@@ -256,7 +256,7 @@ def cmd_analyze(args) -> int:
         v = doc[key]
         print(f"  {key:<22} {v:.6g}" if isinstance(v, float) else f"  {key:<22} {v}")
     if doc.get("epsilon_by_edges"):
-        print(f"  epsilon_l1 by cone edges (k): "
+        print("  epsilon_l1 by cone edges (k): "
               + ", ".join(f"k={k}: {v:.6g}" for k, v in doc["epsilon_by_edges"].items()))
     for m in rep.messages:
         print(f"  {m}")
