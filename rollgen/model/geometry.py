@@ -7,7 +7,6 @@ SymPy expressions; ``contact.curve_at`` instantiates them at a contact's xi in a
 
 from __future__ import annotations
 
-
 import sympy
 
 from ..spec.load import Shape
