@@ -1,6 +1,7 @@
 """``rollgen reproduce``: the memo's Section 5 experiments (Figures 5.1-5.4) -- both example
 hands with f_N = 0, with the heuristic grasping force and with the optimal internal force --
-with pictures and a report."""
+and the same experiment on the spatial example hands (f_N = 0 and heuristic; the optimal
+internal force of spatial hands is issue 12), with pictures and a report."""
 
 from __future__ import annotations
 
@@ -15,7 +16,9 @@ from .runtime.plot import write_pictures
 from .runtime.simulate import Limits, describe_stop, write_outputs
 
 HANDS = ["two_finger_ellipse", "three_finger_rail"]
+SPATIAL_HANDS = ["three_finger_ball", "three_finger_ellipsoid"]
 MODES = {"none": "f_N = 0", "heuristic": "heuristic grasp force", "optimal": "optimal internal force"}
+SPATIAL_MODES = ("none", "heuristic")
 # the memo's figure of each run (ERRATA E5: its second run of example 2 is Figure 5.4)
 FIGURES = {("two_finger_ellipse", "none"): "memo Figure 5.1", ("two_finger_ellipse", "heuristic"): "memo Figure 5.2",
            ("three_finger_rail", "none"): "memo Figure 5.3", ("three_finger_rail", "heuristic"): "memo Figure 5.4"}
@@ -45,14 +48,14 @@ def _fmt(v: float) -> str:
 
 def reproduce(out: Path, specs: Path, progress: bool = True, gif: bool = True) -> dict:
     results: dict = {}
-    for hand in HANDS:
+    runs = [(h, m) for h in HANDS for m in MODES] + [(h, m) for h in SPATIAL_HANDS for m in SPATIAL_MODES]
+    for hand, mode in runs:
         spec = specs / f"{hand}.yaml"
         if not spec.exists():
-            raise RollgenError(f"{spec}: no such spec (reproduce needs the shipped memo hands)")
-        for mode in MODES:
-            if progress:
-                print(f"  {hand}: {mode} ...", file=sys.stderr, flush=True)
-            results[(hand, mode)] = run_one(spec, mode, out / hand / mode, gif=gif)
+            raise RollgenError(f"{spec}: no such spec (reproduce needs the shipped example hands)")
+        if progress:
+            print(f"  {hand}: {mode} ...", file=sys.stderr, flush=True)
+        results[(hand, mode)] = run_one(spec, mode, out / hand / mode, gif=gif)
     lines = ["# The memo's Section 5, reproduced", "",
              "Cole, Hauser & Sastry simulate two hands with the control law (4.12) and all rolling constraints",
              "enforced, once with f_N = 0 (the contact forces stray outside the friction cones, Figures 5.1 and",
@@ -60,24 +63,38 @@ def reproduce(out: Path, specs: Path, progress: bool = True, gif: bool = True) -
              "runs both on its generated C (RK4, 1 ms, 4π s) and adds the optimal internal force: the least",
              "|f_N| in N(G) with f_n ≥ f_min and |f_t| ≤ (μ − μ_margin) f_n at every contact.", ""]
     for hand in HANDS:
-        s0 = results[(hand, "none")]
-        names = s0["contacts"]
-        lines += [f"## {hand}", "",
-                  "| internal force | worst friction ratio (" + ", ".join(names) + ") | outside the cone | "
-                  "peak \\|f_N\\| | mean \\|f_N\\| | min f_n | max tracking error |",
-                  "|---|---|---|---|---|---|---|"]
-        for mode in MODES:
-            s = results[(hand, mode)]
-            lines.append(f"| {label(hand, mode)} | " + ", ".join(_fmt(r) for r in s["worst_friction_ratio"]) +
-                         f" | {100 * s['fraction_outside_cone']:.1f} % | {s['max_internal_force']:.3f} | "
-                         f"{s['mean_internal_force']:.3f} | {s['min_normal_force']:.3f} | {s['max_tracking_error']:.3e} |")
-        lines.append("")
-        for mode in MODES:
-            lines += [f"### {label(hand, mode)}", "", f"![frames]({hand}/{mode}/frames.png)", "",
-                      f"![friction ratios]({hand}/{mode}/friction.png)", ""]
-            if gif:
-                lines += [f"Animation: [{hand}/{mode}/animation.gif]({hand}/{mode}/animation.gif)", ""]
-        lines += [f"Tracking (identical in every mode: the internal force does not move the object): "
-                  f"![tracking]({hand}/none/tracking.png)", ""]
+        lines += _hand_section(results, hand, list(MODES), gif, spatial=False)
+    lines += ["# The same experiment in space", "",
+              "The spatial example hands (docs/interface.md §7.4) follow their 2π s motion under gravity with",
+              "f_N = 0 and with the heuristic grasp force (the optimal internal force of spatial hands, an SOCP,",
+              "is not yet available). Without a grasp force the fingers would have to carry the weight by",
+              "friction alone: every contact leaves its cone.", ""]
+    for hand in SPATIAL_HANDS:
+        lines += _hand_section(results, hand, list(SPATIAL_MODES), gif, spatial=True)
     (out / "report.md").write_text("\n".join(lines) + "\n")
     return results
+
+
+def _hand_section(results: dict, hand: str, modes: list[str], gif: bool, spatial: bool) -> list[str]:
+    names = results[(hand, modes[0])]["contacts"]
+    err = ("max position error (m) | max orientation error (rad)" if spatial else "max tracking error")
+    lines = [f"## {hand}", "",
+             "| internal force | worst friction ratio (" + ", ".join(names) + ") | outside the cone | "
+             f"peak \\|f_N\\| | mean \\|f_N\\| | min f_n | {err} |",
+             "|---|---|---|---|---|---|" + ("---|---|" if spatial else "---|")]
+    for mode in modes:
+        s = results[(hand, mode)]
+        errs = (f"{s['max_position_error_m']:.3e} | {s['max_orientation_error_rad']:.3e}" if spatial
+                else f"{s['max_tracking_error']:.3e}")
+        lines.append(f"| {label(hand, mode)} | " + ", ".join(_fmt(r) for r in s["worst_friction_ratio"]) +
+                     f" | {100 * s['fraction_outside_cone']:.1f} % | {s['max_internal_force']:.3f} | "
+                     f"{s['mean_internal_force']:.3f} | {s['min_normal_force']:.3f} | {errs} |")
+    lines.append("")
+    for mode in modes:
+        lines += [f"### {label(hand, mode)}", "", f"![frames]({hand}/{mode}/frames.png)", "",
+                  f"![friction ratios]({hand}/{mode}/friction.png)", ""]
+        if gif:
+            lines += [f"Animation: [{hand}/{mode}/animation.gif]({hand}/{mode}/animation.gif)", ""]
+    lines += [f"Tracking (identical in every mode: the internal force does not move the object): "
+              f"![tracking]({hand}/none/tracking.png)", ""]
+    return lines

@@ -163,6 +163,22 @@ def test_reproduce_memo_section_5(reproduced, hand):
     assert f"## {hand}" in report and f"{hand}/optimal/frames.png" in report
 
 
+@pytest.mark.parametrize("hand", ["three_finger_ball", "three_finger_ellipsoid"])
+def test_reproduce_spatial_hands(reproduced, hand):
+    """The spatial example hands under gravity: f_N = 0 leaves every cone all the time, the heuristic
+    grasp force stays inside them with every contact pressed (min f_n > 0); the pictures exist."""
+    s = {m: json.loads((reproduced / hand / m / "summary.json").read_text()) for m in ("none", "heuristic")}
+    assert s["none"]["fraction_outside_cone"] == 1.0
+    assert max(s["heuristic"]["worst_friction_ratio"]) < 0.5 and s["heuristic"]["fraction_outside_cone"] == 0
+    assert s["heuristic"]["min_normal_force"] > 1.0
+    assert s["heuristic"]["max_position_error_m"] == pytest.approx(s["none"]["max_position_error_m"], rel=1e-6)
+    for m in s:
+        with Image.open(reproduced / hand / m / "frames.png") as im:
+            assert im.size[0] > 300 and im.size[1] > 200
+    report = (reproduced / "report.md").read_text()
+    assert f"## {hand}" in report and f"{hand}/heuristic/frames.png" in report and "max orientation error" in report
+
+
 def test_simulate_plot_writes_an_animation(tmp_path, capsys):
     out = tmp_path / "o"
     code = cli.main(["simulate", str(SPECS["three_finger_rail"]), "--plot", "--internal-force", "optimal",
