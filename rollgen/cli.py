@@ -106,12 +106,6 @@ def _param_overrides(man: dict, args) -> dict[str, float]:
     return out
 
 
-def require_planar_runtime(model, what: str) -> None:
-    from .pipeline import require_planar_runtime as require
-
-    require(model, f"rollgen {what}")
-
-
 def _runtime_params(hand, args):
     """The prepared hand with the command line's --param overrides: the runtime parameters checked
     as the spec would check them, the initial grasp assembled for them (a parameter may change the
@@ -121,7 +115,7 @@ def _runtime_params(hand, args):
 
     import dataclasses
 
-    from .emit.manifest import initial_state_of
+    from .emit.manifest import finger_entry, initial_state_of
     from .errors import SpecError
     from .pipeline import check_rolling
     from .runtime.assemble import assemble
@@ -137,15 +131,13 @@ def _runtime_params(hand, args):
         raise RollgenError(f"--param {given}: the spec does not allow it: {exc}") from None
     p = np.array([q.default for q in spec.params], dtype=float)
     c = hand.c
-    # the starting pose and guesses may depend on the parameters too: take them from the spec as
-    # re-read with the new values
-    man = {**hand.man, "initial": initial_state_of(spec),
-           "fingers": [{**m, "start": f.start} for m, f in zip(hand.man["fingers"], spec.fingers)]}
+    # the starting pose, guesses and friction coefficients may depend on the parameters too: take
+    # model.json's spec-derived entries from the spec as re-read with the new values
+    man = {**hand.man, "mu": spec.numeric(spec.mu), "initial": initial_state_of(spec),
+           "fingers": [finger_entry(spec, f) for f in spec.fingers]}
     x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, p)
-    check_rolling(hand.model, c, hand.man, x0, p, "at the initial grasp")
-    fingers = [{**{k: v for k, v in m.items() if k != "mu"}, **({"mu": spec.numeric(f.mu)} if getattr(f, "mu", None) is not None else {})}
-               for m, f in zip(hand.man["fingers"], spec.fingers)]
-    return dataclasses.replace(hand, man={**hand.man, "mu": spec.numeric(spec.mu), "fingers": fingers}, params=p, x0=x0)
+    check_rolling(hand.model, c, man, x0, p, "at the initial grasp")
+    return dataclasses.replace(hand, man=man, params=p, x0=x0)
 
 
 def _limits(args):

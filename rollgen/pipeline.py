@@ -74,16 +74,6 @@ def is_spatial(model: HandModel) -> bool:
     return model.layout.dim == 3
 
 
-def require_planar_runtime(model: HandModel, what: str) -> None:
-    """Grasp analysis, reproduce and the firmware example are planar so far (issue 12)."""
-    if is_spatial(model):
-        from .errors import RollgenError
-
-        raise RollgenError(f"{what}: {model.name} is a spatial hand (space 3); rollgen generate, info, simulate "
-                           "and validate work for it, grasp analysis, reproduce and the firmware example are "
-                           "planar so far")
-
-
 def assembled_state(model: HandModel, params=None) -> np.ndarray:
     """The consistent initial state of the spec, assembled with the Python model."""
     pm = python_for(model)

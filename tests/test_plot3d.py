@@ -13,7 +13,8 @@ from rollgen import pipeline
 from rollgen.layout import Layout
 from rollgen.runtime.assemble import hand_size
 from rollgen.runtime.plot import write_pictures
-from rollgen.runtime.plot3d import Drawing3D, cone_rays, rotation_from_quaternion
+from rollgen.runtime.plot3d import Drawing3D, cone_rays
+from rollgen.runtime.quaternion import rotation as rotation_from_quaternion
 from rollgen.runtime.simulate import Limits
 
 from conftest import SPATIAL_SPECS

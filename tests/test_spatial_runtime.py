@@ -20,8 +20,9 @@ from rollgen import pipeline
 from rollgen.cli import main
 from rollgen.layout import Layout
 from rollgen.runtime.assemble import block_conds, hand_size, random_states
-from rollgen.runtime.simulate import Limits, linear_error_prediction, quaternion_error_angle
-from rollgen.runtime.validate import rotation
+from rollgen.runtime.quaternion import error_angle as quaternion_error_angle
+from rollgen.runtime.quaternion import rotation
+from rollgen.runtime.simulate import Limits, linear_error_prediction
 
 EGG = ROOT / "examples" / "three_finger_egg3d.yaml"
 _hands: dict = {}

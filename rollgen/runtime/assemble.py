@@ -14,6 +14,7 @@ import numpy as np
 
 from ..errors import AssemblyError
 from ..layout import Layout
+from .quaternion import turned
 
 RESIDUAL_TOL = 1e-12
 
@@ -261,7 +262,7 @@ def random_states(man: dict, residual: Callable, grasp_map: Callable, hand_jacob
         if d == 2:
             guess[lay.state["orientation"]] += dev[d:]
         else:
-            guess[lay.state["orientation"]] = _rotate_quaternion(guess[lay.state["orientation"]], dev[d:])
+            guess[lay.state["orientation"]] = turned(guess[lay.state["orientation"]], dev[d:])
         for i, f in enumerate(man["fingers"]):
             idx = lay.finger_variables(i)
             for h in f["hold"]:
@@ -274,10 +275,3 @@ def random_states(man: dict, residual: Callable, grasp_map: Callable, hand_jacob
             continue
     return out
 
-
-def _rotate_quaternion(Q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """exp(r) * Q for a base-frame rotation vector r (unit quaternions, scalar first)."""
-    a = float(np.linalg.norm(r))
-    w, v = np.cos(a / 2), (np.sin(a / 2) / a * r if a > 0 else np.zeros(3))
-    q0, qv = Q[0], Q[1:]
-    return np.concatenate([[w * q0 - v @ qv], w * qv + q0 * v + np.cross(v, qv)])

@@ -10,19 +10,17 @@ import casadi as ca
 import numpy as np
 
 from ..layout import Layout
+from . import quaternion
 from .simulate import Limits, Trajectory, first_violation, record_widths, stop_report, summarize
 
 
-def _pose_rate(x, lay: Layout):
-    """d/dt of the pose: planar (xdot, ydot, thetadot); spatial (v, 1/2 (0, omega) * Q)."""
-    vel = x[lay.state["velocity"]]
+def pose_rate_sx(x, lay: Layout):
+    """d/dt of the pose as CasADi expressions: planar (xdot, ydot, thetadot); spatial
+    (v, 1/2 (0, omega) * Q) by ``quaternion.rate``."""
+    vel, w = x[lay.state["velocity"]], x[lay.state["angular_velocity"]]
     if lay.dim == 2:
-        return ca.vertcat(vel, x[lay.state["angular_velocity"]])
-    Q, w = x[lay.state["orientation"]], x[lay.state["angular_velocity"]]
-    return ca.vertcat(vel, 0.5 * ca.vertcat(-w[0] * Q[1] - w[1] * Q[2] - w[2] * Q[3],
-                                            w[0] * Q[0] + w[1] * Q[3] - w[2] * Q[2],
-                                            -w[0] * Q[3] + w[1] * Q[0] + w[2] * Q[1],
-                                            w[0] * Q[2] - w[1] * Q[1] + w[2] * Q[0]))
+        return ca.vertcat(vel, w)
+    return ca.vertcat(vel, *quaternion.rate(x[lay.state["orientation"]], w))
 
 
 def _step_functions(fns: dict, man: dict):
@@ -38,7 +36,7 @@ def _step_functions(fns: dict, man: dict):
         tau = fns["control"](xx, ref, p)
         acc, fc = fns["forward_dynamics"](xx, tau, p)
         xid = fns["contact_rates"](xx, p)
-        return ca.vertcat(_pose_rate(xx, lay), acc[0:ntw], xx[S["qdot"]], acc[ntw:], xid), tau, fc, ref
+        return ca.vertcat(pose_rate_sx(xx, lay), acc[0:ntw], xx[S["qdot"]], acc[ntw:], xid), tau, fc, ref
 
     k1, tau, fc, ref = rhs(x, t)
     k2 = rhs(x + dt / 2 * k1, t + dt / 2)[0]

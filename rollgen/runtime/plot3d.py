@@ -21,6 +21,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Line3DCollection  # noqa: E402
 
 from ..layout import Layout  # noqa: E402
+from . import quaternion  # noqa: E402
 from .plot import COLORS, CONE, INSIDE, OUTSIDE  # noqa: E402
 from .simulate import Trajectory, cone_ratios, contact_mu  # noqa: E402
 
@@ -46,14 +47,6 @@ class Drawing3D:
     names: list[str]
 
 
-def rotation_from_quaternion(Q) -> np.ndarray:
-    """R(Q) for a quaternion (w, x, y, z), normalised first (body to base coordinates)."""
-    w, x, y, z = np.asarray(Q, float) / np.linalg.norm(Q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
 def surface_mesh(surf: Callable, params, nu: int, nv: int) -> np.ndarray:
     """(nu, nv, 3) points of a surface over the (u, v) rectangle, its body frame."""
     u, v = np.meshgrid(np.linspace(*U_RANGE, nu), np.linspace(*V_RANGE, nv), indexing="ij")
@@ -75,7 +68,7 @@ class Scene:
     def object_at(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         x = self.traj.state[k]
         p = x[self.lay.state["position"]]
-        R = rotation_from_quaternion(x[self.lay.state["orientation"]])
+        R = quaternion.rotation(x[self.lay.state["orientation"]])
         return p, self.obj_mesh @ R.T + p
 
     def hand_at(self, k: int):

@@ -17,6 +17,7 @@ from ..errors import RollgenError
 from ..layout import Layout
 from .assemble import block_conds, hand_size
 from .build import status_meaning
+from .quaternion import error_angle
 
 
 @dataclass
@@ -246,16 +247,6 @@ def linear_error_prediction(E0: np.ndarray, Ed0: np.ndarray, kp: float, kv: floa
     return np.exp(a * t) * (np.asarray(E0)[None, :] * C + (np.asarray(Ed0) - a * np.asarray(E0))[None, :] * S)
 
 
-def quaternion_error_angle(Q_d: np.ndarray, Q: np.ndarray) -> np.ndarray:
-    """Rotation angle (rad, in [0, pi]) of R_d R^T for rows of unit quaternions (w, x, y, z):
-    2 atan2(|vec(Q_d Q*)|, |w(Q_d Q*)|), the same for -Q or -Q_d.  Example: Q = (1, 0, 0, 0),
-    Q_d = (cos 0.05, sin 0.05, 0, 0) gives 0.1."""
-    Q_d, Q = np.atleast_2d(Q_d), np.atleast_2d(Q)
-    w = np.sum(Q_d * Q, axis=1)  # scalar part of Q_d * conj(Q)
-    v = (Q[:, :1] * Q_d[:, 1:] - Q_d[:, :1] * Q[:, 1:] - np.cross(Q_d[:, 1:], Q[:, 1:]))
-    return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(w))
-
-
 def tracking_errors(traj: Trajectory, lay: Layout) -> dict[str, np.ndarray]:
     """Per sample: position error p_d - p (m) and orientation error (planar theta_d - theta;
     spatial the angle of R_d R^T, rad), and their rates where the error dynamics are linear
@@ -271,7 +262,7 @@ def tracking_errors(traj: Trajectory, lay: Layout) -> dict[str, np.ndarray]:
         ed_o = traj.ref[:, tw][:, 2:] - traj.state[:, lay.state["angular_velocity"]]
         return {"position": e_p, "orientation": e_o[:, 0], "linear": np.hstack([e_p, e_o]),
                 "linear_rate": np.hstack([ed_p, ed_o])}
-    return {"position": e_p, "orientation": quaternion_error_angle(traj.ref[:, od], traj.state[:, ori]),
+    return {"position": e_p, "orientation": error_angle(traj.ref[:, od], traj.state[:, ori]),
             "linear": e_p, "linear_rate": ed_p}
 
 

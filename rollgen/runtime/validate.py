@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..layout import Layout
+from . import quaternion
 
 H = 1e-6
 CLOSED_LOOP = {2: "closed loop: Xddot = Xd_ddot + Kv Edot + Kp E (E1)",
@@ -51,9 +52,7 @@ def pose_rate(lay: Layout, x: np.ndarray) -> np.ndarray:
     w = x[lay.state["angular_velocity"]]
     if lay.dim == 2:
         return np.concatenate([vel, w])
-    Q = x[lay.state["orientation"]]
-    Qd = 0.5 * np.array([-w @ Q[1:], *(Q[0] * w + np.cross(w, Q[1:]))])
-    return np.concatenate([vel, Qd])
+    return np.concatenate([vel, quaternion.rate(x[lay.state["orientation"]], w)])
 
 
 def _motion(lay: Layout, c, x: np.ndarray, params, acc=None) -> np.ndarray:
@@ -79,18 +78,10 @@ def commanded_acceleration(lay: Layout, x: np.ndarray, ref: np.ndarray, kp: floa
     if lay.dim == 2:
         return ref[R["accel_d"]] + kv * E_twist + kp * (ref[R["pose_d"]] - x[S["pose"]])
     pd = ref[R["pose_d"]]
-    Rd, Ro = rotation(pd[3:]), rotation(x[S["orientation"]])
+    Rd, Ro = quaternion.rotation(pd[3:]), quaternion.rotation(x[S["orientation"]])
     M = Rd @ Ro.T - Ro @ Rd.T
     e_R = 0.5 * np.array([M[2, 1], M[0, 2], M[1, 0]])
     return ref[R["accel_d"]] + kv * E_twist + kp * np.concatenate([pd[:3] - x[S["position"]], e_R])
-
-
-def rotation(Q: np.ndarray) -> np.ndarray:
-    """R(Q) of a quaternion (w, x, y, z), normalised first."""
-    w, x, y, z = np.asarray(Q, float) / np.linalg.norm(Q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def validate(man: dict, c, model, quantities: Callable, states: list[np.ndarray], params: np.ndarray,
@@ -208,12 +199,12 @@ def validate_casadi(man: dict, c, fns: dict, quantities: Callable, states: list[
     G and J-bar along the motion (through the contact rates) against the symbolic Gdot, Jbardot."""
     import casadi as ca
 
-    from .casadi_sim import _pose_rate
+    from .casadi_sim import pose_rate_sx
 
     lay = Layout.from_manifest(man)
     x = ca.SX.sym("x", lay.nstate)
     p = ca.SX.sym("p", len(params))
-    v = ca.vertcat(_pose_rate(x, lay), ca.SX.zeros(lay.ntwist), x[lay.state["qdot"]], ca.SX.zeros(lay.nq),
+    v = ca.vertcat(pose_rate_sx(x, lay), ca.SX.zeros(lay.ntwist), x[lay.state["qdot"]], ca.SX.zeros(lay.nq),
                    fns["contact_rates"](x, p))
     ad = ca.Function("ad", [x, p], [ca.jtimes(fns["grasp_map"](x, p), x, v),
                                     ca.jtimes(fns["hand_jacobian"](x, p), x, v)])
