@@ -193,15 +193,19 @@ def _arrow_unit(scale: float, size: float) -> str:
     return f"1 {unit} of arrow = {length / scale:.3g} N"
 
 
+def _framing(scene: Scene, n: int):
+    """For n snapshots: their sample indices, the common box, its size, the force scale, the cone
+    length and the palm outline."""
+    idx = np.linspace(0, len(scene.traj.t) - 1, n).astype(int)
+    box = scene.extent(idx)
+    size = float(np.max(box[1] - box[0]))
+    return idx, box, size, scene.force_scale(size), 0.12 * size, _palm(scene)
+
+
 def plot_frames_3d(drawing: Drawing3D, traj: Trajectory, man: dict, params, path: Path, title: str,
                    n: int = 8) -> None:
     scene = Scene(drawing, traj, man, params)
-    idx = np.linspace(0, len(traj.t) - 1, n).astype(int)
-    box = scene.extent(idx)
-    size = float(np.max(box[1] - box[0]))
-    scale = scene.force_scale(size)
-    cone_len = 0.12 * size
-    palm = _palm(scene)
+    idx, box, size, scale, cone_len, palm = _framing(scene, n)
     cols = 4
     rows = int(np.ceil(n / cols))
     fig = plt.figure(figsize=(4.2 * cols, 4.0 * rows + 0.9))
@@ -224,12 +228,7 @@ def animate_3d(drawing: Drawing3D, traj: Trajectory, man: dict, params, path: Pa
     from matplotlib.animation import PillowWriter
 
     scene = Scene(drawing, traj, man, params, obj_res=(22, 12), tip_res=(10, 6))
-    idx = np.linspace(0, len(traj.t) - 1, frames).astype(int)
-    box = scene.extent(idx)
-    size = float(np.max(box[1] - box[0]))
-    scale = scene.force_scale(size)
-    cone_len = 0.12 * size
-    palm = _palm(scene)
+    idx, box, size, scale, cone_len, palm = _framing(scene, frames)
     fig = plt.figure(figsize=(5.0, 5.0))
     ax = fig.add_subplot(1, 1, 1, projection="3d")
     fig.subplots_adjust(left=0.0, right=0.94, bottom=0.03, top=0.93)
