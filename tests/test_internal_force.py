@@ -1,7 +1,9 @@
-"""The optimal internal force (issue 5): the generated QP against SciPy's solution of the same
-problem written independently (G and the contact normals from test_independent's NumPy model of
-the hands), infeasible cases, and the closed-loop runs of both memo hands with pictures.  The CLI
-runs are in-process (`rollgen.cli.main`), reusing the session's derivations."""
+"""The optimal internal force of planar hands (issues 5, 12): the generated interior-point solve
+against SciPy's solution of the same problem written independently (G and the contact normals
+from test_independent's NumPy model of the hands), infeasible cases, the solver kernels against
+Clarabel on random problems of 2 to 5 contacts in the plane and in space, and the closed-loop
+runs of both memo hands with pictures.  The CLI runs are in-process (`rollgen.cli.main`),
+reusing the session's derivations."""
 
 import json
 
@@ -11,7 +13,8 @@ from PIL import Image
 from scipy.optimize import linprog, minimize
 
 from rollgen import cli, pipeline
-from rollgen.runtime.qp import min_norm_qp
+from rollgen.emit.python import conic_solver
+from rollgen.model import conic
 from conftest import SPECS
 from test_independent import HANDS, contacts, grasp_map
 
@@ -76,50 +79,135 @@ def test_optimal_internal_force_equals_scipy(optimal):
 
 
 def test_infeasible_gives_status_and_least_violation(optimal):
+    """With mu' = mu - mu_margin = 0.01 some states need more friction than any squeeze gives:
+    status INFEASIBLE, torques still computed, and f_N's worst violation -- the least normal
+    shift t putting every contact force in its cone -- equals HiGHS' LP min t (over G f_N = 0)
+    to 2e-6 of the force scale; an empty cone (mu_margin > mu at run time) is its own error."""
     name, model, c, man, states = optimal
+    code = {k: v["code"] for k, v in man["status"].items()}
     params = np.array([p["default"] for p in man["params"]])
-    params[3] = man["mu"] + 0.3  # mu - mu_margin < 0: no force is inside every tightened cone
-    x = states[0]
-    ref = c.reference(0.3, params)
-    status, (fN,) = c.call("internal_force", x, ref, params)
-    assert status == man["status"]["INFEASIBLE_INTERNAL_FORCE"]["code"]
-    assert np.all(np.isfinite(fN))
-    st_tau, (tau,) = c.call("control", x, ref, params)
-    assert st_tau == status and np.all(np.isfinite(tau))  # the control law still gives torques
-    G, A, b = _problem(c, man, x, ref, params)
-    # LP: min t s.t. A f + t >= b, G f = 0 (scipy's HiGHS)
-    n = len(fN)
-    lp = linprog(np.r_[np.zeros(n), 1.0], A_ub=-np.c_[A, np.ones(len(b))], b_ub=-b,
-                 A_eq=np.c_[G, np.zeros(3)], b_eq=np.zeros(3), bounds=[(None, None)] * (n + 1), method="highs")
-    assert lp.success
-    worst = np.max(b - A @ fN)
-    assert worst == pytest.approx(lp.x[-1], abs=1e-7)
+    params[3] = man["mu"] - 0.01
+    rng = np.random.default_rng(3)
+    found = 0
+    for x in states:
+        ref = c.reference(rng.uniform(0, 12), params)
+        ref[6:9] += rng.normal(size=3) * 5
+        status, (fN,) = c.call("internal_force", x, ref, params)
+        if status != code["INFEASIBLE_INTERNAL_FORCE"]:
+            continue
+        found += 1
+        assert np.all(np.isfinite(fN))
+        st_tau, (tau,) = c.call("control", x, ref, params)
+        assert st_tau == status and np.all(np.isfinite(tau))  # the control law still gives torques
+        G, A, b = _problem(c, man, x, ref, params)
+        n = len(fN)
+        # each contact's three rows (n, mu' n -+ t) shift by (1, mu', mu') under f_n -> f_n + t
+        shift = np.tile([1.0, 0.01, 0.01], len(b) // 3)
+        lp = linprog(np.r_[np.zeros(n), 1.0], A_ub=-np.c_[A, shift], b_ub=-b,
+                     A_eq=np.c_[G, np.zeros(3)], b_eq=np.zeros(3), bounds=[(None, None)] * (n + 1), method="highs")
+        assert lp.success
+        worst = np.max((b - A @ fN) / shift)
+        assert worst >= lp.x[-1] - 1e-9
+        assert worst == pytest.approx(lp.x[-1], rel=1e-5, abs=1e-9), (worst, lp.x[-1])
+    assert found >= 2
+    params[3] = man["mu"] + 0.3  # mu - mu_margin < 0: no cone at all
+    status, _ = c.call("internal_force", states[0], c.reference(0.3, params), params)
+    assert status == code["EMPTY_FRICTION_CONE"]
 
 
-def test_numpy_qp_reference_matches_scipy_on_random_problems():
-    """Feasible: the min-norm point against SLSQP (1e-6).  Infeasible: the least worst violation
-    against HiGHS' LP min t s.t. C v + t >= d, which is then bounded (a recession direction with
-    t -> -inf would give C v > 0, making the QP feasible), so its status must be 0 (optimal) and
-    t > 0; 1e-8.  Both kinds occur among the 40 problems."""
-    rng = np.random.default_rng(1)
+def _random_problem(rng, nc, dim):
+    """Contacts on a unit circle or sphere with inward normals tilted at random, f_A random:
+    (shape, data p of model/conic.py, and the same problem in base-frame form for Clarabel)."""
+    from rollgen.model.internal import squeeze_edges
+
+    pts = rng.normal(size=(nc, dim))
+    pts /= np.linalg.norm(pts, axis=1)[:, None]
+    nrm = -pts + 0.3 * rng.normal(size=(nc, dim))
+    nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+    cols = []
+    for i, j in squeeze_edges(nc, dim):
+        col = np.zeros(dim * nc)
+        col[dim * i:dim * i + dim] = pts[j] - pts[i]
+        col[dim * j:dim * j + dim] = pts[i] - pts[j]
+        cols.append(col)
+    N = np.array(cols).T
+    L = np.linalg.cholesky(N.T @ N)
+    B = np.linalg.solve(L, N.T).T  # N L^-T: |f_N| = |y|
+    fA = rng.normal(size=dim * nc) * 10 ** rng.uniform(-1, 1)
+    mu = rng.uniform(0.05, 1.0, nc)
+    f_min = rng.choice([0.0, rng.uniform(0, 2)])
+    F_s = np.sqrt(fA @ fA / nc + f_min ** 2)
+    p = []
+    for i in range(nc):
+        n, a, Bi = nrm[i], fA[dim * i:dim * i + dim] / F_s, B[dim * i:dim * i + dim]
+        if dim == 2:
+            T = np.array([[-n[1]], [n[0]]])
+        else:  # any orthonormal tangents: |f_t| does not depend on them
+            T = np.linalg.svd(np.eye(3) - np.outer(n, n))[0][:, :2]
+        p += [n @ a, *(T.T @ a), *(Bi.T @ n), *(T.T @ Bi).ravel(), mu[i]]
+    p.append(f_min / F_s)
+    return conic.Shape(nc, dim - 1, N.shape[1]), p, (N, B, fA / F_s, nrm, mu, f_min / F_s)
+
+
+def test_solver_kernels_match_clarabel_on_random_problems():
+    """The kernels of model/conic.py (run by the Python backend) against Clarabel on random
+    problems of 2-5 planar and 2-4 spatial contacts, in scaled units: the objective to 1e-6
+    relative (floor 1e-12) and the cones held (violation <= 1e-9) when feasible; when infeasible
+    the status and the least violation (the phase I program, solved by Clarabel) to 2e-6."""
+    import clarabel
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(7)
     kinds = {0: 0, 1: 0}
-    for _ in range(40):
-        k, m = rng.integers(1, 4), rng.integers(3, 9)
-        C, d = rng.normal(size=(m, k)), rng.normal(size=m)
-        y, status = min_norm_qp(C, d)
-        kinds[status] += 1
-        if status == 0:
-            res = minimize(lambda v: v @ v, np.zeros(k), jac=lambda v: 2 * v, method="SLSQP",
-                           constraints=[{"type": "ineq", "fun": lambda v: C @ v - d, "jac": lambda v: C}],
-                           options={"ftol": 1e-16, "maxiter": 500})
-            assert np.max(np.abs(y - res.x)) < 1e-6
+    st = clarabel.DefaultSettings()
+    st.verbose = False
+    st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = 1e-12
+    for trial in range(60):
+        dim = 2 if trial % 2 == 0 else 3
+        nc = int(rng.integers(2, 6 if dim == 2 else 5))
+        shape, p, (N, B, a, nrm, mu, f_min) = _random_problem(rng, nc, dim)
+        y, infeasible, inaccurate = conic_solver(shape)(p)
+        k = shape.k
+
+        def cones_of(with_t, shift=0.0):
+            """Clarabel rows s = h - A v, v = (y, [t]): n.f (+ t) >= f_min, (mu (n.f (+ t)), P f) in Q."""
+            rows, h, cones = [], [], []
+            tcol = np.array([[-1.0]]) if with_t else np.zeros((1, 0))
+            for i in range(nc):
+                n, Bi, ai = nrm[i], B[dim * i:dim * i + dim], a[dim * i:dim * i + dim]
+                P = np.eye(dim) - np.outer(n, n)
+                rows.append(np.hstack([-(n @ Bi)[None, :], tcol]))
+                h.append([n @ ai + shift - f_min])
+                cones.append(clarabel.NonnegativeConeT(1))
+                rows.append(np.vstack([np.hstack([-mu[i] * (n @ Bi)[None, :], mu[i] * tcol]),
+                                       np.hstack([-(P @ Bi), np.zeros((dim, tcol.shape[1]))])]))
+                h.append(np.r_[mu[i] * (n @ ai + shift), P @ ai])
+                cones.append(clarabel.SecondOrderConeT(1 + dim))
+            return np.vstack(rows), np.concatenate(h), cones
+
+        A, h, cones = cones_of(True)
+        A = np.vstack([A, np.zeros((1, k + 1)), np.hstack([-np.eye(k), np.zeros((k, 1))])])
+        h = np.r_[h, conic.BALL_RADIUS, np.zeros(k)]
+        cones.append(clarabel.SecondOrderConeT(k + 1))
+        s1 = clarabel.DefaultSolver(sp.csc_matrix((k + 1, k + 1)), np.r_[np.zeros(k), 1.0], sp.csc_matrix(A), h,
+                                    cones, st).solve()
+        t_star = s1.x[-1]
+        kinds[int(t_star >= 0)] += 1
+        assert infeasible == (t_star >= 0), (trial, t_star)
+        f = (a + B @ y).reshape(nc, dim)
+        fn = np.einsum("ij,ij->i", f, nrm)
+        ft = np.linalg.norm(f - fn[:, None] * nrm, axis=1)
+        worst = np.max(np.maximum(f_min - fn, ft / mu - fn))
+        if t_star >= 0:
+            assert worst == pytest.approx(t_star, rel=2e-6, abs=2e-6), (trial, worst, t_star)
         else:
-            lp = linprog(np.r_[np.zeros(k), 1.0], A_ub=-np.c_[C, np.ones(m)], b_ub=-d,
-                         bounds=[(None, None)] * (k + 1), method="highs")
-            assert lp.status == 0, lp.message
-            assert lp.x[-1] > 1e-9  # a real violation
-            assert np.max(d - C @ y) == pytest.approx(lp.x[-1], abs=1e-8)
-    assert kinds[0] >= 5 and kinds[1] >= 5, kinds
+            assert worst <= 1e-9, trial
+        shift = 0.0 if t_star < 0 else t_star + conic.SHIFT_MARGIN * (1 + t_star)
+        A, h, cones = cones_of(False, shift)
+        s2 = clarabel.DefaultSolver(sp.csc_matrix(2 * np.eye(k)), np.zeros(k), sp.csc_matrix(A), h, cones, st).solve()
+        ref = np.array(s2.x) @ np.array(s2.x)
+        assert abs(y @ y - ref) <= 1e-6 * max(ref, 1e-12), (trial, nc, dim, y @ y, ref, inaccurate)
+    assert kinds[0] >= 20 and kinds[1] >= 5, kinds
 
 
 def test_consistency_casadi_optimal_internal_force_matches_c(optimal):
@@ -131,10 +219,11 @@ def test_consistency_casadi_optimal_internal_force_matches_c(optimal):
     params = np.array([p["default"] for p in man["params"]])
     for x in states[:5]:
         ref = c.reference(0.7, params)
+        # an iterative solver: the builds agree to its tolerance (validate.SOLVER_AGREEMENT)
         np.testing.assert_allclose(np.array(fns["internal_force"](x, ref, params)).ravel(),
-                                   c.internal_force(x, ref, params), rtol=1e-9, atol=1e-12)
+                                   c.internal_force(x, ref, params), rtol=1e-7, atol=1e-12)
         np.testing.assert_allclose(np.array(fns["control"](x, ref, params)).ravel(),
-                                   c.control(x, ref, params), rtol=1e-9, atol=1e-12)
+                                   c.control(x, ref, params), rtol=1e-7, atol=1e-12)
 
 
 @pytest.fixture(scope="module")
@@ -192,9 +281,9 @@ def test_simulate_plot_writes_an_animation(tmp_path, capsys):
 
 
 def test_consistency_float_build_of_the_optimal_internal_force(optimal):
-    """Consistency check (float C against double C of the same program): the float build's QP
-    (tolerance 1e-5) picks the same active set as the double build at well-conditioned states:
-    f_N agrees to single precision."""
+    """Consistency check (float C against double C of the same kernels): the float build's
+    solver stops at its own tolerance (TOL_MU 1e-5 of the problem's scale, model/conic.py), so
+    f_N agrees to 1e-3 of the force, and both report success."""
     name, model, c, man, states = optimal
     _, c32, _ = pipeline.compiled(model, "float", harness=False)
     params = np.array([p["default"] for p in man["params"]])
@@ -203,7 +292,7 @@ def test_consistency_float_build_of_the_optimal_internal_force(optimal):
         st64, (f64,) = c.call("internal_force", x, ref, params)
         st32, (f32,) = c32.call("internal_force", x, ref, params)
         assert st64 == st32 == 0
-        assert np.max(np.abs(f32 - f64)) <= 1e-4 * max(1.0, np.max(np.abs(f64)))
+        assert np.max(np.abs(f32 - f64)) <= 1e-3 * max(1.0, np.max(np.abs(f64)))
 
 
 def test_simulation_runs_through_an_infeasible_internal_force(tmp_path, capsys):

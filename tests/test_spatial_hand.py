@@ -161,10 +161,10 @@ def test_functions_and_sizes(model):
     assert not inputs & {s.name for s in model.graph.defs}
 
 
-def test_optimal_internal_force_is_refused_and_none_is_zero():
+def test_unknown_internal_force_is_refused_and_none_is_zero():
     spec = load_spec(BALL)
-    with pytest.raises(SpecError, match="issue 12"):
-        build_spatial_model(spec, internal_force="optimal")
+    with pytest.raises(SpecError, match="unknown mode 'optimum'"):
+        build_spatial_model(spec, internal_force="optimum")
     m = build_spatial_model(spec, internal_force="none")
     assert m.internal_force == "none" and all(e == 0 for e in m.functions["internal_force"].outputs[0][1])
 

@@ -100,6 +100,8 @@
  *   8  THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR: control only, when compiled with -DTHREE_FINGER_BALL_MAX_COND_JBAR=L: a 3x3 block of J-bar has Frobenius condition number above L (near a finger singularity)
  *   9  THREE_FINGER_BALL_ERR_TORQUE_LIMIT: control only, when compiled with -DTHREE_FINGER_BALL_MAX_TORQUE=T: some commanded |tau_i| exceeds T
  *   10 THREE_FINGER_BALL_ERR_DEGENERATE_CHART: a surface chart degenerates at a contact (c_u x c_v = 0, as at a sphere's poles, or T_o^T T_f singular): spatial hands only
+ *   11 THREE_FINGER_BALL_ERR_INACCURATE_INTERNAL_FORCE: optimal internal force: the interior-point solver reached its iteration limit before its tolerance; the outputs use its last iterate, which is strictly inside the cones but not exactly optimal
+ *   12 THREE_FINGER_BALL_ERR_EMPTY_FRICTION_CONE: optimal internal force: mu - mu_margin <= 0 at a contact (a runtime mu_margin at or above mu): no cone to keep the force in
  *
  * Compile-time settings, read when three_finger_ball.c is compiled (e.g. -DTHREE_FINGER_BALL_MAX_TORQUE=5.0) and
  * converted to three_finger_ball_real:
@@ -168,6 +170,8 @@ typedef double three_finger_ball_real;
 #define THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR 8
 #define THREE_FINGER_BALL_ERR_TORQUE_LIMIT 9
 #define THREE_FINGER_BALL_ERR_DEGENERATE_CHART 10
+#define THREE_FINGER_BALL_ERR_INACCURATE_INTERNAL_FORCE 11
+#define THREE_FINGER_BALL_ERR_EMPTY_FRICTION_CONE 12
 
 /* Indices into state[] and params[]. */
 #define THREE_FINGER_BALL_STATE_X 0

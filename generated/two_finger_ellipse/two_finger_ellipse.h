@@ -63,6 +63,8 @@
  *   8  TWO_FINGER_ELLIPSE_ERR_ILL_CONDITIONED_JBAR: control only, when compiled with -DTWO_FINGER_ELLIPSE_MAX_COND_JBAR=L: a 2x2 block of J-bar has 2-norm condition number above L (near a finger singularity)
  *   9  TWO_FINGER_ELLIPSE_ERR_TORQUE_LIMIT: control only, when compiled with -DTWO_FINGER_ELLIPSE_MAX_TORQUE=T: some commanded |tau_i| exceeds T
  *   10 TWO_FINGER_ELLIPSE_ERR_DEGENERATE_CHART: a surface chart degenerates at a contact (c_u x c_v = 0, as at a sphere's poles, or T_o^T T_f singular): spatial hands only
+ *   11 TWO_FINGER_ELLIPSE_ERR_INACCURATE_INTERNAL_FORCE: optimal internal force: the interior-point solver reached its iteration limit before its tolerance; the outputs use its last iterate, which is strictly inside the cones but not exactly optimal
+ *   12 TWO_FINGER_ELLIPSE_ERR_EMPTY_FRICTION_CONE: optimal internal force: mu - mu_margin <= 0 at a contact (a runtime mu_margin at or above mu): no cone to keep the force in
  *
  * Compile-time settings, read when two_finger_ellipse.c is compiled (e.g. -DTWO_FINGER_ELLIPSE_MAX_TORQUE=5.0) and
  * converted to two_finger_ellipse_real:
@@ -130,6 +132,8 @@ typedef double two_finger_ellipse_real;
 #define TWO_FINGER_ELLIPSE_ERR_ILL_CONDITIONED_JBAR 8
 #define TWO_FINGER_ELLIPSE_ERR_TORQUE_LIMIT 9
 #define TWO_FINGER_ELLIPSE_ERR_DEGENERATE_CHART 10
+#define TWO_FINGER_ELLIPSE_ERR_INACCURATE_INTERNAL_FORCE 11
+#define TWO_FINGER_ELLIPSE_ERR_EMPTY_FRICTION_CONE 12
 
 /* Indices into state[] and params[]. */
 #define TWO_FINGER_ELLIPSE_STATE_X 0

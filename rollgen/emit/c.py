@@ -16,8 +16,8 @@ from sympy.printing.c import C99CodePrinter
 
 from .. import __version__
 from ..model.hand import SINGULAR_COND_JBAR, SINGULAR_TOL, STATUS_CODES, HandModel, status_codes
-from ..model.internal import MinNormQP
-from .program import Assign, Check, Program
+from ..model import conic
+from .program import Assign, Check, Program, build_graph_program
 from .templates import environment
 
 
@@ -161,11 +161,39 @@ def nan_probe(values: list[str], zero: str = "0.0") -> str:
     return terms[0]
 
 
-def _qp_candidates(k: int, m: int) -> int:
-    """Active sets the QP solver enumerates: all subsets of at most k of the m rows."""
-    from math import comb
-
-    return sum(comb(m, s) for s in range(k + 1))
+def describe_solver(name: str, shape: conic.Shape, config: CConfig) -> dict:
+    """The template's view of the internal-force solver: each kernel of model/conic.py as a
+    static function (its inputs are arrays, its symbols print as p[j], x1[j]), the loop counts,
+    the sizes and the settings macros."""
+    NAME = name.upper()
+    names = {sym: f"{NAME}_IPM_{key}" for key, sym in conic.SETTINGS.items()}
+    pr = Printer(config, names)
+    kernels = []
+    for kname, k in conic.kernels(shape).items():
+        for arg, syms, _ in k.fn.inputs:  # the arguments' elements are read in place
+            if isinstance(syms, list):
+                names.update({sym: f"{arg}[{j}]" for j, sym in enumerate(syms)})
+        prog = build_graph_program(k.graph, k.fn)
+        body, last = [], None
+        for st in prog.body:
+            note = k.graph.notes.get(st.sym) if st.named else None
+            if note and note != last:
+                body.append({"kind": "comment", "text": note})
+                last = note
+            body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": pr.doprint(st.expr)})
+        outputs = [{"name": arg, "exprs": [pr.doprint(e) for e in exprs]} for arg, exprs in prog.outputs]
+        kernels.append({"name": kname, "doc": k.fn.doc, "body": body, "outputs": outputs, "ops": prog.ops,
+                        "args": [arg for arg, _, _ in k.fn.inputs]})
+    return {
+        "symbol": f"{name}_socp", "nc": shape.nc, "dt": shape.dt, "k": shape.k, "np": shape.data_size,
+        "n1": shape.state_size(1), "n2": shape.state_size(2), "iterations": conic.PHASE_ITERATIONS,
+        "kernels": kernels, "ops": {k["name"]: k["ops"] for k in kernels},
+        "worst_ops": sum(k["ops"] for k in kernels) + sum(
+            (count - 1) * next(k["ops"] for k in kernels if k["name"] == step)
+            for _, step, count in [s for s in conic.solve_plan(shape) if s[0] == "loop"]),
+        "settings": [{"name": f"{NAME}_IPM_{key}", "value": config.literal(v)}
+                     for key, v in conic.TOLERANCES[config.real].items()],
+    }
 
 
 def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
@@ -187,7 +215,7 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
     pr = Printer(config, names)
     NAME = name.upper()
     policy = fn.name == "control"  # the optional limits (status 8, 9) are the controller's
-    body, last_note, qps = [], None, {}
+    body, last_note, solves = [], None, {}
     # every sin/cos pair comes from one NAME_sincos call; where the model names the pair (s_theta,
     # c_theta = sin, cos of theta) the call writes those variables directly
     named_trig: dict = {}
@@ -223,17 +251,16 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
             if isinstance(st.expr, (sympy.sin, sympy.cos)) and st.sym in named_trig[st.expr.args[0]].values():
                 with_sincos(st.expr)  # defines this stage (and its partner) with one call
                 continue
-            if isinstance(st.expr, MinNormQP):
-                # one solver call per distinct QP; its components are read from the result
-                index, k, m, *rest = st.expr.args
-                key = tuple(rest)
-                if key not in qps:
-                    qps[key] = f"qp{len(qps)}"
-                    body.append({"kind": "qp", "id": qps[key], "k": int(k), "m": int(m),
-                                 "C": [pr.doprint(e) for e in rest[: int(k) * int(m)]],
-                                 "d": [pr.doprint(e) for e in rest[int(k) * int(m):]]})
-                value = f"{qps[key]}_y[{int(index)}]" if int(index) >= 0 else f"({config.real}){qps[key]}_status"
-                body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": value})
+            if isinstance(st.expr, conic.ConicSolve):
+                # one solver call per distinct problem; its components are read from the result
+                index, nc, dt, k, *data = st.expr.args
+                key = tuple(data)
+                if key not in solves:
+                    solves[key] = f"socp{len(solves)}"
+                    body.append({"kind": "socp", "id": solves[key], "k": int(k),
+                                 "p": [pr.doprint(e) for e in data], "shape": (int(nc), int(dt), int(k))})
+                slot = int(index) if int(index) >= 0 else int(k) - 1 - int(index)
+                body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": f"{solves[key]}_out[{slot}]"})
                 continue
             body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": pr.doprint(with_sincos(st.expr))})
         elif isinstance(st, Check):
@@ -268,7 +295,7 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
         "body": body,
         "outputs": outputs,
         "ops": prog.ops,
-        "qp_candidates": sum(_qp_candidates(b["k"], b["m"]) for b in body if b["kind"] == "qp"),
+        "solves": sum(1 for b in body if b["kind"] == "socp"),
         "status": ["OK", "NONFINITE_INPUT", *codes, "NONFINITE_OUTPUT"],
         "optional_status": optional,  # (code, macro): returned only when the macro is defined
         "torque_limit": torque,  # the output NAME_MAX_TORQUE bounds
@@ -281,7 +308,8 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
     spec = model.spec
     env = environment()
     functions = [describe_function(model, p, config) for p in programs.values()]
-    qp_sizes = {(b["k"], b["m"]) for f in functions for b in f["body"] if b["kind"] == "qp"}
+    shapes = {b["shape"] for f in functions for b in f["body"] if b["kind"] == "socp"}
+    assert len(shapes) <= 1, shapes  # one internal-force problem per hand
     ctx = {
         "name": spec.name,
         "NAME": spec.name.upper(),
@@ -308,9 +336,7 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
         "fabs": "fabs" + ("f" if config.real == "float" else ""),
         "fn": (lambda n: n + ("f" if config.real == "float" else "")),
         "sincos": _sincos_context(config),
-        "qp": ({"k": max(k for k, _ in qp_sizes), "m": max(m for _, m in qp_sizes),
-                "tol": config.literal(1e-9 if config.real == "double" else 1e-5),
-                "pivot": config.literal(1e-14 if config.real == "double" else 1e-6)} if qp_sizes else None),
+        "socp": describe_solver(spec.name, conic.Shape(*shapes.pop()), config) if shapes else None,
         "internal_force": model.internal_force,
     }
     header = env.get_template("c/header.h.jinja").render(ctx)

@@ -16,14 +16,15 @@ from __future__ import annotations
 
 import os
 import tempfile
+from functools import lru_cache
 from pathlib import Path
 
 import casadi as ca
 import sympy
 
+from ..model import conic
 from ..model.hand import SINGULAR_COND_JBAR, SINGULAR_TOL, HandModel
-from ..model.internal import MinNormQP
-from .program import Assign, Check, Program
+from .program import Assign, Check, Program, build_graph_program
 
 _FUNCS = {
     sympy.sin: ca.sin, sympy.cos: ca.cos, sympy.tan: ca.tan, sympy.exp: ca.exp, sympy.log: ca.log,
@@ -31,46 +32,55 @@ _FUNCS = {
 }
 
 
-def min_norm_qp_sx(k: int, m: int, C: list, d: list, tol: float = 1e-9):
-    """The QP of runtime/qp.py as an SX expression: the same enumeration of active sets, each
-    candidate's feasibility as a 0/1 expression, the least-norm feasible one selected with
-    if_else (then the least-violation vertex when none is feasible)."""
-    from itertools import combinations
+@lru_cache(maxsize=None)
+def conic_kernels_sx(shape: conic.Shape) -> dict[str, ca.Function]:
+    """The solver kernels of model/conic.py as CasADi Functions (double settings), kept as call
+    nodes (never inlined) so each solve costs the kernels' size once, not once per iteration."""
+    out = {}
+    for name, k in conic.kernels(shape).items():
+        prog = build_graph_program(k.graph, k.fn)
+        env = {sym: ca.SX(conic.TOLERANCES["double"][key]) for key, sym in conic.SETTINGS.items()}
+        ins = []
+        for arg, syms, _ in k.fn.inputs:
+            v = ca.SX.sym(arg, len(syms)) if isinstance(syms, list) else ca.SX.sym(arg)
+            for j, sym in enumerate(syms if isinstance(syms, list) else [syms]):
+                env[sym] = v[j]
+            ins.append(v)
+        tr = SXTranslator(env)
+        for st in prog.body:
+            env[st.sym] = tr(st.expr)
+        outs = [ca.vertcat(*[tr(e) for e in exprs]) for _, exprs in prog.outputs]
+        out[name] = ca.Function(f"socp_{name}", ins, outs, {"never_inline": True})
+    return out
 
-    Cm = ca.reshape(ca.vertcat(*C), k, m).T  # row-major m x k
-    dv = ca.vertcat(*d)
-    slack = dv - tol * (1 + ca.fabs(dv))
-    best_y, best_n, found = ca.SX.zeros(k), ca.SX(ca.inf), ca.SX(0)
-    for s in range(k + 1):
-        for S in combinations(range(m), s):
-            if s == 0:
-                y = ca.SX.zeros(k)
-                valid = ca.SX(1)
+
+def conic_solve_sx(shape: conic.Shape, data: list) -> list:
+    """One solve as SX: the kernels called in ``conic.solve_plan`` order, every iteration of each
+    phase (a converged iterate stays unchanged, so this equals the C's early stop)."""
+    K = conic_kernels_sx(shape)
+    p = ca.vertcat(*data)
+    n1, n2 = shape.state_size(1), shape.state_size(2)
+    x1 = K["start"](p)
+    x2 = None
+    done = {}
+    for step in conic.solve_plan(shape):
+        if step[0] == "loop":
+            _, name, count = step
+            x = x1 if name == "step1" else x2
+            n = n1 if name == "step1" else n2
+            d = ca.SX(0)
+            for _ in range(count):
+                nxt = K[name](p, x)
+                x, d = nxt[:n], nxt[n]
+            done[name] = d
+            if name == "step1":
+                x1 = x
             else:
-                Cs = Cm[list(S), :]
-                A = ca.mtimes(Cs, Cs.T)
-                det = ca.det(A)
-                valid = ca.fabs(det) > 1e-14 * ca.fmax(1, ca.mmax(ca.fabs(A))) ** s
-                y = ca.mtimes(Cs.T, ca.solve(A, dv[list(S)]))
-            feas = valid * ca.mmin(ca.mtimes(Cm, y) - slack >= 0)
-            n = ca.sumsqr(y)
-            better = feas * (n < best_n)
-            best_y = ca.if_else(better, y, best_y)
-            best_n = ca.if_else(better, n, best_n)
-            found = ca.fmax(found, feas)
-    lp_y, lp_t = ca.SX.zeros(k), ca.SX(ca.inf)
-    Ct = ca.horzcat(Cm, ca.SX.ones(m))
-    for S in combinations(range(m), k + 1):
-        A = Ct[list(S), :]
-        valid = ca.fabs(ca.det(A)) > 1e-14
-        sol = ca.solve(A, dv[list(S)])
-        y, t = sol[:k], sol[k]
-        feas = valid * ca.mmin(ca.mtimes(Cm, y) + t - slack >= 0)
-        better = feas * (t < lp_t)
-        lp_y = ca.if_else(better, y, lp_y)
-        lp_t = ca.if_else(better, t, lp_t)
-    y = ca.if_else(found, best_y, lp_y)
-    return [y[i] for i in range(k)], 1 - found
+                x2 = x
+        elif step[0] == "restart":
+            x2 = K["restart"](p, x1)
+    res = K["finish"](x1, x2, done["step1"], done["step2"])
+    return [res[j] for j in range(shape.k + 2)]
 
 
 class SXTranslator:
@@ -79,7 +89,7 @@ class SXTranslator:
     def __init__(self, env: dict):
         self.env = env
         self._memo: dict = {}
-        self._qp: dict = {}
+        self._solves: dict = {}
 
     def __call__(self, expr):
         expr = sympy.sympify(expr)
@@ -139,14 +149,13 @@ class SXTranslator:
             for a in args[1:]:
                 out = op(out, a)
             return out
-        if isinstance(e, MinNormQP):
-            index, k, m, *rest = e.args
-            key = tuple(rest)
-            if key not in self._qp:
-                vals = [self(a) for a in rest]
-                self._qp[key] = min_norm_qp_sx(int(k), int(m), vals[: int(k) * int(m)], vals[int(k) * int(m):])
-            y, status = self._qp[key]
-            return y[int(index)] if int(index) >= 0 else status
+        if isinstance(e, conic.ConicSolve):
+            index, nc, dt, k, *data = e.args
+            key = tuple(data)
+            if key not in self._solves:
+                self._solves[key] = conic_solve_sx(conic.Shape(int(nc), int(dt), int(k)), [self(a) for a in data])
+            out = self._solves[key]
+            return out[int(index)] if int(index) >= 0 else out[int(k) - 1 - int(index)]
         for sf, cf in _FUNCS.items():
             if isinstance(e, sf):
                 return cf(self(e.args[0]))

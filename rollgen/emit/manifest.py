@@ -43,6 +43,7 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
         "ref": [s.name for s in model.ref],
         "params": [{"name": p.name, "default": p.default} for p in spec.params],
         "mu": spec.numeric(spec.mu),
+        "internal_force": model.internal_force,
         "duration": spec.duration,
         "initial": initial_state_of(spec),
         "fingers": [finger_entry(spec, f) for f in spec.fingers],

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import sympy
 
-from ..model.graph import Guard
+from ..model.graph import Graph, Guard
 from ..model.hand import Function, HandModel
 
 
@@ -48,7 +48,11 @@ class Program:
 
 def build_program(model: HandModel, fn: Function) -> Program:
     """CSE over the stages one function needs, then a dependency-ordered body."""
-    g = model.graph
+    return build_graph_program(model.graph, fn)
+
+
+def build_graph_program(g: Graph, fn: Function) -> Program:
+    """``build_program`` over any graph (the hand's, or a solver kernel's)."""
     outputs = [(arg, list(m)) for arg, m, _ in fn.outputs]
     flat = [e for _, out in outputs for e in out]
     needed = g.closure(flat)

@@ -8,22 +8,25 @@ callable evaluates exactly the model's program, stage by stage, in double precis
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import lru_cache
 
 import numpy as np
 import sympy
 
+from ..model import conic
 from ..model.graph import Graph
 from ..model.hand import Function, HandModel
-from ..runtime.qp import qp_component
 
 
-def lambdify_program(graph: Graph, args: list, outputs: list[sympy.Matrix]) -> Callable:
+def lambdify_program(graph: Graph, args: list, outputs: list[sympy.Matrix], subs: dict | None = None) -> Callable:
     """A Python function of ``args`` (symbols or lists of symbols) returning one numpy array
-    per output matrix, computing the graph's intermediates in order."""
+    per output matrix, computing the graph's intermediates in order (``subs`` replaces
+    constants, e.g. the solver settings, by their values)."""
     flat = [list(m) for m in outputs]
     needed = graph.closure([e for f in flat for e in f])
-    defs = [(s, graph.defs[s]) for s in needed]
-    fn = sympy.lambdify(args, flat, modules=[{"MinNormQP": qp_component}, "math"],
+    # constants first, as definitions (xreplace would rebuild every Max and Min, evaluating them)
+    defs = [(s, sympy.Float(v)) for s, v in (subs or {}).items()] + [(s, graph.defs[s]) for s in needed]
+    fn = sympy.lambdify(args, flat, modules=[{"ConicSolve": conic_component}, "math"],
                         cse=lambda exprs: (defs, exprs), docstring_limit=0)
     shapes = [m.shape for m in outputs]
 
@@ -33,6 +36,55 @@ def lambdify_program(graph: Graph, args: list, outputs: list[sympy.Matrix]) -> C
         return [np.array(o, dtype=float).reshape(sh) for o, sh in zip(out, shapes)]
 
     return call
+
+
+@lru_cache(maxsize=None)
+def conic_solver(shape: conic.Shape) -> Callable:
+    """The internal-force solver of ``shape`` in Python: the kernels of model/conic.py, run in
+    ``conic.solve_plan`` order with the double settings (stopping once a phase has converged,
+    as the C does).  ``solve(p) -> (y, infeasible, inaccurate)``."""
+    subs = {sym: conic.TOLERANCES["double"][name] for name, sym in conic.SETTINGS.items()}
+    fns = {name: lambdify_program(k.graph, [a for _, a, _ in k.fn.inputs], [m for _, m, _ in k.fn.outputs], subs)
+           for name, k in conic.kernels(shape).items()}
+
+    def solve(p):
+        p = np.asarray(p, float)
+        x1 = fns["start"](p)[0].ravel()
+        x2 = None
+        done = {}
+        for step in conic.solve_plan(shape):
+            if step[0] == "loop":
+                _, name, count = step
+                x = x1 if name == "step1" else x2
+                d = 0.0
+                for _ in range(count):
+                    out = fns[name](p, x)[0].ravel()
+                    x, d = out[:-1], out[-1]
+                    if d > 0.5:
+                        break
+                done[name] = d
+                if name == "step1":
+                    x1 = x
+                else:
+                    x2 = x
+            elif step[0] == "restart":
+                x2 = fns["restart"](p, x1)[0].ravel()
+        y = fns["finish"](x1, x2, done["step1"], done["step2"])[0].ravel()
+        return y[:shape.k], y[shape.k], y[shape.k + 1]
+
+    return solve
+
+
+@lru_cache(maxsize=256)
+def _conic_cached(nc: int, dt: int, k: int, data: tuple) -> tuple:
+    y, infeasible, inaccurate = conic_solver(conic.Shape(nc, dt, k))(data)
+    return tuple(y) + (infeasible, inaccurate)
+
+
+def conic_component(i, nc, dt, k, *data) -> float:
+    """Component i of ``ConicSolve`` (i = -1: infeasible, -2: inaccurate) for the lambdified model."""
+    out = _conic_cached(int(nc), int(dt), int(k), tuple(float(a) for a in data))
+    return float(out[int(i)] if int(i) >= 0 else out[int(k) - 1 - int(i)])
 
 
 def function_callable(model: HandModel, fn: Function) -> Callable:

@@ -37,6 +37,11 @@ STATUS_CODES = {
                         "exceeds T"),
     "DEGENERATE_CHART": (10, "a surface chart degenerates at a contact (c_u x c_v = 0, as at a sphere's poles, "
                              "or T_o^T T_f singular): spatial hands only"),
+    "INACCURATE_INTERNAL_FORCE": (11, "optimal internal force: the interior-point solver reached its iteration "
+                                  "limit before its tolerance; the outputs use its last iterate, which is strictly "
+                                  "inside the cones but not exactly optimal"),
+    "EMPTY_FRICTION_CONE": (12, "optimal internal force: mu - mu_margin <= 0 at a contact (a runtime mu_margin "
+                            "at or above mu): no cone to keep the force in"),
 }
 
 # Guard thresholds, emitted as overridable C macros (the CasADi functions apply the double ones).

@@ -503,7 +503,7 @@ def hand_terms(
         rates_o.append(rr.xi_o_dot)
         rates_f.append(rr.xi_f_dot)
         Jcoms.append(Jc)
-        extra[name] = dict(kin=kin, J=J, w_f=w_f, so=so, sf=sf, U_o=Uo, U_f=Uf, rolling=rr)
+        extra[name] = dict(kin=kin, J=J, w_f=w_f, so=so, sf=sf, U_o=Uo, U_f=Uf, rolling=rr, r_o=r_o)
     G = spatial.grasp_map(U_o)
     gram = grasp_gram(g, G)
     xi_o = [s for c in st.xi_o for s in c]
@@ -563,13 +563,16 @@ def object_wrench_command(g: Graph, h: SpatialHandTerms, A: sympy.Matrix) -> sym
         return g.let_matrix("Wo", h.M_o * A + h.h_o - h.F_g)
 
 
-def contact_force_command(g: Graph, h: SpatialHandTerms, W: sympy.Matrix, f_N: sympy.Matrix) -> sympy.Matrix:
-    """f_c = G^+ W + f_N (CHS 4.3, ERRATA E8): the least-norm contact forces producing W plus the
-    internal force (G f_N = 0); G^+ by one solve (``apply_grasp_pinv``).  Staged ``fA``, ``fc``.
-    Example: the three symmetric contacts of ``grasp_gram``, W = (F, 0), f_N = 0: F/3 each."""
+def contact_force_command(g: Graph, h: SpatialHandTerms, W: sympy.Matrix, f_N) -> tuple[sympy.Matrix, sympy.Matrix]:
+    """(f_c, f_N) with f_c = G^+ W + f_N (CHS 4.3, ERRATA E8): the least-norm contact forces
+    producing W plus the internal force (G f_N = 0); G^+ by one solve (``apply_grasp_pinv``).
+    ``f_N`` is a vector or a function of f_A = G^+ W (the optimal internal force).  Staged ``fA``,
+    ``fc``.  Example: the three symmetric contacts of ``grasp_gram``, W = (F, 0), f_N = 0: F/3 each."""
     f_A = apply_grasp_pinv(g, h.G, h.gram, W, "fA")
+    if callable(f_N):
+        f_N = f_N(f_A)
     with g.stage("contact forces f_c = G^+ W + f_N (CHS 4.3, ERRATA E8)"):
-        return g.let_matrix("fc", f_A + f_N)
+        return g.let_matrix("fc", f_A + f_N), f_N
 
 
 def joint_acceleration_command(g: Graph, h: SpatialHandTerms, A: sympy.Matrix) -> sympy.Matrix:
@@ -610,7 +613,7 @@ class ControlLaw:
 
 
 def control_law(g: Graph, h: SpatialHandTerms, st: SpatialState, ref: SpatialReference, kp, kv,
-                f_N: sympy.Matrix) -> ControlLaw:
+                f_N) -> ControlLaw:
     """The spatial computed-torque law (ERRATA E8):
 
         e_p, e_v, e_w, e_R = 1/2 (R_d R^T - R R_d^T)^vee;  a = a_d + kv e_v + kp e_p,
@@ -619,14 +622,15 @@ def control_law(g: Graph, h: SpatialHandTerms, st: SpatialState, ref: SpatialRef
         tau = M qdd_d + N + Jbar^T f_c,
 
     which gives v_dot = a and omega_dot = alpha exactly.  Inputs: the shared terms, the state and
-    reference symbols, the gains, the internal force f_N (``heuristic_internal_force``, or zeros).
+    reference symbols, the gains, the internal force f_N (``heuristic_internal_force``, zeros, or a
+    function of f_A = G^+ W such as ``internal.optimal_internal_force``).
     Output: ``ControlLaw``.  Example: hand and object at rest at the desired pose, a_d = alpha_d = 0,
     no gravity, f_N = 0: tau = 0; with gravity, tau = Jbar^T G^+ (-m g, 0) + the fingers' gravity
     torques."""
     e = pose_errors(g, st.p, st.Q, st.v, st.omega, ref.p_d, ref.Q_d, ref.v_d, ref.omega_d)
     A = commanded_acceleration(g, e, ref.a_d, ref.alpha_d, kp, kv)
     W = object_wrench_command(g, h, A)
-    f_c = contact_force_command(g, h, W, f_N)
+    f_c, f_N = contact_force_command(g, h, W, f_N)
     qdd_d = joint_acceleration_command(g, h, A)
     tau = control_torque(g, h, qdd_d, f_c)
     return ControlLaw(e, A, W, f_N, f_c, qdd_d, tau)

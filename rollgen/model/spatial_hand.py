@@ -13,7 +13,8 @@ Q_d = q_z(yaw) q_y(pitch) q_x(roll) (half angles), omega_d the base-frame angula
 R_d = Rz(yaw) Ry(pitch) Rx(roll), alpha_d its time derivative (both symbolic in t).
 
 ``grasp_quality`` takes the singular values of the 6 x 3NC matrix G Jbar^-T from unrolled Jacobi
-sweeps of its 6 x 6 Gram matrix.  Not yet here: the optimal internal force (issue 12)."""
+sweeps of its 6 x 6 Gram matrix.  The optimal internal force is ``internal.optimal_internal_force``,
+as for planar hands."""
 
 from __future__ import annotations
 
@@ -22,17 +23,17 @@ import time
 import sympy
 
 from ..errors import SpecError
-from . import space, surface
+from . import internal, space, surface
 from . import spatial_dynamics as sd
 from .graph import Graph
 from .hand import INTERNAL_FORCE_MODES, Function, HandModel
 from .linalg import JACOBI_SWEEPS
 
-SPATIAL_INTERNAL_FORCE = ("none", "heuristic")
 
 FN_DOC = {
     "none": "f_N = 0                                             (internal force: none)",
     "heuristic": "f_N = grasp_force (I - G^+ G) f_normal, f_normal = stacked -R_o n_o   (Section 5, heuristic)",
+    "optimal": "f_N = argmin |f_N| s.t. G f_N = 0, f_n >= f_min, |f_t| <= (mu - mu_margin) f_n (optimal)",
 }
 
 
@@ -77,14 +78,11 @@ def reference_trajectory(spec) -> sympy.Matrix:
 def build_spatial_model(spec, progress=None, internal_force: str | None = None) -> HandModel:
     """Derive the spatial model of ``spec`` (a ``SpatialHandSpec``): every function of
     docs/interface.md §3, in the sizes of §7.  ``progress(msg)`` reports
-    stages; ``internal_force`` (none | heuristic) overrides the spec's mode."""
+    stages; ``internal_force`` (none | heuristic | optimal) overrides the spec's mode."""
     t0 = time.perf_counter()
     mode = internal_force or spec.internal_force
     if mode not in INTERNAL_FORCE_MODES:
         raise SpecError("internal_force", f"unknown mode {mode!r} (choose from {', '.join(INTERNAL_FORCE_MODES)})")
-    if mode not in SPATIAL_INTERNAL_FORCE:
-        raise SpecError("internal_force", f"the {mode!r} internal force is not available for spatial hands yet "
-                                          "(planned: issue 12); choose heuristic or none")
     say = progress or (lambda msg: None)
     g = Graph()
     names = [f.name for f in spec.fingers]
@@ -107,9 +105,17 @@ def build_spatial_model(spec, progress=None, internal_force: str | None = None) 
     say("internal force and control law")
     if mode == "heuristic":
         f_N = sd.heuristic_internal_force(g, h.G, h.gram, h.inward, pmap["grasp_force"])
+    elif mode == "optimal":
+        points = [h.extra[f]["r_o"] for f in names]  # R_o c_o: differences are those of the contact points
+
+        def f_N(f_A):
+            return internal.optimal_internal_force(g, f_A, list(h.inward), points,
+                                                   [spec.finger_mu(f) - pmap["mu_margin"] for f in spec.fingers],
+                                                   pmap["f_min"])
     else:
         f_N = sympy.zeros(3 * nc, 1)
     law = sd.control_law(g, h, st, refs, pmap["kp"], pmap["kv"], f_N)
+    f_N = law.f_N
 
     say("forward dynamics")
     plant = sd.forward_dynamics(g, h, sympy.Matrix(tau))

@@ -31,7 +31,7 @@ class Trajectory:
     frames: np.ndarray  # (K, 2 DIM NC) contact point and inward normal per contact
     jbar: np.ndarray  # (K, DIM NC NQ)
     residual: np.ndarray  # (K, 2 DIM NC)
-    flag: np.ndarray  # (K, 1) the control law's status: 0, or 7 (infeasible optimal internal force)
+    flag: np.ndarray  # (K, 1) the control law's status: 0, 7 (infeasible) or 11 (inaccurate optimal internal force)
     status: int = 0
     stop: dict | None = None  # why the run ended early: see ``stop_report``
 
@@ -310,6 +310,7 @@ def summarize(traj: Trajectory, man: dict, params: np.ndarray, wall: float) -> d
         "mean_internal_force": float(np.mean(fN_norm)),
         "loss_of_contact_steps": [int(np.sum(fn[:, i] <= 0)) for i in range(nc)],
         "infeasible_internal_force_steps": int(np.sum(traj.flag == man["status"]["INFEASIBLE_INTERNAL_FORCE"]["code"])),
+        "inaccurate_internal_force_steps": int(np.sum(traj.flag == man["status"]["INACCURATE_INTERNAL_FORCE"]["code"])),
         "slip_steps": [int(np.sum((ratio[:, i] > 1) & (fn[:, i] > 0))) for i in range(nc)],
         "first_cone_violation": _first_cone_violation(traj.t, fn, ratio, names),
         "contacts": names,

@@ -26,6 +26,9 @@ H = 1e-6
 CLOSED_LOOP = {2: "closed loop: Xddot = Xd_ddot + Kv Edot + Kp E (E1)",
                3: "closed loop: (v_dot, omega_dot) = (a, alpha) with e_R (E8)"}
 ORDER_FLOOR = 1e-10  # residuals below this are round-off, not a measurable O(h^2) term
+# The optimal internal force comes from an iterative solver: two builds of it agree to its
+# stopping tolerance (an iterate one step apart near the optimum), not to round-off.
+SOLVER_AGREEMENT = 1e-7
 
 
 @dataclass
@@ -169,10 +172,13 @@ def validate(man: dict, c, model, quantities: Callable, states: list[np.ndarray]
         "order of the residual": 0.15,
         "closed loop": 1e-9,
     }
+    iterative = man.get("internal_force") == "optimal"
     checks = []
     for name, err in worst.items():
         tol = next(v for k, v in tols.items() if k in name)
         note = "consistency: the same staged graph" if "C vs SymPy" in name else ""
+        if iterative and name.split(":")[0] in ("control", "internal_force"):
+            tol, note = SOLVER_AGREEMENT, note + "; iterative solver: agreement to its tolerance"
         if "order of the residual" in name:
             note = f"measured at {measured_order} of {len(states)} states"
         checks.append(Check(name, err, tol, note))
@@ -231,4 +237,5 @@ def validate_casadi(man: dict, c, fns: dict, quantities: Callable, states: list[
             worst["CasADi AD: dG/dt along the motion vs symbolic Gdot"], _rel(np.array(Gd_ad), Gd))
         worst["CasADi AD: dJbar/dt along the motion vs symbolic Jbardot"] = max(
             worst["CasADi AD: dJbar/dt along the motion vs symbolic Jbardot"], _rel(np.array(Jd_ad), Jbd))
-    return [Check(k, v, 1e-10) for k, v in worst.items()]
+    tol = SOLVER_AGREEMENT if man.get("internal_force") == "optimal" else 1e-10
+    return [Check(k, v, tol if k.startswith("CasADi vs C") else 1e-10) for k, v in worst.items()]

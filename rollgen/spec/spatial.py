@@ -198,6 +198,10 @@ class SpatialHandSpec(SpecSizes):
     defaults: dict = field(default_factory=dict)  # runtime symbol -> default value
     space: ClassVar[int] = SPACE
 
+    def finger_mu(self, finger: SpatialFinger) -> sympy.Expr:
+        """The friction coefficient of ``finger``'s contact (spatial fingers share the hand's)."""
+        return self.mu
+
 
 # -- reading -----------------------------------------------------------------------------------
 

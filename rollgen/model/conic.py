@@ -1,0 +1,437 @@
+"""The optimal internal force's second-order cone program and the interior-point method that
+solves it, written once as symbolic kernels that every backend emits (C, CasADi, Python).
+
+The problem, in the whitened null-space coordinates y of ``internal.py`` (|f_N| = |y|) and in
+units of a force scale F_s (so that its numbers are of order one for a 5 cm and a 1 m hand):
+
+    minimise |y|^2   subject to, at every contact i,
+        f_n,i(y) - f_min >= 0                      (a linear cone)
+        (mu_i' f_n,i(y), f_t,i(y)) in Q^(1 + dt)    (|f_t| <= mu_i' f_n: a second-order cone)
+
+with f_n,i = alpha_i + beta_i . y and f_t,i = at_i + Bt_i y the contact force's normal and
+tangential parts (dt = 1 in the plane, 2 in space; a planar cone Q^2 is the memo's two lines).
+
+It is solved in two phases by the same primal-dual interior-point iteration (Mehrotra
+predictor-corrector with Nesterov-Todd scaling, the method of CVXOPT's coneqp, ECOS and QOCO):
+
+* Phase I finds the least violation t* = min t such that every contact force, shifted by t
+  along its normal (f_n + t), is in its cone, over |y| <= R (R = ``BALL_RADIUS`` force scales).
+  It starts from y = 0 and a t that makes every cone strictly feasible, and stops as soon as
+  t < -``FREEZE`` (strictly feasible with a margin).
+* Phase II minimises |y|^2 with the cones shifted by sigma = 0 when phase I found t < 0,
+  else by sigma = t* + ``SHIFT_MARGIN`` (1 + t*) (infeasible: the least-norm force whose worst
+  violation is within a hair of the least possible).  It starts from phase I's point, which is
+  strictly inside, and stays primal feasible at every iterate (the slacks are h - G x), so its
+  output is strictly inside the (shifted) cones whatever the iteration count.
+
+Each iteration is one kernel call: a fixed, straight-line program (the Cholesky factorization of
+the small reduced KKT matrix unrolled), so a solve costs at most ``PHASE_ITERATIONS`` calls.  An
+iterate that has converged (duality measure and dual residual below the tolerances, relative to
+the problem's own scale) is returned unchanged, and callers may stop there.
+
+Kernels (each a ``Function`` over its own ``Graph``):
+    start(p) -> x1                    phase I's first iterate
+    step1(p, x1) -> (x1', done)       one phase I iteration
+    restart(p, x1) -> x2              phase II's first iterate (sigma carried in x2)
+    step2(p, x2) -> (x2', done)       one phase II iteration
+    finish(p, x1, x2, done) -> (y, infeasible, inaccurate)
+
+The opaque node ``ConicSolve(i, nc, dt, k, *p)`` stands for one solve in a hand's graph.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import sympy
+
+from .graph import Graph
+
+# Method settings (scaled units: forces in F_s).  The tolerances are per precision: the C
+# source defines them as overridable macros; CasADi and Python use the double values.
+BALL_RADIUS = 1000.0  # phase I: |y| <= R, the least violation is sought among |f_N| <= R F_s
+FREEZE = 0.1  # phase I stops once t < -FREEZE: a strictly feasible point with margin 0.1 F_s
+SHIFT_MARGIN = 1e-6  # infeasible: phase II's shift sigma = t* + SHIFT_MARGIN (1 + t*)
+STEP_FRACTION = 0.99  # fraction of the step to the cone boundary
+MU0_FRACTION = 0.1  # first duals: centred, at mu0 = max(least squares, 1, 0.1 max s)
+PHASE_ITERATIONS = {1: 20, 2: 25}  # at most this many iterations per phase
+TOLERANCES = {  # converged: mu < TOL_MU * scale and |r_x| < TOL_R * max(1, |z|), or mu < FLOOR * scale
+    "double": {"TOL_MU": 1e-11, "TOL_R": 1e-9, "FLOOR": 1e-14, "TINY": 1e-30, "DET_FLOOR": 1e-15},
+    "float": {"TOL_MU": 1e-5, "TOL_R": 1e-4, "FLOOR": 1e-7, "TINY": 1e-30, "DET_FLOOR": 1e-7},
+}
+SETTINGS = {name: sympy.Symbol(f"IPM_{name}", positive=True) for name in TOLERANCES["double"]}
+
+
+class ConicSolve(sympy.Function):
+    """ConicSolve(i, nc, dt, k, p...): component i >= 0 of the scaled solution y of the problem
+    with data p (``problem_data_size``); i = -1 is 1 when the cones are infeasible, i = -2 is 1
+    when the iteration limit came before the tolerance.  Never evaluated symbolically."""
+
+    @classmethod
+    def eval(cls, *args):
+        return None
+
+
+@dataclass(frozen=True)
+class Shape:
+    """nc contacts with dt tangential components each, k null-space coordinates."""
+
+    nc: int
+    dt: int
+    k: int
+
+    @property
+    def per_contact(self) -> int:  # alpha, at (dt), beta (k), Bt (dt x k), mu'
+        return 2 + self.dt + self.k + self.dt * self.k
+
+    @property
+    def data_size(self) -> int:
+        return self.nc * self.per_contact + 1  # + f_min
+
+    def contact(self, p: list, i: int) -> dict:
+        """Contact i's slice of the data vector p."""
+        o = i * self.per_contact
+        dt, k = self.dt, self.k
+        at = p[o + 1: o + 1 + dt]
+        beta = p[o + 1 + dt: o + 1 + dt + k]
+        Bt = [p[o + 1 + dt + k + r * k: o + 1 + dt + k + (r + 1) * k] for r in range(dt)]
+        return {"alpha": p[o], "at": at, "beta": beta, "Bt": Bt, "mu": p[o + self.per_contact - 1]}
+
+    def f_min(self, p: list):
+        return p[self.nc * self.per_contact]
+
+    def blocks(self, phase: int) -> list[tuple[int, int]]:
+        """(offset, size) of each cone of the phase: nc linear cones (size 1), nc Q^(1+dt), then
+        phase I's ball Q^(1+k)."""
+        out = [(i, 1) for i in range(self.nc)]
+        o = self.nc
+        for _ in range(self.nc):
+            out.append((o, 1 + self.dt))
+            o += 1 + self.dt
+        if phase == 1:
+            out.append((o, 1 + self.k))
+        return out
+
+    def rows(self, phase: int) -> int:
+        return sum(size for _, size in self.blocks(phase))
+
+    def variables(self, phase: int) -> int:
+        return self.k + (1 if phase == 1 else 0)
+
+    def state_size(self, phase: int) -> int:  # phase I: (y, t, z); phase II: (y, z, sigma)
+        return self.variables(phase) + self.rows(phase) + (1 if phase == 2 else 0)
+
+
+def conic_problem(shape: Shape, p: list, phase: int, sigma=None):
+    """(G, h, P, q) of one phase, s = h - G x in the cones: G as rows of n expressions."""
+    n, k = shape.variables(phase), shape.k
+    zero = sympy.Integer(0)
+    lin, soc = [], []
+    for i in range(shape.nc):
+        c = shape.contact(p, i)
+        shift = sigma if phase == 2 else zero
+        tcol = [sympy.Integer(-1)] if phase == 1 else []
+        # f_n - f_min (+ t) >= 0
+        lin.append(([-b for b in c["beta"]] + tcol, c["alpha"] + shift - shape.f_min(p)))
+        # (mu' (f_n + t), f_t) in Q^(1 + dt)
+        soc.append(([-c["mu"] * b for b in c["beta"]] + [c["mu"] * x for x in tcol], c["mu"] * (c["alpha"] + shift)))
+        for r in range(shape.dt):
+            soc.append(([-b for b in c["Bt"][r]] + ([zero] if phase == 1 else []), c["at"][r]))
+    rows = lin + soc
+    if phase == 1:  # (R, y) in Q^(1 + k)
+        rows.append(([zero] * n, sympy.Float(BALL_RADIUS)))
+        for j in range(k):
+            rows.append(([sympy.Integer(-1) if jj == j else zero for jj in range(n)], zero))
+        P = [zero] * n
+        q = [zero] * k + [sympy.Integer(1)]
+    else:
+        P = [sympy.Integer(2)] * n
+        q = [zero] * n
+    G = [r for r, _ in rows]
+    h = [hh for _, hh in rows]
+    return G, h, P, q
+
+
+def _max(*args):
+    """max of the arguments, unevaluated (SymPy's Max compares every pair symbolically)."""
+    return sympy.Max(*args, evaluate=False) if len(args) > 1 else sympy.sympify(args[0])
+
+
+def _min(*args):
+    return sympy.Min(*args, evaluate=False) if len(args) > 1 else sympy.sympify(args[0])
+
+
+# -- Jordan algebra and scaling of the cones (per block: size 1 is linear, size >= 2 is Q^size) --
+def _dot(a, b):
+    return sympy.Add(*[x * y for x, y in zip(a, b)])
+
+
+def _J(v):
+    return [v[0]] + [-x for x in v[1:]]
+
+
+class Scaling:
+    """The Nesterov-Todd scaling W of one cone at (s, z): W z = W^-1 s = lambda."""
+
+    def __init__(self, g: Graph, s: list, z: list, name: str):
+        T = SETTINGS
+        self.size = len(s)
+        if self.size == 1:  # (clamped: a slack lost to rounding must not give NaN)
+            sc, zc = _max(s[0], T["TINY"]), _max(z[0], T["TINY"])
+            self.w = g.let(f"{name}_w", sympy.sqrt(sc / zc))
+            self.lam = [g.let(f"{name}_lam", sympy.sqrt(sc * zc))]
+            return
+        ds = g.let(f"{name}_ds", _max(s[0] ** 2 - _dot(s[1:], s[1:]), T["DET_FLOOR"] * s[0] ** 2))
+        dz = g.let(f"{name}_dz", _max(z[0] ** 2 - _dot(z[1:], z[1:]), T["DET_FLOOR"] * z[0] ** 2))
+        ns, nz = g.let(f"{name}_ns", sympy.sqrt(ds)), g.let(f"{name}_nz", sympy.sqrt(dz))
+        sb = [g.let(f"{name}_sb{j}", x / ns) for j, x in enumerate(s)]
+        zb = [g.let(f"{name}_zb{j}", x / nz) for j, x in enumerate(z)]
+        gam = g.let(f"{name}_gam", sympy.sqrt(_max((1 + _dot(sb, zb)) / 2, T["TINY"])))
+        wb = [g.let(f"{name}_wb{j}", (a + b) / (2 * gam)) for j, (a, b) in enumerate(zip(sb, _J(zb)))]
+        vs = g.let(f"{name}_vs", 1 / sympy.sqrt(_max(2 * (wb[0] + 1), T["TINY"])))
+        self.v = [g.let(f"{name}_v0", (wb[0] + 1) * vs)] + [g.let(f"{name}_v{j + 1}", x * vs) for j, x in enumerate(wb[1:])]
+        self.eta = g.let(f"{name}_eta", sympy.sqrt(ns / nz))
+        self.ieta = g.let(f"{name}_ieta", 1 / self.eta)
+        self.lam = [g.let(f"{name}_lam{j}", e) for j, e in enumerate(self.apply(z))]
+
+    def apply(self, u: list) -> list:
+        """W u = eta (2 v (v^T u) - J u)."""
+        if self.size == 1:
+            return [self.w * u[0]]
+        vu = _dot(self.v, u)
+        return [self.eta * (2 * vj * vu - ju) for vj, ju in zip(self.v, _J(u))]
+
+    def apply_inverse(self, u: list) -> list:
+        """W^-1 u = (2 J v (v^T J u) - J u) / eta."""
+        if self.size == 1:
+            return [u[0] / self.w]
+        Jv, Ju = _J(self.v), _J(u)
+        vJu = _dot(Jv, u)
+        return [self.ieta * (2 * a * vJu - b) for a, b in zip(Jv, Ju)]
+
+
+def _jordan_product(u: list, v: list) -> list:
+    if len(u) == 1:
+        return [u[0] * v[0]]
+    return [_dot(u, v)] + [u[0] * b + v[0] * a for a, b in zip(u[1:], v[1:])]
+
+
+def _jordan_divide(g: Graph, lam: list, r: list, name: str) -> list:
+    """x with lam o x = r (the arrow matrix of lam inverted)."""
+    if len(lam) == 1:
+        return [r[0] / lam[0]]
+    det = _max(lam[0] ** 2 - _dot(lam[1:], lam[1:]), SETTINGS["TINY"])
+    x0 = g.let(f"{name}_x0", (lam[0] * r[0] - _dot(lam[1:], r[1:])) / det)
+    return [x0] + [(b - x0 * a) / lam[0] for a, b in zip(lam[1:], r[1:])]
+
+
+def _step_ratio(lam: list, d: list):
+    """1 / (largest step alpha with lam + alpha d in the cone), 0 when unbounded: for Q^p the
+    smaller Jordan eigenvalue of lam^-1/2 d lam^-1/2 is (B - sqrt(B^2 - A C)) / C with
+    A = d'Jd, B = lam'Jd, C = lam'Jlam (B^2 >= A C for lam inside)."""
+    if len(lam) == 1:
+        return _max(0, -d[0] / lam[0])
+    A = d[0] ** 2 - _dot(d[1:], d[1:])
+    B = lam[0] * d[0] - _dot(lam[1:], d[1:])
+    C = _max(lam[0] ** 2 - _dot(lam[1:], lam[1:]), SETTINGS["TINY"])
+    root = sympy.sqrt(_max(B ** 2 - A * C, 0))
+    return _max(0, sympy.Piecewise((-A / (root + B), B > 0), ((root - B) / C, True)))
+
+
+def _cholesky_solve(g: Graph, H: list, name: str):
+    """A solver for H x = b (H n x n symmetric positive definite, unrolled, pivots floored)."""
+    n = len(H)
+    L = [[sympy.Integer(0)] * n for _ in range(n)]
+    inv = []
+    for j in range(n):
+        piv = H[j][j] - sympy.Add(*[L[j][p] ** 2 for p in range(j)])
+        piv = g.let(f"{name}_piv{j}", _max(piv, SETTINGS["DET_FLOOR"] * H[j][j] + SETTINGS["TINY"]))
+        inv.append(g.let(f"{name}_inv{j}", 1 / sympy.sqrt(piv)))
+        for i in range(j + 1, n):
+            L[i][j] = g.let(f"{name}_{i}_{j}", (H[i][j] - sympy.Add(*[L[i][p] * L[j][p] for p in range(j)])) * inv[j])
+
+    def solve(b: list, tag: str) -> list:
+        w = []
+        for i in range(n):
+            w.append(g.let(f"{name}_{tag}w{i}", (b[i] - sympy.Add(*[L[i][p] * w[p] for p in range(i)])) * inv[i]))
+        x = [None] * n
+        for i in reversed(range(n)):
+            x[i] = g.let(f"{name}_{tag}x{i}", (w[i] - sympy.Add(*[L[p][i] * x[p] for p in range(i + 1, n)])) * inv[i])
+        return x
+
+    return solve
+
+
+def _blockwise(blocks, vec):
+    return [vec[o:o + size] for o, size in blocks]
+
+
+def centred_duals(g: Graph, blocks, s: list, G: list, P: list, q: list, x: list, name: str) -> list:
+    """z = mu0 s^-1 per cone (so s o z = mu0 e, perfectly centred), with mu0 the least-squares
+    fit of the dual residual P x + q + G^T z, at least 1 and MU0_FRACTION max s."""
+    inv = []
+    for o, size in blocks:
+        sb = s[o:o + size]
+        if size == 1:
+            inv.append(g.let(f"{name}_si{o}", 1 / sb[0]))
+        else:
+            det = g.let(f"{name}_sd{o}", sb[0] ** 2 - _dot(sb[1:], sb[1:]))  # s strictly inside here
+            inv += [g.let(f"{name}_si{o + j}", e / det) for j, e in enumerate(_J(sb))]
+    n = len(x)
+    v = [g.let(f"{name}_v{j}", sympy.Add(*[G[r][j] * inv[r] for r in range(len(G))])) for j in range(n)]
+    gx = [P[j] * x[j] + q[j] for j in range(n)]
+    ls = -_dot(gx, v) / _dot(v, v)
+    mu0 = g.let(f"{name}_mu0", _max(ls, 1, MU0_FRACTION * _max(*[s[o] for o, _ in blocks])))
+    return [g.let(f"{name}_z{r}", mu0 * e) for r, e in enumerate(inv)]
+
+
+def ipm_iteration(g: Graph, blocks, G: list, h: list, P: list, q: list, x: list, z: list, extra_done=None):
+    """One predictor-corrector iteration from a strictly feasible (x, z): (x', z', done)."""
+    T = SETTINGS
+    m, n = len(G), len(x)
+    nu = len(blocks)
+    with g.stage("slacks s = h - G x, dual residual r_x = P x + q + G^T z, duality measure mu = s'z / nu"):
+        s = [g.let(f"s{r}", h[r] - _dot(G[r], x)) for r in range(m)]
+        rx = [g.let(f"rx{j}", P[j] * x[j] + q[j] + sympy.Add(*[G[r][j] * z[r] for r in range(m)])) for j in range(n)]
+        mu = g.let("mu", _dot(s, z) / nu)
+        scale = g.let("scale", _max(1, *[s[o] * z[o] for o, _ in blocks]))
+        zmax = g.let("zmax", _max(1, *[sympy.Abs(e) for e in z]))
+        rmax = g.let("rmax", _max(*[sympy.Abs(e) for e in rx]))
+        test = _min(_max(mu / (T["TOL_MU"] * scale), rmax / (T["TOL_R"] * zmax)), mu / (T["FLOOR"] * scale))
+        if extra_done is not None:
+            test = _min(test, extra_done)
+        done = g.let("done", sympy.Piecewise((1, test < 1), (0, True)))
+    with g.stage("Nesterov-Todd scaling of every cone, lambda = W z; G-hat = W^-1 G; H = P + G-hat' G-hat"):
+        sc = [Scaling(g, s[o:o + size], z[o:o + size], f"c{o}") for o, size in blocks]
+        lam = [e for w in sc for e in w.lam]
+        cols = []
+        for j in range(n):
+            col = [G[r][j] for r in range(m)]
+            cols.append([g.let(f"Gh{r}_{j}", e) for r, e in
+                         enumerate([e for w, (o, size) in zip(sc, blocks) for e in w.apply_inverse(col[o:o + size])])])
+        H = [[g.let(f"H{min(a, b)}_{max(a, b)}", (P[a] if a == b else 0) + _dot(cols[a], cols[b])) for b in range(n)]
+             for a in range(n)]
+        solve = _cholesky_solve(g, H, "L")
+
+    def direction(bs: list, rhs_x: list, tag: str):
+        rhs = [g.let(f"{tag}_r{j}", rhs_x[j] - _dot(cols[j], bs)) for j in range(n)]
+        dx = solve(rhs, tag)
+        Ghdx = [_dot([cols[j][r] for j in range(n)], dx) for r in range(m)]
+        ds = [g.let(f"{tag}_ds{r}", -e) for r, e in enumerate(Ghdx)]
+        dz = [g.let(f"{tag}_dz{r}", bs[r] + e) for r, e in enumerate(Ghdx)]
+        return dx, ds, dz
+
+    def ratio(ds, dz):
+        return _max(*[_step_ratio(lam[o:o + size], d[o:o + size]) for o, size in blocks for d in (ds, dz)])
+
+    with g.stage("predictor: the affine-scaling direction (W^-T ds + W dz = -lambda)"):
+        _, ds_a, dz_a = direction([-e for e in lam], [-e for e in rx], "a")
+        alpha_a = g.let("alpha_a", 1 / _max(1, ratio(ds_a, dz_a)))
+        mu_a = _dot([l + alpha_a * d for l, d in zip(lam, ds_a)], [l + alpha_a * d for l, d in zip(lam, dz_a)]) / nu
+        sigma = g.let("sigma", (mu_a / _max(mu, T["TINY"])) ** 3)
+    with g.stage("corrector: lambda o (W^-T ds + W dz) = sigma mu e - lambda o lambda - ds_a o dz_a"):
+        bs = []
+        for (o, size) in blocks:
+            cross = _jordan_product(ds_a[o:o + size], dz_a[o:o + size])
+            target = [sigma * mu * (1 if j == 0 else 0) - c for j, c in enumerate(cross)]
+            bs += [-l + e for l, e in zip(lam[o:o + size], _jordan_divide(g, lam[o:o + size], target, f"jd{o}"))]
+        bs = [g.let(f"bs{r}", e) for r, e in enumerate(bs)]
+        dx, ds, dz = direction(bs, [-(1 - sigma) * e for e in rx], "c")
+        alpha = g.let("alpha", STEP_FRACTION / _max(STEP_FRACTION, ratio(ds, dz)))
+    with g.stage("update x + alpha dx, z + alpha W^-1 dz (unchanged once converged)"):
+        dzu = [e for w, (o, size) in zip(sc, blocks) for e in w.apply_inverse(dz[o:o + size])]
+        keep = done > sympy.Rational(1, 2)
+        x_new = [sympy.Piecewise((a, keep), (a + alpha * d, True)) for a, d in zip(x, dx)]
+        z_new = [sympy.Piecewise((a, keep), (a + alpha * d, True)) for a, d in zip(z, dzu)]
+    return x_new, z_new, done
+
+
+# -- the five kernels -------------------------------------------------------------------------
+def start_point(shape: Shape, p: list):
+    """Phase I's start: y = 0 and t0 = 1 + the least shift making every cone strictly feasible,
+    t >= f_min - alpha_i and t >= |at_i| / mu_i' - alpha_i (the tangential part is unshifted)."""
+    bounds = [sympy.Integer(0)]
+    for i in range(shape.nc):
+        c = shape.contact(p, i)
+        bounds += [shape.f_min(p) - c["alpha"], sympy.sqrt(_dot(c["at"], c["at"])) / c["mu"] - c["alpha"]]
+    return [sympy.Integer(0)] * shape.k + [1 + _max(*bounds)]
+
+
+@dataclass
+class Kernel:
+    """One emitted kernel: a Function over its own graph (inputs are symbol arrays)."""
+
+    fn: object  # model.hand.Function
+    graph: Graph
+
+
+@lru_cache(maxsize=None)
+def kernels(shape: Shape) -> dict[str, Kernel]:
+    """The five kernels of the solver for one problem shape (built once per shape)."""
+    from .hand import Function  # the hand module imports this one
+
+    def syms(name, n):  # element j of input array ``name`` (the C prints it as name[j])
+        return [sympy.Symbol(f"{name}_{j}", real=True) for j in range(n)]
+
+    n1, n2 = shape.state_size(1), shape.state_size(2)
+    m1, m2 = shape.rows(1), shape.rows(2)
+    k, v1 = shape.k, shape.variables(1)
+    b1, b2 = shape.blocks(1), shape.blocks(2)
+    p = syms("p", shape.data_size)
+    x1, x2 = syms("x1", n1), syms("x2", n2)
+    done1, done2 = sympy.Symbol("done1", real=True), sympy.Symbol("done2", real=True)
+    out: dict[str, Kernel] = {}
+
+    def graph():  # no intermediate may take an argument's name
+        g = Graph()
+        g.reserve("p", "x1", "x2", "out", "done1", "done2", *(v.name for v in p + x1 + x2))
+        return g
+
+    def make(name, doc, inputs, outputs, g):
+        fn = Function(name, doc, [], [(a, s, "") for a, s in inputs],
+                      [(a, sympy.Matrix(e) if e else sympy.zeros(0, 1), "") for a, e in outputs])
+        out[name] = Kernel(fn, g)
+
+    g = graph()
+    with g.stage("phase I start: y = 0, t0 strictly feasible, centred duals"):
+        x = [g.let(f"x_start{j}", e) for j, e in enumerate(start_point(shape, p))]
+        G, h, P, q = conic_problem(shape, p, 1)
+        s = [g.let(f"s{r}", h[r] - _dot(G[r], x)) for r in range(m1)]
+        z = centred_duals(g, b1, s, G, P, q, x, "z")
+    make("start", "phase I's first iterate (y, t, z)", [("p", p)], [("x1", x + z)], g)
+
+    g = graph()
+    G, h, P, q = conic_problem(shape, p, 1)
+    x, z, done = ipm_iteration(g, b1, G, h, P, q, x1[:v1], x1[v1:], extra_done=1 + x1[k] + FREEZE)
+    make("step1", "one phase I iteration (min t)", [("p", p), ("x1", x1)], [("x1n", x + z + [done])], g)
+
+    g = graph()
+    with g.stage("phase II start: sigma = 0 if t < 0 else t + margin (1 + t); y from phase I; centred duals"):
+        t = x1[k]
+        sigma = g.let("sigma", sympy.Piecewise((0, t < 0), (t + SHIFT_MARGIN * (1 + t), True)))
+        G, h, P, q = conic_problem(shape, p, 2, sigma)
+        y = x1[:k]
+        s = [g.let(f"s{r}", h[r] - _dot(G[r], y)) for r in range(m2)]
+        z = centred_duals(g, b2, s, G, P, q, y, "z")
+    make("restart", "phase II's first iterate (y, z, sigma)", [("p", p), ("x1", x1)], [("x2", list(y) + z + [sigma])], g)
+
+    g = graph()
+    sigma = x2[-1]
+    G, h, P, q = conic_problem(shape, p, 2, sigma)
+    y, z, done = ipm_iteration(g, b2, G, h, P, q, x2[:k], x2[k:k + m2])
+    make("step2", "one phase II iteration (min |y|^2)", [("p", p), ("x2", x2)], [("x2n", y + z + [sigma, done])], g)
+
+    g = graph()
+    with g.stage("result: y, infeasible (phase I's t >= 0), inaccurate (a phase stopped before its tolerance)"):
+        infeasible = g.let("infeasible", sympy.Piecewise((1, x1[k] >= 0), (0, True)))
+        inaccurate = g.let("inaccurate", _max(1 - done2, infeasible * (1 - done1)))
+    make("finish", "the solution and its status", [("x1", x1), ("x2", x2), ("done1", done1), ("done2", done2)],
+         [("y", list(x2[:k]) + [infeasible, inaccurate])], g)
+    return out
+
+
+def solve_plan(shape: Shape) -> list[tuple]:
+    """The order every backend runs the kernels in."""
+    return [("start",), ("loop", "step1", PHASE_ITERATIONS[1]), ("restart",), ("loop", "step2", PHASE_ITERATIONS[2]),
+            ("finish",)]

@@ -1,0 +1,178 @@
+"""The optimal internal force of spatial hands (issue 12): the generated C's interior-point solve
+against Clarabel's solution of the same second-order cone program written independently, at 200
+random (state, reference, mu_margin, f_min) samples of each spatial example, feasible and
+infeasible ones.
+
+The reference is built here from the C's contact points and normals only: G = [I; (r_i x)] from
+the points, f_A = G^+ W with W = M_o (a, alpha) + (0, omega x I omega) - (m g, 0) from the spec's
+mass and inertia and the commanded acceleration, and the cones in base-frame components,
+(mu' n.f, f - (n.f) n) in Q^4 and n.f >= f_min, over all f_N with G f_N = 0 (no squeeze basis,
+no whitening, no tangent basis).  Tolerances: objective |f_N|^2 within 1e-6 relative (with a
+floor of (1e-6 F_s)^2 for an optimum at f_N = 0), cone residual <= 1e-9 N; infeasible: the
+least violation within 1e-6 relative of Clarabel's, the force then the least-norm one at that
+violation (F_s = rms |f_A,i| + f_min, the solver's documented force scale)."""
+
+from __future__ import annotations
+
+import clarabel
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from rollgen import pipeline
+from rollgen.model import conic
+from rollgen.runtime import quaternion
+from rollgen.runtime.validate import commanded_acceleration
+from rollgen.layout import Layout
+from conftest import SPATIAL_SPECS
+
+SAMPLES = 200
+
+
+def cross(r):
+    return np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]], float)
+
+
+@pytest.fixture(scope="module", params=list(SPATIAL_SPECS))
+def hand(request):
+    model = pipeline.model_for(str(SPATIAL_SPECS[request.param]), internal_force="optimal")
+    path, c, man = pipeline.compiled(model, harness=False)
+    return request.param, model, c, man
+
+
+def samples(model, c, man, n, seed):
+    """n random consistent states, each with a random time on the reference, random extra
+    object accelerations (up to 50 m/s^2, 1500 rad/s^2: some need more friction than any squeeze
+    gives) and random mu_margin (half of them leaving mu' = mu - mu_margin between 0.01 and 0.3),
+    f_min."""
+    rng = np.random.default_rng(seed)
+    xs = pipeline.random_states_for(model, n, seed=seed)
+    base = np.array([p["default"] for p in man["params"]])
+    names = [p["name"] for p in man["params"]]
+    lay = Layout.from_manifest(man)
+    mu = man["mu"]
+    for x in xs:
+        params = base.copy()
+        params[names.index("mu_margin")] = rng.choice([0.05, mu - 10 ** rng.uniform(-2, -0.5)])  # mu' 0.01..0.3
+        params[names.index("f_min")] = rng.choice([0.1, 0.0, rng.uniform(0, 3)])
+        ref = c.reference(rng.uniform(0, 6.3), params)
+        ref[lay.ref["accel_d"]] += rng.normal(size=6) * 10 ** rng.uniform(-1, 1.7) * np.r_[1, 1, 1, 30, 30, 30]
+        yield x, ref, params
+
+
+def reference_problem(model, man, c, x, ref, params):
+    """(G, f_A, normals, mu', f_min, F_s) written independently of rollgen's staging."""
+    lay = Layout.from_manifest(man)
+    names = [p["name"] for p in man["params"]]
+    fr = c.contact_frames(x, params).reshape(-1, 6)
+    pts, nrm = fr[:, :3], fr[:, 3:]
+    pos = x[lay.state["position"]]
+    G = np.hstack([np.vstack([np.eye(3), cross(p - pos)]) for p in pts])
+    spec = model.spec
+    m = float(spec.object_mass)
+    R = quaternion.rotation(x[lay.state["orientation"]])
+    I_w = R @ np.array(spec.object_inertia.matrix(), float) @ R.T
+    w = x[lay.state["angular_velocity"]]
+    A = commanded_acceleration(lay, x, ref, params[names.index("kp")], params[names.index("kv")])
+    W = np.r_[m * A[:3], I_w @ A[3:] + np.cross(w, I_w @ w)] - np.r_[m * np.array(spec.gravity, float), 0, 0, 0]
+    fA = np.linalg.pinv(G) @ W
+    mu_eff = man["mu"] - params[names.index("mu_margin")]
+    f_min = params[names.index("f_min")]
+    F_s = np.sqrt(fA @ fA / len(pts) + f_min ** 2)
+    return G, fA, nrm, mu_eff, f_min, F_s
+
+
+def clarabel_solve(P, q, A, b, cones):
+    st = clarabel.DefaultSettings()
+    st.verbose = False
+    st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = 1e-12
+    sol = clarabel.DefaultSolver(sp.csc_matrix(P), q, sp.csc_matrix(A), b, cones, st).solve()
+    assert str(sol.status) in ("Solved", "AlmostSolved"), sol.status
+    return np.array(sol.x)
+
+
+def cone_rows(G, fA, nrm, mu_eff, f_min, nv, shift_col=None, shift=0.0):
+    """Clarabel's A, b, cones (s = b - A v) for f = fA + f_N(v), v = (f_N, [t]): G f_N = 0,
+    n.f + t >= f_min, (mu' (n.f + t), f - (n.f) n) in Q^4."""
+    nc = len(nrm)
+    rows, b, cones = [], [], [clarabel.ZeroConeT(6)]
+    rows.append(np.hstack([G, np.zeros((6, nv - 3 * nc))]))
+    b.append(np.zeros(6))
+    lin_A, lin_b = [], []
+    soc_A, soc_b = [], []
+    for i, n in enumerate(nrm):
+        sel = np.zeros((3, nv))
+        sel[:, 3 * i:3 * i + 3] = np.eye(3)
+        fa = fA[3 * i:3 * i + 3]
+        tcol = np.zeros(nv)
+        if shift_col is not None:
+            tcol[shift_col] = 1.0
+        lin_A.append(-(n @ sel) - tcol)
+        lin_b.append(n @ fa + shift - f_min)
+        P = np.eye(3) - np.outer(n, n)
+        soc_A.append(np.vstack([-mu_eff * (n @ sel + tcol), -(P @ sel)]))
+        soc_b.append(np.r_[mu_eff * (n @ fa + shift), P @ fa])
+    rows.append(np.array(lin_A))
+    b.append(np.array(lin_b))
+    cones.append(clarabel.NonnegativeConeT(nc))
+    for Ai, bi in zip(soc_A, soc_b):
+        rows.append(Ai)
+        b.append(bi)
+        cones.append(clarabel.SecondOrderConeT(4))
+    return np.vstack(rows), np.concatenate(b), cones
+
+
+def violation(fN, fA, nrm, mu_eff, f_min):
+    """The least normal shift t that puts every contact force in its cone (<= 0: inside)."""
+    f = (fA + fN).reshape(-1, 3)
+    fn = np.einsum("ij,ij->i", f, nrm)
+    ft = np.linalg.norm(f - fn[:, None] * nrm, axis=1)
+    return float(np.max(np.maximum(f_min - fn, ft / mu_eff - fn)))
+
+
+def test_optimal_internal_force_equals_clarabel(hand):
+    name, model, c, man, = hand
+    code = {k: v["code"] for k, v in man["status"].items()}
+    kinds = {"feasible": 0, "infeasible": 0}
+    for x, ref, params in samples(model, c, man, SAMPLES, seed=11):
+        status, (fN,) = c.call("internal_force", x, ref, params)
+        G, fA, nrm, mu_eff, f_min, F_s = reference_problem(model, man, c, x, ref, params)
+        nv = 3 * len(nrm)
+        assert np.max(np.abs(G @ fN)) <= 1e-12 * max(1.0, F_s)
+        # phase I reference: min t over |f_N| <= R F_s
+        A, b, cones = cone_rows(G, fA, nrm, mu_eff, f_min, nv + 1, shift_col=nv)
+        A = np.vstack([A, np.zeros((1, nv + 1)), np.hstack([-np.eye(nv), np.zeros((nv, 1))])])
+        b = np.r_[b, conic.BALL_RADIUS * F_s, np.zeros(nv)]
+        cones.append(clarabel.SecondOrderConeT(nv + 1))
+        t_star = clarabel_solve(np.zeros((nv + 1, nv + 1)), np.r_[np.zeros(nv), 1.0], A, b, cones)[-1]
+        feasible = t_star < 0
+        shift = 0.0 if feasible else t_star + conic.SHIFT_MARGIN * (F_s + t_star)
+        A, b, cones = cone_rows(G, fA, nrm, mu_eff, f_min, nv, shift=shift)
+        ref_fN = clarabel_solve(2 * np.eye(nv), np.zeros(nv), A, b, cones)
+        obj, ref_obj = fN @ fN, ref_fN @ ref_fN
+        where = f"{name}: x={x[:3]}, mu'={mu_eff:.3g}, f_min={f_min:.3g}, t*={t_star:.3g}, status {status}"
+        assert abs(obj - ref_obj) <= 1e-6 * max(ref_obj, (1e-6 * F_s) ** 2), where
+        if feasible:
+            kinds["feasible"] += 1
+            assert status in (code["OK"], code["INACCURATE_INTERNAL_FORCE"]), where
+            assert violation(fN, fA, nrm, mu_eff, f_min) <= 1e-9, where  # inside every cone
+        else:
+            kinds["infeasible"] += 1
+            assert status == code["INFEASIBLE_INTERNAL_FORCE"], where
+            assert violation(fN, fA, nrm, mu_eff, f_min) == pytest.approx(t_star, rel=2e-6, abs=2e-6 * F_s), where
+    assert kinds["feasible"] >= 100 and kinds["infeasible"] >= 5, kinds
+
+
+def test_consistency_casadi_and_float_builds_of_the_spatial_solver(hand):
+    """Consistency checks (the same kernels through other printers): CasADi's call nodes against
+    the C to the solver's agreement tolerance, and the float C build against the double one to
+    1e-3 of the force scale."""
+    name, model, c, man = hand
+    fns = pipeline.casadi_for(model)
+    _, c32, _ = pipeline.compiled(model, "float", harness=False)
+    for x, ref, params in list(samples(model, c, man, 10, seed=5)):
+        st, (f64,) = c.call("internal_force", x, ref, params)
+        scale = max(1.0, np.max(np.abs(f64)))
+        np.testing.assert_allclose(np.array(fns["internal_force"](x, ref, params)).ravel(), f64, atol=1e-7 * scale)
+        st32, (f32,) = c32.call("internal_force", x, ref, params)
+        assert np.max(np.abs(f32 - f64)) <= 1e-3 * scale, (st, st32)
