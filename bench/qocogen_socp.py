@@ -334,7 +334,7 @@ def arm_run(elf: Path, build: Path, timeout: float = 600) -> dict:
     if line is None or len(line) != 5:
         raise RollgenError(f"the firmware printed no result (exit status {r.returncode}):\n{r.stdout[-2000:]}"
                            f"\n{r.stderr[-2000:]}")
-    regions, total, empty = (int(v) for v in counts.read_text().split())
+    regions, total, empty = (int(v) for v in counts.read_text().split()[:3])
     if regions != 2:
         raise RollgenError(f"the counting plugin saw {regions} marked regions, expected 2")
     y = np.array([struct.unpack("<d", struct.pack("<Q", int(v, 16)))[0] for v in line[2:]])

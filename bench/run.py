@@ -1,8 +1,9 @@
 """rollgen benchmarks (numbers for the README; not a test).
 
-    python bench/run.py [--iters N] [--json FILE]
+    python bench/run.py [--iters N] [--json FILE] [--hands a,b] [--modes heuristic,optimal]
 
-For each memo hand, on the same seeded random consistent states, in one run:
+For each shipped hand (and internal-force mode: the spec's by default), on the same seeded random
+consistent states, in one run:
 - derivation and emission time;
 - ns per call of NAME_control: rollgen's C in a C loop (-O2), and the SymPy model through
   lambdify + NumPy (called per state);
@@ -125,14 +126,20 @@ def main() -> int:
     ap.add_argument("--iters", type=int, default=200000)
     ap.add_argument("--json", default=None)
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--hands", default=",".join(HANDS), help="comma-separated shipped hands (default: all)")
+    ap.add_argument("--modes", default=None, help="comma-separated internal-force modes (default: the spec's)")
     args = ap.parse_args()
     rows = []
+    runs = [(h, m) for h in args.hands.split(",") for m in (args.modes.split(",") if args.modes else [None])]
     with tempfile.TemporaryDirectory() as tmpd:
         tmp = Path(tmpd)
-        for name in HANDS:
+        for name, mode in runs:
             spec = load_spec(ROOT / "specs" / f"{name}.yaml")
             t0 = time.perf_counter()
-            model = pipeline.model_for(spec)
+            model = pipeline.model_for(spec, internal_force=mode)
+            label = f"{name} ({model.internal_force})"
+            tmp = Path(tmpd) / model.internal_force
+            tmp.mkdir(exist_ok=True)
             t1 = time.perf_counter()
             pipeline.c_files(model)
             t2 = time.perf_counter()
@@ -158,11 +165,12 @@ def main() -> int:
             traj, summary = simulate(path, man, x0, params, 1e-3, spec.duration)
             t3 = time.perf_counter()
             r = subprocess.run([sys.executable, "-m", "rollgen", "simulate", str(ROOT / "specs" / f"{name}.yaml"),
-                                "--out", str(tmp / f"sim_{name}")], capture_output=True, text=True, cwd=ROOT)
+                                "--internal-force", model.internal_force, "--out", str(tmp / f"sim_{name}")],
+                               capture_output=True, text=True, cwd=ROOT)
             cmd_wall = time.perf_counter() - t3
             assert r.returncode == 0, r.stderr
             rows.append({
-                "hand": name, "derive_s": t1 - t0, "emit_s": t2 - t1, "emit_casadi_s": t2c - t2,
+                "hand": label, "derive_s": t1 - t0, "emit_s": t2 - t1, "emit_casadi_s": t2c - t2,
                 "c_control_ns": c_ns, "casadi_c_control_ns": cas_ns, "ratio_vs_casadi_c": c_ns / cas_ns,
                 "casadi_vm_control_ns": vm_ns, "c_control_instructions": c_ir, "casadi_c_control_instructions": cas_ir,
                 "lambdify_control_ns": lam_ns, "speedup_vs_lambdify": lam_ns / c_ns,

@@ -300,7 +300,7 @@ def cmd_firmware(args) -> int:
         raise RollgenError("--samples must be >= 1")
     out = Path(args.out or Path("out") / "firmware" / load_spec(args.spec).name)
     check_target(out, "--out", "firmware")
-    hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
+    hand = prepare(args.spec, internal_force=args.internal_force, progress=_progress(sys.stderr.isatty()))
     spec, model, c, man, params, x0 = hand.spec, hand.model, hand.c, hand.man, hand.params, hand.x0
     traj, summ = run_closed_loop(hand, params, x0, spec.duration, 1e-3, Limits())
     if summ["stop"]:
@@ -323,8 +323,10 @@ def cmd_firmware(args) -> int:
     print(f"  stack {doc['stack_bytes']} B, worst call chain"
           f"{'' if doc['stack_bound_exact'] else ' (NOT a bound: ' + '; '.join(doc['stack_bound_notes']) + ')'}: "
           f"{doc['worst_stack_chain_text']}")
-    print(f"  {doc['instructions_per_control_call']:.0f} instructions per {spec.name}_control call "
-          f"(= {doc['instructions_per_control_call'] / 168:.1f} us at 168 MHz if one instruction per cycle)")
+    print(f"  {doc['instructions_per_control_call']:.0f} instructions per {spec.name}_control call on average, "
+          f"{doc['max_instructions_per_control_call']} at most "
+          f"(= {doc['instructions_per_control_call'] / 168:.1f} us at 168 MHz if one instruction per cycle; "
+          f"internal force {model.internal_force})")
     print(f"wrote {out}/report.json, {out}/{doc['elf']}")
     return 0 if doc["exit_status"] == 0 and doc["nonzero_status_samples"] == 0 else 1
 
@@ -463,6 +465,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("spec", help="hand spec (YAML)")
     s.add_argument("--out", default=None, help="output folder (default: out/firmware/NAME)")
     s.add_argument("--samples", type=int, default=120, help="states from the host simulation (default 120)")
+    s.add_argument("--internal-force", choices=["none", "heuristic", "optimal"], default=None,
+                   help="the internal-force mode of the controller (default: the spec's)")
     s.set_defaults(func=cmd_firmware)
 
     s = sub.add_parser("reproduce", help="the memo's Section 5: both hands with f_N = 0, heuristic and optimal")

@@ -1,7 +1,6 @@
 """``rollgen reproduce``: the memo's Section 5 experiments (Figures 5.1-5.4) -- both example
 hands with f_N = 0, with the heuristic grasping force and with the optimal internal force --
-and the same experiment on the spatial example hands (f_N = 0 and heuristic; the optimal
-internal force of spatial hands is issue 12), with pictures and a report."""
+and the same experiment on the spatial example hands, with pictures and a report."""
 
 from __future__ import annotations
 
@@ -18,7 +17,6 @@ from .runtime.simulate import Limits, describe_stop, write_outputs
 HANDS = ["two_finger_ellipse", "three_finger_rail"]
 SPATIAL_HANDS = ["three_finger_ball", "three_finger_ellipsoid"]
 MODES = {"none": "f_N = 0", "heuristic": "heuristic grasp force", "optimal": "optimal internal force"}
-SPATIAL_MODES = ("none", "heuristic")
 # the memo's figure of each run (ERRATA E5: its second run of example 2 is Figure 5.4)
 FIGURES = {("two_finger_ellipse", "none"): "memo Figure 5.1", ("two_finger_ellipse", "heuristic"): "memo Figure 5.2",
            ("three_finger_rail", "none"): "memo Figure 5.3", ("three_finger_rail", "heuristic"): "memo Figure 5.4"}
@@ -48,7 +46,7 @@ def _fmt(v: float) -> str:
 
 def reproduce(out: Path, specs: Path, progress: bool = True, gif: bool = True) -> dict:
     results: dict = {}
-    runs = [(h, m) for h in HANDS for m in MODES] + [(h, m) for h in SPATIAL_HANDS for m in SPATIAL_MODES]
+    runs = [(h, m) for h in HANDS for m in MODES] + [(h, m) for h in SPATIAL_HANDS for m in MODES]
     for hand, mode in runs:
         spec = specs / f"{hand}.yaml"
         if not spec.exists():
@@ -66,11 +64,11 @@ def reproduce(out: Path, specs: Path, progress: bool = True, gif: bool = True) -
         lines += _hand_section(results, hand, list(MODES), gif, spatial=False)
     lines += ["# The same experiment in space", "",
               "The spatial example hands (docs/interface.md §7.4) follow their 2π s motion under gravity with",
-              "f_N = 0 and with the heuristic grasp force (the optimal internal force of spatial hands, an SOCP,",
-              "is not yet available). Without a grasp force the fingers would have to carry the weight by",
-              "friction alone: every contact leaves its cone.", ""]
+              "f_N = 0, with the heuristic grasp force and with the optimal internal force (there a second-order",
+              "cone program: |f_t| ≤ (μ − μ_margin) f_n is a circular cone). Without a grasp force the fingers",
+              "would have to carry the weight by friction alone: every contact leaves its cone.", ""]
     for hand in SPATIAL_HANDS:
-        lines += _hand_section(results, hand, list(SPATIAL_MODES), gif, spatial=True)
+        lines += _hand_section(results, hand, list(MODES), gif, spatial=True)
     (out / "report.md").write_text("\n".join(lines) + "\n")
     return results
 

@@ -255,8 +255,15 @@ def test_reproduce_memo_section_5(reproduced, hand):
 @pytest.mark.parametrize("hand", ["three_finger_ball", "three_finger_ellipsoid"])
 def test_reproduce_spatial_hands(reproduced, hand):
     """The spatial example hands under gravity: f_N = 0 leaves every cone all the time, the heuristic
-    grasp force stays inside them with every contact pressed (min f_n > 0); the pictures exist."""
-    s = {m: json.loads((reproduced / hand / m / "summary.json").read_text()) for m in ("none", "heuristic")}
+    grasp force stays inside them with every contact pressed (min f_n > 0), and the optimal one
+    keeps every contact inside its tightened cone (friction ratio <= (mu - mu_margin) / mu) and
+    f_n >= f_min at every step with less internal force on average; the pictures exist."""
+    s = {m: json.loads((reproduced / hand / m / "summary.json").read_text()) for m in ("none", "heuristic", "optimal")}
+    opt = s["optimal"]
+    assert opt["infeasible_internal_force_steps"] == 0 and opt["fraction_outside_cone"] == 0
+    assert max(opt["worst_friction_ratio"]) <= (0.6 - 0.05) / 0.6 + 1e-9
+    assert opt["min_normal_force"] >= 0.1 - 1e-9
+    assert opt["mean_internal_force"] < s["heuristic"]["mean_internal_force"]
     assert s["none"]["fraction_outside_cone"] == 1.0
     assert max(s["heuristic"]["worst_friction_ratio"]) < 0.5 and s["heuristic"]["fraction_outside_cone"] == 0
     assert s["heuristic"]["min_normal_force"] > 1.0

@@ -165,14 +165,24 @@ def test_optimal_internal_force_equals_clarabel(hand):
 
 def test_consistency_casadi_and_float_builds_of_the_spatial_solver(hand):
     """Consistency checks (the same kernels through other printers): CasADi's call nodes against
-    the C to the solver's agreement tolerance, and the float C build against the double one to
-    1e-3 of the force scale."""
+    the C to the solver's agreement tolerance, and the float C build against the double one: the
+    same status, f_N to 1e-3 of its size when feasible, the least violation to what a 1e-3 force
+    error allows when not (the least-norm force at that violation is ill-conditioned: the
+    admissible set is a sliver)."""
     name, model, c, man = hand
     fns = pipeline.casadi_for(model)
     _, c32, _ = pipeline.compiled(model, "float", harness=False)
-    for x, ref, params in list(samples(model, c, man, 10, seed=5)):
+    code = {k: v["code"] for k, v in man["status"].items()}
+    for x, ref, params in list(samples(model, c, man, 20, seed=5)):
         st, (f64,) = c.call("internal_force", x, ref, params)
         scale = max(1.0, np.max(np.abs(f64)))
         np.testing.assert_allclose(np.array(fns["internal_force"](x, ref, params)).ravel(), f64, atol=1e-7 * scale)
         st32, (f32,) = c32.call("internal_force", x, ref, params)
-        assert np.max(np.abs(f32 - f64)) <= 1e-3 * scale, (st, st32)
+        assert st32 == st, (st, st32)
+        if st == code["OK"]:
+            assert np.max(np.abs(f32 - f64)) <= 1e-3 * scale
+        else:
+            # a force error of 1e-3 |f| moves the violation |f_t| / mu' - f_n by up to 1e-3 |f| / mu'
+            G, fA, nrm, mu_eff, f_min, F_s = reference_problem(model, man, c, x, ref, params)
+            tol = 1e-3 * (F_s + np.max(np.abs(fA + f64))) / mu_eff
+            assert abs(violation(f32, fA, nrm, mu_eff, f_min) - violation(f64, fA, nrm, mu_eff, f_min)) <= tol

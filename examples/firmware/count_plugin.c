@@ -1,7 +1,7 @@
 /*
  * QEMU TCG plugin (host-built) that counts the guest instructions executed between two marker
  * functions: counting starts when the instruction at `begin=ADDR` executes and stops at
- * `end=ADDR`. Writes "regions instructions instructions-of-the-last-region" to `out=FILE` when
+ * `end=ADDR`. Writes "regions instructions instructions-of-the-last-region most-in-one-region" to `out=FILE` when
  * QEMU exits. Used by
  * `rollgen firmware` to count the instructions of each NAME_control call exactly (QEMU models no
  * cycles). Debian's QEMU supports plugins but ships no header, so the few API entry points used
@@ -37,12 +37,19 @@ uint64_t qemu_plugin_insn_vaddr(const struct qemu_plugin_insn *insn);
 
 __attribute__((visibility("default"))) int qemu_plugin_version = 1;
 
-static uint64_t begin_addr, end_addr, count, regions, region_start, last_region;
+static uint64_t begin_addr, end_addr, count, regions, region_start, last_region, max_region;
 static int counting;
 static const char *out_path = "count.txt";
 
 static void on_begin(unsigned int vcpu, void *u) { (void)vcpu; (void)u; counting = 1; ++regions; region_start = count; }
-static void on_end(unsigned int vcpu, void *u) { (void)vcpu; (void)u; counting = 0; last_region = count - region_start; }
+static void on_end(unsigned int vcpu, void *u)
+{
+    (void)vcpu;
+    (void)u;
+    counting = 0;
+    last_region = count - region_start;
+    if (last_region > max_region) max_region = last_region;
+}
 static void on_insn(unsigned int vcpu, void *u) { (void)vcpu; (void)u; count += (uint64_t)counting; }
 
 static void on_translate(qemu_plugin_id_t id, struct qemu_plugin_tb *tb)
@@ -66,7 +73,7 @@ static void on_qemu_exit(qemu_plugin_id_t id, void *u)
     (void)id;
     (void)u;
     if (f) {
-        fprintf(f, "%" PRIu64 " %" PRIu64 " %" PRIu64 "\n", regions, count, last_region);
+        fprintf(f, "%" PRIu64 " %" PRIu64 " %" PRIu64 " %" PRIu64 "\n", regions, count, last_region, max_region);
         fclose(f);
     }
 }

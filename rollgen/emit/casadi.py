@@ -138,6 +138,13 @@ class SXTranslator:
             for val, cond in reversed(e.args[:-1]):
                 out = ca.if_else(self(cond), self(val), out)
             return out
+        if isinstance(e, (sympy.And, sympy.Or)):
+            op = ca.logic_and if isinstance(e, sympy.And) else ca.logic_or
+            args = [self(a) for a in e.args]
+            out = args[0]
+            for a in args[1:]:
+                out = op(out, a)
+            return out
         if isinstance(e, sympy.core.relational.Relational):
             lhs, rhs = self(e.lhs), self(e.rhs)
             ops = {">=": lambda a, b: a >= b, ">": lambda a, b: a > b, "<=": lambda a, b: a <= b, "<": lambda a, b: a < b}

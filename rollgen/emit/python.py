@@ -42,7 +42,8 @@ def lambdify_program(graph: Graph, args: list, outputs: list[sympy.Matrix], subs
 def conic_solver(shape: conic.Shape) -> Callable:
     """The internal-force solver of ``shape`` in Python: the kernels of model/conic.py, run in
     ``conic.solve_plan`` order with the double settings (stopping once a phase has converged,
-    as the C does).  ``solve(p) -> (y, infeasible, inaccurate)``."""
+    as the C does).  ``solve(p) -> (y, infeasible, inaccurate)``; ``solve.iterations`` then holds
+    the iterations each phase took."""
     subs = {sym: conic.TOLERANCES["double"][name] for name, sym in conic.SETTINGS.items()}
     fns = {name: lambdify_program(k.graph, [a for _, a, _ in k.fn.inputs], [m for _, m, _ in k.fn.outputs], subs)
            for name, k in conic.kernels(shape).items()}
@@ -56,13 +57,14 @@ def conic_solver(shape: conic.Shape) -> Callable:
             if step[0] == "loop":
                 _, name, count = step
                 x = x1 if name == "step1" else x2
-                d = 0.0
+                d, used = 0.0, 0
                 for _ in range(count):
                     out = fns[name](p, x)[0].ravel()
                     x, d = out[:-1], out[-1]
                     if d > 0.5:
                         break
-                done[name] = d
+                    used += 1
+                done[name], solve.iterations[name] = d, used
                 if name == "step1":
                     x1 = x
                 else:
@@ -72,6 +74,7 @@ def conic_solver(shape: conic.Shape) -> Callable:
         y = fns["finish"](x1, x2, done["step1"], done["step2"])[0].ravel()
         return y[:shape.k], y[shape.k], y[shape.k + 1]
 
+    solve.iterations = {}
     return solve
 
 

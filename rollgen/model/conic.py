@@ -19,7 +19,7 @@ predictor-corrector with Nesterov-Todd scaling, the method of CVXOPT's coneqp, E
   It starts from y = 0 and a t that makes every cone strictly feasible, and stops as soon as
   t < -``FREEZE`` (strictly feasible with a margin).
 * Phase II minimises |y|^2 with the cones shifted by sigma = 0 when phase I found t < 0,
-  else by sigma = t* + ``SHIFT_MARGIN`` (1 + t*) (infeasible: the least-norm force whose worst
+  else by sigma = t* + SHIFT_MARGIN (1 + t*) (10^-6 in double, 10^-3 in float; infeasible: the least-norm force whose worst
   violation is within a hair of the least possible).  It starts from phase I's point, which is
   strictly inside, and stays primal feasible at every iterate (the slacks are h - G x), so its
   output is strictly inside the (shifted) cones whatever the iteration count.
@@ -31,10 +31,12 @@ the problem's own scale) is returned unchanged, and callers may stop there.
 
 Kernels (each a ``Function`` over its own ``Graph``):
     start(p) -> x1                    phase I's first iterate
-    step1(p, x1) -> (x1', done)       one phase I iteration
+    step1(p, x1) -> (x1', flag)       one phase I iteration
     restart(p, x1) -> x2              phase II's first iterate (sigma carried in x2)
-    step2(p, x2) -> (x2', done)       one phase II iteration
-    finish(p, x1, x2, done) -> (y, infeasible, inaccurate)
+    step2(p, x2) -> (x2', flag)       one phase II iteration
+    finish(x1, x2, flag1, flag2) -> (y, infeasible, inaccurate)
+flag: 0 stepped, 1 converged (x unchanged), 2 the step would leave the cones by rounding (x
+unchanged; the phase stops there, inaccurate).  Callers stop a phase at the first nonzero flag.
 
 The opaque node ``ConicSolve(i, nc, dt, k, *p)`` stands for one solve in a hand's graph.
 """
@@ -52,14 +54,18 @@ from .graph import Graph
 # source defines them as overridable macros; CasADi and Python use the double values.
 BALL_RADIUS = 1000.0  # phase I: |y| <= R, the least violation is sought among |f_N| <= R F_s
 FREEZE = 0.1  # phase I stops once t < -FREEZE: a strictly feasible point with margin 0.1 F_s
-SHIFT_MARGIN = 1e-6  # infeasible: phase II's shift sigma = t* + SHIFT_MARGIN (1 + t*)
 STEP_FRACTION = 0.99  # fraction of the step to the cone boundary
+NEAR = 100.0  # a step that rounding would take outside ends a phase as converged once mu < NEAR TOL_MU scale
 MU0_FRACTION = 0.1  # first duals: centred, at mu0 = max(least squares, 1, 0.1 max s)
 PHASE_ITERATIONS = {1: 20, 2: 25}  # at most this many iterations per phase
-TOLERANCES = {  # converged: mu < TOL_MU * scale and |r_x| < TOL_R * max(1, |z|), or mu < FLOOR * scale
-    "double": {"TOL_MU": 1e-11, "TOL_R": 1e-9, "FLOOR": 1e-14, "TINY": 1e-30, "DET_FLOOR": 1e-15},
-    "float": {"TOL_MU": 1e-5, "TOL_R": 1e-4, "FLOOR": 1e-7, "TINY": 1e-30, "DET_FLOOR": 1e-7},
+TOLERANCES = {  # converged: mu < TOL_MU * scale and |r_x| < TOL_R * max(1, |z|), or mu < FLOOR * scale;
+    # infeasible: phase II's shift sigma = t* + SHIFT_MARGIN (1 + t*) (wide enough for the precision)
+    "double": {"TOL_MU": 1e-11, "TOL_R": 1e-9, "FLOOR": 1e-14, "TINY": 1e-30, "DET_FLOOR": 1e-15,
+               "SHIFT_MARGIN": 1e-6},
+    "float": {"TOL_MU": 1e-5, "TOL_R": 1e-4, "FLOOR": 1e-7, "TINY": 1e-30, "DET_FLOOR": 1e-7,
+              "SHIFT_MARGIN": 1e-3},
 }
+SHIFT_MARGIN = TOLERANCES["double"]["SHIFT_MARGIN"]
 SETTINGS = {name: sympy.Symbol(f"IPM_{name}", positive=True) for name in TOLERANCES["double"]}
 
 
@@ -287,7 +293,7 @@ def centred_duals(g: Graph, blocks, s: list, G: list, P: list, q: list, x: list,
 
 
 def ipm_iteration(g: Graph, blocks, G: list, h: list, P: list, q: list, x: list, z: list, extra_done=None):
-    """One predictor-corrector iteration from a strictly feasible (x, z): (x', z', done)."""
+    """One predictor-corrector iteration from a strictly feasible (x, z): (x', z', flag)."""
     T = SETTINGS
     m, n = len(G), len(x)
     nu = len(blocks)
@@ -339,12 +345,27 @@ def ipm_iteration(g: Graph, blocks, G: list, h: list, P: list, q: list, x: list,
         bs = [g.let(f"bs{r}", e) for r, e in enumerate(bs)]
         dx, ds, dz = direction(bs, [-(1 - sigma) * e for e in rx], "c")
         alpha = g.let("alpha", STEP_FRACTION / _max(STEP_FRACTION, ratio(ds, dz)))
-    with g.stage("update x + alpha dx, z + alpha W^-1 dz (unchanged once converged)"):
+    with g.stage("update x + alpha dx, z + alpha W^-1 dz; kept when converged (flag 1) or when the new "
+                 "point is not strictly inside the cones (rounding; flag 2)"):
         dzu = [e for w, (o, size) in zip(sc, blocks) for e in w.apply_inverse(dz[o:o + size])]
-        keep = done > sympy.Rational(1, 2)
-        x_new = [sympy.Piecewise((a, keep), (a + alpha * d, True)) for a, d in zip(x, dx)]
-        z_new = [sympy.Piecewise((a, keep), (a + alpha * d, True)) for a, d in zip(z, dzu)]
-    return x_new, z_new, done
+        x_try = [g.let(f"xt{j}", a + alpha * d) for j, (a, d) in enumerate(zip(x, dx))]
+        z_try = [g.let(f"zt{r}", a + alpha * d) for r, (a, d) in enumerate(zip(z, dzu))]
+        s_try = [g.let(f"st{r}", h[r] - _dot(G[r], x_try)) for r in range(m)]
+        inside = []
+        for o, size in blocks:
+            for v in (s_try[o:o + size], z_try[o:o + size]):
+                inside.append(v[0] > 0)
+                if size > 1:
+                    inside.append(v[0] ** 2 - _dot(v[1:], v[1:]) > -T["DET_FLOOR"] * v[0] ** 2)
+        ok = g.let("inside", sympy.Piecewise((1, sympy.And(*inside)), (0, True)))
+        # a step rounding would take outside, once mu is within NEAR of the tolerance, ends the phase as converged
+        near = mu < NEAR * T["TOL_MU"] * scale
+        flag = g.let("flag", sympy.Piecewise((1, done > sympy.Rational(1, 2)), (0, ok > sympy.Rational(1, 2)),
+                                             (1, near), (2, True)))
+        take = flag < sympy.Rational(1, 2)
+        x_new = [sympy.Piecewise((b, take), (a, True)) for a, b in zip(x, x_try)]
+        z_new = [sympy.Piecewise((b, take), (a, True)) for a, b in zip(z, z_try)]
+    return x_new, z_new, flag
 
 
 # -- the five kernels -------------------------------------------------------------------------
@@ -409,7 +430,7 @@ def kernels(shape: Shape) -> dict[str, Kernel]:
     g = graph()
     with g.stage("phase II start: sigma = 0 if t < 0 else t + margin (1 + t); y from phase I; centred duals"):
         t = x1[k]
-        sigma = g.let("sigma", sympy.Piecewise((0, t < 0), (t + SHIFT_MARGIN * (1 + t), True)))
+        sigma = g.let("sigma", sympy.Piecewise((0, t < 0), (t + SETTINGS["SHIFT_MARGIN"] * (1 + t), True)))
         G, h, P, q = conic_problem(shape, p, 2, sigma)
         y = x1[:k]
         s = [g.let(f"s{r}", h[r] - _dot(G[r], y)) for r in range(m2)]
@@ -423,9 +444,10 @@ def kernels(shape: Shape) -> dict[str, Kernel]:
     make("step2", "one phase II iteration (min |y|^2)", [("p", p), ("x2", x2)], [("x2n", y + z + [sigma, done])], g)
 
     g = graph()
-    with g.stage("result: y, infeasible (phase I's t >= 0), inaccurate (a phase stopped before its tolerance)"):
+    with g.stage("result: y, infeasible (phase I's t >= 0), inaccurate (a phase stopped before its tolerance: "
+                 "flag 0 at the iteration limit, 2 at a rejected step)"):
         infeasible = g.let("infeasible", sympy.Piecewise((1, x1[k] >= 0), (0, True)))
-        inaccurate = g.let("inaccurate", _max(1 - done2, infeasible * (1 - done1)))
+        inaccurate = g.let("inaccurate", _max(sympy.Abs(1 - done2), infeasible * sympy.Abs(1 - done1)))
     make("finish", "the solution and its status", [("x1", x1), ("x2", x2), ("done1", done1), ("done2", done2)],
          [("y", list(x2[:k]) + [infeasible, inaccurate])], g)
     return out

@@ -576,11 +576,11 @@ def build_and_run(name: str, c_files: dict[str, str], states: np.ndarray, refs: 
                              f"(exit status {r.returncode}):\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
     status = np.array([int(ln.split()[0][1:]) for ln in lines])
     tau = np.array([[struct.unpack("<f", struct.pack("<I", int(h, 16)))[0] for h in ln.split()[1:]] for ln in lines])
-    regions, total, last = (int(v) for v in counts.read_text().split())
+    regions, total, last, most = (int(v) for v in counts.read_text().split())
     sec = _sections(elf)
     su = _stack_usage(build, name)
     return {"exit_status": r.returncode, "status": status, "tau": tau, "regions": regions, "instructions": total,
-            "empty_region": last, "sections": sec, "stack": su, "stack_analysis": stack, "elf": elf}
+            "empty_region": last, "most_in_one_region": most, "sections": sec, "stack": su, "stack_analysis": stack, "elf": elf}
 
 
 def report(name: str, raw: dict, host_tau: np.ndarray) -> dict:
@@ -612,6 +612,7 @@ def report(name: str, raw: dict, host_tau: np.ndarray) -> dict:
         "heap_bytes": 0,
         "heap_bytes_how": HEAP_NOTE,
         "instructions_per_control_call": float(per_call),
+        "max_instructions_per_control_call": int(raw["most_in_one_region"] - 2 * raw["empty_region"]),
         "samples": int(n),
         "max_rel_err_vs_host": float(np.max(rel)),
         "nonzero_status_samples": int(np.sum(raw["status"] != 0)),
