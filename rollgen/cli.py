@@ -328,6 +328,11 @@ def cmd_firmware(args) -> int:
           f"(= {doc['instructions_per_control_call'] / 168:.1f} us at 168 MHz if one instruction per cycle; "
           f"internal force {model.internal_force})")
     print(f"wrote {out}/report.json, {out}/{doc['elf']}")
+    if doc["nonzero_status_samples"]:
+        codes = {v["code"]: k for k, v in man["status"].items()}
+        seen = ", ".join(f"{codes.get(int(st), st)} ({int(st)}) at {n}" for st, n in doc["status_counts"].items())
+        print(f"FAILED: {doc['nonzero_status_samples']} of {doc['samples']} samples returned a nonzero status on the "
+              f"target: {seen}", file=sys.stderr)
     return 0 if doc["exit_status"] == 0 and doc["nonzero_status_samples"] == 0 else 1
 
 

@@ -30,7 +30,7 @@ static void put_hex(uint32_t v, char *out)
 int main(void)
 {
     int k, i, failures = 0;
-    char line[4 + 9 * RG_NQ + 2]; /* "sN", then " xxxxxxxx" per torque, newline, NUL */
+    char line[4 + 9 * RG_NQ + 2]; /* "sNN" (the status, 0-99), then " xxxxxxxx" per torque, newline, NUL */
     for (k = 0; k < RG_NSAMPLES; ++k) {
         rg_real tau[RG_NQ];
         int status, n = 0;
@@ -39,7 +39,9 @@ int main(void)
         rg_mark_end();
         if (status != 0) ++failures;
         line[n++] = 's';
-        line[n++] = (char)('0' + (status & 7));
+        if (status < 0 || status > 99) status = 99;
+        if (status >= 10) line[n++] = (char)('0' + status / 10);
+        line[n++] = (char)('0' + status % 10);
         for (i = 0; i < RG_NQ; ++i) {
             union { float f; uint32_t u; } bits;
             bits.f = tau[i];

@@ -46,6 +46,18 @@ static void three_finger_ball_sincos(three_finger_ball_real x, three_finger_ball
     }
 }
 
+/* fmax of two values without a libm call; like fmax, a NaN loses to a number. */
+static three_finger_ball_real three_finger_ball_fmax(three_finger_ball_real a, three_finger_ball_real b)
+{
+    return (a > b || isnan(b)) ? a : b;
+}
+
+/* fmin of two values without a libm call; like fmin, a NaN loses to a number. */
+static three_finger_ball_real three_finger_ball_fmin(three_finger_ball_real a, three_finger_ball_real b)
+{
+    return (a < b || isnan(b)) ? a : b;
+}
+
 /* Non-finite checks use probes: the sum of (v * 0) over the values is 0 when all are finite and
  * NaN otherwise; not (v - v), which reassociation cancels. They need NaN to be honoured (see the
  * #error above); under reassociation a probe may be regrouped to (a + b + ...) * 0, which can only
@@ -5780,7 +5792,7 @@ int three_finger_ball_grasp_quality(const three_finger_ball_real *state, const t
     const three_finger_ball_real w131 = (JtJ_0_ip*JtJ_0_ip);
     const three_finger_ball_real w132 = JtJ_0_0_1*w131;
     const three_finger_ball_real w133 = 0.5*JtJ_0_ip;
-    const three_finger_ball_real JtJ_0_r = fmax(-1, fmin(1, -JtJ_0_0_1*w133*(-JtJ_0_0_2*JtJ_0_1_2*w131 + JtJ_0_d2*w132) + JtJ_0_0_2*w133*(-JtJ_0_0_2*JtJ_0_d1*w131 + JtJ_0_1_2*w132) + JtJ_0_d0*w133*(JtJ_0_d1*JtJ_0_d2*w131 - w129*w131)));
+    const three_finger_ball_real JtJ_0_r = three_finger_ball_fmax(-1, three_finger_ball_fmin(1, -JtJ_0_0_1*w133*(-JtJ_0_0_2*JtJ_0_1_2*w131 + JtJ_0_d2*w132) + JtJ_0_0_2*w133*(-JtJ_0_0_2*JtJ_0_d1*w131 + JtJ_0_1_2*w132) + JtJ_0_d0*w133*(JtJ_0_d1*JtJ_0_d2*w131 - w129*w131)));
     const three_finger_ball_real JtJ_0_phi = 0.3333333333333333*acos(JtJ_0_r);
     const three_finger_ball_real w134 = 2*JtJ_0_p;
     three_finger_ball_real sc21_s, sc21_c;
@@ -5807,7 +5819,7 @@ int three_finger_ball_grasp_quality(const three_finger_ball_real *state, const t
     const three_finger_ball_real w138 = (JtJ_1_ip*JtJ_1_ip);
     const three_finger_ball_real w139 = JtJ_1_0_1*w138;
     const three_finger_ball_real w140 = 0.5*JtJ_1_ip;
-    const three_finger_ball_real JtJ_1_r = fmax(-1, fmin(1, -JtJ_1_0_1*w140*(-JtJ_1_0_2*JtJ_1_1_2*w138 + JtJ_1_d2*w139) + JtJ_1_0_2*w140*(-JtJ_1_0_2*JtJ_1_d1*w138 + JtJ_1_1_2*w139) + JtJ_1_d0*w140*(JtJ_1_d1*JtJ_1_d2*w138 - w137*w138)));
+    const three_finger_ball_real JtJ_1_r = three_finger_ball_fmax(-1, three_finger_ball_fmin(1, -JtJ_1_0_1*w140*(-JtJ_1_0_2*JtJ_1_1_2*w138 + JtJ_1_d2*w139) + JtJ_1_0_2*w140*(-JtJ_1_0_2*JtJ_1_d1*w138 + JtJ_1_1_2*w139) + JtJ_1_d0*w140*(JtJ_1_d1*JtJ_1_d2*w138 - w137*w138)));
     const three_finger_ball_real JtJ_1_phi = 0.3333333333333333*acos(JtJ_1_r);
     const three_finger_ball_real w141 = 2*JtJ_1_p;
     three_finger_ball_real sc23_s, sc23_c;
@@ -5833,7 +5845,7 @@ int three_finger_ball_grasp_quality(const three_finger_ball_real *state, const t
     const three_finger_ball_real w144 = (JtJ_2_ip*JtJ_2_ip);
     const three_finger_ball_real w145 = JtJ_2_0_1*w144;
     const three_finger_ball_real w146 = 0.5*JtJ_2_ip;
-    const three_finger_ball_real JtJ_2_r = fmax(-1, fmin(1, -JtJ_2_0_1*w146*(-JtJ_2_0_2*JtJ_2_1_2*w144 + JtJ_2_d2*w145) + JtJ_2_0_2*w146*(-JtJ_2_0_2*JtJ_2_d1*w144 + JtJ_2_1_2*w145) + JtJ_2_d0*w146*(JtJ_2_d1*JtJ_2_d2*w144 - w143*w144)));
+    const three_finger_ball_real JtJ_2_r = three_finger_ball_fmax(-1, three_finger_ball_fmin(1, -JtJ_2_0_1*w146*(-JtJ_2_0_2*JtJ_2_1_2*w144 + JtJ_2_d2*w145) + JtJ_2_0_2*w146*(-JtJ_2_0_2*JtJ_2_d1*w144 + JtJ_2_1_2*w145) + JtJ_2_d0*w146*(JtJ_2_d1*JtJ_2_d2*w144 - w143*w144)));
     const three_finger_ball_real JtJ_2_phi = 0.3333333333333333*acos(JtJ_2_r);
     const three_finger_ball_real w147 = 2*JtJ_2_p;
     three_finger_ball_real sc25_s, sc25_c;
@@ -5843,9 +5855,9 @@ int three_finger_ball_grasp_quality(const three_finger_ball_real *state, const t
     three_finger_ball_sincos(JtJ_2_phi + w135, &sc26_s, &sc26_c);
     const three_finger_ball_real JtJ_2_lmin = -sc26_s*w147 - w142;
     /* singular values and cond(Jbar) */
-    const three_finger_ball_real sigma_min_GJiT = sqrt(fmax(0, fmin(GJS_80_00, fmin(GJS_84_11, fmin(GJS_87_22, fmin(GJS_89_33, fmin(GJS_90_44, GJS_90_55)))))));
-    const three_finger_ball_real sigma_max_GJiT = sqrt(fmax(0, fmax(GJS_80_00, fmax(GJS_84_11, fmax(GJS_87_22, fmax(GJS_89_33, fmax(GJS_90_44, GJS_90_55)))))));
-    const three_finger_ball_real cond_Jbar = fmax(sqrt(fmax(0, JtJ_0_lmax)), fmax(sqrt(fmax(0, JtJ_1_lmax)), sqrt(fmax(0, JtJ_2_lmax))))/fmin(sqrt(fmax(0, JtJ_0_lmin)), fmin(sqrt(fmax(0, JtJ_1_lmin)), sqrt(fmax(0, JtJ_2_lmin))));
+    const three_finger_ball_real sigma_min_GJiT = sqrt(three_finger_ball_fmax(0, three_finger_ball_fmin(three_finger_ball_fmin(GJS_80_00, three_finger_ball_fmin(GJS_84_11, GJS_87_22)), three_finger_ball_fmin(GJS_89_33, three_finger_ball_fmin(GJS_90_44, GJS_90_55)))));
+    const three_finger_ball_real sigma_max_GJiT = sqrt(three_finger_ball_fmax(three_finger_ball_fmax(0, three_finger_ball_fmax(GJS_80_00, GJS_84_11)), three_finger_ball_fmax(three_finger_ball_fmax(GJS_87_22, GJS_89_33), three_finger_ball_fmax(GJS_90_44, GJS_90_55))));
+    const three_finger_ball_real cond_Jbar = three_finger_ball_fmax(sqrt(three_finger_ball_fmax(0, JtJ_0_lmax)), three_finger_ball_fmax(sqrt(three_finger_ball_fmax(0, JtJ_1_lmax)), sqrt(three_finger_ball_fmax(0, JtJ_2_lmax))))/three_finger_ball_fmin(sqrt(three_finger_ball_fmax(0, JtJ_0_lmin)), three_finger_ball_fmin(sqrt(three_finger_ball_fmax(0, JtJ_1_lmin)), sqrt(three_finger_ball_fmax(0, JtJ_2_lmin))));
     three_finger_ball_real out_v[3];
     out_v[0] = sigma_min_GJiT;
     out_v[1] = sigma_max_GJiT;

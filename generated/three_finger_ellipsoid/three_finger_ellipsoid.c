@@ -46,6 +46,18 @@ static void three_finger_ellipsoid_sincos(three_finger_ellipsoid_real x, three_f
     }
 }
 
+/* fmax of two values without a libm call; like fmax, a NaN loses to a number. */
+static three_finger_ellipsoid_real three_finger_ellipsoid_fmax(three_finger_ellipsoid_real a, three_finger_ellipsoid_real b)
+{
+    return (a > b || isnan(b)) ? a : b;
+}
+
+/* fmin of two values without a libm call; like fmin, a NaN loses to a number. */
+static three_finger_ellipsoid_real three_finger_ellipsoid_fmin(three_finger_ellipsoid_real a, three_finger_ellipsoid_real b)
+{
+    return (a < b || isnan(b)) ? a : b;
+}
+
 /* Non-finite checks use probes: the sum of (v * 0) over the values is 0 when all are finite and
  * NaN otherwise; not (v - v), which reassociation cancels. They need NaN to be honoured (see the
  * #error above); under reassociation a probe may be regrouped to (a + b + ...) * 0, which can only
@@ -6222,7 +6234,7 @@ int three_finger_ellipsoid_grasp_quality(const three_finger_ellipsoid_real *stat
     const three_finger_ellipsoid_real w128 = (JtJ_0_ip*JtJ_0_ip);
     const three_finger_ellipsoid_real w129 = JtJ_0_0_1*w128;
     const three_finger_ellipsoid_real w130 = 0.5*JtJ_0_ip;
-    const three_finger_ellipsoid_real JtJ_0_r = fmax(-1, fmin(1, -JtJ_0_0_1*w130*(-JtJ_0_0_2*JtJ_0_1_2*w128 + JtJ_0_d2*w129) + JtJ_0_0_2*w130*(-JtJ_0_0_2*JtJ_0_d1*w128 + JtJ_0_1_2*w129) + JtJ_0_d0*w130*(JtJ_0_d1*JtJ_0_d2*w128 - w126*w128)));
+    const three_finger_ellipsoid_real JtJ_0_r = three_finger_ellipsoid_fmax(-1, three_finger_ellipsoid_fmin(1, -JtJ_0_0_1*w130*(-JtJ_0_0_2*JtJ_0_1_2*w128 + JtJ_0_d2*w129) + JtJ_0_0_2*w130*(-JtJ_0_0_2*JtJ_0_d1*w128 + JtJ_0_1_2*w129) + JtJ_0_d0*w130*(JtJ_0_d1*JtJ_0_d2*w128 - w126*w128)));
     const three_finger_ellipsoid_real JtJ_0_phi = 0.3333333333333333*acos(JtJ_0_r);
     const three_finger_ellipsoid_real w131 = 2*JtJ_0_p;
     three_finger_ellipsoid_real sc21_s, sc21_c;
@@ -6249,7 +6261,7 @@ int three_finger_ellipsoid_grasp_quality(const three_finger_ellipsoid_real *stat
     const three_finger_ellipsoid_real w135 = (JtJ_1_ip*JtJ_1_ip);
     const three_finger_ellipsoid_real w136 = JtJ_1_0_1*w135;
     const three_finger_ellipsoid_real w137 = 0.5*JtJ_1_ip;
-    const three_finger_ellipsoid_real JtJ_1_r = fmax(-1, fmin(1, -JtJ_1_0_1*w137*(-JtJ_1_0_2*JtJ_1_1_2*w135 + JtJ_1_d2*w136) + JtJ_1_0_2*w137*(-JtJ_1_0_2*JtJ_1_d1*w135 + JtJ_1_1_2*w136) + JtJ_1_d0*w137*(JtJ_1_d1*JtJ_1_d2*w135 - w134*w135)));
+    const three_finger_ellipsoid_real JtJ_1_r = three_finger_ellipsoid_fmax(-1, three_finger_ellipsoid_fmin(1, -JtJ_1_0_1*w137*(-JtJ_1_0_2*JtJ_1_1_2*w135 + JtJ_1_d2*w136) + JtJ_1_0_2*w137*(-JtJ_1_0_2*JtJ_1_d1*w135 + JtJ_1_1_2*w136) + JtJ_1_d0*w137*(JtJ_1_d1*JtJ_1_d2*w135 - w134*w135)));
     const three_finger_ellipsoid_real JtJ_1_phi = 0.3333333333333333*acos(JtJ_1_r);
     const three_finger_ellipsoid_real w138 = 2*JtJ_1_p;
     three_finger_ellipsoid_real sc23_s, sc23_c;
@@ -6275,7 +6287,7 @@ int three_finger_ellipsoid_grasp_quality(const three_finger_ellipsoid_real *stat
     const three_finger_ellipsoid_real w141 = (JtJ_2_ip*JtJ_2_ip);
     const three_finger_ellipsoid_real w142 = JtJ_2_0_1*w141;
     const three_finger_ellipsoid_real w143 = 0.5*JtJ_2_ip;
-    const three_finger_ellipsoid_real JtJ_2_r = fmax(-1, fmin(1, -JtJ_2_0_1*w143*(-JtJ_2_0_2*JtJ_2_1_2*w141 + JtJ_2_d2*w142) + JtJ_2_0_2*w143*(-JtJ_2_0_2*JtJ_2_d1*w141 + JtJ_2_1_2*w142) + JtJ_2_d0*w143*(JtJ_2_d1*JtJ_2_d2*w141 - w140*w141)));
+    const three_finger_ellipsoid_real JtJ_2_r = three_finger_ellipsoid_fmax(-1, three_finger_ellipsoid_fmin(1, -JtJ_2_0_1*w143*(-JtJ_2_0_2*JtJ_2_1_2*w141 + JtJ_2_d2*w142) + JtJ_2_0_2*w143*(-JtJ_2_0_2*JtJ_2_d1*w141 + JtJ_2_1_2*w142) + JtJ_2_d0*w143*(JtJ_2_d1*JtJ_2_d2*w141 - w140*w141)));
     const three_finger_ellipsoid_real JtJ_2_phi = 0.3333333333333333*acos(JtJ_2_r);
     const three_finger_ellipsoid_real w144 = 2*JtJ_2_p;
     three_finger_ellipsoid_real sc25_s, sc25_c;
@@ -6285,9 +6297,9 @@ int three_finger_ellipsoid_grasp_quality(const three_finger_ellipsoid_real *stat
     three_finger_ellipsoid_sincos(JtJ_2_phi + w132, &sc26_s, &sc26_c);
     const three_finger_ellipsoid_real JtJ_2_lmin = -sc26_s*w144 - w139;
     /* singular values and cond(Jbar) */
-    const three_finger_ellipsoid_real sigma_min_GJiT = sqrt(fmax(0, fmin(GJS_80_00, fmin(GJS_84_11, fmin(GJS_87_22, fmin(GJS_89_33, fmin(GJS_90_44, GJS_90_55)))))));
-    const three_finger_ellipsoid_real sigma_max_GJiT = sqrt(fmax(0, fmax(GJS_80_00, fmax(GJS_84_11, fmax(GJS_87_22, fmax(GJS_89_33, fmax(GJS_90_44, GJS_90_55)))))));
-    const three_finger_ellipsoid_real cond_Jbar = fmax(sqrt(fmax(0, JtJ_0_lmax)), fmax(sqrt(fmax(0, JtJ_1_lmax)), sqrt(fmax(0, JtJ_2_lmax))))/fmin(sqrt(fmax(0, JtJ_0_lmin)), fmin(sqrt(fmax(0, JtJ_1_lmin)), sqrt(fmax(0, JtJ_2_lmin))));
+    const three_finger_ellipsoid_real sigma_min_GJiT = sqrt(three_finger_ellipsoid_fmax(0, three_finger_ellipsoid_fmin(three_finger_ellipsoid_fmin(GJS_80_00, three_finger_ellipsoid_fmin(GJS_84_11, GJS_87_22)), three_finger_ellipsoid_fmin(GJS_89_33, three_finger_ellipsoid_fmin(GJS_90_44, GJS_90_55)))));
+    const three_finger_ellipsoid_real sigma_max_GJiT = sqrt(three_finger_ellipsoid_fmax(three_finger_ellipsoid_fmax(0, three_finger_ellipsoid_fmax(GJS_80_00, GJS_84_11)), three_finger_ellipsoid_fmax(three_finger_ellipsoid_fmax(GJS_87_22, GJS_89_33), three_finger_ellipsoid_fmax(GJS_90_44, GJS_90_55))));
+    const three_finger_ellipsoid_real cond_Jbar = three_finger_ellipsoid_fmax(sqrt(three_finger_ellipsoid_fmax(0, JtJ_0_lmax)), three_finger_ellipsoid_fmax(sqrt(three_finger_ellipsoid_fmax(0, JtJ_1_lmax)), sqrt(three_finger_ellipsoid_fmax(0, JtJ_2_lmax))))/three_finger_ellipsoid_fmin(sqrt(three_finger_ellipsoid_fmax(0, JtJ_0_lmin)), three_finger_ellipsoid_fmin(sqrt(three_finger_ellipsoid_fmax(0, JtJ_1_lmin)), sqrt(three_finger_ellipsoid_fmax(0, JtJ_2_lmin))));
     three_finger_ellipsoid_real out_v[3];
     out_v[0] = sigma_min_GJiT;
     out_v[1] = sigma_max_GJiT;

@@ -46,6 +46,18 @@ static void three_finger_rail_sincos(three_finger_rail_real x, three_finger_rail
     }
 }
 
+/* fmax of two values without a libm call; like fmax, a NaN loses to a number. */
+static three_finger_rail_real three_finger_rail_fmax(three_finger_rail_real a, three_finger_rail_real b)
+{
+    return (a > b || isnan(b)) ? a : b;
+}
+
+/* fmin of two values without a libm call; like fmin, a NaN loses to a number. */
+static three_finger_rail_real three_finger_rail_fmin(three_finger_rail_real a, three_finger_rail_real b)
+{
+    return (a < b || isnan(b)) ? a : b;
+}
+
 /* Non-finite checks use probes: the sum of (v * 0) over the values is 0 when all are finite and
  * NaN otherwise; not (v - v), which reassociation cancels. They need NaN to be honoured (see the
  * #error above); under reassociation a probe may be regrouped to (a + b + ...) * 0, which can only
@@ -1474,7 +1486,7 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     const three_finger_rail_real w7 = (GJS_ip*GJS_ip);
     const three_finger_rail_real w8 = GJS_0_1*w7;
     const three_finger_rail_real w9 = 0.5*GJS_ip;
-    const three_finger_rail_real GJS_r = fmax(-1, fmin(1, -GJS_0_1*w9*(-GJS_0_2*GJS_1_2*w7 + GJS_d2*w8) + GJS_0_2*w9*(-GJS_0_2*GJS_d1*w7 + GJS_1_2*w8) + GJS_d0*w9*(GJS_d1*GJS_d2*w7 - w6*w7)));
+    const three_finger_rail_real GJS_r = three_finger_rail_fmax(-1, three_finger_rail_fmin(1, -GJS_0_1*w9*(-GJS_0_2*GJS_1_2*w7 + GJS_d2*w8) + GJS_0_2*w9*(-GJS_0_2*GJS_d1*w7 + GJS_1_2*w8) + GJS_d0*w9*(GJS_d1*GJS_d2*w7 - w6*w7)));
     const three_finger_rail_real GJS_phi = 0.3333333333333333*acos(GJS_r);
     const three_finger_rail_real w10 = 2*GJS_p;
     three_finger_rail_real sc10_s, sc10_c;
@@ -1486,17 +1498,17 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     const three_finger_rail_real w11 = (rf_f0_1*rf_f0_1);
     /* singular values and cond(Jbar) block by block */
     const three_finger_rail_real JbF_0 = (rf_f0_0*rf_f0_0) + w11 + 1;
-    const three_finger_rail_real Jbsmax_0 = sqrt(0.5*JbF_0 + 0.5*sqrt(fmax(0, (JbF_0*JbF_0) - 4*w11)));
+    const three_finger_rail_real Jbsmax_0 = sqrt(0.5*JbF_0 + 0.5*sqrt(three_finger_rail_fmax(0, (JbF_0*JbF_0) - 4*w11)));
     const three_finger_rail_real Jbsmin_0 = fabs(rf_f0_1)/Jbsmax_0;
     const three_finger_rail_real JbF_1 = (dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1) + (rf_f1_0*rf_f1_0) + (rf_f1_1*rf_f1_1) + 0.25;
-    const three_finger_rail_real Jbsmax_1 = sqrt(0.5*JbF_1 + 0.5*sqrt(fmax(0, (JbF_1*JbF_1) - det_Jbar_f1*(-2*rf_f1_1 + 4*w1))));
+    const three_finger_rail_real Jbsmax_1 = sqrt(0.5*JbF_1 + 0.5*sqrt(three_finger_rail_fmax(0, (JbF_1*JbF_1) - det_Jbar_f1*(-2*rf_f1_1 + 4*w1))));
     const three_finger_rail_real Jbsmin_1 = fabs(det_Jbar_f1)/Jbsmax_1;
     const three_finger_rail_real JbF_2 = (dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1) + (rf_f2_0*rf_f2_0) + (rf_f2_1*rf_f2_1) + 0.25;
-    const three_finger_rail_real Jbsmax_2 = sqrt(0.5*JbF_2 + 0.5*sqrt(fmax(0, (JbF_2*JbF_2) - det_Jbar_f2*(-2*rf_f2_1 + 4*w3))));
+    const three_finger_rail_real Jbsmax_2 = sqrt(0.5*JbF_2 + 0.5*sqrt(three_finger_rail_fmax(0, (JbF_2*JbF_2) - det_Jbar_f2*(-2*rf_f2_1 + 4*w3))));
     const three_finger_rail_real Jbsmin_2 = fabs(det_Jbar_f2)/Jbsmax_2;
-    const three_finger_rail_real cond_Jbar = fmax(Jbsmax_0, fmax(Jbsmax_1, Jbsmax_2))/fmin(Jbsmin_0, fmin(Jbsmin_1, Jbsmin_2));
-    const three_finger_rail_real sigma_min_GJiT = sqrt(fmax(0, GJS_lmin));
-    const three_finger_rail_real sigma_max_GJiT = sqrt(fmax(0, GJS_lmax));
+    const three_finger_rail_real cond_Jbar = three_finger_rail_fmax(Jbsmax_0, three_finger_rail_fmax(Jbsmax_1, Jbsmax_2))/three_finger_rail_fmin(Jbsmin_0, three_finger_rail_fmin(Jbsmin_1, Jbsmin_2));
+    const three_finger_rail_real sigma_min_GJiT = sqrt(three_finger_rail_fmax(0, GJS_lmin));
+    const three_finger_rail_real sigma_max_GJiT = sqrt(three_finger_rail_fmax(0, GJS_lmax));
     three_finger_rail_real out_v[3];
     out_v[0] = sigma_min_GJiT;
     out_v[1] = sigma_max_GJiT;

@@ -46,6 +46,18 @@ static void two_finger_ellipse_sincos(two_finger_ellipse_real x, two_finger_elli
     }
 }
 
+/* fmax of two values without a libm call; like fmax, a NaN loses to a number. */
+static two_finger_ellipse_real two_finger_ellipse_fmax(two_finger_ellipse_real a, two_finger_ellipse_real b)
+{
+    return (a > b || isnan(b)) ? a : b;
+}
+
+/* fmin of two values without a libm call; like fmin, a NaN loses to a number. */
+static two_finger_ellipse_real two_finger_ellipse_fmin(two_finger_ellipse_real a, two_finger_ellipse_real b)
+{
+    return (a < b || isnan(b)) ? a : b;
+}
+
 /* Non-finite checks use probes: the sum of (v * 0) over the values is 0 when all are finite and
  * NaN otherwise; not (v - v), which reassociation cancels. They need NaN to be honoured (see the
  * #error above); under reassociation a probe may be regrouped to (a + b + ...) * 0, which can only
@@ -1403,7 +1415,7 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real w12 = (GJS_ip*GJS_ip);
     const two_finger_ellipse_real w13 = GJS_0_1*w12;
     const two_finger_ellipse_real w14 = 0.5*GJS_ip;
-    const two_finger_ellipse_real GJS_r = fmax(-1, fmin(1, -GJS_0_1*w14*(-GJS_0_2*GJS_1_2*w12 + GJS_d2*w13) + GJS_0_2*w14*(-GJS_0_2*GJS_d1*w12 + GJS_1_2*w13) + GJS_d0*w14*(GJS_d1*GJS_d2*w12 - w11*w12)));
+    const two_finger_ellipse_real GJS_r = two_finger_ellipse_fmax(-1, two_finger_ellipse_fmin(1, -GJS_0_1*w14*(-GJS_0_2*GJS_1_2*w12 + GJS_d2*w13) + GJS_0_2*w14*(-GJS_0_2*GJS_d1*w12 + GJS_1_2*w13) + GJS_d0*w14*(GJS_d1*GJS_d2*w12 - w11*w12)));
     const two_finger_ellipse_real GJS_phi = 0.3333333333333333*acos(GJS_r);
     const two_finger_ellipse_real w15 = 2*GJS_p;
     two_finger_ellipse_real sc9_s, sc9_c;
@@ -1414,14 +1426,14 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real GJS_lmin = -sc10_s*w15 - w10;
     /* singular values and cond(Jbar) block by block */
     const two_finger_ellipse_real JbF_0 = (Jbar_left_0_0*Jbar_left_0_0) + (Jbar_left_0_1*Jbar_left_0_1) + (Jbar_left_1_0*Jbar_left_1_0) + (Jbar_left_1_1*Jbar_left_1_1);
-    const two_finger_ellipse_real Jbsmax_0 = sqrt(0.5*JbF_0 + 0.5*sqrt(fmax(0, (JbF_0*JbF_0) - det_Jbar_left*(4*w2 - 4*w3))));
+    const two_finger_ellipse_real Jbsmax_0 = sqrt(0.5*JbF_0 + 0.5*sqrt(two_finger_ellipse_fmax(0, (JbF_0*JbF_0) - det_Jbar_left*(4*w2 - 4*w3))));
     const two_finger_ellipse_real Jbsmin_0 = fabs(det_Jbar_left)/Jbsmax_0;
     const two_finger_ellipse_real JbF_1 = (Jbar_right_0_0*Jbar_right_0_0) + (Jbar_right_0_1*Jbar_right_0_1) + (Jbar_right_1_0*Jbar_right_1_0) + (Jbar_right_1_1*Jbar_right_1_1);
-    const two_finger_ellipse_real Jbsmax_1 = sqrt(0.5*JbF_1 + 0.5*sqrt(fmax(0, (JbF_1*JbF_1) - det_Jbar_right*(4*w7 - 4*w8))));
+    const two_finger_ellipse_real Jbsmax_1 = sqrt(0.5*JbF_1 + 0.5*sqrt(two_finger_ellipse_fmax(0, (JbF_1*JbF_1) - det_Jbar_right*(4*w7 - 4*w8))));
     const two_finger_ellipse_real Jbsmin_1 = fabs(det_Jbar_right)/Jbsmax_1;
-    const two_finger_ellipse_real cond_Jbar = fmax(Jbsmax_0, Jbsmax_1)/fmin(Jbsmin_0, Jbsmin_1);
-    const two_finger_ellipse_real sigma_min_GJiT = sqrt(fmax(0, GJS_lmin));
-    const two_finger_ellipse_real sigma_max_GJiT = sqrt(fmax(0, GJS_lmax));
+    const two_finger_ellipse_real cond_Jbar = two_finger_ellipse_fmax(Jbsmax_0, Jbsmax_1)/two_finger_ellipse_fmin(Jbsmin_0, Jbsmin_1);
+    const two_finger_ellipse_real sigma_min_GJiT = sqrt(two_finger_ellipse_fmax(0, GJS_lmin));
+    const two_finger_ellipse_real sigma_max_GJiT = sqrt(two_finger_ellipse_fmax(0, GJS_lmax));
     two_finger_ellipse_real out_v[3];
     out_v[0] = sigma_min_GJiT;
     out_v[1] = sigma_max_GJiT;

@@ -87,10 +87,12 @@ class Printer(C99CodePrinter):
     """C99 printer for rollgen: no pow() for integer or half-integer powers up to 8, exact
     literals of the configured real type, named locals for symbols."""
 
-    def __init__(self, config: CConfig, names: dict[sympy.Symbol, str]):
+    def __init__(self, config: CConfig, names: dict[sympy.Symbol, str], prefix: str = ""):
         super().__init__({"type_aliases": {real: config.sympy_type}})
         self.config = config
         self.names = names
+        self.prefix = prefix  # Max and Min print as calls of the source's NAME_fmax, NAME_fmin
+        self.helpers: set[str] = set()  # ... and those that were printed are listed here
 
     def doprint(self, expr, assign_to=None):
         # rationals print as one literal of the real type (0.6, not (3.0/5.0))
@@ -123,6 +125,27 @@ class Printer(C99CodePrinter):
         for val, cond in reversed(pairs):
             out = f"(({self._print(cond)}) ? ({self._print(val)}) : {out})"
         return out
+
+    def _print_Max(self, expr):
+        return self._print_extremum(expr, "fmax")
+
+    def _print_Min(self, expr):
+        return self._print_extremum(expr, "fmin")
+
+    def _print_extremum(self, expr, kind: str) -> str:
+        """A balanced tree of NAME_fmax (NAME_fmin) calls: static inline functions of the source
+        with fmax's NaN rule, not libm's fmaxf, which a Cortex-M4 calls out of line."""
+        if not self.prefix:
+            return super()._print_Max(expr) if kind == "fmax" else super()._print_Min(expr)
+        self.helpers.add(kind)
+
+        def tree(args):
+            if len(args) == 1:
+                return self._print(args[0])
+            half = len(args) // 2
+            return f"{self.prefix}_{kind}({tree(args[:half])}, {tree(args[half:])})"
+
+        return tree(list(expr.args))
 
     def _fn(self, name: str) -> str:
         return name + ("f" if self.config.real == "float" else "")
@@ -167,7 +190,7 @@ def describe_solver(name: str, shape: conic.Shape, config: CConfig) -> dict:
     the sizes and the settings macros."""
     NAME = name.upper()
     names = {sym: f"{NAME}_IPM_{key}" for key, sym in conic.SETTINGS.items()}
-    pr = Printer(config, names)
+    pr = Printer(config, names, prefix=name)
     kernels = []
     for kname, k in conic.kernels(shape).items():
         for arg, syms, _ in k.fn.inputs:  # the arguments' elements are read in place
@@ -193,6 +216,7 @@ def describe_solver(name: str, shape: conic.Shape, config: CConfig) -> dict:
             for _, step, count in [s for s in conic.solve_plan(shape) if s[0] == "loop"]),
         "settings": [{"name": f"{NAME}_IPM_{key}", "value": config.literal(v)}
                      for key, v in conic.TOLERANCES[config.real].items()],
+        "helpers": sorted(pr.helpers),
     }
 
 
@@ -212,7 +236,7 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
         else:
             args.append({"name": arg, "const": False, "array": False, "doc": doc, "size": 1, "out": False})
             probes.append(arg)
-    pr = Printer(config, names)
+    pr = Printer(config, names, prefix=name)
     NAME = name.upper()
     policy = fn.name == "control"  # the optional limits (status 8, 9) are the controller's
     body, last_note, solves = [], None, {}
@@ -299,6 +323,7 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
         "status": ["OK", "NONFINITE_INPUT", *codes, "NONFINITE_OUTPUT"],
         "optional_status": optional,  # (code, macro): returned only when the macro is defined
         "torque_limit": torque,  # the output NAME_MAX_TORQUE bounds
+        "helpers": sorted(pr.helpers),
     }
 
 
@@ -310,6 +335,7 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
     functions = [describe_function(model, p, config) for p in programs.values()]
     shapes = {b["shape"] for f in functions for b in f["body"] if b["kind"] == "socp"}
     assert len(shapes) <= 1, shapes  # one internal-force problem per hand
+    socp = describe_solver(spec.name, conic.Shape(*shapes.pop()), config) if shapes else None
     ctx = {
         "name": spec.name,
         "NAME": spec.name.upper(),
@@ -336,7 +362,8 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
         "fabs": "fabs" + ("f" if config.real == "float" else ""),
         "fn": (lambda n: n + ("f" if config.real == "float" else "")),
         "sincos": _sincos_context(config),
-        "socp": describe_solver(spec.name, conic.Shape(*shapes.pop()), config) if shapes else None,
+        "socp": socp,
+        "helpers": sorted({h for d in [*functions, socp or {}] for h in d.get("helpers", [])}),
         "internal_force": model.internal_force,
     }
     header = env.get_template("c/header.h.jinja").render(ctx)

@@ -570,7 +570,7 @@ def build_and_run(name: str, c_files: dict[str, str], states: np.ndarray, refs: 
     except subprocess.TimeoutExpired:
         raise ToolchainError(f"QEMU did not finish within {timeout:.0f} s") from None
     text = r.stdout + "\n" + r.stderr  # semihosting console output may go to either
-    lines = [ln for ln in text.splitlines() if re.match(r"^s\d( [0-9a-f]{8})+$", ln)]
+    lines = [ln for ln in text.splitlines() if re.match(r"^s\d{1,2}( [0-9a-f]{8})+$", ln)]
     if len(lines) != len(states):
         raise ToolchainError(f"the firmware printed {len(lines)} results for {len(states)} samples "
                              f"(exit status {r.returncode}):\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
@@ -616,6 +616,7 @@ def report(name: str, raw: dict, host_tau: np.ndarray) -> dict:
         "samples": int(n),
         "max_rel_err_vs_host": float(np.max(rel)),
         "nonzero_status_samples": int(np.sum(raw["status"] != 0)),
+        "status_counts": {str(int(v)): int(np.sum(raw["status"] == v)) for v in np.unique(raw["status"]) if v != 0},
         "exit_status": int(raw["exit_status"]),
         "elf": Path(raw["elf"]).name,
     }
