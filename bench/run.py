@@ -29,6 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from rollgen import pipeline  # noqa: E402
+from rollgen.emit.python import conic_component  # noqa: E402
 from rollgen.runtime.assemble import assemble  # noqa: E402
 from rollgen.runtime.build import compile_c  # noqa: E402
 from rollgen.runtime.simulate import simulate  # noqa: E402
@@ -116,7 +117,7 @@ def lambdify_ns_per_call(model, states, refs, params) -> float:
     g = model.graph
     outs = [list(m) for _, m, _ in fn.outputs]
     defs = [(s, g.defs[s]) for s in g.closure([e for o in outs for e in o])]
-    f = sympy.lambdify([model.state, model.ref, model.params], outs, modules="numpy",
+    f = sympy.lambdify([model.state, model.ref, model.params], outs, modules=[{"ConicSolve": conic_component}, "numpy"],
                        cse=lambda exprs: (defs, exprs))
     return best_ns_per_call(f, states, refs, params)
 
