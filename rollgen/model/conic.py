@@ -269,10 +269,6 @@ def _cholesky_solve(g: Graph, H: list, name: str):
     return solve
 
 
-def _blockwise(blocks, vec):
-    return [vec[o:o + size] for o, size in blocks]
-
-
 def centred_duals(g: Graph, blocks, s: list, G: list, P: list, q: list, x: list, name: str) -> list:
     """z = mu0 s^-1 per cone (so s o z = mu0 e, perfectly centred), with mu0 the least-squares
     fit of the dual residual P x + q + G^T z, at least 1 and MU0_FRACTION max s."""
