@@ -32,7 +32,8 @@ def cmd_schema(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from .pipeline import assembled_state, model_for, programs_for
+    from .emit.program import solver_costs
+    from .pipeline import assembled_state, model_for, programs_for, solver_shape
     from .spec.load import load_spec
 
     spec = load_spec(args.spec)
@@ -60,6 +61,13 @@ def cmd_info(args) -> int:
         outs = ", ".join(f"{a}[{m.rows * m.cols}]" for a, m, _ in prog.fn.outputs)
         print(f"    {spec.name}_{name:<20} ({ins}) -> ({outs}): {prog.ops} ops, "
               f"{len(prog.guards)} guard{'s' if len(prog.guards) != 1 else ''}")
+    shape = solver_shape(model)
+    if shape:
+        cost = solver_costs(shape)
+        print(f"  solver     the optimal internal force's cone program ({shape.nc} contacts, {shape.k} variables), "
+              f"called by control and internal_force: at most {cost['iterations'][1]} + {cost['iterations'][2]} "
+              f"iterations, {cost['worst']} ops at most per solve; kernels "
+              + ", ".join(f"{n} {v}" for n, v in cost["kernels"].items()))
     return 0
 
 

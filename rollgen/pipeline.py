@@ -70,6 +70,14 @@ def curvature_sums(model: HandModel):
     return _cached(model, "kappa_sum", make)
 
 
+def solver_shape(model: HandModel):
+    """The shape of the optimal internal force's cone program (model/conic.py), None without one."""
+    from .model import conic
+
+    node = next((e for e in model.graph.defs.values() if isinstance(e, conic.ConicSolve)), None)
+    return conic.Shape(*(int(a) for a in node.args[1:4])) if node is not None else None
+
+
 def is_spatial(model: HandModel) -> bool:
     return model.layout.dim == 3
 

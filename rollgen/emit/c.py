@@ -17,7 +17,7 @@ from sympy.printing.c import C99CodePrinter
 from .. import __version__
 from ..model.hand import SINGULAR_COND_JBAR, SINGULAR_TOL, STATUS_CODES, HandModel, status_codes
 from ..model import conic
-from .program import Assign, Check, Program, build_graph_program
+from .program import Assign, Check, Program, build_graph_program, solver_costs
 from .templates import environment
 
 
@@ -210,10 +210,7 @@ def describe_solver(name: str, shape: conic.Shape, config: CConfig) -> dict:
     return {
         "symbol": f"{name}_socp", "nc": shape.nc, "dt": shape.dt, "k": shape.k, "np": shape.data_size,
         "n1": shape.state_size(1), "n2": shape.state_size(2), "iterations": conic.PHASE_ITERATIONS,
-        "kernels": kernels, "ops": {k["name"]: k["ops"] for k in kernels},
-        "worst_ops": sum(k["ops"] for k in kernels) + sum(
-            (count - 1) * next(k["ops"] for k in kernels if k["name"] == step)
-            for _, step, count in [s for s in conic.solve_plan(shape) if s[0] == "loop"]),
+        "kernels": kernels, "worst_ops": solver_costs(shape)["worst"],
         "settings": [{"name": f"{NAME}_IPM_{key}", "value": config.literal(v)}
                      for key, v in conic.TOLERANCES[config.real].items()],
         "helpers": sorted(pr.helpers),

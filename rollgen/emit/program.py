@@ -111,3 +111,15 @@ def build_graph_program(g: Graph, fn: Function) -> Program:
         for e in exprs_:
             used |= sympy.sympify(e).free_symbols & inputs
     return Program(fn, body, out, used)
+
+
+def solver_costs(shape) -> dict:
+    """Operations of each kernel of the internal-force solver (model/conic.py) after CSE, and
+    the worst case of one solve: every kernel once and each iteration kernel as often as its
+    phase allows."""
+    from ..model import conic
+
+    ops = {name: build_graph_program(k.graph, k.fn).ops for name, k in conic.kernels(shape).items()}
+    worst = sum(ops.values()) + sum((count - 1) * ops[step] for kind, step, count in
+                                    (s for s in conic.solve_plan(shape) if s[0] == "loop"))
+    return {"kernels": ops, "worst": worst, "iterations": dict(conic.PHASE_ITERATIONS)}
