@@ -214,8 +214,8 @@ def cmd_simulate(args) -> int:
         print(f"  warning: no internal force kept every contact in its tightened cone at "
               f"{s['infeasible_internal_force_steps']} steps (the least-violating one was applied)")
     if s.get("inaccurate_internal_force_steps"):
-        print(f"  warning: the internal-force solver stopped at its iteration limit at "
-              f"{s['inaccurate_internal_force_steps']} steps (its last iterate, inside the cones, was applied)")
+        print(f"  warning: the internal-force solver stopped before its tolerance at "
+              f"{s['inaccurate_internal_force_steps']} steps (its last iterate was applied)")
     lost = sum(s["loss_of_contact_steps"])
     slip = sum(s["slip_steps"])
     cone = s["first_cone_violation"]

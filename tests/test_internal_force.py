@@ -185,12 +185,13 @@ def test_solver_kernels_match_clarabel_on_random_problems():
                 cones.append(clarabel.SecondOrderConeT(1 + dim))
             return np.vstack(rows), np.concatenate(h), cones
 
-        A, h, cones = cones_of(True)
+        A, h, cones = cones_of(True)  # phase I over |y| <= BALL_RADIUS, as documented
         A = np.vstack([A, np.zeros((1, k + 1)), np.hstack([-np.eye(k), np.zeros((k, 1))])])
         h = np.r_[h, conic.BALL_RADIUS, np.zeros(k)]
         cones.append(clarabel.SecondOrderConeT(k + 1))
         s1 = clarabel.DefaultSolver(sp.csc_matrix((k + 1, k + 1)), np.r_[np.zeros(k), 1.0], sp.csc_matrix(A), h,
                                     cones, st).solve()
+        assert str(s1.status) in ("Solved", "AlmostSolved"), s1.status
         t_star = s1.x[-1]
         kinds[int(t_star >= 0)] += 1
         assert infeasible == (t_star >= 0), (trial, t_star)

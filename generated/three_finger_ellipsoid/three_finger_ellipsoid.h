@@ -87,8 +87,9 @@
  *   params[3] mu_margin = 0.05
  *   params[4] f_min = 0.1
  *
- * Status codes (every function returns int; outputs are written only when it returns 0, or 7:
- * INFEASIBLE_INTERNAL_FORCE, whose outputs use the f_N of least worst violation):
+ * Status codes (every function returns int; outputs are written only when it returns 0, 7
+ * (INFEASIBLE_INTERNAL_FORCE: the f_N of least worst violation) or 11 (INACCURATE_INTERNAL_FORCE:
+ * the solver's last iterate); the solver's settings, THREE_FINGER_ELLIPSOID_IPM_*, are overridable macros of the .c):
  *   0  THREE_FINGER_ELLIPSOID_OK: success
  *   1  THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT: an input is NaN or infinite
  *   2  THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT: an output came out NaN or infinite
@@ -100,7 +101,7 @@
  *   8  THREE_FINGER_ELLIPSOID_ERR_ILL_CONDITIONED_JBAR: control only, when compiled with -DTHREE_FINGER_ELLIPSOID_MAX_COND_JBAR=L: a 3x3 block of J-bar has Frobenius condition number above L (near a finger singularity)
  *   9  THREE_FINGER_ELLIPSOID_ERR_TORQUE_LIMIT: control only, when compiled with -DTHREE_FINGER_ELLIPSOID_MAX_TORQUE=T: some commanded |tau_i| exceeds T
  *   10 THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_CHART: a surface chart degenerates at a contact (c_u x c_v = 0, as at a sphere's poles, or T_o^T T_f singular): spatial hands only
- *   11 THREE_FINGER_ELLIPSOID_ERR_INACCURATE_INTERNAL_FORCE: optimal internal force: the interior-point solver reached its iteration limit before its tolerance; the outputs use its last iterate, which is strictly inside the cones but not exactly optimal
+ *   11 THREE_FINGER_ELLIPSOID_ERR_INACCURATE_INTERNAL_FORCE: optimal internal force: the interior-point solver stopped before its tolerance (its iteration limit, or a step rounding would take outside the cones); the outputs use its last iterate: inside the cones when its first phase found a point there, else undecided whether the cones can be met
  *   12 THREE_FINGER_ELLIPSOID_ERR_EMPTY_FRICTION_CONE: optimal internal force: mu - mu_margin <= 0 at a contact (a runtime mu_margin at or above mu): no cone to keep the force in
  *
  * Compile-time settings, read when three_finger_ellipsoid.c is compiled (e.g. -DTHREE_FINGER_ELLIPSOID_MAX_TORQUE=5.0) and

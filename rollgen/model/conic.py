@@ -331,7 +331,7 @@ def ipm_iteration(g: Graph, blocks, G: list, h: list, P: list, q: list, x: list,
         _, ds_a, dz_a = direction([-e for e in lam], [-e for e in rx], "a")
         alpha_a = g.let("alpha_a", 1 / _max(1, ratio(ds_a, dz_a)))
         mu_a = _dot([l + alpha_a * d for l, d in zip(lam, ds_a)], [l + alpha_a * d for l, d in zip(lam, dz_a)]) / nu
-        sigma = g.let("sigma", (mu_a / _max(mu, T["TINY"])) ** 3)
+        sigma = g.let("sigma", _min(1, (mu_a / _max(mu, T["TINY"])) ** 3))
     with g.stage("corrector: lambda o (W^-T ds + W dz) = sigma mu e - lambda o lambda - ds_a o dz_a"):
         bs = []
         for (o, size) in blocks:
@@ -442,8 +442,12 @@ def kernels(shape: Shape) -> dict[str, Kernel]:
     g = graph()
     with g.stage("result: y, infeasible (phase I's t >= 0), inaccurate (a phase stopped before its tolerance: "
                  "flag 0 at the iteration limit, 2 at a rejected step)"):
-        infeasible = g.let("infeasible", sympy.Piecewise((1, x1[k] >= 0), (0, True)))
-        inaccurate = g.let("inaccurate", _max(sympy.Abs(1 - done2), infeasible * sympy.Abs(1 - done1)))
+        # infeasible only when phase I converged there; a phase I that stopped early with t >= 0
+        # proves nothing, and is reported as inaccurate
+        found = sympy.Piecewise((1, x1[k] < 0), (0, True))
+        converged1 = sympy.Piecewise((1, sympy.Abs(done1 - 1) < sympy.Rational(1, 2)), (0, True))
+        infeasible = g.let("infeasible", (1 - found) * converged1)
+        inaccurate = g.let("inaccurate", _max(sympy.Abs(1 - done2), (1 - found) * (1 - converged1)))
     make("finish", "the solution and its status", [("x1", x1), ("x2", x2), ("done1", done1), ("done2", done2)],
          [("y", list(x2[:k]) + [infeasible, inaccurate])], g)
     return out

@@ -37,9 +37,10 @@ STATUS_CODES = {
                         "exceeds T"),
     "DEGENERATE_CHART": (10, "a surface chart degenerates at a contact (c_u x c_v = 0, as at a sphere's poles, "
                              "or T_o^T T_f singular): spatial hands only"),
-    "INACCURATE_INTERNAL_FORCE": (11, "optimal internal force: the interior-point solver reached its iteration "
-                                  "limit before its tolerance; the outputs use its last iterate, which is strictly "
-                                  "inside the cones but not exactly optimal"),
+    "INACCURATE_INTERNAL_FORCE": (11, "optimal internal force: the interior-point solver stopped before its "
+                                  "tolerance (its iteration limit, or a step rounding would take outside the cones); "
+                                  "the outputs use its last iterate: inside the cones when its first phase found a "
+                                  "point there, else undecided whether the cones can be met"),
     "EMPTY_FRICTION_CONE": (12, "optimal internal force: mu - mu_margin <= 0 at a contact (a runtime mu_margin "
                             "at or above mu): no cone to keep the force in"),
 }

@@ -126,7 +126,7 @@ def optimal_internal_force(g: Graph, f_A: sympy.Matrix, normals: list[sympy.Matr
         # flagged in this order, so that INFEASIBLE (the graver) is the status when both hold
         inaccurate = g.let("socp_inaccurate", conic.ConicSolve(sympy.Integer(-2), *args), own=True)
         infeasible = g.let("socp_infeasible", conic.ConicSolve(sympy.Integer(-1), *args), own=True)
-        g.flag(inaccurate, "INACCURATE_INTERNAL_FORCE", "the cone program stopped at its iteration limit")
+        g.flag(inaccurate, "INACCURATE_INTERNAL_FORCE", "the cone program stopped before its tolerance")
         g.flag(infeasible, "INFEASIBLE_INTERNAL_FORCE", "no internal force keeps every contact in its cone")
         for yi in y:  # whoever uses the solution also reports its status
             g.companions[yi] = [infeasible, inaccurate]
