@@ -55,31 +55,10 @@ def conic_kernels_sx(shape: conic.Shape) -> dict[str, ca.Function]:
 
 
 def conic_solve_sx(shape: conic.Shape, data: list) -> list:
-    """One solve as SX: the kernels called in ``conic.solve_plan`` order, every iteration of each
+    """One solve as SX: the kernels called in ``conic.run_solve`` order, every iteration of each
     phase (a converged iterate stays unchanged, so this equals the C's early stop)."""
     K = conic_kernels_sx(shape)
-    p = ca.vertcat(*data)
-    n1, n2 = shape.state_size(1), shape.state_size(2)
-    x1 = K["start"](p)
-    x2 = None
-    done = {}
-    for step in conic.solve_plan(shape):
-        if step[0] == "loop":
-            _, name, count = step
-            x = x1 if name == "step1" else x2
-            n = n1 if name == "step1" else n2
-            d = ca.SX(0)
-            for _ in range(count):
-                nxt = K[name](p, x)
-                x, d = nxt[:n], nxt[n]
-            done[name] = d
-            if name == "step1":
-                x1 = x
-            else:
-                x2 = x
-        elif step[0] == "restart":
-            x2 = K["restart"](p, x1)
-    res = K["finish"](x1, x2, done["step1"], done["step2"])
+    res, _ = conic.run_solve(shape, lambda name, *args: K[name](*args), ca.vertcat(*data))
     return [res[j] for j in range(shape.k + 2)]
 
 

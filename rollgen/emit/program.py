@@ -120,6 +120,6 @@ def solver_costs(shape) -> dict:
     from ..model import conic
 
     ops = {name: build_graph_program(k.graph, k.fn).ops for name, k in conic.kernels(shape).items()}
-    worst = sum(ops.values()) + sum((count - 1) * ops[step] for kind, step, count in
-                                    (s for s in conic.solve_plan(shape) if s[0] == "loop"))
+    worst = sum(ops.values()) + sum((count - 1) * ops[f"step{phase}"]
+                                    for phase, count in conic.PHASE_ITERATIONS.items())
     return {"kernels": ops, "worst": worst, "iterations": dict(conic.PHASE_ITERATIONS)}

@@ -41,7 +41,7 @@ def lambdify_program(graph: Graph, args: list, outputs: list[sympy.Matrix], subs
 @lru_cache(maxsize=None)
 def conic_solver(shape: conic.Shape) -> Callable:
     """The internal-force solver of ``shape`` in Python: the kernels of model/conic.py, run in
-    ``conic.solve_plan`` order with the double settings (stopping once a phase has converged,
+    ``conic.run_solve`` order with the double settings (stopping once a phase has converged,
     as the C does).  ``solve(p) -> (y, infeasible, inaccurate)``; ``solve.iterations`` then holds
     the iterations each phase took."""
     subs = {sym: conic.TOLERANCES["double"][name] for name, sym in conic.SETTINGS.items()}
@@ -49,29 +49,8 @@ def conic_solver(shape: conic.Shape) -> Callable:
            for name, k in conic.kernels(shape).items()}
 
     def solve(p):
-        p = np.asarray(p, float)
-        x1 = fns["start"](p)[0].ravel()
-        x2 = None
-        done = {}
-        for step in conic.solve_plan(shape):
-            if step[0] == "loop":
-                _, name, count = step
-                x = x1 if name == "step1" else x2
-                d, used = 0.0, 0
-                for _ in range(count):
-                    out = fns[name](p, x)[0].ravel()
-                    x, d = out[:-1], out[-1]
-                    if d > 0.5:
-                        break
-                    used += 1
-                done[name], solve.iterations[name] = d, used
-                if name == "step1":
-                    x1 = x
-                else:
-                    x2 = x
-            elif step[0] == "restart":
-                x2 = fns["restart"](p, x1)[0].ravel()
-        y = fns["finish"](x1, x2, done["step1"], done["step2"])[0].ravel()
+        y, solve.iterations = conic.run_solve(shape, lambda name, *args: fns[name](*args)[0].ravel(),
+                                              np.asarray(p, float), stop=lambda flag: flag > 0.5)
         return y[:shape.k], y[shape.k], y[shape.k + 1]
 
     solve.iterations = {}

@@ -453,7 +453,23 @@ def kernels(shape: Shape) -> dict[str, Kernel]:
     return out
 
 
-def solve_plan(shape: Shape) -> list[tuple]:
-    """The order every backend runs the kernels in."""
-    return [("start",), ("loop", "step1", PHASE_ITERATIONS[1]), ("restart",), ("loop", "step2", PHASE_ITERATIONS[2]),
-            ("finish",)]
+def run_solve(shape: Shape, call, p, stop=None):
+    """One solve, the order every backend runs the kernels in: start, phase I iterations,
+    restart, phase II iterations, finish.  ``call(name, *args)`` evaluates kernel ``name`` and
+    returns its output vector (sliceable); ``stop(flag)`` ends a phase at a nonzero flag (the C's
+    early stop; None runs every iteration, which gives the same result since a stopped iterate
+    is returned unchanged).  Returns (finish's output [y, infeasible, inaccurate], iterations
+    taken per phase)."""
+    def phase(name, x, size, count):
+        flag, used = 0, 0
+        for _ in range(count):
+            nxt = call(name, p, x)
+            x, flag = nxt[:size], nxt[size]
+            if stop is not None and stop(flag):
+                break
+            used += 1
+        return x, flag, used
+
+    x1, flag1, used1 = phase("step1", call("start", p), shape.state_size(1), PHASE_ITERATIONS[1])
+    x2, flag2, used2 = phase("step2", call("restart", p, x1), shape.state_size(2), PHASE_ITERATIONS[2])
+    return call("finish", x1, x2, flag1, flag2), {"step1": used1, "step2": used2}
