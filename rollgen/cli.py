@@ -159,6 +159,88 @@ def _limits(args):
     return lim
 
 
+def cmd_mjcf(args) -> int:
+    from .emit.mjcf import MARK, mjcf_for
+    from .emit.writer import write_text_file
+    from .spec.load import load_spec
+    from .spec.plant import load_plant_spec
+
+    spec = load_spec(args.spec)
+    if args.plant_param:
+        spec, _ = load_plant_spec(Path(args.spec).read_text(encoding="utf-8"), args.spec, args.plant_param)
+    text = mjcf_for(spec)
+    if args.out is None:
+        sys.stdout.write(text)
+        return 0
+    write_text_file(Path(args.out), text, "-o", MARK)
+    print(f"wrote {args.out} ({spec.name}: {spec.nc} fingers, {spec.nq} joints; load it with "
+          "mujoco.MjModel.from_xml_path)")
+    return 0
+
+
+def _plant_options(args, duration: float):
+    from .runtime.mujoco_plant import PlantOptions
+
+    rate = 1000.0 if args.control_rate is None else args.control_rate
+    if not (rate > 0 and math.isfinite(rate)):
+        raise RollgenError("--control-rate must be > 0 Hz")
+    if args.torque_limit is not None and not (args.torque_limit > 0 and math.isfinite(args.torque_limit)):
+        raise RollgenError("--torque-limit must be > 0")
+    if rate * duration < 1:
+        raise RollgenError(f"--duration {duration:g} s is shorter than one control period at {rate:g} Hz")
+    return PlantOptions(control_rate=rate, torque_limit=args.torque_limit)
+
+
+def _simulate_mujoco(args, hand, duration: float, out: Path, limits) -> int:
+    from .emit.writer import atomic_folder
+    from .pipeline import run_on_mujoco
+    from .runtime import mujoco_plant
+    from .runtime.simulate import describe_stop
+
+    if args.backend != "c":
+        raise RollgenError("--plant mujoco runs the compiled C controller; --backend casadi is not supported there")
+    options = _plant_options(args, duration)
+    mujoco_plant.import_mujoco()
+    res = run_on_mujoco(hand, hand.params, hand.x0, duration, options, args.plant_param, limits,
+                        progress=sys.stderr.isatty())
+    s, run = res.summary, res.run
+    with atomic_folder(out, "--out", "simulate") as tmp:
+        mujoco_plant.write_outputs(tmp, run, hand.man, s, res.xml)
+        if args.plot:
+            from .pipeline import drawing_for
+
+            mujoco_plant.write_pictures(tmp, drawing_for(hand.model), run, hand.man, hand.params, s,
+                                        f"{hand.spec.name} on MuJoCo, internal force {hand.model.internal_force}")
+    changed = ", ".join(f"{k}={v}" for k, v in res.plant_params.items())
+    print(f"{hand.spec.name} on MuJoCo (internal force {hand.model.internal_force}, control at "
+          f"{options.control_rate:g} Hz{', plant ' + changed if changed else ''}): {s['periods']} periods, "
+          f"{s['duration']:.4g} s in {s['wall_time_s']:.2f} s wall ({s['mujoco_time_per_simulated_second']:.2f} s "
+          "of it in MuJoCo per simulated second)")
+    print(f"  tracking error: max {s['max_tracking_error']:.3e}, final {s['final_tracking_error']:.3e}; deviation "
+          f"from rollgen's ideal trajectory: {s['max_deviation_from_ideal_m']:.3e} m, "
+          f"{s['max_orientation_deviation_from_ideal_rad']:.3e} rad")
+    for i, name in enumerate(s["contacts"]):
+        sep = s["first_separation_s"][i]
+        print(f"  contact {name}: in contact {100 * s['fraction_in_contact'][i]:.1f}% of the time"
+              f"{f', first separation at t = {sep:.4g} s' if sep is not None else ''}; slip speed max "
+              f"{s['max_slip_velocity_m_s'][i]:.3g} m/s, net slip {s['net_slip_m'][i]:.3g} m; MuJoCo friction "
+              f"ratio max {s['worst_friction_ratio_mujoco'][i]:.3g}; penetration max {s['max_penetration_m'][i]:.3g} m")
+    print(f"  contact force realised vs commanded: mean {s['mean_contact_force_error_relative']:.2e}, max "
+          f"{s['max_contact_force_error_relative']:.2e} (relative to the largest commanded)")
+    failed = False
+    if s["stop"]:
+        print(f"  FAILED: {describe_stop(s['stop'])}")
+        failed = True
+    if s["first_slip"]:
+        f = s["first_slip"]
+        print(f"  FAILED: contact '{f['contact']}' slipped {f['slip_path_m']:.3g} m by t = {f['t']:.4g} s "
+              f"(limit {f['limit_m']:.3g} m, {mujoco_plant.SLIP_LIMIT:g} hand sizes)")
+        failed = True
+    extra = ", frames.png, tracking.png, friction.png, forces.png, slip.png" if args.plot else ""
+    print(f"wrote {out}/: trajectory.csv, summary.json, plant.xml{extra}")
+    return 1 if failed else 0
+
+
 def cmd_simulate(args) -> int:
     from .emit.writer import atomic_folder, check_target
     from .pipeline import prepare, run_closed_loop
@@ -172,10 +254,17 @@ def cmd_simulate(args) -> int:
     if not args.dt > 0 or not (args.duration is None or args.duration > 0):
         raise RollgenError("--dt and --duration must be > 0")
     limits = _limits(args)
+    if args.plant != "mujoco":
+        for flag, value in (("--control-rate", args.control_rate), ("--torque-limit", args.torque_limit),
+                            ("--plant-param", args.plant_param)):
+            if value is not None:
+                raise RollgenError(f"{flag} needs --plant mujoco (the ideal plant runs the control law continuously)")
     hand = _runtime_params(prepare(args.spec, args.internal_force, _progress(tty)), args)
     spec, model, man, params, x0 = hand.spec, hand.model, hand.man, hand.params, hand.x0
     duration = spec.duration if args.duration is None else args.duration
     check_steps(duration, args.dt)
+    if args.plant == "mujoco":
+        return _simulate_mujoco(args, hand, duration, out, limits)
     if args.backend == "casadi":
         from .pipeline import casadi_for, check_motion
         from .runtime.casadi_sim import simulate_casadi
@@ -463,8 +552,25 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--allow-slip", action="store_true",
                    help="exit 0 even when contact forces leave the friction cones (an idealised run: the "
                         "simulation enforces rolling, e.g. the memo's f_N = 0 experiments)")
+    s.add_argument("--plant", choices=["ideal", "mujoco"], default="ideal",
+                   help="ideal: rollgen's own model with rolling enforced (default); mujoco: MuJoCo's contact "
+                        "dynamics of the hand as rollgen mjcf writes it (contacts may slip and separate)")
+    s.add_argument("--control-rate", type=float, default=None, metavar="HZ",
+                   help="mujoco plant: control rate, torques held in between (default 1000)")
+    s.add_argument("--torque-limit", type=float, default=None, metavar="TAU",
+                   help="mujoco plant: clip every joint torque (N m) or force (N) to +-TAU")
+    s.add_argument("--plant-param", action="append", metavar="NAME=VALUE",
+                   help="mujoco plant: a plant that differs from the controller (repeatable), e.g. mu=-20%%, "
+                        "object.mass=+20%%, m_link=0.2, fingers.left.mu=0.3")
     add_limit_flags(s)
     s.set_defaults(func=cmd_simulate)
+
+    s = sub.add_parser("mjcf", help="write the hand as a MuJoCo model (MJCF)")
+    s.add_argument("spec", help="hand spec (YAML)")
+    s.add_argument("-o", "--out", default=None, metavar="FILE", help="the .xml file to write (default: stdout)")
+    s.add_argument("--plant-param", action="append", metavar="NAME=VALUE",
+                   help="change a value of the spec for the model (repeatable), e.g. mu=-20%%")
+    s.set_defaults(func=cmd_mjcf)
 
     s = sub.add_parser("analyze", help="grasp analysis (Section 3): force closure, prehensility, quality")
     s.add_argument("spec", help="hand spec (YAML)")

@@ -270,3 +270,50 @@ def run_closed_loop(hand: Hand, params, x0, duration: float, dt: float, limits, 
         i = int(np.argmin(ks))
         stop.update(finger=hand.man["fingers"][i]["name"], value=float(ks[i]), what="kappa_o + kappa_f just before")
     return traj, summary
+
+
+@dataclass
+class MujocoResult:
+    """A closed loop on MuJoCo (``run_on_mujoco``): the run, its summary, the MJCF it ran on and
+    the plant's spec changes."""
+
+    run: object  # runtime.mujoco_plant.PlantRun
+    summary: dict
+    xml: str
+    plant_params: dict
+
+
+def run_on_mujoco(hand: Hand, params, x0, duration: float, options, plant_items: list[str] | None = None,
+                  limits=None, compare: bool = True, progress: bool = False) -> MujocoResult:
+    """The hand's generated C controller on MuJoCo (``runtime.mujoco_plant``): the plant is the
+    spec, or the spec changed by ``plant_items`` (``--plant-param``, ``spec.plant``), written by
+    ``emit.mjcf``.  With ``compare``, rollgen's ideal closed loop over the same time is run too
+    and the summary gives the deviation from it."""
+    from .emit.mjcf import mjcf_for
+    from .runtime import mujoco_plant
+    from .runtime.assemble import hand_size
+    from .runtime.simulate import Limits
+    from .spec.plant import load_plant_spec
+
+    plant_spec, changed = hand.spec, {}
+    if plant_items:
+        from pathlib import Path
+
+        text = Path(hand.spec.source).read_text(encoding="utf-8")
+        plant_spec, changed = load_plant_spec(text, hand.spec.source, plant_items)
+    xml = mjcf_for(plant_spec)
+    plant = mujoco_plant.MujocoPlant(xml, hand.man)
+    size = hand_size(hand.man, hand.c.grasp_map, x0, params)
+    ideal = None
+    if compare:
+        traj, _ = run_closed_loop(hand, params, x0, duration, 1e-3, limits or Limits(), reach=False)
+        ideal = (traj.t, traj.state)
+    run = mujoco_plant.run(plant, hand.c, hand.man, x0, params, duration, options, size, progress)
+    cmp = mujoco_plant.deviation_from_ideal(run, *ideal, plant.lay) if ideal else None
+    summary = mujoco_plant.summarize(run, hand.man, plant.mu, size, cmp, options)
+    summary["plant_params"] = changed
+    summary["internal_force"] = hand.model.internal_force
+    summary["params"] = {q["name"]: float(v) for q, v in zip(hand.man["params"], params)}
+    summary["mjcf"] = {"timestep_s": plant.m.opt.timestep, "solref": [float(v) for v in plant.m.pair_solref[0]],
+                       "solimp": [float(v) for v in plant.m.pair_solimp[0][:3]], "mu": plant.mu.tolist()}
+    return MujocoResult(run, summary, xml, changed)

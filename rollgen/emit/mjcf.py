@@ -22,7 +22,8 @@ geoms, contact pairs and motors, every number evaluated at the spec's defaults -
   refused (``MjcfError``).
 * **Contacts**: only the fingertip-object pairs collide (explicit ``<pair>``s; every geom has
   contype = conaffinity = 0), with condim 3 (Coulomb friction, no torsion), the spec's mu per
-  contact, elliptic cones, and the soft-contact settings of ``CONTACT``.
+  contact, elliptic cones, and the soft-contact settings of ``contact_settings`` (scaled with
+  the hand's size).
 * **Motors** on every finger joint (gear 1: ctrl is the joint torque or force, unlimited).
 
 Numbers are printed with 17 significant digits, so the file is deterministic."""
@@ -40,11 +41,22 @@ from ..spec.spatial import quaternion_from_rpy
 from .templates import environment
 
 TIMESTEP = 1e-4  # s: MuJoCo's integration step (implicitfast)
-CONTACT = {  # MuJoCo's soft-contact parameters of every fingertip-object pair
-    "solref": (0.005, 1.0),  # time constant (s), damping ratio
-    "solimp": (0.9, 0.95, 0.001),  # impedance at zero and full width, width (m)
-    "impratio": 100.0,  # frictional-to-normal impedance ratio (elliptic cones: little creep)
-}
+CONTACT_TIME = 0.005  # s: solref's time constant for a hand of REFERENCE_SIZE ...
+REFERENCE_SIZE = 0.5  # m; ... scaled by sqrt(size / REFERENCE_SIZE) (dynamic similarity)
+CONTACT_WIDTH = 2e-3  # solimp's width, in hand sizes (1 mm on a 0.5 m hand)
+CONTACT_DAMPING = 1.0  # solref's damping ratio
+IMPEDANCE = (0.9, 0.95)  # solimp's impedance at zero and full width
+IMPRATIO = 100.0  # frictional-to-normal impedance ratio (elliptic cones: little creep)
+
+
+def contact_settings(size: float) -> dict:
+    """The soft-contact parameters of every fingertip-object pair for a hand of ``size`` (m):
+    the time constant scaled as sqrt(size) (so a 5 cm and a 1 m hand penetrate by about the same
+    fraction of their size under forces that scale with their weight), at least 10 MuJoCo steps."""
+    tc = max(CONTACT_TIME * math.sqrt(size / REFERENCE_SIZE), 10 * TIMESTEP)
+    return {"solref": (tc, CONTACT_DAMPING), "solimp": (*IMPEDANCE, CONTACT_WIDTH * size), "impratio": IMPRATIO}
+
+
 FLOOR = 1e-12  # a zero mass (inertia) is raised to FLOOR x hand mass (x size^2)
 CURVE_POINTS = 256  # mesh points around a general planar curve
 SURFACE_POINTS = 48  # mesh points per parameter of a general surface chart
@@ -236,9 +248,22 @@ def _mass_scale(spec) -> float:
     return max(sum(masses), 1e-300)
 
 
-def describe(spec, size: float) -> dict:
-    """The MJCF description of a hand spec (planar or spatial) at its defaults; ``size`` is the
-    hand's length scale (m) for the inertia floor."""
+def object_size(spec) -> float:
+    """The hand's length scale for the contact settings and floors: the largest distance of the
+    object's boundary from its centre of mass (m), from samples of the curve or surface."""
+    g = np.linspace(0, 2 * math.pi, 64)
+    if spec.space == 3:
+        s = spec.object_shape
+        pts = _samples(spec, s.c, [s.u, s.v], [g, g])
+    else:
+        s = spec.object_shape
+        pts = _samples(spec, [s.x, s.y], [s.s], [g])
+    return float(np.max(np.linalg.norm(pts, axis=1)))
+
+
+def describe(spec) -> dict:
+    """The MJCF description of a hand spec (planar or spatial) at its defaults."""
+    size = object_size(spec)
     floors = _Floors(_mass_scale(spec), size)
     assets: list = []
     spatial = spec.space == 3
@@ -264,8 +289,8 @@ def describe(spec, size: float) -> dict:
              for f in spec.fingers]
     motors = [{"name": f"motor_{j['name'][2:]}", "joint": j["name"]} for b in fingers for j in _joints(b)]
     return {"name": spec.name, "description": spec.description, "space": spec.space, "timestep": TIMESTEP,
-            "gravity": gravity, "contact": CONTACT, "object": obj, "fingers": fingers, "pairs": pairs,
-            "motors": motors, "assets": assets, "floors": floors.raised,
+            "gravity": gravity, "contact": contact_settings(size), "object": obj, "fingers": fingers, "pairs": pairs,
+            "motors": motors, "assets": assets, "floors": floors.raised, "size": size,
             "settings": {"curve_points": CURVE_POINTS, "surface_points": SURFACE_POINTS}}
 
 
@@ -276,7 +301,17 @@ def _joints(body: Body) -> list:
     return out
 
 
+MARK = "<!-- written by rollgen"  # the first line of every MJCF file rollgen writes
+
+
 def render(description: dict, version: str, spec_sha256: str) -> str:
     """The MJCF text of a description."""
     return environment().get_template("mjcf/hand.xml.jinja").render(
         d=description, fmt=_fmt, version=version, sha=spec_sha256)
+
+
+def mjcf_for(spec) -> str:
+    """The MJCF text of a spec (``rollgen mjcf``)."""
+    from .. import __version__
+
+    return render(describe(spec), __version__, spec.sha256)

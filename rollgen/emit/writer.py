@@ -215,18 +215,22 @@ def write_folder(target: Path, files: dict[str, str | bytes], what: str = "-o", 
     return Path(target)
 
 
-def check_file(path: Path, what: str) -> None:
+def _json_by_rollgen(path: Path) -> bool:
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(doc, dict) and doc.get("written_by") == "rollgen"
+
+
+def check_file(path: Path, what: str, ours=_json_by_rollgen) -> None:
     """A single output file (``--json FILE``): refused if it exists and rollgen did not write it
-    (rollgen's JSON reports carry ``"written_by": "rollgen"``)."""
+    (``ours(path)``: rollgen's JSON reports carry ``"written_by": "rollgen"``)."""
     path = Path(path)
     if path.is_dir():
         raise OutputError(f"{what} {path}: is a folder")
     if path.exists():
-        try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            doc = None
-        if not (isinstance(doc, dict) and doc.get("written_by") == "rollgen"):
+        if not ours(path):
             raise OutputError(f"{what} {path}: exists and was not written by rollgen; rollgen will not "
                               "overwrite it -- choose another file name")
     parent = path.absolute().parent
@@ -241,4 +245,23 @@ def write_json(path: Path, doc: dict, what: str) -> None:
     path.absolute().parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     tmp.write_text(json.dumps({"written_by": "rollgen", **doc}, indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def write_text_file(path: Path, text: str, what: str, first_line: str) -> None:
+    """Write a text file whose first line starts with ``first_line`` (rollgen's mark), atomically,
+    refusing an existing file that does not carry the mark."""
+    path = Path(path)
+
+    def ours(p: Path) -> bool:
+        try:
+            with p.open(encoding="utf-8") as fh:
+                return fh.readline().startswith(first_line)
+        except (OSError, UnicodeDecodeError):
+            return False
+
+    check_file(path, what, ours)
+    path.absolute().parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)

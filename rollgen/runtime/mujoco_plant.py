@@ -22,7 +22,9 @@ point relative to the object's at the contact), MuJoCo's contact force and frict
 the force the controller commanded (the ideal plant's contact force for the applied torques,
 ``forward_dynamics``).
 
-A run stops, and says where and when, at the first of: a contact separated by more than
+A contact whose slip path (the integral of the slip speed) exceeds ``SLIP_LIMIT`` hand sizes has
+slipped: the grasp is no longer the one the controller planned, and the run is a failure (it goes
+on, so the pictures show what followed).  A run stops, and says where and when, at the first of: a contact separated by more than
 ``LOSS_GAP`` hand sizes (the grasp is lost: past this the controller commands huge torques at a
 state it no longer describes), a non-finite value, a controller status other than the soft ones
 (7, 11), or MuJoCo's own warnings (instability)."""
@@ -41,8 +43,9 @@ from . import quaternion
 from .simulate import contact_mu
 
 LOSS_GAP = 1e-3  # a contact is lost once its gap exceeds this many hand sizes
+SLIP_LIMIT = 1e-2  # a contact has slipped once its slip path exceeds this many hand sizes
 ESTIMATE_ITERATIONS = 6  # Gauss-Newton steps per period (it stops earlier at ESTIMATE_TOL)
-ESTIMATE_TOL = 1e-13  # step size, in units of the contact parameters, that ends the iteration
+ESTIMATE_TOL = 1e-11  # step size, in units of the contact parameters, that ends the iteration
 FD_STEP = 1e-7  # finite-difference step of the estimator's Jacobian (contact parameters)
 SOFT_STATUSES = ("INFEASIBLE_INTERNAL_FORCE", "INACCURATE_INTERNAL_FORCE")
 
@@ -80,6 +83,7 @@ class PlantRun:
     slip: np.ndarray  # (K, NC, DIM) m/s, tangential velocity of the tip's point relative to the object's
     fc: np.ndarray  # (K, DIM NC) MuJoCo's contact force, finger on object, base frame
     fc_cmd: np.ndarray  # (K, DIM NC) the commanded one (the ideal plant's for the applied torques)
+    fN: np.ndarray  # (K, DIM NC) the control law's internal force
     frames: np.ndarray  # (K, 2 DIM NC) estimated contact point and inward normal
     flag: np.ndarray  # (K,) the controller's status
     stop: dict | None = None
@@ -255,7 +259,8 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
     ok_status = _status_codes(man)
     plant.set_state(x0)
     xi = np.asarray(x0[lay.state["xi"]], float)
-    rec = {k: [] for k in ("t", "state", "ref", "tau", "in_contact", "gap", "slip", "fc", "fc_cmd", "frames", "flag")}
+    rec = {k: [] for k in ("t", "state", "ref", "tau", "in_contact", "gap", "slip", "fc", "fc_cmd", "fN", "frames",
+                           "flag")}
     stop = None
     bar = None
     if progress:
@@ -286,10 +291,11 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
         tau = np.asarray(outs[0], float)
         if options.torque_limit is not None:
             tau = np.clip(tau, -options.torque_limit, options.torque_limit)
-        fst, fouts = c.call("forward_dynamics", x, tau, params)
+        _, fouts = c.call("forward_dynamics", x, tau, params)
+        _, nouts = c.call("internal_force", x, ref, params)
         for key, val in (("t", t), ("state", x), ("ref", ref), ("tau", tau), ("in_contact", present), ("gap", gap),
                          ("slip", slip), ("fc", force.ravel()), ("fc_cmd", np.asarray(fouts[1], float)),
-                         ("frames", frames), ("flag", status)):
+                         ("fN", np.asarray(nouts[0], float)), ("frames", frames), ("flag", status)):
             rec[key].append(val)
         lost = np.flatnonzero(gap > LOSS_GAP * size)
         if not np.all(np.isfinite(x)):
@@ -320,7 +326,7 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
         bar.close()
     arrays = {k: np.array(v) for k, v in rec.items()}
     return PlantRun(arrays["t"], arrays["state"], arrays["ref"], arrays["tau"], arrays["in_contact"].astype(bool),
-                    arrays["gap"], arrays["slip"], arrays["fc"], arrays["fc_cmd"], arrays["frames"],
+                    arrays["gap"], arrays["slip"], arrays["fc"], arrays["fc_cmd"], arrays["fN"], arrays["frames"],
                     arrays["flag"].astype(int), stop, time.perf_counter() - t_wall, t_mj)
 
 
@@ -349,6 +355,26 @@ def deviation_from_ideal(run_: PlantRun, ideal_t: np.ndarray, ideal_state: np.nd
     else:
         do = quaternion.error_angle(io / np.linalg.norm(io, axis=1, keepdims=True), run_.state[keep][:, ori])
     return Comparison(float(dp.max()) if K else math.nan, float(do.max()) if K else math.nan)
+
+
+def _first_slip(t: np.ndarray, steps: np.ndarray, limit: float, names: list[str]) -> dict | None:
+    """When and where a contact's slip path first passes ``limit`` (m), or None."""
+    path = np.cumsum(steps, axis=0)
+    over = path > limit
+    if not over.any():
+        return None
+    k = int(np.argmax(over.any(axis=1)))
+    i = int(np.argmax(over[k]))
+    return {"t": float(t[k]), "contact": names[i], "slip_path_m": float(path[k, i]), "limit_m": limit}
+
+
+def trajectory_of(run_: PlantRun):
+    """The run as a ``simulate.Trajectory`` (for the pictures): MuJoCo's contact forces as fc."""
+    from .simulate import Trajectory
+
+    K = len(run_.t)
+    return Trajectory(run_.t, run_.state, run_.tau, run_.fc, run_.ref, run_.fN, run_.frames,
+                      np.full((K, 1), np.nan), np.full((K, 1), np.nan), run_.flag.reshape(K, 1).astype(float))
 
 
 def summarize(run_: PlantRun, man: dict, mu_plant: np.ndarray, size: float, ideal: Comparison | None,
@@ -399,6 +425,8 @@ def summarize(run_: PlantRun, man: dict, mu_plant: np.ndarray, size: float, idea
         "max_slip_velocity_m_s": [float(np.max(slip_speed[:, i])) for i in range(nc)],
         "net_slip_m": [float(v) for v in net],
         "slip_path_m": [float(v) for v in path],
+        "slip_limit_m": SLIP_LIMIT * size,
+        "first_slip": _first_slip(run_.t, slip_speed * period, SLIP_LIMIT * size, names),
         "worst_friction_ratio_mujoco": [float(np.max(ratio[touching[:, i], i], initial=0.0)) for i in range(nc)],
         "max_contact_force_error_relative": float(np.max(np.linalg.norm(got - cmd, axis=2)[settled], initial=0.0) / scale),
         "mean_contact_force_error_relative": float(np.mean(np.linalg.norm(got - cmd, axis=2)[settled]) / scale)
@@ -411,3 +439,42 @@ def summarize(run_: PlantRun, man: dict, mu_plant: np.ndarray, size: float, idea
         "wall_time_per_simulated_second": run_.wall / max(float(run_.t[-1]) if K else 0.0, 1e-300),
         "mujoco_time_per_simulated_second": run_.mujoco_seconds / max(float(run_.t[-1]) if K else 0.0, 1e-300),
     }
+
+
+def write_outputs(out, run_: PlantRun, man: dict, summary: dict, xml: str) -> None:
+    """DIR/trajectory.csv (per control period: t, the state, the torques, MuJoCo's and the
+    commanded contact forces, per contact the gap, in contact 0/1 and the slip speed),
+    DIR/summary.json and DIR/plant.xml (the MJCF the run used)."""
+    import json
+    from pathlib import Path
+
+    out = Path(out)
+    lay = Layout.from_manifest(man)
+    names = [f["name"] for f in man["fingers"]]
+    comps = "xyz"[:lay.dim]
+    tau_names = [n.replace("q_", "tau_", 1) for n in man["state"][lay.state["q"]]]
+    cols = ["t", *man["state"], *tau_names, *[f"fc_{n}_{c}" for n in names for c in comps],
+            *[f"fc_cmd_{n}_{c}" for n in names for c in comps], *[f"gap_{n}" for n in names],
+            *[f"in_contact_{n}" for n in names], *[f"slip_speed_{n}" for n in names]]
+    data = np.column_stack([run_.t, run_.state, run_.tau, run_.fc, run_.fc_cmd, run_.gap,
+                            run_.in_contact.astype(float), np.linalg.norm(run_.slip, axis=2)])
+    np.savetxt(out / "trajectory.csv", data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "plant.xml").write_text(xml, encoding="utf-8")
+
+
+def write_pictures(out, drawing, run_: PlantRun, man: dict, params, summary: dict, title: str,
+                   gif: bool = True) -> list[str]:
+    """The pictures of ``simulate --plot`` for a MuJoCo run (friction ratios against the plant's
+    mu), plus slip.png: slip speed and gap per contact, the periods without contact shaded."""
+    from pathlib import Path
+
+    from .plot import plot_slip
+    from .plot import write_pictures as pictures
+
+    mu = summary["mjcf"]["mu"]
+    plant_man = {**man, "fingers": [{**f, "mu": m} for f, m in zip(man["fingers"], mu)]}
+    names = pictures(out, drawing, trajectory_of(run_), plant_man, params, title, gif=gif)
+    plot_slip(run_.t, np.linalg.norm(run_.slip, axis=2), run_.gap, run_.in_contact, summary["contacts"],
+              summary["loss_gap_m"], Path(out) / "slip.png", title)
+    return names + ["slip.png"]

@@ -241,6 +241,36 @@ def plot_forces(traj: Trajectory, man: dict, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def plot_slip(t: np.ndarray, slip_speed: np.ndarray, gap: np.ndarray, in_contact: np.ndarray, names: list[str],
+              loss_gap: float, path: Path, title: str) -> None:
+    """A physics plant's contacts: slip speed (log scale) and gap per contact over time, the
+    periods without contact shaded, the gap at which a contact counts as lost dashed."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for i, name in enumerate(names):
+        col = COLORS[i % len(COLORS)]
+        axes[0].semilogy(t, np.maximum(slip_speed[:, i], 1e-12), color=col, lw=1.2, label=name)
+        axes[1].plot(t, gap[:, i], color=col, lw=1.2, label=name)
+        off = ~in_contact[:, i]
+        for ax in axes:
+            if off.any():
+                ax.fill_between(t, 0, 1, where=off, color=col, alpha=0.15, transform=ax.get_xaxis_transform(),
+                                label=f"{name}: no contact" if ax is axes[0] else None)
+    axes[1].axhline(loss_gap, color=OUTSIDE, ls="--", lw=1.0, label="contact lost")
+    axes[1].axhline(0, color="k", lw=0.6)
+    axes[0].set_ylabel("slip speed [m/s]")
+    axes[1].set_ylabel("gap [m] (< 0: penetration)")
+    axes[0].set_title("tangential speed of the fingertip relative to the object", fontsize=9)
+    axes[1].set_title("gap along the normal", fontsize=9)
+    for ax in axes:
+        ax.set_xlabel("t [s]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def write_pictures(out: Path, drawing: Drawing, traj: Trajectory, man: dict, params, title: str,
                    gif: bool = True) -> list[str]:
     """frames.png, tracking.png, friction.png, forces.png (and animation.gif) in ``out``; a
