@@ -448,8 +448,22 @@ def cmd_reproduce(args) -> int:
 
     out = Path(args.out)
     check_target(out, "--out", "reproduce")
+    specs = Path(args.specs) if args.specs else shipped_specs()
+    if args.plant == "mujoco":
+        from .reproduce_mujoco import reproduce_mujoco
+        from .runtime.mujoco_plant import import_mujoco
+
+        import_mujoco()
+        if args.duration is not None and not args.duration > 0:
+            raise RollgenError("--duration must be > 0")
+        with atomic_folder(out, "--out", "reproduce") as tmp:
+            reproduce_mujoco(tmp, specs, progress=True, gif=not args.no_gif, duration=args.duration)
+        print(f"wrote {out}/report.md")
+        return 0
+    if args.duration is not None:
+        raise RollgenError("--duration needs --plant mujoco (the ideal runs take the memo's durations)")
     with atomic_folder(out, "--out", "reproduce") as tmp:
-        reproduce(tmp, Path(args.specs) if args.specs else shipped_specs(), progress=True, gif=not args.no_gif)
+        reproduce(tmp, specs, progress=True, gif=not args.no_gif)
     print(f"wrote {out}/report.md")
     return 0
 
@@ -593,6 +607,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--specs", default=None,
                    help="folder with two_finger_ellipse.yaml and three_finger_rail.yaml (default: the shipped specs)")
     s.add_argument("--no-gif", action="store_true", help="skip the animations (faster)")
+    s.add_argument("--plant", choices=["ideal", "mujoco"], default="ideal",
+                   help="mujoco: the memo's hands on MuJoCo's contact physics with a robustness table")
+    s.add_argument("--duration", type=float, default=None,
+                   help="mujoco plant: seconds per run (default: each spec's duration)")
     s.set_defaults(func=cmd_reproduce)
 
     s = sub.add_parser("validate", help="check the generated C against finite differences and SymPy")

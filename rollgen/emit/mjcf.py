@@ -58,8 +58,8 @@ def contact_settings(size: float) -> dict:
 
 
 FLOOR = 1e-12  # a zero mass (inertia) is raised to FLOOR x hand mass (x size^2)
-CURVE_POINTS = 256  # mesh points around a general planar curve
-SURFACE_POINTS = 48  # mesh points per parameter of a general surface chart
+CURVE_POINTS = 1024  # mesh points around a general planar curve
+SURFACE_POINTS = 96  # mesh points per parameter of a general surface chart
 CONVEX_TOL = 1e-6  # a shape is convex when every sample is within CONVEX_TOL x size of its hull
 
 

@@ -44,7 +44,8 @@ from .simulate import contact_mu
 
 LOSS_GAP = 1e-3  # a contact is lost once its gap exceeds this many hand sizes
 SLIP_LIMIT = 1e-2  # a contact has slipped once its slip path exceeds this many hand sizes
-ESTIMATE_ITERATIONS = 6  # Gauss-Newton steps per period (it stops earlier at ESTIMATE_TOL)
+ESTIMATE_ITERATIONS = 4  # chord steps per Jacobian (the iteration stops at ESTIMATE_TOL) ...
+ESTIMATE_JACOBIANS = 3  # ... and Jacobians per period
 ESTIMATE_TOL = 1e-11  # step size, in units of the contact parameters, that ends the iteration
 FD_STEP = 1e-7  # finite-difference step of the estimator's Jacobian (contact parameters)
 SOFT_STATUSES = ("INFEASIBLE_INTERNAL_FORCE", "INACCURATE_INTERNAL_FORCE")
@@ -85,6 +86,7 @@ class PlantRun:
     fc_cmd: np.ndarray  # (K, DIM NC) the commanded one (the ideal plant's for the applied torques)
     fN: np.ndarray  # (K, DIM NC) the control law's internal force
     frames: np.ndarray  # (K, 2 DIM NC) estimated contact point and inward normal
+    offset: np.ndarray  # (K, NC) m, MuJoCo's contact point from the estimated one (NaN: no contact)
     flag: np.ndarray  # (K,) the controller's status
     stop: dict | None = None
     wall: float = 0.0
@@ -201,9 +203,11 @@ class MujocoPlant:
 def estimate_contacts(c, man: dict, x: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """xi (xi_o then xi_f) from the pose, joint angles and the warm start x[xi], by Gauss-Newton
     on the contact constraints (CHS 2.6, 2.10) with the normal part of p_o - p_f left out: the
-    two points whose normals are opposite and whose difference lies along the normal.  Each
-    contact's residual depends only on its own coordinates, so one perturbation of every
-    contact's j-th coordinate gives all Jacobian columns j at once.  Returns (xi, gap) with gap
+    two points whose normals are opposite and whose difference lies along the normal.  The
+    Jacobian is taken by finite differences at the warm start and kept for a few steps (the chord
+    method: from the previous period's coordinates one or two steps converge), then renewed; each contact's residual depends
+    only on its own coordinates, so one perturbation of every contact's j-th coordinate gives
+    all Jacobian columns j at once.  Returns (xi, gap) with gap
     = (p_o - p_f) . n_in per contact (> 0 separated, < 0 penetrating)."""
     lay = Layout.from_manifest(man)
     nc, dim, nxi = lay.nc, lay.dim, lay.nxi
@@ -222,21 +226,23 @@ def estimate_contacts(c, man: dict, x: np.ndarray, params: np.ndarray) -> tuple[
     cols = [[sl.start + i * nxi + j for j in range(nxi)] + [sl.start + nc * nxi + i * nxi + j for j in range(nxi)]
             for i in range(nc)]
     cols = np.array(cols)  # (nc, 2 nxi)
-    for _ in range(ESTIMATE_ITERATIONS):
-        r0, gap = residual(x)
+    r0, gap = residual(x)
+    for _ in range(ESTIMATE_JACOBIANS):
         J = np.zeros((nc, 2 * dim, 2 * nxi))
-        for j in range(2 * nxi):
+        for j in range(2 * nxi):  # a finite-difference Jacobian, kept for the chord steps
             xp = x.copy()
             xp[cols[:, j]] += FD_STEP
             J[:, :, j] = (residual(xp)[0] - r0) / FD_STEP
-        worst = 0.0
-        for i in range(nc):
-            step = np.linalg.lstsq(J[i], -r0[i], rcond=None)[0]
-            x[cols[i]] += step
-            worst = max(worst, float(np.max(np.abs(step))))
-        if worst < ESTIMATE_TOL:
-            break
-    _, gap = residual(x)
+        pinv = [np.linalg.pinv(J[i]) for i in range(nc)]
+        for _ in range(ESTIMATE_ITERATIONS):
+            worst = 0.0
+            for i in range(nc):
+                step = -pinv[i] @ r0[i]
+                x[cols[i]] += step
+                worst = max(worst, float(np.max(np.abs(step))))
+            r0, gap = residual(x)
+            if worst < ESTIMATE_TOL:
+                return x[sl], gap
     return x[sl], gap
 
 
@@ -260,7 +266,7 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
     plant.set_state(x0)
     xi = np.asarray(x0[lay.state["xi"]], float)
     rec = {k: [] for k in ("t", "state", "ref", "tau", "in_contact", "gap", "slip", "fc", "fc_cmd", "fN", "frames",
-                           "flag")}
+                           "offset", "flag")}
     stop = None
     bar = None
     if progress:
@@ -281,7 +287,10 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
         frames = np.asarray(c.contact_frames(x, params), float)
         fr = frames.reshape(nc, 2, dim)
         slip = np.zeros((nc, dim))
+        offset = np.full(nc, np.nan)
         for i in range(nc):
+            if points[i] is not None:
+                offset[i] = np.linalg.norm(points[i][:dim] - fr[i, 0])
             p = points[i] if points[i] is not None else np.r_[fr[i, 0], np.zeros(3 - dim)]
             v = plant.point_velocity(plant.tip_bodies[i], p) - plant.point_velocity(plant.object_body, p)
             n = np.r_[fr[i, 1], np.zeros(3 - dim)]
@@ -295,7 +304,7 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
         _, nouts = c.call("internal_force", x, ref, params)
         for key, val in (("t", t), ("state", x), ("ref", ref), ("tau", tau), ("in_contact", present), ("gap", gap),
                          ("slip", slip), ("fc", force.ravel()), ("fc_cmd", np.asarray(fouts[1], float)),
-                         ("fN", np.asarray(nouts[0], float)), ("frames", frames), ("flag", status)):
+                         ("fN", np.asarray(nouts[0], float)), ("frames", frames), ("offset", offset), ("flag", status)):
             rec[key].append(val)
         lost = np.flatnonzero(gap > LOSS_GAP * size)
         if not np.all(np.isfinite(x)):
@@ -326,7 +335,7 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
         bar.close()
     arrays = {k: np.array(v) for k, v in rec.items()}
     return PlantRun(arrays["t"], arrays["state"], arrays["ref"], arrays["tau"], arrays["in_contact"].astype(bool),
-                    arrays["gap"], arrays["slip"], arrays["fc"], arrays["fc_cmd"], arrays["fN"], arrays["frames"],
+                    arrays["gap"], arrays["slip"], arrays["fc"], arrays["fc_cmd"], arrays["fN"], arrays["frames"], arrays["offset"],
                     arrays["flag"].astype(int), stop, time.perf_counter() - t_wall, t_mj)
 
 
@@ -420,6 +429,7 @@ def summarize(run_: PlantRun, man: dict, mu_plant: np.ndarray, size: float, idea
         "contacts": names,
         "fraction_in_contact": [float(np.mean(run_.in_contact[:, i])) for i in range(nc)],
         "first_separation_s": first_sep,
+        "max_contact_point_offset_m": [float(np.nanmax(run_.offset[:, i], initial=0.0)) for i in range(nc)],
         "max_gap_m": [float(np.max(run_.gap[:, i])) for i in range(nc)],
         "max_penetration_m": [float(max(0.0, -np.min(run_.gap[:, i]))) for i in range(nc)],
         "max_slip_velocity_m_s": [float(np.max(slip_speed[:, i])) for i in range(nc)],
