@@ -427,7 +427,7 @@ def summarize(run_: PlantRun, man: dict, mu_plant: np.ndarray, size: float, idea
         "max_deviation_from_ideal_m": ideal.max_position_deviation_m if ideal else None,
         "max_orientation_deviation_from_ideal_rad": ideal.max_orientation_deviation_rad if ideal else None,
         "contacts": names,
-        "fraction_in_contact": [float(np.mean(run_.in_contact[:, i])) for i in range(nc)],
+        "fraction_in_contact": [float(np.mean(run_.in_contact[1:, i])) if K > 1 else 1.0 for i in range(nc)],
         "first_separation_s": first_sep,
         "max_contact_point_offset_m": [float(np.nanmax(run_.offset[:, i], initial=0.0)) for i in range(nc)],
         "max_gap_m": [float(np.max(run_.gap[:, i])) for i in range(nc)],
