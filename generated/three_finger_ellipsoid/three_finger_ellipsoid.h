@@ -103,6 +103,7 @@
  *   10 THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_CHART: a surface chart degenerates at a contact (c_u x c_v = 0, as at a sphere's poles, or T_o^T T_f singular): spatial hands only
  *   11 THREE_FINGER_ELLIPSOID_ERR_INACCURATE_INTERNAL_FORCE: optimal internal force: the interior-point solver stopped before its tolerance (its iteration limit, or a step rounding would take outside the cones); the outputs use its last iterate: inside the cones when its first phase found a point there, else undecided whether the cones can be met
  *   12 THREE_FINGER_ELLIPSOID_ERR_EMPTY_FRICTION_CONE: optimal internal force: mu - mu_margin <= 0 at a contact (a runtime mu_margin at or above mu): no cone to keep the force in
+ *   13 THREE_FINGER_ELLIPSOID_ERR_ESTIMATE_NOT_CONVERGED: estimate only: the contact constraints were not solved to THREE_FINGER_ELLIPSOID_ESTIMATE_TOL within THREE_FINGER_ELLIPSOID_ESTIMATE_ITERATIONS steps (the state written is the last iterate)
  *
  * Compile-time settings, read when three_finger_ellipsoid.c is compiled (e.g. -DTHREE_FINGER_ELLIPSOID_MAX_TORQUE=5.0) and
  * converted to three_finger_ellipsoid_real:
@@ -173,6 +174,7 @@ typedef double three_finger_ellipsoid_real;
 #define THREE_FINGER_ELLIPSOID_ERR_DEGENERATE_CHART 10
 #define THREE_FINGER_ELLIPSOID_ERR_INACCURATE_INTERNAL_FORCE 11
 #define THREE_FINGER_ELLIPSOID_ERR_EMPTY_FRICTION_CONE 12
+#define THREE_FINGER_ELLIPSOID_ERR_ESTIMATE_NOT_CONVERGED 13
 
 /* Indices into state[] and params[]. */
 #define THREE_FINGER_ELLIPSOID_STATE_X 0

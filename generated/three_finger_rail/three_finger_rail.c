@@ -1686,3 +1686,498 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     }
     return status;
 }
+
+/* three_finger_rail_constraint_jacobian: Jacobian of the contact-constraint residual with respect to the unknowns of the state estimate, z = (x, y, theta, xi_o, xi_f), at fixed joint angles.
+ *   J = d[p_o - p_f; R_o n_o + R_f n_f] / d(x, y, theta, xi_o (NC), xi_f (NC))   (CHS 2.6, 2.10)
+ */
+int three_finger_rail_constraint_jacobian(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *jac)
+{
+    int status = THREE_FINGER_RAIL_OK;
+    const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
+    if (!(input_probe == 0)) {
+        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
+    }
+    const three_finger_rail_real theta = state[2];
+    const three_finger_rail_real q_f0_2 = state[7];
+    const three_finger_rail_real q_f1_2 = state[9];
+    const three_finger_rail_real q_f2_2 = state[11];
+    const three_finger_rail_real xi_o_f0 = state[18];
+    const three_finger_rail_real xi_o_f1 = state[19];
+    const three_finger_rail_real xi_o_f2 = state[20];
+    const three_finger_rail_real xi_f_f0 = state[21];
+    const three_finger_rail_real xi_f_f1 = state[22];
+    const three_finger_rail_real xi_f_f2 = state[23];
+    /* object orientation R_o */
+    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_sincos(theta, &s_theta, &c_theta);
+    /* forward kinematics of finger f0 (CHS 3.7) */
+    three_finger_rail_real s_q_f0_2, c_q_f0_2;
+    three_finger_rail_sincos(q_f0_2, &s_q_f0_2, &c_q_f0_2);
+    /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
+    const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
+    const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
+    const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
+    const three_finger_rail_real dc_o_f0_1 = 0.35*c_o_f0;
+    const three_finger_rail_real sp2_o_f0 = 0.1275*(s_o_f0*s_o_f0) + 0.1225;
+    const three_finger_rail_real sp_o_f0 = sqrt(sp2_o_f0);
+    const three_finger_rail_real isp_o_f0 = (1.0/sp_o_f0);
+    const three_finger_rail_real n_o_f0_0 = dc_o_f0_1*isp_o_f0;
+    const three_finger_rail_real n_o_f0_1 = -dc_o_f0_0*isp_o_f0;
+    /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    three_finger_rail_real s_f_f0, c_f_f0;
+    three_finger_rail_sincos(xi_f_f0, &s_f_f0, &c_f_f0);
+    const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
+    const three_finger_rail_real dc_f_f0_0 = -0.15*s_f_f0;
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const three_finger_rail_real ro_f0_0 = c_o_f0_0*c_theta - c_o_f0_1*s_theta;
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const three_finger_rail_real nin_f0_0 = -c_theta*n_o_f0_0 + n_o_f0_1*s_theta;
+    /* forward kinematics of finger f1 (CHS 3.7) */
+    three_finger_rail_real s_q_f1_2, c_q_f1_2;
+    three_finger_rail_sincos(q_f1_2, &s_q_f1_2, &c_q_f1_2);
+    /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
+    const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
+    const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
+    const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
+    const three_finger_rail_real dc_o_f1_1 = 0.35*c_o_f1;
+    const three_finger_rail_real sp2_o_f1 = 0.1275*(s_o_f1*s_o_f1) + 0.1225;
+    const three_finger_rail_real sp_o_f1 = sqrt(sp2_o_f1);
+    const three_finger_rail_real isp_o_f1 = (1.0/sp_o_f1);
+    const three_finger_rail_real n_o_f1_0 = dc_o_f1_1*isp_o_f1;
+    const three_finger_rail_real n_o_f1_1 = -dc_o_f1_0*isp_o_f1;
+    /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    three_finger_rail_real s_f_f1, c_f_f1;
+    three_finger_rail_sincos(xi_f_f1, &s_f_f1, &c_f_f1);
+    const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
+    const three_finger_rail_real dc_f_f1_0 = -0.15*s_f_f1;
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const three_finger_rail_real ro_f1_0 = c_o_f1_0*c_theta - c_o_f1_1*s_theta;
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const three_finger_rail_real nin_f1_0 = -c_theta*n_o_f1_0 + n_o_f1_1*s_theta;
+    /* forward kinematics of finger f2 (CHS 3.7) */
+    three_finger_rail_real s_q_f2_2, c_q_f2_2;
+    three_finger_rail_sincos(q_f2_2, &s_q_f2_2, &c_q_f2_2);
+    /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
+    const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
+    const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
+    const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
+    const three_finger_rail_real dc_o_f2_1 = 0.35*c_o_f2;
+    const three_finger_rail_real sp2_o_f2 = 0.1275*(s_o_f2*s_o_f2) + 0.1225;
+    const three_finger_rail_real sp_o_f2 = sqrt(sp2_o_f2);
+    const three_finger_rail_real isp_o_f2 = (1.0/sp_o_f2);
+    const three_finger_rail_real n_o_f2_0 = dc_o_f2_1*isp_o_f2;
+    const three_finger_rail_real n_o_f2_1 = -dc_o_f2_0*isp_o_f2;
+    /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    three_finger_rail_real s_f_f2, c_f_f2;
+    three_finger_rail_sincos(xi_f_f2, &s_f_f2, &c_f_f2);
+    const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
+    const three_finger_rail_real dc_f_f2_0 = -0.15*s_f_f2;
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const three_finger_rail_real ro_f2_0 = c_o_f2_0*c_theta - c_o_f2_1*s_theta;
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const three_finger_rail_real nin_f2_0 = -c_theta*n_o_f2_0 + n_o_f2_1*s_theta;
+    /* Gdot: chain rule through theta and the contact rates */
+    const three_finger_rail_real dro_f0_0_dtheta = -c_o_f0_0*s_theta - c_o_f0_1*c_theta;
+    const three_finger_rail_real dro_f1_0_dtheta = -c_o_f1_0*s_theta - c_o_f1_1*c_theta;
+    const three_finger_rail_real dro_f2_0_dtheta = -c_o_f2_0*s_theta - c_o_f2_1*c_theta;
+    const three_finger_rail_real dro_f0_1_dxi_o_f0 = c_theta*dc_o_f0_1 + dc_o_f0_0*s_theta;
+    const three_finger_rail_real dro_f0_0_dxi_o_f0 = c_theta*dc_o_f0_0 - dc_o_f0_1*s_theta;
+    const three_finger_rail_real dro_f1_1_dxi_o_f1 = c_theta*dc_o_f1_1 + dc_o_f1_0*s_theta;
+    const three_finger_rail_real dro_f1_0_dxi_o_f1 = c_theta*dc_o_f1_0 - dc_o_f1_1*s_theta;
+    const three_finger_rail_real dro_f2_1_dxi_o_f2 = c_theta*dc_o_f2_1 + dc_o_f2_0*s_theta;
+    const three_finger_rail_real dro_f2_0_dxi_o_f2 = c_theta*dc_o_f2_0 - dc_o_f2_1*s_theta;
+    /* Jbardot: chain rule through q and the contact rates */
+    const three_finger_rail_real drf_f0_1_dxi_f_f0 = c_f_f0_0*c_q_f0_2 + dc_f_f0_0*s_q_f0_2;
+    const three_finger_rail_real drf_f0_0_dxi_f_f0 = -c_f_f0_0*s_q_f0_2 + c_q_f0_2*dc_f_f0_0;
+    const three_finger_rail_real drf_f1_1_dxi_f_f1 = c_f_f1_0*c_q_f1_2 + dc_f_f1_0*s_q_f1_2;
+    const three_finger_rail_real drf_f1_0_dxi_f_f1 = -c_f_f1_0*s_q_f1_2 + c_q_f1_2*dc_f_f1_0;
+    const three_finger_rail_real drf_f2_1_dxi_f_f2 = c_f_f2_0*c_q_f2_2 + dc_f_f2_0*s_q_f2_2;
+    const three_finger_rail_real drf_f2_0_dxi_f_f2 = -c_f_f2_0*s_q_f2_2 + c_q_f2_2*dc_f_f2_0;
+    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
+    const three_finger_rail_real dnin_f0_0_dtheta = c_theta*n_o_f0_1 + n_o_f0_0*s_theta;
+    const three_finger_rail_real ddc_o_f0_1_dxi_o_f0 = -c_o_f0_1;
+    const three_finger_rail_real dsp2_o_f0_dxi_o_f0 = 0.255*c_o_f0*s_o_f0;
+    const three_finger_rail_real dsp_o_f0_dxi_o_f0 = 0.5*dsp2_o_f0_dxi_o_f0/sp_o_f0;
+    const three_finger_rail_real disp_o_f0_dxi_o_f0 = -dsp_o_f0_dxi_o_f0/(sp_o_f0*sp_o_f0);
+    const three_finger_rail_real dn_o_f0_0_dxi_o_f0 = dc_o_f0_1*disp_o_f0_dxi_o_f0 + ddc_o_f0_1_dxi_o_f0*isp_o_f0;
+    const three_finger_rail_real ddc_o_f0_0_dxi_o_f0 = -c_o_f0_0;
+    const three_finger_rail_real dn_o_f0_1_dxi_o_f0 = -dc_o_f0_0*disp_o_f0_dxi_o_f0 - ddc_o_f0_0_dxi_o_f0*isp_o_f0;
+    const three_finger_rail_real dnin_f0_0_dxi_o_f0 = -c_theta*dn_o_f0_0_dxi_o_f0 + dn_o_f0_1_dxi_o_f0*s_theta;
+    const three_finger_rail_real dn_f_f0_0_dxi_f_f0 = 6.666666666666667*dc_f_f0_0;
+    const three_finger_rail_real ddc_f_f0_0_dxi_f_f0 = -c_f_f0_0;
+    const three_finger_rail_real dn_f_f0_1_dxi_f_f0 = -6.666666666666667*ddc_f_f0_0_dxi_f_f0;
+    const three_finger_rail_real dnin_f0_1_dxi_o_f0 = -c_theta*dn_o_f0_1_dxi_o_f0 - dn_o_f0_0_dxi_o_f0*s_theta;
+    const three_finger_rail_real dnin_f1_0_dtheta = c_theta*n_o_f1_1 + n_o_f1_0*s_theta;
+    const three_finger_rail_real ddc_o_f1_1_dxi_o_f1 = -c_o_f1_1;
+    const three_finger_rail_real dsp2_o_f1_dxi_o_f1 = 0.255*c_o_f1*s_o_f1;
+    const three_finger_rail_real dsp_o_f1_dxi_o_f1 = 0.5*dsp2_o_f1_dxi_o_f1/sp_o_f1;
+    const three_finger_rail_real disp_o_f1_dxi_o_f1 = -dsp_o_f1_dxi_o_f1/(sp_o_f1*sp_o_f1);
+    const three_finger_rail_real dn_o_f1_0_dxi_o_f1 = dc_o_f1_1*disp_o_f1_dxi_o_f1 + ddc_o_f1_1_dxi_o_f1*isp_o_f1;
+    const three_finger_rail_real ddc_o_f1_0_dxi_o_f1 = -c_o_f1_0;
+    const three_finger_rail_real dn_o_f1_1_dxi_o_f1 = -dc_o_f1_0*disp_o_f1_dxi_o_f1 - ddc_o_f1_0_dxi_o_f1*isp_o_f1;
+    const three_finger_rail_real dnin_f1_0_dxi_o_f1 = -c_theta*dn_o_f1_0_dxi_o_f1 + dn_o_f1_1_dxi_o_f1*s_theta;
+    const three_finger_rail_real dn_f_f1_0_dxi_f_f1 = 6.666666666666667*dc_f_f1_0;
+    const three_finger_rail_real ddc_f_f1_0_dxi_f_f1 = -c_f_f1_0;
+    const three_finger_rail_real dn_f_f1_1_dxi_f_f1 = -6.666666666666667*ddc_f_f1_0_dxi_f_f1;
+    const three_finger_rail_real dnin_f1_1_dxi_o_f1 = -c_theta*dn_o_f1_1_dxi_o_f1 - dn_o_f1_0_dxi_o_f1*s_theta;
+    const three_finger_rail_real dnin_f2_0_dtheta = c_theta*n_o_f2_1 + n_o_f2_0*s_theta;
+    const three_finger_rail_real ddc_o_f2_1_dxi_o_f2 = -c_o_f2_1;
+    const three_finger_rail_real dsp2_o_f2_dxi_o_f2 = 0.255*c_o_f2*s_o_f2;
+    const three_finger_rail_real dsp_o_f2_dxi_o_f2 = 0.5*dsp2_o_f2_dxi_o_f2/sp_o_f2;
+    const three_finger_rail_real disp_o_f2_dxi_o_f2 = -dsp_o_f2_dxi_o_f2/(sp_o_f2*sp_o_f2);
+    const three_finger_rail_real dn_o_f2_0_dxi_o_f2 = dc_o_f2_1*disp_o_f2_dxi_o_f2 + ddc_o_f2_1_dxi_o_f2*isp_o_f2;
+    const three_finger_rail_real ddc_o_f2_0_dxi_o_f2 = -c_o_f2_0;
+    const three_finger_rail_real dn_o_f2_1_dxi_o_f2 = -dc_o_f2_0*disp_o_f2_dxi_o_f2 - ddc_o_f2_0_dxi_o_f2*isp_o_f2;
+    const three_finger_rail_real dnin_f2_0_dxi_o_f2 = -c_theta*dn_o_f2_0_dxi_o_f2 + dn_o_f2_1_dxi_o_f2*s_theta;
+    const three_finger_rail_real dn_f_f2_0_dxi_f_f2 = 6.666666666666667*dc_f_f2_0;
+    const three_finger_rail_real ddc_f_f2_0_dxi_f_f2 = -c_f_f2_0;
+    const three_finger_rail_real dn_f_f2_1_dxi_f_f2 = -6.666666666666667*ddc_f_f2_0_dxi_f_f2;
+    const three_finger_rail_real dnin_f2_1_dxi_o_f2 = -c_theta*dn_o_f2_1_dxi_o_f2 - dn_o_f2_0_dxi_o_f2*s_theta;
+    const three_finger_rail_real Jc_2_6 = c_q_f0_2*dn_f_f0_0_dxi_f_f0 - dn_f_f0_1_dxi_f_f0*s_q_f0_2;
+    const three_finger_rail_real Jc_3_6 = c_q_f0_2*dn_f_f0_1_dxi_f_f0 + dn_f_f0_0_dxi_f_f0*s_q_f0_2;
+    const three_finger_rail_real Jc_6_7 = c_q_f1_2*dn_f_f1_0_dxi_f_f1 - dn_f_f1_1_dxi_f_f1*s_q_f1_2;
+    const three_finger_rail_real Jc_7_7 = c_q_f1_2*dn_f_f1_1_dxi_f_f1 + dn_f_f1_0_dxi_f_f1*s_q_f1_2;
+    const three_finger_rail_real Jc_10_8 = c_q_f2_2*dn_f_f2_0_dxi_f_f2 - dn_f_f2_1_dxi_f_f2*s_q_f2_2;
+    const three_finger_rail_real Jc_11_8 = c_q_f2_2*dn_f_f2_1_dxi_f_f2 + dn_f_f2_0_dxi_f_f2*s_q_f2_2;
+    three_finger_rail_real jac_v[108];
+    jac_v[0] = 1;
+    jac_v[1] = 0;
+    jac_v[2] = dro_f0_0_dtheta;
+    jac_v[3] = dro_f0_0_dxi_o_f0;
+    jac_v[4] = 0;
+    jac_v[5] = 0;
+    jac_v[6] = -drf_f0_0_dxi_f_f0;
+    jac_v[7] = 0;
+    jac_v[8] = 0;
+    jac_v[9] = 0;
+    jac_v[10] = 1;
+    jac_v[11] = ro_f0_0;
+    jac_v[12] = dro_f0_1_dxi_o_f0;
+    jac_v[13] = 0;
+    jac_v[14] = 0;
+    jac_v[15] = -drf_f0_1_dxi_f_f0;
+    jac_v[16] = 0;
+    jac_v[17] = 0;
+    jac_v[18] = 0;
+    jac_v[19] = 0;
+    jac_v[20] = -dnin_f0_0_dtheta;
+    jac_v[21] = -dnin_f0_0_dxi_o_f0;
+    jac_v[22] = 0;
+    jac_v[23] = 0;
+    jac_v[24] = Jc_2_6;
+    jac_v[25] = 0;
+    jac_v[26] = 0;
+    jac_v[27] = 0;
+    jac_v[28] = 0;
+    jac_v[29] = -nin_f0_0;
+    jac_v[30] = -dnin_f0_1_dxi_o_f0;
+    jac_v[31] = 0;
+    jac_v[32] = 0;
+    jac_v[33] = Jc_3_6;
+    jac_v[34] = 0;
+    jac_v[35] = 0;
+    jac_v[36] = 1;
+    jac_v[37] = 0;
+    jac_v[38] = dro_f1_0_dtheta;
+    jac_v[39] = 0;
+    jac_v[40] = dro_f1_0_dxi_o_f1;
+    jac_v[41] = 0;
+    jac_v[42] = 0;
+    jac_v[43] = -drf_f1_0_dxi_f_f1;
+    jac_v[44] = 0;
+    jac_v[45] = 0;
+    jac_v[46] = 1;
+    jac_v[47] = ro_f1_0;
+    jac_v[48] = 0;
+    jac_v[49] = dro_f1_1_dxi_o_f1;
+    jac_v[50] = 0;
+    jac_v[51] = 0;
+    jac_v[52] = -drf_f1_1_dxi_f_f1;
+    jac_v[53] = 0;
+    jac_v[54] = 0;
+    jac_v[55] = 0;
+    jac_v[56] = -dnin_f1_0_dtheta;
+    jac_v[57] = 0;
+    jac_v[58] = -dnin_f1_0_dxi_o_f1;
+    jac_v[59] = 0;
+    jac_v[60] = 0;
+    jac_v[61] = Jc_6_7;
+    jac_v[62] = 0;
+    jac_v[63] = 0;
+    jac_v[64] = 0;
+    jac_v[65] = -nin_f1_0;
+    jac_v[66] = 0;
+    jac_v[67] = -dnin_f1_1_dxi_o_f1;
+    jac_v[68] = 0;
+    jac_v[69] = 0;
+    jac_v[70] = Jc_7_7;
+    jac_v[71] = 0;
+    jac_v[72] = 1;
+    jac_v[73] = 0;
+    jac_v[74] = dro_f2_0_dtheta;
+    jac_v[75] = 0;
+    jac_v[76] = 0;
+    jac_v[77] = dro_f2_0_dxi_o_f2;
+    jac_v[78] = 0;
+    jac_v[79] = 0;
+    jac_v[80] = -drf_f2_0_dxi_f_f2;
+    jac_v[81] = 0;
+    jac_v[82] = 1;
+    jac_v[83] = ro_f2_0;
+    jac_v[84] = 0;
+    jac_v[85] = 0;
+    jac_v[86] = dro_f2_1_dxi_o_f2;
+    jac_v[87] = 0;
+    jac_v[88] = 0;
+    jac_v[89] = -drf_f2_1_dxi_f_f2;
+    jac_v[90] = 0;
+    jac_v[91] = 0;
+    jac_v[92] = -dnin_f2_0_dtheta;
+    jac_v[93] = 0;
+    jac_v[94] = 0;
+    jac_v[95] = -dnin_f2_0_dxi_o_f2;
+    jac_v[96] = 0;
+    jac_v[97] = 0;
+    jac_v[98] = Jc_10_8;
+    jac_v[99] = 0;
+    jac_v[100] = 0;
+    jac_v[101] = -nin_f2_0;
+    jac_v[102] = 0;
+    jac_v[103] = 0;
+    jac_v[104] = -dnin_f2_1_dxi_o_f2;
+    jac_v[105] = 0;
+    jac_v[106] = 0;
+    jac_v[107] = Jc_11_8;
+    const three_finger_rail_real output_probe = ((((((((jac_v[0] * 0.0) + (jac_v[1] * 0.0)) + ((jac_v[2] * 0.0) + (jac_v[3] * 0.0))) + (((jac_v[4] * 0.0) + (jac_v[5] * 0.0)) + ((jac_v[6] * 0.0) + (jac_v[7] * 0.0)))) + ((((jac_v[8] * 0.0) + (jac_v[9] * 0.0)) + ((jac_v[10] * 0.0) + (jac_v[11] * 0.0))) + (((jac_v[12] * 0.0) + (jac_v[13] * 0.0)) + ((jac_v[14] * 0.0) + (jac_v[15] * 0.0))))) + (((((jac_v[16] * 0.0) + (jac_v[17] * 0.0)) + ((jac_v[18] * 0.0) + (jac_v[19] * 0.0))) + (((jac_v[20] * 0.0) + (jac_v[21] * 0.0)) + ((jac_v[22] * 0.0) + (jac_v[23] * 0.0)))) + ((((jac_v[24] * 0.0) + (jac_v[25] * 0.0)) + ((jac_v[26] * 0.0) + (jac_v[27] * 0.0))) + (((jac_v[28] * 0.0) + (jac_v[29] * 0.0)) + ((jac_v[30] * 0.0) + (jac_v[31] * 0.0)))))) + ((((((jac_v[32] * 0.0) + (jac_v[33] * 0.0)) + ((jac_v[34] * 0.0) + (jac_v[35] * 0.0))) + (((jac_v[36] * 0.0) + (jac_v[37] * 0.0)) + ((jac_v[38] * 0.0) + (jac_v[39] * 0.0)))) + ((((jac_v[40] * 0.0) + (jac_v[41] * 0.0)) + ((jac_v[42] * 0.0) + (jac_v[43] * 0.0))) + (((jac_v[44] * 0.0) + (jac_v[45] * 0.0)) + ((jac_v[46] * 0.0) + (jac_v[47] * 0.0))))) + (((((jac_v[48] * 0.0) + (jac_v[49] * 0.0)) + ((jac_v[50] * 0.0) + (jac_v[51] * 0.0))) + (((jac_v[52] * 0.0) + (jac_v[53] * 0.0)) + ((jac_v[54] * 0.0) + (jac_v[55] * 0.0)))) + ((((jac_v[56] * 0.0) + (jac_v[57] * 0.0)) + ((jac_v[58] * 0.0) + (jac_v[59] * 0.0))) + (((jac_v[60] * 0.0) + (jac_v[61] * 0.0)) + ((jac_v[62] * 0.0) + (jac_v[63] * 0.0))))))) + (((((((jac_v[64] * 0.0) + (jac_v[65] * 0.0)) + ((jac_v[66] * 0.0) + (jac_v[67] * 0.0))) + (((jac_v[68] * 0.0) + (jac_v[69] * 0.0)) + ((jac_v[70] * 0.0) + (jac_v[71] * 0.0)))) + ((((jac_v[72] * 0.0) + (jac_v[73] * 0.0)) + ((jac_v[74] * 0.0) + (jac_v[75] * 0.0))) + (((jac_v[76] * 0.0) + (jac_v[77] * 0.0)) + ((jac_v[78] * 0.0) + (jac_v[79] * 0.0))))) + (((((jac_v[80] * 0.0) + (jac_v[81] * 0.0)) + ((jac_v[82] * 0.0) + (jac_v[83] * 0.0))) + (((jac_v[84] * 0.0) + (jac_v[85] * 0.0)) + ((jac_v[86] * 0.0) + (jac_v[87] * 0.0)))) + ((((jac_v[88] * 0.0) + (jac_v[89] * 0.0)) + ((jac_v[90] * 0.0) + (jac_v[91] * 0.0))) + (((jac_v[92] * 0.0) + (jac_v[93] * 0.0)) + ((jac_v[94] * 0.0) + (jac_v[95] * 0.0)))))) + (((((jac_v[96] * 0.0) + (jac_v[97] * 0.0)) + ((jac_v[98] * 0.0) + (jac_v[99] * 0.0))) + (((jac_v[100] * 0.0) + (jac_v[101] * 0.0)) + ((jac_v[102] * 0.0) + (jac_v[103] * 0.0)))) + (((jac_v[104] * 0.0) + (jac_v[105] * 0.0)) + ((jac_v[106] * 0.0) + (jac_v[107] * 0.0))))));
+    if (!(output_probe == 0)) {
+        return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
+    }
+    {
+        int i;
+        for (i = 0; i < 108; ++i) {
+            jac[i] = jac_v[i];
+        }
+    }
+    return status;
+}
+
+/* three_finger_rail_estimate: the state from measured joint angles and rates (see three_finger_rail.h).
+ * The unknowns z = (x, y, theta, xi_o (NC), xi_f (NC)) solve the contact constraints (CHS 2.6,
+ * 2.10) at the measured q: damped Gauss-Newton from the prediction z_p = z_prev + dt zdot_prev
+ * (zdot from three_finger_rail_contact_rates), minimising |W r(z)|^2 + DAMPING |D (z - z_p)|^2 with the
+ * point rows of r and the positions in z divided by the hand's length L; then Xdot from
+ * Jbar qdot = G^T Xdot by least squares (CHS 3.1, 3.8). */
+#define THREE_FINGER_RAIL_EST_NZ 9
+#define THREE_FINGER_RAIL_EST_NR 12
+#define THREE_FINGER_RAIL_EST_LENGTH 0.5
+
+/* Solve A x = b in place (b), A n x n symmetric positive definite (row-major, overwritten by
+ * its Cholesky factor); 0 on success, 1 when a pivot is not positive. */
+static int three_finger_rail_cholesky_solve(three_finger_rail_real *A, three_finger_rail_real *b, int n)
+{
+    int i, j, k;
+    for (j = 0; j < n; ++j) {
+        three_finger_rail_real d = A[j * n + j];
+        for (k = 0; k < j; ++k) {
+            d -= A[j * n + k] * A[j * n + k];
+        }
+        if (!(d > 0.0)) {
+            return 1;
+        }
+        d = sqrt(d);
+        A[j * n + j] = d;
+        for (i = j + 1; i < n; ++i) {
+            three_finger_rail_real s = A[i * n + j];
+            for (k = 0; k < j; ++k) {
+                s -= A[i * n + k] * A[j * n + k];
+            }
+            A[i * n + j] = s / d;
+        }
+    }
+    for (i = 0; i < n; ++i) {
+        three_finger_rail_real s = b[i];
+        for (k = 0; k < i; ++k) {
+            s -= A[i * n + k] * b[k];
+        }
+        b[i] = s / A[i * n + i];
+    }
+    for (i = n - 1; i >= 0; --i) {
+        three_finger_rail_real s = b[i];
+        for (k = i + 1; k < n; ++k) {
+            s -= A[k * n + i] * b[k];
+        }
+        b[i] = s / A[i * n + i];
+    }
+    return 0;
+}
+
+/* The state with pose and contact coordinates z, joint angles q and rates qdot, twist 0. */
+static void three_finger_rail_est_state(const three_finger_rail_real *z, const three_finger_rail_real *q, const three_finger_rail_real *qdot, three_finger_rail_real *x)
+{
+    int i;
+    for (i = 0; i < 3; ++i) {
+        x[THREE_FINGER_RAIL_STATE_POSE_OFFSET + i] = z[i];
+        x[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i] = 0.0;
+    }
+    for (i = 0; i < THREE_FINGER_RAIL_NQ; ++i) {
+        x[THREE_FINGER_RAIL_STATE_Q_OFFSET + i] = q[i];
+        x[THREE_FINGER_RAIL_STATE_QDOT_OFFSET + i] = qdot[i];
+    }
+    for (i = 0; i < 2 * THREE_FINGER_RAIL_NC; ++i) {
+        x[THREE_FINGER_RAIL_STATE_XI_OFFSET + i] = z[3 + i];
+    }
+}
+
+int three_finger_rail_estimate(const three_finger_rail_real *q, const three_finger_rail_real *qdot, const three_finger_rail_real *prev, three_finger_rail_real dt, const three_finger_rail_real *params, three_finger_rail_real *state)
+{
+    three_finger_rail_real x[THREE_FINGER_RAIL_NSTATE], z[THREE_FINGER_RAIL_EST_NZ], zp[THREE_FINGER_RAIL_EST_NZ], scale[THREE_FINGER_RAIL_EST_NZ];
+    three_finger_rail_real r[THREE_FINGER_RAIL_EST_NR], J[THREE_FINGER_RAIL_EST_NR * THREE_FINGER_RAIL_EST_NZ], w[THREE_FINGER_RAIL_EST_NR];
+    three_finger_rail_real A[THREE_FINGER_RAIL_EST_NZ * THREE_FINGER_RAIL_EST_NZ], b[THREE_FINGER_RAIL_EST_NZ];
+    three_finger_rail_real rates[2 * THREE_FINGER_RAIL_NC], G[3 * 2 * THREE_FINGER_RAIL_NC], Jb[2 * THREE_FINGER_RAIL_NC * THREE_FINGER_RAIL_NQ];
+    three_finger_rail_real v[2 * THREE_FINGER_RAIL_NC], S[9], Xdot[3];
+    three_finger_rail_real probe = dt * 0.0;
+    int i, j, k, it, pass, st, ok_rates, converged = 0;
+    for (i = 0; i < THREE_FINGER_RAIL_NQ; ++i) {
+        probe += q[i] * 0.0 + qdot[i] * 0.0;
+    }
+    for (i = 0; i < THREE_FINGER_RAIL_NSTATE; ++i) {
+        probe += prev[i] * 0.0;
+    }
+    for (i = 0; i < THREE_FINGER_RAIL_NPARAM; ++i) {
+        probe += params[i] * 0.0;
+    }
+    if (!(probe == 0.0)) {
+        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
+    }
+    /* prediction: z_p = z_prev + dt zdot_prev (the contact rates of the previous state) */
+    st = three_finger_rail_contact_rates(prev, params, rates);
+    ok_rates = (st == THREE_FINGER_RAIL_OK);
+    for (i = 0; i < 3; ++i) {
+        zp[i] = prev[THREE_FINGER_RAIL_STATE_POSE_OFFSET + i] + dt * prev[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i];
+        scale[i] = (i < 2) ? (1.0 / THREE_FINGER_RAIL_EST_LENGTH) : 1.0;
+    }
+    for (i = 0; i < 2 * THREE_FINGER_RAIL_NC; ++i) {
+        zp[3 + i] = prev[THREE_FINGER_RAIL_STATE_XI_OFFSET + i] + (ok_rates ? (dt * rates[i]) : 0.0);
+        scale[3 + i] = 1.0;
+    }
+    for (i = 0; i < THREE_FINGER_RAIL_EST_NR; ++i) {
+        w[i] = ((i % 4) < 2) ? (1.0 / THREE_FINGER_RAIL_EST_LENGTH) : 1.0; /* points, then normals */
+    }
+    for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
+        z[i] = zp[i];
+    }
+    for (pass = 0; pass < 2; ++pass) {
+        /* damped Gauss-Newton on the contact constraints (CHS 2.6, 2.10) */
+        converged = 0;
+        for (it = 0; it < THREE_FINGER_RAIL_ESTIMATE_ITERATIONS; ++it) {
+            three_finger_rail_real step = 0.0;
+            three_finger_rail_est_state(z, q, qdot, x);
+            st = three_finger_rail_constraint_residual(x, params, r);
+            if (st != THREE_FINGER_RAIL_OK) {
+                return st;
+            }
+            st = three_finger_rail_constraint_jacobian(x, params, J);
+            if (st != THREE_FINGER_RAIL_OK) {
+                return st;
+            }
+            for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
+                three_finger_rail_real g = THREE_FINGER_RAIL_ESTIMATE_DAMPING * scale[i] * scale[i] * (z[i] - zp[i]);
+                for (k = 0; k < THREE_FINGER_RAIL_EST_NR; ++k) {
+                    g += w[k] * w[k] * J[k * THREE_FINGER_RAIL_EST_NZ + i] * r[k];
+                }
+                b[i] = -g;
+                for (j = 0; j <= i; ++j) {
+                    three_finger_rail_real a = (i == j) ? (THREE_FINGER_RAIL_ESTIMATE_DAMPING * scale[i] * scale[i]) : 0.0;
+                    for (k = 0; k < THREE_FINGER_RAIL_EST_NR; ++k) {
+                        a += w[k] * w[k] * J[k * THREE_FINGER_RAIL_EST_NZ + i] * J[k * THREE_FINGER_RAIL_EST_NZ + j];
+                    }
+                    A[i * THREE_FINGER_RAIL_EST_NZ + j] = a;
+                    A[j * THREE_FINGER_RAIL_EST_NZ + i] = a;
+                }
+            }
+            if (three_finger_rail_cholesky_solve(A, b, THREE_FINGER_RAIL_EST_NZ) != 0) {
+                return THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED;
+            }
+            for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
+                z[i] += b[i];
+                if (fabs(b[i] * scale[i]) > step) {
+                    step = fabs(b[i] * scale[i]);
+                }
+            }
+            if (step < THREE_FINGER_RAIL_ESTIMATE_TOL) {
+                converged = 1;
+                break;
+            }
+        }
+        /* Xdot by least squares on Jbar qdot = G^T Xdot: (G G^T) Xdot = G (Jbar qdot) (CHS 3.1, 3.8) */
+        three_finger_rail_est_state(z, q, qdot, x);
+        st = three_finger_rail_grasp_map(x, params, G);
+        if (st != THREE_FINGER_RAIL_OK) {
+            return st;
+        }
+        st = three_finger_rail_hand_jacobian(x, params, Jb);
+        if (st != THREE_FINGER_RAIL_OK) {
+            return st;
+        }
+        for (i = 0; i < 2 * THREE_FINGER_RAIL_NC; ++i) {
+            v[i] = 0.0;
+            for (k = 0; k < THREE_FINGER_RAIL_NQ; ++k) {
+                v[i] += Jb[i * THREE_FINGER_RAIL_NQ + k] * qdot[k];
+            }
+        }
+        for (i = 0; i < 3; ++i) {
+            Xdot[i] = 0.0;
+            for (k = 0; k < 2 * THREE_FINGER_RAIL_NC; ++k) {
+                Xdot[i] += G[i * 2 * THREE_FINGER_RAIL_NC + k] * v[k];
+            }
+            for (j = 0; j < 3; ++j) {
+                S[i * 3 + j] = 0.0;
+                for (k = 0; k < 2 * THREE_FINGER_RAIL_NC; ++k) {
+                    S[i * 3 + j] += G[i * 2 * THREE_FINGER_RAIL_NC + k] * G[j * 2 * THREE_FINGER_RAIL_NC + k];
+                }
+            }
+        }
+        if (three_finger_rail_cholesky_solve(S, Xdot, 3) != 0) {
+            return THREE_FINGER_RAIL_ERR_SINGULAR_GRASP;
+        }
+        for (i = 0; i < 3; ++i) {
+            x[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i] = Xdot[i];
+        }
+        if (pass == 0 && ok_rates) {
+            /* where the constraints leave the object a freedom (two fingers; three whose normals
+             * nearly meet), the prediction decides: predict again with the rates at both ends
+             * (trapezoidal, O(dt^3) per sample) and solve once more */
+            three_finger_rail_real rates_new[2 * THREE_FINGER_RAIL_NC];
+            if (three_finger_rail_contact_rates(x, params, rates_new) != THREE_FINGER_RAIL_OK) {
+                break;
+            }
+            for (i = 0; i < 3; ++i) {
+                zp[i] = prev[THREE_FINGER_RAIL_STATE_POSE_OFFSET + i]
+                    + 0.5 * dt * (prev[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i] + Xdot[i]);
+            }
+            for (i = 0; i < 2 * THREE_FINGER_RAIL_NC; ++i) {
+                zp[3 + i] = prev[THREE_FINGER_RAIL_STATE_XI_OFFSET + i] + 0.5 * dt * (rates[i] + rates_new[i]);
+            }
+        }
+    }
+    /* the constraints must be met: fingers that are not on the object have no estimate */
+    st = three_finger_rail_constraint_residual(x, params, r);
+    if (st != THREE_FINGER_RAIL_OK) {
+        return st;
+    }
+    for (i = 0; i < THREE_FINGER_RAIL_EST_NR; ++i) {
+        if (!(fabs(w[i] * r[i]) <= THREE_FINGER_RAIL_ESTIMATE_RESIDUAL)) {
+            converged = 0;
+        }
+    }
+    for (i = 0; i < THREE_FINGER_RAIL_NSTATE; ++i) {
+        state[i] = x[i];
+    }
+    return converged ? THREE_FINGER_RAIL_OK : THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED;
+}

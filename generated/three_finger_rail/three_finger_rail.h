@@ -72,6 +72,7 @@
  *   10 THREE_FINGER_RAIL_ERR_DEGENERATE_CHART: a surface chart degenerates at a contact (c_u x c_v = 0, as at a sphere's poles, or T_o^T T_f singular): spatial hands only
  *   11 THREE_FINGER_RAIL_ERR_INACCURATE_INTERNAL_FORCE: optimal internal force: the interior-point solver stopped before its tolerance (its iteration limit, or a step rounding would take outside the cones); the outputs use its last iterate: inside the cones when its first phase found a point there, else undecided whether the cones can be met
  *   12 THREE_FINGER_RAIL_ERR_EMPTY_FRICTION_CONE: optimal internal force: mu - mu_margin <= 0 at a contact (a runtime mu_margin at or above mu): no cone to keep the force in
+ *   13 THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED: estimate only: the contact constraints were not solved to THREE_FINGER_RAIL_ESTIMATE_TOL within THREE_FINGER_RAIL_ESTIMATE_ITERATIONS steps (the state written is the last iterate)
  *
  * Compile-time settings, read when three_finger_rail.c is compiled (e.g. -DTHREE_FINGER_RAIL_MAX_TORQUE=5.0) and
  * converted to three_finger_rail_real:
@@ -141,6 +142,7 @@ typedef double three_finger_rail_real;
 #define THREE_FINGER_RAIL_ERR_DEGENERATE_CHART 10
 #define THREE_FINGER_RAIL_ERR_INACCURATE_INTERNAL_FORCE 11
 #define THREE_FINGER_RAIL_ERR_EMPTY_FRICTION_CONE 12
+#define THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED 13
 
 /* Indices into state[] and params[]. */
 #define THREE_FINGER_RAIL_STATE_X 0
@@ -356,6 +358,64 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
  * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_constraint_residual(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *res);
+
+/*
+ * three_finger_rail_constraint_jacobian: Jacobian of the contact-constraint residual with respect to the unknowns of the state estimate, z = (x, y, theta, xi_o, xi_f), at fixed joint angles.
+ *
+ *   J = d[p_o - p_f; R_o n_o + R_f n_f] / d(x, y, theta, xi_o (NC), xi_f (NC))   (CHS 2.6, 2.10)
+ *
+ *   state   in  [24] state vector (layout in the header)
+ *   params  in  [5] runtime parameters
+ *   jac     out [108] 4 NC x (3 + 2 NC), row-major
+ *
+ * Operations after common-subexpression elimination: 290.
+ * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
+ */
+int three_finger_rail_constraint_jacobian(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *jac);
+
+/*
+ * three_finger_rail_estimate: the state from measured joint angles and rates -- what a hand's encoders
+ * give -- for the other functions.  The object pose X and the contact coordinates xi_o, xi_f
+ * solve the contact constraints (CHS 2.6, 2.10) at the measured q by at most
+ * THREE_FINGER_RAIL_ESTIMATE_ITERATIONS damped Gauss-Newton steps from the prediction
+ * z_p = z_prev + dt zdot_prev of the previous state (the rolling rates, three_finger_rail_contact_rates);
+ * the prediction's weight THREE_FINGER_RAIL_ESTIMATE_DAMPING pins what the constraints leave free (with two
+ * fingers the object may slide between the tips: the prediction fixes it) and filters encoder
+ * noise.  Point residuals and
+ * positions are measured in units of the hand's length 0.5 m.  Then Xdot solves
+ * Jbar qdot = G^T Xdot by least squares (CHS 3.1, 3.8).  Call it every sample with the previous
+ * estimate (or, at start, an assembled state) as prev and the sample period as dt.
+ *
+ *   q       in  [NQ]     measured joint angles (rad) and prismatic positions (m)
+ *   qdot    in  [NQ]     measured joint rates
+ *   prev    in  [NSTATE] the previous state estimate
+ *   dt      in           time since prev (s)
+ *   params  in  [NPARAM] runtime parameters
+ *   state   out [NSTATE] the estimate (q, qdot as measured)
+ *
+ * Converged when a step is below THREE_FINGER_RAIL_ESTIMATE_TOL and the constraints' residual at the
+ * estimate is below THREE_FINGER_RAIL_ESTIMATE_RESIDUAL (both in hand lengths: measurement noise leaves a
+ * residual; fingers that are not on the object leave a large one).  Returns
+ * THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED (state written: the last
+ * iterate), or the status of a function it calls (nothing written).  No allocation.
+ *
+ * Operations after common-subexpression elimination: 35243.
+ * (At most: 2 passes of THREE_FINGER_RAIL_ESTIMATE_ITERATIONS steps, each the residual, its Jacobian and a
+ * 9 x 9 Cholesky solve.)
+ */
+#ifndef THREE_FINGER_RAIL_ESTIMATE_ITERATIONS
+#define THREE_FINGER_RAIL_ESTIMATE_ITERATIONS 6
+#endif
+#ifndef THREE_FINGER_RAIL_ESTIMATE_TOL
+#define THREE_FINGER_RAIL_ESTIMATE_TOL 1e-10
+#endif
+#ifndef THREE_FINGER_RAIL_ESTIMATE_DAMPING
+#define THREE_FINGER_RAIL_ESTIMATE_DAMPING 1.0
+#endif
+#ifndef THREE_FINGER_RAIL_ESTIMATE_RESIDUAL
+#define THREE_FINGER_RAIL_ESTIMATE_RESIDUAL 0.001
+#endif
+int three_finger_rail_estimate(const three_finger_rail_real *q, const three_finger_rail_real *qdot, const three_finger_rail_real *prev, three_finger_rail_real dt, const three_finger_rail_real *params, three_finger_rail_real *state);
 
 #ifdef __cplusplus
 }

@@ -1585,3 +1585,423 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
     }
     return status;
 }
+
+/* two_finger_ellipse_constraint_jacobian: Jacobian of the contact-constraint residual with respect to the unknowns of the state estimate, z = (x, y, theta, xi_o, xi_f), at fixed joint angles.
+ *   J = d[p_o - p_f; R_o n_o + R_f n_f] / d(x, y, theta, xi_o (NC), xi_f (NC))   (CHS 2.6, 2.10)
+ */
+int two_finger_ellipse_constraint_jacobian(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *jac)
+{
+    int status = TWO_FINGER_ELLIPSE_OK;
+    const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
+    if (!(input_probe == 0)) {
+        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
+    }
+    const two_finger_ellipse_real theta = state[2];
+    const two_finger_ellipse_real q_left_1 = state[6];
+    const two_finger_ellipse_real q_left_2 = state[7];
+    const two_finger_ellipse_real q_right_1 = state[8];
+    const two_finger_ellipse_real q_right_2 = state[9];
+    const two_finger_ellipse_real xi_o_left = state[14];
+    const two_finger_ellipse_real xi_o_right = state[15];
+    const two_finger_ellipse_real xi_f_left = state[16];
+    const two_finger_ellipse_real xi_f_right = state[17];
+    /* object orientation R_o */
+    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
+    /* forward kinematics of finger left (CHS 3.7) */
+    two_finger_ellipse_real s_q_left_1, c_q_left_1;
+    two_finger_ellipse_sincos(q_left_1, &s_q_left_1, &c_q_left_1);
+    two_finger_ellipse_real s_q_left_2, c_q_left_2;
+    two_finger_ellipse_sincos(q_left_2, &s_q_left_2, &c_q_left_2);
+    const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
+    const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
+    /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
+    const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
+    const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
+    const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
+    const two_finger_ellipse_real dc_o_left_1 = 0.4*c_o_left;
+    const two_finger_ellipse_real sp2_o_left = 0.2*(s_o_left*s_o_left) + 0.16;
+    const two_finger_ellipse_real sp_o_left = sqrt(sp2_o_left);
+    const two_finger_ellipse_real isp_o_left = (1.0/sp_o_left);
+    const two_finger_ellipse_real n_o_left_0 = dc_o_left_1*isp_o_left;
+    const two_finger_ellipse_real n_o_left_1 = -dc_o_left_0*isp_o_left;
+    /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    two_finger_ellipse_real s_f_left, c_f_left;
+    two_finger_ellipse_sincos(xi_f_left, &s_f_left, &c_f_left);
+    const two_finger_ellipse_real dc_f_left_0 = -0.2*s_f_left;
+    const two_finger_ellipse_real dc_f_left_1 = 0.1*c_f_left;
+    const two_finger_ellipse_real sp2_f_left = 0.03*(s_f_left*s_f_left) + 0.01;
+    const two_finger_ellipse_real sp_f_left = sqrt(sp2_f_left);
+    const two_finger_ellipse_real isp_f_left = (1.0/sp_f_left);
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const two_finger_ellipse_real ro_left_0 = c_o_left_0*c_theta - c_o_left_1*s_theta;
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const two_finger_ellipse_real nin_left_0 = -c_theta*n_o_left_0 + n_o_left_1*s_theta;
+    /* forward kinematics of finger right (CHS 3.7) */
+    two_finger_ellipse_real s_q_right_1, c_q_right_1;
+    two_finger_ellipse_sincos(q_right_1, &s_q_right_1, &c_q_right_1);
+    two_finger_ellipse_real s_q_right_2, c_q_right_2;
+    two_finger_ellipse_sincos(q_right_2, &s_q_right_2, &c_q_right_2);
+    const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
+    const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
+    /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
+    const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
+    const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
+    const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
+    const two_finger_ellipse_real dc_o_right_1 = 0.4*c_o_right;
+    const two_finger_ellipse_real sp2_o_right = 0.2*(s_o_right*s_o_right) + 0.16;
+    const two_finger_ellipse_real sp_o_right = sqrt(sp2_o_right);
+    const two_finger_ellipse_real isp_o_right = (1.0/sp_o_right);
+    const two_finger_ellipse_real n_o_right_0 = dc_o_right_1*isp_o_right;
+    const two_finger_ellipse_real n_o_right_1 = -dc_o_right_0*isp_o_right;
+    /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    two_finger_ellipse_real s_f_right, c_f_right;
+    two_finger_ellipse_sincos(xi_f_right, &s_f_right, &c_f_right);
+    const two_finger_ellipse_real dc_f_right_0 = -0.2*s_f_right;
+    const two_finger_ellipse_real dc_f_right_1 = 0.1*c_f_right;
+    const two_finger_ellipse_real sp2_f_right = 0.03*(s_f_right*s_f_right) + 0.01;
+    const two_finger_ellipse_real sp_f_right = sqrt(sp2_f_right);
+    const two_finger_ellipse_real isp_f_right = (1.0/sp_f_right);
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const two_finger_ellipse_real ro_right_0 = c_o_right_0*c_theta - c_o_right_1*s_theta;
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const two_finger_ellipse_real nin_right_0 = -c_theta*n_o_right_0 + n_o_right_1*s_theta;
+    /* Gdot: chain rule through theta and the contact rates */
+    const two_finger_ellipse_real dro_left_0_dtheta = -c_o_left_0*s_theta - c_o_left_1*c_theta;
+    const two_finger_ellipse_real dro_right_0_dtheta = -c_o_right_0*s_theta - c_o_right_1*c_theta;
+    const two_finger_ellipse_real dro_left_1_dxi_o_left = c_theta*dc_o_left_1 + dc_o_left_0*s_theta;
+    const two_finger_ellipse_real dro_left_0_dxi_o_left = c_theta*dc_o_left_0 - dc_o_left_1*s_theta;
+    const two_finger_ellipse_real dro_right_1_dxi_o_right = c_theta*dc_o_right_1 + dc_o_right_0*s_theta;
+    const two_finger_ellipse_real dro_right_0_dxi_o_right = c_theta*dc_o_right_0 - dc_o_right_1*s_theta;
+    /* Jbardot: chain rule through q and the contact rates */
+    const two_finger_ellipse_real drf_left_1_dxi_f_left = c_left_2*dc_f_left_1 + dc_f_left_0*s_left_2;
+    const two_finger_ellipse_real drf_left_0_dxi_f_left = c_left_2*dc_f_left_0 - dc_f_left_1*s_left_2;
+    const two_finger_ellipse_real drf_right_1_dxi_f_right = c_right_2*dc_f_right_1 + dc_f_right_0*s_right_2;
+    const two_finger_ellipse_real drf_right_0_dxi_f_right = c_right_2*dc_f_right_0 - dc_f_right_1*s_right_2;
+    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
+    const two_finger_ellipse_real dnin_left_0_dtheta = c_theta*n_o_left_1 + n_o_left_0*s_theta;
+    const two_finger_ellipse_real ddc_o_left_1_dxi_o_left = -c_o_left_1;
+    const two_finger_ellipse_real dsp2_o_left_dxi_o_left = c_o_left*c_o_left_1;
+    const two_finger_ellipse_real dsp_o_left_dxi_o_left = 0.5*dsp2_o_left_dxi_o_left/sp_o_left;
+    const two_finger_ellipse_real disp_o_left_dxi_o_left = -dsp_o_left_dxi_o_left/(sp_o_left*sp_o_left);
+    const two_finger_ellipse_real dn_o_left_0_dxi_o_left = dc_o_left_1*disp_o_left_dxi_o_left + ddc_o_left_1_dxi_o_left*isp_o_left;
+    const two_finger_ellipse_real ddc_o_left_0_dxi_o_left = -c_o_left_0;
+    const two_finger_ellipse_real dn_o_left_1_dxi_o_left = -dc_o_left_0*disp_o_left_dxi_o_left - ddc_o_left_0_dxi_o_left*isp_o_left;
+    const two_finger_ellipse_real dnin_left_0_dxi_o_left = -c_theta*dn_o_left_0_dxi_o_left + dn_o_left_1_dxi_o_left*s_theta;
+    const two_finger_ellipse_real ddc_f_left_1_dxi_f_left = -0.1*s_f_left;
+    const two_finger_ellipse_real dsp2_f_left_dxi_f_left = 0.06*c_f_left*s_f_left;
+    const two_finger_ellipse_real dsp_f_left_dxi_f_left = 0.5*dsp2_f_left_dxi_f_left/sp_f_left;
+    const two_finger_ellipse_real disp_f_left_dxi_f_left = -dsp_f_left_dxi_f_left/(sp_f_left*sp_f_left);
+    const two_finger_ellipse_real dn_f_left_0_dxi_f_left = dc_f_left_1*disp_f_left_dxi_f_left + ddc_f_left_1_dxi_f_left*isp_f_left;
+    const two_finger_ellipse_real ddc_f_left_0_dxi_f_left = -0.2*c_f_left;
+    const two_finger_ellipse_real dn_f_left_1_dxi_f_left = -dc_f_left_0*disp_f_left_dxi_f_left - ddc_f_left_0_dxi_f_left*isp_f_left;
+    const two_finger_ellipse_real dnin_left_1_dxi_o_left = -c_theta*dn_o_left_1_dxi_o_left - dn_o_left_0_dxi_o_left*s_theta;
+    const two_finger_ellipse_real dnin_right_0_dtheta = c_theta*n_o_right_1 + n_o_right_0*s_theta;
+    const two_finger_ellipse_real ddc_o_right_1_dxi_o_right = -c_o_right_1;
+    const two_finger_ellipse_real dsp2_o_right_dxi_o_right = c_o_right*c_o_right_1;
+    const two_finger_ellipse_real dsp_o_right_dxi_o_right = 0.5*dsp2_o_right_dxi_o_right/sp_o_right;
+    const two_finger_ellipse_real disp_o_right_dxi_o_right = -dsp_o_right_dxi_o_right/(sp_o_right*sp_o_right);
+    const two_finger_ellipse_real dn_o_right_0_dxi_o_right = dc_o_right_1*disp_o_right_dxi_o_right + ddc_o_right_1_dxi_o_right*isp_o_right;
+    const two_finger_ellipse_real ddc_o_right_0_dxi_o_right = -c_o_right_0;
+    const two_finger_ellipse_real dn_o_right_1_dxi_o_right = -dc_o_right_0*disp_o_right_dxi_o_right - ddc_o_right_0_dxi_o_right*isp_o_right;
+    const two_finger_ellipse_real dnin_right_0_dxi_o_right = -c_theta*dn_o_right_0_dxi_o_right + dn_o_right_1_dxi_o_right*s_theta;
+    const two_finger_ellipse_real ddc_f_right_1_dxi_f_right = -0.1*s_f_right;
+    const two_finger_ellipse_real dsp2_f_right_dxi_f_right = 0.06*c_f_right*s_f_right;
+    const two_finger_ellipse_real dsp_f_right_dxi_f_right = 0.5*dsp2_f_right_dxi_f_right/sp_f_right;
+    const two_finger_ellipse_real disp_f_right_dxi_f_right = -dsp_f_right_dxi_f_right/(sp_f_right*sp_f_right);
+    const two_finger_ellipse_real dn_f_right_0_dxi_f_right = dc_f_right_1*disp_f_right_dxi_f_right + ddc_f_right_1_dxi_f_right*isp_f_right;
+    const two_finger_ellipse_real ddc_f_right_0_dxi_f_right = -0.2*c_f_right;
+    const two_finger_ellipse_real dn_f_right_1_dxi_f_right = -dc_f_right_0*disp_f_right_dxi_f_right - ddc_f_right_0_dxi_f_right*isp_f_right;
+    const two_finger_ellipse_real dnin_right_1_dxi_o_right = -c_theta*dn_o_right_1_dxi_o_right - dn_o_right_0_dxi_o_right*s_theta;
+    const two_finger_ellipse_real Jc_2_5 = c_left_2*dn_f_left_0_dxi_f_left - dn_f_left_1_dxi_f_left*s_left_2;
+    const two_finger_ellipse_real Jc_3_5 = c_left_2*dn_f_left_1_dxi_f_left + dn_f_left_0_dxi_f_left*s_left_2;
+    const two_finger_ellipse_real Jc_6_6 = c_right_2*dn_f_right_0_dxi_f_right - dn_f_right_1_dxi_f_right*s_right_2;
+    const two_finger_ellipse_real Jc_7_6 = c_right_2*dn_f_right_1_dxi_f_right + dn_f_right_0_dxi_f_right*s_right_2;
+    two_finger_ellipse_real jac_v[56];
+    jac_v[0] = 1;
+    jac_v[1] = 0;
+    jac_v[2] = dro_left_0_dtheta;
+    jac_v[3] = dro_left_0_dxi_o_left;
+    jac_v[4] = 0;
+    jac_v[5] = -drf_left_0_dxi_f_left;
+    jac_v[6] = 0;
+    jac_v[7] = 0;
+    jac_v[8] = 1;
+    jac_v[9] = ro_left_0;
+    jac_v[10] = dro_left_1_dxi_o_left;
+    jac_v[11] = 0;
+    jac_v[12] = -drf_left_1_dxi_f_left;
+    jac_v[13] = 0;
+    jac_v[14] = 0;
+    jac_v[15] = 0;
+    jac_v[16] = -dnin_left_0_dtheta;
+    jac_v[17] = -dnin_left_0_dxi_o_left;
+    jac_v[18] = 0;
+    jac_v[19] = Jc_2_5;
+    jac_v[20] = 0;
+    jac_v[21] = 0;
+    jac_v[22] = 0;
+    jac_v[23] = -nin_left_0;
+    jac_v[24] = -dnin_left_1_dxi_o_left;
+    jac_v[25] = 0;
+    jac_v[26] = Jc_3_5;
+    jac_v[27] = 0;
+    jac_v[28] = 1;
+    jac_v[29] = 0;
+    jac_v[30] = dro_right_0_dtheta;
+    jac_v[31] = 0;
+    jac_v[32] = dro_right_0_dxi_o_right;
+    jac_v[33] = 0;
+    jac_v[34] = -drf_right_0_dxi_f_right;
+    jac_v[35] = 0;
+    jac_v[36] = 1;
+    jac_v[37] = ro_right_0;
+    jac_v[38] = 0;
+    jac_v[39] = dro_right_1_dxi_o_right;
+    jac_v[40] = 0;
+    jac_v[41] = -drf_right_1_dxi_f_right;
+    jac_v[42] = 0;
+    jac_v[43] = 0;
+    jac_v[44] = -dnin_right_0_dtheta;
+    jac_v[45] = 0;
+    jac_v[46] = -dnin_right_0_dxi_o_right;
+    jac_v[47] = 0;
+    jac_v[48] = Jc_6_6;
+    jac_v[49] = 0;
+    jac_v[50] = 0;
+    jac_v[51] = -nin_right_0;
+    jac_v[52] = 0;
+    jac_v[53] = -dnin_right_1_dxi_o_right;
+    jac_v[54] = 0;
+    jac_v[55] = Jc_7_6;
+    const two_finger_ellipse_real output_probe = (((((((jac_v[0] * 0.0) + (jac_v[1] * 0.0)) + ((jac_v[2] * 0.0) + (jac_v[3] * 0.0))) + (((jac_v[4] * 0.0) + (jac_v[5] * 0.0)) + ((jac_v[6] * 0.0) + (jac_v[7] * 0.0)))) + ((((jac_v[8] * 0.0) + (jac_v[9] * 0.0)) + ((jac_v[10] * 0.0) + (jac_v[11] * 0.0))) + (((jac_v[12] * 0.0) + (jac_v[13] * 0.0)) + ((jac_v[14] * 0.0) + (jac_v[15] * 0.0))))) + (((((jac_v[16] * 0.0) + (jac_v[17] * 0.0)) + ((jac_v[18] * 0.0) + (jac_v[19] * 0.0))) + (((jac_v[20] * 0.0) + (jac_v[21] * 0.0)) + ((jac_v[22] * 0.0) + (jac_v[23] * 0.0)))) + ((((jac_v[24] * 0.0) + (jac_v[25] * 0.0)) + ((jac_v[26] * 0.0) + (jac_v[27] * 0.0))) + (((jac_v[28] * 0.0) + (jac_v[29] * 0.0)) + ((jac_v[30] * 0.0) + (jac_v[31] * 0.0)))))) + ((((((jac_v[32] * 0.0) + (jac_v[33] * 0.0)) + ((jac_v[34] * 0.0) + (jac_v[35] * 0.0))) + (((jac_v[36] * 0.0) + (jac_v[37] * 0.0)) + ((jac_v[38] * 0.0) + (jac_v[39] * 0.0)))) + ((((jac_v[40] * 0.0) + (jac_v[41] * 0.0)) + ((jac_v[42] * 0.0) + (jac_v[43] * 0.0))) + (((jac_v[44] * 0.0) + (jac_v[45] * 0.0)) + ((jac_v[46] * 0.0) + (jac_v[47] * 0.0))))) + ((((jac_v[48] * 0.0) + (jac_v[49] * 0.0)) + ((jac_v[50] * 0.0) + (jac_v[51] * 0.0))) + (((jac_v[52] * 0.0) + (jac_v[53] * 0.0)) + ((jac_v[54] * 0.0) + (jac_v[55] * 0.0))))));
+    if (!(output_probe == 0)) {
+        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
+    }
+    {
+        int i;
+        for (i = 0; i < 56; ++i) {
+            jac[i] = jac_v[i];
+        }
+    }
+    return status;
+}
+
+/* two_finger_ellipse_estimate: the state from measured joint angles and rates (see two_finger_ellipse.h).
+ * The unknowns z = (x, y, theta, xi_o (NC), xi_f (NC)) solve the contact constraints (CHS 2.6,
+ * 2.10) at the measured q: damped Gauss-Newton from the prediction z_p = z_prev + dt zdot_prev
+ * (zdot from two_finger_ellipse_contact_rates), minimising |W r(z)|^2 + DAMPING |D (z - z_p)|^2 with the
+ * point rows of r and the positions in z divided by the hand's length L; then Xdot from
+ * Jbar qdot = G^T Xdot by least squares (CHS 3.1, 3.8). */
+#define TWO_FINGER_ELLIPSE_EST_NZ 7
+#define TWO_FINGER_ELLIPSE_EST_NR 8
+#define TWO_FINGER_ELLIPSE_EST_LENGTH 0.6
+
+/* Solve A x = b in place (b), A n x n symmetric positive definite (row-major, overwritten by
+ * its Cholesky factor); 0 on success, 1 when a pivot is not positive. */
+static int two_finger_ellipse_cholesky_solve(two_finger_ellipse_real *A, two_finger_ellipse_real *b, int n)
+{
+    int i, j, k;
+    for (j = 0; j < n; ++j) {
+        two_finger_ellipse_real d = A[j * n + j];
+        for (k = 0; k < j; ++k) {
+            d -= A[j * n + k] * A[j * n + k];
+        }
+        if (!(d > 0.0)) {
+            return 1;
+        }
+        d = sqrt(d);
+        A[j * n + j] = d;
+        for (i = j + 1; i < n; ++i) {
+            two_finger_ellipse_real s = A[i * n + j];
+            for (k = 0; k < j; ++k) {
+                s -= A[i * n + k] * A[j * n + k];
+            }
+            A[i * n + j] = s / d;
+        }
+    }
+    for (i = 0; i < n; ++i) {
+        two_finger_ellipse_real s = b[i];
+        for (k = 0; k < i; ++k) {
+            s -= A[i * n + k] * b[k];
+        }
+        b[i] = s / A[i * n + i];
+    }
+    for (i = n - 1; i >= 0; --i) {
+        two_finger_ellipse_real s = b[i];
+        for (k = i + 1; k < n; ++k) {
+            s -= A[k * n + i] * b[k];
+        }
+        b[i] = s / A[i * n + i];
+    }
+    return 0;
+}
+
+/* The state with pose and contact coordinates z, joint angles q and rates qdot, twist 0. */
+static void two_finger_ellipse_est_state(const two_finger_ellipse_real *z, const two_finger_ellipse_real *q, const two_finger_ellipse_real *qdot, two_finger_ellipse_real *x)
+{
+    int i;
+    for (i = 0; i < 3; ++i) {
+        x[TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET + i] = z[i];
+        x[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i] = 0.0;
+    }
+    for (i = 0; i < TWO_FINGER_ELLIPSE_NQ; ++i) {
+        x[TWO_FINGER_ELLIPSE_STATE_Q_OFFSET + i] = q[i];
+        x[TWO_FINGER_ELLIPSE_STATE_QDOT_OFFSET + i] = qdot[i];
+    }
+    for (i = 0; i < 2 * TWO_FINGER_ELLIPSE_NC; ++i) {
+        x[TWO_FINGER_ELLIPSE_STATE_XI_OFFSET + i] = z[3 + i];
+    }
+}
+
+int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_finger_ellipse_real *qdot, const two_finger_ellipse_real *prev, two_finger_ellipse_real dt, const two_finger_ellipse_real *params, two_finger_ellipse_real *state)
+{
+    two_finger_ellipse_real x[TWO_FINGER_ELLIPSE_NSTATE], z[TWO_FINGER_ELLIPSE_EST_NZ], zp[TWO_FINGER_ELLIPSE_EST_NZ], scale[TWO_FINGER_ELLIPSE_EST_NZ];
+    two_finger_ellipse_real r[TWO_FINGER_ELLIPSE_EST_NR], J[TWO_FINGER_ELLIPSE_EST_NR * TWO_FINGER_ELLIPSE_EST_NZ], w[TWO_FINGER_ELLIPSE_EST_NR];
+    two_finger_ellipse_real A[TWO_FINGER_ELLIPSE_EST_NZ * TWO_FINGER_ELLIPSE_EST_NZ], b[TWO_FINGER_ELLIPSE_EST_NZ];
+    two_finger_ellipse_real rates[2 * TWO_FINGER_ELLIPSE_NC], G[3 * 2 * TWO_FINGER_ELLIPSE_NC], Jb[2 * TWO_FINGER_ELLIPSE_NC * TWO_FINGER_ELLIPSE_NQ];
+    two_finger_ellipse_real v[2 * TWO_FINGER_ELLIPSE_NC], S[9], Xdot[3];
+    two_finger_ellipse_real probe = dt * 0.0;
+    int i, j, k, it, pass, st, ok_rates, converged = 0;
+    for (i = 0; i < TWO_FINGER_ELLIPSE_NQ; ++i) {
+        probe += q[i] * 0.0 + qdot[i] * 0.0;
+    }
+    for (i = 0; i < TWO_FINGER_ELLIPSE_NSTATE; ++i) {
+        probe += prev[i] * 0.0;
+    }
+    for (i = 0; i < TWO_FINGER_ELLIPSE_NPARAM; ++i) {
+        probe += params[i] * 0.0;
+    }
+    if (!(probe == 0.0)) {
+        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
+    }
+    /* prediction: z_p = z_prev + dt zdot_prev (the contact rates of the previous state) */
+    st = two_finger_ellipse_contact_rates(prev, params, rates);
+    ok_rates = (st == TWO_FINGER_ELLIPSE_OK);
+    for (i = 0; i < 3; ++i) {
+        zp[i] = prev[TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET + i] + dt * prev[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i];
+        scale[i] = (i < 2) ? (1.0 / TWO_FINGER_ELLIPSE_EST_LENGTH) : 1.0;
+    }
+    for (i = 0; i < 2 * TWO_FINGER_ELLIPSE_NC; ++i) {
+        zp[3 + i] = prev[TWO_FINGER_ELLIPSE_STATE_XI_OFFSET + i] + (ok_rates ? (dt * rates[i]) : 0.0);
+        scale[3 + i] = 1.0;
+    }
+    for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NR; ++i) {
+        w[i] = ((i % 4) < 2) ? (1.0 / TWO_FINGER_ELLIPSE_EST_LENGTH) : 1.0; /* points, then normals */
+    }
+    for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
+        z[i] = zp[i];
+    }
+    for (pass = 0; pass < 2; ++pass) {
+        /* damped Gauss-Newton on the contact constraints (CHS 2.6, 2.10) */
+        converged = 0;
+        for (it = 0; it < TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS; ++it) {
+            two_finger_ellipse_real step = 0.0;
+            two_finger_ellipse_est_state(z, q, qdot, x);
+            st = two_finger_ellipse_constraint_residual(x, params, r);
+            if (st != TWO_FINGER_ELLIPSE_OK) {
+                return st;
+            }
+            st = two_finger_ellipse_constraint_jacobian(x, params, J);
+            if (st != TWO_FINGER_ELLIPSE_OK) {
+                return st;
+            }
+            for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
+                two_finger_ellipse_real g = TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING * scale[i] * scale[i] * (z[i] - zp[i]);
+                for (k = 0; k < TWO_FINGER_ELLIPSE_EST_NR; ++k) {
+                    g += w[k] * w[k] * J[k * TWO_FINGER_ELLIPSE_EST_NZ + i] * r[k];
+                }
+                b[i] = -g;
+                for (j = 0; j <= i; ++j) {
+                    two_finger_ellipse_real a = (i == j) ? (TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING * scale[i] * scale[i]) : 0.0;
+                    for (k = 0; k < TWO_FINGER_ELLIPSE_EST_NR; ++k) {
+                        a += w[k] * w[k] * J[k * TWO_FINGER_ELLIPSE_EST_NZ + i] * J[k * TWO_FINGER_ELLIPSE_EST_NZ + j];
+                    }
+                    A[i * TWO_FINGER_ELLIPSE_EST_NZ + j] = a;
+                    A[j * TWO_FINGER_ELLIPSE_EST_NZ + i] = a;
+                }
+            }
+            if (two_finger_ellipse_cholesky_solve(A, b, TWO_FINGER_ELLIPSE_EST_NZ) != 0) {
+                return TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED;
+            }
+            for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
+                z[i] += b[i];
+                if (fabs(b[i] * scale[i]) > step) {
+                    step = fabs(b[i] * scale[i]);
+                }
+            }
+            if (step < TWO_FINGER_ELLIPSE_ESTIMATE_TOL) {
+                converged = 1;
+                break;
+            }
+        }
+        /* Xdot by least squares on Jbar qdot = G^T Xdot: (G G^T) Xdot = G (Jbar qdot) (CHS 3.1, 3.8) */
+        two_finger_ellipse_est_state(z, q, qdot, x);
+        st = two_finger_ellipse_grasp_map(x, params, G);
+        if (st != TWO_FINGER_ELLIPSE_OK) {
+            return st;
+        }
+        st = two_finger_ellipse_hand_jacobian(x, params, Jb);
+        if (st != TWO_FINGER_ELLIPSE_OK) {
+            return st;
+        }
+        for (i = 0; i < 2 * TWO_FINGER_ELLIPSE_NC; ++i) {
+            v[i] = 0.0;
+            for (k = 0; k < TWO_FINGER_ELLIPSE_NQ; ++k) {
+                v[i] += Jb[i * TWO_FINGER_ELLIPSE_NQ + k] * qdot[k];
+            }
+        }
+        for (i = 0; i < 3; ++i) {
+            Xdot[i] = 0.0;
+            for (k = 0; k < 2 * TWO_FINGER_ELLIPSE_NC; ++k) {
+                Xdot[i] += G[i * 2 * TWO_FINGER_ELLIPSE_NC + k] * v[k];
+            }
+            for (j = 0; j < 3; ++j) {
+                S[i * 3 + j] = 0.0;
+                for (k = 0; k < 2 * TWO_FINGER_ELLIPSE_NC; ++k) {
+                    S[i * 3 + j] += G[i * 2 * TWO_FINGER_ELLIPSE_NC + k] * G[j * 2 * TWO_FINGER_ELLIPSE_NC + k];
+                }
+            }
+        }
+        if (two_finger_ellipse_cholesky_solve(S, Xdot, 3) != 0) {
+            return TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP;
+        }
+        for (i = 0; i < 3; ++i) {
+            x[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i] = Xdot[i];
+        }
+        if (pass == 0 && ok_rates) {
+            /* where the constraints leave the object a freedom (two fingers; three whose normals
+             * nearly meet), the prediction decides: predict again with the rates at both ends
+             * (trapezoidal, O(dt^3) per sample) and solve once more */
+            two_finger_ellipse_real rates_new[2 * TWO_FINGER_ELLIPSE_NC];
+            if (two_finger_ellipse_contact_rates(x, params, rates_new) != TWO_FINGER_ELLIPSE_OK) {
+                break;
+            }
+            for (i = 0; i < 3; ++i) {
+                zp[i] = prev[TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET + i]
+                    + 0.5 * dt * (prev[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i] + Xdot[i]);
+            }
+            for (i = 0; i < 2 * TWO_FINGER_ELLIPSE_NC; ++i) {
+                zp[3 + i] = prev[TWO_FINGER_ELLIPSE_STATE_XI_OFFSET + i] + 0.5 * dt * (rates[i] + rates_new[i]);
+            }
+        }
+    }
+    /* the constraints must be met: fingers that are not on the object have no estimate */
+    st = two_finger_ellipse_constraint_residual(x, params, r);
+    if (st != TWO_FINGER_ELLIPSE_OK) {
+        return st;
+    }
+    for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NR; ++i) {
+        if (!(fabs(w[i] * r[i]) <= TWO_FINGER_ELLIPSE_ESTIMATE_RESIDUAL)) {
+            converged = 0;
+        }
+    }
+    for (i = 0; i < TWO_FINGER_ELLIPSE_NSTATE; ++i) {
+        state[i] = x[i];
+    }
+    return converged ? TWO_FINGER_ELLIPSE_OK : TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED;
+}

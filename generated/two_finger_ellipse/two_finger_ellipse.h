@@ -66,6 +66,7 @@
  *   10 TWO_FINGER_ELLIPSE_ERR_DEGENERATE_CHART: a surface chart degenerates at a contact (c_u x c_v = 0, as at a sphere's poles, or T_o^T T_f singular): spatial hands only
  *   11 TWO_FINGER_ELLIPSE_ERR_INACCURATE_INTERNAL_FORCE: optimal internal force: the interior-point solver stopped before its tolerance (its iteration limit, or a step rounding would take outside the cones); the outputs use its last iterate: inside the cones when its first phase found a point there, else undecided whether the cones can be met
  *   12 TWO_FINGER_ELLIPSE_ERR_EMPTY_FRICTION_CONE: optimal internal force: mu - mu_margin <= 0 at a contact (a runtime mu_margin at or above mu): no cone to keep the force in
+ *   13 TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED: estimate only: the contact constraints were not solved to TWO_FINGER_ELLIPSE_ESTIMATE_TOL within TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS steps (the state written is the last iterate)
  *
  * Compile-time settings, read when two_finger_ellipse.c is compiled (e.g. -DTWO_FINGER_ELLIPSE_MAX_TORQUE=5.0) and
  * converted to two_finger_ellipse_real:
@@ -135,6 +136,7 @@ typedef double two_finger_ellipse_real;
 #define TWO_FINGER_ELLIPSE_ERR_DEGENERATE_CHART 10
 #define TWO_FINGER_ELLIPSE_ERR_INACCURATE_INTERNAL_FORCE 11
 #define TWO_FINGER_ELLIPSE_ERR_EMPTY_FRICTION_CONE 12
+#define TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED 13
 
 /* Indices into state[] and params[]. */
 #define TWO_FINGER_ELLIPSE_STATE_X 0
@@ -344,6 +346,64 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
  * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
  */
 int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *res);
+
+/*
+ * two_finger_ellipse_constraint_jacobian: Jacobian of the contact-constraint residual with respect to the unknowns of the state estimate, z = (x, y, theta, xi_o, xi_f), at fixed joint angles.
+ *
+ *   J = d[p_o - p_f; R_o n_o + R_f n_f] / d(x, y, theta, xi_o (NC), xi_f (NC))   (CHS 2.6, 2.10)
+ *
+ *   state   in  [18] state vector (layout in the header)
+ *   params  in  [5] runtime parameters
+ *   jac     out [56] 4 NC x (3 + 2 NC), row-major
+ *
+ * Operations after common-subexpression elimination: 246.
+ * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
+ */
+int two_finger_ellipse_constraint_jacobian(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *jac);
+
+/*
+ * two_finger_ellipse_estimate: the state from measured joint angles and rates -- what a hand's encoders
+ * give -- for the other functions.  The object pose X and the contact coordinates xi_o, xi_f
+ * solve the contact constraints (CHS 2.6, 2.10) at the measured q by at most
+ * TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS damped Gauss-Newton steps from the prediction
+ * z_p = z_prev + dt zdot_prev of the previous state (the rolling rates, two_finger_ellipse_contact_rates);
+ * the prediction's weight TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING pins what the constraints leave free (with two
+ * fingers the object may slide between the tips: the prediction fixes it) and filters encoder
+ * noise.  Point residuals and
+ * positions are measured in units of the hand's length 0.6 m.  Then Xdot solves
+ * Jbar qdot = G^T Xdot by least squares (CHS 3.1, 3.8).  Call it every sample with the previous
+ * estimate (or, at start, an assembled state) as prev and the sample period as dt.
+ *
+ *   q       in  [NQ]     measured joint angles (rad) and prismatic positions (m)
+ *   qdot    in  [NQ]     measured joint rates
+ *   prev    in  [NSTATE] the previous state estimate
+ *   dt      in           time since prev (s)
+ *   params  in  [NPARAM] runtime parameters
+ *   state   out [NSTATE] the estimate (q, qdot as measured)
+ *
+ * Converged when a step is below TWO_FINGER_ELLIPSE_ESTIMATE_TOL and the constraints' residual at the
+ * estimate is below TWO_FINGER_ELLIPSE_ESTIMATE_RESIDUAL (both in hand lengths: measurement noise leaves a
+ * residual; fingers that are not on the object leave a large one).  Returns
+ * TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED (state written: the last
+ * iterate), or the status of a function it calls (nothing written).  No allocation.
+ *
+ * Operations after common-subexpression elimination: 18438.
+ * (At most: 2 passes of TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS steps, each the residual, its Jacobian and a
+ * 7 x 7 Cholesky solve.)
+ */
+#ifndef TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS
+#define TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS 6
+#endif
+#ifndef TWO_FINGER_ELLIPSE_ESTIMATE_TOL
+#define TWO_FINGER_ELLIPSE_ESTIMATE_TOL 1e-10
+#endif
+#ifndef TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING
+#define TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING 1.0
+#endif
+#ifndef TWO_FINGER_ELLIPSE_ESTIMATE_RESIDUAL
+#define TWO_FINGER_ELLIPSE_ESTIMATE_RESIDUAL 0.001
+#endif
+int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_finger_ellipse_real *qdot, const two_finger_ellipse_real *prev, two_finger_ellipse_real dt, const two_finger_ellipse_real *params, two_finger_ellipse_real *state);
 
 #ifdef __cplusplus
 }

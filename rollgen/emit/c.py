@@ -18,6 +18,8 @@ from .. import __version__
 from ..model.hand import SINGULAR_COND_JBAR, SINGULAR_TOL, STATUS_CODES, HandModel, status_codes
 from ..model import conic
 from .program import Assign, Check, Program, build_graph_program, solver_costs
+from . import estimate
+from .scale import object_size
 from .templates import environment
 
 
@@ -218,6 +220,22 @@ def describe_solver(name: str, shape: conic.Shape, config: CConfig) -> dict:
     }
 
 
+def describe_estimator(model: HandModel, programs: dict[str, Program], config: CConfig) -> dict | None:
+    """The template's view of NAME_estimate (planar hands; None for spatial ones): sizes, the
+    length scale that weights points against normals, the settings macros, the worst-case cost."""
+    if model.layout.dim != 2 or "constraint_jacobian" not in programs:
+        return None
+    NAME = model.name.upper()
+    nc = model.layout.nc
+    return {"symbol": f"{model.name}_estimate", "nz": 3 + 2 * nc, "nr": 4 * nc,
+            "corrector": True,  # predict twice: the constraints may leave a freedom (two fingers) or nearly
+            "length": config.literal(object_size(model.spec)),
+            "settings": [{"name": f"{NAME}_ESTIMATE_{k}", "value": str(v[config.real]) if k == "ITERATIONS"
+                          else config.literal(v[config.real])} for k, v in estimate.SETTINGS.items()],
+            "ops": estimate.worst_ops({n: p.ops for n, p in programs.items()}, nc, model.layout.nq, config.real),
+            "passes": estimate.PASSES}
+
+
 def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
     """The template's view of one function: everything decided, nothing formatted."""
     name = model.name
@@ -361,6 +379,7 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
         "fn": (lambda n: n + ("f" if config.real == "float" else "")),
         "sincos": _sincos_context(config),
         "socp": socp,
+        "estimate": describe_estimator(model, programs, config),
         "helpers": sorted({h for d in [*functions, socp or {}] for h in d.get("helpers", [])}),
         "internal_force": model.internal_force,
     }

@@ -10,6 +10,7 @@ import json
 
 from .. import __version__
 from ..model.hand import SINGULAR_COND_JBAR, HandModel, status_codes
+from . import estimate
 from .program import Program
 
 
@@ -26,6 +27,18 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
                 for arg, m, doc in fn.outputs]
         functions[name] = {"symbol": f"{spec.name}_{name}", "inputs": ins, "outputs": outs,
                            "ops": prog.ops, "doc": fn.doc}
+    if model.layout.dim == 2 and "constraint_jacobian" in programs:  # the template's NAME_estimate
+        n, nq = len(model.state), spec.nq
+        functions["estimate"] = {
+            "symbol": f"{spec.name}_estimate",
+            "inputs": [{"name": "q", "size": nq, "doc": "measured joint positions"},
+                       {"name": "qdot", "size": nq, "doc": "measured joint rates"},
+                       {"name": "prev", "size": n, "doc": "the previous state estimate"},
+                       {"name": "dt", "size": 1, "scalar": True, "doc": "time since prev (s)"},
+                       {"name": "params", "size": len(model.params), "doc": "runtime parameters"}],
+            "outputs": [{"name": "state", "size": n, "shape": [n, 1], "doc": "the state estimate"}],
+            "ops": estimate.worst_ops({k: p.ops for k, p in programs.items()}, spec.nc, nq, real),
+            "doc": "the state from measured joint angles and rates (damped Gauss-Newton)"}
     return {
         "name": spec.name,
         "description": spec.description,

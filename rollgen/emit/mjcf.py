@@ -38,6 +38,7 @@ import sympy
 
 from ..errors import RollgenError
 from ..spec.spatial import quaternion_from_rpy
+from .scale import object_size
 from .templates import environment
 
 TIMESTEP = 1e-4  # s: MuJoCo's integration step (implicitfast)
@@ -248,22 +249,9 @@ def _mass_scale(spec) -> float:
     return max(sum(masses), 1e-300)
 
 
-def object_size(spec) -> float:
-    """The hand's length scale for the contact settings and floors: the largest distance of the
-    object's boundary from its centre of mass (m), from samples of the curve or surface."""
-    g = np.linspace(0, 2 * math.pi, 64)
-    if spec.space == 3:
-        s = spec.object_shape
-        pts = _samples(spec, s.c, [s.u, s.v], [g, g])
-    else:
-        s = spec.object_shape
-        pts = _samples(spec, [s.x, s.y], [s.s], [g])
-    return float(np.max(np.linalg.norm(pts, axis=1)))
-
-
 def describe(spec) -> dict:
     """The MJCF description of a hand spec (planar or spatial) at its defaults."""
-    size = object_size(spec)
+    size = object_size(spec)  # the hand's length scale (scale.py)
     floors = _Floors(_mass_scale(spec), size)
     assets: list = []
     spatial = spec.space == 3

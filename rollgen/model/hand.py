@@ -43,6 +43,8 @@ STATUS_CODES = {
                                   "point there, else undecided whether the cones can be met"),
     "EMPTY_FRICTION_CONE": (12, "optimal internal force: mu - mu_margin <= 0 at a contact (a runtime mu_margin "
                             "at or above mu): no cone to keep the force in"),
+    "ESTIMATE_NOT_CONVERGED": (13, "estimate only: the contact constraints were not solved to <NAME>_ESTIMATE_TOL "
+                               "within <NAME>_ESTIMATE_ITERATIONS steps (the state written is the last iterate)"),
 }
 
 # Guard thresholds, emitted as overridable C macros (the CasADi functions apply the double ones).
@@ -134,6 +136,15 @@ def reference_trajectory(spec: HandSpec) -> sympy.Matrix:
     """ref(t) = [X_d, Xdot_d, Xddot_d] from the spec's desired motion (CHS 4.12)."""
     Xd = sympy.Matrix(spec.trajectory)
     return sympy.Matrix.vstack(Xd, Xd.diff(spec.t), Xd.diff(spec.t, 2))
+
+
+def constraint_jacobian(g: Graph, residual: sympy.Matrix, unknowns: list) -> sympy.Matrix:
+    """d residual / d unknowns through the staged program (forward mode, ``Graph.d``): the
+    Jacobian of the contact constraints (CHS 2.6, 2.10) that ``NAME_estimate``'s Gauss-Newton
+    steps solve with.  Example: for a disk of radius r at (x, y) touched at polar angle xi_o,
+    d(p_o)/d(xi_o) = r (-sin xi_o, cos xi_o)."""
+    with g.stage("Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10)"):
+        return g.let_matrix("Jc", sympy.Matrix([[g.d(r, u) for u in unknowns] for r in residual]))
 
 
 def build_model(spec: HandSpec, progress=None, internal_force: str | None = None) -> HandModel:
@@ -329,6 +340,12 @@ def build_model(spec: HandSpec, progress=None, internal_force: str | None = None
             "constraint_residual", "Residual of the contact constraints, zero on the grasp manifold.",
             ["p_o - p_f = 0   (CHS 2.6)", "R_o n_o + R_f n_f = 0   (CHS 2.10)"],
             [S, P], [("res", quantities["residual"], "[p_o - p_f (2), R_o n_o + R_f n_f (2)] per contact (4 NC)")]),
+        "constraint_jacobian": Function(
+            "constraint_jacobian", "Jacobian of the contact-constraint residual with respect to the "
+            "unknowns of the state estimate, z = (x, y, theta, xi_o, xi_f), at fixed joint angles.",
+            ["J = d[p_o - p_f; R_o n_o + R_f n_f] / d(x, y, theta, xi_o (NC), xi_f (NC))   (CHS 2.6, 2.10)"],
+            [S, P], [("jac", constraint_jacobian(g, quantities["residual"], [*X, *xi_o, *xi_f]),
+                      "4 NC x (3 + 2 NC), row-major")]),
     }
     model = HandModel(spec=spec, graph=g, state=state, ref=ref, params=params, tau=tau, t=spec.t,
                       functions=functions, quantities=quantities, internal_force=mode)

@@ -72,6 +72,11 @@ def build_shared(sources: dict[str, str], flags: list[str] | None = None, compil
     return target
 
 
+def _scalar(arg: dict) -> bool:
+    """A function argument passed by value (the time t, the estimate's dt), not an array."""
+    return bool(arg.get("scalar")) or (arg["size"] == 1 and arg["name"] == "t")
+
+
 class CFunctions:
     """The generated functions of one hand, called with numpy arrays.
 
@@ -89,7 +94,7 @@ class CFunctions:
         for name, f in man["functions"].items():
             cf = getattr(self.lib, f["symbol"])
             cf.restype = ctypes.c_int
-            cf.argtypes = [self.ctype if i["size"] == 1 and i["name"] == "t" else ptr for i in f["inputs"]] + \
+            cf.argtypes = [self.ctype if _scalar(i) else ptr for i in f["inputs"]] + \
                           [ptr for _ in f["outputs"]]
             self._fns[name] = (cf, f)
 
@@ -100,7 +105,7 @@ class CFunctions:
         cf, f = self._fns[name]
         args, keep = [], []
         for spec, v in zip(f["inputs"], inputs):
-            if spec["name"] == "t":
+            if _scalar(spec):
                 args.append(float(v))
             else:
                 a = np.ascontiguousarray(v, dtype=self.dtype)
