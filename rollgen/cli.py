@@ -188,7 +188,14 @@ def _plant_options(args, duration: float):
         raise RollgenError("--torque-limit must be > 0")
     if rate * duration < 1:
         raise RollgenError(f"--duration {duration:g} s is shorter than one control period at {rate:g} Hz")
-    return PlantOptions(control_rate=rate, torque_limit=args.torque_limit)
+    if args.object_pose is not None and not (args.estimate and args.object_pose >= 0):
+        raise RollgenError("--object-pose needs --estimate and a noise >= 0")
+    if args.encoder_bits is not None and not args.estimate:
+        raise RollgenError("--encoder-bits needs --estimate (the controller must build its state from the readings)")
+    if args.encoder_bits is not None and not 1 <= args.encoder_bits <= 48:
+        raise RollgenError("--encoder-bits must be between 1 and 48")
+    return PlantOptions(control_rate=rate, torque_limit=args.torque_limit, estimate=args.estimate,
+                        encoder_bits=args.encoder_bits, pose_noise=args.object_pose)
 
 
 def _simulate_mujoco(args, hand, duration: float, out: Path, limits) -> int:
@@ -200,6 +207,8 @@ def _simulate_mujoco(args, hand, duration: float, out: Path, limits) -> int:
     if args.backend != "c":
         raise RollgenError("--plant mujoco runs the compiled C controller; --backend casadi is not supported there")
     options = _plant_options(args, duration)
+    if options.estimate and "estimate" not in hand.man["functions"]:
+        raise RollgenError(f"--estimate: {hand.spec.name} has no NAME_estimate (it exists for planar hands so far)")
     mujoco_plant.import_mujoco()
     res = run_on_mujoco(hand, hand.params, hand.x0, duration, options, args.plant_param, limits,
                         progress=sys.stderr.isatty())
@@ -225,6 +234,13 @@ def _simulate_mujoco(args, hand, duration: float, out: Path, limits) -> int:
               f"{f', first separation at t = {sep:.4g} s' if sep is not None else ''}; slip speed max "
               f"{s['max_slip_velocity_m_s'][i]:.3g} m/s, net slip {s['net_slip_m'][i]:.3g} m; MuJoCo friction "
               f"ratio max {s['worst_friction_ratio_mujoco'][i]:.3g}; penetration max {s['max_penetration_m'][i]:.3g} m")
+    if s.get("estimate"):
+        e = s["estimate"]
+        bits = f"{e['encoder_bits']}-bit encoders" if e["encoder_bits"] else "exact encoders"
+        if e["object_pose_noise"] is not None:
+            bits += f", object pose measured (noise {e['object_pose_noise']:g})"
+        print(f"  state from {hand.spec.name}_estimate ({bits}): pose error max {e['max_position_error_m']:.2e} m, "
+              f"{e['max_orientation_error_rad']:.2e} rad; contact coordinates {e['max_contact_coordinate_error']:.2e}")
     print(f"  contact force realised vs commanded: mean {s['mean_contact_force_error_relative']:.2e}, max "
           f"{s['max_contact_force_error_relative']:.2e} (relative to the largest commanded)")
     failed = False
@@ -256,7 +272,8 @@ def cmd_simulate(args) -> int:
     limits = _limits(args)
     if args.plant != "mujoco":
         for flag, value in (("--control-rate", args.control_rate), ("--torque-limit", args.torque_limit),
-                            ("--plant-param", args.plant_param)):
+                            ("--plant-param", args.plant_param), ("--estimate", args.estimate or None),
+                            ("--encoder-bits", args.encoder_bits), ("--object-pose", args.object_pose)):
             if value is not None:
                 raise RollgenError(f"{flag} needs --plant mujoco (the ideal plant runs the control law continuously)")
     hand = _runtime_params(prepare(args.spec, args.internal_force, _progress(tty)), args)
@@ -576,6 +593,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plant-param", action="append", metavar="NAME=VALUE",
                    help="mujoco plant: a plant that differs from the controller (repeatable), e.g. mu=-20%%, "
                         "object.mass=+20%%, m_link=0.2, fingers.left.mu=0.3")
+    s.add_argument("--estimate", action="store_true",
+                   help="mujoco plant: the controller sees NAME_estimate's state from the joint readings, not "
+                        "MuJoCo's (planar hands)")
+    s.add_argument("--encoder-bits", type=int, default=None, metavar="N",
+                   help="with --estimate: joint angles read to 2^-N of a turn (prismatic: of the hand's size)")
+    s.add_argument("--object-pose", type=float, nargs="?", const=0.0, default=None, metavar="NOISE",
+                   help="with --estimate: the object pose is measured too (a camera), with Gaussian noise of this "
+                        "standard deviation (m, rad; default exact)")
     add_limit_flags(s)
     s.set_defaults(func=cmd_simulate)
 

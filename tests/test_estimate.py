@@ -48,7 +48,7 @@ def run_estimates(c, hand, traj, bits=None, size=1.0, step=1):
     for k in range(step, len(traj.t), step):
         x = traj.state[k]
         q = x[lay.state["q"]] if bits is None else quantize(x[lay.state["q"]], hand.man, bits, size)
-        st, (out,) = c.call("estimate", q, x[lay.state["qdot"]], est, dt * step, hand.params)
+        st, (out,) = c.call("estimate", q, x[lay.state["qdot"]], None, est, dt * step, hand.params)
         statuses.append(st)
         est = np.asarray(out, float)
         errs.append(np.abs(est - x))
@@ -116,9 +116,9 @@ def test_estimate_statuses():
     q = x[lay.state["q"]].copy()
     bad = q.copy()
     bad[0] = np.nan
-    st, _ = hand.c.call("estimate", bad, x[lay.state["qdot"]], traj.state[9], 1e-3, hand.params)
+    st, _ = hand.c.call("estimate", bad, x[lay.state["qdot"]], None, traj.state[9], 1e-3, hand.params)
     assert st == man["status"]["NONFINITE_INPUT"]["code"]
     off = q.copy()
     off[0] += 0.3  # the left finger swings away from the object
-    st, _ = hand.c.call("estimate", off, x[lay.state["qdot"]], traj.state[9], 1e-3, hand.params)
+    st, _ = hand.c.call("estimate", off, x[lay.state["qdot"]], None, traj.state[9], 1e-3, hand.params)
     assert st == man["status"]["ESTIMATE_NOT_CONVERGED"]["code"]

@@ -222,3 +222,18 @@ def test_reproduce_on_mujoco_reports_every_case(tmp_path):
     assert (tmp_path / "two_finger_ellipse" / "heuristic" / "nominal" / "slip.png").stat().st_size > 10_000
     assert (tmp_path / "two_finger_ellipse" / "optimal" / "mu-20" / "summary.json").exists()
     assert main(["reproduce", "--duration", "1", "--out", str(tmp_path / "r")]) == 2
+
+
+@pytest.mark.parametrize("name, pose", [("three_finger_rail", None), ("two_finger_ellipse", 0.0)])
+def test_closed_loop_on_the_estimated_state_with_14_bit_encoders(name, pose):
+    """The controller sees NAME_estimate's state from 14-bit joint readings (two fingers: and the
+    object's measured pose, which the joints cannot tell), not MuJoCo's: the object still follows
+    the ideal trajectory to 1e-3 hand sizes and 1e-3 rad."""
+    hand = prepared(name, "heuristic")
+    res = pipeline.run_on_mujoco(hand, hand.params, hand.x0, 1.0,
+                                 mujoco_plant.PlantOptions(estimate=True, encoder_bits=14, pose_noise=pose))
+    s = res.summary
+    assert s["stop"] is None and s["first_slip"] is None
+    assert s["max_deviation_from_ideal_m"] <= 1e-3 * s["hand_size_m"]
+    assert s["max_orientation_deviation_from_ideal_rad"] <= 1e-3
+    assert s["estimate"]["max_position_error_m"] <= 1e-3 * s["hand_size_m"]

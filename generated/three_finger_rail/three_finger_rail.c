@@ -2034,7 +2034,7 @@ static void three_finger_rail_est_state(const three_finger_rail_real *z, const t
     }
 }
 
-int three_finger_rail_estimate(const three_finger_rail_real *q, const three_finger_rail_real *qdot, const three_finger_rail_real *prev, three_finger_rail_real dt, const three_finger_rail_real *params, three_finger_rail_real *state)
+int three_finger_rail_estimate(const three_finger_rail_real *q, const three_finger_rail_real *qdot, const three_finger_rail_real *pose, const three_finger_rail_real *prev, three_finger_rail_real dt, const three_finger_rail_real *params, three_finger_rail_real *state)
 {
     three_finger_rail_real x[THREE_FINGER_RAIL_NSTATE], z[THREE_FINGER_RAIL_EST_NZ], zp[THREE_FINGER_RAIL_EST_NZ], scale[THREE_FINGER_RAIL_EST_NZ];
     three_finger_rail_real r[THREE_FINGER_RAIL_EST_NR], J[THREE_FINGER_RAIL_EST_NR * THREE_FINGER_RAIL_EST_NZ], w[THREE_FINGER_RAIL_EST_NR];
@@ -2051,6 +2051,11 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
     }
     for (i = 0; i < THREE_FINGER_RAIL_NPARAM; ++i) {
         probe += params[i] * 0.0;
+    }
+    if (pose != 0) {
+        for (i = 0; i < 3; ++i) {
+            probe += pose[i] * 0.0;
+        }
     }
     if (!(probe == 0.0)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
@@ -2088,12 +2093,18 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
             }
             for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
                 three_finger_rail_real g = THREE_FINGER_RAIL_ESTIMATE_DAMPING * scale[i] * scale[i] * (z[i] - zp[i]);
+                if (pose != 0 && i < 3) {
+                    g += THREE_FINGER_RAIL_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i] * (z[i] - pose[i]);
+                }
                 for (k = 0; k < THREE_FINGER_RAIL_EST_NR; ++k) {
                     g += w[k] * w[k] * J[k * THREE_FINGER_RAIL_EST_NZ + i] * r[k];
                 }
                 b[i] = -g;
                 for (j = 0; j <= i; ++j) {
                     three_finger_rail_real a = (i == j) ? (THREE_FINGER_RAIL_ESTIMATE_DAMPING * scale[i] * scale[i]) : 0.0;
+                    if (pose != 0 && i == j && i < 3) {
+                        a += THREE_FINGER_RAIL_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i];
+                    }
                     for (k = 0; k < THREE_FINGER_RAIL_EST_NR; ++k) {
                         a += w[k] * w[k] * J[k * THREE_FINGER_RAIL_EST_NZ + i] * J[k * THREE_FINGER_RAIL_EST_NZ + j];
                     }

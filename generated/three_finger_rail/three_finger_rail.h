@@ -388,6 +388,9 @@ int three_finger_rail_constraint_jacobian(const three_finger_rail_real *state, c
  *
  *   q       in  [NQ]     measured joint angles (rad) and prismatic positions (m)
  *   qdot    in  [NQ]     measured joint rates
+ *   pose    in  [3]      a measured object pose (x, y, theta), e.g. from a camera, or NULL; weighted
+ *                        by THREE_FINGER_RAIL_ESTIMATE_POSE_WEIGHT against the constraints, it makes
+ *                        observable what the joints cannot tell (two fingers: the sliding)
  *   prev    in  [NSTATE] the previous state estimate
  *   dt      in           time since prev (s)
  *   params  in  [NPARAM] runtime parameters
@@ -412,10 +415,13 @@ int three_finger_rail_constraint_jacobian(const three_finger_rail_real *state, c
 #ifndef THREE_FINGER_RAIL_ESTIMATE_DAMPING
 #define THREE_FINGER_RAIL_ESTIMATE_DAMPING 1.0
 #endif
-#ifndef THREE_FINGER_RAIL_ESTIMATE_RESIDUAL
-#define THREE_FINGER_RAIL_ESTIMATE_RESIDUAL 0.001
+#ifndef THREE_FINGER_RAIL_ESTIMATE_POSE_WEIGHT
+#define THREE_FINGER_RAIL_ESTIMATE_POSE_WEIGHT 1.0
 #endif
-int three_finger_rail_estimate(const three_finger_rail_real *q, const three_finger_rail_real *qdot, const three_finger_rail_real *prev, three_finger_rail_real dt, const three_finger_rail_real *params, three_finger_rail_real *state);
+#ifndef THREE_FINGER_RAIL_ESTIMATE_RESIDUAL
+#define THREE_FINGER_RAIL_ESTIMATE_RESIDUAL 0.01
+#endif
+int three_finger_rail_estimate(const three_finger_rail_real *q, const three_finger_rail_real *qdot, const three_finger_rail_real *pose, const three_finger_rail_real *prev, three_finger_rail_real dt, const three_finger_rail_real *params, three_finger_rail_real *state);
 
 #ifdef __cplusplus
 }

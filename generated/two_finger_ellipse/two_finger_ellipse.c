@@ -1858,7 +1858,7 @@ static void two_finger_ellipse_est_state(const two_finger_ellipse_real *z, const
     }
 }
 
-int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_finger_ellipse_real *qdot, const two_finger_ellipse_real *prev, two_finger_ellipse_real dt, const two_finger_ellipse_real *params, two_finger_ellipse_real *state)
+int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_finger_ellipse_real *qdot, const two_finger_ellipse_real *pose, const two_finger_ellipse_real *prev, two_finger_ellipse_real dt, const two_finger_ellipse_real *params, two_finger_ellipse_real *state)
 {
     two_finger_ellipse_real x[TWO_FINGER_ELLIPSE_NSTATE], z[TWO_FINGER_ELLIPSE_EST_NZ], zp[TWO_FINGER_ELLIPSE_EST_NZ], scale[TWO_FINGER_ELLIPSE_EST_NZ];
     two_finger_ellipse_real r[TWO_FINGER_ELLIPSE_EST_NR], J[TWO_FINGER_ELLIPSE_EST_NR * TWO_FINGER_ELLIPSE_EST_NZ], w[TWO_FINGER_ELLIPSE_EST_NR];
@@ -1875,6 +1875,11 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
     }
     for (i = 0; i < TWO_FINGER_ELLIPSE_NPARAM; ++i) {
         probe += params[i] * 0.0;
+    }
+    if (pose != 0) {
+        for (i = 0; i < 3; ++i) {
+            probe += pose[i] * 0.0;
+        }
     }
     if (!(probe == 0.0)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
@@ -1912,12 +1917,18 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
             }
             for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
                 two_finger_ellipse_real g = TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING * scale[i] * scale[i] * (z[i] - zp[i]);
+                if (pose != 0 && i < 3) {
+                    g += TWO_FINGER_ELLIPSE_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i] * (z[i] - pose[i]);
+                }
                 for (k = 0; k < TWO_FINGER_ELLIPSE_EST_NR; ++k) {
                     g += w[k] * w[k] * J[k * TWO_FINGER_ELLIPSE_EST_NZ + i] * r[k];
                 }
                 b[i] = -g;
                 for (j = 0; j <= i; ++j) {
                     two_finger_ellipse_real a = (i == j) ? (TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING * scale[i] * scale[i]) : 0.0;
+                    if (pose != 0 && i == j && i < 3) {
+                        a += TWO_FINGER_ELLIPSE_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i];
+                    }
                     for (k = 0; k < TWO_FINGER_ELLIPSE_EST_NR; ++k) {
                         a += w[k] * w[k] * J[k * TWO_FINGER_ELLIPSE_EST_NZ + i] * J[k * TWO_FINGER_ELLIPSE_EST_NZ + j];
                     }

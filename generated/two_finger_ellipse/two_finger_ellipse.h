@@ -376,6 +376,9 @@ int two_finger_ellipse_constraint_jacobian(const two_finger_ellipse_real *state,
  *
  *   q       in  [NQ]     measured joint angles (rad) and prismatic positions (m)
  *   qdot    in  [NQ]     measured joint rates
+ *   pose    in  [3]      a measured object pose (x, y, theta), e.g. from a camera, or NULL; weighted
+ *                        by TWO_FINGER_ELLIPSE_ESTIMATE_POSE_WEIGHT against the constraints, it makes
+ *                        observable what the joints cannot tell (two fingers: the sliding)
  *   prev    in  [NSTATE] the previous state estimate
  *   dt      in           time since prev (s)
  *   params  in  [NPARAM] runtime parameters
@@ -400,10 +403,13 @@ int two_finger_ellipse_constraint_jacobian(const two_finger_ellipse_real *state,
 #ifndef TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING
 #define TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING 1.0
 #endif
-#ifndef TWO_FINGER_ELLIPSE_ESTIMATE_RESIDUAL
-#define TWO_FINGER_ELLIPSE_ESTIMATE_RESIDUAL 0.001
+#ifndef TWO_FINGER_ELLIPSE_ESTIMATE_POSE_WEIGHT
+#define TWO_FINGER_ELLIPSE_ESTIMATE_POSE_WEIGHT 1.0
 #endif
-int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_finger_ellipse_real *qdot, const two_finger_ellipse_real *prev, two_finger_ellipse_real dt, const two_finger_ellipse_real *params, two_finger_ellipse_real *state);
+#ifndef TWO_FINGER_ELLIPSE_ESTIMATE_RESIDUAL
+#define TWO_FINGER_ELLIPSE_ESTIMATE_RESIDUAL 0.01
+#endif
+int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_finger_ellipse_real *qdot, const two_finger_ellipse_real *pose, const two_finger_ellipse_real *prev, two_finger_ellipse_real dt, const two_finger_ellipse_real *params, two_finger_ellipse_real *state);
 
 #ifdef __cplusplus
 }

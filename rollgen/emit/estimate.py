@@ -15,7 +15,8 @@ SETTINGS = {  # emitted as overridable macros NAME_ESTIMATE_<KEY>, per precision
     # fixes what the constraints leave free and filters measurement noise (14-bit encoders: a
     # tenth of the pose error of a weight of 1e-10), at a bias of O(dt^3) from exact encoders
     "DAMPING": {"double": 1.0, "float": 1.0},
-    "RESIDUAL": {"double": 1e-3, "float": 1e-3},  # the constraints' residual at the estimate, in hand lengths, at most
+    "POSE_WEIGHT": {"double": 1.0, "float": 1.0},  # a measured object pose's weight (a camera: coarser than encoders)
+    "RESIDUAL": {"double": 1e-2, "float": 1e-2},  # the constraints' residual at the estimate, in hand lengths, at most (soft contacts penetrate)
 }
 PASSES = 2  # Euler prediction, then trapezoidal
 

@@ -33,6 +33,7 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
             "symbol": f"{spec.name}_estimate",
             "inputs": [{"name": "q", "size": nq, "doc": "measured joint positions"},
                        {"name": "qdot", "size": nq, "doc": "measured joint rates"},
+                       {"name": "pose", "size": 3, "optional": True, "doc": "a measured object pose, or NULL"},
                        {"name": "prev", "size": n, "doc": "the previous state estimate"},
                        {"name": "dt", "size": 1, "scalar": True, "doc": "time since prev (s)"},
                        {"name": "params", "size": len(model.params), "doc": "runtime parameters"}],

@@ -107,6 +107,8 @@ class CFunctions:
         for spec, v in zip(f["inputs"], inputs):
             if _scalar(spec):
                 args.append(float(v))
+            elif v is None and spec.get("optional"):
+                args.append(None)  # NULL
             else:
                 a = np.ascontiguousarray(v, dtype=self.dtype)
                 if a.size != spec["size"]:
@@ -133,5 +135,5 @@ class CFunctions:
 def status_meaning(man: dict, code: int) -> str:
     for k, v in man["status"].items():
         if v["code"] == code:
-            return f"{k} ({v['meaning']})"
+            return f"{k} ({v['meaning'].replace('<NAME>', man['name'].upper())})"
     return "unknown status"

@@ -68,7 +68,20 @@ def import_mujoco():
 class PlantOptions:
     control_rate: float = 1000.0  # Hz: torques held over 1/control_rate
     torque_limit: float | None = None  # |tau| clipped to this (N m or N), None: unlimited
-    duration: float | None = None  # s (None: the spec's)
+    estimate: bool = False  # the controller sees NAME_estimate's state from the joints, not MuJoCo's
+    encoder_bits: int | None = None  # with estimate: joint positions rounded to 2^-bits of a turn / hand size
+    pose_noise: float | None = None  # with estimate: the object pose is measured too (a camera), with this
+    # standard deviation (m for x, y; rad for theta; 0: exact); None: not measured
+    seed: int = 0  # of the measurement noise
+
+
+def quantize(q: np.ndarray, kinds: list[str], bits: int | None, size: float) -> np.ndarray:
+    """Encoder readings: revolute angles rounded to 2^-bits of a turn, prismatic positions to
+    2^-bits of the hand's size (None: exact)."""
+    if bits is None:
+        return q
+    quantum = np.array([2 * math.pi if k == "revolute" else size for k in kinds]) / 2.0 ** bits
+    return np.round(q / quantum) * quantum
 
 
 @dataclass
@@ -86,6 +99,7 @@ class PlantRun:
     fc_cmd: np.ndarray  # (K, DIM NC) the commanded one (the ideal plant's for the applied torques)
     fN: np.ndarray  # (K, DIM NC) the control law's internal force
     frames: np.ndarray  # (K, 2 DIM NC) estimated contact point and inward normal
+    seen: np.ndarray  # (K, NSTATE) the state the controller saw (MuJoCo's, or NAME_estimate's)
     offset: np.ndarray  # (K, NC) m, MuJoCo's contact point from the estimated one (NaN: no contact)
     flag: np.ndarray  # (K,) the controller's status
     stop: dict | None = None
@@ -266,7 +280,7 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
     plant.set_state(x0)
     xi = np.asarray(x0[lay.state["xi"]], float)
     rec = {k: [] for k in ("t", "state", "ref", "tau", "in_contact", "gap", "slip", "fc", "fc_cmd", "fN", "frames",
-                           "offset", "flag")}
+                           "offset", "flag", "seen")}
     stop = None
     bar = None
     if progress:
@@ -278,6 +292,9 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
     t_wall = time.perf_counter()
     t_mj = 0.0
     names = [f["name"] for f in man["fingers"]]
+    kinds = [kind for f in man["fingers"] for kind in f["joints"]]
+    seen = np.asarray(x0, float).copy()  # NAME_estimate's previous estimate
+    rng = np.random.default_rng(options.seed)
     for k in range(steps + 1):
         t = k * period
         x = plant.read(xi)
@@ -296,7 +313,18 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
             n = np.r_[fr[i, 1], np.zeros(3 - dim)]
             slip[i] = (v - np.dot(v, n) * n)[:dim]
         ref = np.asarray(c.reference(t, params), float)
-        status, outs = c.call("control", x, ref, params)
+        est_status = 0
+        if options.estimate:
+            q_meas = quantize(x[lay.state["q"]], kinds, options.encoder_bits, size)
+            pose = None
+            if options.pose_noise is not None:
+                pose = x[lay.state["pose"]] + rng.normal(0.0, options.pose_noise, 3) * (options.pose_noise > 0)
+            est_status, (est,) = c.call("estimate", q_meas, x[lay.state["qdot"]], pose, seen, period if k else 0.0,
+                                        params)
+            seen = np.asarray(est, float)
+        else:
+            seen = x
+        status, outs = c.call("control", seen, ref, params)
         tau = np.asarray(outs[0], float)
         if options.torque_limit is not None:
             tau = np.clip(tau, -options.torque_limit, options.torque_limit)
@@ -304,7 +332,8 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
         _, nouts = c.call("internal_force", x, ref, params)
         for key, val in (("t", t), ("state", x), ("ref", ref), ("tau", tau), ("in_contact", present), ("gap", gap),
                          ("slip", slip), ("fc", force.ravel()), ("fc_cmd", np.asarray(fouts[1], float)),
-                         ("fN", np.asarray(nouts[0], float)), ("frames", frames), ("offset", offset), ("flag", status)):
+                         ("fN", np.asarray(nouts[0], float)), ("frames", frames), ("offset", offset), ("flag", status),
+                         ("seen", seen.copy())):
             rec[key].append(val)
         lost = np.flatnonzero(gap > LOSS_GAP * size)
         if not np.all(np.isfinite(x)):
@@ -313,6 +342,10 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
             i = int(lost[0])
             stop = {"t": t, "step": k, "limit": "contact lost", "finger": names[i], "value": float(gap[i]),
                     "threshold": LOSS_GAP * size, "what": "gap between the fingertip and the object, m"}
+        elif est_status != 0:
+            from .build import status_meaning
+
+            stop = {"t": t, "step": k, "limit": f"the state estimate returned {status_meaning(man, est_status)}"}
         elif status not in ok_status or not np.all(np.isfinite(tau)):
             from .build import status_meaning
 
@@ -335,7 +368,7 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
         bar.close()
     arrays = {k: np.array(v) for k, v in rec.items()}
     return PlantRun(arrays["t"], arrays["state"], arrays["ref"], arrays["tau"], arrays["in_contact"].astype(bool),
-                    arrays["gap"], arrays["slip"], arrays["fc"], arrays["fc_cmd"], arrays["fN"], arrays["frames"], arrays["offset"],
+                    arrays["gap"], arrays["slip"], arrays["fc"], arrays["fc_cmd"], arrays["fN"], arrays["frames"], arrays["seen"], arrays["offset"],
                     arrays["flag"].astype(int), stop, time.perf_counter() - t_wall, t_mj)
 
 
@@ -375,6 +408,19 @@ def _first_slip(t: np.ndarray, steps: np.ndarray, limit: float, names: list[str]
     k = int(np.argmax(over.any(axis=1)))
     i = int(np.argmax(over[k]))
     return {"t": float(t[k]), "contact": names[i], "slip_path_m": float(path[k, i]), "limit_m": limit}
+
+
+def _estimate_summary(run_: PlantRun, lay: Layout, options: PlantOptions) -> dict | None:
+    """How far the state the controller saw (NAME_estimate's) was from MuJoCo's."""
+    if not options.estimate:
+        return None
+    d = run_.seen - run_.state
+    ori = lay.state["orientation"]
+    return {"encoder_bits": options.encoder_bits, "object_pose_noise": options.pose_noise,
+            "max_position_error_m": float(np.max(np.linalg.norm(d[:, lay.state["position"]], axis=1))),
+            "max_orientation_error_rad": float(np.max(np.abs(d[:, ori]))),
+            "max_contact_coordinate_error": float(np.max(np.abs(d[:, lay.state["xi"]]))),
+            "max_twist_error": float(np.max(np.abs(d[:, lay.state["twist"]])))}
 
 
 def trajectory_of(run_: PlantRun):
@@ -442,6 +488,7 @@ def summarize(run_: PlantRun, man: dict, mu_plant: np.ndarray, size: float, idea
         "mean_contact_force_error_relative": float(np.mean(np.linalg.norm(got - cmd, axis=2)[settled]) / scale)
         if K > 1 else 0.0,
         "min_normal_force": float(np.min(fn[settled], initial=np.inf)),
+        "estimate": _estimate_summary(run_, lay, options),
         "controller_status_counts": {str(s): int(np.sum(run_.flag == s)) for s in sorted(set(run_.flag.tolist()))},
         "hand_size_m": size,
         "loss_gap_m": LOSS_GAP * size,
