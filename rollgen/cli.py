@@ -401,6 +401,11 @@ def cmd_analyze(args) -> int:
     return 0
 
 
+def _span(seg) -> tuple[int, int]:
+    """(start, stop) of a model.json layout segment."""
+    return (seg[0], seg[0] + seg[1]) if isinstance(seg, list) else (seg["start"], seg["stop"])
+
+
 def cmd_firmware(args) -> int:
     import numpy as np
 
@@ -419,16 +424,28 @@ def cmd_firmware(args) -> int:
     traj, summ = run_closed_loop(hand, params, x0, spec.duration, 1e-3, Limits())
     if summ["stop"]:
         raise RollgenError(f"no host trajectory to sample: the simulation {describe_stop(summ['stop'])}")
-    idx = np.linspace(0, len(traj.t) - 1, args.samples).astype(int)
+    measure = {"control": 0, "estimate": 1, "loop": 2}[args.measure]
+    if measure and "estimate" not in man["functions"]:
+        raise RollgenError(f"--measure {args.measure}: {spec.name} has no NAME_estimate (planar hands so far)")
+    idx = np.linspace(1, len(traj.t) - 1, args.samples).astype(int)
     # the firmware sees float inputs; the host reference is the double C at the same inputs
-    states = traj.state[idx].astype(np.float32).astype(float)
-    refs = traj.ref[idx].astype(np.float32).astype(float)
-    p32 = params.astype(np.float32).astype(float)
-    host = np.array([c.control(x, r, p32) for x, r in zip(states, refs)])
+    f32 = lambda a: np.asarray(a).astype(np.float32).astype(float)  # noqa: E731
+    states, refs, p32 = f32(traj.state[idx]), f32(traj.ref[idx]), f32(params)
+    prev, dt = (f32(traj.state[idx - 1]), float(traj.t[1] - traj.t[0])) if measure else (None, 0.0)
+    if measure:  # the host runs the same loop in double: the estimate from the joints, then control
+        lay = man["layout"]["state"]
+        qs, qds = slice(*_span(lay["q"])), slice(*_span(lay["qdot"]))
+        seen = [c.call("estimate", x[qs], x[qds], None, xp, np.float32(dt), p32)[1][0] for x, xp in zip(states, prev)]
+        host = np.array([c.control(e, r, p32) for e, r in zip(seen, refs)])
+    else:
+        host = np.array([c.control(x, r, p32) for x, r in zip(states, refs)])
     float_c = {k: v for k, v in c_files(model, "float").items() if k.endswith((".c", ".h"))}
+    what = {"control": f"{spec.name}_control call", "estimate": f"{spec.name}_estimate call",
+            "loop": "loop iteration (estimate, then control)"}[args.measure]
     with atomic_folder(out, "--out", "firmware") as tmp:
-        raw = build_and_run(spec.name, float_c, states, refs, p32, man["nq"], tmp)
+        raw = build_and_run(spec.name, float_c, states, refs, p32, man["nq"], tmp, prev=prev, dt=dt, measure=measure)
         doc = report(spec.name, raw, host)
+        doc["measured"] = what
         write_report(tmp, doc)
     print(f"{spec.name} on a Cortex-M4F (QEMU mps2-an386): {doc['samples']} samples, "
           f"max relative error vs the host's double {doc['max_rel_err_vs_host']:.2e}")
@@ -437,7 +454,7 @@ def cmd_firmware(args) -> int:
     print(f"  stack {doc['stack_bytes']} B, worst call chain"
           f"{'' if doc['stack_bound_exact'] else ' (NOT a bound: ' + '; '.join(doc['stack_bound_notes']) + ')'}: "
           f"{doc['worst_stack_chain_text']}")
-    print(f"  {doc['instructions_per_control_call']:.0f} instructions per {spec.name}_control call on average, "
+    print(f"  {doc['instructions_per_control_call']:.0f} instructions per {what} on average, "
           f"{doc['max_instructions_per_control_call']} at most "
           f"(= {doc['instructions_per_control_call'] / 168:.1f} us at 168 MHz if one instruction per cycle; "
           f"internal force {model.internal_force})")
@@ -623,6 +640,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("spec", help="hand spec (YAML)")
     s.add_argument("--out", default=None, help="output folder (default: out/firmware/NAME)")
     s.add_argument("--samples", type=int, default=120, help="states from the host simulation (default 120)")
+    s.add_argument("--measure", choices=["control", "estimate", "loop"], default="control",
+                   help="what the instruction count covers: NAME_control (default), NAME_estimate from the joint "
+                        "readings, or one loop iteration (estimate, then control)")
     s.add_argument("--internal-force", choices=["none", "heuristic", "optimal"], default=None,
                    help="the internal-force mode of the controller (default: the spec's)")
     s.set_defaults(func=cmd_firmware)

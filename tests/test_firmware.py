@@ -35,7 +35,8 @@ def test_firmware_on_cortex_m4f(name, tmp_path):
         assert key in rep
     assert rep["samples"] >= 100
     assert rep["max_rel_err_vs_host"] <= 1e-3
-    assert rep["heap_bytes"] == 0 and rep["stack_bytes"] <= 1024
+    assert rep["heap_bytes"] == 0 and rep["stack_bytes"] <= 4096  # the worst chain: NAME_estimate
+    assert rep["stack_chains"][f"{name}_control"]["bytes"] <= 1024
     assert 0 < rep["text_bytes"] < 256 * 1024
     assert rep["instructions_per_control_call"] > 100 and rep["nonzero_status_samples"] == 0
     assert (out / f"{name}.elf").exists()
@@ -70,7 +71,7 @@ def check_stack(name, out, rep, header):
     control = chains[f"{name}_control"]
     fns = [f["function"] for f in control["chain"]]
     assert fns[:2] == [f"{name}_control", f"{name}_sincos"] and fns[2:5] == LIBM_BRANCH, fns
-    assert control["bytes"] > largest_frame and rep["stack_bytes"] > largest_frame
+    assert control["bytes"] > control["chain"][0]["frame_bytes"] and rep["stack_bytes"] > largest_frame
     assert {f["frame_from"] for f in control["chain"][2:]} == {"objdump"}
     # the disassembly, which sizes newlib's frames, gives gcc's -fstack-usage frames on the
     # generated functions, and the same chains when it sizes every frame itself
@@ -88,3 +89,18 @@ def check_stack(name, out, rep, header):
     sub = int(re.search(r"sub\tsp, #(\d+)", body[2]).group(1))
     expect = 4 * len(regs) + 8 * (int(d.group(2)) - int(d.group(1)) + 1) + sub
     assert rep["stack_frame_bytes"]["__kernel_rem_pio2f"] == expect
+
+
+def test_firmware_sampled_loop_iteration(tmp_path):
+    """--measure loop: NAME_estimate from the joint readings, then NAME_control, on the target
+    against the same loop on the host (double): torques within 1e-3, every status 0."""
+    name = "two_finger_ellipse"
+    out = tmp_path / "fw"
+    r = subprocess.run([sys.executable, "-m", "rollgen", "firmware", str(SPECS[name]), "--measure", "loop",
+                        "--samples", "100", "--out", str(out)], capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["measured"].startswith("loop iteration") and rep["nonzero_status_samples"] == 0
+    assert rep["max_rel_err_vs_host"] <= 1e-3 and rep["samples"] == 100
+    assert rep["stack_chains"][f"{name}_estimate"]["bytes"] <= 4096
+    assert rep["instructions_per_control_call"] > rep["stack_bytes"]  # counted: thousands of instructions

@@ -1,6 +1,7 @@
 /*
  * Example firmware: evaluates the generated controller HAND_control (float build) on a table of
- * states recorded from a host simulation and reports the torques to the host through ARM
+ * states recorded from a host simulation -- or HAND_estimate then HAND_control, see RG_MEASURE --
+ * and reports the torques to the host through ARM
  * semihosting, as hexadecimal IEEE-754 bit patterns (exact, and no printf: nothing links
  * malloc). Build with -DHAND=<name> and the generated <name>.h/.c plus samples.h beside it.
  */
@@ -12,6 +13,15 @@
 #define CAT2(a, b) a##b
 #define CAT(a, b) CAT2(a, b)
 #define CONTROL CAT(HAND, _control)
+#define ESTIMATE CAT(HAND, _estimate)
+
+/* What the marked region measures: RG_MEASURE 0 (default) the control law on the recorded state;
+ * 1 the state estimate from the joint readings (q, qdot of the sample, the previous sample's state
+ * as prev): its torques are those of the control law on it, computed outside the region; 2 one
+ * sampled-loop iteration, estimate then control. */
+#ifndef RG_MEASURE
+#define RG_MEASURE 0
+#endif
 
 /* Markers around each call: the instruction-counting QEMU plugin starts and stops on them. */
 __attribute__((noinline)) void rg_mark_begin(void) { __asm__ volatile(""); }
@@ -34,9 +44,23 @@ int main(void)
     for (k = 0; k < RG_NSAMPLES; ++k) {
         rg_real tau[RG_NQ];
         int status, n = 0;
+#if RG_MEASURE == 0
         rg_mark_begin();
         status = CONTROL(rg_states[k], rg_refs[k], rg_params, tau);
         rg_mark_end();
+#else
+        rg_real est[RG_NSTATE];
+        const rg_real *x = rg_states[k];
+        rg_mark_begin();
+        status = ESTIMATE(x + RG_Q_OFFSET, x + RG_QDOT_OFFSET, 0, rg_prev[k], RG_DT, rg_params, est);
+#if RG_MEASURE == 2
+        if (status == 0) status = CONTROL(est, rg_refs[k], rg_params, tau);
+        rg_mark_end();
+#else
+        rg_mark_end();
+        if (status == 0) status = CONTROL(est, rg_refs[k], rg_params, tau);
+#endif
+#endif
         if (status != 0) ++failures;
         line[n++] = 's';
         if (status < 0 || status > 99) status = 99;

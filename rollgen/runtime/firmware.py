@@ -58,15 +58,23 @@ def c_float_literal(v: float) -> str:
     return f"{f.hex()}F" if np.isfinite(f) else "0.0F"
 
 
-def samples_header(name: str, states: np.ndarray, refs: np.ndarray, params: np.ndarray, nq: int) -> str:
+def samples_header(name: str, states: np.ndarray, refs: np.ndarray, params: np.ndarray, nq: int,
+                   prev: np.ndarray | None = None, dt: float = 0.0, measure: int = 0) -> str:
+    """samples.h: the recorded states, references and parameters (and for ``measure`` 1, 2 the
+    previous samples' states ``prev``, ``dt`` earlier, for NAME_estimate)."""
     rows = lambda a: ",\n".join("    {" + ", ".join(c_float_literal(v) for v in r) + "}" for r in a)  # noqa: E731
+    NAME = name.upper()
+    loop = "" if prev is None else (
+        f"#define RG_MEASURE {measure}\n#define RG_DT {c_float_literal(dt)}\n#define RG_NSTATE {NAME}_NSTATE\n"
+        f"#define RG_Q_OFFSET {NAME}_STATE_Q_OFFSET\n#define RG_QDOT_OFFSET {NAME}_STATE_QDOT_OFFSET\n"
+        f"static const rg_real rg_prev[RG_NSAMPLES][{prev.shape[1]}] = {{\n{rows(prev)}\n}};\n")
     return (f"/* Sample states for the firmware test, recorded from a host simulation by rollgen. */\n"
             f"#ifndef RG_SAMPLES_H\n#define RG_SAMPLES_H\n#include \"{name}.h\"\n"
             f"typedef {name}_real rg_real;\n#define RG_NSAMPLES {len(states)}\n#define RG_NQ {nq}\n"
             f"static const rg_real rg_states[RG_NSAMPLES][{states.shape[1]}] = {{\n{rows(states)}\n}};\n"
             f"static const rg_real rg_refs[RG_NSAMPLES][{refs.shape[1]}] = {{\n{rows(refs)}\n}};\n"
             f"static const rg_real rg_params[{len(params)}] = {{" + ", ".join(c_float_literal(v) for v in params)
-            + "};\n#endif\n")
+            + "};\n" + loop + "#endif\n")
 
 
 def count_plugin() -> Path:
@@ -526,7 +534,8 @@ def _link(gcc: str, build: Path, objs: list[str], elf: Path, extra: list[str] = 
 
 
 def build_and_run(name: str, c_files: dict[str, str], states: np.ndarray, refs: np.ndarray, params: np.ndarray,
-                  nq: int, out: Path, timeout: float = 600) -> dict:
+                  nq: int, out: Path, timeout: float = 600, prev: np.ndarray | None = None, dt: float = 0.0,
+                  measure: int = 0) -> dict:
     """Build the firmware into ``out`` (NAME.elf and its build folder) and run it; the raw results.
 
     Every .c of ``c_files`` is compiled (NAME.c first). Refused (RollgenError) when any object
@@ -541,7 +550,7 @@ def build_and_run(name: str, c_files: dict[str, str], states: np.ndarray, refs: 
         shutil.copy(fw / fname, build / fname)
     for fname, text in c_files.items():
         (build / fname).write_text(text)
-    (build / "samples.h").write_text(samples_header(name, states, refs, params, nq))
+    (build / "samples.h").write_text(samples_header(name, states, refs, params, nq, prev, dt, measure))
     generated = sorted((f for f in c_files if f.endswith(".c")), key=lambda f: (f != f"{name}.c", f))
     objs = []
     for src in (*generated, "startup.c", "semihost.c", "main.c"):
