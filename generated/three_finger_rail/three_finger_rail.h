@@ -394,7 +394,7 @@ int three_finger_rail_constraint_jacobian(const three_finger_rail_real *state, c
  *   prev    in  [NSTATE] the previous state estimate
  *   dt      in           time since prev (s)
  *   params  in  [NPARAM] runtime parameters
- *   state   out [NSTATE] the estimate (q, qdot as measured)
+ *   state   out [NSTATE] the estimate (q, qdot as measured); may be the same array as prev
  *
  * Converged when a step is below THREE_FINGER_RAIL_ESTIMATE_TOL and the constraints' residual at the
  * estimate is below THREE_FINGER_RAIL_ESTIMATE_RESIDUAL (both in hand lengths: measurement noise leaves a

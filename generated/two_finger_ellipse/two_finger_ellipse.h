@@ -382,7 +382,7 @@ int two_finger_ellipse_constraint_jacobian(const two_finger_ellipse_real *state,
  *   prev    in  [NSTATE] the previous state estimate
  *   dt      in           time since prev (s)
  *   params  in  [NPARAM] runtime parameters
- *   state   out [NSTATE] the estimate (q, qdot as measured)
+ *   state   out [NSTATE] the estimate (q, qdot as measured); may be the same array as prev
  *
  * Converged when a step is below TWO_FINGER_ELLIPSE_ESTIMATE_TOL and the constraints' residual at the
  * estimate is below TWO_FINGER_ELLIPSE_ESTIMATE_RESIDUAL (both in hand lengths: measurement noise leaves a
