@@ -124,7 +124,10 @@ def generated_files(model: HandModel, real: str = "double", backends=BACKENDS) -
     progs = programs_for(model)
     files: dict[str, str | bytes] = {}
     if "c" in backends:
+        from .emit.c import render_cmake
+
         files.update(render_c(model, progs, real))
+        files["CMakeLists.txt"] = render_cmake(model, real)
     cas = []
     if "casadi" in backends:
         from .emit.casadi import render_casadi

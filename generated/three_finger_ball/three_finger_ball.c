@@ -6,6 +6,10 @@
 
 #include <math.h>
 
+#if !defined(THREE_FINGER_BALL_BUILD_ID) || (THREE_FINGER_BALL_BUILD_ID != 0xDB496888UL)
+#error "three_finger_ball.h is not the header of this three_finger_ball.c (another spec, rollgen version, real type or internal-force mode): regenerate both with rollgen generate"
+#endif
+
 #if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
 #error "three_finger_ball.c needs IEEE NaN and infinity (its non-finite checks and singularity guards): -ffast-math, -Ofast and -ffinite-math-only would let a NaN input return 0 with NaN outputs. Compile this file without them, or add -fno-finite-math-only after them (the rest of -ffast-math is supported)."
 #endif

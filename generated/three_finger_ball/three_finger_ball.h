@@ -145,6 +145,19 @@ extern "C" {
 
 typedef double three_finger_ball_real;
 
+/* This build: rollgen's version, the spec's sha256, and an identity of the pair NAME.h/NAME.c
+ * (spec, version, real type, internal-force mode) that three_finger_ball.c checks at compile time. */
+#define THREE_FINGER_BALL_ROLLGEN_VERSION "0.1.0"
+#define THREE_FINGER_BALL_SPEC_SHA256 "c149851753bf4894e70e01e8328c9205e61a44abc04c55e24cedee5bcb0dd4e2"
+#define THREE_FINGER_BALL_BUILD_ID 0xDB496888UL
+#define THREE_FINGER_BALL_REAL_IS_DOUBLE 1
+#define THREE_FINGER_BALL_INTERNAL_FORCE_HEURISTIC 1
+
+/* The runtime parameters' defaults in params[] order (kp, kv, grasp_force, mu_margin, f_min, then
+ * the spec's `runtime` parameters in the order they are declared under `parameters`; indices
+ * THREE_FINGER_BALL_PARAM_*): THREE_FINGER_BALL_real params[THREE_FINGER_BALL_NPARAM] = THREE_FINGER_BALL_PARAMS_DEFAULT; */
+#define THREE_FINGER_BALL_PARAMS_DEFAULT { 25.0, 10.0, 2.0, 0.05, 0.1 }
+
 #define THREE_FINGER_BALL_NQ 9
 #define THREE_FINGER_BALL_NC 3
 #define THREE_FINGER_BALL_NSTATE 43

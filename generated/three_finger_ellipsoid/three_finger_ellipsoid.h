@@ -145,6 +145,19 @@ extern "C" {
 
 typedef double three_finger_ellipsoid_real;
 
+/* This build: rollgen's version, the spec's sha256, and an identity of the pair NAME.h/NAME.c
+ * (spec, version, real type, internal-force mode) that three_finger_ellipsoid.c checks at compile time. */
+#define THREE_FINGER_ELLIPSOID_ROLLGEN_VERSION "0.1.0"
+#define THREE_FINGER_ELLIPSOID_SPEC_SHA256 "36a7d311e705bcdc2717a853370aa5e507dc073d9beecc486ef5e32155e7676b"
+#define THREE_FINGER_ELLIPSOID_BUILD_ID 0xEB84A49FUL
+#define THREE_FINGER_ELLIPSOID_REAL_IS_DOUBLE 1
+#define THREE_FINGER_ELLIPSOID_INTERNAL_FORCE_HEURISTIC 1
+
+/* The runtime parameters' defaults in params[] order (kp, kv, grasp_force, mu_margin, f_min, then
+ * the spec's `runtime` parameters in the order they are declared under `parameters`; indices
+ * THREE_FINGER_ELLIPSOID_PARAM_*): THREE_FINGER_ELLIPSOID_real params[THREE_FINGER_ELLIPSOID_NPARAM] = THREE_FINGER_ELLIPSOID_PARAMS_DEFAULT; */
+#define THREE_FINGER_ELLIPSOID_PARAMS_DEFAULT { 25.0, 10.0, 2.0, 0.05, 0.1 }
+
 #define THREE_FINGER_ELLIPSOID_NQ 9
 #define THREE_FINGER_ELLIPSOID_NC 3
 #define THREE_FINGER_ELLIPSOID_NSTATE 43

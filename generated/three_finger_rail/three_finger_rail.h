@@ -113,6 +113,19 @@ extern "C" {
 
 typedef double three_finger_rail_real;
 
+/* This build: rollgen's version, the spec's sha256, and an identity of the pair NAME.h/NAME.c
+ * (spec, version, real type, internal-force mode) that three_finger_rail.c checks at compile time. */
+#define THREE_FINGER_RAIL_ROLLGEN_VERSION "0.1.0"
+#define THREE_FINGER_RAIL_SPEC_SHA256 "de25ef398dd676e01a9dcbfb7f8f8729563800e5ebb968d44ffbd421e565c23c"
+#define THREE_FINGER_RAIL_BUILD_ID 0xB9C85EFFUL
+#define THREE_FINGER_RAIL_REAL_IS_DOUBLE 1
+#define THREE_FINGER_RAIL_INTERNAL_FORCE_HEURISTIC 1
+
+/* The runtime parameters' defaults in params[] order (kp, kv, grasp_force, mu_margin, f_min, then
+ * the spec's `runtime` parameters in the order they are declared under `parameters`; indices
+ * THREE_FINGER_RAIL_PARAM_*): THREE_FINGER_RAIL_real params[THREE_FINGER_RAIL_NPARAM] = THREE_FINGER_RAIL_PARAMS_DEFAULT; */
+#define THREE_FINGER_RAIL_PARAMS_DEFAULT { 25.0, 10.0, 2.0, 0.05, 0.1 }
+
 #define THREE_FINGER_RAIL_NQ 6
 #define THREE_FINGER_RAIL_NC 3
 #define THREE_FINGER_RAIL_NSTATE 24

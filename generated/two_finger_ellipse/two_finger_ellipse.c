@@ -6,6 +6,10 @@
 
 #include <math.h>
 
+#if !defined(TWO_FINGER_ELLIPSE_BUILD_ID) || (TWO_FINGER_ELLIPSE_BUILD_ID != 0x92A4D523UL)
+#error "two_finger_ellipse.h is not the header of this two_finger_ellipse.c (another spec, rollgen version, real type or internal-force mode): regenerate both with rollgen generate"
+#endif
+
 #if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
 #error "two_finger_ellipse.c needs IEEE NaN and infinity (its non-finite checks and singularity guards): -ffast-math, -Ofast and -ffinite-math-only would let a NaN input return 0 with NaN outputs. Compile this file without them, or add -fno-finite-math-only after them (the rest of -ffast-math is supported)."
 #endif

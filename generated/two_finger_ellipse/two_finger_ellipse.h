@@ -107,6 +107,19 @@ extern "C" {
 
 typedef double two_finger_ellipse_real;
 
+/* This build: rollgen's version, the spec's sha256, and an identity of the pair NAME.h/NAME.c
+ * (spec, version, real type, internal-force mode) that two_finger_ellipse.c checks at compile time. */
+#define TWO_FINGER_ELLIPSE_ROLLGEN_VERSION "0.1.0"
+#define TWO_FINGER_ELLIPSE_SPEC_SHA256 "9f9f73dfcdc0c5157e7931c9ac9af238d6938987cba5d2c99164798ce4303f03"
+#define TWO_FINGER_ELLIPSE_BUILD_ID 0x92A4D523UL
+#define TWO_FINGER_ELLIPSE_REAL_IS_DOUBLE 1
+#define TWO_FINGER_ELLIPSE_INTERNAL_FORCE_HEURISTIC 1
+
+/* The runtime parameters' defaults in params[] order (kp, kv, grasp_force, mu_margin, f_min, then
+ * the spec's `runtime` parameters in the order they are declared under `parameters`; indices
+ * TWO_FINGER_ELLIPSE_PARAM_*): TWO_FINGER_ELLIPSE_real params[TWO_FINGER_ELLIPSE_NPARAM] = TWO_FINGER_ELLIPSE_PARAMS_DEFAULT; */
+#define TWO_FINGER_ELLIPSE_PARAMS_DEFAULT { 25.0, 10.0, 2.0, 0.05, 0.1 }
+
 #define TWO_FINGER_ELLIPSE_NQ 4
 #define TWO_FINGER_ELLIPSE_NC 2
 #define TWO_FINGER_ELLIPSE_NSTATE 18

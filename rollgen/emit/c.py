@@ -343,6 +343,15 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
     }
 
 
+def build_id(spec_sha256: str, real: str, internal_force: str) -> str:
+    """The build's identity (NAME_BUILD_ID): 32 bits of the sha256 of the spec's sha256, rollgen's
+    version, the real type and the internal-force mode -- what makes NAME.h and NAME.c a pair."""
+    import hashlib
+
+    key = f"{spec_sha256} {__version__} {real} {internal_force}".encode()
+    return "0x" + hashlib.sha256(key).hexdigest()[:8].upper() + "UL"
+
+
 def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "double") -> dict[str, str]:
     """{filename: text} of the C emitter for one hand: NAME.h and NAME.c."""
     config = CONFIGS[real_type]
@@ -382,10 +391,17 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
         "estimate": describe_estimator(model, programs, config),
         "helpers": sorted({h for d in [*functions, socp or {}] for h in d.get("helpers", [])}),
         "internal_force": model.internal_force,
+        "build_id": build_id(spec.sha256, config.real, model.internal_force),
     }
     header = env.get_template("c/header.h.jinja").render(ctx)
     source = env.get_template("c/source.c.jinja").render(ctx)
     return {f"{spec.name}.h": header, f"{spec.name}.c": source}
+
+
+def render_cmake(model: HandModel, real_type: str = "double") -> str:
+    """CMakeLists.txt: the generated C as a static library target with the flags it needs."""
+    return environment().get_template("c/CMakeLists.txt.jinja").render(
+        name=model.name, NAME=model.name.upper(), version=__version__, real=real_type)
 
 
 def _sincos_context(config: CConfig) -> dict:

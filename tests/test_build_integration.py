@@ -1,0 +1,83 @@
+"""The generated C as a firmware engineer builds it (issue 14): the CMakeLists.txt that
+``rollgen generate`` writes builds a static library a consumer links (with the header's
+NAME_PARAMS_DEFAULT and NAME_estimate, the result checked against the Python-side call), and
+NAME.c refuses a header of another build (NAME_BUILD_ID)."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from rollgen import pipeline
+from conftest import SPECS
+
+cmake = shutil.which("cmake")
+pytestmark = pytest.mark.skipif(cmake is None, reason="cmake not installed (.ci/run installs it)")
+
+CONSUMER = r"""
+#include <stdio.h>
+#include "two_finger_ellipse.h"
+int main(int argc, char **argv)
+{
+    two_finger_ellipse_real params[TWO_FINGER_ELLIPSE_NPARAM] = TWO_FINGER_ELLIPSE_PARAMS_DEFAULT;
+    two_finger_ellipse_real x[TWO_FINGER_ELLIPSE_NSTATE], est[TWO_FINGER_ELLIPSE_NSTATE], ref[TWO_FINGER_ELLIPSE_NREF];
+    two_finger_ellipse_real tau[TWO_FINGER_ELLIPSE_NQ];
+    int i, st;
+    for (i = 0; i < TWO_FINGER_ELLIPSE_NSTATE; ++i) {
+        if (scanf("%lf", &x[i]) != 1) return 3;
+    }
+    st = two_finger_ellipse_estimate(x + TWO_FINGER_ELLIPSE_STATE_Q_OFFSET, x + TWO_FINGER_ELLIPSE_STATE_QDOT_OFFSET,
+                                     NULL, x, 0.0, params, est);
+    if (st != TWO_FINGER_ELLIPSE_OK) return 10 + st;
+    two_finger_ellipse_reference(0.0, params, ref);
+    st = two_finger_ellipse_control(est, ref, params, tau);
+    for (i = 0; i < TWO_FINGER_ELLIPSE_NQ; ++i) printf("%.17g\n", tau[i]);
+    (void)argc; (void)argv;
+    return st;
+}
+"""
+
+PROJECT = """cmake_minimum_required(VERSION 3.13)
+project(consumer C)
+add_subdirectory(hand)
+add_executable(consumer main.c)
+target_link_libraries(consumer PRIVATE two_finger_ellipse)
+"""
+
+
+def test_cmake_library_links_into_a_consumer(tmp_path):
+    model = pipeline.model_for(str(SPECS["two_finger_ellipse"]))
+    files = pipeline.generated_files(model, backends=("c",))
+    hand = tmp_path / "hand"
+    hand.mkdir()
+    for name, text in files.items():
+        (hand / name).write_text(text)
+    (tmp_path / "main.c").write_text(CONSUMER)
+    (tmp_path / "CMakeLists.txt").write_text(PROJECT)
+    build = tmp_path / "build"
+    r = subprocess.run([cmake, "-S", str(tmp_path), "-B", str(build), "-DCMAKE_C_FLAGS=-Wall -Wextra -Werror"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = subprocess.run([cmake, "--build", str(build)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    x0 = pipeline.assembled_state(model)
+    r = subprocess.run([str(build / "consumer")], input=" ".join(repr(float(v)) for v in x0), capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    tau = np.array([float(v) for v in r.stdout.split()])
+    pm = pipeline.python_for(model)
+    expect = pm.control(x0, pm.reference(0.0, pm.params), pm.params)
+    np.testing.assert_allclose(tau, expect, rtol=1e-9, atol=1e-12)
+
+
+def test_source_refuses_another_builds_header(tmp_path):
+    model = pipeline.model_for(str(SPECS["two_finger_ellipse"]))
+    double, single = pipeline.c_files(model, "double"), pipeline.c_files(model, "float")
+    (tmp_path / "two_finger_ellipse.c").write_text(double["two_finger_ellipse.c"])
+    (tmp_path / "two_finger_ellipse.h").write_text(single["two_finger_ellipse.h"])
+    r = subprocess.run(["gcc", "-std=c99", "-c", str(tmp_path / "two_finger_ellipse.c"), "-o", str(tmp_path / "x.o")],
+                       capture_output=True, text=True)
+    assert r.returncode != 0 and "is not the header of this two_finger_ellipse.c" in r.stderr
