@@ -14,6 +14,9 @@
 #error "three_finger_ellipsoid.c needs IEEE NaN and infinity (its non-finite checks and singularity guards): -ffast-math, -Ofast and -ffinite-math-only would let a NaN input return 0 with NaN outputs. Compile this file without them, or add -fno-finite-math-only after them (the rest of -ffast-math is supported)."
 #endif
 
+/* v == 0, written so that -Wfloat-equal need not be silenced: true for zero only (false for NaN). */
+#define THREE_FINGER_ELLIPSOID_IS_ZERO(v) ((((v) <= 0)) && (((v) >= 0)))
+
 /* Guard tolerances in three_finger_ellipsoid_real, from the settings in three_finger_ellipsoid.h (set those, not these). */
 #define THREE_FINGER_ELLIPSOID_GUARD_TOL ((three_finger_ellipsoid_real)(THREE_FINGER_ELLIPSOID_SINGULAR_TOL))
 #define THREE_FINGER_ELLIPSOID_GUARD_TOL_JBAR ((three_finger_ellipsoid_real)2 / ((three_finger_ellipsoid_real)(THREE_FINGER_ELLIPSOID_SINGULAR_COND_JBAR) + (three_finger_ellipsoid_real)1 / (three_finger_ellipsoid_real)(THREE_FINGER_ELLIPSOID_SINGULAR_COND_JBAR)))
@@ -79,7 +82,7 @@ int three_finger_ellipsoid_control(const three_finger_ellipsoid_real *state, con
 {
     int status = THREE_FINGER_ELLIPSOID_OK;
     const three_finger_ellipsoid_real input_probe = ((((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + ((((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (ref[0] * 0.0))) + (((ref[1] * 0.0) + (ref[2] * 0.0)) + ((ref[3] * 0.0) + (ref[4] * 0.0))))) + (((((ref[5] * 0.0) + (ref[6] * 0.0)) + ((ref[7] * 0.0) + (ref[8] * 0.0))) + (((ref[9] * 0.0) + (ref[10] * 0.0)) + ((ref[11] * 0.0) + (ref[12] * 0.0)))) + ((((ref[13] * 0.0) + (ref[14] * 0.0)) + ((ref[15] * 0.0) + (ref[16] * 0.0))) + (((ref[17] * 0.0) + (ref[18] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))))))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0)));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(input_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT;
     }
     const three_finger_ellipsoid_real x = state[0];
@@ -1421,7 +1424,7 @@ int three_finger_ellipsoid_control(const three_finger_ellipsoid_real *state, con
     tau_v[7] = tau_cmd_7;
     tau_v[8] = tau_cmd_8;
     const three_finger_ellipsoid_real output_probe = (((((tau_v[0] * 0.0) + (tau_v[1] * 0.0)) + ((tau_v[2] * 0.0) + (tau_v[3] * 0.0))) + (((tau_v[4] * 0.0) + (tau_v[5] * 0.0)) + ((tau_v[6] * 0.0) + (tau_v[7] * 0.0)))) + (tau_v[8] * 0.0));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(output_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT;
     }
 #ifdef THREE_FINGER_ELLIPSOID_MAX_TORQUE
@@ -1453,7 +1456,7 @@ int three_finger_ellipsoid_forward_dynamics(const three_finger_ellipsoid_real *s
 {
     int status = THREE_FINGER_ELLIPSOID_OK;
     const three_finger_ellipsoid_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + ((((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (tau[0] * 0.0))) + (((tau[1] * 0.0) + (tau[2] * 0.0)) + ((tau[3] * 0.0) + (tau[4] * 0.0))))) + (((((tau[5] * 0.0) + (tau[6] * 0.0)) + ((tau[7] * 0.0) + (tau[8] * 0.0))) + (((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0)))) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(input_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT;
     }
     const three_finger_ellipsoid_real qw = state[3];
@@ -2800,7 +2803,7 @@ int three_finger_ellipsoid_forward_dynamics(const three_finger_ellipsoid_real *s
     fc_v[7] = fc_plant_7;
     fc_v[8] = fc_plant_8;
     const three_finger_ellipsoid_real output_probe = ((((((acc_v[0] * 0.0) + (acc_v[1] * 0.0)) + ((acc_v[2] * 0.0) + (acc_v[3] * 0.0))) + (((acc_v[4] * 0.0) + (acc_v[5] * 0.0)) + ((acc_v[6] * 0.0) + (acc_v[7] * 0.0)))) + ((((acc_v[8] * 0.0) + (acc_v[9] * 0.0)) + ((acc_v[10] * 0.0) + (acc_v[11] * 0.0))) + (((acc_v[12] * 0.0) + (acc_v[13] * 0.0)) + ((acc_v[14] * 0.0) + (fc_v[0] * 0.0))))) + ((((fc_v[1] * 0.0) + (fc_v[2] * 0.0)) + ((fc_v[3] * 0.0) + (fc_v[4] * 0.0))) + (((fc_v[5] * 0.0) + (fc_v[6] * 0.0)) + ((fc_v[7] * 0.0) + (fc_v[8] * 0.0)))));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(output_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -2826,7 +2829,7 @@ int three_finger_ellipsoid_contact_rates(const three_finger_ellipsoid_real *stat
 {
     int status = THREE_FINGER_ELLIPSOID_OK;
     const three_finger_ellipsoid_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + (((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(input_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT;
     }
     const three_finger_ellipsoid_real qw = state[3];
@@ -3453,7 +3456,7 @@ int three_finger_ellipsoid_contact_rates(const three_finger_ellipsoid_real *stat
     xi_dot_v[10] = xidot_f_f2_0;
     xi_dot_v[11] = xidot_f_f2_1;
     const three_finger_ellipsoid_real output_probe = (((((xi_dot_v[0] * 0.0) + (xi_dot_v[1] * 0.0)) + ((xi_dot_v[2] * 0.0) + (xi_dot_v[3] * 0.0))) + (((xi_dot_v[4] * 0.0) + (xi_dot_v[5] * 0.0)) + ((xi_dot_v[6] * 0.0) + (xi_dot_v[7] * 0.0)))) + (((xi_dot_v[8] * 0.0) + (xi_dot_v[9] * 0.0)) + ((xi_dot_v[10] * 0.0) + (xi_dot_v[11] * 0.0))));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(output_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -3472,7 +3475,7 @@ int three_finger_ellipsoid_grasp_map(const three_finger_ellipsoid_real *state, c
 {
     int status = THREE_FINGER_ELLIPSOID_OK;
     const three_finger_ellipsoid_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + (((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(input_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT;
     }
     const three_finger_ellipsoid_real qw = state[3];
@@ -3603,7 +3606,7 @@ int three_finger_ellipsoid_grasp_map(const three_finger_ellipsoid_real *state, c
     G_v[52] = ro_f2_0;
     G_v[53] = 0;
     const three_finger_ellipsoid_real output_probe = (((((((G_v[0] * 0.0) + (G_v[1] * 0.0)) + ((G_v[2] * 0.0) + (G_v[3] * 0.0))) + (((G_v[4] * 0.0) + (G_v[5] * 0.0)) + ((G_v[6] * 0.0) + (G_v[7] * 0.0)))) + ((((G_v[8] * 0.0) + (G_v[9] * 0.0)) + ((G_v[10] * 0.0) + (G_v[11] * 0.0))) + (((G_v[12] * 0.0) + (G_v[13] * 0.0)) + ((G_v[14] * 0.0) + (G_v[15] * 0.0))))) + (((((G_v[16] * 0.0) + (G_v[17] * 0.0)) + ((G_v[18] * 0.0) + (G_v[19] * 0.0))) + (((G_v[20] * 0.0) + (G_v[21] * 0.0)) + ((G_v[22] * 0.0) + (G_v[23] * 0.0)))) + ((((G_v[24] * 0.0) + (G_v[25] * 0.0)) + ((G_v[26] * 0.0) + (G_v[27] * 0.0))) + (((G_v[28] * 0.0) + (G_v[29] * 0.0)) + ((G_v[30] * 0.0) + (G_v[31] * 0.0)))))) + ((((((G_v[32] * 0.0) + (G_v[33] * 0.0)) + ((G_v[34] * 0.0) + (G_v[35] * 0.0))) + (((G_v[36] * 0.0) + (G_v[37] * 0.0)) + ((G_v[38] * 0.0) + (G_v[39] * 0.0)))) + ((((G_v[40] * 0.0) + (G_v[41] * 0.0)) + ((G_v[42] * 0.0) + (G_v[43] * 0.0))) + (((G_v[44] * 0.0) + (G_v[45] * 0.0)) + ((G_v[46] * 0.0) + (G_v[47] * 0.0))))) + ((((G_v[48] * 0.0) + (G_v[49] * 0.0)) + ((G_v[50] * 0.0) + (G_v[51] * 0.0))) + ((G_v[52] * 0.0) + (G_v[53] * 0.0)))));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(output_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -3622,7 +3625,7 @@ int three_finger_ellipsoid_hand_jacobian(const three_finger_ellipsoid_real *stat
 {
     int status = THREE_FINGER_ELLIPSOID_OK;
     const three_finger_ellipsoid_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + (((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(input_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT;
     }
     const three_finger_ellipsoid_real q_f0_1 = state[13];
@@ -3914,7 +3917,7 @@ int three_finger_ellipsoid_hand_jacobian(const three_finger_ellipsoid_real *stat
     Jbar_v[79] = Jbar_f2_2_1;
     Jbar_v[80] = Jbar_f2_2_2;
     const three_finger_ellipsoid_real output_probe = ((((((((Jbar_v[0] * 0.0) + (Jbar_v[1] * 0.0)) + ((Jbar_v[2] * 0.0) + (Jbar_v[3] * 0.0))) + (((Jbar_v[4] * 0.0) + (Jbar_v[5] * 0.0)) + ((Jbar_v[6] * 0.0) + (Jbar_v[7] * 0.0)))) + ((((Jbar_v[8] * 0.0) + (Jbar_v[9] * 0.0)) + ((Jbar_v[10] * 0.0) + (Jbar_v[11] * 0.0))) + (((Jbar_v[12] * 0.0) + (Jbar_v[13] * 0.0)) + ((Jbar_v[14] * 0.0) + (Jbar_v[15] * 0.0))))) + (((((Jbar_v[16] * 0.0) + (Jbar_v[17] * 0.0)) + ((Jbar_v[18] * 0.0) + (Jbar_v[19] * 0.0))) + (((Jbar_v[20] * 0.0) + (Jbar_v[21] * 0.0)) + ((Jbar_v[22] * 0.0) + (Jbar_v[23] * 0.0)))) + ((((Jbar_v[24] * 0.0) + (Jbar_v[25] * 0.0)) + ((Jbar_v[26] * 0.0) + (Jbar_v[27] * 0.0))) + (((Jbar_v[28] * 0.0) + (Jbar_v[29] * 0.0)) + ((Jbar_v[30] * 0.0) + (Jbar_v[31] * 0.0)))))) + ((((((Jbar_v[32] * 0.0) + (Jbar_v[33] * 0.0)) + ((Jbar_v[34] * 0.0) + (Jbar_v[35] * 0.0))) + (((Jbar_v[36] * 0.0) + (Jbar_v[37] * 0.0)) + ((Jbar_v[38] * 0.0) + (Jbar_v[39] * 0.0)))) + ((((Jbar_v[40] * 0.0) + (Jbar_v[41] * 0.0)) + ((Jbar_v[42] * 0.0) + (Jbar_v[43] * 0.0))) + (((Jbar_v[44] * 0.0) + (Jbar_v[45] * 0.0)) + ((Jbar_v[46] * 0.0) + (Jbar_v[47] * 0.0))))) + (((((Jbar_v[48] * 0.0) + (Jbar_v[49] * 0.0)) + ((Jbar_v[50] * 0.0) + (Jbar_v[51] * 0.0))) + (((Jbar_v[52] * 0.0) + (Jbar_v[53] * 0.0)) + ((Jbar_v[54] * 0.0) + (Jbar_v[55] * 0.0)))) + ((((Jbar_v[56] * 0.0) + (Jbar_v[57] * 0.0)) + ((Jbar_v[58] * 0.0) + (Jbar_v[59] * 0.0))) + (((Jbar_v[60] * 0.0) + (Jbar_v[61] * 0.0)) + ((Jbar_v[62] * 0.0) + (Jbar_v[63] * 0.0))))))) + ((((((Jbar_v[64] * 0.0) + (Jbar_v[65] * 0.0)) + ((Jbar_v[66] * 0.0) + (Jbar_v[67] * 0.0))) + (((Jbar_v[68] * 0.0) + (Jbar_v[69] * 0.0)) + ((Jbar_v[70] * 0.0) + (Jbar_v[71] * 0.0)))) + ((((Jbar_v[72] * 0.0) + (Jbar_v[73] * 0.0)) + ((Jbar_v[74] * 0.0) + (Jbar_v[75] * 0.0))) + (((Jbar_v[76] * 0.0) + (Jbar_v[77] * 0.0)) + ((Jbar_v[78] * 0.0) + (Jbar_v[79] * 0.0))))) + (Jbar_v[80] * 0.0)));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(output_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -3935,7 +3938,7 @@ int three_finger_ellipsoid_reference(three_finger_ellipsoid_real t, const three_
 {
     int status = THREE_FINGER_ELLIPSOID_OK;
     const three_finger_ellipsoid_real input_probe = ((((t * 0.0) + (params[0] * 0.0)) + ((params[1] * 0.0) + (params[2] * 0.0))) + ((params[3] * 0.0) + (params[4] * 0.0)));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(input_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT;
     }
     three_finger_ellipsoid_real w0, w2;
@@ -4005,7 +4008,7 @@ int three_finger_ellipsoid_reference(three_finger_ellipsoid_real t, const three_
     ref_v[17] = ref_17;
     ref_v[18] = ref_18;
     const three_finger_ellipsoid_real output_probe = ((((((ref_v[0] * 0.0) + (ref_v[1] * 0.0)) + ((ref_v[2] * 0.0) + (ref_v[3] * 0.0))) + (((ref_v[4] * 0.0) + (ref_v[5] * 0.0)) + ((ref_v[6] * 0.0) + (ref_v[7] * 0.0)))) + ((((ref_v[8] * 0.0) + (ref_v[9] * 0.0)) + ((ref_v[10] * 0.0) + (ref_v[11] * 0.0))) + (((ref_v[12] * 0.0) + (ref_v[13] * 0.0)) + ((ref_v[14] * 0.0) + (ref_v[15] * 0.0))))) + (((ref_v[16] * 0.0) + (ref_v[17] * 0.0)) + (ref_v[18] * 0.0)));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(output_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -4024,7 +4027,7 @@ int three_finger_ellipsoid_internal_force(const three_finger_ellipsoid_real *sta
 {
     int status = THREE_FINGER_ELLIPSOID_OK;
     const three_finger_ellipsoid_real input_probe = ((((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + ((((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (ref[0] * 0.0))) + (((ref[1] * 0.0) + (ref[2] * 0.0)) + ((ref[3] * 0.0) + (ref[4] * 0.0))))) + (((((ref[5] * 0.0) + (ref[6] * 0.0)) + ((ref[7] * 0.0) + (ref[8] * 0.0))) + (((ref[9] * 0.0) + (ref[10] * 0.0)) + ((ref[11] * 0.0) + (ref[12] * 0.0)))) + ((((ref[13] * 0.0) + (ref[14] * 0.0)) + ((ref[15] * 0.0) + (ref[16] * 0.0))) + (((ref[17] * 0.0) + (ref[18] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))))))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0)));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(input_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT;
     }
     const three_finger_ellipsoid_real qw = state[3];
@@ -4276,7 +4279,7 @@ int three_finger_ellipsoid_internal_force(const three_finger_ellipsoid_real *sta
     fN_v[7] = fN_7;
     fN_v[8] = fN_8;
     const three_finger_ellipsoid_real output_probe = (((((fN_v[0] * 0.0) + (fN_v[1] * 0.0)) + ((fN_v[2] * 0.0) + (fN_v[3] * 0.0))) + (((fN_v[4] * 0.0) + (fN_v[5] * 0.0)) + ((fN_v[6] * 0.0) + (fN_v[7] * 0.0)))) + (fN_v[8] * 0.0));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(output_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -4296,7 +4299,7 @@ int three_finger_ellipsoid_contact_frames(const three_finger_ellipsoid_real *sta
 {
     int status = THREE_FINGER_ELLIPSOID_OK;
     const three_finger_ellipsoid_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + (((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(input_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT;
     }
     const three_finger_ellipsoid_real x = state[0];
@@ -4469,7 +4472,7 @@ int three_finger_ellipsoid_contact_frames(const three_finger_ellipsoid_real *sta
     frames_v[16] = nin_f2_1;
     frames_v[17] = nin_f2_2;
     const three_finger_ellipsoid_real output_probe = ((((((frames_v[0] * 0.0) + (frames_v[1] * 0.0)) + ((frames_v[2] * 0.0) + (frames_v[3] * 0.0))) + (((frames_v[4] * 0.0) + (frames_v[5] * 0.0)) + ((frames_v[6] * 0.0) + (frames_v[7] * 0.0)))) + ((((frames_v[8] * 0.0) + (frames_v[9] * 0.0)) + ((frames_v[10] * 0.0) + (frames_v[11] * 0.0))) + (((frames_v[12] * 0.0) + (frames_v[13] * 0.0)) + ((frames_v[14] * 0.0) + (frames_v[15] * 0.0))))) + ((frames_v[16] * 0.0) + (frames_v[17] * 0.0)));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(output_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -4490,7 +4493,7 @@ int three_finger_ellipsoid_grasp_quality(const three_finger_ellipsoid_real *stat
 {
     int status = THREE_FINGER_ELLIPSOID_OK;
     const three_finger_ellipsoid_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + (((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(input_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT;
     }
     const three_finger_ellipsoid_real qw = state[3];
@@ -6309,7 +6312,7 @@ int three_finger_ellipsoid_grasp_quality(const three_finger_ellipsoid_real *stat
     out_v[1] = sigma_max_GJiT;
     out_v[2] = cond_Jbar;
     const three_finger_ellipsoid_real output_probe = (((out_v[0] * 0.0) + (out_v[1] * 0.0)) + (out_v[2] * 0.0));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(output_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -6329,7 +6332,7 @@ int three_finger_ellipsoid_constraint_residual(const three_finger_ellipsoid_real
 {
     int status = THREE_FINGER_ELLIPSOID_OK;
     const three_finger_ellipsoid_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + (((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(input_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_INPUT;
     }
     const three_finger_ellipsoid_real x = state[0];
@@ -6666,7 +6669,7 @@ int three_finger_ellipsoid_constraint_residual(const three_finger_ellipsoid_real
     res_v[16] = res_f2_4;
     res_v[17] = res_f2_5;
     const three_finger_ellipsoid_real output_probe = ((((((res_v[0] * 0.0) + (res_v[1] * 0.0)) + ((res_v[2] * 0.0) + (res_v[3] * 0.0))) + (((res_v[4] * 0.0) + (res_v[5] * 0.0)) + ((res_v[6] * 0.0) + (res_v[7] * 0.0)))) + ((((res_v[8] * 0.0) + (res_v[9] * 0.0)) + ((res_v[10] * 0.0) + (res_v[11] * 0.0))) + (((res_v[12] * 0.0) + (res_v[13] * 0.0)) + ((res_v[14] * 0.0) + (res_v[15] * 0.0))))) + ((res_v[16] * 0.0) + (res_v[17] * 0.0)));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_ELLIPSOID_IS_ZERO(output_probe)) {
         return THREE_FINGER_ELLIPSOID_ERR_NONFINITE_OUTPUT;
     }
     {

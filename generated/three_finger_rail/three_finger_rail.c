@@ -14,6 +14,9 @@
 #error "three_finger_rail.c needs IEEE NaN and infinity (its non-finite checks and singularity guards): -ffast-math, -Ofast and -ffinite-math-only would let a NaN input return 0 with NaN outputs. Compile this file without them, or add -fno-finite-math-only after them (the rest of -ffast-math is supported)."
 #endif
 
+/* v == 0, written so that -Wfloat-equal need not be silenced: true for zero only (false for NaN). */
+#define THREE_FINGER_RAIL_IS_ZERO(v) ((((v) <= 0)) && (((v) >= 0)))
+
 /* Guard tolerances in three_finger_rail_real, from the settings in three_finger_rail.h (set those, not these). */
 #define THREE_FINGER_RAIL_GUARD_TOL ((three_finger_rail_real)(THREE_FINGER_RAIL_SINGULAR_TOL))
 #define THREE_FINGER_RAIL_GUARD_TOL_JBAR ((three_finger_rail_real)2 / ((three_finger_rail_real)(THREE_FINGER_RAIL_SINGULAR_COND_JBAR) + (three_finger_rail_real)1 / (three_finger_rail_real)(THREE_FINGER_RAIL_SINGULAR_COND_JBAR)))
@@ -78,7 +81,7 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
 {
     int status = THREE_FINGER_RAIL_OK;
     const three_finger_rail_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((ref[0] * 0.0) + (ref[1] * 0.0)) + ((ref[2] * 0.0) + (ref[3] * 0.0))) + (((ref[4] * 0.0) + (ref[5] * 0.0)) + ((ref[6] * 0.0) + (ref[7] * 0.0)))))) + ((((ref[8] * 0.0) + (params[0] * 0.0)) + ((params[1] * 0.0) + (params[2] * 0.0))) + ((params[3] * 0.0) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real x = state[0];
@@ -430,7 +433,7 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     tau_v[4] = tau_4;
     tau_v[5] = tau_5;
     const three_finger_rail_real output_probe = ((((tau_v[0] * 0.0) + (tau_v[1] * 0.0)) + ((tau_v[2] * 0.0) + (tau_v[3] * 0.0))) + ((tau_v[4] * 0.0) + (tau_v[5] * 0.0)));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
 #ifdef THREE_FINGER_RAIL_MAX_TORQUE
@@ -462,7 +465,7 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
 {
     int status = THREE_FINGER_RAIL_OK;
     const three_finger_rail_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((tau[0] * 0.0) + (tau[1] * 0.0)) + ((tau[2] * 0.0) + (tau[3] * 0.0))) + (((tau[4] * 0.0) + (tau[5] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0)))))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0)));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real theta = state[2];
@@ -770,7 +773,7 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     fc_v[4] = fc_plant_4;
     fc_v[5] = fc_plant_5;
     const three_finger_rail_real output_probe = (((((acc_v[0] * 0.0) + (acc_v[1] * 0.0)) + ((acc_v[2] * 0.0) + (acc_v[3] * 0.0))) + (((acc_v[4] * 0.0) + (acc_v[5] * 0.0)) + ((acc_v[6] * 0.0) + (acc_v[7] * 0.0)))) + ((((acc_v[8] * 0.0) + (fc_v[0] * 0.0)) + ((fc_v[1] * 0.0) + (fc_v[2] * 0.0))) + (((fc_v[3] * 0.0) + (fc_v[4] * 0.0)) + (fc_v[5] * 0.0))));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -796,7 +799,7 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
 {
     int status = THREE_FINGER_RAIL_OK;
     const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real thetadot = state[5];
@@ -860,7 +863,7 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     xi_dot_v[4] = xidot_f_f1;
     xi_dot_v[5] = xidot_f_f2;
     const three_finger_rail_real output_probe = ((((xi_dot_v[0] * 0.0) + (xi_dot_v[1] * 0.0)) + ((xi_dot_v[2] * 0.0) + (xi_dot_v[3] * 0.0))) + ((xi_dot_v[4] * 0.0) + (xi_dot_v[5] * 0.0)));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -879,7 +882,7 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
 {
     int status = THREE_FINGER_RAIL_OK;
     const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real theta = state[2];
@@ -933,7 +936,7 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
     G_v[16] = -ro_f2_1;
     G_v[17] = ro_f2_0;
     const three_finger_rail_real output_probe = ((((((G_v[0] * 0.0) + (G_v[1] * 0.0)) + ((G_v[2] * 0.0) + (G_v[3] * 0.0))) + (((G_v[4] * 0.0) + (G_v[5] * 0.0)) + ((G_v[6] * 0.0) + (G_v[7] * 0.0)))) + ((((G_v[8] * 0.0) + (G_v[9] * 0.0)) + ((G_v[10] * 0.0) + (G_v[11] * 0.0))) + (((G_v[12] * 0.0) + (G_v[13] * 0.0)) + ((G_v[14] * 0.0) + (G_v[15] * 0.0))))) + ((G_v[16] * 0.0) + (G_v[17] * 0.0)));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -952,7 +955,7 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
 {
     int status = THREE_FINGER_RAIL_OK;
     const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real q_f0_2 = state[7];
@@ -1036,7 +1039,7 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
     Jbar_v[34] = -0.5;
     Jbar_v[35] = rf_f2_0;
     const three_finger_rail_real output_probe = (((((((Jbar_v[0] * 0.0) + (Jbar_v[1] * 0.0)) + ((Jbar_v[2] * 0.0) + (Jbar_v[3] * 0.0))) + (((Jbar_v[4] * 0.0) + (Jbar_v[5] * 0.0)) + ((Jbar_v[6] * 0.0) + (Jbar_v[7] * 0.0)))) + ((((Jbar_v[8] * 0.0) + (Jbar_v[9] * 0.0)) + ((Jbar_v[10] * 0.0) + (Jbar_v[11] * 0.0))) + (((Jbar_v[12] * 0.0) + (Jbar_v[13] * 0.0)) + ((Jbar_v[14] * 0.0) + (Jbar_v[15] * 0.0))))) + (((((Jbar_v[16] * 0.0) + (Jbar_v[17] * 0.0)) + ((Jbar_v[18] * 0.0) + (Jbar_v[19] * 0.0))) + (((Jbar_v[20] * 0.0) + (Jbar_v[21] * 0.0)) + ((Jbar_v[22] * 0.0) + (Jbar_v[23] * 0.0)))) + ((((Jbar_v[24] * 0.0) + (Jbar_v[25] * 0.0)) + ((Jbar_v[26] * 0.0) + (Jbar_v[27] * 0.0))) + (((Jbar_v[28] * 0.0) + (Jbar_v[29] * 0.0)) + ((Jbar_v[30] * 0.0) + (Jbar_v[31] * 0.0)))))) + (((Jbar_v[32] * 0.0) + (Jbar_v[33] * 0.0)) + ((Jbar_v[34] * 0.0) + (Jbar_v[35] * 0.0))));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1055,7 +1058,7 @@ int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rai
 {
     int status = THREE_FINGER_RAIL_OK;
     const three_finger_rail_real input_probe = ((((t * 0.0) + (params[0] * 0.0)) + ((params[1] * 0.0) + (params[2] * 0.0))) + ((params[3] * 0.0) + (params[4] * 0.0)));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     three_finger_rail_real w0, w5;
@@ -1084,7 +1087,7 @@ int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rai
     ref_v[7] = ref_7;
     ref_v[8] = ref_8;
     const three_finger_rail_real output_probe = (((((ref_v[0] * 0.0) + (ref_v[1] * 0.0)) + ((ref_v[2] * 0.0) + (ref_v[3] * 0.0))) + (((ref_v[4] * 0.0) + (ref_v[5] * 0.0)) + ((ref_v[6] * 0.0) + (ref_v[7] * 0.0)))) + (ref_v[8] * 0.0));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1103,7 +1106,7 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
 {
     int status = THREE_FINGER_RAIL_OK;
     const three_finger_rail_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((ref[0] * 0.0) + (ref[1] * 0.0)) + ((ref[2] * 0.0) + (ref[3] * 0.0))) + (((ref[4] * 0.0) + (ref[5] * 0.0)) + ((ref[6] * 0.0) + (ref[7] * 0.0)))))) + ((((ref[8] * 0.0) + (params[0] * 0.0)) + ((params[1] * 0.0) + (params[2] * 0.0))) + ((params[3] * 0.0) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real theta = state[2];
@@ -1233,7 +1236,7 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
     fN_v[4] = fN_4;
     fN_v[5] = fN_5;
     const three_finger_rail_real output_probe = ((((fN_v[0] * 0.0) + (fN_v[1] * 0.0)) + ((fN_v[2] * 0.0) + (fN_v[3] * 0.0))) + ((fN_v[4] * 0.0) + (fN_v[5] * 0.0)));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1253,7 +1256,7 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
 {
     int status = THREE_FINGER_RAIL_OK;
     const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real x = state[0];
@@ -1339,7 +1342,7 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
     frames_v[10] = nin_f2_0;
     frames_v[11] = nin_f2_1;
     const three_finger_rail_real output_probe = (((((frames_v[0] * 0.0) + (frames_v[1] * 0.0)) + ((frames_v[2] * 0.0) + (frames_v[3] * 0.0))) + (((frames_v[4] * 0.0) + (frames_v[5] * 0.0)) + ((frames_v[6] * 0.0) + (frames_v[7] * 0.0)))) + (((frames_v[8] * 0.0) + (frames_v[9] * 0.0)) + ((frames_v[10] * 0.0) + (frames_v[11] * 0.0))));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1360,7 +1363,7 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
 {
     int status = THREE_FINGER_RAIL_OK;
     const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real theta = state[2];
@@ -1518,7 +1521,7 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     out_v[1] = sigma_max_GJiT;
     out_v[2] = cond_Jbar;
     const three_finger_rail_real output_probe = (((out_v[0] * 0.0) + (out_v[1] * 0.0)) + (out_v[2] * 0.0));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1538,7 +1541,7 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
 {
     int status = THREE_FINGER_RAIL_OK;
     const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real x = state[0];
@@ -1679,7 +1682,7 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     res_v[10] = c_q_f2_2*n_f_f2_0 - n_f_f2_1*s_q_f2_2 - nin_f2_0;
     res_v[11] = c_q_f2_2*n_f_f2_1 + n_f_f2_0*s_q_f2_2 - nin_f2_1;
     const three_finger_rail_real output_probe = (((((res_v[0] * 0.0) + (res_v[1] * 0.0)) + ((res_v[2] * 0.0) + (res_v[3] * 0.0))) + (((res_v[4] * 0.0) + (res_v[5] * 0.0)) + ((res_v[6] * 0.0) + (res_v[7] * 0.0)))) + (((res_v[8] * 0.0) + (res_v[9] * 0.0)) + ((res_v[10] * 0.0) + (res_v[11] * 0.0))));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1698,7 +1701,7 @@ int three_finger_rail_constraint_jacobian(const three_finger_rail_real *state, c
 {
     int status = THREE_FINGER_RAIL_OK;
     const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     const three_finger_rail_real theta = state[2];
@@ -1959,7 +1962,7 @@ int three_finger_rail_constraint_jacobian(const three_finger_rail_real *state, c
     jac_v[106] = 0;
     jac_v[107] = Jc_11_8;
     const three_finger_rail_real output_probe = ((((((((jac_v[0] * 0.0) + (jac_v[1] * 0.0)) + ((jac_v[2] * 0.0) + (jac_v[3] * 0.0))) + (((jac_v[4] * 0.0) + (jac_v[5] * 0.0)) + ((jac_v[6] * 0.0) + (jac_v[7] * 0.0)))) + ((((jac_v[8] * 0.0) + (jac_v[9] * 0.0)) + ((jac_v[10] * 0.0) + (jac_v[11] * 0.0))) + (((jac_v[12] * 0.0) + (jac_v[13] * 0.0)) + ((jac_v[14] * 0.0) + (jac_v[15] * 0.0))))) + (((((jac_v[16] * 0.0) + (jac_v[17] * 0.0)) + ((jac_v[18] * 0.0) + (jac_v[19] * 0.0))) + (((jac_v[20] * 0.0) + (jac_v[21] * 0.0)) + ((jac_v[22] * 0.0) + (jac_v[23] * 0.0)))) + ((((jac_v[24] * 0.0) + (jac_v[25] * 0.0)) + ((jac_v[26] * 0.0) + (jac_v[27] * 0.0))) + (((jac_v[28] * 0.0) + (jac_v[29] * 0.0)) + ((jac_v[30] * 0.0) + (jac_v[31] * 0.0)))))) + ((((((jac_v[32] * 0.0) + (jac_v[33] * 0.0)) + ((jac_v[34] * 0.0) + (jac_v[35] * 0.0))) + (((jac_v[36] * 0.0) + (jac_v[37] * 0.0)) + ((jac_v[38] * 0.0) + (jac_v[39] * 0.0)))) + ((((jac_v[40] * 0.0) + (jac_v[41] * 0.0)) + ((jac_v[42] * 0.0) + (jac_v[43] * 0.0))) + (((jac_v[44] * 0.0) + (jac_v[45] * 0.0)) + ((jac_v[46] * 0.0) + (jac_v[47] * 0.0))))) + (((((jac_v[48] * 0.0) + (jac_v[49] * 0.0)) + ((jac_v[50] * 0.0) + (jac_v[51] * 0.0))) + (((jac_v[52] * 0.0) + (jac_v[53] * 0.0)) + ((jac_v[54] * 0.0) + (jac_v[55] * 0.0)))) + ((((jac_v[56] * 0.0) + (jac_v[57] * 0.0)) + ((jac_v[58] * 0.0) + (jac_v[59] * 0.0))) + (((jac_v[60] * 0.0) + (jac_v[61] * 0.0)) + ((jac_v[62] * 0.0) + (jac_v[63] * 0.0))))))) + (((((((jac_v[64] * 0.0) + (jac_v[65] * 0.0)) + ((jac_v[66] * 0.0) + (jac_v[67] * 0.0))) + (((jac_v[68] * 0.0) + (jac_v[69] * 0.0)) + ((jac_v[70] * 0.0) + (jac_v[71] * 0.0)))) + ((((jac_v[72] * 0.0) + (jac_v[73] * 0.0)) + ((jac_v[74] * 0.0) + (jac_v[75] * 0.0))) + (((jac_v[76] * 0.0) + (jac_v[77] * 0.0)) + ((jac_v[78] * 0.0) + (jac_v[79] * 0.0))))) + (((((jac_v[80] * 0.0) + (jac_v[81] * 0.0)) + ((jac_v[82] * 0.0) + (jac_v[83] * 0.0))) + (((jac_v[84] * 0.0) + (jac_v[85] * 0.0)) + ((jac_v[86] * 0.0) + (jac_v[87] * 0.0)))) + ((((jac_v[88] * 0.0) + (jac_v[89] * 0.0)) + ((jac_v[90] * 0.0) + (jac_v[91] * 0.0))) + (((jac_v[92] * 0.0) + (jac_v[93] * 0.0)) + ((jac_v[94] * 0.0) + (jac_v[95] * 0.0)))))) + (((((jac_v[96] * 0.0) + (jac_v[97] * 0.0)) + ((jac_v[98] * 0.0) + (jac_v[99] * 0.0))) + (((jac_v[100] * 0.0) + (jac_v[101] * 0.0)) + ((jac_v[102] * 0.0) + (jac_v[103] * 0.0)))) + (((jac_v[104] * 0.0) + (jac_v[105] * 0.0)) + ((jac_v[106] * 0.0) + (jac_v[107] * 0.0))))));
-    if (!(output_probe == 0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -2061,7 +2064,7 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
             probe += pose[i] * 0.0;
         }
     }
-    if (!(probe == 0.0)) {
+    if (!THREE_FINGER_RAIL_IS_ZERO(probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
     /* prediction: z_p = z_prev + dt zdot_prev (the contact rates of the previous state) */

@@ -14,6 +14,9 @@
 #error "two_finger_ellipse.c needs IEEE NaN and infinity (its non-finite checks and singularity guards): -ffast-math, -Ofast and -ffinite-math-only would let a NaN input return 0 with NaN outputs. Compile this file without them, or add -fno-finite-math-only after them (the rest of -ffast-math is supported)."
 #endif
 
+/* v == 0, written so that -Wfloat-equal need not be silenced: true for zero only (false for NaN). */
+#define TWO_FINGER_ELLIPSE_IS_ZERO(v) ((((v) <= 0)) && (((v) >= 0)))
+
 /* Guard tolerances in two_finger_ellipse_real, from the settings in two_finger_ellipse.h (set those, not these). */
 #define TWO_FINGER_ELLIPSE_GUARD_TOL ((two_finger_ellipse_real)(TWO_FINGER_ELLIPSE_SINGULAR_TOL))
 #define TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR ((two_finger_ellipse_real)2 / ((two_finger_ellipse_real)(TWO_FINGER_ELLIPSE_SINGULAR_COND_JBAR) + (two_finger_ellipse_real)1 / (two_finger_ellipse_real)(TWO_FINGER_ELLIPSE_SINGULAR_COND_JBAR)))
@@ -78,7 +81,7 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
 {
     int status = TWO_FINGER_ELLIPSE_OK;
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((ref[0] * 0.0) + (ref[1] * 0.0))) + (((ref[2] * 0.0) + (ref[3] * 0.0)) + ((ref[4] * 0.0) + (ref[5] * 0.0)))) + ((((ref[6] * 0.0) + (ref[7] * 0.0)) + ((ref[8] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
-    if (!(input_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real x = state[0];
@@ -428,7 +431,7 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     tau_v[2] = tau_2;
     tau_v[3] = tau_3;
     const two_finger_ellipse_real output_probe = (((tau_v[0] * 0.0) + (tau_v[1] * 0.0)) + ((tau_v[2] * 0.0) + (tau_v[3] * 0.0)));
-    if (!(output_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
 #ifdef TWO_FINGER_ELLIPSE_MAX_TORQUE
@@ -460,7 +463,7 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
 {
     int status = TWO_FINGER_ELLIPSE_OK;
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((tau[0] * 0.0) + (tau[1] * 0.0))) + (((tau[2] * 0.0) + (tau[3] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0)))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real theta = state[2];
@@ -781,7 +784,7 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     fc_v[2] = fc_plant_2;
     fc_v[3] = fc_plant_3;
     const two_finger_ellipse_real output_probe = (((((acc_v[0] * 0.0) + (acc_v[1] * 0.0)) + ((acc_v[2] * 0.0) + (acc_v[3] * 0.0))) + (((acc_v[4] * 0.0) + (acc_v[5] * 0.0)) + ((acc_v[6] * 0.0) + (fc_v[0] * 0.0)))) + (((fc_v[1] * 0.0) + (fc_v[2] * 0.0)) + (fc_v[3] * 0.0)));
-    if (!(output_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -807,7 +810,7 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
 {
     int status = TWO_FINGER_ELLIPSE_OK;
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real thetadot = state[5];
@@ -874,7 +877,7 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
     xi_dot_v[2] = xidot_f_left;
     xi_dot_v[3] = xidot_f_right;
     const two_finger_ellipse_real output_probe = (((xi_dot_v[0] * 0.0) + (xi_dot_v[1] * 0.0)) + ((xi_dot_v[2] * 0.0) + (xi_dot_v[3] * 0.0)));
-    if (!(output_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -893,7 +896,7 @@ int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two
 {
     int status = TWO_FINGER_ELLIPSE_OK;
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real theta = state[2];
@@ -932,7 +935,7 @@ int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two
     G_v[10] = -ro_right_1;
     G_v[11] = ro_right_0;
     const two_finger_ellipse_real output_probe = (((((G_v[0] * 0.0) + (G_v[1] * 0.0)) + ((G_v[2] * 0.0) + (G_v[3] * 0.0))) + (((G_v[4] * 0.0) + (G_v[5] * 0.0)) + ((G_v[6] * 0.0) + (G_v[7] * 0.0)))) + (((G_v[8] * 0.0) + (G_v[9] * 0.0)) + ((G_v[10] * 0.0) + (G_v[11] * 0.0))));
-    if (!(output_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -951,7 +954,7 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
 {
     int status = TWO_FINGER_ELLIPSE_OK;
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real q_left_1 = state[6];
@@ -1028,7 +1031,7 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
     Jbar_v[14] = Jbar_right_1_0;
     Jbar_v[15] = Jbar_right_1_1;
     const two_finger_ellipse_real output_probe = (((((Jbar_v[0] * 0.0) + (Jbar_v[1] * 0.0)) + ((Jbar_v[2] * 0.0) + (Jbar_v[3] * 0.0))) + (((Jbar_v[4] * 0.0) + (Jbar_v[5] * 0.0)) + ((Jbar_v[6] * 0.0) + (Jbar_v[7] * 0.0)))) + ((((Jbar_v[8] * 0.0) + (Jbar_v[9] * 0.0)) + ((Jbar_v[10] * 0.0) + (Jbar_v[11] * 0.0))) + (((Jbar_v[12] * 0.0) + (Jbar_v[13] * 0.0)) + ((Jbar_v[14] * 0.0) + (Jbar_v[15] * 0.0)))));
-    if (!(output_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1047,7 +1050,7 @@ int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ell
 {
     int status = TWO_FINGER_ELLIPSE_OK;
     const two_finger_ellipse_real input_probe = ((((t * 0.0) + (params[0] * 0.0)) + ((params[1] * 0.0) + (params[2] * 0.0))) + ((params[3] * 0.0) + (params[4] * 0.0)));
-    if (!(input_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     two_finger_ellipse_real w2, w0;
@@ -1072,7 +1075,7 @@ int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ell
     ref_v[7] = ref_3;
     ref_v[8] = ref_8;
     const two_finger_ellipse_real output_probe = (((((ref_v[0] * 0.0) + (ref_v[1] * 0.0)) + ((ref_v[2] * 0.0) + (ref_v[3] * 0.0))) + (((ref_v[4] * 0.0) + (ref_v[5] * 0.0)) + ((ref_v[6] * 0.0) + (ref_v[7] * 0.0)))) + (ref_v[8] * 0.0));
-    if (!(output_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1091,7 +1094,7 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
 {
     int status = TWO_FINGER_ELLIPSE_OK;
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((ref[0] * 0.0) + (ref[1] * 0.0))) + (((ref[2] * 0.0) + (ref[3] * 0.0)) + ((ref[4] * 0.0) + (ref[5] * 0.0)))) + ((((ref[6] * 0.0) + (ref[7] * 0.0)) + ((ref[8] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
-    if (!(input_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real theta = state[2];
@@ -1190,7 +1193,7 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
     fN_v[2] = fN_2;
     fN_v[3] = fN_3;
     const two_finger_ellipse_real output_probe = (((fN_v[0] * 0.0) + (fN_v[1] * 0.0)) + ((fN_v[2] * 0.0) + (fN_v[3] * 0.0)));
-    if (!(output_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1210,7 +1213,7 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
 {
     int status = TWO_FINGER_ELLIPSE_OK;
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real x = state[0];
@@ -1271,7 +1274,7 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
     frames_v[6] = nin_right_0;
     frames_v[7] = nin_right_1;
     const two_finger_ellipse_real output_probe = ((((frames_v[0] * 0.0) + (frames_v[1] * 0.0)) + ((frames_v[2] * 0.0) + (frames_v[3] * 0.0))) + (((frames_v[4] * 0.0) + (frames_v[5] * 0.0)) + ((frames_v[6] * 0.0) + (frames_v[7] * 0.0))));
-    if (!(output_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1292,7 +1295,7 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
 {
     int status = TWO_FINGER_ELLIPSE_OK;
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real theta = state[2];
@@ -1443,7 +1446,7 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     out_v[1] = sigma_max_GJiT;
     out_v[2] = cond_Jbar;
     const two_finger_ellipse_real output_probe = (((out_v[0] * 0.0) + (out_v[1] * 0.0)) + (out_v[2] * 0.0));
-    if (!(output_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1463,7 +1466,7 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
 {
     int status = TWO_FINGER_ELLIPSE_OK;
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real x = state[0];
@@ -1578,7 +1581,7 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
     res_v[6] = c_right_2*n_f_right_0 - n_f_right_1*s_right_2 - nin_right_0;
     res_v[7] = c_right_2*n_f_right_1 + n_f_right_0*s_right_2 - nin_right_1;
     const two_finger_ellipse_real output_probe = ((((res_v[0] * 0.0) + (res_v[1] * 0.0)) + ((res_v[2] * 0.0) + (res_v[3] * 0.0))) + (((res_v[4] * 0.0) + (res_v[5] * 0.0)) + ((res_v[6] * 0.0) + (res_v[7] * 0.0))));
-    if (!(output_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1597,7 +1600,7 @@ int two_finger_ellipse_constraint_jacobian(const two_finger_ellipse_real *state,
 {
     int status = TWO_FINGER_ELLIPSE_OK;
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
-    if (!(input_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     const two_finger_ellipse_real theta = state[2];
@@ -1783,7 +1786,7 @@ int two_finger_ellipse_constraint_jacobian(const two_finger_ellipse_real *state,
     jac_v[54] = 0;
     jac_v[55] = Jc_7_6;
     const two_finger_ellipse_real output_probe = (((((((jac_v[0] * 0.0) + (jac_v[1] * 0.0)) + ((jac_v[2] * 0.0) + (jac_v[3] * 0.0))) + (((jac_v[4] * 0.0) + (jac_v[5] * 0.0)) + ((jac_v[6] * 0.0) + (jac_v[7] * 0.0)))) + ((((jac_v[8] * 0.0) + (jac_v[9] * 0.0)) + ((jac_v[10] * 0.0) + (jac_v[11] * 0.0))) + (((jac_v[12] * 0.0) + (jac_v[13] * 0.0)) + ((jac_v[14] * 0.0) + (jac_v[15] * 0.0))))) + (((((jac_v[16] * 0.0) + (jac_v[17] * 0.0)) + ((jac_v[18] * 0.0) + (jac_v[19] * 0.0))) + (((jac_v[20] * 0.0) + (jac_v[21] * 0.0)) + ((jac_v[22] * 0.0) + (jac_v[23] * 0.0)))) + ((((jac_v[24] * 0.0) + (jac_v[25] * 0.0)) + ((jac_v[26] * 0.0) + (jac_v[27] * 0.0))) + (((jac_v[28] * 0.0) + (jac_v[29] * 0.0)) + ((jac_v[30] * 0.0) + (jac_v[31] * 0.0)))))) + ((((((jac_v[32] * 0.0) + (jac_v[33] * 0.0)) + ((jac_v[34] * 0.0) + (jac_v[35] * 0.0))) + (((jac_v[36] * 0.0) + (jac_v[37] * 0.0)) + ((jac_v[38] * 0.0) + (jac_v[39] * 0.0)))) + ((((jac_v[40] * 0.0) + (jac_v[41] * 0.0)) + ((jac_v[42] * 0.0) + (jac_v[43] * 0.0))) + (((jac_v[44] * 0.0) + (jac_v[45] * 0.0)) + ((jac_v[46] * 0.0) + (jac_v[47] * 0.0))))) + ((((jac_v[48] * 0.0) + (jac_v[49] * 0.0)) + ((jac_v[50] * 0.0) + (jac_v[51] * 0.0))) + (((jac_v[52] * 0.0) + (jac_v[53] * 0.0)) + ((jac_v[54] * 0.0) + (jac_v[55] * 0.0))))));
-    if (!(output_probe == 0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
     }
     {
@@ -1885,7 +1888,7 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
             probe += pose[i] * 0.0;
         }
     }
-    if (!(probe == 0.0)) {
+    if (!TWO_FINGER_ELLIPSE_IS_ZERO(probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
     /* prediction: z_p = z_prev + dt zdot_prev (the contact rates of the previous state) */

@@ -186,6 +186,12 @@ def nan_probe(values: list[str], zero: str = "0.0") -> str:
     return terms[0]
 
 
+def _is_truth(expr) -> bool:
+    """A comparison or logical combination (a temporary the CSE made of a condition): held in an
+    int, not a real, so that no real is ever tested for truth (-Wfloat-equal)."""
+    return isinstance(expr, (sympy.core.relational.Relational, sympy.logic.boolalg.BooleanFunction))
+
+
 def describe_solver(name: str, shape: conic.Shape, config: CConfig) -> dict:
     """The template's view of the internal-force solver: each kernel of model/conic.py as a
     static function (its inputs are arrays, its symbols print as p[j], x1[j]), the loop counts,
@@ -205,7 +211,8 @@ def describe_solver(name: str, shape: conic.Shape, config: CConfig) -> dict:
             if note and note != last:
                 body.append({"kind": "comment", "text": note})
                 last = note
-            body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": pr.doprint(st.expr)})
+            body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": pr.doprint(st.expr),
+                         "truth": _is_truth(st.expr)})
         outputs = [{"name": arg, "exprs": [pr.doprint(e) for e in exprs]} for arg, exprs in prog.outputs]
         kernels.append({"name": kname, "doc": k.fn.doc, "body": body, "outputs": outputs, "ops": prog.ops,
                         "args": [arg for arg, _, _ in k.fn.inputs]})
@@ -300,9 +307,11 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
                     body.append({"kind": "socp", "id": solves[key], "k": int(k),
                                  "p": [pr.doprint(e) for e in data], "shape": (int(nc), int(dt), int(k))})
                 slot = int(index) if int(index) >= 0 else int(k) - 1 - int(index)
-                body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": f"{solves[key]}_out[{slot}]"})
+                body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": f"{solves[key]}_out[{slot}]",
+                             "truth": False})
                 continue
-            body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": pr.doprint(with_sincos(st.expr))})
+            body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": pr.doprint(with_sincos(st.expr)),
+                         "truth": _is_truth(st.expr)})
         elif isinstance(st, Check):
             gd = st.guard
             code = f"{name.upper()}_ERR_{gd.code}"

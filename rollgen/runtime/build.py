@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import SingularError, ToolchainError
 
-STRICT_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+STRICT_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wfloat-equal", "-Werror"]
 
 
 def find_compiler(name: str | None = None) -> str:

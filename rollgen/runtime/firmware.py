@@ -24,7 +24,7 @@ from .build import cache_dir, find_compiler
 
 ARM_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2", "-fno-math-errno",
              "-ffp-contract=off"]
-STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wfloat-equal", "-Werror"]
 HEAP_SYMBOLS = ("malloc", "_malloc_r", "free", "_free_r", "_sbrk", "_sbrk_r", "calloc", "_calloc_r", "realloc",
                 "_realloc_r", "memalign", "_memalign_r", "aligned_alloc")
 INSTALL_HINT = "apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm"
