@@ -23,16 +23,14 @@ import casadi as ca
 import numpy as np
 
 import rollgen
-from rollgen import pipeline
-from rollgen.runtime.simulate import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def motion_samples(hand: str, samples: int = 400):
     """States and references along the spec's motion (simulated once on the compiled C)."""
-    h = pipeline.prepare(str(ROOT / "specs" / f"{hand}.yaml"))
-    traj, _ = simulate(h.lib, h.man, h.x0, h.params, 1e-3, h.man["duration"])
+    h = rollgen.derive(rollgen.load(ROOT / "specs" / f"{hand}.yaml"))
+    traj, _ = rollgen.simulate(h)
     idx = np.linspace(0, len(traj.t) - 1, samples).astype(int)
     return h.man, h.params, traj.state[idx], traj.ref[idx]
 

@@ -1,7 +1,16 @@
 """rollgen: symbolic models and generated controllers for multifingered hands with rolling
-contact, after Cole, Hauser & Sastry (1987)."""
+contact, after Cole, Hauser & Sastry (1987).
+
+The public API (documented in ``rollgen.api``): ``load``, ``derive``, ``generate``,
+``simulate``, ``analyze``, ``casadi_functions`` and the error class ``RollgenError``."""
 
 __version__ = "0.1.0"
+
+from .api import analyze, derive, generate, load, simulate  # noqa: E402  (lightweight: imports on call)
+from .errors import RollgenError, SpecError  # noqa: E402
+
+__all__ = ["load", "derive", "generate", "simulate", "analyze", "casadi_functions", "RollgenError", "SpecError",
+           "__version__"]
 
 
 def casadi_functions(spec_or_dir) -> dict:

@@ -1,0 +1,107 @@
+"""rollgen's public Python API: what the command line does, as functions (``import rollgen``).
+
+    import rollgen
+    spec = rollgen.load("specs/two_finger_ellipse.yaml")
+    hand = rollgen.derive(spec)                        # model, compiled C, assembled grasp
+    folder = rollgen.generate(spec, "generated")       # NAME.h, NAME.c, CMakeLists.txt, model.json, ...
+    traj, summary = rollgen.simulate(hand, duration=2.0)
+    run = rollgen.simulate(hand, duration=2.0, plant="mujoco")   # a MuJoCoResult
+    report = rollgen.analyze(hand)                     # rank of G, prehensility, force closure, ...
+    tau = hand.c.control(hand.x0, hand.c.reference(0.0, hand.params), hand.params)
+
+Errors a user can cause raise ``rollgen.RollgenError`` (a ``SpecError`` naming the field for a
+malformed spec).  Everything else in the package is internal and may change."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .errors import RollgenError
+
+
+def load(path, **overrides):
+    """The validated spec of a YAML file; ``overrides`` replace runtime parameters' defaults
+    (``load(path, grasp_force=1.5)``).  Returns a ``HandSpec`` (planar) or ``SpatialHandSpec``."""
+    from .spec.load import load_spec
+
+    return load_spec(path, overrides or None)
+
+
+def _spec_path(spec) -> str:
+    source = spec if isinstance(spec, (str, Path)) else getattr(spec, "source", "")
+    if not source or not Path(source).exists():
+        raise RollgenError("derive/simulate need a spec read from a file (rollgen.load(path))")
+    return str(source)
+
+
+def derive(spec, internal_force: str | None = None, progress=None):
+    """The hand through the pipeline: the symbolic model, its compiled double C (``hand.c``:
+    every generated function callable with NumPy arrays, e.g. ``hand.c.control(x, ref, p)``),
+    model.json (``hand.man``), the default runtime parameters (``hand.params``) and the
+    assembled initial grasp (``hand.x0``).  ``internal_force``: none | heuristic | optimal
+    (default: the spec's).  Cached per spec within the process."""
+    from .pipeline import prepare
+
+    return prepare(_spec_path(spec), internal_force=internal_force, progress=progress)
+
+
+def generate(spec, out="generated", real: str = "double", backends=("c", "casadi"),
+             internal_force: str | None = None, replace: bool = False) -> Path:
+    """Write ``out/NAME/`` as ``rollgen generate`` does (atomically, never over files rollgen did
+    not write); returns the folder."""
+    from .emit.writer import write_folder
+    from .pipeline import BACKENDS, generated_files, model_for
+
+    bad = [b for b in backends if b not in BACKENDS]
+    if bad:
+        raise RollgenError(f"unknown backend {', '.join(bad)} (choose from {', '.join(BACKENDS)})")
+    spec_obj = load(spec) if isinstance(spec, (str, Path)) else spec
+    model = model_for(spec_obj, None, internal_force)
+    target = Path(out) / spec_obj.name
+    build = {"real": real, "internal_force": model.internal_force, "backends": ",".join(sorted(backends))}
+    write_folder(target, generated_files(model, real, tuple(backends)), "out", "generate", build, replace)
+    return target
+
+
+def simulate(hand, duration: float | None = None, dt: float = 1e-3, params=None, plant: str = "ideal",
+             **plant_options):
+    """The closed loop of a derived hand.  ``plant="ideal"``: rollgen's own model, rolling
+    enforced (RK4 at ``dt``), returns (Trajectory, summary dict) as ``rollgen simulate``;
+    ``plant="mujoco"``: MuJoCo's contact physics (``pip install 'rollgen[mujoco]'``), with
+    ``plant_options`` of ``runtime.mujoco_plant.PlantOptions`` (control_rate, torque_limit,
+    estimate, encoder_bits, pose_noise) and ``plant_params=["mu=-20%", ...]``; returns a
+    ``pipeline.MujocoResult`` (run, summary, the MJCF)."""
+    import numpy as np
+
+    from .pipeline import run_closed_loop, run_on_mujoco
+    from .runtime.simulate import Limits
+
+    p = hand.params if params is None else np.asarray(params, float)
+    T = hand.spec.duration if duration is None else float(duration)
+    if plant == "ideal":
+        if plant_options:
+            raise RollgenError(f"options {', '.join(plant_options)} need plant='mujoco'")
+        return run_closed_loop(hand, p, hand.x0, T, dt, Limits())
+    if plant == "mujoco":
+        from .runtime.mujoco_plant import PlantOptions
+
+        items = plant_options.pop("plant_params", None)
+        return run_on_mujoco(hand, p, hand.x0, T, PlantOptions(**plant_options), items)
+    raise RollgenError(f"plant must be 'ideal' or 'mujoco', not {plant!r}")
+
+
+def analyze(hand, state=None, params=None):
+    """The grasp analysis of ``rollgen analyze`` (memo Section 3) at ``state`` (default the
+    assembled grasp): a report with ``as_dict()`` (rank of G, prehensility, force closure, the
+    manipulability and force-closure indices, Ferrari-Canny epsilon, cond(J-bar))."""
+    import numpy as np
+
+    x = hand.x0 if state is None else np.asarray(state, float)
+    p = hand.params if params is None else np.asarray(params, float)
+    if hand.man.get("space", 2) == 3:
+        from .runtime.analysis3d import EDGE_SERIES, analyze_state
+
+        return analyze_state(hand.c, hand.man, x, p, edge_series=EDGE_SERIES)
+    from .runtime.analysis import analyze_state
+
+    return analyze_state(hand.c, hand.man, x, p)
