@@ -194,8 +194,10 @@ def _plant_options(args, duration: float):
         raise RollgenError("--encoder-bits needs --estimate (the controller must build its state from the readings)")
     if args.encoder_bits is not None and not 1 <= args.encoder_bits <= 48:
         raise RollgenError("--encoder-bits must be between 1 and 48")
-    return PlantOptions(control_rate=rate, torque_limit=args.torque_limit, estimate=args.estimate,
-                        encoder_bits=args.encoder_bits, pose_noise=args.object_pose)
+    if args.delay is not None and not 0 <= args.delay <= 1000:
+        raise RollgenError("--delay must be between 0 and 1000 control periods")
+    return PlantOptions(control_rate=rate, torque_limit=args.torque_limit, delay=args.delay or 0,
+                        estimate=args.estimate, encoder_bits=args.encoder_bits, pose_noise=args.object_pose)
 
 
 def _simulate_mujoco(args, hand, duration: float, out: Path, limits) -> int:
@@ -273,7 +275,8 @@ def cmd_simulate(args) -> int:
     if args.plant != "mujoco":
         for flag, value in (("--control-rate", args.control_rate), ("--torque-limit", args.torque_limit),
                             ("--plant-param", args.plant_param), ("--estimate", args.estimate or None),
-                            ("--encoder-bits", args.encoder_bits), ("--object-pose", args.object_pose)):
+                            ("--encoder-bits", args.encoder_bits), ("--object-pose", args.object_pose),
+                            ("--delay", args.delay)):
             if value is not None:
                 raise RollgenError(f"{flag} needs --plant mujoco (the ideal plant runs the control law continuously)")
     hand = _runtime_params(prepare(args.spec, args.internal_force, _progress(tty)), args)
@@ -605,6 +608,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "dynamics of the hand as rollgen mjcf writes it (contacts may slip and separate)")
     s.add_argument("--control-rate", type=float, default=None, metavar="HZ",
                    help="mujoco plant: control rate, torques held in between (default 1000)")
+    s.add_argument("--delay", type=int, default=None, metavar="N",
+                   help="mujoco plant: whole control periods between a reading and its torques (default 0)")
     s.add_argument("--torque-limit", type=float, default=None, metavar="TAU",
                    help="mujoco plant: clip every joint torque (N m) or force (N) to +-TAU")
     s.add_argument("--plant-param", action="append", metavar="NAME=VALUE",

@@ -55,6 +55,7 @@ def test_float_build_uses_float_literals_and_functions(hand):
     # the code of the source and of the header (its settings' defaults are literals too)
     body = re.sub(r"/\*.*?\*/", "", files[f"{hand.name}.h"] + src, flags=re.S)
     body = re.sub(r'^#error ".*"$', "", body, flags=re.M)
+    body = re.sub(r'"[^"\n]*"', '""', body)  # string literals (the version macro) hold no numbers
     double_calls = re.findall(r"(?<![\w.])(sin|cos|tan|sqrt|fabs|pow|exp|log|acos|atan2|fmax|fmin)\s*\(", body)
     assert not double_calls, double_calls
     lits = re.findall(r"(?<![\w.])(?:\d+\.\d*|\.\d+|\d+(?=[eE]))(?:[eE][-+]?\d+)?[fFlL]?", body)

@@ -15,7 +15,7 @@
 #endif
 
 /* v == 0, written so that -Wfloat-equal need not be silenced: true for zero only (false for NaN). */
-#define THREE_FINGER_RAIL_IS_ZERO(v) ((((v) <= 0)) && (((v) >= 0)))
+#define THREE_FINGER_RAIL_IS_ZERO(v) ((((v) <= (three_finger_rail_real)0)) && (((v) >= (three_finger_rail_real)0)))
 
 /* Guard tolerances in three_finger_rail_real, from the settings in three_finger_rail.h (set those, not these). */
 #define THREE_FINGER_RAIL_GUARD_TOL ((three_finger_rail_real)(THREE_FINGER_RAIL_SINGULAR_TOL))
@@ -115,44 +115,48 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real kv = params[1];
     const three_finger_rail_real grasp_force = params[2];
     /* object orientation R_o */
-    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_real s_theta;
+    three_finger_rail_real c_theta;
     three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger f0 (CHS 3.7) */
-    three_finger_rail_real s_q_f0_2, c_q_f0_2;
+    three_finger_rail_real s_q_f0_2;
+    three_finger_rail_real c_q_f0_2;
     three_finger_rail_sincos(q_f0_2, &s_q_f0_2, &c_q_f0_2);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_real s_o_f0;
+    three_finger_rail_real c_o_f0;
     three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
     const three_finger_rail_real dc_o_f0_1 = 0.35*c_o_f0;
-    const three_finger_rail_real sp2_o_f0 = 0.1275*(s_o_f0*s_o_f0) + 0.1225;
+    const three_finger_rail_real sp2_o_f0 = (0.1275*(s_o_f0*s_o_f0)) + 0.1225;
     const three_finger_rail_real sp_o_f0 = sqrt(sp2_o_f0);
     const three_finger_rail_real isp_o_f0 = (1.0/sp_o_f0);
     const three_finger_rail_real n_o_f0_0 = dc_o_f0_1*isp_o_f0;
     const three_finger_rail_real n_o_f0_1 = -dc_o_f0_0*isp_o_f0;
     const three_finger_rail_real kappa_o_f0 = 0.175*(isp_o_f0*isp_o_f0*isp_o_f0);
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f0, c_f_f0;
+    three_finger_rail_real s_f_f0;
+    three_finger_rail_real c_f_f0;
     three_finger_rail_sincos(xi_f_f0, &s_f_f0, &c_f_f0);
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
     const three_finger_rail_real dc_f_f0_0 = -c_f_f0_1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f0_0 = c_o_f0_0*c_theta - c_o_f0_1*s_theta;
-    const three_finger_rail_real ro_f0_1 = c_o_f0_0*s_theta + c_o_f0_1*c_theta;
+    const three_finger_rail_real ro_f0_0 = (c_o_f0_0*c_theta) - (c_o_f0_1*s_theta);
+    const three_finger_rail_real ro_f0_1 = (c_o_f0_0*s_theta) + (c_o_f0_1*c_theta);
     const three_finger_rail_real w2 = c_f_f0_0*c_q_f0_2;
-    const three_finger_rail_real rf_f0_0 = -c_f_f0_1*s_q_f0_2 + w2;
+    const three_finger_rail_real rf_f0_0 = -(c_f_f0_1*s_q_f0_2) + w2;
     const three_finger_rail_real w3 = c_f_f0_0*s_q_f0_2;
-    const three_finger_rail_real rf_f0_1 = c_f_f0_1*c_q_f0_2 + w3;
+    const three_finger_rail_real rf_f0_1 = (c_f_f0_1*c_q_f0_2) + w3;
     /* closed-form inverse: det(J-bar_f0), one reciprocal */
     const three_finger_rail_real det_Jbar_f0 = rf_f0_1;
-    if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * (0.5*(rf_f0_0*rf_f0_0) + 0.5*(rf_f0_1*rf_f0_1) + 0.5))) {
+    if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(rf_f0_0*rf_f0_0)) + (0.5*(rf_f0_1*rf_f0_1)) + 0.5))) {
         return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) */
     }
 #ifdef THREE_FINGER_RAIL_MAX_COND_JBAR
-    if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_GUARD_TOL_COND * (0.5*(rf_f0_0*rf_f0_0) + 0.5*(rf_f0_1*rf_f0_1) + 0.5))) {
+    if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_GUARD_TOL_COND * ((0.5*(rf_f0_0*rf_f0_0)) + (0.5*(rf_f0_1*rf_f0_1)) + 0.5))) {
         return THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above THREE_FINGER_RAIL_MAX_COND_JBAR */
     }
 #endif
@@ -169,48 +173,51 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real xidot_o_f0 = iksum_f0*isp_o_f0*(qdot_f0_2 + w5);
     const three_finger_rail_real xidot_f_f0 = -6.666666666666667*sp_o_f0*xidot_o_f0;
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f0_0 = -c_theta*n_o_f0_0 + n_o_f0_1*s_theta;
-    const three_finger_rail_real nin_f0_1 = -c_theta*n_o_f0_1 - n_o_f0_0*s_theta;
+    const three_finger_rail_real nin_f0_0 = -(c_theta*n_o_f0_0) + (n_o_f0_1*s_theta);
+    const three_finger_rail_real nin_f0_1 = -(c_theta*n_o_f0_1) - (n_o_f0_0*s_theta);
     /* forward kinematics of finger f1 (CHS 3.7) */
-    three_finger_rail_real s_q_f1_2, c_q_f1_2;
+    three_finger_rail_real s_q_f1_2;
+    three_finger_rail_real c_q_f1_2;
     three_finger_rail_sincos(q_f1_2, &s_q_f1_2, &c_q_f1_2);
     /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
     /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_real s_o_f1;
+    three_finger_rail_real c_o_f1;
     three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
     const three_finger_rail_real dc_o_f1_1 = 0.35*c_o_f1;
-    const three_finger_rail_real sp2_o_f1 = 0.1275*(s_o_f1*s_o_f1) + 0.1225;
+    const three_finger_rail_real sp2_o_f1 = (0.1275*(s_o_f1*s_o_f1)) + 0.1225;
     const three_finger_rail_real sp_o_f1 = sqrt(sp2_o_f1);
     const three_finger_rail_real isp_o_f1 = (1.0/sp_o_f1);
     const three_finger_rail_real n_o_f1_0 = dc_o_f1_1*isp_o_f1;
     const three_finger_rail_real n_o_f1_1 = -dc_o_f1_0*isp_o_f1;
     const three_finger_rail_real kappa_o_f1 = 0.175*(isp_o_f1*isp_o_f1*isp_o_f1);
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f1, c_f_f1;
+    three_finger_rail_real s_f_f1;
+    three_finger_rail_real c_f_f1;
     three_finger_rail_sincos(xi_f_f1, &s_f_f1, &c_f_f1);
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
     const three_finger_rail_real dc_f_f1_0 = -c_f_f1_1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f1_0 = c_o_f1_0*c_theta - c_o_f1_1*s_theta;
-    const three_finger_rail_real ro_f1_1 = c_o_f1_0*s_theta + c_o_f1_1*c_theta;
+    const three_finger_rail_real ro_f1_0 = (c_o_f1_0*c_theta) - (c_o_f1_1*s_theta);
+    const three_finger_rail_real ro_f1_1 = (c_o_f1_0*s_theta) + (c_o_f1_1*c_theta);
     const three_finger_rail_real w9 = c_f_f1_0*c_q_f1_2;
-    const three_finger_rail_real rf_f1_0 = -c_f_f1_1*s_q_f1_2 + w9;
+    const three_finger_rail_real rf_f1_0 = -(c_f_f1_1*s_q_f1_2) + w9;
     const three_finger_rail_real w10 = c_f_f1_0*s_q_f1_2;
-    const three_finger_rail_real rf_f1_1 = c_f_f1_1*c_q_f1_2 + w10;
+    const three_finger_rail_real rf_f1_1 = (c_f_f1_1*c_q_f1_2) + w10;
     /* closed-form inverse: det(J-bar_f1), one reciprocal */
-    const three_finger_rail_real det_Jbar_f1 = dp_f1_j1_0_dq_f1_1*rf_f1_0 - 0.5*rf_f1_1;
-    if (!(fabs(det_Jbar_f1) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * (0.5*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1) + 0.5*(rf_f1_0*rf_f1_0) + 0.5*(rf_f1_1*rf_f1_1) + 0.125))) {
+    const three_finger_rail_real det_Jbar_f1 = (dp_f1_j1_0_dq_f1_1*rf_f1_0) - (0.5*rf_f1_1);
+    if (!(fabs(det_Jbar_f1) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1)) + (0.5*(rf_f1_0*rf_f1_0)) + (0.5*(rf_f1_1*rf_f1_1)) + 0.125))) {
         return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f1) */
     }
 #ifdef THREE_FINGER_RAIL_MAX_COND_JBAR
-    if (!(fabs(det_Jbar_f1) > THREE_FINGER_RAIL_GUARD_TOL_COND * (0.5*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1) + 0.5*(rf_f1_0*rf_f1_0) + 0.5*(rf_f1_1*rf_f1_1) + 0.125))) {
+    if (!(fabs(det_Jbar_f1) > THREE_FINGER_RAIL_GUARD_TOL_COND * ((0.5*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1)) + (0.5*(rf_f1_0*rf_f1_0)) + (0.5*(rf_f1_1*rf_f1_1)) + 0.125))) {
         return THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above THREE_FINGER_RAIL_MAX_COND_JBAR */
     }
 #endif
@@ -228,44 +235,47 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real xidot_o_f1 = iksum_f1*isp_o_f1*(qdot_f1_2 + w5);
     const three_finger_rail_real xidot_f_f1 = -6.666666666666667*sp_o_f1*xidot_o_f1;
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f1_0 = -c_theta*n_o_f1_0 + n_o_f1_1*s_theta;
-    const three_finger_rail_real nin_f1_1 = -c_theta*n_o_f1_1 - n_o_f1_0*s_theta;
+    const three_finger_rail_real nin_f1_0 = -(c_theta*n_o_f1_0) + (n_o_f1_1*s_theta);
+    const three_finger_rail_real nin_f1_1 = -(c_theta*n_o_f1_1) - (n_o_f1_0*s_theta);
     /* forward kinematics of finger f2 (CHS 3.7) */
-    three_finger_rail_real s_q_f2_2, c_q_f2_2;
+    three_finger_rail_real s_q_f2_2;
+    three_finger_rail_real c_q_f2_2;
     three_finger_rail_sincos(q_f2_2, &s_q_f2_2, &c_q_f2_2);
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_real s_o_f2;
+    three_finger_rail_real c_o_f2;
     three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
     const three_finger_rail_real dc_o_f2_1 = 0.35*c_o_f2;
-    const three_finger_rail_real sp2_o_f2 = 0.1275*(s_o_f2*s_o_f2) + 0.1225;
+    const three_finger_rail_real sp2_o_f2 = (0.1275*(s_o_f2*s_o_f2)) + 0.1225;
     const three_finger_rail_real sp_o_f2 = sqrt(sp2_o_f2);
     const three_finger_rail_real isp_o_f2 = (1.0/sp_o_f2);
     const three_finger_rail_real n_o_f2_0 = dc_o_f2_1*isp_o_f2;
     const three_finger_rail_real n_o_f2_1 = -dc_o_f2_0*isp_o_f2;
     const three_finger_rail_real kappa_o_f2 = 0.175*(isp_o_f2*isp_o_f2*isp_o_f2);
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f2, c_f_f2;
+    three_finger_rail_real s_f_f2;
+    three_finger_rail_real c_f_f2;
     three_finger_rail_sincos(xi_f_f2, &s_f_f2, &c_f_f2);
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
     const three_finger_rail_real dc_f_f2_0 = -c_f_f2_1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f2_0 = c_o_f2_0*c_theta - c_o_f2_1*s_theta;
-    const three_finger_rail_real ro_f2_1 = c_o_f2_0*s_theta + c_o_f2_1*c_theta;
+    const three_finger_rail_real ro_f2_0 = (c_o_f2_0*c_theta) - (c_o_f2_1*s_theta);
+    const three_finger_rail_real ro_f2_1 = (c_o_f2_0*s_theta) + (c_o_f2_1*c_theta);
     const three_finger_rail_real w14 = c_f_f2_0*c_q_f2_2;
-    const three_finger_rail_real rf_f2_0 = -c_f_f2_1*s_q_f2_2 + w14;
+    const three_finger_rail_real rf_f2_0 = -(c_f_f2_1*s_q_f2_2) + w14;
     const three_finger_rail_real w15 = c_f_f2_0*s_q_f2_2;
-    const three_finger_rail_real rf_f2_1 = c_f_f2_1*c_q_f2_2 + w15;
+    const three_finger_rail_real rf_f2_1 = (c_f_f2_1*c_q_f2_2) + w15;
     /* closed-form inverse: det(J-bar_f2), one reciprocal */
-    const three_finger_rail_real det_Jbar_f2 = dp_f2_j1_0_dq_f2_1*rf_f2_0 - 0.5*rf_f2_1;
-    if (!(fabs(det_Jbar_f2) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * (0.5*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1) + 0.5*(rf_f2_0*rf_f2_0) + 0.5*(rf_f2_1*rf_f2_1) + 0.125))) {
+    const three_finger_rail_real det_Jbar_f2 = (dp_f2_j1_0_dq_f2_1*rf_f2_0) - (0.5*rf_f2_1);
+    if (!(fabs(det_Jbar_f2) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1)) + (0.5*(rf_f2_0*rf_f2_0)) + (0.5*(rf_f2_1*rf_f2_1)) + 0.125))) {
         return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f2) */
     }
 #ifdef THREE_FINGER_RAIL_MAX_COND_JBAR
-    if (!(fabs(det_Jbar_f2) > THREE_FINGER_RAIL_GUARD_TOL_COND * (0.5*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1) + 0.5*(rf_f2_0*rf_f2_0) + 0.5*(rf_f2_1*rf_f2_1) + 0.125))) {
+    if (!(fabs(det_Jbar_f2) > THREE_FINGER_RAIL_GUARD_TOL_COND * ((0.5*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1)) + (0.5*(rf_f2_0*rf_f2_0)) + (0.5*(rf_f2_1*rf_f2_1)) + 0.125))) {
         return THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above THREE_FINGER_RAIL_MAX_COND_JBAR */
     }
 #endif
@@ -283,60 +293,60 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real xidot_o_f2 = iksum_f2*isp_o_f2*(qdot_f2_2 + w5);
     const three_finger_rail_real xidot_f_f2 = -6.666666666666667*sp_o_f2*xidot_o_f2;
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f2_0 = -c_theta*n_o_f2_0 + n_o_f2_1*s_theta;
-    const three_finger_rail_real nin_f2_1 = -c_theta*n_o_f2_1 - n_o_f2_0*s_theta;
+    const three_finger_rail_real nin_f2_0 = -(c_theta*n_o_f2_0) + (n_o_f2_1*s_theta);
+    const three_finger_rail_real nin_f2_1 = -(c_theta*n_o_f2_1) - (n_o_f2_0*s_theta);
     /* Gdot: chain rule through theta and the contact rates */
     const three_finger_rail_real dro_f0_0_dtheta = -ro_f0_1;
     const three_finger_rail_real dro_f1_0_dtheta = -ro_f1_1;
     const three_finger_rail_real dro_f2_0_dtheta = -ro_f2_1;
-    const three_finger_rail_real dro_f0_1_dxi_o_f0 = c_theta*dc_o_f0_1 + dc_o_f0_0*s_theta;
-    const three_finger_rail_real dro_f0_0_dxi_o_f0 = c_theta*dc_o_f0_0 - dc_o_f0_1*s_theta;
-    const three_finger_rail_real dro_f1_1_dxi_o_f1 = c_theta*dc_o_f1_1 + dc_o_f1_0*s_theta;
-    const three_finger_rail_real dro_f1_0_dxi_o_f1 = c_theta*dc_o_f1_0 - dc_o_f1_1*s_theta;
-    const three_finger_rail_real dro_f2_1_dxi_o_f2 = c_theta*dc_o_f2_1 + dc_o_f2_0*s_theta;
-    const three_finger_rail_real dro_f2_0_dxi_o_f2 = c_theta*dc_o_f2_0 - dc_o_f2_1*s_theta;
-    const three_finger_rail_real Gdot_2_0 = -dro_f0_1_dxi_o_f0*xidot_o_f0 - ro_f0_0*thetadot;
-    const three_finger_rail_real Gdot_2_1 = dro_f0_0_dtheta*thetadot + dro_f0_0_dxi_o_f0*xidot_o_f0;
-    const three_finger_rail_real Gdot_2_2 = -dro_f1_1_dxi_o_f1*xidot_o_f1 - ro_f1_0*thetadot;
-    const three_finger_rail_real Gdot_2_3 = dro_f1_0_dtheta*thetadot + dro_f1_0_dxi_o_f1*xidot_o_f1;
-    const three_finger_rail_real Gdot_2_4 = -dro_f2_1_dxi_o_f2*xidot_o_f2 - ro_f2_0*thetadot;
-    const three_finger_rail_real Gdot_2_5 = dro_f2_0_dtheta*thetadot + dro_f2_0_dxi_o_f2*xidot_o_f2;
+    const three_finger_rail_real dro_f0_1_dxi_o_f0 = (c_theta*dc_o_f0_1) + (dc_o_f0_0*s_theta);
+    const three_finger_rail_real dro_f0_0_dxi_o_f0 = (c_theta*dc_o_f0_0) - (dc_o_f0_1*s_theta);
+    const three_finger_rail_real dro_f1_1_dxi_o_f1 = (c_theta*dc_o_f1_1) + (dc_o_f1_0*s_theta);
+    const three_finger_rail_real dro_f1_0_dxi_o_f1 = (c_theta*dc_o_f1_0) - (dc_o_f1_1*s_theta);
+    const three_finger_rail_real dro_f2_1_dxi_o_f2 = (c_theta*dc_o_f2_1) + (dc_o_f2_0*s_theta);
+    const three_finger_rail_real dro_f2_0_dxi_o_f2 = (c_theta*dc_o_f2_0) - (dc_o_f2_1*s_theta);
+    const three_finger_rail_real Gdot_2_0 = -(dro_f0_1_dxi_o_f0*xidot_o_f0) - (ro_f0_0*thetadot);
+    const three_finger_rail_real Gdot_2_1 = (dro_f0_0_dtheta*thetadot) + (dro_f0_0_dxi_o_f0*xidot_o_f0);
+    const three_finger_rail_real Gdot_2_2 = -(dro_f1_1_dxi_o_f1*xidot_o_f1) - (ro_f1_0*thetadot);
+    const three_finger_rail_real Gdot_2_3 = (dro_f1_0_dtheta*thetadot) + (dro_f1_0_dxi_o_f1*xidot_o_f1);
+    const three_finger_rail_real Gdot_2_4 = -(dro_f2_1_dxi_o_f2*xidot_o_f2) - (ro_f2_0*thetadot);
+    const three_finger_rail_real Gdot_2_5 = (dro_f2_0_dtheta*thetadot) + (dro_f2_0_dxi_o_f2*xidot_o_f2);
     /* Jbardot: chain rule through q and the contact rates */
     const three_finger_rail_real drf_f0_0_dq_f0_2 = -rf_f0_1;
     const three_finger_rail_real drf_f1_0_dq_f1_2 = -rf_f1_1;
     const three_finger_rail_real drf_f2_0_dq_f2_2 = -rf_f2_1;
-    const three_finger_rail_real drf_f0_1_dxi_f_f0 = dc_f_f0_0*s_q_f0_2 + w2;
-    const three_finger_rail_real drf_f0_0_dxi_f_f0 = c_q_f0_2*dc_f_f0_0 - w3;
-    const three_finger_rail_real drf_f1_1_dxi_f_f1 = dc_f_f1_0*s_q_f1_2 + w9;
-    const three_finger_rail_real drf_f1_0_dxi_f_f1 = c_q_f1_2*dc_f_f1_0 - w10;
-    const three_finger_rail_real drf_f2_1_dxi_f_f2 = dc_f_f2_0*s_q_f2_2 + w14;
-    const three_finger_rail_real drf_f2_0_dxi_f_f2 = c_q_f2_2*dc_f_f2_0 - w15;
-    const three_finger_rail_real Jbardot_0_1 = -drf_f0_1_dxi_f_f0*xidot_f_f0 - qdot_f0_2*rf_f0_0;
-    const three_finger_rail_real Jbardot_1_1 = drf_f0_0_dq_f0_2*qdot_f0_2 + drf_f0_0_dxi_f_f0*xidot_f_f0;
-    const three_finger_rail_real Jbardot_2_3 = -drf_f1_1_dxi_f_f1*xidot_f_f1 - qdot_f1_2*rf_f1_0;
-    const three_finger_rail_real Jbardot_3_3 = drf_f1_0_dq_f1_2*qdot_f1_2 + drf_f1_0_dxi_f_f1*xidot_f_f1;
-    const three_finger_rail_real Jbardot_4_5 = -drf_f2_1_dxi_f_f2*xidot_f_f2 - qdot_f2_2*rf_f2_0;
-    const three_finger_rail_real Jbardot_5_5 = drf_f2_0_dq_f2_2*qdot_f2_2 + drf_f2_0_dxi_f_f2*xidot_f_f2;
+    const three_finger_rail_real drf_f0_1_dxi_f_f0 = (dc_f_f0_0*s_q_f0_2) + w2;
+    const three_finger_rail_real drf_f0_0_dxi_f_f0 = (c_q_f0_2*dc_f_f0_0) - w3;
+    const three_finger_rail_real drf_f1_1_dxi_f_f1 = (dc_f_f1_0*s_q_f1_2) + w9;
+    const three_finger_rail_real drf_f1_0_dxi_f_f1 = (c_q_f1_2*dc_f_f1_0) - w10;
+    const three_finger_rail_real drf_f2_1_dxi_f_f2 = (dc_f_f2_0*s_q_f2_2) + w14;
+    const three_finger_rail_real drf_f2_0_dxi_f_f2 = (c_q_f2_2*dc_f_f2_0) - w15;
+    const three_finger_rail_real Jbardot_0_1 = -(drf_f0_1_dxi_f_f0*xidot_f_f0) - (qdot_f0_2*rf_f0_0);
+    const three_finger_rail_real Jbardot_1_1 = (drf_f0_0_dq_f0_2*qdot_f0_2) + (drf_f0_0_dxi_f_f0*xidot_f_f0);
+    const three_finger_rail_real Jbardot_2_3 = -(drf_f1_1_dxi_f_f1*xidot_f_f1) - (qdot_f1_2*rf_f1_0);
+    const three_finger_rail_real Jbardot_3_3 = (drf_f1_0_dq_f1_2*qdot_f1_2) + (drf_f1_0_dxi_f_f1*xidot_f_f1);
+    const three_finger_rail_real Jbardot_4_5 = -(drf_f2_1_dxi_f_f2*xidot_f_f2) - (qdot_f2_2*rf_f2_0);
+    const three_finger_rail_real Jbardot_5_5 = (drf_f2_0_dq_f2_2*qdot_f2_2) + (drf_f2_0_dxi_f_f2*xidot_f_f2);
     /* b = Gdot^T Xdot - Jbardot qdot (CHS 4.9) */
-    const three_finger_rail_real b_0 = Gdot_2_0*thetadot - Jbardot_0_1*qdot_f0_2;
-    const three_finger_rail_real b_1 = Gdot_2_1*thetadot - Jbardot_1_1*qdot_f0_2;
-    const three_finger_rail_real b_2 = Gdot_2_2*thetadot - Jbardot_2_3*qdot_f1_2;
-    const three_finger_rail_real b_3 = Gdot_2_3*thetadot - Jbardot_3_3*qdot_f1_2;
-    const three_finger_rail_real b_4 = Gdot_2_4*thetadot - Jbardot_4_5*qdot_f2_2;
-    const three_finger_rail_real b_5 = Gdot_2_5*thetadot - Jbardot_5_5*qdot_f2_2;
+    const three_finger_rail_real b_0 = (Gdot_2_0*thetadot) - (Jbardot_0_1*qdot_f0_2);
+    const three_finger_rail_real b_1 = (Gdot_2_1*thetadot) - (Jbardot_1_1*qdot_f0_2);
+    const three_finger_rail_real b_2 = (Gdot_2_2*thetadot) - (Jbardot_2_3*qdot_f1_2);
+    const three_finger_rail_real b_3 = (Gdot_2_3*thetadot) - (Jbardot_3_3*qdot_f1_2);
+    const three_finger_rail_real b_4 = (Gdot_2_4*thetadot) - (Jbardot_4_5*qdot_f2_2);
+    const three_finger_rail_real b_5 = (Gdot_2_5*thetadot) - (Jbardot_5_5*qdot_f2_2);
     /* G G^T (3x3, symmetric) */
     const three_finger_rail_real GGt_0_2 = -ro_f0_1 - ro_f1_1 - ro_f2_1;
     const three_finger_rail_real GGt_1_2 = ro_f0_0 + ro_f1_0 + ro_f2_0;
     const three_finger_rail_real GGt_2_2 = (ro_f0_0*ro_f0_0) + (ro_f0_1*ro_f0_1) + (ro_f1_0*ro_f1_0) + (ro_f1_1*ro_f1_1) + (ro_f2_0*ro_f2_0) + (ro_f2_1*ro_f2_1);
-    const three_finger_rail_real w17 = -3*GGt_2_2;
+    const three_finger_rail_real w17 = -3.0*GGt_2_2;
     /* closed-form inverse by cofactors: det(G G^T), one reciprocal */
     const three_finger_rail_real cof_GGt_0_0 = -(GGt_1_2*GGt_1_2) - w17;
     const three_finger_rail_real cof_GGt_0_1 = GGt_0_2*GGt_1_2;
-    const three_finger_rail_real cof_GGt_0_2 = -3*GGt_0_2;
+    const three_finger_rail_real cof_GGt_0_2 = -3.0*GGt_0_2;
     const three_finger_rail_real cof_GGt_1_1 = -(GGt_0_2*GGt_0_2) - w17;
-    const three_finger_rail_real cof_GGt_1_2 = -3*GGt_1_2;
-    const three_finger_rail_real det_GGt = GGt_0_2*cof_GGt_0_2 + 3*cof_GGt_0_0;
-    if (!(fabs(det_GGt) > THREE_FINGER_RAIL_GUARD_TOL * (9*GGt_2_2))) {
+    const three_finger_rail_real cof_GGt_1_2 = -3.0*GGt_1_2;
+    const three_finger_rail_real det_GGt = (GGt_0_2*cof_GGt_0_2) + (3.0*cof_GGt_0_0);
+    if (!(fabs(det_GGt) > THREE_FINGER_RAIL_GUARD_TOL * (9.0*GGt_2_2))) {
         return THREE_FINGER_RAIL_ERR_SINGULAR_GRASP; /* det(G G^T) */
     }
     const three_finger_rail_real idet_GGt = (1.0/det_GGt);
@@ -345,26 +355,26 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real inv_GGt_0_2 = cof_GGt_0_2*idet_GGt;
     const three_finger_rail_real inv_GGt_1_1 = cof_GGt_1_1*idet_GGt;
     const three_finger_rail_real inv_GGt_1_2 = cof_GGt_1_2*idet_GGt;
-    const three_finger_rail_real inv_GGt_2_2 = 9*idet_GGt;
+    const three_finger_rail_real inv_GGt_2_2 = 9.0*idet_GGt;
     /* G^+ = G^T (G G^T)^-1 (CHS 4.3) */
-    const three_finger_rail_real Gp_0_0 = inv_GGt_0_0 - inv_GGt_0_2*ro_f0_1;
-    const three_finger_rail_real Gp_0_1 = inv_GGt_0_1 - inv_GGt_1_2*ro_f0_1;
-    const three_finger_rail_real Gp_0_2 = inv_GGt_0_2 - inv_GGt_2_2*ro_f0_1;
-    const three_finger_rail_real Gp_1_0 = inv_GGt_0_1 + inv_GGt_0_2*ro_f0_0;
-    const three_finger_rail_real Gp_1_1 = inv_GGt_1_1 + inv_GGt_1_2*ro_f0_0;
-    const three_finger_rail_real Gp_1_2 = inv_GGt_1_2 + inv_GGt_2_2*ro_f0_0;
-    const three_finger_rail_real Gp_2_0 = inv_GGt_0_0 - inv_GGt_0_2*ro_f1_1;
-    const three_finger_rail_real Gp_2_1 = inv_GGt_0_1 - inv_GGt_1_2*ro_f1_1;
-    const three_finger_rail_real Gp_2_2 = inv_GGt_0_2 - inv_GGt_2_2*ro_f1_1;
-    const three_finger_rail_real Gp_3_0 = inv_GGt_0_1 + inv_GGt_0_2*ro_f1_0;
-    const three_finger_rail_real Gp_3_1 = inv_GGt_1_1 + inv_GGt_1_2*ro_f1_0;
-    const three_finger_rail_real Gp_3_2 = inv_GGt_1_2 + inv_GGt_2_2*ro_f1_0;
-    const three_finger_rail_real Gp_4_0 = inv_GGt_0_0 - inv_GGt_0_2*ro_f2_1;
-    const three_finger_rail_real Gp_4_1 = inv_GGt_0_1 - inv_GGt_1_2*ro_f2_1;
-    const three_finger_rail_real Gp_4_2 = inv_GGt_0_2 - inv_GGt_2_2*ro_f2_1;
-    const three_finger_rail_real Gp_5_0 = inv_GGt_0_1 + inv_GGt_0_2*ro_f2_0;
-    const three_finger_rail_real Gp_5_1 = inv_GGt_1_1 + inv_GGt_1_2*ro_f2_0;
-    const three_finger_rail_real Gp_5_2 = inv_GGt_1_2 + inv_GGt_2_2*ro_f2_0;
+    const three_finger_rail_real Gp_0_0 = inv_GGt_0_0 - (inv_GGt_0_2*ro_f0_1);
+    const three_finger_rail_real Gp_0_1 = inv_GGt_0_1 - (inv_GGt_1_2*ro_f0_1);
+    const three_finger_rail_real Gp_0_2 = inv_GGt_0_2 - (inv_GGt_2_2*ro_f0_1);
+    const three_finger_rail_real Gp_1_0 = inv_GGt_0_1 + (inv_GGt_0_2*ro_f0_0);
+    const three_finger_rail_real Gp_1_1 = inv_GGt_1_1 + (inv_GGt_1_2*ro_f0_0);
+    const three_finger_rail_real Gp_1_2 = inv_GGt_1_2 + (inv_GGt_2_2*ro_f0_0);
+    const three_finger_rail_real Gp_2_0 = inv_GGt_0_0 - (inv_GGt_0_2*ro_f1_1);
+    const three_finger_rail_real Gp_2_1 = inv_GGt_0_1 - (inv_GGt_1_2*ro_f1_1);
+    const three_finger_rail_real Gp_2_2 = inv_GGt_0_2 - (inv_GGt_2_2*ro_f1_1);
+    const three_finger_rail_real Gp_3_0 = inv_GGt_0_1 + (inv_GGt_0_2*ro_f1_0);
+    const three_finger_rail_real Gp_3_1 = inv_GGt_1_1 + (inv_GGt_1_2*ro_f1_0);
+    const three_finger_rail_real Gp_3_2 = inv_GGt_1_2 + (inv_GGt_2_2*ro_f1_0);
+    const three_finger_rail_real Gp_4_0 = inv_GGt_0_0 - (inv_GGt_0_2*ro_f2_1);
+    const three_finger_rail_real Gp_4_1 = inv_GGt_0_1 - (inv_GGt_1_2*ro_f2_1);
+    const three_finger_rail_real Gp_4_2 = inv_GGt_0_2 - (inv_GGt_2_2*ro_f2_1);
+    const three_finger_rail_real Gp_5_0 = inv_GGt_0_1 + (inv_GGt_0_2*ro_f2_0);
+    const three_finger_rail_real Gp_5_1 = inv_GGt_1_1 + (inv_GGt_1_2*ro_f2_0);
+    const three_finger_rail_real Gp_5_2 = inv_GGt_1_2 + (inv_GGt_2_2*ro_f2_0);
     /* commanded object acceleration a = Xd_ddot + Kv Edot + Kp E, E = X_d - X (CHS 4.12) */
     const three_finger_rail_real E_0 = -x + x_d;
     const three_finger_rail_real E_1 = -y + y_d;
@@ -372,27 +382,27 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real Edot_0 = -xdot + xdot_d;
     const three_finger_rail_real Edot_1 = -ydot + ydot_d;
     const three_finger_rail_real Edot_2 = -thetadot + thetadot_d;
-    const three_finger_rail_real a_0 = E_0*kp + Edot_0*kv + xddot_d;
-    const three_finger_rail_real a_1 = E_1*kp + Edot_1*kv + yddot_d;
-    const three_finger_rail_real a_2 = E_2*kp + Edot_2*kv + thetaddot_d;
+    const three_finger_rail_real a_0 = (E_0*kp) + (Edot_0*kv) + xddot_d;
+    const three_finger_rail_real a_1 = (E_1*kp) + (Edot_1*kv) + yddot_d;
+    const three_finger_rail_real a_2 = (E_2*kp) + (Edot_2*kv) + thetaddot_d;
     /* manipulation force f_A = G^+ (M_o a - F_g) (CHS 4.3) */
     const three_finger_rail_real Fo_2 = 0.1*a_2;
-    const three_finger_rail_real fA_0 = Fo_2*Gp_0_2 + Gp_0_0*a_0 + Gp_0_1*a_1;
-    const three_finger_rail_real fA_1 = Fo_2*Gp_1_2 + Gp_1_0*a_0 + Gp_1_1*a_1;
-    const three_finger_rail_real fA_2 = Fo_2*Gp_2_2 + Gp_2_0*a_0 + Gp_2_1*a_1;
-    const three_finger_rail_real fA_3 = Fo_2*Gp_3_2 + Gp_3_0*a_0 + Gp_3_1*a_1;
-    const three_finger_rail_real fA_4 = Fo_2*Gp_4_2 + Gp_4_0*a_0 + Gp_4_1*a_1;
-    const three_finger_rail_real fA_5 = Fo_2*Gp_5_2 + Gp_5_0*a_0 + Gp_5_1*a_1;
+    const three_finger_rail_real fA_0 = (Fo_2*Gp_0_2) + (Gp_0_0*a_0) + (Gp_0_1*a_1);
+    const three_finger_rail_real fA_1 = (Fo_2*Gp_1_2) + (Gp_1_0*a_0) + (Gp_1_1*a_1);
+    const three_finger_rail_real fA_2 = (Fo_2*Gp_2_2) + (Gp_2_0*a_0) + (Gp_2_1*a_1);
+    const three_finger_rail_real fA_3 = (Fo_2*Gp_3_2) + (Gp_3_0*a_0) + (Gp_3_1*a_1);
+    const three_finger_rail_real fA_4 = (Fo_2*Gp_4_2) + (Gp_4_0*a_0) + (Gp_4_1*a_1);
+    const three_finger_rail_real fA_5 = (Fo_2*Gp_5_2) + (Gp_5_0*a_0) + (Gp_5_1*a_1);
     /* internal force f_N = grasp_force (I - G^+ G) f_normal (Section 5) */
     const three_finger_rail_real Gf_fNu_0 = nin_f0_0 + nin_f1_0 + nin_f2_0;
     const three_finger_rail_real Gf_fNu_1 = nin_f0_1 + nin_f1_1 + nin_f2_1;
-    const three_finger_rail_real Gf_fNu_2 = -nin_f0_0*ro_f0_1 + nin_f0_1*ro_f0_0 - nin_f1_0*ro_f1_1 + nin_f1_1*ro_f1_0 - nin_f2_0*ro_f2_1 + nin_f2_1*ro_f2_0;
-    const three_finger_rail_real fNu_0 = -Gf_fNu_0*Gp_0_0 - Gf_fNu_1*Gp_0_1 - Gf_fNu_2*Gp_0_2 + nin_f0_0;
-    const three_finger_rail_real fNu_1 = -Gf_fNu_0*Gp_1_0 - Gf_fNu_1*Gp_1_1 - Gf_fNu_2*Gp_1_2 + nin_f0_1;
-    const three_finger_rail_real fNu_2 = -Gf_fNu_0*Gp_2_0 - Gf_fNu_1*Gp_2_1 - Gf_fNu_2*Gp_2_2 + nin_f1_0;
-    const three_finger_rail_real fNu_3 = -Gf_fNu_0*Gp_3_0 - Gf_fNu_1*Gp_3_1 - Gf_fNu_2*Gp_3_2 + nin_f1_1;
-    const three_finger_rail_real fNu_4 = -Gf_fNu_0*Gp_4_0 - Gf_fNu_1*Gp_4_1 - Gf_fNu_2*Gp_4_2 + nin_f2_0;
-    const three_finger_rail_real fNu_5 = -Gf_fNu_0*Gp_5_0 - Gf_fNu_1*Gp_5_1 - Gf_fNu_2*Gp_5_2 + nin_f2_1;
+    const three_finger_rail_real Gf_fNu_2 = -(nin_f0_0*ro_f0_1) + (nin_f0_1*ro_f0_0) - (nin_f1_0*ro_f1_1) + (nin_f1_1*ro_f1_0) - (nin_f2_0*ro_f2_1) + (nin_f2_1*ro_f2_0);
+    const three_finger_rail_real fNu_0 = -(Gf_fNu_0*Gp_0_0) - (Gf_fNu_1*Gp_0_1) - (Gf_fNu_2*Gp_0_2) + nin_f0_0;
+    const three_finger_rail_real fNu_1 = -(Gf_fNu_0*Gp_1_0) - (Gf_fNu_1*Gp_1_1) - (Gf_fNu_2*Gp_1_2) + nin_f0_1;
+    const three_finger_rail_real fNu_2 = -(Gf_fNu_0*Gp_2_0) - (Gf_fNu_1*Gp_2_1) - (Gf_fNu_2*Gp_2_2) + nin_f1_0;
+    const three_finger_rail_real fNu_3 = -(Gf_fNu_0*Gp_3_0) - (Gf_fNu_1*Gp_3_1) - (Gf_fNu_2*Gp_3_2) + nin_f1_1;
+    const three_finger_rail_real fNu_4 = -(Gf_fNu_0*Gp_4_0) - (Gf_fNu_1*Gp_4_1) - (Gf_fNu_2*Gp_4_2) + nin_f2_0;
+    const three_finger_rail_real fNu_5 = -(Gf_fNu_0*Gp_5_0) - (Gf_fNu_1*Gp_5_1) - (Gf_fNu_2*Gp_5_2) + nin_f2_1;
     const three_finger_rail_real fN_0 = fNu_0*grasp_force;
     const three_finger_rail_real fN_1 = fNu_1*grasp_force;
     const three_finger_rail_real fN_2 = fNu_2*grasp_force;
@@ -406,25 +416,25 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real fc_3 = fA_3 + fN_3;
     const three_finger_rail_real fc_4 = fA_4 + fN_4;
     const three_finger_rail_real fc_5 = fA_5 + fN_5;
-    const three_finger_rail_real w18 = a_0 - a_2*ro_f0_1 + b_0;
+    const three_finger_rail_real w18 = a_0 - (a_2*ro_f0_1) + b_0;
     /* joint accelerations qdd_d = Jbar^-1 (G^T a + b) (CHS 4.10) */
-    const three_finger_rail_real qdd_d_0 = inv_Jbar_f0_0_0*w18 + inv_Jbar_f0_0_1*(a_1 + a_2*ro_f0_0 + b_1);
+    const three_finger_rail_real qdd_d_0 = (inv_Jbar_f0_0_0*w18) + (inv_Jbar_f0_0_1*(a_1 + (a_2*ro_f0_0) + b_1));
     const three_finger_rail_real qdd_d_1 = -idet_Jbar_f0*w18;
-    const three_finger_rail_real w19 = a_0 - a_2*ro_f1_1 + b_2;
-    const three_finger_rail_real w20 = a_1 + a_2*ro_f1_0 + b_3;
-    const three_finger_rail_real qdd_d_2 = inv_Jbar_f1_0_0*w19 + inv_Jbar_f1_0_1*w20;
-    const three_finger_rail_real qdd_d_3 = inv_Jbar_f1_1_0*w19 + inv_Jbar_f1_1_1*w20;
-    const three_finger_rail_real w21 = a_0 - a_2*ro_f2_1 + b_4;
-    const three_finger_rail_real w22 = a_1 + a_2*ro_f2_0 + b_5;
-    const three_finger_rail_real qdd_d_4 = inv_Jbar_f2_0_0*w21 + inv_Jbar_f2_0_1*w22;
-    const three_finger_rail_real qdd_d_5 = inv_Jbar_f2_1_0*w21 + inv_Jbar_f2_1_1*w22;
+    const three_finger_rail_real w19 = a_0 - (a_2*ro_f1_1) + b_2;
+    const three_finger_rail_real w20 = a_1 + (a_2*ro_f1_0) + b_3;
+    const three_finger_rail_real qdd_d_2 = (inv_Jbar_f1_0_0*w19) + (inv_Jbar_f1_0_1*w20);
+    const three_finger_rail_real qdd_d_3 = (inv_Jbar_f1_1_0*w19) + (inv_Jbar_f1_1_1*w20);
+    const three_finger_rail_real w21 = a_0 - (a_2*ro_f2_1) + b_4;
+    const three_finger_rail_real w22 = a_1 + (a_2*ro_f2_0) + b_5;
+    const three_finger_rail_real qdd_d_4 = (inv_Jbar_f2_0_0*w21) + (inv_Jbar_f2_0_1*w22);
+    const three_finger_rail_real qdd_d_5 = (inv_Jbar_f2_1_0*w21) + (inv_Jbar_f2_1_1*w22);
     /* tau = M qdd_d + N + Jbar^T f_c (ERRATA E1) */
-    const three_finger_rail_real tau_0 = fc_1 + 0.25*qdd_d_0;
-    const three_finger_rail_real tau_1 = -fc_0*rf_f0_1 + fc_1*rf_f0_0 + 0.0005625*qdd_d_1;
-    const three_finger_rail_real tau_2 = dp_f1_j1_0_dq_f1_1*fc_2 - 0.5*fc_3 + 0.25*qdd_d_2;
-    const three_finger_rail_real tau_3 = -fc_2*rf_f1_1 + fc_3*rf_f1_0 + 0.0005625*qdd_d_3;
-    const three_finger_rail_real tau_4 = dp_f2_j1_0_dq_f2_1*fc_4 - 0.5*fc_5 + 0.25*qdd_d_4;
-    const three_finger_rail_real tau_5 = -fc_4*rf_f2_1 + fc_5*rf_f2_0 + 0.0005625*qdd_d_5;
+    const three_finger_rail_real tau_0 = fc_1 + (0.25*qdd_d_0);
+    const three_finger_rail_real tau_1 = -(fc_0*rf_f0_1) + (fc_1*rf_f0_0) + (0.0005625*qdd_d_1);
+    const three_finger_rail_real tau_2 = (dp_f1_j1_0_dq_f1_1*fc_2) - (0.5*fc_3) + (0.25*qdd_d_2);
+    const three_finger_rail_real tau_3 = -(fc_2*rf_f1_1) + (fc_3*rf_f1_0) + (0.0005625*qdd_d_3);
+    const three_finger_rail_real tau_4 = (dp_f2_j1_0_dq_f2_1*fc_4) - (0.5*fc_5) + (0.25*qdd_d_4);
+    const three_finger_rail_real tau_5 = -(fc_4*rf_f2_1) + (fc_5*rf_f2_0) + (0.0005625*qdd_d_5);
     three_finger_rail_real tau_v[6];
     tau_v[0] = tau_0;
     tau_v[1] = tau_1;
@@ -489,38 +499,42 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real tau_f2_1 = tau[4];
     const three_finger_rail_real tau_f2_2 = tau[5];
     /* object orientation R_o */
-    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_real s_theta;
+    three_finger_rail_real c_theta;
     three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger f0 (CHS 3.7) */
-    three_finger_rail_real s_q_f0_2, c_q_f0_2;
+    three_finger_rail_real s_q_f0_2;
+    three_finger_rail_real c_q_f0_2;
     three_finger_rail_sincos(q_f0_2, &s_q_f0_2, &c_q_f0_2);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_real s_o_f0;
+    three_finger_rail_real c_o_f0;
     three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
     const three_finger_rail_real dc_o_f0_1 = 0.35*c_o_f0;
-    const three_finger_rail_real sp2_o_f0 = 0.1275*(s_o_f0*s_o_f0) + 0.1225;
+    const three_finger_rail_real sp2_o_f0 = (0.1275*(s_o_f0*s_o_f0)) + 0.1225;
     const three_finger_rail_real sp_o_f0 = sqrt(sp2_o_f0);
     const three_finger_rail_real isp_o_f0 = (1.0/sp_o_f0);
     const three_finger_rail_real kappa_o_f0 = 0.175*(isp_o_f0*isp_o_f0*isp_o_f0);
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f0, c_f_f0;
+    three_finger_rail_real s_f_f0;
+    three_finger_rail_real c_f_f0;
     three_finger_rail_sincos(xi_f_f0, &s_f_f0, &c_f_f0);
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
     const three_finger_rail_real dc_f_f0_0 = -c_f_f0_1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f0_0 = c_o_f0_0*c_theta - c_o_f0_1*s_theta;
-    const three_finger_rail_real ro_f0_1 = c_o_f0_0*s_theta + c_o_f0_1*c_theta;
+    const three_finger_rail_real ro_f0_0 = (c_o_f0_0*c_theta) - (c_o_f0_1*s_theta);
+    const three_finger_rail_real ro_f0_1 = (c_o_f0_0*s_theta) + (c_o_f0_1*c_theta);
     const three_finger_rail_real w2 = c_f_f0_0*c_q_f0_2;
-    const three_finger_rail_real rf_f0_0 = -c_f_f0_1*s_q_f0_2 + w2;
+    const three_finger_rail_real rf_f0_0 = -(c_f_f0_1*s_q_f0_2) + w2;
     const three_finger_rail_real w3 = c_f_f0_0*s_q_f0_2;
-    const three_finger_rail_real rf_f0_1 = c_f_f0_1*c_q_f0_2 + w3;
+    const three_finger_rail_real rf_f0_1 = (c_f_f0_1*c_q_f0_2) + w3;
     /* closed-form inverse: det(J-bar_f0), one reciprocal */
     const three_finger_rail_real det_Jbar_f0 = rf_f0_1;
-    if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * (0.5*(rf_f0_0*rf_f0_0) + 0.5*(rf_f0_1*rf_f0_1) + 0.5))) {
+    if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(rf_f0_0*rf_f0_0)) + (0.5*(rf_f0_1*rf_f0_1)) + 0.5))) {
         return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) */
     }
     const three_finger_rail_real idet_Jbar_f0 = (1.0/det_Jbar_f0);
@@ -536,39 +550,42 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real xidot_o_f0 = iksum_f0*isp_o_f0*(qdot_f0_2 + w5);
     const three_finger_rail_real xidot_f_f0 = -6.666666666666667*sp_o_f0*xidot_o_f0;
     /* forward kinematics of finger f1 (CHS 3.7) */
-    three_finger_rail_real s_q_f1_2, c_q_f1_2;
+    three_finger_rail_real s_q_f1_2;
+    three_finger_rail_real c_q_f1_2;
     three_finger_rail_sincos(q_f1_2, &s_q_f1_2, &c_q_f1_2);
     /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
     /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_real s_o_f1;
+    three_finger_rail_real c_o_f1;
     three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
     const three_finger_rail_real dc_o_f1_1 = 0.35*c_o_f1;
-    const three_finger_rail_real sp2_o_f1 = 0.1275*(s_o_f1*s_o_f1) + 0.1225;
+    const three_finger_rail_real sp2_o_f1 = (0.1275*(s_o_f1*s_o_f1)) + 0.1225;
     const three_finger_rail_real sp_o_f1 = sqrt(sp2_o_f1);
     const three_finger_rail_real isp_o_f1 = (1.0/sp_o_f1);
     const three_finger_rail_real kappa_o_f1 = 0.175*(isp_o_f1*isp_o_f1*isp_o_f1);
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f1, c_f_f1;
+    three_finger_rail_real s_f_f1;
+    three_finger_rail_real c_f_f1;
     three_finger_rail_sincos(xi_f_f1, &s_f_f1, &c_f_f1);
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
     const three_finger_rail_real dc_f_f1_0 = -c_f_f1_1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f1_0 = c_o_f1_0*c_theta - c_o_f1_1*s_theta;
-    const three_finger_rail_real ro_f1_1 = c_o_f1_0*s_theta + c_o_f1_1*c_theta;
+    const three_finger_rail_real ro_f1_0 = (c_o_f1_0*c_theta) - (c_o_f1_1*s_theta);
+    const three_finger_rail_real ro_f1_1 = (c_o_f1_0*s_theta) + (c_o_f1_1*c_theta);
     const three_finger_rail_real w9 = c_f_f1_0*c_q_f1_2;
-    const three_finger_rail_real rf_f1_0 = -c_f_f1_1*s_q_f1_2 + w9;
+    const three_finger_rail_real rf_f1_0 = -(c_f_f1_1*s_q_f1_2) + w9;
     const three_finger_rail_real w10 = c_f_f1_0*s_q_f1_2;
-    const three_finger_rail_real rf_f1_1 = c_f_f1_1*c_q_f1_2 + w10;
+    const three_finger_rail_real rf_f1_1 = (c_f_f1_1*c_q_f1_2) + w10;
     /* closed-form inverse: det(J-bar_f1), one reciprocal */
-    const three_finger_rail_real det_Jbar_f1 = dp_f1_j1_0_dq_f1_1*rf_f1_0 - 0.5*rf_f1_1;
-    if (!(fabs(det_Jbar_f1) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * (0.5*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1) + 0.5*(rf_f1_0*rf_f1_0) + 0.5*(rf_f1_1*rf_f1_1) + 0.125))) {
+    const three_finger_rail_real det_Jbar_f1 = (dp_f1_j1_0_dq_f1_1*rf_f1_0) - (0.5*rf_f1_1);
+    if (!(fabs(det_Jbar_f1) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1)) + (0.5*(rf_f1_0*rf_f1_0)) + (0.5*(rf_f1_1*rf_f1_1)) + 0.125))) {
         return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f1) */
     }
     const three_finger_rail_real idet_Jbar_f1 = (1.0/det_Jbar_f1);
@@ -585,35 +602,38 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real xidot_o_f1 = iksum_f1*isp_o_f1*(qdot_f1_2 + w5);
     const three_finger_rail_real xidot_f_f1 = -6.666666666666667*sp_o_f1*xidot_o_f1;
     /* forward kinematics of finger f2 (CHS 3.7) */
-    three_finger_rail_real s_q_f2_2, c_q_f2_2;
+    three_finger_rail_real s_q_f2_2;
+    three_finger_rail_real c_q_f2_2;
     three_finger_rail_sincos(q_f2_2, &s_q_f2_2, &c_q_f2_2);
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_real s_o_f2;
+    three_finger_rail_real c_o_f2;
     three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
     const three_finger_rail_real dc_o_f2_1 = 0.35*c_o_f2;
-    const three_finger_rail_real sp2_o_f2 = 0.1275*(s_o_f2*s_o_f2) + 0.1225;
+    const three_finger_rail_real sp2_o_f2 = (0.1275*(s_o_f2*s_o_f2)) + 0.1225;
     const three_finger_rail_real sp_o_f2 = sqrt(sp2_o_f2);
     const three_finger_rail_real isp_o_f2 = (1.0/sp_o_f2);
     const three_finger_rail_real kappa_o_f2 = 0.175*(isp_o_f2*isp_o_f2*isp_o_f2);
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f2, c_f_f2;
+    three_finger_rail_real s_f_f2;
+    three_finger_rail_real c_f_f2;
     three_finger_rail_sincos(xi_f_f2, &s_f_f2, &c_f_f2);
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
     const three_finger_rail_real dc_f_f2_0 = -c_f_f2_1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f2_0 = c_o_f2_0*c_theta - c_o_f2_1*s_theta;
-    const three_finger_rail_real ro_f2_1 = c_o_f2_0*s_theta + c_o_f2_1*c_theta;
+    const three_finger_rail_real ro_f2_0 = (c_o_f2_0*c_theta) - (c_o_f2_1*s_theta);
+    const three_finger_rail_real ro_f2_1 = (c_o_f2_0*s_theta) + (c_o_f2_1*c_theta);
     const three_finger_rail_real w14 = c_f_f2_0*c_q_f2_2;
-    const three_finger_rail_real rf_f2_0 = -c_f_f2_1*s_q_f2_2 + w14;
+    const three_finger_rail_real rf_f2_0 = -(c_f_f2_1*s_q_f2_2) + w14;
     const three_finger_rail_real w15 = c_f_f2_0*s_q_f2_2;
-    const three_finger_rail_real rf_f2_1 = c_f_f2_1*c_q_f2_2 + w15;
+    const three_finger_rail_real rf_f2_1 = (c_f_f2_1*c_q_f2_2) + w15;
     /* closed-form inverse: det(J-bar_f2), one reciprocal */
-    const three_finger_rail_real det_Jbar_f2 = dp_f2_j1_0_dq_f2_1*rf_f2_0 - 0.5*rf_f2_1;
-    if (!(fabs(det_Jbar_f2) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * (0.5*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1) + 0.5*(rf_f2_0*rf_f2_0) + 0.5*(rf_f2_1*rf_f2_1) + 0.125))) {
+    const three_finger_rail_real det_Jbar_f2 = (dp_f2_j1_0_dq_f2_1*rf_f2_0) - (0.5*rf_f2_1);
+    if (!(fabs(det_Jbar_f2) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1)) + (0.5*(rf_f2_0*rf_f2_0)) + (0.5*(rf_f2_1*rf_f2_1)) + 0.125))) {
         return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f2) */
     }
     const three_finger_rail_real idet_Jbar_f2 = (1.0/det_Jbar_f2);
@@ -633,88 +653,88 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real dro_f0_0_dtheta = -ro_f0_1;
     const three_finger_rail_real dro_f1_0_dtheta = -ro_f1_1;
     const three_finger_rail_real dro_f2_0_dtheta = -ro_f2_1;
-    const three_finger_rail_real dro_f0_1_dxi_o_f0 = c_theta*dc_o_f0_1 + dc_o_f0_0*s_theta;
-    const three_finger_rail_real dro_f0_0_dxi_o_f0 = c_theta*dc_o_f0_0 - dc_o_f0_1*s_theta;
-    const three_finger_rail_real dro_f1_1_dxi_o_f1 = c_theta*dc_o_f1_1 + dc_o_f1_0*s_theta;
-    const three_finger_rail_real dro_f1_0_dxi_o_f1 = c_theta*dc_o_f1_0 - dc_o_f1_1*s_theta;
-    const three_finger_rail_real dro_f2_1_dxi_o_f2 = c_theta*dc_o_f2_1 + dc_o_f2_0*s_theta;
-    const three_finger_rail_real dro_f2_0_dxi_o_f2 = c_theta*dc_o_f2_0 - dc_o_f2_1*s_theta;
-    const three_finger_rail_real Gdot_2_0 = -dro_f0_1_dxi_o_f0*xidot_o_f0 - ro_f0_0*thetadot;
-    const three_finger_rail_real Gdot_2_1 = dro_f0_0_dtheta*thetadot + dro_f0_0_dxi_o_f0*xidot_o_f0;
-    const three_finger_rail_real Gdot_2_2 = -dro_f1_1_dxi_o_f1*xidot_o_f1 - ro_f1_0*thetadot;
-    const three_finger_rail_real Gdot_2_3 = dro_f1_0_dtheta*thetadot + dro_f1_0_dxi_o_f1*xidot_o_f1;
-    const three_finger_rail_real Gdot_2_4 = -dro_f2_1_dxi_o_f2*xidot_o_f2 - ro_f2_0*thetadot;
-    const three_finger_rail_real Gdot_2_5 = dro_f2_0_dtheta*thetadot + dro_f2_0_dxi_o_f2*xidot_o_f2;
+    const three_finger_rail_real dro_f0_1_dxi_o_f0 = (c_theta*dc_o_f0_1) + (dc_o_f0_0*s_theta);
+    const three_finger_rail_real dro_f0_0_dxi_o_f0 = (c_theta*dc_o_f0_0) - (dc_o_f0_1*s_theta);
+    const three_finger_rail_real dro_f1_1_dxi_o_f1 = (c_theta*dc_o_f1_1) + (dc_o_f1_0*s_theta);
+    const three_finger_rail_real dro_f1_0_dxi_o_f1 = (c_theta*dc_o_f1_0) - (dc_o_f1_1*s_theta);
+    const three_finger_rail_real dro_f2_1_dxi_o_f2 = (c_theta*dc_o_f2_1) + (dc_o_f2_0*s_theta);
+    const three_finger_rail_real dro_f2_0_dxi_o_f2 = (c_theta*dc_o_f2_0) - (dc_o_f2_1*s_theta);
+    const three_finger_rail_real Gdot_2_0 = -(dro_f0_1_dxi_o_f0*xidot_o_f0) - (ro_f0_0*thetadot);
+    const three_finger_rail_real Gdot_2_1 = (dro_f0_0_dtheta*thetadot) + (dro_f0_0_dxi_o_f0*xidot_o_f0);
+    const three_finger_rail_real Gdot_2_2 = -(dro_f1_1_dxi_o_f1*xidot_o_f1) - (ro_f1_0*thetadot);
+    const three_finger_rail_real Gdot_2_3 = (dro_f1_0_dtheta*thetadot) + (dro_f1_0_dxi_o_f1*xidot_o_f1);
+    const three_finger_rail_real Gdot_2_4 = -(dro_f2_1_dxi_o_f2*xidot_o_f2) - (ro_f2_0*thetadot);
+    const three_finger_rail_real Gdot_2_5 = (dro_f2_0_dtheta*thetadot) + (dro_f2_0_dxi_o_f2*xidot_o_f2);
     /* Jbardot: chain rule through q and the contact rates */
     const three_finger_rail_real drf_f0_0_dq_f0_2 = -rf_f0_1;
     const three_finger_rail_real drf_f1_0_dq_f1_2 = -rf_f1_1;
     const three_finger_rail_real drf_f2_0_dq_f2_2 = -rf_f2_1;
-    const three_finger_rail_real drf_f0_1_dxi_f_f0 = dc_f_f0_0*s_q_f0_2 + w2;
-    const three_finger_rail_real drf_f0_0_dxi_f_f0 = c_q_f0_2*dc_f_f0_0 - w3;
-    const three_finger_rail_real drf_f1_1_dxi_f_f1 = dc_f_f1_0*s_q_f1_2 + w9;
-    const three_finger_rail_real drf_f1_0_dxi_f_f1 = c_q_f1_2*dc_f_f1_0 - w10;
-    const three_finger_rail_real drf_f2_1_dxi_f_f2 = dc_f_f2_0*s_q_f2_2 + w14;
-    const three_finger_rail_real drf_f2_0_dxi_f_f2 = c_q_f2_2*dc_f_f2_0 - w15;
-    const three_finger_rail_real Jbardot_0_1 = -drf_f0_1_dxi_f_f0*xidot_f_f0 - qdot_f0_2*rf_f0_0;
-    const three_finger_rail_real Jbardot_1_1 = drf_f0_0_dq_f0_2*qdot_f0_2 + drf_f0_0_dxi_f_f0*xidot_f_f0;
-    const three_finger_rail_real Jbardot_2_3 = -drf_f1_1_dxi_f_f1*xidot_f_f1 - qdot_f1_2*rf_f1_0;
-    const three_finger_rail_real Jbardot_3_3 = drf_f1_0_dq_f1_2*qdot_f1_2 + drf_f1_0_dxi_f_f1*xidot_f_f1;
-    const three_finger_rail_real Jbardot_4_5 = -drf_f2_1_dxi_f_f2*xidot_f_f2 - qdot_f2_2*rf_f2_0;
-    const three_finger_rail_real Jbardot_5_5 = drf_f2_0_dq_f2_2*qdot_f2_2 + drf_f2_0_dxi_f_f2*xidot_f_f2;
+    const three_finger_rail_real drf_f0_1_dxi_f_f0 = (dc_f_f0_0*s_q_f0_2) + w2;
+    const three_finger_rail_real drf_f0_0_dxi_f_f0 = (c_q_f0_2*dc_f_f0_0) - w3;
+    const three_finger_rail_real drf_f1_1_dxi_f_f1 = (dc_f_f1_0*s_q_f1_2) + w9;
+    const three_finger_rail_real drf_f1_0_dxi_f_f1 = (c_q_f1_2*dc_f_f1_0) - w10;
+    const three_finger_rail_real drf_f2_1_dxi_f_f2 = (dc_f_f2_0*s_q_f2_2) + w14;
+    const three_finger_rail_real drf_f2_0_dxi_f_f2 = (c_q_f2_2*dc_f_f2_0) - w15;
+    const three_finger_rail_real Jbardot_0_1 = -(drf_f0_1_dxi_f_f0*xidot_f_f0) - (qdot_f0_2*rf_f0_0);
+    const three_finger_rail_real Jbardot_1_1 = (drf_f0_0_dq_f0_2*qdot_f0_2) + (drf_f0_0_dxi_f_f0*xidot_f_f0);
+    const three_finger_rail_real Jbardot_2_3 = -(drf_f1_1_dxi_f_f1*xidot_f_f1) - (qdot_f1_2*rf_f1_0);
+    const three_finger_rail_real Jbardot_3_3 = (drf_f1_0_dq_f1_2*qdot_f1_2) + (drf_f1_0_dxi_f_f1*xidot_f_f1);
+    const three_finger_rail_real Jbardot_4_5 = -(drf_f2_1_dxi_f_f2*xidot_f_f2) - (qdot_f2_2*rf_f2_0);
+    const three_finger_rail_real Jbardot_5_5 = (drf_f2_0_dq_f2_2*qdot_f2_2) + (drf_f2_0_dxi_f_f2*xidot_f_f2);
     /* b = Gdot^T Xdot - Jbardot qdot (CHS 4.9) */
-    const three_finger_rail_real b_0 = Gdot_2_0*thetadot - Jbardot_0_1*qdot_f0_2;
-    const three_finger_rail_real b_1 = Gdot_2_1*thetadot - Jbardot_1_1*qdot_f0_2;
-    const three_finger_rail_real b_2 = Gdot_2_2*thetadot - Jbardot_2_3*qdot_f1_2;
-    const three_finger_rail_real b_3 = Gdot_2_3*thetadot - Jbardot_3_3*qdot_f1_2;
-    const three_finger_rail_real b_4 = Gdot_2_4*thetadot - Jbardot_4_5*qdot_f2_2;
-    const three_finger_rail_real b_5 = Gdot_2_5*thetadot - Jbardot_5_5*qdot_f2_2;
+    const three_finger_rail_real b_0 = (Gdot_2_0*thetadot) - (Jbardot_0_1*qdot_f0_2);
+    const three_finger_rail_real b_1 = (Gdot_2_1*thetadot) - (Jbardot_1_1*qdot_f0_2);
+    const three_finger_rail_real b_2 = (Gdot_2_2*thetadot) - (Jbardot_2_3*qdot_f1_2);
+    const three_finger_rail_real b_3 = (Gdot_2_3*thetadot) - (Jbardot_3_3*qdot_f1_2);
+    const three_finger_rail_real b_4 = (Gdot_2_4*thetadot) - (Jbardot_4_5*qdot_f2_2);
+    const three_finger_rail_real b_5 = (Gdot_2_5*thetadot) - (Jbardot_5_5*qdot_f2_2);
     /* Mc = Jbar^-T M Jbar^-1 and gc = Jbar^-T (tau - N - M Jbar^-1 b) */
-    const three_finger_rail_real Mc_0_0 = 0.0005625*(idet_Jbar_f0*idet_Jbar_f0) + 0.25*(inv_Jbar_f0_0_0*inv_Jbar_f0_0_0);
+    const three_finger_rail_real Mc_0_0 = (0.0005625*(idet_Jbar_f0*idet_Jbar_f0)) + (0.25*(inv_Jbar_f0_0_0*inv_Jbar_f0_0_0));
     const three_finger_rail_real w17 = 0.25*inv_Jbar_f0_0_0;
     const three_finger_rail_real Mc_0_1 = inv_Jbar_f0_0_1*w17;
     const three_finger_rail_real Mc_1_1 = 0.25*(inv_Jbar_f0_0_1*inv_Jbar_f0_0_1);
-    const three_finger_rail_real Mc_2_2 = 0.25*(inv_Jbar_f1_0_0*inv_Jbar_f1_0_0) + 0.0005625*(inv_Jbar_f1_1_0*inv_Jbar_f1_1_0);
+    const three_finger_rail_real Mc_2_2 = (0.25*(inv_Jbar_f1_0_0*inv_Jbar_f1_0_0)) + (0.0005625*(inv_Jbar_f1_1_0*inv_Jbar_f1_1_0));
     const three_finger_rail_real w18 = 0.25*inv_Jbar_f1_0_0;
     const three_finger_rail_real w19 = 0.0005625*inv_Jbar_f1_1_0;
-    const three_finger_rail_real Mc_2_3 = inv_Jbar_f1_0_1*w18 + inv_Jbar_f1_1_1*w19;
-    const three_finger_rail_real Mc_3_3 = 0.25*(inv_Jbar_f1_0_1*inv_Jbar_f1_0_1) + 0.0005625*(inv_Jbar_f1_1_1*inv_Jbar_f1_1_1);
-    const three_finger_rail_real Mc_4_4 = 0.25*(inv_Jbar_f2_0_0*inv_Jbar_f2_0_0) + 0.0005625*(inv_Jbar_f2_1_0*inv_Jbar_f2_1_0);
+    const three_finger_rail_real Mc_2_3 = (inv_Jbar_f1_0_1*w18) + (inv_Jbar_f1_1_1*w19);
+    const three_finger_rail_real Mc_3_3 = (0.25*(inv_Jbar_f1_0_1*inv_Jbar_f1_0_1)) + (0.0005625*(inv_Jbar_f1_1_1*inv_Jbar_f1_1_1));
+    const three_finger_rail_real Mc_4_4 = (0.25*(inv_Jbar_f2_0_0*inv_Jbar_f2_0_0)) + (0.0005625*(inv_Jbar_f2_1_0*inv_Jbar_f2_1_0));
     const three_finger_rail_real w20 = 0.25*inv_Jbar_f2_0_0;
     const three_finger_rail_real w21 = 0.0005625*inv_Jbar_f2_1_0;
-    const three_finger_rail_real Mc_4_5 = inv_Jbar_f2_0_1*w20 + inv_Jbar_f2_1_1*w21;
-    const three_finger_rail_real Mc_5_5 = 0.25*(inv_Jbar_f2_0_1*inv_Jbar_f2_0_1) + 0.0005625*(inv_Jbar_f2_1_1*inv_Jbar_f2_1_1);
-    const three_finger_rail_real w22 = -b_0*w17 - 0.25*b_1*inv_Jbar_f0_0_1 + tau_f0_1;
-    const three_finger_rail_real gc_0 = -idet_Jbar_f0*(0.0005625*b_0*idet_Jbar_f0 + tau_f0_2) + inv_Jbar_f0_0_0*w22;
+    const three_finger_rail_real Mc_4_5 = (inv_Jbar_f2_0_1*w20) + (inv_Jbar_f2_1_1*w21);
+    const three_finger_rail_real Mc_5_5 = (0.25*(inv_Jbar_f2_0_1*inv_Jbar_f2_0_1)) + (0.0005625*(inv_Jbar_f2_1_1*inv_Jbar_f2_1_1));
+    const three_finger_rail_real w22 = -(b_0*w17) - (0.25*b_1*inv_Jbar_f0_0_1) + tau_f0_1;
+    const three_finger_rail_real gc_0 = -(idet_Jbar_f0*((0.0005625*b_0*idet_Jbar_f0) + tau_f0_2)) + (inv_Jbar_f0_0_0*w22);
     const three_finger_rail_real gc_1 = inv_Jbar_f0_0_1*w22;
-    const three_finger_rail_real w23 = -b_2*w18 - 0.25*b_3*inv_Jbar_f1_0_1 + tau_f1_1;
-    const three_finger_rail_real w24 = -b_2*w19 - 0.0005625*b_3*inv_Jbar_f1_1_1 + tau_f1_2;
-    const three_finger_rail_real gc_2 = inv_Jbar_f1_0_0*w23 + inv_Jbar_f1_1_0*w24;
-    const three_finger_rail_real gc_3 = inv_Jbar_f1_0_1*w23 + inv_Jbar_f1_1_1*w24;
-    const three_finger_rail_real w25 = -b_4*w20 - 0.25*b_5*inv_Jbar_f2_0_1 + tau_f2_1;
-    const three_finger_rail_real w26 = -b_4*w21 - 0.0005625*b_5*inv_Jbar_f2_1_1 + tau_f2_2;
-    const three_finger_rail_real gc_4 = inv_Jbar_f2_0_0*w25 + inv_Jbar_f2_1_0*w26;
-    const three_finger_rail_real gc_5 = inv_Jbar_f2_0_1*w25 + inv_Jbar_f2_1_1*w26;
+    const three_finger_rail_real w23 = -(b_2*w18) - (0.25*b_3*inv_Jbar_f1_0_1) + tau_f1_1;
+    const three_finger_rail_real w24 = -(b_2*w19) - (0.0005625*b_3*inv_Jbar_f1_1_1) + tau_f1_2;
+    const three_finger_rail_real gc_2 = (inv_Jbar_f1_0_0*w23) + (inv_Jbar_f1_1_0*w24);
+    const three_finger_rail_real gc_3 = (inv_Jbar_f1_0_1*w23) + (inv_Jbar_f1_1_1*w24);
+    const three_finger_rail_real w25 = -(b_4*w20) - (0.25*b_5*inv_Jbar_f2_0_1) + tau_f2_1;
+    const three_finger_rail_real w26 = -(b_4*w21) - (0.0005625*b_5*inv_Jbar_f2_1_1) + tau_f2_2;
+    const three_finger_rail_real gc_4 = (inv_Jbar_f2_0_0*w25) + (inv_Jbar_f2_1_0*w26);
+    const three_finger_rail_real gc_5 = (inv_Jbar_f2_0_1*w25) + (inv_Jbar_f2_1_1*w26);
     /* M_o + G Mc G^T (3x3) */
-    const three_finger_rail_real Aeff_0_0 = Mc_0_0 + Mc_2_2 + Mc_4_4 + 1;
+    const three_finger_rail_real Aeff_0_0 = Mc_0_0 + Mc_2_2 + Mc_4_4 + 1.0;
     const three_finger_rail_real Aeff_0_1 = Mc_0_1 + Mc_2_3 + Mc_4_5;
-    const three_finger_rail_real w27 = Mc_0_0*ro_f0_1 - Mc_0_1*ro_f0_0;
-    const three_finger_rail_real w28 = Mc_2_2*ro_f1_1 - Mc_2_3*ro_f1_0;
-    const three_finger_rail_real w29 = Mc_4_4*ro_f2_1 - Mc_4_5*ro_f2_0;
+    const three_finger_rail_real w27 = (Mc_0_0*ro_f0_1) - (Mc_0_1*ro_f0_0);
+    const three_finger_rail_real w28 = (Mc_2_2*ro_f1_1) - (Mc_2_3*ro_f1_0);
+    const three_finger_rail_real w29 = (Mc_4_4*ro_f2_1) - (Mc_4_5*ro_f2_0);
     const three_finger_rail_real Aeff_0_2 = -w27 - w28 - w29;
-    const three_finger_rail_real Aeff_1_1 = Mc_1_1 + Mc_3_3 + Mc_5_5 + 1;
-    const three_finger_rail_real w30 = Mc_0_1*ro_f0_1 - Mc_1_1*ro_f0_0;
-    const three_finger_rail_real w31 = Mc_2_3*ro_f1_1 - Mc_3_3*ro_f1_0;
-    const three_finger_rail_real w32 = Mc_4_5*ro_f2_1 - Mc_5_5*ro_f2_0;
+    const three_finger_rail_real Aeff_1_1 = Mc_1_1 + Mc_3_3 + Mc_5_5 + 1.0;
+    const three_finger_rail_real w30 = (Mc_0_1*ro_f0_1) - (Mc_1_1*ro_f0_0);
+    const three_finger_rail_real w31 = (Mc_2_3*ro_f1_1) - (Mc_3_3*ro_f1_0);
+    const three_finger_rail_real w32 = (Mc_4_5*ro_f2_1) - (Mc_5_5*ro_f2_0);
     const three_finger_rail_real Aeff_1_2 = -w30 - w31 - w32;
-    const three_finger_rail_real Aeff_2_2 = -ro_f0_0*w30 + ro_f0_1*w27 - ro_f1_0*w31 + ro_f1_1*w28 - ro_f2_0*w32 + ro_f2_1*w29 + 0.1;
+    const three_finger_rail_real Aeff_2_2 = -(ro_f0_0*w30) + (ro_f0_1*w27) - (ro_f1_0*w31) + (ro_f1_1*w28) - (ro_f2_0*w32) + (ro_f2_1*w29) + 0.1;
     /* closed-form inverse by cofactors: det(M_o + G Mc G^T), one reciprocal */
-    const three_finger_rail_real cof_Aeff_0_0 = Aeff_1_1*Aeff_2_2 - (Aeff_1_2*Aeff_1_2);
-    const three_finger_rail_real cof_Aeff_0_1 = -Aeff_0_1*Aeff_2_2 + Aeff_0_2*Aeff_1_2;
-    const three_finger_rail_real cof_Aeff_0_2 = Aeff_0_1*Aeff_1_2 - Aeff_0_2*Aeff_1_1;
-    const three_finger_rail_real cof_Aeff_1_1 = Aeff_0_0*Aeff_2_2 - (Aeff_0_2*Aeff_0_2);
-    const three_finger_rail_real cof_Aeff_1_2 = -Aeff_0_0*Aeff_1_2 + Aeff_0_1*Aeff_0_2;
-    const three_finger_rail_real cof_Aeff_2_2 = Aeff_0_0*Aeff_1_1 - (Aeff_0_1*Aeff_0_1);
-    const three_finger_rail_real det_Aeff = Aeff_0_0*cof_Aeff_0_0 + Aeff_0_1*cof_Aeff_0_1 + Aeff_0_2*cof_Aeff_0_2;
+    const three_finger_rail_real cof_Aeff_0_0 = (Aeff_1_1*Aeff_2_2) - (Aeff_1_2*Aeff_1_2);
+    const three_finger_rail_real cof_Aeff_0_1 = -(Aeff_0_1*Aeff_2_2) + (Aeff_0_2*Aeff_1_2);
+    const three_finger_rail_real cof_Aeff_0_2 = (Aeff_0_1*Aeff_1_2) - (Aeff_0_2*Aeff_1_1);
+    const three_finger_rail_real cof_Aeff_1_1 = (Aeff_0_0*Aeff_2_2) - (Aeff_0_2*Aeff_0_2);
+    const three_finger_rail_real cof_Aeff_1_2 = -(Aeff_0_0*Aeff_1_2) + (Aeff_0_1*Aeff_0_2);
+    const three_finger_rail_real cof_Aeff_2_2 = (Aeff_0_0*Aeff_1_1) - (Aeff_0_1*Aeff_0_1);
+    const three_finger_rail_real det_Aeff = (Aeff_0_0*cof_Aeff_0_0) + (Aeff_0_1*cof_Aeff_0_1) + (Aeff_0_2*cof_Aeff_0_2);
     if (!(fabs(det_Aeff) > THREE_FINGER_RAIL_GUARD_TOL * (Aeff_0_0*Aeff_1_1*Aeff_2_2))) {
         return THREE_FINGER_RAIL_ERR_SINGULAR_DYNAMICS; /* det(M_o + G Mc G^T) */
     }
@@ -727,34 +747,34 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real inv_Aeff_2_2 = cof_Aeff_2_2*idet_Aeff;
     const three_finger_rail_real w33 = gc_0 + gc_2 + gc_4;
     const three_finger_rail_real w34 = gc_1 + gc_3 + gc_5;
-    const three_finger_rail_real w35 = -gc_0*ro_f0_1 + gc_1*ro_f0_0 - gc_2*ro_f1_1 + gc_3*ro_f1_0 - gc_4*ro_f2_1 + gc_5*ro_f2_0;
+    const three_finger_rail_real w35 = -(gc_0*ro_f0_1) + (gc_1*ro_f0_0) - (gc_2*ro_f1_1) + (gc_3*ro_f1_0) - (gc_4*ro_f2_1) + (gc_5*ro_f2_0);
     /* Xddot from the 3x3 solve; qddot (CHS 4.10); f_c = gc - Mc G^T Xddot */
-    const three_finger_rail_real Xdd_0 = inv_Aeff_0_0*w33 + inv_Aeff_0_1*w34 + inv_Aeff_0_2*w35;
-    const three_finger_rail_real Xdd_1 = inv_Aeff_0_1*w33 + inv_Aeff_1_1*w34 + inv_Aeff_1_2*w35;
-    const three_finger_rail_real Xdd_2 = inv_Aeff_0_2*w33 + inv_Aeff_1_2*w34 + inv_Aeff_2_2*w35;
-    const three_finger_rail_real w36 = Xdd_0 - Xdd_2*ro_f0_1;
+    const three_finger_rail_real Xdd_0 = (inv_Aeff_0_0*w33) + (inv_Aeff_0_1*w34) + (inv_Aeff_0_2*w35);
+    const three_finger_rail_real Xdd_1 = (inv_Aeff_0_1*w33) + (inv_Aeff_1_1*w34) + (inv_Aeff_1_2*w35);
+    const three_finger_rail_real Xdd_2 = (inv_Aeff_0_2*w33) + (inv_Aeff_1_2*w34) + (inv_Aeff_2_2*w35);
+    const three_finger_rail_real w36 = Xdd_0 - (Xdd_2*ro_f0_1);
     const three_finger_rail_real w37 = b_0 + w36;
-    const three_finger_rail_real w38 = Xdd_1 + Xdd_2*ro_f0_0;
-    const three_finger_rail_real qdd_0 = inv_Jbar_f0_0_0*w37 + inv_Jbar_f0_0_1*(b_1 + w38);
+    const three_finger_rail_real w38 = Xdd_1 + (Xdd_2*ro_f0_0);
+    const three_finger_rail_real qdd_0 = (inv_Jbar_f0_0_0*w37) + (inv_Jbar_f0_0_1*(b_1 + w38));
     const three_finger_rail_real qdd_1 = -idet_Jbar_f0*w37;
-    const three_finger_rail_real w39 = Xdd_0 - Xdd_2*ro_f1_1;
+    const three_finger_rail_real w39 = Xdd_0 - (Xdd_2*ro_f1_1);
     const three_finger_rail_real w40 = b_2 + w39;
-    const three_finger_rail_real w41 = Xdd_1 + Xdd_2*ro_f1_0;
+    const three_finger_rail_real w41 = Xdd_1 + (Xdd_2*ro_f1_0);
     const three_finger_rail_real w42 = b_3 + w41;
-    const three_finger_rail_real qdd_2 = inv_Jbar_f1_0_0*w40 + inv_Jbar_f1_0_1*w42;
-    const three_finger_rail_real qdd_3 = inv_Jbar_f1_1_0*w40 + inv_Jbar_f1_1_1*w42;
-    const three_finger_rail_real w43 = Xdd_0 - Xdd_2*ro_f2_1;
+    const three_finger_rail_real qdd_2 = (inv_Jbar_f1_0_0*w40) + (inv_Jbar_f1_0_1*w42);
+    const three_finger_rail_real qdd_3 = (inv_Jbar_f1_1_0*w40) + (inv_Jbar_f1_1_1*w42);
+    const three_finger_rail_real w43 = Xdd_0 - (Xdd_2*ro_f2_1);
     const three_finger_rail_real w44 = b_4 + w43;
-    const three_finger_rail_real w45 = Xdd_1 + Xdd_2*ro_f2_0;
+    const three_finger_rail_real w45 = Xdd_1 + (Xdd_2*ro_f2_0);
     const three_finger_rail_real w46 = b_5 + w45;
-    const three_finger_rail_real qdd_4 = inv_Jbar_f2_0_0*w44 + inv_Jbar_f2_0_1*w46;
-    const three_finger_rail_real qdd_5 = inv_Jbar_f2_1_0*w44 + inv_Jbar_f2_1_1*w46;
-    const three_finger_rail_real fc_plant_0 = -Mc_0_0*w36 - Mc_0_1*w38 + gc_0;
-    const three_finger_rail_real fc_plant_1 = -Mc_0_1*w36 - Mc_1_1*w38 + gc_1;
-    const three_finger_rail_real fc_plant_2 = -Mc_2_2*w39 - Mc_2_3*w41 + gc_2;
-    const three_finger_rail_real fc_plant_3 = -Mc_2_3*w39 - Mc_3_3*w41 + gc_3;
-    const three_finger_rail_real fc_plant_4 = -Mc_4_4*w43 - Mc_4_5*w45 + gc_4;
-    const three_finger_rail_real fc_plant_5 = -Mc_4_5*w43 - Mc_5_5*w45 + gc_5;
+    const three_finger_rail_real qdd_4 = (inv_Jbar_f2_0_0*w44) + (inv_Jbar_f2_0_1*w46);
+    const three_finger_rail_real qdd_5 = (inv_Jbar_f2_1_0*w44) + (inv_Jbar_f2_1_1*w46);
+    const three_finger_rail_real fc_plant_0 = -(Mc_0_0*w36) - (Mc_0_1*w38) + gc_0;
+    const three_finger_rail_real fc_plant_1 = -(Mc_0_1*w36) - (Mc_1_1*w38) + gc_1;
+    const three_finger_rail_real fc_plant_2 = -(Mc_2_2*w39) - (Mc_2_3*w41) + gc_2;
+    const three_finger_rail_real fc_plant_3 = -(Mc_2_3*w39) - (Mc_3_3*w41) + gc_3;
+    const three_finger_rail_real fc_plant_4 = -(Mc_4_4*w43) - (Mc_4_5*w45) + gc_4;
+    const three_finger_rail_real fc_plant_5 = -(Mc_4_5*w43) - (Mc_5_5*w45) + gc_5;
     three_finger_rail_real acc_v[9];
     acc_v[0] = Xdd_0;
     acc_v[1] = Xdd_1;
@@ -810,9 +830,10 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     const three_finger_rail_real xi_o_f1 = state[19];
     const three_finger_rail_real xi_o_f2 = state[20];
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f0, sc0_c;
+    three_finger_rail_real s_o_f0;
+    three_finger_rail_real sc0_c;
     three_finger_rail_sincos(xi_o_f0, &s_o_f0, &sc0_c);
-    const three_finger_rail_real sp2_o_f0 = 0.1275*(s_o_f0*s_o_f0) + 0.1225;
+    const three_finger_rail_real sp2_o_f0 = (0.1275*(s_o_f0*s_o_f0)) + 0.1225;
     const three_finger_rail_real sp_o_f0 = sqrt(sp2_o_f0);
     const three_finger_rail_real isp_o_f0 = (1.0/sp_o_f0);
     const three_finger_rail_real kappa_o_f0 = 0.175*(isp_o_f0*isp_o_f0*isp_o_f0);
@@ -826,9 +847,10 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     const three_finger_rail_real xidot_o_f0 = iksum_f0*isp_o_f0*(qdot_f0_2 + w0);
     const three_finger_rail_real xidot_f_f0 = -6.666666666666667*sp_o_f0*xidot_o_f0;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f1, sc1_c;
+    three_finger_rail_real s_o_f1;
+    three_finger_rail_real sc1_c;
     three_finger_rail_sincos(xi_o_f1, &s_o_f1, &sc1_c);
-    const three_finger_rail_real sp2_o_f1 = 0.1275*(s_o_f1*s_o_f1) + 0.1225;
+    const three_finger_rail_real sp2_o_f1 = (0.1275*(s_o_f1*s_o_f1)) + 0.1225;
     const three_finger_rail_real sp_o_f1 = sqrt(sp2_o_f1);
     const three_finger_rail_real isp_o_f1 = (1.0/sp_o_f1);
     const three_finger_rail_real kappa_o_f1 = 0.175*(isp_o_f1*isp_o_f1*isp_o_f1);
@@ -841,9 +863,10 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     const three_finger_rail_real xidot_o_f1 = iksum_f1*isp_o_f1*(qdot_f1_2 + w0);
     const three_finger_rail_real xidot_f_f1 = -6.666666666666667*sp_o_f1*xidot_o_f1;
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f2, sc2_c;
+    three_finger_rail_real s_o_f2;
+    three_finger_rail_real sc2_c;
     three_finger_rail_sincos(xi_o_f2, &s_o_f2, &sc2_c);
-    const three_finger_rail_real sp2_o_f2 = 0.1275*(s_o_f2*s_o_f2) + 0.1225;
+    const three_finger_rail_real sp2_o_f2 = (0.1275*(s_o_f2*s_o_f2)) + 0.1225;
     const three_finger_rail_real sp_o_f2 = sqrt(sp2_o_f2);
     const three_finger_rail_real isp_o_f2 = (1.0/sp_o_f2);
     const three_finger_rail_real kappa_o_f2 = 0.175*(isp_o_f2*isp_o_f2*isp_o_f2);
@@ -890,45 +913,49 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
     const three_finger_rail_real xi_o_f1 = state[19];
     const three_finger_rail_real xi_o_f2 = state[20];
     /* object orientation R_o */
-    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_real s_theta;
+    three_finger_rail_real c_theta;
     three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_real s_o_f0;
+    three_finger_rail_real c_o_f0;
     three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f0_0 = c_o_f0_0*c_theta - c_o_f0_1*s_theta;
-    const three_finger_rail_real ro_f0_1 = c_o_f0_0*s_theta + c_o_f0_1*c_theta;
+    const three_finger_rail_real ro_f0_0 = (c_o_f0_0*c_theta) - (c_o_f0_1*s_theta);
+    const three_finger_rail_real ro_f0_1 = (c_o_f0_0*s_theta) + (c_o_f0_1*c_theta);
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_real s_o_f1;
+    three_finger_rail_real c_o_f1;
     three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f1_0 = c_o_f1_0*c_theta - c_o_f1_1*s_theta;
-    const three_finger_rail_real ro_f1_1 = c_o_f1_0*s_theta + c_o_f1_1*c_theta;
+    const three_finger_rail_real ro_f1_0 = (c_o_f1_0*c_theta) - (c_o_f1_1*s_theta);
+    const three_finger_rail_real ro_f1_1 = (c_o_f1_0*s_theta) + (c_o_f1_1*c_theta);
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_real s_o_f2;
+    three_finger_rail_real c_o_f2;
     three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f2_0 = c_o_f2_0*c_theta - c_o_f2_1*s_theta;
-    const three_finger_rail_real ro_f2_1 = c_o_f2_0*s_theta + c_o_f2_1*c_theta;
+    const three_finger_rail_real ro_f2_0 = (c_o_f2_0*c_theta) - (c_o_f2_1*s_theta);
+    const three_finger_rail_real ro_f2_1 = (c_o_f2_0*s_theta) + (c_o_f2_1*c_theta);
     three_finger_rail_real G_v[18];
-    G_v[0] = 1;
-    G_v[1] = 0;
-    G_v[2] = 1;
-    G_v[3] = 0;
-    G_v[4] = 1;
-    G_v[5] = 0;
-    G_v[6] = 0;
-    G_v[7] = 1;
-    G_v[8] = 0;
-    G_v[9] = 1;
-    G_v[10] = 0;
-    G_v[11] = 1;
+    G_v[0] = 1.0;
+    G_v[1] = 0.0;
+    G_v[2] = 1.0;
+    G_v[3] = 0.0;
+    G_v[4] = 1.0;
+    G_v[5] = 0.0;
+    G_v[6] = 0.0;
+    G_v[7] = 1.0;
+    G_v[8] = 0.0;
+    G_v[9] = 1.0;
+    G_v[10] = 0.0;
+    G_v[11] = 1.0;
     G_v[12] = -ro_f0_1;
     G_v[13] = ro_f0_0;
     G_v[14] = -ro_f1_1;
@@ -965,77 +992,83 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
     const three_finger_rail_real xi_f_f1 = state[22];
     const three_finger_rail_real xi_f_f2 = state[23];
     /* forward kinematics of finger f0 (CHS 3.7) */
-    three_finger_rail_real s_q_f0_2, c_q_f0_2;
+    three_finger_rail_real s_q_f0_2;
+    three_finger_rail_real c_q_f0_2;
     three_finger_rail_sincos(q_f0_2, &s_q_f0_2, &c_q_f0_2);
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f0, c_f_f0;
+    three_finger_rail_real s_f_f0;
+    three_finger_rail_real c_f_f0;
     three_finger_rail_sincos(xi_f_f0, &s_f_f0, &c_f_f0);
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real rf_f0_0 = c_f_f0_0*c_q_f0_2 - c_f_f0_1*s_q_f0_2;
-    const three_finger_rail_real rf_f0_1 = c_f_f0_0*s_q_f0_2 + c_f_f0_1*c_q_f0_2;
+    const three_finger_rail_real rf_f0_0 = (c_f_f0_0*c_q_f0_2) - (c_f_f0_1*s_q_f0_2);
+    const three_finger_rail_real rf_f0_1 = (c_f_f0_0*s_q_f0_2) + (c_f_f0_1*c_q_f0_2);
     /* forward kinematics of finger f1 (CHS 3.7) */
-    three_finger_rail_real s_q_f1_2, c_q_f1_2;
+    three_finger_rail_real s_q_f1_2;
+    three_finger_rail_real c_q_f1_2;
     three_finger_rail_sincos(q_f1_2, &s_q_f1_2, &c_q_f1_2);
     /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
     /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f1, c_f_f1;
+    three_finger_rail_real s_f_f1;
+    three_finger_rail_real c_f_f1;
     three_finger_rail_sincos(xi_f_f1, &s_f_f1, &c_f_f1);
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real rf_f1_0 = c_f_f1_0*c_q_f1_2 - c_f_f1_1*s_q_f1_2;
-    const three_finger_rail_real rf_f1_1 = c_f_f1_0*s_q_f1_2 + c_f_f1_1*c_q_f1_2;
+    const three_finger_rail_real rf_f1_0 = (c_f_f1_0*c_q_f1_2) - (c_f_f1_1*s_q_f1_2);
+    const three_finger_rail_real rf_f1_1 = (c_f_f1_0*s_q_f1_2) + (c_f_f1_1*c_q_f1_2);
     /* forward kinematics of finger f2 (CHS 3.7) */
-    three_finger_rail_real s_q_f2_2, c_q_f2_2;
+    three_finger_rail_real s_q_f2_2;
+    three_finger_rail_real c_q_f2_2;
     three_finger_rail_sincos(q_f2_2, &s_q_f2_2, &c_q_f2_2);
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f2, c_f_f2;
+    three_finger_rail_real s_f_f2;
+    three_finger_rail_real c_f_f2;
     three_finger_rail_sincos(xi_f_f2, &s_f_f2, &c_f_f2);
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real rf_f2_0 = c_f_f2_0*c_q_f2_2 - c_f_f2_1*s_q_f2_2;
-    const three_finger_rail_real rf_f2_1 = c_f_f2_0*s_q_f2_2 + c_f_f2_1*c_q_f2_2;
+    const three_finger_rail_real rf_f2_0 = (c_f_f2_0*c_q_f2_2) - (c_f_f2_1*s_q_f2_2);
+    const three_finger_rail_real rf_f2_1 = (c_f_f2_0*s_q_f2_2) + (c_f_f2_1*c_q_f2_2);
     three_finger_rail_real Jbar_v[36];
-    Jbar_v[0] = 0;
+    Jbar_v[0] = 0.0;
     Jbar_v[1] = -rf_f0_1;
-    Jbar_v[2] = 0;
-    Jbar_v[3] = 0;
-    Jbar_v[4] = 0;
-    Jbar_v[5] = 0;
-    Jbar_v[6] = 1;
+    Jbar_v[2] = 0.0;
+    Jbar_v[3] = 0.0;
+    Jbar_v[4] = 0.0;
+    Jbar_v[5] = 0.0;
+    Jbar_v[6] = 1.0;
     Jbar_v[7] = rf_f0_0;
-    Jbar_v[8] = 0;
-    Jbar_v[9] = 0;
-    Jbar_v[10] = 0;
-    Jbar_v[11] = 0;
-    Jbar_v[12] = 0;
-    Jbar_v[13] = 0;
+    Jbar_v[8] = 0.0;
+    Jbar_v[9] = 0.0;
+    Jbar_v[10] = 0.0;
+    Jbar_v[11] = 0.0;
+    Jbar_v[12] = 0.0;
+    Jbar_v[13] = 0.0;
     Jbar_v[14] = dp_f1_j1_0_dq_f1_1;
     Jbar_v[15] = -rf_f1_1;
-    Jbar_v[16] = 0;
-    Jbar_v[17] = 0;
-    Jbar_v[18] = 0;
-    Jbar_v[19] = 0;
+    Jbar_v[16] = 0.0;
+    Jbar_v[17] = 0.0;
+    Jbar_v[18] = 0.0;
+    Jbar_v[19] = 0.0;
     Jbar_v[20] = -0.5;
     Jbar_v[21] = rf_f1_0;
-    Jbar_v[22] = 0;
-    Jbar_v[23] = 0;
-    Jbar_v[24] = 0;
-    Jbar_v[25] = 0;
-    Jbar_v[26] = 0;
-    Jbar_v[27] = 0;
+    Jbar_v[22] = 0.0;
+    Jbar_v[23] = 0.0;
+    Jbar_v[24] = 0.0;
+    Jbar_v[25] = 0.0;
+    Jbar_v[26] = 0.0;
+    Jbar_v[27] = 0.0;
     Jbar_v[28] = dp_f2_j1_0_dq_f2_1;
     Jbar_v[29] = -rf_f2_1;
-    Jbar_v[30] = 0;
-    Jbar_v[31] = 0;
-    Jbar_v[32] = 0;
-    Jbar_v[33] = 0;
+    Jbar_v[30] = 0.0;
+    Jbar_v[31] = 0.0;
+    Jbar_v[32] = 0.0;
+    Jbar_v[33] = 0.0;
     Jbar_v[34] = -0.5;
     Jbar_v[35] = rf_f2_0;
     const three_finger_rail_real output_probe = (((((((Jbar_v[0] * 0.0) + (Jbar_v[1] * 0.0)) + ((Jbar_v[2] * 0.0) + (Jbar_v[3] * 0.0))) + (((Jbar_v[4] * 0.0) + (Jbar_v[5] * 0.0)) + ((Jbar_v[6] * 0.0) + (Jbar_v[7] * 0.0)))) + ((((Jbar_v[8] * 0.0) + (Jbar_v[9] * 0.0)) + ((Jbar_v[10] * 0.0) + (Jbar_v[11] * 0.0))) + (((Jbar_v[12] * 0.0) + (Jbar_v[13] * 0.0)) + ((Jbar_v[14] * 0.0) + (Jbar_v[15] * 0.0))))) + (((((Jbar_v[16] * 0.0) + (Jbar_v[17] * 0.0)) + ((Jbar_v[18] * 0.0) + (Jbar_v[19] * 0.0))) + (((Jbar_v[20] * 0.0) + (Jbar_v[21] * 0.0)) + ((Jbar_v[22] * 0.0) + (Jbar_v[23] * 0.0)))) + ((((Jbar_v[24] * 0.0) + (Jbar_v[25] * 0.0)) + ((Jbar_v[26] * 0.0) + (Jbar_v[27] * 0.0))) + (((Jbar_v[28] * 0.0) + (Jbar_v[29] * 0.0)) + ((Jbar_v[30] * 0.0) + (Jbar_v[31] * 0.0)))))) + (((Jbar_v[32] * 0.0) + (Jbar_v[33] * 0.0)) + ((Jbar_v[34] * 0.0) + (Jbar_v[35] * 0.0))));
@@ -1061,12 +1094,14 @@ int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rai
     if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
-    three_finger_rail_real w0, w5;
+    three_finger_rail_real w0;
+    three_finger_rail_real w5;
     three_finger_rail_sincos(t, &w0, &w5);
     /* reference X_d(t) and its derivatives */
     const three_finger_rail_real ref_0 = 0.1*w0;
-    const three_finger_rail_real w2 = 2*t;
-    three_finger_rail_real w3, sc1_c;
+    const three_finger_rail_real w2 = 2.0*t;
+    three_finger_rail_real w3;
+    three_finger_rail_real sc1_c;
     three_finger_rail_sincos(w2, &w3, &sc1_c);
     const three_finger_rail_real ref_1 = 0.05*w3;
     const three_finger_rail_real ref_2 = 0.2*w0;
@@ -1115,75 +1150,79 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
     const three_finger_rail_real xi_o_f2 = state[20];
     const three_finger_rail_real grasp_force = params[2];
     /* object orientation R_o */
-    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_real s_theta;
+    three_finger_rail_real c_theta;
     three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_real s_o_f0;
+    three_finger_rail_real c_o_f0;
     three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
     const three_finger_rail_real dc_o_f0_1 = 0.35*c_o_f0;
-    const three_finger_rail_real sp2_o_f0 = 0.1275*(s_o_f0*s_o_f0) + 0.1225;
+    const three_finger_rail_real sp2_o_f0 = (0.1275*(s_o_f0*s_o_f0)) + 0.1225;
     const three_finger_rail_real sp_o_f0 = sqrt(sp2_o_f0);
     const three_finger_rail_real isp_o_f0 = (1.0/sp_o_f0);
     const three_finger_rail_real n_o_f0_0 = dc_o_f0_1*isp_o_f0;
     const three_finger_rail_real n_o_f0_1 = -dc_o_f0_0*isp_o_f0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f0_0 = c_o_f0_0*c_theta - c_o_f0_1*s_theta;
-    const three_finger_rail_real ro_f0_1 = c_o_f0_0*s_theta + c_o_f0_1*c_theta;
+    const three_finger_rail_real ro_f0_0 = (c_o_f0_0*c_theta) - (c_o_f0_1*s_theta);
+    const three_finger_rail_real ro_f0_1 = (c_o_f0_0*s_theta) + (c_o_f0_1*c_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f0_0 = -c_theta*n_o_f0_0 + n_o_f0_1*s_theta;
-    const three_finger_rail_real nin_f0_1 = -c_theta*n_o_f0_1 - n_o_f0_0*s_theta;
+    const three_finger_rail_real nin_f0_0 = -(c_theta*n_o_f0_0) + (n_o_f0_1*s_theta);
+    const three_finger_rail_real nin_f0_1 = -(c_theta*n_o_f0_1) - (n_o_f0_0*s_theta);
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_real s_o_f1;
+    three_finger_rail_real c_o_f1;
     three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
     const three_finger_rail_real dc_o_f1_1 = 0.35*c_o_f1;
-    const three_finger_rail_real sp2_o_f1 = 0.1275*(s_o_f1*s_o_f1) + 0.1225;
+    const three_finger_rail_real sp2_o_f1 = (0.1275*(s_o_f1*s_o_f1)) + 0.1225;
     const three_finger_rail_real sp_o_f1 = sqrt(sp2_o_f1);
     const three_finger_rail_real isp_o_f1 = (1.0/sp_o_f1);
     const three_finger_rail_real n_o_f1_0 = dc_o_f1_1*isp_o_f1;
     const three_finger_rail_real n_o_f1_1 = -dc_o_f1_0*isp_o_f1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f1_0 = c_o_f1_0*c_theta - c_o_f1_1*s_theta;
-    const three_finger_rail_real ro_f1_1 = c_o_f1_0*s_theta + c_o_f1_1*c_theta;
+    const three_finger_rail_real ro_f1_0 = (c_o_f1_0*c_theta) - (c_o_f1_1*s_theta);
+    const three_finger_rail_real ro_f1_1 = (c_o_f1_0*s_theta) + (c_o_f1_1*c_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f1_0 = -c_theta*n_o_f1_0 + n_o_f1_1*s_theta;
-    const three_finger_rail_real nin_f1_1 = -c_theta*n_o_f1_1 - n_o_f1_0*s_theta;
+    const three_finger_rail_real nin_f1_0 = -(c_theta*n_o_f1_0) + (n_o_f1_1*s_theta);
+    const three_finger_rail_real nin_f1_1 = -(c_theta*n_o_f1_1) - (n_o_f1_0*s_theta);
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_real s_o_f2;
+    three_finger_rail_real c_o_f2;
     three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
     const three_finger_rail_real dc_o_f2_1 = 0.35*c_o_f2;
-    const three_finger_rail_real sp2_o_f2 = 0.1275*(s_o_f2*s_o_f2) + 0.1225;
+    const three_finger_rail_real sp2_o_f2 = (0.1275*(s_o_f2*s_o_f2)) + 0.1225;
     const three_finger_rail_real sp_o_f2 = sqrt(sp2_o_f2);
     const three_finger_rail_real isp_o_f2 = (1.0/sp_o_f2);
     const three_finger_rail_real n_o_f2_0 = dc_o_f2_1*isp_o_f2;
     const three_finger_rail_real n_o_f2_1 = -dc_o_f2_0*isp_o_f2;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f2_0 = c_o_f2_0*c_theta - c_o_f2_1*s_theta;
-    const three_finger_rail_real ro_f2_1 = c_o_f2_0*s_theta + c_o_f2_1*c_theta;
+    const three_finger_rail_real ro_f2_0 = (c_o_f2_0*c_theta) - (c_o_f2_1*s_theta);
+    const three_finger_rail_real ro_f2_1 = (c_o_f2_0*s_theta) + (c_o_f2_1*c_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f2_0 = -c_theta*n_o_f2_0 + n_o_f2_1*s_theta;
-    const three_finger_rail_real nin_f2_1 = -c_theta*n_o_f2_1 - n_o_f2_0*s_theta;
+    const three_finger_rail_real nin_f2_0 = -(c_theta*n_o_f2_0) + (n_o_f2_1*s_theta);
+    const three_finger_rail_real nin_f2_1 = -(c_theta*n_o_f2_1) - (n_o_f2_0*s_theta);
     /* G G^T (3x3, symmetric) */
     const three_finger_rail_real GGt_0_2 = -ro_f0_1 - ro_f1_1 - ro_f2_1;
     const three_finger_rail_real GGt_1_2 = ro_f0_0 + ro_f1_0 + ro_f2_0;
     const three_finger_rail_real GGt_2_2 = (ro_f0_0*ro_f0_0) + (ro_f0_1*ro_f0_1) + (ro_f1_0*ro_f1_0) + (ro_f1_1*ro_f1_1) + (ro_f2_0*ro_f2_0) + (ro_f2_1*ro_f2_1);
-    const three_finger_rail_real w0 = -3*GGt_2_2;
+    const three_finger_rail_real w0 = -3.0*GGt_2_2;
     /* closed-form inverse by cofactors: det(G G^T), one reciprocal */
     const three_finger_rail_real cof_GGt_0_0 = -(GGt_1_2*GGt_1_2) - w0;
     const three_finger_rail_real cof_GGt_0_1 = GGt_0_2*GGt_1_2;
-    const three_finger_rail_real cof_GGt_0_2 = -3*GGt_0_2;
+    const three_finger_rail_real cof_GGt_0_2 = -3.0*GGt_0_2;
     const three_finger_rail_real cof_GGt_1_1 = -(GGt_0_2*GGt_0_2) - w0;
-    const three_finger_rail_real cof_GGt_1_2 = -3*GGt_1_2;
-    const three_finger_rail_real det_GGt = GGt_0_2*cof_GGt_0_2 + 3*cof_GGt_0_0;
-    if (!(fabs(det_GGt) > THREE_FINGER_RAIL_GUARD_TOL * (9*GGt_2_2))) {
+    const three_finger_rail_real cof_GGt_1_2 = -3.0*GGt_1_2;
+    const three_finger_rail_real det_GGt = (GGt_0_2*cof_GGt_0_2) + (3.0*cof_GGt_0_0);
+    if (!(fabs(det_GGt) > THREE_FINGER_RAIL_GUARD_TOL * (9.0*GGt_2_2))) {
         return THREE_FINGER_RAIL_ERR_SINGULAR_GRASP; /* det(G G^T) */
     }
     const three_finger_rail_real idet_GGt = (1.0/det_GGt);
@@ -1192,36 +1231,36 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
     const three_finger_rail_real inv_GGt_0_2 = cof_GGt_0_2*idet_GGt;
     const three_finger_rail_real inv_GGt_1_1 = cof_GGt_1_1*idet_GGt;
     const three_finger_rail_real inv_GGt_1_2 = cof_GGt_1_2*idet_GGt;
-    const three_finger_rail_real inv_GGt_2_2 = 9*idet_GGt;
+    const three_finger_rail_real inv_GGt_2_2 = 9.0*idet_GGt;
     /* G^+ = G^T (G G^T)^-1 (CHS 4.3) */
-    const three_finger_rail_real Gp_0_0 = inv_GGt_0_0 - inv_GGt_0_2*ro_f0_1;
-    const three_finger_rail_real Gp_0_1 = inv_GGt_0_1 - inv_GGt_1_2*ro_f0_1;
-    const three_finger_rail_real Gp_0_2 = inv_GGt_0_2 - inv_GGt_2_2*ro_f0_1;
-    const three_finger_rail_real Gp_1_0 = inv_GGt_0_1 + inv_GGt_0_2*ro_f0_0;
-    const three_finger_rail_real Gp_1_1 = inv_GGt_1_1 + inv_GGt_1_2*ro_f0_0;
-    const three_finger_rail_real Gp_1_2 = inv_GGt_1_2 + inv_GGt_2_2*ro_f0_0;
-    const three_finger_rail_real Gp_2_0 = inv_GGt_0_0 - inv_GGt_0_2*ro_f1_1;
-    const three_finger_rail_real Gp_2_1 = inv_GGt_0_1 - inv_GGt_1_2*ro_f1_1;
-    const three_finger_rail_real Gp_2_2 = inv_GGt_0_2 - inv_GGt_2_2*ro_f1_1;
-    const three_finger_rail_real Gp_3_0 = inv_GGt_0_1 + inv_GGt_0_2*ro_f1_0;
-    const three_finger_rail_real Gp_3_1 = inv_GGt_1_1 + inv_GGt_1_2*ro_f1_0;
-    const three_finger_rail_real Gp_3_2 = inv_GGt_1_2 + inv_GGt_2_2*ro_f1_0;
-    const three_finger_rail_real Gp_4_0 = inv_GGt_0_0 - inv_GGt_0_2*ro_f2_1;
-    const three_finger_rail_real Gp_4_1 = inv_GGt_0_1 - inv_GGt_1_2*ro_f2_1;
-    const three_finger_rail_real Gp_4_2 = inv_GGt_0_2 - inv_GGt_2_2*ro_f2_1;
-    const three_finger_rail_real Gp_5_0 = inv_GGt_0_1 + inv_GGt_0_2*ro_f2_0;
-    const three_finger_rail_real Gp_5_1 = inv_GGt_1_1 + inv_GGt_1_2*ro_f2_0;
-    const three_finger_rail_real Gp_5_2 = inv_GGt_1_2 + inv_GGt_2_2*ro_f2_0;
+    const three_finger_rail_real Gp_0_0 = inv_GGt_0_0 - (inv_GGt_0_2*ro_f0_1);
+    const three_finger_rail_real Gp_0_1 = inv_GGt_0_1 - (inv_GGt_1_2*ro_f0_1);
+    const three_finger_rail_real Gp_0_2 = inv_GGt_0_2 - (inv_GGt_2_2*ro_f0_1);
+    const three_finger_rail_real Gp_1_0 = inv_GGt_0_1 + (inv_GGt_0_2*ro_f0_0);
+    const three_finger_rail_real Gp_1_1 = inv_GGt_1_1 + (inv_GGt_1_2*ro_f0_0);
+    const three_finger_rail_real Gp_1_2 = inv_GGt_1_2 + (inv_GGt_2_2*ro_f0_0);
+    const three_finger_rail_real Gp_2_0 = inv_GGt_0_0 - (inv_GGt_0_2*ro_f1_1);
+    const three_finger_rail_real Gp_2_1 = inv_GGt_0_1 - (inv_GGt_1_2*ro_f1_1);
+    const three_finger_rail_real Gp_2_2 = inv_GGt_0_2 - (inv_GGt_2_2*ro_f1_1);
+    const three_finger_rail_real Gp_3_0 = inv_GGt_0_1 + (inv_GGt_0_2*ro_f1_0);
+    const three_finger_rail_real Gp_3_1 = inv_GGt_1_1 + (inv_GGt_1_2*ro_f1_0);
+    const three_finger_rail_real Gp_3_2 = inv_GGt_1_2 + (inv_GGt_2_2*ro_f1_0);
+    const three_finger_rail_real Gp_4_0 = inv_GGt_0_0 - (inv_GGt_0_2*ro_f2_1);
+    const three_finger_rail_real Gp_4_1 = inv_GGt_0_1 - (inv_GGt_1_2*ro_f2_1);
+    const three_finger_rail_real Gp_4_2 = inv_GGt_0_2 - (inv_GGt_2_2*ro_f2_1);
+    const three_finger_rail_real Gp_5_0 = inv_GGt_0_1 + (inv_GGt_0_2*ro_f2_0);
+    const three_finger_rail_real Gp_5_1 = inv_GGt_1_1 + (inv_GGt_1_2*ro_f2_0);
+    const three_finger_rail_real Gp_5_2 = inv_GGt_1_2 + (inv_GGt_2_2*ro_f2_0);
     /* internal force f_N = grasp_force (I - G^+ G) f_normal (Section 5) */
     const three_finger_rail_real Gf_fNu_0 = nin_f0_0 + nin_f1_0 + nin_f2_0;
     const three_finger_rail_real Gf_fNu_1 = nin_f0_1 + nin_f1_1 + nin_f2_1;
-    const three_finger_rail_real Gf_fNu_2 = -nin_f0_0*ro_f0_1 + nin_f0_1*ro_f0_0 - nin_f1_0*ro_f1_1 + nin_f1_1*ro_f1_0 - nin_f2_0*ro_f2_1 + nin_f2_1*ro_f2_0;
-    const three_finger_rail_real fNu_0 = -Gf_fNu_0*Gp_0_0 - Gf_fNu_1*Gp_0_1 - Gf_fNu_2*Gp_0_2 + nin_f0_0;
-    const three_finger_rail_real fNu_1 = -Gf_fNu_0*Gp_1_0 - Gf_fNu_1*Gp_1_1 - Gf_fNu_2*Gp_1_2 + nin_f0_1;
-    const three_finger_rail_real fNu_2 = -Gf_fNu_0*Gp_2_0 - Gf_fNu_1*Gp_2_1 - Gf_fNu_2*Gp_2_2 + nin_f1_0;
-    const three_finger_rail_real fNu_3 = -Gf_fNu_0*Gp_3_0 - Gf_fNu_1*Gp_3_1 - Gf_fNu_2*Gp_3_2 + nin_f1_1;
-    const three_finger_rail_real fNu_4 = -Gf_fNu_0*Gp_4_0 - Gf_fNu_1*Gp_4_1 - Gf_fNu_2*Gp_4_2 + nin_f2_0;
-    const three_finger_rail_real fNu_5 = -Gf_fNu_0*Gp_5_0 - Gf_fNu_1*Gp_5_1 - Gf_fNu_2*Gp_5_2 + nin_f2_1;
+    const three_finger_rail_real Gf_fNu_2 = -(nin_f0_0*ro_f0_1) + (nin_f0_1*ro_f0_0) - (nin_f1_0*ro_f1_1) + (nin_f1_1*ro_f1_0) - (nin_f2_0*ro_f2_1) + (nin_f2_1*ro_f2_0);
+    const three_finger_rail_real fNu_0 = -(Gf_fNu_0*Gp_0_0) - (Gf_fNu_1*Gp_0_1) - (Gf_fNu_2*Gp_0_2) + nin_f0_0;
+    const three_finger_rail_real fNu_1 = -(Gf_fNu_0*Gp_1_0) - (Gf_fNu_1*Gp_1_1) - (Gf_fNu_2*Gp_1_2) + nin_f0_1;
+    const three_finger_rail_real fNu_2 = -(Gf_fNu_0*Gp_2_0) - (Gf_fNu_1*Gp_2_1) - (Gf_fNu_2*Gp_2_2) + nin_f1_0;
+    const three_finger_rail_real fNu_3 = -(Gf_fNu_0*Gp_3_0) - (Gf_fNu_1*Gp_3_1) - (Gf_fNu_2*Gp_3_2) + nin_f1_1;
+    const three_finger_rail_real fNu_4 = -(Gf_fNu_0*Gp_4_0) - (Gf_fNu_1*Gp_4_1) - (Gf_fNu_2*Gp_4_2) + nin_f2_0;
+    const three_finger_rail_real fNu_5 = -(Gf_fNu_0*Gp_5_0) - (Gf_fNu_1*Gp_5_1) - (Gf_fNu_2*Gp_5_2) + nin_f2_1;
     const three_finger_rail_real fN_0 = fNu_0*grasp_force;
     const three_finger_rail_real fN_1 = fNu_1*grasp_force;
     const three_finger_rail_real fN_2 = fNu_2*grasp_force;
@@ -1266,66 +1305,70 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
     const three_finger_rail_real xi_o_f1 = state[19];
     const three_finger_rail_real xi_o_f2 = state[20];
     /* object orientation R_o */
-    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_real s_theta;
+    three_finger_rail_real c_theta;
     three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_real s_o_f0;
+    three_finger_rail_real c_o_f0;
     three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
     const three_finger_rail_real dc_o_f0_1 = 0.35*c_o_f0;
-    const three_finger_rail_real sp2_o_f0 = 0.1275*(s_o_f0*s_o_f0) + 0.1225;
+    const three_finger_rail_real sp2_o_f0 = (0.1275*(s_o_f0*s_o_f0)) + 0.1225;
     const three_finger_rail_real sp_o_f0 = sqrt(sp2_o_f0);
     const three_finger_rail_real isp_o_f0 = (1.0/sp_o_f0);
     const three_finger_rail_real n_o_f0_0 = dc_o_f0_1*isp_o_f0;
     const three_finger_rail_real n_o_f0_1 = -dc_o_f0_0*isp_o_f0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f0_0 = c_o_f0_0*c_theta - c_o_f0_1*s_theta;
-    const three_finger_rail_real ro_f0_1 = c_o_f0_0*s_theta + c_o_f0_1*c_theta;
+    const three_finger_rail_real ro_f0_0 = (c_o_f0_0*c_theta) - (c_o_f0_1*s_theta);
+    const three_finger_rail_real ro_f0_1 = (c_o_f0_0*s_theta) + (c_o_f0_1*c_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f0_0 = -c_theta*n_o_f0_0 + n_o_f0_1*s_theta;
-    const three_finger_rail_real nin_f0_1 = -c_theta*n_o_f0_1 - n_o_f0_0*s_theta;
+    const three_finger_rail_real nin_f0_0 = -(c_theta*n_o_f0_0) + (n_o_f0_1*s_theta);
+    const three_finger_rail_real nin_f0_1 = -(c_theta*n_o_f0_1) - (n_o_f0_0*s_theta);
     const three_finger_rail_real pc_f0_0 = ro_f0_0 + x;
     const three_finger_rail_real pc_f0_1 = ro_f0_1 + y;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_real s_o_f1;
+    three_finger_rail_real c_o_f1;
     three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
     const three_finger_rail_real dc_o_f1_1 = 0.35*c_o_f1;
-    const three_finger_rail_real sp2_o_f1 = 0.1275*(s_o_f1*s_o_f1) + 0.1225;
+    const three_finger_rail_real sp2_o_f1 = (0.1275*(s_o_f1*s_o_f1)) + 0.1225;
     const three_finger_rail_real sp_o_f1 = sqrt(sp2_o_f1);
     const three_finger_rail_real isp_o_f1 = (1.0/sp_o_f1);
     const three_finger_rail_real n_o_f1_0 = dc_o_f1_1*isp_o_f1;
     const three_finger_rail_real n_o_f1_1 = -dc_o_f1_0*isp_o_f1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f1_0 = c_o_f1_0*c_theta - c_o_f1_1*s_theta;
-    const three_finger_rail_real ro_f1_1 = c_o_f1_0*s_theta + c_o_f1_1*c_theta;
+    const three_finger_rail_real ro_f1_0 = (c_o_f1_0*c_theta) - (c_o_f1_1*s_theta);
+    const three_finger_rail_real ro_f1_1 = (c_o_f1_0*s_theta) + (c_o_f1_1*c_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f1_0 = -c_theta*n_o_f1_0 + n_o_f1_1*s_theta;
-    const three_finger_rail_real nin_f1_1 = -c_theta*n_o_f1_1 - n_o_f1_0*s_theta;
+    const three_finger_rail_real nin_f1_0 = -(c_theta*n_o_f1_0) + (n_o_f1_1*s_theta);
+    const three_finger_rail_real nin_f1_1 = -(c_theta*n_o_f1_1) - (n_o_f1_0*s_theta);
     const three_finger_rail_real pc_f1_0 = ro_f1_0 + x;
     const three_finger_rail_real pc_f1_1 = ro_f1_1 + y;
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_real s_o_f2;
+    three_finger_rail_real c_o_f2;
     three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
     const three_finger_rail_real dc_o_f2_1 = 0.35*c_o_f2;
-    const three_finger_rail_real sp2_o_f2 = 0.1275*(s_o_f2*s_o_f2) + 0.1225;
+    const three_finger_rail_real sp2_o_f2 = (0.1275*(s_o_f2*s_o_f2)) + 0.1225;
     const three_finger_rail_real sp_o_f2 = sqrt(sp2_o_f2);
     const three_finger_rail_real isp_o_f2 = (1.0/sp_o_f2);
     const three_finger_rail_real n_o_f2_0 = dc_o_f2_1*isp_o_f2;
     const three_finger_rail_real n_o_f2_1 = -dc_o_f2_0*isp_o_f2;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f2_0 = c_o_f2_0*c_theta - c_o_f2_1*s_theta;
-    const three_finger_rail_real ro_f2_1 = c_o_f2_0*s_theta + c_o_f2_1*c_theta;
+    const three_finger_rail_real ro_f2_0 = (c_o_f2_0*c_theta) - (c_o_f2_1*s_theta);
+    const three_finger_rail_real ro_f2_1 = (c_o_f2_0*s_theta) + (c_o_f2_1*c_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f2_0 = -c_theta*n_o_f2_0 + n_o_f2_1*s_theta;
-    const three_finger_rail_real nin_f2_1 = -c_theta*n_o_f2_1 - n_o_f2_0*s_theta;
+    const three_finger_rail_real nin_f2_0 = -(c_theta*n_o_f2_0) + (n_o_f2_1*s_theta);
+    const three_finger_rail_real nin_f2_1 = -(c_theta*n_o_f2_1) - (n_o_f2_0*s_theta);
     const three_finger_rail_real pc_f2_0 = ro_f2_0 + x;
     const three_finger_rail_real pc_f2_1 = ro_f2_1 + y;
     three_finger_rail_real frames_v[12];
@@ -1377,60 +1420,67 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     const three_finger_rail_real xi_f_f1 = state[22];
     const three_finger_rail_real xi_f_f2 = state[23];
     /* object orientation R_o */
-    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_real s_theta;
+    three_finger_rail_real c_theta;
     three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger f0 (CHS 3.7) */
-    three_finger_rail_real s_q_f0_2, c_q_f0_2;
+    three_finger_rail_real s_q_f0_2;
+    three_finger_rail_real c_q_f0_2;
     three_finger_rail_sincos(q_f0_2, &s_q_f0_2, &c_q_f0_2);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_real s_o_f0;
+    three_finger_rail_real c_o_f0;
     three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f0, c_f_f0;
+    three_finger_rail_real s_f_f0;
+    three_finger_rail_real c_f_f0;
     three_finger_rail_sincos(xi_f_f0, &s_f_f0, &c_f_f0);
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f0_0 = c_o_f0_0*c_theta - c_o_f0_1*s_theta;
-    const three_finger_rail_real ro_f0_1 = c_o_f0_0*s_theta + c_o_f0_1*c_theta;
-    const three_finger_rail_real rf_f0_0 = c_f_f0_0*c_q_f0_2 - c_f_f0_1*s_q_f0_2;
-    const three_finger_rail_real rf_f0_1 = c_f_f0_0*s_q_f0_2 + c_f_f0_1*c_q_f0_2;
+    const three_finger_rail_real ro_f0_0 = (c_o_f0_0*c_theta) - (c_o_f0_1*s_theta);
+    const three_finger_rail_real ro_f0_1 = (c_o_f0_0*s_theta) + (c_o_f0_1*c_theta);
+    const three_finger_rail_real rf_f0_0 = (c_f_f0_0*c_q_f0_2) - (c_f_f0_1*s_q_f0_2);
+    const three_finger_rail_real rf_f0_1 = (c_f_f0_0*s_q_f0_2) + (c_f_f0_1*c_q_f0_2);
     /* closed-form inverse: det(J-bar_f0), one reciprocal */
     const three_finger_rail_real det_Jbar_f0 = rf_f0_1;
-    if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * (0.5*(rf_f0_0*rf_f0_0) + 0.5*(rf_f0_1*rf_f0_1) + 0.5))) {
+    if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(rf_f0_0*rf_f0_0)) + (0.5*(rf_f0_1*rf_f0_1)) + 0.5))) {
         return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) */
     }
     const three_finger_rail_real idet_Jbar_f0 = (1.0/det_Jbar_f0);
     const three_finger_rail_real inv_Jbar_f0_0_0 = idet_Jbar_f0*rf_f0_0;
     const three_finger_rail_real inv_Jbar_f0_0_1 = idet_Jbar_f0*rf_f0_1;
     /* forward kinematics of finger f1 (CHS 3.7) */
-    three_finger_rail_real s_q_f1_2, c_q_f1_2;
+    three_finger_rail_real s_q_f1_2;
+    three_finger_rail_real c_q_f1_2;
     three_finger_rail_sincos(q_f1_2, &s_q_f1_2, &c_q_f1_2);
     /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
     /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_real s_o_f1;
+    three_finger_rail_real c_o_f1;
     three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f1, c_f_f1;
+    three_finger_rail_real s_f_f1;
+    three_finger_rail_real c_f_f1;
     three_finger_rail_sincos(xi_f_f1, &s_f_f1, &c_f_f1);
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f1_0 = c_o_f1_0*c_theta - c_o_f1_1*s_theta;
-    const three_finger_rail_real ro_f1_1 = c_o_f1_0*s_theta + c_o_f1_1*c_theta;
-    const three_finger_rail_real rf_f1_0 = c_f_f1_0*c_q_f1_2 - c_f_f1_1*s_q_f1_2;
-    const three_finger_rail_real rf_f1_1 = c_f_f1_0*s_q_f1_2 + c_f_f1_1*c_q_f1_2;
+    const three_finger_rail_real ro_f1_0 = (c_o_f1_0*c_theta) - (c_o_f1_1*s_theta);
+    const three_finger_rail_real ro_f1_1 = (c_o_f1_0*s_theta) + (c_o_f1_1*c_theta);
+    const three_finger_rail_real rf_f1_0 = (c_f_f1_0*c_q_f1_2) - (c_f_f1_1*s_q_f1_2);
+    const three_finger_rail_real rf_f1_1 = (c_f_f1_0*s_q_f1_2) + (c_f_f1_1*c_q_f1_2);
     const three_finger_rail_real w1 = dp_f1_j1_0_dq_f1_1*rf_f1_0;
     /* closed-form inverse: det(J-bar_f1), one reciprocal */
-    const three_finger_rail_real det_Jbar_f1 = -0.5*rf_f1_1 + w1;
-    if (!(fabs(det_Jbar_f1) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * (0.5*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1) + 0.5*(rf_f1_0*rf_f1_0) + 0.5*(rf_f1_1*rf_f1_1) + 0.125))) {
+    const three_finger_rail_real det_Jbar_f1 = -(0.5*rf_f1_1) + w1;
+    if (!(fabs(det_Jbar_f1) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1)) + (0.5*(rf_f1_0*rf_f1_0)) + (0.5*(rf_f1_1*rf_f1_1)) + 0.125))) {
         return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f1) */
     }
     const three_finger_rail_real idet_Jbar_f1 = (1.0/det_Jbar_f1);
@@ -1439,27 +1489,30 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     const three_finger_rail_real inv_Jbar_f1_1_0 = 0.5*idet_Jbar_f1;
     const three_finger_rail_real inv_Jbar_f1_1_1 = dp_f1_j1_0_dq_f1_1*idet_Jbar_f1;
     /* forward kinematics of finger f2 (CHS 3.7) */
-    three_finger_rail_real s_q_f2_2, c_q_f2_2;
+    three_finger_rail_real s_q_f2_2;
+    three_finger_rail_real c_q_f2_2;
     three_finger_rail_sincos(q_f2_2, &s_q_f2_2, &c_q_f2_2);
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_real s_o_f2;
+    three_finger_rail_real c_o_f2;
     three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f2, c_f_f2;
+    three_finger_rail_real s_f_f2;
+    three_finger_rail_real c_f_f2;
     three_finger_rail_sincos(xi_f_f2, &s_f_f2, &c_f_f2);
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f2_0 = c_o_f2_0*c_theta - c_o_f2_1*s_theta;
-    const three_finger_rail_real ro_f2_1 = c_o_f2_0*s_theta + c_o_f2_1*c_theta;
-    const three_finger_rail_real rf_f2_0 = c_f_f2_0*c_q_f2_2 - c_f_f2_1*s_q_f2_2;
-    const three_finger_rail_real rf_f2_1 = c_f_f2_0*s_q_f2_2 + c_f_f2_1*c_q_f2_2;
+    const three_finger_rail_real ro_f2_0 = (c_o_f2_0*c_theta) - (c_o_f2_1*s_theta);
+    const three_finger_rail_real ro_f2_1 = (c_o_f2_0*s_theta) + (c_o_f2_1*c_theta);
+    const three_finger_rail_real rf_f2_0 = (c_f_f2_0*c_q_f2_2) - (c_f_f2_1*s_q_f2_2);
+    const three_finger_rail_real rf_f2_1 = (c_f_f2_0*s_q_f2_2) + (c_f_f2_1*c_q_f2_2);
     const three_finger_rail_real w3 = dp_f2_j1_0_dq_f2_1*rf_f2_0;
     /* closed-form inverse: det(J-bar_f2), one reciprocal */
-    const three_finger_rail_real det_Jbar_f2 = -0.5*rf_f2_1 + w3;
-    if (!(fabs(det_Jbar_f2) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * (0.5*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1) + 0.5*(rf_f2_0*rf_f2_0) + 0.5*(rf_f2_1*rf_f2_1) + 0.125))) {
+    const three_finger_rail_real det_Jbar_f2 = -(0.5*rf_f2_1) + w3;
+    if (!(fabs(det_Jbar_f2) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1)) + (0.5*(rf_f2_0*rf_f2_0)) + (0.5*(rf_f2_1*rf_f2_1)) + 0.125))) {
         return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f2) */
     }
     const three_finger_rail_real idet_Jbar_f2 = (1.0/det_Jbar_f2);
@@ -1468,54 +1521,56 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     const three_finger_rail_real inv_Jbar_f2_1_0 = 0.5*idet_Jbar_f2;
     const three_finger_rail_real inv_Jbar_f2_1_1 = dp_f2_j1_0_dq_f2_1*idet_Jbar_f2;
     /* G Jbar^-T and its Gram matrix (Section 3) */
-    const three_finger_rail_real GJiT_2_0 = -inv_Jbar_f0_0_0*ro_f0_1 + inv_Jbar_f0_0_1*ro_f0_0;
+    const three_finger_rail_real GJiT_2_0 = -(inv_Jbar_f0_0_0*ro_f0_1) + (inv_Jbar_f0_0_1*ro_f0_0);
     const three_finger_rail_real GJiT_2_1 = idet_Jbar_f0*ro_f0_1;
-    const three_finger_rail_real GJiT_2_2 = -inv_Jbar_f1_0_0*ro_f1_1 + inv_Jbar_f1_0_1*ro_f1_0;
-    const three_finger_rail_real GJiT_2_3 = -inv_Jbar_f1_1_0*ro_f1_1 + inv_Jbar_f1_1_1*ro_f1_0;
-    const three_finger_rail_real GJiT_2_4 = -inv_Jbar_f2_0_0*ro_f2_1 + inv_Jbar_f2_0_1*ro_f2_0;
-    const three_finger_rail_real GJiT_2_5 = -inv_Jbar_f2_1_0*ro_f2_1 + inv_Jbar_f2_1_1*ro_f2_0;
+    const three_finger_rail_real GJiT_2_2 = -(inv_Jbar_f1_0_0*ro_f1_1) + (inv_Jbar_f1_0_1*ro_f1_0);
+    const three_finger_rail_real GJiT_2_3 = -(inv_Jbar_f1_1_0*ro_f1_1) + (inv_Jbar_f1_1_1*ro_f1_0);
+    const three_finger_rail_real GJiT_2_4 = -(inv_Jbar_f2_0_0*ro_f2_1) + (inv_Jbar_f2_0_1*ro_f2_0);
+    const three_finger_rail_real GJiT_2_5 = -(inv_Jbar_f2_1_0*ro_f2_1) + (inv_Jbar_f2_1_1*ro_f2_0);
     const three_finger_rail_real GJS_0_0 = (idet_Jbar_f0*idet_Jbar_f0) + (inv_Jbar_f0_0_0*inv_Jbar_f0_0_0) + (inv_Jbar_f1_0_0*inv_Jbar_f1_0_0) + (inv_Jbar_f1_1_0*inv_Jbar_f1_1_0) + (inv_Jbar_f2_0_0*inv_Jbar_f2_0_0) + (inv_Jbar_f2_1_0*inv_Jbar_f2_1_0);
-    const three_finger_rail_real GJS_0_1 = inv_Jbar_f0_0_0*inv_Jbar_f0_0_1 + inv_Jbar_f1_0_0*inv_Jbar_f1_0_1 + inv_Jbar_f1_1_0*inv_Jbar_f1_1_1 + inv_Jbar_f2_0_0*inv_Jbar_f2_0_1 + inv_Jbar_f2_1_0*inv_Jbar_f2_1_1;
-    const three_finger_rail_real GJS_0_2 = GJiT_2_0*inv_Jbar_f0_0_0 - GJiT_2_1*idet_Jbar_f0 + GJiT_2_2*inv_Jbar_f1_0_0 + GJiT_2_3*inv_Jbar_f1_1_0 + GJiT_2_4*inv_Jbar_f2_0_0 + GJiT_2_5*inv_Jbar_f2_1_0;
+    const three_finger_rail_real GJS_0_1 = (inv_Jbar_f0_0_0*inv_Jbar_f0_0_1) + (inv_Jbar_f1_0_0*inv_Jbar_f1_0_1) + (inv_Jbar_f1_1_0*inv_Jbar_f1_1_1) + (inv_Jbar_f2_0_0*inv_Jbar_f2_0_1) + (inv_Jbar_f2_1_0*inv_Jbar_f2_1_1);
+    const three_finger_rail_real GJS_0_2 = (GJiT_2_0*inv_Jbar_f0_0_0) - (GJiT_2_1*idet_Jbar_f0) + (GJiT_2_2*inv_Jbar_f1_0_0) + (GJiT_2_3*inv_Jbar_f1_1_0) + (GJiT_2_4*inv_Jbar_f2_0_0) + (GJiT_2_5*inv_Jbar_f2_1_0);
     const three_finger_rail_real GJS_1_1 = (inv_Jbar_f0_0_1*inv_Jbar_f0_0_1) + (inv_Jbar_f1_0_1*inv_Jbar_f1_0_1) + (inv_Jbar_f1_1_1*inv_Jbar_f1_1_1) + (inv_Jbar_f2_0_1*inv_Jbar_f2_0_1) + (inv_Jbar_f2_1_1*inv_Jbar_f2_1_1);
-    const three_finger_rail_real GJS_1_2 = GJiT_2_0*inv_Jbar_f0_0_1 + GJiT_2_2*inv_Jbar_f1_0_1 + GJiT_2_3*inv_Jbar_f1_1_1 + GJiT_2_4*inv_Jbar_f2_0_1 + GJiT_2_5*inv_Jbar_f2_1_1;
+    const three_finger_rail_real GJS_1_2 = (GJiT_2_0*inv_Jbar_f0_0_1) + (GJiT_2_2*inv_Jbar_f1_0_1) + (GJiT_2_3*inv_Jbar_f1_1_1) + (GJiT_2_4*inv_Jbar_f2_0_1) + (GJiT_2_5*inv_Jbar_f2_1_1);
     const three_finger_rail_real GJS_2_2 = (GJiT_2_0*GJiT_2_0) + (GJiT_2_1*GJiT_2_1) + (GJiT_2_2*GJiT_2_2) + (GJiT_2_3*GJiT_2_3) + (GJiT_2_4*GJiT_2_4) + (GJiT_2_5*GJiT_2_5);
     /* eigenvalues of the symmetric 3x3 GJS in closed form (trigonometric) */
-    const three_finger_rail_real GJS_q = 0.3333333333333333*GJS_0_0 + 0.3333333333333333*GJS_1_1 + 0.3333333333333333*GJS_2_2;
+    const three_finger_rail_real GJS_q = (0.3333333333333333*GJS_0_0) + (0.3333333333333333*GJS_1_1) + (0.3333333333333333*GJS_2_2);
     const three_finger_rail_real w5 = -GJS_q;
     const three_finger_rail_real GJS_d0 = GJS_0_0 + w5;
     const three_finger_rail_real GJS_d1 = GJS_1_1 + w5;
     const three_finger_rail_real GJS_d2 = GJS_2_2 + w5;
     const three_finger_rail_real w6 = (GJS_1_2*GJS_1_2);
-    const three_finger_rail_real GJS_p2 = 2*(GJS_0_1*GJS_0_1) + 2*(GJS_0_2*GJS_0_2) + (GJS_d0*GJS_d0) + (GJS_d1*GJS_d1) + (GJS_d2*GJS_d2) + 2*w6;
-    const three_finger_rail_real GJS_p = 0.408248290463863*sqrt(GJS_p2) + 1e-30;
+    const three_finger_rail_real GJS_p2 = (2.0*(GJS_0_1*GJS_0_1)) + (2.0*(GJS_0_2*GJS_0_2)) + (GJS_d0*GJS_d0) + (GJS_d1*GJS_d1) + (GJS_d2*GJS_d2) + (2.0*w6);
+    const three_finger_rail_real GJS_p = (0.408248290463863*sqrt(GJS_p2)) + 1e-30;
     const three_finger_rail_real GJS_ip = (1.0/GJS_p);
     const three_finger_rail_real w7 = (GJS_ip*GJS_ip);
     const three_finger_rail_real w8 = GJS_0_1*w7;
     const three_finger_rail_real w9 = 0.5*GJS_ip;
-    const three_finger_rail_real GJS_r = three_finger_rail_fmax(-1, three_finger_rail_fmin(1, -GJS_0_1*w9*(-GJS_0_2*GJS_1_2*w7 + GJS_d2*w8) + GJS_0_2*w9*(-GJS_0_2*GJS_d1*w7 + GJS_1_2*w8) + GJS_d0*w9*(GJS_d1*GJS_d2*w7 - w6*w7)));
+    const three_finger_rail_real GJS_r = three_finger_rail_fmax(-1.0, three_finger_rail_fmin(1.0, -(GJS_0_1*w9*(-(GJS_0_2*GJS_1_2*w7) + (GJS_d2*w8))) + (GJS_0_2*w9*(-(GJS_0_2*GJS_d1*w7) + (GJS_1_2*w8))) + (GJS_d0*w9*((GJS_d1*GJS_d2*w7) - (w6*w7)))));
     const three_finger_rail_real GJS_phi = 0.3333333333333333*acos(GJS_r);
-    const three_finger_rail_real w10 = 2*GJS_p;
-    three_finger_rail_real sc10_s, sc10_c;
+    const three_finger_rail_real w10 = 2.0*GJS_p;
+    three_finger_rail_real sc10_s;
+    three_finger_rail_real sc10_c;
     three_finger_rail_sincos(GJS_phi, &sc10_s, &sc10_c);
-    const three_finger_rail_real GJS_lmax = GJS_q + sc10_c*w10;
-    three_finger_rail_real sc11_s, sc11_c;
-    three_finger_rail_sincos(GJS_phi + 0.16666666666666666*3.141592653589793, &sc11_s, &sc11_c);
-    const three_finger_rail_real GJS_lmin = -sc11_s*w10 - w5;
+    const three_finger_rail_real GJS_lmax = GJS_q + (sc10_c*w10);
+    three_finger_rail_real sc11_s;
+    three_finger_rail_real sc11_c;
+    three_finger_rail_sincos(GJS_phi + (0.16666666666666666*3.141592653589793), &sc11_s, &sc11_c);
+    const three_finger_rail_real GJS_lmin = -(sc11_s*w10) - w5;
     const three_finger_rail_real w11 = (rf_f0_1*rf_f0_1);
     /* singular values and cond(Jbar) block by block */
-    const three_finger_rail_real JbF_0 = (rf_f0_0*rf_f0_0) + w11 + 1;
-    const three_finger_rail_real Jbsmax_0 = sqrt(0.5*JbF_0 + 0.5*sqrt(three_finger_rail_fmax(0, (JbF_0*JbF_0) - 4*w11)));
+    const three_finger_rail_real JbF_0 = (rf_f0_0*rf_f0_0) + w11 + 1.0;
+    const three_finger_rail_real Jbsmax_0 = sqrt((0.5*JbF_0) + (0.5*sqrt(three_finger_rail_fmax(0.0, (JbF_0*JbF_0) - (4.0*w11)))));
     const three_finger_rail_real Jbsmin_0 = fabs(rf_f0_1)/Jbsmax_0;
     const three_finger_rail_real JbF_1 = (dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1) + (rf_f1_0*rf_f1_0) + (rf_f1_1*rf_f1_1) + 0.25;
-    const three_finger_rail_real Jbsmax_1 = sqrt(0.5*JbF_1 + 0.5*sqrt(three_finger_rail_fmax(0, (JbF_1*JbF_1) - det_Jbar_f1*(-2*rf_f1_1 + 4*w1))));
+    const three_finger_rail_real Jbsmax_1 = sqrt((0.5*JbF_1) + (0.5*sqrt(three_finger_rail_fmax(0.0, (JbF_1*JbF_1) - (det_Jbar_f1*(-(2.0*rf_f1_1) + (4.0*w1)))))));
     const three_finger_rail_real Jbsmin_1 = fabs(det_Jbar_f1)/Jbsmax_1;
     const three_finger_rail_real JbF_2 = (dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1) + (rf_f2_0*rf_f2_0) + (rf_f2_1*rf_f2_1) + 0.25;
-    const three_finger_rail_real Jbsmax_2 = sqrt(0.5*JbF_2 + 0.5*sqrt(three_finger_rail_fmax(0, (JbF_2*JbF_2) - det_Jbar_f2*(-2*rf_f2_1 + 4*w3))));
+    const three_finger_rail_real Jbsmax_2 = sqrt((0.5*JbF_2) + (0.5*sqrt(three_finger_rail_fmax(0.0, (JbF_2*JbF_2) - (det_Jbar_f2*(-(2.0*rf_f2_1) + (4.0*w3)))))));
     const three_finger_rail_real Jbsmin_2 = fabs(det_Jbar_f2)/Jbsmax_2;
     const three_finger_rail_real cond_Jbar = three_finger_rail_fmax(Jbsmax_0, three_finger_rail_fmax(Jbsmax_1, Jbsmax_2))/three_finger_rail_fmin(Jbsmin_0, three_finger_rail_fmin(Jbsmin_1, Jbsmin_2));
-    const three_finger_rail_real sigma_min_GJiT = sqrt(three_finger_rail_fmax(0, GJS_lmin));
-    const three_finger_rail_real sigma_max_GJiT = sqrt(three_finger_rail_fmax(0, GJS_lmax));
+    const three_finger_rail_real sigma_min_GJiT = sqrt(three_finger_rail_fmax(0.0, GJS_lmin));
+    const three_finger_rail_real sigma_max_GJiT = sqrt(three_finger_rail_fmax(0.0, GJS_lmax));
     three_finger_rail_real out_v[3];
     out_v[0] = sigma_min_GJiT;
     out_v[1] = sigma_max_GJiT;
@@ -1560,25 +1615,29 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     const three_finger_rail_real xi_f_f1 = state[22];
     const three_finger_rail_real xi_f_f2 = state[23];
     /* object orientation R_o */
-    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_real s_theta;
+    three_finger_rail_real c_theta;
     three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger f0 (CHS 3.7) */
-    three_finger_rail_real s_q_f0_2, c_q_f0_2;
+    three_finger_rail_real s_q_f0_2;
+    three_finger_rail_real c_q_f0_2;
     three_finger_rail_sincos(q_f0_2, &s_q_f0_2, &c_q_f0_2);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_real s_o_f0;
+    three_finger_rail_real c_o_f0;
     three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
     const three_finger_rail_real dc_o_f0_1 = 0.35*c_o_f0;
-    const three_finger_rail_real sp2_o_f0 = 0.1275*(s_o_f0*s_o_f0) + 0.1225;
+    const three_finger_rail_real sp2_o_f0 = (0.1275*(s_o_f0*s_o_f0)) + 0.1225;
     const three_finger_rail_real sp_o_f0 = sqrt(sp2_o_f0);
     const three_finger_rail_real isp_o_f0 = (1.0/sp_o_f0);
     const three_finger_rail_real n_o_f0_0 = dc_o_f0_1*isp_o_f0;
     const three_finger_rail_real n_o_f0_1 = -dc_o_f0_0*isp_o_f0;
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f0, c_f_f0;
+    three_finger_rail_real s_f_f0;
+    three_finger_rail_real c_f_f0;
     three_finger_rail_sincos(xi_f_f0, &s_f_f0, &c_f_f0);
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
@@ -1586,13 +1645,13 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     const three_finger_rail_real n_f_f0_0 = 6.666666666666667*c_f_f0_0;
     const three_finger_rail_real n_f_f0_1 = -6.666666666666667*dc_f_f0_0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f0_0 = c_o_f0_0*c_theta - c_o_f0_1*s_theta;
-    const three_finger_rail_real ro_f0_1 = c_o_f0_0*s_theta + c_o_f0_1*c_theta;
-    const three_finger_rail_real rf_f0_0 = c_f_f0_0*c_q_f0_2 - c_f_f0_1*s_q_f0_2;
-    const three_finger_rail_real rf_f0_1 = c_f_f0_0*s_q_f0_2 + c_f_f0_1*c_q_f0_2;
+    const three_finger_rail_real ro_f0_0 = (c_o_f0_0*c_theta) - (c_o_f0_1*s_theta);
+    const three_finger_rail_real ro_f0_1 = (c_o_f0_0*s_theta) + (c_o_f0_1*c_theta);
+    const three_finger_rail_real rf_f0_0 = (c_f_f0_0*c_q_f0_2) - (c_f_f0_1*s_q_f0_2);
+    const three_finger_rail_real rf_f0_1 = (c_f_f0_0*s_q_f0_2) + (c_f_f0_1*c_q_f0_2);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f0_0 = -c_theta*n_o_f0_0 + n_o_f0_1*s_theta;
-    const three_finger_rail_real nin_f0_1 = -c_theta*n_o_f0_1 - n_o_f0_0*s_theta;
+    const three_finger_rail_real nin_f0_0 = -(c_theta*n_o_f0_0) + (n_o_f0_1*s_theta);
+    const three_finger_rail_real nin_f0_1 = -(c_theta*n_o_f0_1) - (n_o_f0_0*s_theta);
     const three_finger_rail_real pc_f0_0 = ro_f0_0 + x;
     const three_finger_rail_real pc_f0_1 = ro_f0_1 + y;
     const three_finger_rail_real w1 = 1.7320508075688772;
@@ -1600,22 +1659,25 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     /* forward kinematics of finger f1 (CHS 3.7) */
     const three_finger_rail_real p_f1_j1_0 = -w1*w2;
     const three_finger_rail_real p_f1_j1_1 = -w2;
-    three_finger_rail_real s_q_f1_2, c_q_f1_2;
+    three_finger_rail_real s_q_f1_2;
+    three_finger_rail_real c_q_f1_2;
     three_finger_rail_sincos(q_f1_2, &s_q_f1_2, &c_q_f1_2);
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_real s_o_f1;
+    three_finger_rail_real c_o_f1;
     three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
     const three_finger_rail_real dc_o_f1_1 = 0.35*c_o_f1;
-    const three_finger_rail_real sp2_o_f1 = 0.1275*(s_o_f1*s_o_f1) + 0.1225;
+    const three_finger_rail_real sp2_o_f1 = (0.1275*(s_o_f1*s_o_f1)) + 0.1225;
     const three_finger_rail_real sp_o_f1 = sqrt(sp2_o_f1);
     const three_finger_rail_real isp_o_f1 = (1.0/sp_o_f1);
     const three_finger_rail_real n_o_f1_0 = dc_o_f1_1*isp_o_f1;
     const three_finger_rail_real n_o_f1_1 = -dc_o_f1_0*isp_o_f1;
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f1, c_f_f1;
+    three_finger_rail_real s_f_f1;
+    three_finger_rail_real c_f_f1;
     three_finger_rail_sincos(xi_f_f1, &s_f_f1, &c_f_f1);
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
@@ -1623,35 +1685,38 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     const three_finger_rail_real n_f_f1_0 = 6.666666666666667*c_f_f1_0;
     const three_finger_rail_real n_f_f1_1 = -6.666666666666667*dc_f_f1_0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f1_0 = c_o_f1_0*c_theta - c_o_f1_1*s_theta;
-    const three_finger_rail_real ro_f1_1 = c_o_f1_0*s_theta + c_o_f1_1*c_theta;
-    const three_finger_rail_real rf_f1_0 = c_f_f1_0*c_q_f1_2 - c_f_f1_1*s_q_f1_2;
-    const three_finger_rail_real rf_f1_1 = c_f_f1_0*s_q_f1_2 + c_f_f1_1*c_q_f1_2;
+    const three_finger_rail_real ro_f1_0 = (c_o_f1_0*c_theta) - (c_o_f1_1*s_theta);
+    const three_finger_rail_real ro_f1_1 = (c_o_f1_0*s_theta) + (c_o_f1_1*c_theta);
+    const three_finger_rail_real rf_f1_0 = (c_f_f1_0*c_q_f1_2) - (c_f_f1_1*s_q_f1_2);
+    const three_finger_rail_real rf_f1_1 = (c_f_f1_0*s_q_f1_2) + (c_f_f1_1*c_q_f1_2);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f1_0 = -c_theta*n_o_f1_0 + n_o_f1_1*s_theta;
-    const three_finger_rail_real nin_f1_1 = -c_theta*n_o_f1_1 - n_o_f1_0*s_theta;
+    const three_finger_rail_real nin_f1_0 = -(c_theta*n_o_f1_0) + (n_o_f1_1*s_theta);
+    const three_finger_rail_real nin_f1_1 = -(c_theta*n_o_f1_1) - (n_o_f1_0*s_theta);
     const three_finger_rail_real pc_f1_0 = ro_f1_0 + x;
     const three_finger_rail_real pc_f1_1 = ro_f1_1 + y;
     const three_finger_rail_real w4 = 0.5*q_f2_1;
     /* forward kinematics of finger f2 (CHS 3.7) */
     const three_finger_rail_real p_f2_j1_0 = w1*w4;
     const three_finger_rail_real p_f2_j1_1 = -w4;
-    three_finger_rail_real s_q_f2_2, c_q_f2_2;
+    three_finger_rail_real s_q_f2_2;
+    three_finger_rail_real c_q_f2_2;
     three_finger_rail_sincos(q_f2_2, &s_q_f2_2, &c_q_f2_2);
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_real s_o_f2;
+    three_finger_rail_real c_o_f2;
     three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
     const three_finger_rail_real dc_o_f2_1 = 0.35*c_o_f2;
-    const three_finger_rail_real sp2_o_f2 = 0.1275*(s_o_f2*s_o_f2) + 0.1225;
+    const three_finger_rail_real sp2_o_f2 = (0.1275*(s_o_f2*s_o_f2)) + 0.1225;
     const three_finger_rail_real sp_o_f2 = sqrt(sp2_o_f2);
     const three_finger_rail_real isp_o_f2 = (1.0/sp_o_f2);
     const three_finger_rail_real n_o_f2_0 = dc_o_f2_1*isp_o_f2;
     const three_finger_rail_real n_o_f2_1 = -dc_o_f2_0*isp_o_f2;
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f2, c_f_f2;
+    three_finger_rail_real s_f_f2;
+    three_finger_rail_real c_f_f2;
     three_finger_rail_sincos(xi_f_f2, &s_f_f2, &c_f_f2);
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
@@ -1659,28 +1724,28 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     const three_finger_rail_real n_f_f2_0 = 6.666666666666667*c_f_f2_0;
     const three_finger_rail_real n_f_f2_1 = -6.666666666666667*dc_f_f2_0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f2_0 = c_o_f2_0*c_theta - c_o_f2_1*s_theta;
-    const three_finger_rail_real ro_f2_1 = c_o_f2_0*s_theta + c_o_f2_1*c_theta;
-    const three_finger_rail_real rf_f2_0 = c_f_f2_0*c_q_f2_2 - c_f_f2_1*s_q_f2_2;
-    const three_finger_rail_real rf_f2_1 = c_f_f2_0*s_q_f2_2 + c_f_f2_1*c_q_f2_2;
+    const three_finger_rail_real ro_f2_0 = (c_o_f2_0*c_theta) - (c_o_f2_1*s_theta);
+    const three_finger_rail_real ro_f2_1 = (c_o_f2_0*s_theta) + (c_o_f2_1*c_theta);
+    const three_finger_rail_real rf_f2_0 = (c_f_f2_0*c_q_f2_2) - (c_f_f2_1*s_q_f2_2);
+    const three_finger_rail_real rf_f2_1 = (c_f_f2_0*s_q_f2_2) + (c_f_f2_1*c_q_f2_2);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f2_0 = -c_theta*n_o_f2_0 + n_o_f2_1*s_theta;
-    const three_finger_rail_real nin_f2_1 = -c_theta*n_o_f2_1 - n_o_f2_0*s_theta;
+    const three_finger_rail_real nin_f2_0 = -(c_theta*n_o_f2_0) + (n_o_f2_1*s_theta);
+    const three_finger_rail_real nin_f2_1 = -(c_theta*n_o_f2_1) - (n_o_f2_0*s_theta);
     const three_finger_rail_real pc_f2_0 = ro_f2_0 + x;
     const three_finger_rail_real pc_f2_1 = ro_f2_1 + y;
     three_finger_rail_real res_v[12];
     res_v[0] = pc_f0_0 - rf_f0_0;
     res_v[1] = pc_f0_1 - q_f0_1 - rf_f0_1;
-    res_v[2] = c_q_f0_2*n_f_f0_0 - n_f_f0_1*s_q_f0_2 - nin_f0_0;
-    res_v[3] = c_q_f0_2*n_f_f0_1 + n_f_f0_0*s_q_f0_2 - nin_f0_1;
+    res_v[2] = (c_q_f0_2*n_f_f0_0) - (n_f_f0_1*s_q_f0_2) - nin_f0_0;
+    res_v[3] = (c_q_f0_2*n_f_f0_1) + (n_f_f0_0*s_q_f0_2) - nin_f0_1;
     res_v[4] = -p_f1_j1_0 + pc_f1_0 - rf_f1_0;
     res_v[5] = -p_f1_j1_1 + pc_f1_1 - rf_f1_1;
-    res_v[6] = c_q_f1_2*n_f_f1_0 - n_f_f1_1*s_q_f1_2 - nin_f1_0;
-    res_v[7] = c_q_f1_2*n_f_f1_1 + n_f_f1_0*s_q_f1_2 - nin_f1_1;
+    res_v[6] = (c_q_f1_2*n_f_f1_0) - (n_f_f1_1*s_q_f1_2) - nin_f1_0;
+    res_v[7] = (c_q_f1_2*n_f_f1_1) + (n_f_f1_0*s_q_f1_2) - nin_f1_1;
     res_v[8] = -p_f2_j1_0 + pc_f2_0 - rf_f2_0;
     res_v[9] = -p_f2_j1_1 + pc_f2_1 - rf_f2_1;
-    res_v[10] = c_q_f2_2*n_f_f2_0 - n_f_f2_1*s_q_f2_2 - nin_f2_0;
-    res_v[11] = c_q_f2_2*n_f_f2_1 + n_f_f2_0*s_q_f2_2 - nin_f2_1;
+    res_v[10] = (c_q_f2_2*n_f_f2_0) - (n_f_f2_1*s_q_f2_2) - nin_f2_0;
+    res_v[11] = (c_q_f2_2*n_f_f2_1) + (n_f_f2_0*s_q_f2_2) - nin_f2_1;
     const three_finger_rail_real output_probe = (((((res_v[0] * 0.0) + (res_v[1] * 0.0)) + ((res_v[2] * 0.0) + (res_v[3] * 0.0))) + (((res_v[4] * 0.0) + (res_v[5] * 0.0)) + ((res_v[6] * 0.0) + (res_v[7] * 0.0)))) + (((res_v[8] * 0.0) + (res_v[9] * 0.0)) + ((res_v[10] * 0.0) + (res_v[11] * 0.0))));
     if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
@@ -1715,251 +1780,261 @@ int three_finger_rail_constraint_jacobian(const three_finger_rail_real *state, c
     const three_finger_rail_real xi_f_f1 = state[22];
     const three_finger_rail_real xi_f_f2 = state[23];
     /* object orientation R_o */
-    three_finger_rail_real s_theta, c_theta;
+    three_finger_rail_real s_theta;
+    three_finger_rail_real c_theta;
     three_finger_rail_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger f0 (CHS 3.7) */
-    three_finger_rail_real s_q_f0_2, c_q_f0_2;
+    three_finger_rail_real s_q_f0_2;
+    three_finger_rail_real c_q_f0_2;
     three_finger_rail_sincos(q_f0_2, &s_q_f0_2, &c_q_f0_2);
     /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f0, c_o_f0;
+    three_finger_rail_real s_o_f0;
+    three_finger_rail_real c_o_f0;
     three_finger_rail_sincos(xi_o_f0, &s_o_f0, &c_o_f0);
     const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
     const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
     const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
     const three_finger_rail_real dc_o_f0_1 = 0.35*c_o_f0;
-    const three_finger_rail_real sp2_o_f0 = 0.1275*(s_o_f0*s_o_f0) + 0.1225;
+    const three_finger_rail_real sp2_o_f0 = (0.1275*(s_o_f0*s_o_f0)) + 0.1225;
     const three_finger_rail_real sp_o_f0 = sqrt(sp2_o_f0);
     const three_finger_rail_real isp_o_f0 = (1.0/sp_o_f0);
     const three_finger_rail_real n_o_f0_0 = dc_o_f0_1*isp_o_f0;
     const three_finger_rail_real n_o_f0_1 = -dc_o_f0_0*isp_o_f0;
     /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f0, c_f_f0;
+    three_finger_rail_real s_f_f0;
+    three_finger_rail_real c_f_f0;
     three_finger_rail_sincos(xi_f_f0, &s_f_f0, &c_f_f0);
     const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
     const three_finger_rail_real dc_f_f0_0 = -0.15*s_f_f0;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f0_0 = c_o_f0_0*c_theta - c_o_f0_1*s_theta;
+    const three_finger_rail_real ro_f0_0 = (c_o_f0_0*c_theta) - (c_o_f0_1*s_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f0_0 = -c_theta*n_o_f0_0 + n_o_f0_1*s_theta;
+    const three_finger_rail_real nin_f0_0 = -(c_theta*n_o_f0_0) + (n_o_f0_1*s_theta);
     /* forward kinematics of finger f1 (CHS 3.7) */
-    three_finger_rail_real s_q_f1_2, c_q_f1_2;
+    three_finger_rail_real s_q_f1_2;
+    three_finger_rail_real c_q_f1_2;
     three_finger_rail_sincos(q_f1_2, &s_q_f1_2, &c_q_f1_2);
     /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f1, c_o_f1;
+    three_finger_rail_real s_o_f1;
+    three_finger_rail_real c_o_f1;
     three_finger_rail_sincos(xi_o_f1, &s_o_f1, &c_o_f1);
     const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
     const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
     const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
     const three_finger_rail_real dc_o_f1_1 = 0.35*c_o_f1;
-    const three_finger_rail_real sp2_o_f1 = 0.1275*(s_o_f1*s_o_f1) + 0.1225;
+    const three_finger_rail_real sp2_o_f1 = (0.1275*(s_o_f1*s_o_f1)) + 0.1225;
     const three_finger_rail_real sp_o_f1 = sqrt(sp2_o_f1);
     const three_finger_rail_real isp_o_f1 = (1.0/sp_o_f1);
     const three_finger_rail_real n_o_f1_0 = dc_o_f1_1*isp_o_f1;
     const three_finger_rail_real n_o_f1_1 = -dc_o_f1_0*isp_o_f1;
     /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f1, c_f_f1;
+    three_finger_rail_real s_f_f1;
+    three_finger_rail_real c_f_f1;
     three_finger_rail_sincos(xi_f_f1, &s_f_f1, &c_f_f1);
     const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
     const three_finger_rail_real dc_f_f1_0 = -0.15*s_f_f1;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f1_0 = c_o_f1_0*c_theta - c_o_f1_1*s_theta;
+    const three_finger_rail_real ro_f1_0 = (c_o_f1_0*c_theta) - (c_o_f1_1*s_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f1_0 = -c_theta*n_o_f1_0 + n_o_f1_1*s_theta;
+    const three_finger_rail_real nin_f1_0 = -(c_theta*n_o_f1_0) + (n_o_f1_1*s_theta);
     /* forward kinematics of finger f2 (CHS 3.7) */
-    three_finger_rail_real s_q_f2_2, c_q_f2_2;
+    three_finger_rail_real s_q_f2_2;
+    three_finger_rail_real c_q_f2_2;
     three_finger_rail_sincos(q_f2_2, &s_q_f2_2, &c_q_f2_2);
     /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f2, c_o_f2;
+    three_finger_rail_real s_o_f2;
+    three_finger_rail_real c_o_f2;
     three_finger_rail_sincos(xi_o_f2, &s_o_f2, &c_o_f2);
     const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
     const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
     const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
     const three_finger_rail_real dc_o_f2_1 = 0.35*c_o_f2;
-    const three_finger_rail_real sp2_o_f2 = 0.1275*(s_o_f2*s_o_f2) + 0.1225;
+    const three_finger_rail_real sp2_o_f2 = (0.1275*(s_o_f2*s_o_f2)) + 0.1225;
     const three_finger_rail_real sp_o_f2 = sqrt(sp2_o_f2);
     const three_finger_rail_real isp_o_f2 = (1.0/sp_o_f2);
     const three_finger_rail_real n_o_f2_0 = dc_o_f2_1*isp_o_f2;
     const three_finger_rail_real n_o_f2_1 = -dc_o_f2_0*isp_o_f2;
     /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f2, c_f_f2;
+    three_finger_rail_real s_f_f2;
+    three_finger_rail_real c_f_f2;
     three_finger_rail_sincos(xi_f_f2, &s_f_f2, &c_f_f2);
     const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
     const three_finger_rail_real dc_f_f2_0 = -0.15*s_f_f2;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f2_0 = c_o_f2_0*c_theta - c_o_f2_1*s_theta;
+    const three_finger_rail_real ro_f2_0 = (c_o_f2_0*c_theta) - (c_o_f2_1*s_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f2_0 = -c_theta*n_o_f2_0 + n_o_f2_1*s_theta;
+    const three_finger_rail_real nin_f2_0 = -(c_theta*n_o_f2_0) + (n_o_f2_1*s_theta);
     /* Gdot: chain rule through theta and the contact rates */
-    const three_finger_rail_real dro_f0_0_dtheta = -c_o_f0_0*s_theta - c_o_f0_1*c_theta;
-    const three_finger_rail_real dro_f1_0_dtheta = -c_o_f1_0*s_theta - c_o_f1_1*c_theta;
-    const three_finger_rail_real dro_f2_0_dtheta = -c_o_f2_0*s_theta - c_o_f2_1*c_theta;
-    const three_finger_rail_real dro_f0_1_dxi_o_f0 = c_theta*dc_o_f0_1 + dc_o_f0_0*s_theta;
-    const three_finger_rail_real dro_f0_0_dxi_o_f0 = c_theta*dc_o_f0_0 - dc_o_f0_1*s_theta;
-    const three_finger_rail_real dro_f1_1_dxi_o_f1 = c_theta*dc_o_f1_1 + dc_o_f1_0*s_theta;
-    const three_finger_rail_real dro_f1_0_dxi_o_f1 = c_theta*dc_o_f1_0 - dc_o_f1_1*s_theta;
-    const three_finger_rail_real dro_f2_1_dxi_o_f2 = c_theta*dc_o_f2_1 + dc_o_f2_0*s_theta;
-    const three_finger_rail_real dro_f2_0_dxi_o_f2 = c_theta*dc_o_f2_0 - dc_o_f2_1*s_theta;
+    const three_finger_rail_real dro_f0_0_dtheta = -(c_o_f0_0*s_theta) - (c_o_f0_1*c_theta);
+    const three_finger_rail_real dro_f1_0_dtheta = -(c_o_f1_0*s_theta) - (c_o_f1_1*c_theta);
+    const three_finger_rail_real dro_f2_0_dtheta = -(c_o_f2_0*s_theta) - (c_o_f2_1*c_theta);
+    const three_finger_rail_real dro_f0_1_dxi_o_f0 = (c_theta*dc_o_f0_1) + (dc_o_f0_0*s_theta);
+    const three_finger_rail_real dro_f0_0_dxi_o_f0 = (c_theta*dc_o_f0_0) - (dc_o_f0_1*s_theta);
+    const three_finger_rail_real dro_f1_1_dxi_o_f1 = (c_theta*dc_o_f1_1) + (dc_o_f1_0*s_theta);
+    const three_finger_rail_real dro_f1_0_dxi_o_f1 = (c_theta*dc_o_f1_0) - (dc_o_f1_1*s_theta);
+    const three_finger_rail_real dro_f2_1_dxi_o_f2 = (c_theta*dc_o_f2_1) + (dc_o_f2_0*s_theta);
+    const three_finger_rail_real dro_f2_0_dxi_o_f2 = (c_theta*dc_o_f2_0) - (dc_o_f2_1*s_theta);
     /* Jbardot: chain rule through q and the contact rates */
-    const three_finger_rail_real drf_f0_1_dxi_f_f0 = c_f_f0_0*c_q_f0_2 + dc_f_f0_0*s_q_f0_2;
-    const three_finger_rail_real drf_f0_0_dxi_f_f0 = -c_f_f0_0*s_q_f0_2 + c_q_f0_2*dc_f_f0_0;
-    const three_finger_rail_real drf_f1_1_dxi_f_f1 = c_f_f1_0*c_q_f1_2 + dc_f_f1_0*s_q_f1_2;
-    const three_finger_rail_real drf_f1_0_dxi_f_f1 = -c_f_f1_0*s_q_f1_2 + c_q_f1_2*dc_f_f1_0;
-    const three_finger_rail_real drf_f2_1_dxi_f_f2 = c_f_f2_0*c_q_f2_2 + dc_f_f2_0*s_q_f2_2;
-    const three_finger_rail_real drf_f2_0_dxi_f_f2 = -c_f_f2_0*s_q_f2_2 + c_q_f2_2*dc_f_f2_0;
+    const three_finger_rail_real drf_f0_1_dxi_f_f0 = (c_f_f0_0*c_q_f0_2) + (dc_f_f0_0*s_q_f0_2);
+    const three_finger_rail_real drf_f0_0_dxi_f_f0 = -(c_f_f0_0*s_q_f0_2) + (c_q_f0_2*dc_f_f0_0);
+    const three_finger_rail_real drf_f1_1_dxi_f_f1 = (c_f_f1_0*c_q_f1_2) + (dc_f_f1_0*s_q_f1_2);
+    const three_finger_rail_real drf_f1_0_dxi_f_f1 = -(c_f_f1_0*s_q_f1_2) + (c_q_f1_2*dc_f_f1_0);
+    const three_finger_rail_real drf_f2_1_dxi_f_f2 = (c_f_f2_0*c_q_f2_2) + (dc_f_f2_0*s_q_f2_2);
+    const three_finger_rail_real drf_f2_0_dxi_f_f2 = -(c_f_f2_0*s_q_f2_2) + (c_q_f2_2*dc_f_f2_0);
     /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
-    const three_finger_rail_real dnin_f0_0_dtheta = c_theta*n_o_f0_1 + n_o_f0_0*s_theta;
+    const three_finger_rail_real dnin_f0_0_dtheta = (c_theta*n_o_f0_1) + (n_o_f0_0*s_theta);
     const three_finger_rail_real ddc_o_f0_1_dxi_o_f0 = -c_o_f0_1;
     const three_finger_rail_real dsp2_o_f0_dxi_o_f0 = 0.255*c_o_f0*s_o_f0;
     const three_finger_rail_real dsp_o_f0_dxi_o_f0 = 0.5*dsp2_o_f0_dxi_o_f0/sp_o_f0;
     const three_finger_rail_real disp_o_f0_dxi_o_f0 = -dsp_o_f0_dxi_o_f0/(sp_o_f0*sp_o_f0);
-    const three_finger_rail_real dn_o_f0_0_dxi_o_f0 = dc_o_f0_1*disp_o_f0_dxi_o_f0 + ddc_o_f0_1_dxi_o_f0*isp_o_f0;
+    const three_finger_rail_real dn_o_f0_0_dxi_o_f0 = (dc_o_f0_1*disp_o_f0_dxi_o_f0) + (ddc_o_f0_1_dxi_o_f0*isp_o_f0);
     const three_finger_rail_real ddc_o_f0_0_dxi_o_f0 = -c_o_f0_0;
-    const three_finger_rail_real dn_o_f0_1_dxi_o_f0 = -dc_o_f0_0*disp_o_f0_dxi_o_f0 - ddc_o_f0_0_dxi_o_f0*isp_o_f0;
-    const three_finger_rail_real dnin_f0_0_dxi_o_f0 = -c_theta*dn_o_f0_0_dxi_o_f0 + dn_o_f0_1_dxi_o_f0*s_theta;
+    const three_finger_rail_real dn_o_f0_1_dxi_o_f0 = -(dc_o_f0_0*disp_o_f0_dxi_o_f0) - (ddc_o_f0_0_dxi_o_f0*isp_o_f0);
+    const three_finger_rail_real dnin_f0_0_dxi_o_f0 = -(c_theta*dn_o_f0_0_dxi_o_f0) + (dn_o_f0_1_dxi_o_f0*s_theta);
     const three_finger_rail_real dn_f_f0_0_dxi_f_f0 = 6.666666666666667*dc_f_f0_0;
     const three_finger_rail_real ddc_f_f0_0_dxi_f_f0 = -c_f_f0_0;
     const three_finger_rail_real dn_f_f0_1_dxi_f_f0 = -6.666666666666667*ddc_f_f0_0_dxi_f_f0;
-    const three_finger_rail_real dnin_f0_1_dxi_o_f0 = -c_theta*dn_o_f0_1_dxi_o_f0 - dn_o_f0_0_dxi_o_f0*s_theta;
-    const three_finger_rail_real dnin_f1_0_dtheta = c_theta*n_o_f1_1 + n_o_f1_0*s_theta;
+    const three_finger_rail_real dnin_f0_1_dxi_o_f0 = -(c_theta*dn_o_f0_1_dxi_o_f0) - (dn_o_f0_0_dxi_o_f0*s_theta);
+    const three_finger_rail_real dnin_f1_0_dtheta = (c_theta*n_o_f1_1) + (n_o_f1_0*s_theta);
     const three_finger_rail_real ddc_o_f1_1_dxi_o_f1 = -c_o_f1_1;
     const three_finger_rail_real dsp2_o_f1_dxi_o_f1 = 0.255*c_o_f1*s_o_f1;
     const three_finger_rail_real dsp_o_f1_dxi_o_f1 = 0.5*dsp2_o_f1_dxi_o_f1/sp_o_f1;
     const three_finger_rail_real disp_o_f1_dxi_o_f1 = -dsp_o_f1_dxi_o_f1/(sp_o_f1*sp_o_f1);
-    const three_finger_rail_real dn_o_f1_0_dxi_o_f1 = dc_o_f1_1*disp_o_f1_dxi_o_f1 + ddc_o_f1_1_dxi_o_f1*isp_o_f1;
+    const three_finger_rail_real dn_o_f1_0_dxi_o_f1 = (dc_o_f1_1*disp_o_f1_dxi_o_f1) + (ddc_o_f1_1_dxi_o_f1*isp_o_f1);
     const three_finger_rail_real ddc_o_f1_0_dxi_o_f1 = -c_o_f1_0;
-    const three_finger_rail_real dn_o_f1_1_dxi_o_f1 = -dc_o_f1_0*disp_o_f1_dxi_o_f1 - ddc_o_f1_0_dxi_o_f1*isp_o_f1;
-    const three_finger_rail_real dnin_f1_0_dxi_o_f1 = -c_theta*dn_o_f1_0_dxi_o_f1 + dn_o_f1_1_dxi_o_f1*s_theta;
+    const three_finger_rail_real dn_o_f1_1_dxi_o_f1 = -(dc_o_f1_0*disp_o_f1_dxi_o_f1) - (ddc_o_f1_0_dxi_o_f1*isp_o_f1);
+    const three_finger_rail_real dnin_f1_0_dxi_o_f1 = -(c_theta*dn_o_f1_0_dxi_o_f1) + (dn_o_f1_1_dxi_o_f1*s_theta);
     const three_finger_rail_real dn_f_f1_0_dxi_f_f1 = 6.666666666666667*dc_f_f1_0;
     const three_finger_rail_real ddc_f_f1_0_dxi_f_f1 = -c_f_f1_0;
     const three_finger_rail_real dn_f_f1_1_dxi_f_f1 = -6.666666666666667*ddc_f_f1_0_dxi_f_f1;
-    const three_finger_rail_real dnin_f1_1_dxi_o_f1 = -c_theta*dn_o_f1_1_dxi_o_f1 - dn_o_f1_0_dxi_o_f1*s_theta;
-    const three_finger_rail_real dnin_f2_0_dtheta = c_theta*n_o_f2_1 + n_o_f2_0*s_theta;
+    const three_finger_rail_real dnin_f1_1_dxi_o_f1 = -(c_theta*dn_o_f1_1_dxi_o_f1) - (dn_o_f1_0_dxi_o_f1*s_theta);
+    const three_finger_rail_real dnin_f2_0_dtheta = (c_theta*n_o_f2_1) + (n_o_f2_0*s_theta);
     const three_finger_rail_real ddc_o_f2_1_dxi_o_f2 = -c_o_f2_1;
     const three_finger_rail_real dsp2_o_f2_dxi_o_f2 = 0.255*c_o_f2*s_o_f2;
     const three_finger_rail_real dsp_o_f2_dxi_o_f2 = 0.5*dsp2_o_f2_dxi_o_f2/sp_o_f2;
     const three_finger_rail_real disp_o_f2_dxi_o_f2 = -dsp_o_f2_dxi_o_f2/(sp_o_f2*sp_o_f2);
-    const three_finger_rail_real dn_o_f2_0_dxi_o_f2 = dc_o_f2_1*disp_o_f2_dxi_o_f2 + ddc_o_f2_1_dxi_o_f2*isp_o_f2;
+    const three_finger_rail_real dn_o_f2_0_dxi_o_f2 = (dc_o_f2_1*disp_o_f2_dxi_o_f2) + (ddc_o_f2_1_dxi_o_f2*isp_o_f2);
     const three_finger_rail_real ddc_o_f2_0_dxi_o_f2 = -c_o_f2_0;
-    const three_finger_rail_real dn_o_f2_1_dxi_o_f2 = -dc_o_f2_0*disp_o_f2_dxi_o_f2 - ddc_o_f2_0_dxi_o_f2*isp_o_f2;
-    const three_finger_rail_real dnin_f2_0_dxi_o_f2 = -c_theta*dn_o_f2_0_dxi_o_f2 + dn_o_f2_1_dxi_o_f2*s_theta;
+    const three_finger_rail_real dn_o_f2_1_dxi_o_f2 = -(dc_o_f2_0*disp_o_f2_dxi_o_f2) - (ddc_o_f2_0_dxi_o_f2*isp_o_f2);
+    const three_finger_rail_real dnin_f2_0_dxi_o_f2 = -(c_theta*dn_o_f2_0_dxi_o_f2) + (dn_o_f2_1_dxi_o_f2*s_theta);
     const three_finger_rail_real dn_f_f2_0_dxi_f_f2 = 6.666666666666667*dc_f_f2_0;
     const three_finger_rail_real ddc_f_f2_0_dxi_f_f2 = -c_f_f2_0;
     const three_finger_rail_real dn_f_f2_1_dxi_f_f2 = -6.666666666666667*ddc_f_f2_0_dxi_f_f2;
-    const three_finger_rail_real dnin_f2_1_dxi_o_f2 = -c_theta*dn_o_f2_1_dxi_o_f2 - dn_o_f2_0_dxi_o_f2*s_theta;
-    const three_finger_rail_real Jc_2_6 = c_q_f0_2*dn_f_f0_0_dxi_f_f0 - dn_f_f0_1_dxi_f_f0*s_q_f0_2;
-    const three_finger_rail_real Jc_3_6 = c_q_f0_2*dn_f_f0_1_dxi_f_f0 + dn_f_f0_0_dxi_f_f0*s_q_f0_2;
-    const three_finger_rail_real Jc_6_7 = c_q_f1_2*dn_f_f1_0_dxi_f_f1 - dn_f_f1_1_dxi_f_f1*s_q_f1_2;
-    const three_finger_rail_real Jc_7_7 = c_q_f1_2*dn_f_f1_1_dxi_f_f1 + dn_f_f1_0_dxi_f_f1*s_q_f1_2;
-    const three_finger_rail_real Jc_10_8 = c_q_f2_2*dn_f_f2_0_dxi_f_f2 - dn_f_f2_1_dxi_f_f2*s_q_f2_2;
-    const three_finger_rail_real Jc_11_8 = c_q_f2_2*dn_f_f2_1_dxi_f_f2 + dn_f_f2_0_dxi_f_f2*s_q_f2_2;
+    const three_finger_rail_real dnin_f2_1_dxi_o_f2 = -(c_theta*dn_o_f2_1_dxi_o_f2) - (dn_o_f2_0_dxi_o_f2*s_theta);
+    const three_finger_rail_real Jc_2_6 = (c_q_f0_2*dn_f_f0_0_dxi_f_f0) - (dn_f_f0_1_dxi_f_f0*s_q_f0_2);
+    const three_finger_rail_real Jc_3_6 = (c_q_f0_2*dn_f_f0_1_dxi_f_f0) + (dn_f_f0_0_dxi_f_f0*s_q_f0_2);
+    const three_finger_rail_real Jc_6_7 = (c_q_f1_2*dn_f_f1_0_dxi_f_f1) - (dn_f_f1_1_dxi_f_f1*s_q_f1_2);
+    const three_finger_rail_real Jc_7_7 = (c_q_f1_2*dn_f_f1_1_dxi_f_f1) + (dn_f_f1_0_dxi_f_f1*s_q_f1_2);
+    const three_finger_rail_real Jc_10_8 = (c_q_f2_2*dn_f_f2_0_dxi_f_f2) - (dn_f_f2_1_dxi_f_f2*s_q_f2_2);
+    const three_finger_rail_real Jc_11_8 = (c_q_f2_2*dn_f_f2_1_dxi_f_f2) + (dn_f_f2_0_dxi_f_f2*s_q_f2_2);
     three_finger_rail_real jac_v[108];
-    jac_v[0] = 1;
-    jac_v[1] = 0;
+    jac_v[0] = 1.0;
+    jac_v[1] = 0.0;
     jac_v[2] = dro_f0_0_dtheta;
     jac_v[3] = dro_f0_0_dxi_o_f0;
-    jac_v[4] = 0;
-    jac_v[5] = 0;
+    jac_v[4] = 0.0;
+    jac_v[5] = 0.0;
     jac_v[6] = -drf_f0_0_dxi_f_f0;
-    jac_v[7] = 0;
-    jac_v[8] = 0;
-    jac_v[9] = 0;
-    jac_v[10] = 1;
+    jac_v[7] = 0.0;
+    jac_v[8] = 0.0;
+    jac_v[9] = 0.0;
+    jac_v[10] = 1.0;
     jac_v[11] = ro_f0_0;
     jac_v[12] = dro_f0_1_dxi_o_f0;
-    jac_v[13] = 0;
-    jac_v[14] = 0;
+    jac_v[13] = 0.0;
+    jac_v[14] = 0.0;
     jac_v[15] = -drf_f0_1_dxi_f_f0;
-    jac_v[16] = 0;
-    jac_v[17] = 0;
-    jac_v[18] = 0;
-    jac_v[19] = 0;
+    jac_v[16] = 0.0;
+    jac_v[17] = 0.0;
+    jac_v[18] = 0.0;
+    jac_v[19] = 0.0;
     jac_v[20] = -dnin_f0_0_dtheta;
     jac_v[21] = -dnin_f0_0_dxi_o_f0;
-    jac_v[22] = 0;
-    jac_v[23] = 0;
+    jac_v[22] = 0.0;
+    jac_v[23] = 0.0;
     jac_v[24] = Jc_2_6;
-    jac_v[25] = 0;
-    jac_v[26] = 0;
-    jac_v[27] = 0;
-    jac_v[28] = 0;
+    jac_v[25] = 0.0;
+    jac_v[26] = 0.0;
+    jac_v[27] = 0.0;
+    jac_v[28] = 0.0;
     jac_v[29] = -nin_f0_0;
     jac_v[30] = -dnin_f0_1_dxi_o_f0;
-    jac_v[31] = 0;
-    jac_v[32] = 0;
+    jac_v[31] = 0.0;
+    jac_v[32] = 0.0;
     jac_v[33] = Jc_3_6;
-    jac_v[34] = 0;
-    jac_v[35] = 0;
-    jac_v[36] = 1;
-    jac_v[37] = 0;
+    jac_v[34] = 0.0;
+    jac_v[35] = 0.0;
+    jac_v[36] = 1.0;
+    jac_v[37] = 0.0;
     jac_v[38] = dro_f1_0_dtheta;
-    jac_v[39] = 0;
+    jac_v[39] = 0.0;
     jac_v[40] = dro_f1_0_dxi_o_f1;
-    jac_v[41] = 0;
-    jac_v[42] = 0;
+    jac_v[41] = 0.0;
+    jac_v[42] = 0.0;
     jac_v[43] = -drf_f1_0_dxi_f_f1;
-    jac_v[44] = 0;
-    jac_v[45] = 0;
-    jac_v[46] = 1;
+    jac_v[44] = 0.0;
+    jac_v[45] = 0.0;
+    jac_v[46] = 1.0;
     jac_v[47] = ro_f1_0;
-    jac_v[48] = 0;
+    jac_v[48] = 0.0;
     jac_v[49] = dro_f1_1_dxi_o_f1;
-    jac_v[50] = 0;
-    jac_v[51] = 0;
+    jac_v[50] = 0.0;
+    jac_v[51] = 0.0;
     jac_v[52] = -drf_f1_1_dxi_f_f1;
-    jac_v[53] = 0;
-    jac_v[54] = 0;
-    jac_v[55] = 0;
+    jac_v[53] = 0.0;
+    jac_v[54] = 0.0;
+    jac_v[55] = 0.0;
     jac_v[56] = -dnin_f1_0_dtheta;
-    jac_v[57] = 0;
+    jac_v[57] = 0.0;
     jac_v[58] = -dnin_f1_0_dxi_o_f1;
-    jac_v[59] = 0;
-    jac_v[60] = 0;
+    jac_v[59] = 0.0;
+    jac_v[60] = 0.0;
     jac_v[61] = Jc_6_7;
-    jac_v[62] = 0;
-    jac_v[63] = 0;
-    jac_v[64] = 0;
+    jac_v[62] = 0.0;
+    jac_v[63] = 0.0;
+    jac_v[64] = 0.0;
     jac_v[65] = -nin_f1_0;
-    jac_v[66] = 0;
+    jac_v[66] = 0.0;
     jac_v[67] = -dnin_f1_1_dxi_o_f1;
-    jac_v[68] = 0;
-    jac_v[69] = 0;
+    jac_v[68] = 0.0;
+    jac_v[69] = 0.0;
     jac_v[70] = Jc_7_7;
-    jac_v[71] = 0;
-    jac_v[72] = 1;
-    jac_v[73] = 0;
+    jac_v[71] = 0.0;
+    jac_v[72] = 1.0;
+    jac_v[73] = 0.0;
     jac_v[74] = dro_f2_0_dtheta;
-    jac_v[75] = 0;
-    jac_v[76] = 0;
+    jac_v[75] = 0.0;
+    jac_v[76] = 0.0;
     jac_v[77] = dro_f2_0_dxi_o_f2;
-    jac_v[78] = 0;
-    jac_v[79] = 0;
+    jac_v[78] = 0.0;
+    jac_v[79] = 0.0;
     jac_v[80] = -drf_f2_0_dxi_f_f2;
-    jac_v[81] = 0;
-    jac_v[82] = 1;
+    jac_v[81] = 0.0;
+    jac_v[82] = 1.0;
     jac_v[83] = ro_f2_0;
-    jac_v[84] = 0;
-    jac_v[85] = 0;
+    jac_v[84] = 0.0;
+    jac_v[85] = 0.0;
     jac_v[86] = dro_f2_1_dxi_o_f2;
-    jac_v[87] = 0;
-    jac_v[88] = 0;
+    jac_v[87] = 0.0;
+    jac_v[88] = 0.0;
     jac_v[89] = -drf_f2_1_dxi_f_f2;
-    jac_v[90] = 0;
-    jac_v[91] = 0;
+    jac_v[90] = 0.0;
+    jac_v[91] = 0.0;
     jac_v[92] = -dnin_f2_0_dtheta;
-    jac_v[93] = 0;
-    jac_v[94] = 0;
+    jac_v[93] = 0.0;
+    jac_v[94] = 0.0;
     jac_v[95] = -dnin_f2_0_dxi_o_f2;
-    jac_v[96] = 0;
-    jac_v[97] = 0;
+    jac_v[96] = 0.0;
+    jac_v[97] = 0.0;
     jac_v[98] = Jc_10_8;
-    jac_v[99] = 0;
-    jac_v[100] = 0;
+    jac_v[99] = 0.0;
+    jac_v[100] = 0.0;
     jac_v[101] = -nin_f2_0;
-    jac_v[102] = 0;
-    jac_v[103] = 0;
+    jac_v[102] = 0.0;
+    jac_v[103] = 0.0;
     jac_v[104] = -dnin_f2_1_dxi_o_f2;
-    jac_v[105] = 0;
-    jac_v[106] = 0;
+    jac_v[105] = 0.0;
+    jac_v[106] = 0.0;
     jac_v[107] = Jc_11_8;
     const three_finger_rail_real output_probe = ((((((((jac_v[0] * 0.0) + (jac_v[1] * 0.0)) + ((jac_v[2] * 0.0) + (jac_v[3] * 0.0))) + (((jac_v[4] * 0.0) + (jac_v[5] * 0.0)) + ((jac_v[6] * 0.0) + (jac_v[7] * 0.0)))) + ((((jac_v[8] * 0.0) + (jac_v[9] * 0.0)) + ((jac_v[10] * 0.0) + (jac_v[11] * 0.0))) + (((jac_v[12] * 0.0) + (jac_v[13] * 0.0)) + ((jac_v[14] * 0.0) + (jac_v[15] * 0.0))))) + (((((jac_v[16] * 0.0) + (jac_v[17] * 0.0)) + ((jac_v[18] * 0.0) + (jac_v[19] * 0.0))) + (((jac_v[20] * 0.0) + (jac_v[21] * 0.0)) + ((jac_v[22] * 0.0) + (jac_v[23] * 0.0)))) + ((((jac_v[24] * 0.0) + (jac_v[25] * 0.0)) + ((jac_v[26] * 0.0) + (jac_v[27] * 0.0))) + (((jac_v[28] * 0.0) + (jac_v[29] * 0.0)) + ((jac_v[30] * 0.0) + (jac_v[31] * 0.0)))))) + ((((((jac_v[32] * 0.0) + (jac_v[33] * 0.0)) + ((jac_v[34] * 0.0) + (jac_v[35] * 0.0))) + (((jac_v[36] * 0.0) + (jac_v[37] * 0.0)) + ((jac_v[38] * 0.0) + (jac_v[39] * 0.0)))) + ((((jac_v[40] * 0.0) + (jac_v[41] * 0.0)) + ((jac_v[42] * 0.0) + (jac_v[43] * 0.0))) + (((jac_v[44] * 0.0) + (jac_v[45] * 0.0)) + ((jac_v[46] * 0.0) + (jac_v[47] * 0.0))))) + (((((jac_v[48] * 0.0) + (jac_v[49] * 0.0)) + ((jac_v[50] * 0.0) + (jac_v[51] * 0.0))) + (((jac_v[52] * 0.0) + (jac_v[53] * 0.0)) + ((jac_v[54] * 0.0) + (jac_v[55] * 0.0)))) + ((((jac_v[56] * 0.0) + (jac_v[57] * 0.0)) + ((jac_v[58] * 0.0) + (jac_v[59] * 0.0))) + (((jac_v[60] * 0.0) + (jac_v[61] * 0.0)) + ((jac_v[62] * 0.0) + (jac_v[63] * 0.0))))))) + (((((((jac_v[64] * 0.0) + (jac_v[65] * 0.0)) + ((jac_v[66] * 0.0) + (jac_v[67] * 0.0))) + (((jac_v[68] * 0.0) + (jac_v[69] * 0.0)) + ((jac_v[70] * 0.0) + (jac_v[71] * 0.0)))) + ((((jac_v[72] * 0.0) + (jac_v[73] * 0.0)) + ((jac_v[74] * 0.0) + (jac_v[75] * 0.0))) + (((jac_v[76] * 0.0) + (jac_v[77] * 0.0)) + ((jac_v[78] * 0.0) + (jac_v[79] * 0.0))))) + (((((jac_v[80] * 0.0) + (jac_v[81] * 0.0)) + ((jac_v[82] * 0.0) + (jac_v[83] * 0.0))) + (((jac_v[84] * 0.0) + (jac_v[85] * 0.0)) + ((jac_v[86] * 0.0) + (jac_v[87] * 0.0)))) + ((((jac_v[88] * 0.0) + (jac_v[89] * 0.0)) + ((jac_v[90] * 0.0) + (jac_v[91] * 0.0))) + (((jac_v[92] * 0.0) + (jac_v[93] * 0.0)) + ((jac_v[94] * 0.0) + (jac_v[95] * 0.0)))))) + (((((jac_v[96] * 0.0) + (jac_v[97] * 0.0)) + ((jac_v[98] * 0.0) + (jac_v[99] * 0.0))) + (((jac_v[100] * 0.0) + (jac_v[101] * 0.0)) + ((jac_v[102] * 0.0) + (jac_v[103] * 0.0)))) + (((jac_v[104] * 0.0) + (jac_v[105] * 0.0)) + ((jac_v[106] * 0.0) + (jac_v[107] * 0.0))))));
     if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
@@ -1988,38 +2063,40 @@ int three_finger_rail_constraint_jacobian(const three_finger_rail_real *state, c
  * its Cholesky factor); 0 on success, 1 when a pivot is not positive. */
 static int three_finger_rail_cholesky_solve(three_finger_rail_real *A, three_finger_rail_real *b, int n)
 {
-    int i, j, k;
+    int i;
+    int j;
+    int k;
     for (j = 0; j < n; ++j) {
-        three_finger_rail_real d = A[j * n + j];
+        three_finger_rail_real d = A[(j * n) + j];
         for (k = 0; k < j; ++k) {
-            d -= A[j * n + k] * A[j * n + k];
+            d -= A[(j * n) + k] * A[(j * n) + k];
         }
         if (!(d > 0.0)) {
             return 1;
         }
         d = sqrt(d);
-        A[j * n + j] = d;
+        A[(j * n) + j] = d;
         for (i = j + 1; i < n; ++i) {
-            three_finger_rail_real s = A[i * n + j];
+            three_finger_rail_real s = A[(i * n) + j];
             for (k = 0; k < j; ++k) {
-                s -= A[i * n + k] * A[j * n + k];
+                s -= A[(i * n) + k] * A[(j * n) + k];
             }
-            A[i * n + j] = s / d;
+            A[(i * n) + j] = s / d;
         }
     }
     for (i = 0; i < n; ++i) {
         three_finger_rail_real s = b[i];
         for (k = 0; k < i; ++k) {
-            s -= A[i * n + k] * b[k];
+            s -= A[(i * n) + k] * b[k];
         }
-        b[i] = s / A[i * n + i];
+        b[i] = s / A[(i * n) + i];
     }
     for (i = n - 1; i >= 0; --i) {
         three_finger_rail_real s = b[i];
         for (k = i + 1; k < n; ++k) {
-            s -= A[k * n + i] * b[k];
+            s -= A[(k * n) + i] * b[k];
         }
-        b[i] = s / A[i * n + i];
+        b[i] = s / A[(i * n) + i];
     }
     return 0;
 }
@@ -2036,22 +2113,39 @@ static void three_finger_rail_est_state(const three_finger_rail_real *z, const t
         x[THREE_FINGER_RAIL_STATE_Q_OFFSET + i] = q[i];
         x[THREE_FINGER_RAIL_STATE_QDOT_OFFSET + i] = qdot[i];
     }
-    for (i = 0; i < 2 * THREE_FINGER_RAIL_NC; ++i) {
+    for (i = 0; i < (2 * THREE_FINGER_RAIL_NC); ++i) {
         x[THREE_FINGER_RAIL_STATE_XI_OFFSET + i] = z[3 + i];
     }
 }
 
 int three_finger_rail_estimate(const three_finger_rail_real *q, const three_finger_rail_real *qdot, const three_finger_rail_real *pose, const three_finger_rail_real *prev, three_finger_rail_real dt, const three_finger_rail_real *params, three_finger_rail_real *state)
 {
-    three_finger_rail_real x[THREE_FINGER_RAIL_NSTATE], z[THREE_FINGER_RAIL_EST_NZ], zp[THREE_FINGER_RAIL_EST_NZ], scale[THREE_FINGER_RAIL_EST_NZ];
-    three_finger_rail_real r[THREE_FINGER_RAIL_EST_NR], J[THREE_FINGER_RAIL_EST_NR * THREE_FINGER_RAIL_EST_NZ], w[THREE_FINGER_RAIL_EST_NR];
-    three_finger_rail_real A[THREE_FINGER_RAIL_EST_NZ * THREE_FINGER_RAIL_EST_NZ], b[THREE_FINGER_RAIL_EST_NZ];
-    three_finger_rail_real rates[2 * THREE_FINGER_RAIL_NC], G[3 * 2 * THREE_FINGER_RAIL_NC], Jb[2 * THREE_FINGER_RAIL_NC * THREE_FINGER_RAIL_NQ];
-    three_finger_rail_real v[2 * THREE_FINGER_RAIL_NC], S[9], Xdot[3];
+    three_finger_rail_real x[THREE_FINGER_RAIL_NSTATE];
+    three_finger_rail_real z[THREE_FINGER_RAIL_EST_NZ];
+    three_finger_rail_real zp[THREE_FINGER_RAIL_EST_NZ];
+    three_finger_rail_real scale[THREE_FINGER_RAIL_EST_NZ];
+    three_finger_rail_real r[THREE_FINGER_RAIL_EST_NR];
+    three_finger_rail_real J[THREE_FINGER_RAIL_EST_NR * THREE_FINGER_RAIL_EST_NZ];
+    three_finger_rail_real w[THREE_FINGER_RAIL_EST_NR];
+    three_finger_rail_real A[THREE_FINGER_RAIL_EST_NZ * THREE_FINGER_RAIL_EST_NZ];
+    three_finger_rail_real b[THREE_FINGER_RAIL_EST_NZ];
+    three_finger_rail_real rates[2 * THREE_FINGER_RAIL_NC];
+    three_finger_rail_real G[3 * 2 * THREE_FINGER_RAIL_NC];
+    three_finger_rail_real Jb[2 * THREE_FINGER_RAIL_NC * THREE_FINGER_RAIL_NQ];
+    three_finger_rail_real v[2 * THREE_FINGER_RAIL_NC];
+    three_finger_rail_real S[9];
+    three_finger_rail_real Xdot[3];
     three_finger_rail_real probe = dt * 0.0;
-    int i, j, k, it, pass, st, ok_rates, converged = 0;
+    int i;
+    int j;
+    int k;
+    int it;
+    int pass;
+    int st;
+    int ok_rates;
+    int converged = 0;
     for (i = 0; i < THREE_FINGER_RAIL_NQ; ++i) {
-        probe += q[i] * 0.0 + qdot[i] * 0.0;
+        probe += (q[i] * 0.0) + (qdot[i] * 0.0);
     }
     for (i = 0; i < THREE_FINGER_RAIL_NSTATE; ++i) {
         probe += prev[i] * 0.0;
@@ -2069,12 +2163,12 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
     }
     /* prediction: z_p = z_prev + dt zdot_prev (the contact rates of the previous state) */
     st = three_finger_rail_contact_rates(prev, params, rates);
-    ok_rates = (st == THREE_FINGER_RAIL_OK);
+    ok_rates = (st == THREE_FINGER_RAIL_OK) ? 1 : 0;
     for (i = 0; i < 3; ++i) {
-        zp[i] = prev[THREE_FINGER_RAIL_STATE_POSE_OFFSET + i] + dt * prev[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i];
+        zp[i] = prev[THREE_FINGER_RAIL_STATE_POSE_OFFSET + i] + (dt * prev[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i]);
         scale[i] = (i < 2) ? (1.0 / THREE_FINGER_RAIL_EST_LENGTH) : 1.0;
     }
-    for (i = 0; i < 2 * THREE_FINGER_RAIL_NC; ++i) {
+    for (i = 0; i < (2 * THREE_FINGER_RAIL_NC); ++i) {
         zp[3 + i] = prev[THREE_FINGER_RAIL_STATE_XI_OFFSET + i] + (ok_rates ? (dt * rates[i]) : 0.0);
         scale[3 + i] = 1.0;
     }
@@ -2104,7 +2198,7 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
                     g += THREE_FINGER_RAIL_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i] * (z[i] - pose[i]);
                 }
                 for (k = 0; k < THREE_FINGER_RAIL_EST_NR; ++k) {
-                    g += w[k] * w[k] * J[k * THREE_FINGER_RAIL_EST_NZ + i] * r[k];
+                    g += ((w[k] * w[k]) * J[(k * THREE_FINGER_RAIL_EST_NZ) + i]) * r[k];
                 }
                 b[i] = -g;
                 for (j = 0; j <= i; ++j) {
@@ -2113,10 +2207,10 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
                         a += THREE_FINGER_RAIL_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i];
                     }
                     for (k = 0; k < THREE_FINGER_RAIL_EST_NR; ++k) {
-                        a += w[k] * w[k] * J[k * THREE_FINGER_RAIL_EST_NZ + i] * J[k * THREE_FINGER_RAIL_EST_NZ + j];
+                        a += ((w[k] * w[k]) * J[(k * THREE_FINGER_RAIL_EST_NZ) + i]) * J[(k * THREE_FINGER_RAIL_EST_NZ) + j];
                     }
-                    A[i * THREE_FINGER_RAIL_EST_NZ + j] = a;
-                    A[j * THREE_FINGER_RAIL_EST_NZ + i] = a;
+                    A[(i * THREE_FINGER_RAIL_EST_NZ) + j] = a;
+                    A[(j * THREE_FINGER_RAIL_EST_NZ) + i] = a;
                 }
             }
             if (three_finger_rail_cholesky_solve(A, b, THREE_FINGER_RAIL_EST_NZ) != 0) {
@@ -2143,21 +2237,21 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
         if (st != THREE_FINGER_RAIL_OK) {
             return st;
         }
-        for (i = 0; i < 2 * THREE_FINGER_RAIL_NC; ++i) {
+        for (i = 0; i < (2 * THREE_FINGER_RAIL_NC); ++i) {
             v[i] = 0.0;
             for (k = 0; k < THREE_FINGER_RAIL_NQ; ++k) {
-                v[i] += Jb[i * THREE_FINGER_RAIL_NQ + k] * qdot[k];
+                v[i] += Jb[(i * THREE_FINGER_RAIL_NQ) + k] * qdot[k];
             }
         }
         for (i = 0; i < 3; ++i) {
             Xdot[i] = 0.0;
-            for (k = 0; k < 2 * THREE_FINGER_RAIL_NC; ++k) {
-                Xdot[i] += G[i * 2 * THREE_FINGER_RAIL_NC + k] * v[k];
+            for (k = 0; k < (2 * THREE_FINGER_RAIL_NC); ++k) {
+                Xdot[i] += G[(i * 2 * THREE_FINGER_RAIL_NC) + k] * v[k];
             }
             for (j = 0; j < 3; ++j) {
-                S[i * 3 + j] = 0.0;
-                for (k = 0; k < 2 * THREE_FINGER_RAIL_NC; ++k) {
-                    S[i * 3 + j] += G[i * 2 * THREE_FINGER_RAIL_NC + k] * G[j * 2 * THREE_FINGER_RAIL_NC + k];
+                S[(i * 3) + j] = 0.0;
+                for (k = 0; k < (2 * THREE_FINGER_RAIL_NC); ++k) {
+                    S[(i * 3) + j] += G[(i * 2 * THREE_FINGER_RAIL_NC) + k] * G[(j * 2 * THREE_FINGER_RAIL_NC) + k];
                 }
             }
         }
@@ -2177,10 +2271,10 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
             }
             for (i = 0; i < 3; ++i) {
                 zp[i] = prev[THREE_FINGER_RAIL_STATE_POSE_OFFSET + i]
-                    + 0.5 * dt * (prev[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i] + Xdot[i]);
+                    + ((0.5 * dt) * (prev[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i] + Xdot[i]));
             }
-            for (i = 0; i < 2 * THREE_FINGER_RAIL_NC; ++i) {
-                zp[3 + i] = prev[THREE_FINGER_RAIL_STATE_XI_OFFSET + i] + 0.5 * dt * (rates[i] + rates_new[i]);
+            for (i = 0; i < (2 * THREE_FINGER_RAIL_NC); ++i) {
+                zp[3 + i] = prev[THREE_FINGER_RAIL_STATE_XI_OFFSET + i] + ((0.5 * dt) * (rates[i] + rates_new[i]));
             }
         }
     }

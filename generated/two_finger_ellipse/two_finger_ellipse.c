@@ -15,7 +15,7 @@
 #endif
 
 /* v == 0, written so that -Wfloat-equal need not be silenced: true for zero only (false for NaN). */
-#define TWO_FINGER_ELLIPSE_IS_ZERO(v) ((((v) <= 0)) && (((v) >= 0)))
+#define TWO_FINGER_ELLIPSE_IS_ZERO(v) ((((v) <= (two_finger_ellipse_real)0)) && (((v) >= (two_finger_ellipse_real)0)))
 
 /* Guard tolerances in two_finger_ellipse_real, from the settings in two_finger_ellipse.h (set those, not these). */
 #define TWO_FINGER_ELLIPSE_GUARD_TOL ((two_finger_ellipse_real)(TWO_FINGER_ELLIPSE_SINGULAR_TOL))
@@ -115,50 +115,55 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real kv = params[1];
     const two_finger_ellipse_real grasp_force = params[2];
     /* object orientation R_o */
-    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_real s_theta;
+    two_finger_ellipse_real c_theta;
     two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger left (CHS 3.7) */
-    two_finger_ellipse_real s_q_left_1, c_q_left_1;
+    two_finger_ellipse_real s_q_left_1;
+    two_finger_ellipse_real c_q_left_1;
     two_finger_ellipse_sincos(q_left_1, &s_q_left_1, &c_q_left_1);
-    two_finger_ellipse_real s_q_left_2, c_q_left_2;
+    two_finger_ellipse_real s_q_left_2;
+    two_finger_ellipse_real c_q_left_2;
     two_finger_ellipse_sincos(q_left_2, &s_q_left_2, &c_q_left_2);
-    const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
-    const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
+    const two_finger_ellipse_real c_left_2 = (c_q_left_1*c_q_left_2) - (s_q_left_1*s_q_left_2);
+    const two_finger_ellipse_real s_left_2 = (c_q_left_1*s_q_left_2) + (c_q_left_2*s_q_left_1);
     /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const two_finger_ellipse_real dc_left_2_dq_left_1 = -s_left_2;
     const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
     const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_real s_o_left;
+    two_finger_ellipse_real c_o_left;
     two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
     const two_finger_ellipse_real dc_o_left_1 = 0.4*c_o_left;
-    const two_finger_ellipse_real sp2_o_left = 0.2*(s_o_left*s_o_left) + 0.16;
+    const two_finger_ellipse_real sp2_o_left = (0.2*(s_o_left*s_o_left)) + 0.16;
     const two_finger_ellipse_real sp_o_left = sqrt(sp2_o_left);
     const two_finger_ellipse_real isp_o_left = (1.0/sp_o_left);
     const two_finger_ellipse_real n_o_left_0 = dc_o_left_1*isp_o_left;
     const two_finger_ellipse_real n_o_left_1 = -dc_o_left_0*isp_o_left;
     const two_finger_ellipse_real kappa_o_left = 0.24*(isp_o_left*isp_o_left*isp_o_left);
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_left, c_f_left;
+    two_finger_ellipse_real s_f_left;
+    two_finger_ellipse_real c_f_left;
     two_finger_ellipse_sincos(xi_f_left, &s_f_left, &c_f_left);
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     const two_finger_ellipse_real dc_f_left_0 = -0.2*s_f_left;
     const two_finger_ellipse_real dc_f_left_1 = 0.1*c_f_left;
-    const two_finger_ellipse_real sp2_f_left = 0.03*(s_f_left*s_f_left) + 0.01;
+    const two_finger_ellipse_real sp2_f_left = (0.03*(s_f_left*s_f_left)) + 0.01;
     const two_finger_ellipse_real sp_f_left = sqrt(sp2_f_left);
     const two_finger_ellipse_real isp_f_left = (1.0/sp_f_left);
     const two_finger_ellipse_real kappa_f_left = 0.02*(isp_f_left*isp_f_left*isp_f_left);
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_left_0 = c_o_left_0*c_theta - c_o_left_1*s_theta;
-    const two_finger_ellipse_real ro_left_1 = c_o_left_0*s_theta + c_o_left_1*c_theta;
+    const two_finger_ellipse_real ro_left_0 = (c_o_left_0*c_theta) - (c_o_left_1*s_theta);
+    const two_finger_ellipse_real ro_left_1 = (c_o_left_0*s_theta) + (c_o_left_1*c_theta);
     const two_finger_ellipse_real w3 = c_f_left_0*c_left_2;
-    const two_finger_ellipse_real rf_left_0 = -c_f_left_1*s_left_2 + w3;
+    const two_finger_ellipse_real rf_left_0 = -(c_f_left_1*s_left_2) + w3;
     const two_finger_ellipse_real w4 = c_f_left_1*c_left_2;
-    const two_finger_ellipse_real rf_left_1 = c_f_left_0*s_left_2 + w4;
+    const two_finger_ellipse_real rf_left_1 = (c_f_left_0*s_left_2) + w4;
     const two_finger_ellipse_real w5 = -rf_left_1;
     /* J-bar_left = U_f J_left (CHS 3.8) */
     const two_finger_ellipse_real Jbar_left_0_0 = dp_left_2_0_dq_left_1 + w5;
@@ -166,12 +171,12 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real Jbar_left_1_0 = dp_left_2_1_dq_left_1 + rf_left_0;
     const two_finger_ellipse_real Jbar_left_1_1 = c_left_2 + rf_left_0;
     /* closed-form inverse: det(J-bar_left), one reciprocal */
-    const two_finger_ellipse_real det_Jbar_left = Jbar_left_0_0*Jbar_left_1_1 - Jbar_left_0_1*Jbar_left_1_0;
-    if (!(fabs(det_Jbar_left) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * (0.5*(Jbar_left_0_0*Jbar_left_0_0) + 0.5*(Jbar_left_0_1*Jbar_left_0_1) + 0.5*(Jbar_left_1_0*Jbar_left_1_0) + 0.5*(Jbar_left_1_1*Jbar_left_1_1)))) {
+    const two_finger_ellipse_real det_Jbar_left = (Jbar_left_0_0*Jbar_left_1_1) - (Jbar_left_0_1*Jbar_left_1_0);
+    if (!(fabs(det_Jbar_left) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * ((0.5*(Jbar_left_0_0*Jbar_left_0_0)) + (0.5*(Jbar_left_0_1*Jbar_left_0_1)) + (0.5*(Jbar_left_1_0*Jbar_left_1_0)) + (0.5*(Jbar_left_1_1*Jbar_left_1_1))))) {
         return TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR; /* det(J-bar_left) */
     }
 #ifdef TWO_FINGER_ELLIPSE_MAX_COND_JBAR
-    if (!(fabs(det_Jbar_left) > TWO_FINGER_ELLIPSE_GUARD_TOL_COND * (0.5*(Jbar_left_0_0*Jbar_left_0_0) + 0.5*(Jbar_left_0_1*Jbar_left_0_1) + 0.5*(Jbar_left_1_0*Jbar_left_1_0) + 0.5*(Jbar_left_1_1*Jbar_left_1_1)))) {
+    if (!(fabs(det_Jbar_left) > TWO_FINGER_ELLIPSE_GUARD_TOL_COND * ((0.5*(Jbar_left_0_0*Jbar_left_0_0)) + (0.5*(Jbar_left_0_1*Jbar_left_0_1)) + (0.5*(Jbar_left_1_0*Jbar_left_1_0)) + (0.5*(Jbar_left_1_1*Jbar_left_1_1))))) {
         return TWO_FINGER_ELLIPSE_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above TWO_FINGER_ELLIPSE_MAX_COND_JBAR */
     }
 #endif
@@ -192,61 +197,65 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real xidot_o_left = iksum_left*isp_o_left*(omega_f_left + w6);
     const two_finger_ellipse_real xidot_f_left = -isp_f_left*sp_o_left*xidot_o_left;
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const two_finger_ellipse_real nin_left_0 = -c_theta*n_o_left_0 + n_o_left_1*s_theta;
-    const two_finger_ellipse_real nin_left_1 = -c_theta*n_o_left_1 - n_o_left_0*s_theta;
+    const two_finger_ellipse_real nin_left_0 = -(c_theta*n_o_left_0) + (n_o_left_1*s_theta);
+    const two_finger_ellipse_real nin_left_1 = -(c_theta*n_o_left_1) - (n_o_left_0*s_theta);
     /* finger inertia M_left(q) (CHS 4.4) */
-    const two_finger_ellipse_real M_left_0_0 = 0.1*c_q_left_2 + 0.16666666666666666;
-    const two_finger_ellipse_real M_left_0_1 = 0.05*c_q_left_2 + 0.03333333333333333;
+    const two_finger_ellipse_real M_left_0_0 = (0.1*c_q_left_2) + 0.16666666666666666;
+    const two_finger_ellipse_real M_left_0_1 = (0.05*c_q_left_2) + 0.03333333333333333;
     /* N_left(q, qdot): Coriolis, centrifugal, gravity, friction by Lagrange (CHS 4.4) */
     const two_finger_ellipse_real dM_left_0_0_dq_left_2 = -0.1*s_q_left_2;
     const two_finger_ellipse_real dM_left_0_1_dq_left_2 = -0.05*s_q_left_2;
     const two_finger_ellipse_real w7 = dM_left_0_0_dq_left_2*qdot_left_1;
-    const two_finger_ellipse_real N_left_0 = dM_left_0_1_dq_left_2*(qdot_left_2*qdot_left_2) + qdot_left_2*w7;
+    const two_finger_ellipse_real N_left_0 = (dM_left_0_1_dq_left_2*(qdot_left_2*qdot_left_2)) + (qdot_left_2*w7);
     const two_finger_ellipse_real w8 = dM_left_0_1_dq_left_2*qdot_left_2;
     const two_finger_ellipse_real w9 = 0.5*qdot_left_1;
-    const two_finger_ellipse_real N_left_1 = w8*w9 - w9*(w7 + w8);
+    const two_finger_ellipse_real N_left_1 = (w8*w9) - (w9*(w7 + w8));
     /* forward kinematics of finger right (CHS 3.7) */
-    two_finger_ellipse_real s_q_right_1, c_q_right_1;
+    two_finger_ellipse_real s_q_right_1;
+    two_finger_ellipse_real c_q_right_1;
     two_finger_ellipse_sincos(q_right_1, &s_q_right_1, &c_q_right_1);
-    two_finger_ellipse_real s_q_right_2, c_q_right_2;
+    two_finger_ellipse_real s_q_right_2;
+    two_finger_ellipse_real c_q_right_2;
     two_finger_ellipse_sincos(q_right_2, &s_q_right_2, &c_q_right_2);
-    const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
-    const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
+    const two_finger_ellipse_real c_right_2 = (c_q_right_1*c_q_right_2) - (s_q_right_1*s_q_right_2);
+    const two_finger_ellipse_real s_right_2 = (c_q_right_1*s_q_right_2) + (c_q_right_2*s_q_right_1);
     /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const two_finger_ellipse_real dc_right_2_dq_right_1 = -s_right_2;
     const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
     const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_real s_o_right;
+    two_finger_ellipse_real c_o_right;
     two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
     const two_finger_ellipse_real dc_o_right_1 = 0.4*c_o_right;
-    const two_finger_ellipse_real sp2_o_right = 0.2*(s_o_right*s_o_right) + 0.16;
+    const two_finger_ellipse_real sp2_o_right = (0.2*(s_o_right*s_o_right)) + 0.16;
     const two_finger_ellipse_real sp_o_right = sqrt(sp2_o_right);
     const two_finger_ellipse_real isp_o_right = (1.0/sp_o_right);
     const two_finger_ellipse_real n_o_right_0 = dc_o_right_1*isp_o_right;
     const two_finger_ellipse_real n_o_right_1 = -dc_o_right_0*isp_o_right;
     const two_finger_ellipse_real kappa_o_right = 0.24*(isp_o_right*isp_o_right*isp_o_right);
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_right, c_f_right;
+    two_finger_ellipse_real s_f_right;
+    two_finger_ellipse_real c_f_right;
     two_finger_ellipse_sincos(xi_f_right, &s_f_right, &c_f_right);
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     const two_finger_ellipse_real dc_f_right_0 = -0.2*s_f_right;
     const two_finger_ellipse_real dc_f_right_1 = 0.1*c_f_right;
-    const two_finger_ellipse_real sp2_f_right = 0.03*(s_f_right*s_f_right) + 0.01;
+    const two_finger_ellipse_real sp2_f_right = (0.03*(s_f_right*s_f_right)) + 0.01;
     const two_finger_ellipse_real sp_f_right = sqrt(sp2_f_right);
     const two_finger_ellipse_real isp_f_right = (1.0/sp_f_right);
     const two_finger_ellipse_real kappa_f_right = 0.02*(isp_f_right*isp_f_right*isp_f_right);
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_right_0 = c_o_right_0*c_theta - c_o_right_1*s_theta;
-    const two_finger_ellipse_real ro_right_1 = c_o_right_0*s_theta + c_o_right_1*c_theta;
+    const two_finger_ellipse_real ro_right_0 = (c_o_right_0*c_theta) - (c_o_right_1*s_theta);
+    const two_finger_ellipse_real ro_right_1 = (c_o_right_0*s_theta) + (c_o_right_1*c_theta);
     const two_finger_ellipse_real w13 = c_f_right_0*c_right_2;
-    const two_finger_ellipse_real rf_right_0 = -c_f_right_1*s_right_2 + w13;
+    const two_finger_ellipse_real rf_right_0 = -(c_f_right_1*s_right_2) + w13;
     const two_finger_ellipse_real w14 = c_f_right_1*c_right_2;
-    const two_finger_ellipse_real rf_right_1 = c_f_right_0*s_right_2 + w14;
+    const two_finger_ellipse_real rf_right_1 = (c_f_right_0*s_right_2) + w14;
     const two_finger_ellipse_real w15 = -rf_right_1;
     /* J-bar_right = U_f J_right (CHS 3.8) */
     const two_finger_ellipse_real Jbar_right_0_0 = dp_right_2_0_dq_right_1 + w15;
@@ -254,12 +263,12 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real Jbar_right_1_0 = dp_right_2_1_dq_right_1 + rf_right_0;
     const two_finger_ellipse_real Jbar_right_1_1 = c_right_2 + rf_right_0;
     /* closed-form inverse: det(J-bar_right), one reciprocal */
-    const two_finger_ellipse_real det_Jbar_right = Jbar_right_0_0*Jbar_right_1_1 - Jbar_right_0_1*Jbar_right_1_0;
-    if (!(fabs(det_Jbar_right) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * (0.5*(Jbar_right_0_0*Jbar_right_0_0) + 0.5*(Jbar_right_0_1*Jbar_right_0_1) + 0.5*(Jbar_right_1_0*Jbar_right_1_0) + 0.5*(Jbar_right_1_1*Jbar_right_1_1)))) {
+    const two_finger_ellipse_real det_Jbar_right = (Jbar_right_0_0*Jbar_right_1_1) - (Jbar_right_0_1*Jbar_right_1_0);
+    if (!(fabs(det_Jbar_right) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * ((0.5*(Jbar_right_0_0*Jbar_right_0_0)) + (0.5*(Jbar_right_0_1*Jbar_right_0_1)) + (0.5*(Jbar_right_1_0*Jbar_right_1_0)) + (0.5*(Jbar_right_1_1*Jbar_right_1_1))))) {
         return TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR; /* det(J-bar_right) */
     }
 #ifdef TWO_FINGER_ELLIPSE_MAX_COND_JBAR
-    if (!(fabs(det_Jbar_right) > TWO_FINGER_ELLIPSE_GUARD_TOL_COND * (0.5*(Jbar_right_0_0*Jbar_right_0_0) + 0.5*(Jbar_right_0_1*Jbar_right_0_1) + 0.5*(Jbar_right_1_0*Jbar_right_1_0) + 0.5*(Jbar_right_1_1*Jbar_right_1_1)))) {
+    if (!(fabs(det_Jbar_right) > TWO_FINGER_ELLIPSE_GUARD_TOL_COND * ((0.5*(Jbar_right_0_0*Jbar_right_0_0)) + (0.5*(Jbar_right_0_1*Jbar_right_0_1)) + (0.5*(Jbar_right_1_0*Jbar_right_1_0)) + (0.5*(Jbar_right_1_1*Jbar_right_1_1))))) {
         return TWO_FINGER_ELLIPSE_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above TWO_FINGER_ELLIPSE_MAX_COND_JBAR */
     }
 #endif
@@ -279,83 +288,83 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real xidot_o_right = iksum_right*isp_o_right*(omega_f_right + w6);
     const two_finger_ellipse_real xidot_f_right = -isp_f_right*sp_o_right*xidot_o_right;
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const two_finger_ellipse_real nin_right_0 = -c_theta*n_o_right_0 + n_o_right_1*s_theta;
-    const two_finger_ellipse_real nin_right_1 = -c_theta*n_o_right_1 - n_o_right_0*s_theta;
+    const two_finger_ellipse_real nin_right_0 = -(c_theta*n_o_right_0) + (n_o_right_1*s_theta);
+    const two_finger_ellipse_real nin_right_1 = -(c_theta*n_o_right_1) - (n_o_right_0*s_theta);
     /* finger inertia M_right(q) (CHS 4.4) */
-    const two_finger_ellipse_real M_right_0_0 = 0.1*c_q_right_2 + 0.16666666666666666;
-    const two_finger_ellipse_real M_right_0_1 = 0.05*c_q_right_2 + 0.03333333333333333;
+    const two_finger_ellipse_real M_right_0_0 = (0.1*c_q_right_2) + 0.16666666666666666;
+    const two_finger_ellipse_real M_right_0_1 = (0.05*c_q_right_2) + 0.03333333333333333;
     /* N_right(q, qdot): Coriolis, centrifugal, gravity, friction by Lagrange (CHS 4.4) */
     const two_finger_ellipse_real dM_right_0_0_dq_right_2 = -0.1*s_q_right_2;
     const two_finger_ellipse_real dM_right_0_1_dq_right_2 = -0.05*s_q_right_2;
     const two_finger_ellipse_real w16 = dM_right_0_0_dq_right_2*qdot_right_1;
-    const two_finger_ellipse_real N_right_0 = dM_right_0_1_dq_right_2*(qdot_right_2*qdot_right_2) + qdot_right_2*w16;
+    const two_finger_ellipse_real N_right_0 = (dM_right_0_1_dq_right_2*(qdot_right_2*qdot_right_2)) + (qdot_right_2*w16);
     const two_finger_ellipse_real w17 = dM_right_0_1_dq_right_2*qdot_right_2;
     const two_finger_ellipse_real w18 = 0.5*qdot_right_1;
-    const two_finger_ellipse_real N_right_1 = w17*w18 - w18*(w16 + w17);
+    const two_finger_ellipse_real N_right_1 = (w17*w18) - (w18*(w16 + w17));
     /* Gdot: chain rule through theta and the contact rates */
     const two_finger_ellipse_real dro_left_0_dtheta = -ro_left_1;
     const two_finger_ellipse_real dro_right_0_dtheta = -ro_right_1;
-    const two_finger_ellipse_real dro_left_1_dxi_o_left = c_theta*dc_o_left_1 + dc_o_left_0*s_theta;
-    const two_finger_ellipse_real dro_left_0_dxi_o_left = c_theta*dc_o_left_0 - dc_o_left_1*s_theta;
-    const two_finger_ellipse_real dro_right_1_dxi_o_right = c_theta*dc_o_right_1 + dc_o_right_0*s_theta;
-    const two_finger_ellipse_real dro_right_0_dxi_o_right = c_theta*dc_o_right_0 - dc_o_right_1*s_theta;
-    const two_finger_ellipse_real Gdot_2_0 = -dro_left_1_dxi_o_left*xidot_o_left - ro_left_0*thetadot;
-    const two_finger_ellipse_real Gdot_2_1 = dro_left_0_dtheta*thetadot + dro_left_0_dxi_o_left*xidot_o_left;
-    const two_finger_ellipse_real Gdot_2_2 = -dro_right_1_dxi_o_right*xidot_o_right - ro_right_0*thetadot;
-    const two_finger_ellipse_real Gdot_2_3 = dro_right_0_dtheta*thetadot + dro_right_0_dxi_o_right*xidot_o_right;
+    const two_finger_ellipse_real dro_left_1_dxi_o_left = (c_theta*dc_o_left_1) + (dc_o_left_0*s_theta);
+    const two_finger_ellipse_real dro_left_0_dxi_o_left = (c_theta*dc_o_left_0) - (dc_o_left_1*s_theta);
+    const two_finger_ellipse_real dro_right_1_dxi_o_right = (c_theta*dc_o_right_1) + (dc_o_right_0*s_theta);
+    const two_finger_ellipse_real dro_right_0_dxi_o_right = (c_theta*dc_o_right_0) - (dc_o_right_1*s_theta);
+    const two_finger_ellipse_real Gdot_2_0 = -(dro_left_1_dxi_o_left*xidot_o_left) - (ro_left_0*thetadot);
+    const two_finger_ellipse_real Gdot_2_1 = (dro_left_0_dtheta*thetadot) + (dro_left_0_dxi_o_left*xidot_o_left);
+    const two_finger_ellipse_real Gdot_2_2 = -(dro_right_1_dxi_o_right*xidot_o_right) - (ro_right_0*thetadot);
+    const two_finger_ellipse_real Gdot_2_3 = (dro_right_0_dtheta*thetadot) + (dro_right_0_dxi_o_right*xidot_o_right);
     /* Jbardot: chain rule through q and the contact rates */
     const two_finger_ellipse_real ddc_left_2_dq_left_1_dq_left_1 = -c_left_2;
     const two_finger_ellipse_real ddp_left_2_0_dq_left_1_dq_left_1 = -c_q_left_1 + ddc_left_2_dq_left_1_dq_left_1;
-    const two_finger_ellipse_real drf_left_1_dq_left_1 = c_f_left_1*dc_left_2_dq_left_1 + w3;
+    const two_finger_ellipse_real drf_left_1_dq_left_1 = (c_f_left_1*dc_left_2_dq_left_1) + w3;
     const two_finger_ellipse_real w19 = -drf_left_1_dq_left_1;
     const two_finger_ellipse_real dJbar_left_0_0_dq_left_1 = ddp_left_2_0_dq_left_1_dq_left_1 + w19;
     const two_finger_ellipse_real dJbar_left_0_1_dq_left_1 = ddc_left_2_dq_left_1_dq_left_1 + w19;
-    const two_finger_ellipse_real drf_left_0_dq_left_1 = c_f_left_0*dc_left_2_dq_left_1 - w4;
+    const two_finger_ellipse_real drf_left_0_dq_left_1 = (c_f_left_0*dc_left_2_dq_left_1) - w4;
     const two_finger_ellipse_real dJbar_left_1_0_dq_left_1 = dp_left_2_0_dq_left_1 + drf_left_0_dq_left_1;
     const two_finger_ellipse_real dJbar_left_1_1_dq_left_1 = dc_left_2_dq_left_1 + drf_left_0_dq_left_1;
     const two_finger_ellipse_real ddc_right_2_dq_right_1_dq_right_1 = -c_right_2;
     const two_finger_ellipse_real ddp_right_2_0_dq_right_1_dq_right_1 = -c_q_right_1 + ddc_right_2_dq_right_1_dq_right_1;
-    const two_finger_ellipse_real drf_right_1_dq_right_1 = c_f_right_1*dc_right_2_dq_right_1 + w13;
+    const two_finger_ellipse_real drf_right_1_dq_right_1 = (c_f_right_1*dc_right_2_dq_right_1) + w13;
     const two_finger_ellipse_real w20 = -drf_right_1_dq_right_1;
     const two_finger_ellipse_real dJbar_right_0_0_dq_right_1 = ddp_right_2_0_dq_right_1_dq_right_1 + w20;
     const two_finger_ellipse_real dJbar_right_0_1_dq_right_1 = ddc_right_2_dq_right_1_dq_right_1 + w20;
-    const two_finger_ellipse_real drf_right_0_dq_right_1 = c_f_right_0*dc_right_2_dq_right_1 - w14;
+    const two_finger_ellipse_real drf_right_0_dq_right_1 = (c_f_right_0*dc_right_2_dq_right_1) - w14;
     const two_finger_ellipse_real dJbar_right_1_0_dq_right_1 = dp_right_2_0_dq_right_1 + drf_right_0_dq_right_1;
     const two_finger_ellipse_real dJbar_right_1_1_dq_right_1 = dc_right_2_dq_right_1 + drf_right_0_dq_right_1;
-    const two_finger_ellipse_real drf_left_1_dxi_f_left = c_left_2*dc_f_left_1 + dc_f_left_0*s_left_2;
-    const two_finger_ellipse_real drf_left_0_dxi_f_left = c_left_2*dc_f_left_0 - dc_f_left_1*s_left_2;
-    const two_finger_ellipse_real drf_right_1_dxi_f_right = c_right_2*dc_f_right_1 + dc_f_right_0*s_right_2;
-    const two_finger_ellipse_real drf_right_0_dxi_f_right = c_right_2*dc_f_right_0 - dc_f_right_1*s_right_2;
-    const two_finger_ellipse_real w21 = dJbar_left_0_1_dq_left_1*qdot_left_2 - drf_left_1_dxi_f_left*xidot_f_left;
-    const two_finger_ellipse_real Jbardot_0_0 = dJbar_left_0_0_dq_left_1*qdot_left_1 + w21;
-    const two_finger_ellipse_real Jbardot_0_1 = dJbar_left_0_1_dq_left_1*qdot_left_1 + w21;
-    const two_finger_ellipse_real w22 = dJbar_left_1_1_dq_left_1*qdot_left_2 + drf_left_0_dxi_f_left*xidot_f_left;
-    const two_finger_ellipse_real Jbardot_1_0 = dJbar_left_1_0_dq_left_1*qdot_left_1 + w22;
-    const two_finger_ellipse_real Jbardot_1_1 = dJbar_left_1_1_dq_left_1*qdot_left_1 + w22;
-    const two_finger_ellipse_real w23 = dJbar_right_0_1_dq_right_1*qdot_right_2 - drf_right_1_dxi_f_right*xidot_f_right;
-    const two_finger_ellipse_real Jbardot_2_2 = dJbar_right_0_0_dq_right_1*qdot_right_1 + w23;
-    const two_finger_ellipse_real Jbardot_2_3 = dJbar_right_0_1_dq_right_1*qdot_right_1 + w23;
-    const two_finger_ellipse_real w24 = dJbar_right_1_1_dq_right_1*qdot_right_2 + drf_right_0_dxi_f_right*xidot_f_right;
-    const two_finger_ellipse_real Jbardot_3_2 = dJbar_right_1_0_dq_right_1*qdot_right_1 + w24;
-    const two_finger_ellipse_real Jbardot_3_3 = dJbar_right_1_1_dq_right_1*qdot_right_1 + w24;
+    const two_finger_ellipse_real drf_left_1_dxi_f_left = (c_left_2*dc_f_left_1) + (dc_f_left_0*s_left_2);
+    const two_finger_ellipse_real drf_left_0_dxi_f_left = (c_left_2*dc_f_left_0) - (dc_f_left_1*s_left_2);
+    const two_finger_ellipse_real drf_right_1_dxi_f_right = (c_right_2*dc_f_right_1) + (dc_f_right_0*s_right_2);
+    const two_finger_ellipse_real drf_right_0_dxi_f_right = (c_right_2*dc_f_right_0) - (dc_f_right_1*s_right_2);
+    const two_finger_ellipse_real w21 = (dJbar_left_0_1_dq_left_1*qdot_left_2) - (drf_left_1_dxi_f_left*xidot_f_left);
+    const two_finger_ellipse_real Jbardot_0_0 = (dJbar_left_0_0_dq_left_1*qdot_left_1) + w21;
+    const two_finger_ellipse_real Jbardot_0_1 = (dJbar_left_0_1_dq_left_1*qdot_left_1) + w21;
+    const two_finger_ellipse_real w22 = (dJbar_left_1_1_dq_left_1*qdot_left_2) + (drf_left_0_dxi_f_left*xidot_f_left);
+    const two_finger_ellipse_real Jbardot_1_0 = (dJbar_left_1_0_dq_left_1*qdot_left_1) + w22;
+    const two_finger_ellipse_real Jbardot_1_1 = (dJbar_left_1_1_dq_left_1*qdot_left_1) + w22;
+    const two_finger_ellipse_real w23 = (dJbar_right_0_1_dq_right_1*qdot_right_2) - (drf_right_1_dxi_f_right*xidot_f_right);
+    const two_finger_ellipse_real Jbardot_2_2 = (dJbar_right_0_0_dq_right_1*qdot_right_1) + w23;
+    const two_finger_ellipse_real Jbardot_2_3 = (dJbar_right_0_1_dq_right_1*qdot_right_1) + w23;
+    const two_finger_ellipse_real w24 = (dJbar_right_1_1_dq_right_1*qdot_right_2) + (drf_right_0_dxi_f_right*xidot_f_right);
+    const two_finger_ellipse_real Jbardot_3_2 = (dJbar_right_1_0_dq_right_1*qdot_right_1) + w24;
+    const two_finger_ellipse_real Jbardot_3_3 = (dJbar_right_1_1_dq_right_1*qdot_right_1) + w24;
     /* b = Gdot^T Xdot - Jbardot qdot (CHS 4.9) */
-    const two_finger_ellipse_real b_0 = Gdot_2_0*thetadot - Jbardot_0_0*qdot_left_1 - Jbardot_0_1*qdot_left_2;
-    const two_finger_ellipse_real b_1 = Gdot_2_1*thetadot - Jbardot_1_0*qdot_left_1 - Jbardot_1_1*qdot_left_2;
-    const two_finger_ellipse_real b_2 = Gdot_2_2*thetadot - Jbardot_2_2*qdot_right_1 - Jbardot_2_3*qdot_right_2;
-    const two_finger_ellipse_real b_3 = Gdot_2_3*thetadot - Jbardot_3_2*qdot_right_1 - Jbardot_3_3*qdot_right_2;
+    const two_finger_ellipse_real b_0 = (Gdot_2_0*thetadot) - (Jbardot_0_0*qdot_left_1) - (Jbardot_0_1*qdot_left_2);
+    const two_finger_ellipse_real b_1 = (Gdot_2_1*thetadot) - (Jbardot_1_0*qdot_left_1) - (Jbardot_1_1*qdot_left_2);
+    const two_finger_ellipse_real b_2 = (Gdot_2_2*thetadot) - (Jbardot_2_2*qdot_right_1) - (Jbardot_2_3*qdot_right_2);
+    const two_finger_ellipse_real b_3 = (Gdot_2_3*thetadot) - (Jbardot_3_2*qdot_right_1) - (Jbardot_3_3*qdot_right_2);
     /* G G^T (3x3, symmetric) */
     const two_finger_ellipse_real GGt_0_2 = -ro_left_1 - ro_right_1;
     const two_finger_ellipse_real GGt_1_2 = ro_left_0 + ro_right_0;
     const two_finger_ellipse_real GGt_2_2 = (ro_left_0*ro_left_0) + (ro_left_1*ro_left_1) + (ro_right_0*ro_right_0) + (ro_right_1*ro_right_1);
-    const two_finger_ellipse_real w25 = -2*GGt_2_2;
+    const two_finger_ellipse_real w25 = -2.0*GGt_2_2;
     /* closed-form inverse by cofactors: det(G G^T), one reciprocal */
     const two_finger_ellipse_real cof_GGt_0_0 = -(GGt_1_2*GGt_1_2) - w25;
     const two_finger_ellipse_real cof_GGt_0_1 = GGt_0_2*GGt_1_2;
-    const two_finger_ellipse_real cof_GGt_0_2 = -2*GGt_0_2;
+    const two_finger_ellipse_real cof_GGt_0_2 = -2.0*GGt_0_2;
     const two_finger_ellipse_real cof_GGt_1_1 = -(GGt_0_2*GGt_0_2) - w25;
-    const two_finger_ellipse_real cof_GGt_1_2 = -2*GGt_1_2;
-    const two_finger_ellipse_real det_GGt = GGt_0_2*cof_GGt_0_2 + 2*cof_GGt_0_0;
-    if (!(fabs(det_GGt) > TWO_FINGER_ELLIPSE_GUARD_TOL * (4*GGt_2_2))) {
+    const two_finger_ellipse_real cof_GGt_1_2 = -2.0*GGt_1_2;
+    const two_finger_ellipse_real det_GGt = (GGt_0_2*cof_GGt_0_2) + (2.0*cof_GGt_0_0);
+    if (!(fabs(det_GGt) > TWO_FINGER_ELLIPSE_GUARD_TOL * (4.0*GGt_2_2))) {
         return TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP; /* det(G G^T) */
     }
     const two_finger_ellipse_real idet_GGt = (1.0/det_GGt);
@@ -364,20 +373,20 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real inv_GGt_0_2 = cof_GGt_0_2*idet_GGt;
     const two_finger_ellipse_real inv_GGt_1_1 = cof_GGt_1_1*idet_GGt;
     const two_finger_ellipse_real inv_GGt_1_2 = cof_GGt_1_2*idet_GGt;
-    const two_finger_ellipse_real inv_GGt_2_2 = 4*idet_GGt;
+    const two_finger_ellipse_real inv_GGt_2_2 = 4.0*idet_GGt;
     /* G^+ = G^T (G G^T)^-1 (CHS 4.3) */
-    const two_finger_ellipse_real Gp_0_0 = inv_GGt_0_0 - inv_GGt_0_2*ro_left_1;
-    const two_finger_ellipse_real Gp_0_1 = inv_GGt_0_1 - inv_GGt_1_2*ro_left_1;
-    const two_finger_ellipse_real Gp_0_2 = inv_GGt_0_2 - inv_GGt_2_2*ro_left_1;
-    const two_finger_ellipse_real Gp_1_0 = inv_GGt_0_1 + inv_GGt_0_2*ro_left_0;
-    const two_finger_ellipse_real Gp_1_1 = inv_GGt_1_1 + inv_GGt_1_2*ro_left_0;
-    const two_finger_ellipse_real Gp_1_2 = inv_GGt_1_2 + inv_GGt_2_2*ro_left_0;
-    const two_finger_ellipse_real Gp_2_0 = inv_GGt_0_0 - inv_GGt_0_2*ro_right_1;
-    const two_finger_ellipse_real Gp_2_1 = inv_GGt_0_1 - inv_GGt_1_2*ro_right_1;
-    const two_finger_ellipse_real Gp_2_2 = inv_GGt_0_2 - inv_GGt_2_2*ro_right_1;
-    const two_finger_ellipse_real Gp_3_0 = inv_GGt_0_1 + inv_GGt_0_2*ro_right_0;
-    const two_finger_ellipse_real Gp_3_1 = inv_GGt_1_1 + inv_GGt_1_2*ro_right_0;
-    const two_finger_ellipse_real Gp_3_2 = inv_GGt_1_2 + inv_GGt_2_2*ro_right_0;
+    const two_finger_ellipse_real Gp_0_0 = inv_GGt_0_0 - (inv_GGt_0_2*ro_left_1);
+    const two_finger_ellipse_real Gp_0_1 = inv_GGt_0_1 - (inv_GGt_1_2*ro_left_1);
+    const two_finger_ellipse_real Gp_0_2 = inv_GGt_0_2 - (inv_GGt_2_2*ro_left_1);
+    const two_finger_ellipse_real Gp_1_0 = inv_GGt_0_1 + (inv_GGt_0_2*ro_left_0);
+    const two_finger_ellipse_real Gp_1_1 = inv_GGt_1_1 + (inv_GGt_1_2*ro_left_0);
+    const two_finger_ellipse_real Gp_1_2 = inv_GGt_1_2 + (inv_GGt_2_2*ro_left_0);
+    const two_finger_ellipse_real Gp_2_0 = inv_GGt_0_0 - (inv_GGt_0_2*ro_right_1);
+    const two_finger_ellipse_real Gp_2_1 = inv_GGt_0_1 - (inv_GGt_1_2*ro_right_1);
+    const two_finger_ellipse_real Gp_2_2 = inv_GGt_0_2 - (inv_GGt_2_2*ro_right_1);
+    const two_finger_ellipse_real Gp_3_0 = inv_GGt_0_1 + (inv_GGt_0_2*ro_right_0);
+    const two_finger_ellipse_real Gp_3_1 = inv_GGt_1_1 + (inv_GGt_1_2*ro_right_0);
+    const two_finger_ellipse_real Gp_3_2 = inv_GGt_1_2 + (inv_GGt_2_2*ro_right_0);
     /* commanded object acceleration a = Xd_ddot + Kv Edot + Kp E, E = X_d - X (CHS 4.12) */
     const two_finger_ellipse_real E_0 = -x + x_d;
     const two_finger_ellipse_real E_1 = -y + y_d;
@@ -385,23 +394,23 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real Edot_0 = -xdot + xdot_d;
     const two_finger_ellipse_real Edot_1 = -ydot + ydot_d;
     const two_finger_ellipse_real Edot_2 = -thetadot + thetadot_d;
-    const two_finger_ellipse_real a_0 = E_0*kp + Edot_0*kv + xddot_d;
-    const two_finger_ellipse_real a_1 = E_1*kp + Edot_1*kv + yddot_d;
-    const two_finger_ellipse_real a_2 = E_2*kp + Edot_2*kv + thetaddot_d;
+    const two_finger_ellipse_real a_0 = (E_0*kp) + (Edot_0*kv) + xddot_d;
+    const two_finger_ellipse_real a_1 = (E_1*kp) + (Edot_1*kv) + yddot_d;
+    const two_finger_ellipse_real a_2 = (E_2*kp) + (Edot_2*kv) + thetaddot_d;
     /* manipulation force f_A = G^+ (M_o a - F_g) (CHS 4.3) */
     const two_finger_ellipse_real Fo_2 = 0.1*a_2;
-    const two_finger_ellipse_real fA_0 = Fo_2*Gp_0_2 + Gp_0_0*a_0 + Gp_0_1*a_1;
-    const two_finger_ellipse_real fA_1 = Fo_2*Gp_1_2 + Gp_1_0*a_0 + Gp_1_1*a_1;
-    const two_finger_ellipse_real fA_2 = Fo_2*Gp_2_2 + Gp_2_0*a_0 + Gp_2_1*a_1;
-    const two_finger_ellipse_real fA_3 = Fo_2*Gp_3_2 + Gp_3_0*a_0 + Gp_3_1*a_1;
+    const two_finger_ellipse_real fA_0 = (Fo_2*Gp_0_2) + (Gp_0_0*a_0) + (Gp_0_1*a_1);
+    const two_finger_ellipse_real fA_1 = (Fo_2*Gp_1_2) + (Gp_1_0*a_0) + (Gp_1_1*a_1);
+    const two_finger_ellipse_real fA_2 = (Fo_2*Gp_2_2) + (Gp_2_0*a_0) + (Gp_2_1*a_1);
+    const two_finger_ellipse_real fA_3 = (Fo_2*Gp_3_2) + (Gp_3_0*a_0) + (Gp_3_1*a_1);
     /* internal force f_N = grasp_force (I - G^+ G) f_normal (Section 5) */
     const two_finger_ellipse_real Gf_fNu_0 = nin_left_0 + nin_right_0;
     const two_finger_ellipse_real Gf_fNu_1 = nin_left_1 + nin_right_1;
-    const two_finger_ellipse_real Gf_fNu_2 = -nin_left_0*ro_left_1 + nin_left_1*ro_left_0 - nin_right_0*ro_right_1 + nin_right_1*ro_right_0;
-    const two_finger_ellipse_real fNu_0 = -Gf_fNu_0*Gp_0_0 - Gf_fNu_1*Gp_0_1 - Gf_fNu_2*Gp_0_2 + nin_left_0;
-    const two_finger_ellipse_real fNu_1 = -Gf_fNu_0*Gp_1_0 - Gf_fNu_1*Gp_1_1 - Gf_fNu_2*Gp_1_2 + nin_left_1;
-    const two_finger_ellipse_real fNu_2 = -Gf_fNu_0*Gp_2_0 - Gf_fNu_1*Gp_2_1 - Gf_fNu_2*Gp_2_2 + nin_right_0;
-    const two_finger_ellipse_real fNu_3 = -Gf_fNu_0*Gp_3_0 - Gf_fNu_1*Gp_3_1 - Gf_fNu_2*Gp_3_2 + nin_right_1;
+    const two_finger_ellipse_real Gf_fNu_2 = -(nin_left_0*ro_left_1) + (nin_left_1*ro_left_0) - (nin_right_0*ro_right_1) + (nin_right_1*ro_right_0);
+    const two_finger_ellipse_real fNu_0 = -(Gf_fNu_0*Gp_0_0) - (Gf_fNu_1*Gp_0_1) - (Gf_fNu_2*Gp_0_2) + nin_left_0;
+    const two_finger_ellipse_real fNu_1 = -(Gf_fNu_0*Gp_1_0) - (Gf_fNu_1*Gp_1_1) - (Gf_fNu_2*Gp_1_2) + nin_left_1;
+    const two_finger_ellipse_real fNu_2 = -(Gf_fNu_0*Gp_2_0) - (Gf_fNu_1*Gp_2_1) - (Gf_fNu_2*Gp_2_2) + nin_right_0;
+    const two_finger_ellipse_real fNu_3 = -(Gf_fNu_0*Gp_3_0) - (Gf_fNu_1*Gp_3_1) - (Gf_fNu_2*Gp_3_2) + nin_right_1;
     const two_finger_ellipse_real fN_0 = fNu_0*grasp_force;
     const two_finger_ellipse_real fN_1 = fNu_1*grasp_force;
     const two_finger_ellipse_real fN_2 = fNu_2*grasp_force;
@@ -411,20 +420,20 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real fc_1 = fA_1 + fN_1;
     const two_finger_ellipse_real fc_2 = fA_2 + fN_2;
     const two_finger_ellipse_real fc_3 = fA_3 + fN_3;
-    const two_finger_ellipse_real w26 = a_0 - a_2*ro_left_1 + b_0;
-    const two_finger_ellipse_real w27 = a_1 + a_2*ro_left_0 + b_1;
+    const two_finger_ellipse_real w26 = a_0 - (a_2*ro_left_1) + b_0;
+    const two_finger_ellipse_real w27 = a_1 + (a_2*ro_left_0) + b_1;
     /* joint accelerations qdd_d = Jbar^-1 (G^T a + b) (CHS 4.10) */
-    const two_finger_ellipse_real qdd_d_0 = inv_Jbar_left_0_0*w26 + inv_Jbar_left_0_1*w27;
-    const two_finger_ellipse_real qdd_d_1 = inv_Jbar_left_1_0*w26 + inv_Jbar_left_1_1*w27;
-    const two_finger_ellipse_real w28 = a_0 - a_2*ro_right_1 + b_2;
-    const two_finger_ellipse_real w29 = a_1 + a_2*ro_right_0 + b_3;
-    const two_finger_ellipse_real qdd_d_2 = inv_Jbar_right_0_0*w28 + inv_Jbar_right_0_1*w29;
-    const two_finger_ellipse_real qdd_d_3 = inv_Jbar_right_1_0*w28 + inv_Jbar_right_1_1*w29;
+    const two_finger_ellipse_real qdd_d_0 = (inv_Jbar_left_0_0*w26) + (inv_Jbar_left_0_1*w27);
+    const two_finger_ellipse_real qdd_d_1 = (inv_Jbar_left_1_0*w26) + (inv_Jbar_left_1_1*w27);
+    const two_finger_ellipse_real w28 = a_0 - (a_2*ro_right_1) + b_2;
+    const two_finger_ellipse_real w29 = a_1 + (a_2*ro_right_0) + b_3;
+    const two_finger_ellipse_real qdd_d_2 = (inv_Jbar_right_0_0*w28) + (inv_Jbar_right_0_1*w29);
+    const two_finger_ellipse_real qdd_d_3 = (inv_Jbar_right_1_0*w28) + (inv_Jbar_right_1_1*w29);
     /* tau = M qdd_d + N + Jbar^T f_c (ERRATA E1) */
-    const two_finger_ellipse_real tau_0 = Jbar_left_0_0*fc_0 + Jbar_left_1_0*fc_1 + M_left_0_0*qdd_d_0 + M_left_0_1*qdd_d_1 + N_left_0;
-    const two_finger_ellipse_real tau_1 = Jbar_left_0_1*fc_0 + Jbar_left_1_1*fc_1 + M_left_0_1*qdd_d_0 + N_left_1 + 0.03333333333333333*qdd_d_1;
-    const two_finger_ellipse_real tau_2 = Jbar_right_0_0*fc_2 + Jbar_right_1_0*fc_3 + M_right_0_0*qdd_d_2 + M_right_0_1*qdd_d_3 + N_right_0;
-    const two_finger_ellipse_real tau_3 = Jbar_right_0_1*fc_2 + Jbar_right_1_1*fc_3 + M_right_0_1*qdd_d_2 + N_right_1 + 0.03333333333333333*qdd_d_3;
+    const two_finger_ellipse_real tau_0 = (Jbar_left_0_0*fc_0) + (Jbar_left_1_0*fc_1) + (M_left_0_0*qdd_d_0) + (M_left_0_1*qdd_d_1) + N_left_0;
+    const two_finger_ellipse_real tau_1 = (Jbar_left_0_1*fc_0) + (Jbar_left_1_1*fc_1) + (M_left_0_1*qdd_d_0) + N_left_1 + (0.03333333333333333*qdd_d_1);
+    const two_finger_ellipse_real tau_2 = (Jbar_right_0_0*fc_2) + (Jbar_right_1_0*fc_3) + (M_right_0_0*qdd_d_2) + (M_right_0_1*qdd_d_3) + N_right_0;
+    const two_finger_ellipse_real tau_3 = (Jbar_right_0_1*fc_2) + (Jbar_right_1_1*fc_3) + (M_right_0_1*qdd_d_2) + N_right_1 + (0.03333333333333333*qdd_d_3);
     two_finger_ellipse_real tau_v[4];
     tau_v[0] = tau_0;
     tau_v[1] = tau_1;
@@ -485,48 +494,53 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real tau_right_1 = tau[2];
     const two_finger_ellipse_real tau_right_2 = tau[3];
     /* object orientation R_o */
-    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_real s_theta;
+    two_finger_ellipse_real c_theta;
     two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger left (CHS 3.7) */
-    two_finger_ellipse_real s_q_left_1, c_q_left_1;
+    two_finger_ellipse_real s_q_left_1;
+    two_finger_ellipse_real c_q_left_1;
     two_finger_ellipse_sincos(q_left_1, &s_q_left_1, &c_q_left_1);
-    two_finger_ellipse_real s_q_left_2, c_q_left_2;
+    two_finger_ellipse_real s_q_left_2;
+    two_finger_ellipse_real c_q_left_2;
     two_finger_ellipse_sincos(q_left_2, &s_q_left_2, &c_q_left_2);
-    const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
-    const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
+    const two_finger_ellipse_real c_left_2 = (c_q_left_1*c_q_left_2) - (s_q_left_1*s_q_left_2);
+    const two_finger_ellipse_real s_left_2 = (c_q_left_1*s_q_left_2) + (c_q_left_2*s_q_left_1);
     /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const two_finger_ellipse_real dc_left_2_dq_left_1 = -s_left_2;
     const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
     const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_real s_o_left;
+    two_finger_ellipse_real c_o_left;
     two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
     const two_finger_ellipse_real dc_o_left_1 = 0.4*c_o_left;
-    const two_finger_ellipse_real sp2_o_left = 0.2*(s_o_left*s_o_left) + 0.16;
+    const two_finger_ellipse_real sp2_o_left = (0.2*(s_o_left*s_o_left)) + 0.16;
     const two_finger_ellipse_real sp_o_left = sqrt(sp2_o_left);
     const two_finger_ellipse_real isp_o_left = (1.0/sp_o_left);
     const two_finger_ellipse_real kappa_o_left = 0.24*(isp_o_left*isp_o_left*isp_o_left);
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_left, c_f_left;
+    two_finger_ellipse_real s_f_left;
+    two_finger_ellipse_real c_f_left;
     two_finger_ellipse_sincos(xi_f_left, &s_f_left, &c_f_left);
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     const two_finger_ellipse_real dc_f_left_0 = -0.2*s_f_left;
     const two_finger_ellipse_real dc_f_left_1 = 0.1*c_f_left;
-    const two_finger_ellipse_real sp2_f_left = 0.03*(s_f_left*s_f_left) + 0.01;
+    const two_finger_ellipse_real sp2_f_left = (0.03*(s_f_left*s_f_left)) + 0.01;
     const two_finger_ellipse_real sp_f_left = sqrt(sp2_f_left);
     const two_finger_ellipse_real isp_f_left = (1.0/sp_f_left);
     const two_finger_ellipse_real kappa_f_left = 0.02*(isp_f_left*isp_f_left*isp_f_left);
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_left_0 = c_o_left_0*c_theta - c_o_left_1*s_theta;
-    const two_finger_ellipse_real ro_left_1 = c_o_left_0*s_theta + c_o_left_1*c_theta;
+    const two_finger_ellipse_real ro_left_0 = (c_o_left_0*c_theta) - (c_o_left_1*s_theta);
+    const two_finger_ellipse_real ro_left_1 = (c_o_left_0*s_theta) + (c_o_left_1*c_theta);
     const two_finger_ellipse_real w3 = c_f_left_0*c_left_2;
-    const two_finger_ellipse_real rf_left_0 = -c_f_left_1*s_left_2 + w3;
+    const two_finger_ellipse_real rf_left_0 = -(c_f_left_1*s_left_2) + w3;
     const two_finger_ellipse_real w4 = c_f_left_1*c_left_2;
-    const two_finger_ellipse_real rf_left_1 = c_f_left_0*s_left_2 + w4;
+    const two_finger_ellipse_real rf_left_1 = (c_f_left_0*s_left_2) + w4;
     const two_finger_ellipse_real w5 = -rf_left_1;
     /* J-bar_left = U_f J_left (CHS 3.8) */
     const two_finger_ellipse_real Jbar_left_0_0 = dp_left_2_0_dq_left_1 + w5;
@@ -534,8 +548,8 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real Jbar_left_1_0 = dp_left_2_1_dq_left_1 + rf_left_0;
     const two_finger_ellipse_real Jbar_left_1_1 = c_left_2 + rf_left_0;
     /* closed-form inverse: det(J-bar_left), one reciprocal */
-    const two_finger_ellipse_real det_Jbar_left = Jbar_left_0_0*Jbar_left_1_1 - Jbar_left_0_1*Jbar_left_1_0;
-    if (!(fabs(det_Jbar_left) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * (0.5*(Jbar_left_0_0*Jbar_left_0_0) + 0.5*(Jbar_left_0_1*Jbar_left_0_1) + 0.5*(Jbar_left_1_0*Jbar_left_1_0) + 0.5*(Jbar_left_1_1*Jbar_left_1_1)))) {
+    const two_finger_ellipse_real det_Jbar_left = (Jbar_left_0_0*Jbar_left_1_1) - (Jbar_left_0_1*Jbar_left_1_0);
+    if (!(fabs(det_Jbar_left) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * ((0.5*(Jbar_left_0_0*Jbar_left_0_0)) + (0.5*(Jbar_left_0_1*Jbar_left_0_1)) + (0.5*(Jbar_left_1_0*Jbar_left_1_0)) + (0.5*(Jbar_left_1_1*Jbar_left_1_1))))) {
         return TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR; /* det(J-bar_left) */
     }
     const two_finger_ellipse_real idet_Jbar_left = (1.0/det_Jbar_left);
@@ -555,56 +569,60 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real xidot_o_left = iksum_left*isp_o_left*(omega_f_left + w6);
     const two_finger_ellipse_real xidot_f_left = -isp_f_left*sp_o_left*xidot_o_left;
     /* finger inertia M_left(q) (CHS 4.4) */
-    const two_finger_ellipse_real M_left_0_0 = 0.1*c_q_left_2 + 0.16666666666666666;
-    const two_finger_ellipse_real M_left_0_1 = 0.05*c_q_left_2 + 0.03333333333333333;
+    const two_finger_ellipse_real M_left_0_0 = (0.1*c_q_left_2) + 0.16666666666666666;
+    const two_finger_ellipse_real M_left_0_1 = (0.05*c_q_left_2) + 0.03333333333333333;
     /* N_left(q, qdot): Coriolis, centrifugal, gravity, friction by Lagrange (CHS 4.4) */
     const two_finger_ellipse_real dM_left_0_0_dq_left_2 = -0.1*s_q_left_2;
     const two_finger_ellipse_real dM_left_0_1_dq_left_2 = -0.05*s_q_left_2;
     const two_finger_ellipse_real w7 = dM_left_0_0_dq_left_2*qdot_left_1;
-    const two_finger_ellipse_real N_left_0 = dM_left_0_1_dq_left_2*(qdot_left_2*qdot_left_2) + qdot_left_2*w7;
+    const two_finger_ellipse_real N_left_0 = (dM_left_0_1_dq_left_2*(qdot_left_2*qdot_left_2)) + (qdot_left_2*w7);
     const two_finger_ellipse_real w8 = dM_left_0_1_dq_left_2*qdot_left_2;
     const two_finger_ellipse_real w9 = 0.5*qdot_left_1;
-    const two_finger_ellipse_real N_left_1 = w8*w9 - w9*(w7 + w8);
+    const two_finger_ellipse_real N_left_1 = (w8*w9) - (w9*(w7 + w8));
     /* forward kinematics of finger right (CHS 3.7) */
-    two_finger_ellipse_real s_q_right_1, c_q_right_1;
+    two_finger_ellipse_real s_q_right_1;
+    two_finger_ellipse_real c_q_right_1;
     two_finger_ellipse_sincos(q_right_1, &s_q_right_1, &c_q_right_1);
-    two_finger_ellipse_real s_q_right_2, c_q_right_2;
+    two_finger_ellipse_real s_q_right_2;
+    two_finger_ellipse_real c_q_right_2;
     two_finger_ellipse_sincos(q_right_2, &s_q_right_2, &c_q_right_2);
-    const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
-    const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
+    const two_finger_ellipse_real c_right_2 = (c_q_right_1*c_q_right_2) - (s_q_right_1*s_q_right_2);
+    const two_finger_ellipse_real s_right_2 = (c_q_right_1*s_q_right_2) + (c_q_right_2*s_q_right_1);
     /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const two_finger_ellipse_real dc_right_2_dq_right_1 = -s_right_2;
     const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
     const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_real s_o_right;
+    two_finger_ellipse_real c_o_right;
     two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
     const two_finger_ellipse_real dc_o_right_1 = 0.4*c_o_right;
-    const two_finger_ellipse_real sp2_o_right = 0.2*(s_o_right*s_o_right) + 0.16;
+    const two_finger_ellipse_real sp2_o_right = (0.2*(s_o_right*s_o_right)) + 0.16;
     const two_finger_ellipse_real sp_o_right = sqrt(sp2_o_right);
     const two_finger_ellipse_real isp_o_right = (1.0/sp_o_right);
     const two_finger_ellipse_real kappa_o_right = 0.24*(isp_o_right*isp_o_right*isp_o_right);
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_right, c_f_right;
+    two_finger_ellipse_real s_f_right;
+    two_finger_ellipse_real c_f_right;
     two_finger_ellipse_sincos(xi_f_right, &s_f_right, &c_f_right);
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     const two_finger_ellipse_real dc_f_right_0 = -0.2*s_f_right;
     const two_finger_ellipse_real dc_f_right_1 = 0.1*c_f_right;
-    const two_finger_ellipse_real sp2_f_right = 0.03*(s_f_right*s_f_right) + 0.01;
+    const two_finger_ellipse_real sp2_f_right = (0.03*(s_f_right*s_f_right)) + 0.01;
     const two_finger_ellipse_real sp_f_right = sqrt(sp2_f_right);
     const two_finger_ellipse_real isp_f_right = (1.0/sp_f_right);
     const two_finger_ellipse_real kappa_f_right = 0.02*(isp_f_right*isp_f_right*isp_f_right);
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_right_0 = c_o_right_0*c_theta - c_o_right_1*s_theta;
-    const two_finger_ellipse_real ro_right_1 = c_o_right_0*s_theta + c_o_right_1*c_theta;
+    const two_finger_ellipse_real ro_right_0 = (c_o_right_0*c_theta) - (c_o_right_1*s_theta);
+    const two_finger_ellipse_real ro_right_1 = (c_o_right_0*s_theta) + (c_o_right_1*c_theta);
     const two_finger_ellipse_real w13 = c_f_right_0*c_right_2;
-    const two_finger_ellipse_real rf_right_0 = -c_f_right_1*s_right_2 + w13;
+    const two_finger_ellipse_real rf_right_0 = -(c_f_right_1*s_right_2) + w13;
     const two_finger_ellipse_real w14 = c_f_right_1*c_right_2;
-    const two_finger_ellipse_real rf_right_1 = c_f_right_0*s_right_2 + w14;
+    const two_finger_ellipse_real rf_right_1 = (c_f_right_0*s_right_2) + w14;
     const two_finger_ellipse_real w15 = -rf_right_1;
     /* J-bar_right = U_f J_right (CHS 3.8) */
     const two_finger_ellipse_real Jbar_right_0_0 = dp_right_2_0_dq_right_1 + w15;
@@ -612,8 +630,8 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real Jbar_right_1_0 = dp_right_2_1_dq_right_1 + rf_right_0;
     const two_finger_ellipse_real Jbar_right_1_1 = c_right_2 + rf_right_0;
     /* closed-form inverse: det(J-bar_right), one reciprocal */
-    const two_finger_ellipse_real det_Jbar_right = Jbar_right_0_0*Jbar_right_1_1 - Jbar_right_0_1*Jbar_right_1_0;
-    if (!(fabs(det_Jbar_right) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * (0.5*(Jbar_right_0_0*Jbar_right_0_0) + 0.5*(Jbar_right_0_1*Jbar_right_0_1) + 0.5*(Jbar_right_1_0*Jbar_right_1_0) + 0.5*(Jbar_right_1_1*Jbar_right_1_1)))) {
+    const two_finger_ellipse_real det_Jbar_right = (Jbar_right_0_0*Jbar_right_1_1) - (Jbar_right_0_1*Jbar_right_1_0);
+    if (!(fabs(det_Jbar_right) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * ((0.5*(Jbar_right_0_0*Jbar_right_0_0)) + (0.5*(Jbar_right_0_1*Jbar_right_0_1)) + (0.5*(Jbar_right_1_0*Jbar_right_1_0)) + (0.5*(Jbar_right_1_1*Jbar_right_1_1))))) {
         return TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR; /* det(J-bar_right) */
     }
     const two_finger_ellipse_real idet_Jbar_right = (1.0/det_Jbar_right);
@@ -632,111 +650,111 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real xidot_o_right = iksum_right*isp_o_right*(omega_f_right + w6);
     const two_finger_ellipse_real xidot_f_right = -isp_f_right*sp_o_right*xidot_o_right;
     /* finger inertia M_right(q) (CHS 4.4) */
-    const two_finger_ellipse_real M_right_0_0 = 0.1*c_q_right_2 + 0.16666666666666666;
-    const two_finger_ellipse_real M_right_0_1 = 0.05*c_q_right_2 + 0.03333333333333333;
+    const two_finger_ellipse_real M_right_0_0 = (0.1*c_q_right_2) + 0.16666666666666666;
+    const two_finger_ellipse_real M_right_0_1 = (0.05*c_q_right_2) + 0.03333333333333333;
     /* N_right(q, qdot): Coriolis, centrifugal, gravity, friction by Lagrange (CHS 4.4) */
     const two_finger_ellipse_real dM_right_0_0_dq_right_2 = -0.1*s_q_right_2;
     const two_finger_ellipse_real dM_right_0_1_dq_right_2 = -0.05*s_q_right_2;
     const two_finger_ellipse_real w16 = dM_right_0_0_dq_right_2*qdot_right_1;
-    const two_finger_ellipse_real N_right_0 = dM_right_0_1_dq_right_2*(qdot_right_2*qdot_right_2) + qdot_right_2*w16;
+    const two_finger_ellipse_real N_right_0 = (dM_right_0_1_dq_right_2*(qdot_right_2*qdot_right_2)) + (qdot_right_2*w16);
     const two_finger_ellipse_real w17 = dM_right_0_1_dq_right_2*qdot_right_2;
     const two_finger_ellipse_real w18 = 0.5*qdot_right_1;
-    const two_finger_ellipse_real N_right_1 = w17*w18 - w18*(w16 + w17);
+    const two_finger_ellipse_real N_right_1 = (w17*w18) - (w18*(w16 + w17));
     /* Gdot: chain rule through theta and the contact rates */
     const two_finger_ellipse_real dro_left_0_dtheta = -ro_left_1;
     const two_finger_ellipse_real dro_right_0_dtheta = -ro_right_1;
-    const two_finger_ellipse_real dro_left_1_dxi_o_left = c_theta*dc_o_left_1 + dc_o_left_0*s_theta;
-    const two_finger_ellipse_real dro_left_0_dxi_o_left = c_theta*dc_o_left_0 - dc_o_left_1*s_theta;
-    const two_finger_ellipse_real dro_right_1_dxi_o_right = c_theta*dc_o_right_1 + dc_o_right_0*s_theta;
-    const two_finger_ellipse_real dro_right_0_dxi_o_right = c_theta*dc_o_right_0 - dc_o_right_1*s_theta;
-    const two_finger_ellipse_real Gdot_2_0 = -dro_left_1_dxi_o_left*xidot_o_left - ro_left_0*thetadot;
-    const two_finger_ellipse_real Gdot_2_1 = dro_left_0_dtheta*thetadot + dro_left_0_dxi_o_left*xidot_o_left;
-    const two_finger_ellipse_real Gdot_2_2 = -dro_right_1_dxi_o_right*xidot_o_right - ro_right_0*thetadot;
-    const two_finger_ellipse_real Gdot_2_3 = dro_right_0_dtheta*thetadot + dro_right_0_dxi_o_right*xidot_o_right;
+    const two_finger_ellipse_real dro_left_1_dxi_o_left = (c_theta*dc_o_left_1) + (dc_o_left_0*s_theta);
+    const two_finger_ellipse_real dro_left_0_dxi_o_left = (c_theta*dc_o_left_0) - (dc_o_left_1*s_theta);
+    const two_finger_ellipse_real dro_right_1_dxi_o_right = (c_theta*dc_o_right_1) + (dc_o_right_0*s_theta);
+    const two_finger_ellipse_real dro_right_0_dxi_o_right = (c_theta*dc_o_right_0) - (dc_o_right_1*s_theta);
+    const two_finger_ellipse_real Gdot_2_0 = -(dro_left_1_dxi_o_left*xidot_o_left) - (ro_left_0*thetadot);
+    const two_finger_ellipse_real Gdot_2_1 = (dro_left_0_dtheta*thetadot) + (dro_left_0_dxi_o_left*xidot_o_left);
+    const two_finger_ellipse_real Gdot_2_2 = -(dro_right_1_dxi_o_right*xidot_o_right) - (ro_right_0*thetadot);
+    const two_finger_ellipse_real Gdot_2_3 = (dro_right_0_dtheta*thetadot) + (dro_right_0_dxi_o_right*xidot_o_right);
     /* Jbardot: chain rule through q and the contact rates */
     const two_finger_ellipse_real ddc_left_2_dq_left_1_dq_left_1 = -c_left_2;
     const two_finger_ellipse_real ddp_left_2_0_dq_left_1_dq_left_1 = -c_q_left_1 + ddc_left_2_dq_left_1_dq_left_1;
-    const two_finger_ellipse_real drf_left_1_dq_left_1 = c_f_left_1*dc_left_2_dq_left_1 + w3;
+    const two_finger_ellipse_real drf_left_1_dq_left_1 = (c_f_left_1*dc_left_2_dq_left_1) + w3;
     const two_finger_ellipse_real w19 = -drf_left_1_dq_left_1;
     const two_finger_ellipse_real dJbar_left_0_0_dq_left_1 = ddp_left_2_0_dq_left_1_dq_left_1 + w19;
     const two_finger_ellipse_real dJbar_left_0_1_dq_left_1 = ddc_left_2_dq_left_1_dq_left_1 + w19;
-    const two_finger_ellipse_real drf_left_0_dq_left_1 = c_f_left_0*dc_left_2_dq_left_1 - w4;
+    const two_finger_ellipse_real drf_left_0_dq_left_1 = (c_f_left_0*dc_left_2_dq_left_1) - w4;
     const two_finger_ellipse_real dJbar_left_1_0_dq_left_1 = dp_left_2_0_dq_left_1 + drf_left_0_dq_left_1;
     const two_finger_ellipse_real dJbar_left_1_1_dq_left_1 = dc_left_2_dq_left_1 + drf_left_0_dq_left_1;
     const two_finger_ellipse_real ddc_right_2_dq_right_1_dq_right_1 = -c_right_2;
     const two_finger_ellipse_real ddp_right_2_0_dq_right_1_dq_right_1 = -c_q_right_1 + ddc_right_2_dq_right_1_dq_right_1;
-    const two_finger_ellipse_real drf_right_1_dq_right_1 = c_f_right_1*dc_right_2_dq_right_1 + w13;
+    const two_finger_ellipse_real drf_right_1_dq_right_1 = (c_f_right_1*dc_right_2_dq_right_1) + w13;
     const two_finger_ellipse_real w20 = -drf_right_1_dq_right_1;
     const two_finger_ellipse_real dJbar_right_0_0_dq_right_1 = ddp_right_2_0_dq_right_1_dq_right_1 + w20;
     const two_finger_ellipse_real dJbar_right_0_1_dq_right_1 = ddc_right_2_dq_right_1_dq_right_1 + w20;
-    const two_finger_ellipse_real drf_right_0_dq_right_1 = c_f_right_0*dc_right_2_dq_right_1 - w14;
+    const two_finger_ellipse_real drf_right_0_dq_right_1 = (c_f_right_0*dc_right_2_dq_right_1) - w14;
     const two_finger_ellipse_real dJbar_right_1_0_dq_right_1 = dp_right_2_0_dq_right_1 + drf_right_0_dq_right_1;
     const two_finger_ellipse_real dJbar_right_1_1_dq_right_1 = dc_right_2_dq_right_1 + drf_right_0_dq_right_1;
-    const two_finger_ellipse_real drf_left_1_dxi_f_left = c_left_2*dc_f_left_1 + dc_f_left_0*s_left_2;
-    const two_finger_ellipse_real drf_left_0_dxi_f_left = c_left_2*dc_f_left_0 - dc_f_left_1*s_left_2;
-    const two_finger_ellipse_real drf_right_1_dxi_f_right = c_right_2*dc_f_right_1 + dc_f_right_0*s_right_2;
-    const two_finger_ellipse_real drf_right_0_dxi_f_right = c_right_2*dc_f_right_0 - dc_f_right_1*s_right_2;
-    const two_finger_ellipse_real w21 = dJbar_left_0_1_dq_left_1*qdot_left_2 - drf_left_1_dxi_f_left*xidot_f_left;
-    const two_finger_ellipse_real Jbardot_0_0 = dJbar_left_0_0_dq_left_1*qdot_left_1 + w21;
-    const two_finger_ellipse_real Jbardot_0_1 = dJbar_left_0_1_dq_left_1*qdot_left_1 + w21;
-    const two_finger_ellipse_real w22 = dJbar_left_1_1_dq_left_1*qdot_left_2 + drf_left_0_dxi_f_left*xidot_f_left;
-    const two_finger_ellipse_real Jbardot_1_0 = dJbar_left_1_0_dq_left_1*qdot_left_1 + w22;
-    const two_finger_ellipse_real Jbardot_1_1 = dJbar_left_1_1_dq_left_1*qdot_left_1 + w22;
-    const two_finger_ellipse_real w23 = dJbar_right_0_1_dq_right_1*qdot_right_2 - drf_right_1_dxi_f_right*xidot_f_right;
-    const two_finger_ellipse_real Jbardot_2_2 = dJbar_right_0_0_dq_right_1*qdot_right_1 + w23;
-    const two_finger_ellipse_real Jbardot_2_3 = dJbar_right_0_1_dq_right_1*qdot_right_1 + w23;
-    const two_finger_ellipse_real w24 = dJbar_right_1_1_dq_right_1*qdot_right_2 + drf_right_0_dxi_f_right*xidot_f_right;
-    const two_finger_ellipse_real Jbardot_3_2 = dJbar_right_1_0_dq_right_1*qdot_right_1 + w24;
-    const two_finger_ellipse_real Jbardot_3_3 = dJbar_right_1_1_dq_right_1*qdot_right_1 + w24;
+    const two_finger_ellipse_real drf_left_1_dxi_f_left = (c_left_2*dc_f_left_1) + (dc_f_left_0*s_left_2);
+    const two_finger_ellipse_real drf_left_0_dxi_f_left = (c_left_2*dc_f_left_0) - (dc_f_left_1*s_left_2);
+    const two_finger_ellipse_real drf_right_1_dxi_f_right = (c_right_2*dc_f_right_1) + (dc_f_right_0*s_right_2);
+    const two_finger_ellipse_real drf_right_0_dxi_f_right = (c_right_2*dc_f_right_0) - (dc_f_right_1*s_right_2);
+    const two_finger_ellipse_real w21 = (dJbar_left_0_1_dq_left_1*qdot_left_2) - (drf_left_1_dxi_f_left*xidot_f_left);
+    const two_finger_ellipse_real Jbardot_0_0 = (dJbar_left_0_0_dq_left_1*qdot_left_1) + w21;
+    const two_finger_ellipse_real Jbardot_0_1 = (dJbar_left_0_1_dq_left_1*qdot_left_1) + w21;
+    const two_finger_ellipse_real w22 = (dJbar_left_1_1_dq_left_1*qdot_left_2) + (drf_left_0_dxi_f_left*xidot_f_left);
+    const two_finger_ellipse_real Jbardot_1_0 = (dJbar_left_1_0_dq_left_1*qdot_left_1) + w22;
+    const two_finger_ellipse_real Jbardot_1_1 = (dJbar_left_1_1_dq_left_1*qdot_left_1) + w22;
+    const two_finger_ellipse_real w23 = (dJbar_right_0_1_dq_right_1*qdot_right_2) - (drf_right_1_dxi_f_right*xidot_f_right);
+    const two_finger_ellipse_real Jbardot_2_2 = (dJbar_right_0_0_dq_right_1*qdot_right_1) + w23;
+    const two_finger_ellipse_real Jbardot_2_3 = (dJbar_right_0_1_dq_right_1*qdot_right_1) + w23;
+    const two_finger_ellipse_real w24 = (dJbar_right_1_1_dq_right_1*qdot_right_2) + (drf_right_0_dxi_f_right*xidot_f_right);
+    const two_finger_ellipse_real Jbardot_3_2 = (dJbar_right_1_0_dq_right_1*qdot_right_1) + w24;
+    const two_finger_ellipse_real Jbardot_3_3 = (dJbar_right_1_1_dq_right_1*qdot_right_1) + w24;
     /* b = Gdot^T Xdot - Jbardot qdot (CHS 4.9) */
-    const two_finger_ellipse_real b_0 = Gdot_2_0*thetadot - Jbardot_0_0*qdot_left_1 - Jbardot_0_1*qdot_left_2;
-    const two_finger_ellipse_real b_1 = Gdot_2_1*thetadot - Jbardot_1_0*qdot_left_1 - Jbardot_1_1*qdot_left_2;
-    const two_finger_ellipse_real b_2 = Gdot_2_2*thetadot - Jbardot_2_2*qdot_right_1 - Jbardot_2_3*qdot_right_2;
-    const two_finger_ellipse_real b_3 = Gdot_2_3*thetadot - Jbardot_3_2*qdot_right_1 - Jbardot_3_3*qdot_right_2;
-    const two_finger_ellipse_real w25 = M_left_0_0*inv_Jbar_left_0_0 + M_left_0_1*inv_Jbar_left_1_0;
+    const two_finger_ellipse_real b_0 = (Gdot_2_0*thetadot) - (Jbardot_0_0*qdot_left_1) - (Jbardot_0_1*qdot_left_2);
+    const two_finger_ellipse_real b_1 = (Gdot_2_1*thetadot) - (Jbardot_1_0*qdot_left_1) - (Jbardot_1_1*qdot_left_2);
+    const two_finger_ellipse_real b_2 = (Gdot_2_2*thetadot) - (Jbardot_2_2*qdot_right_1) - (Jbardot_2_3*qdot_right_2);
+    const two_finger_ellipse_real b_3 = (Gdot_2_3*thetadot) - (Jbardot_3_2*qdot_right_1) - (Jbardot_3_3*qdot_right_2);
+    const two_finger_ellipse_real w25 = (M_left_0_0*inv_Jbar_left_0_0) + (M_left_0_1*inv_Jbar_left_1_0);
     const two_finger_ellipse_real w26 = 0.03333333333333333*inv_Jbar_left_1_0;
-    const two_finger_ellipse_real w27 = M_left_0_1*inv_Jbar_left_0_0 + w26;
+    const two_finger_ellipse_real w27 = (M_left_0_1*inv_Jbar_left_0_0) + w26;
     /* Mc = Jbar^-T M Jbar^-1 and gc = Jbar^-T (tau - N - M Jbar^-1 b) */
-    const two_finger_ellipse_real Mc_0_0 = inv_Jbar_left_0_0*w25 + inv_Jbar_left_1_0*w27;
-    const two_finger_ellipse_real Mc_0_1 = inv_Jbar_left_0_1*w25 + inv_Jbar_left_1_1*w27;
+    const two_finger_ellipse_real Mc_0_0 = (inv_Jbar_left_0_0*w25) + (inv_Jbar_left_1_0*w27);
+    const two_finger_ellipse_real Mc_0_1 = (inv_Jbar_left_0_1*w25) + (inv_Jbar_left_1_1*w27);
     const two_finger_ellipse_real w28 = 0.03333333333333333*inv_Jbar_left_1_1;
-    const two_finger_ellipse_real Mc_1_1 = inv_Jbar_left_0_1*(M_left_0_0*inv_Jbar_left_0_1 + M_left_0_1*inv_Jbar_left_1_1) + inv_Jbar_left_1_1*(M_left_0_1*inv_Jbar_left_0_1 + w28);
-    const two_finger_ellipse_real w29 = M_right_0_0*inv_Jbar_right_0_0 + M_right_0_1*inv_Jbar_right_1_0;
+    const two_finger_ellipse_real Mc_1_1 = (inv_Jbar_left_0_1*((M_left_0_0*inv_Jbar_left_0_1) + (M_left_0_1*inv_Jbar_left_1_1))) + (inv_Jbar_left_1_1*((M_left_0_1*inv_Jbar_left_0_1) + w28));
+    const two_finger_ellipse_real w29 = (M_right_0_0*inv_Jbar_right_0_0) + (M_right_0_1*inv_Jbar_right_1_0);
     const two_finger_ellipse_real w30 = 0.03333333333333333*inv_Jbar_right_1_0;
-    const two_finger_ellipse_real w31 = M_right_0_1*inv_Jbar_right_0_0 + w30;
-    const two_finger_ellipse_real Mc_2_2 = inv_Jbar_right_0_0*w29 + inv_Jbar_right_1_0*w31;
-    const two_finger_ellipse_real Mc_2_3 = inv_Jbar_right_0_1*w29 + inv_Jbar_right_1_1*w31;
+    const two_finger_ellipse_real w31 = (M_right_0_1*inv_Jbar_right_0_0) + w30;
+    const two_finger_ellipse_real Mc_2_2 = (inv_Jbar_right_0_0*w29) + (inv_Jbar_right_1_0*w31);
+    const two_finger_ellipse_real Mc_2_3 = (inv_Jbar_right_0_1*w29) + (inv_Jbar_right_1_1*w31);
     const two_finger_ellipse_real w32 = 0.03333333333333333*inv_Jbar_right_1_1;
-    const two_finger_ellipse_real Mc_3_3 = inv_Jbar_right_0_1*(M_right_0_0*inv_Jbar_right_0_1 + M_right_0_1*inv_Jbar_right_1_1) + inv_Jbar_right_1_1*(M_right_0_1*inv_Jbar_right_0_1 + w32);
-    const two_finger_ellipse_real w33 = b_0*inv_Jbar_left_0_0 + b_1*inv_Jbar_left_0_1;
-    const two_finger_ellipse_real w34 = -M_left_0_0*w33 - M_left_0_1*(b_0*inv_Jbar_left_1_0 + b_1*inv_Jbar_left_1_1) - N_left_0 + tau_left_1;
-    const two_finger_ellipse_real w35 = -M_left_0_1*w33 - N_left_1 - b_0*w26 - b_1*w28 + tau_left_2;
-    const two_finger_ellipse_real gc_0 = inv_Jbar_left_0_0*w34 + inv_Jbar_left_1_0*w35;
-    const two_finger_ellipse_real gc_1 = inv_Jbar_left_0_1*w34 + inv_Jbar_left_1_1*w35;
-    const two_finger_ellipse_real w36 = b_2*inv_Jbar_right_0_0 + b_3*inv_Jbar_right_0_1;
-    const two_finger_ellipse_real w37 = -M_right_0_0*w36 - M_right_0_1*(b_2*inv_Jbar_right_1_0 + b_3*inv_Jbar_right_1_1) - N_right_0 + tau_right_1;
-    const two_finger_ellipse_real w38 = -M_right_0_1*w36 - N_right_1 - b_2*w30 - b_3*w32 + tau_right_2;
-    const two_finger_ellipse_real gc_2 = inv_Jbar_right_0_0*w37 + inv_Jbar_right_1_0*w38;
-    const two_finger_ellipse_real gc_3 = inv_Jbar_right_0_1*w37 + inv_Jbar_right_1_1*w38;
+    const two_finger_ellipse_real Mc_3_3 = (inv_Jbar_right_0_1*((M_right_0_0*inv_Jbar_right_0_1) + (M_right_0_1*inv_Jbar_right_1_1))) + (inv_Jbar_right_1_1*((M_right_0_1*inv_Jbar_right_0_1) + w32));
+    const two_finger_ellipse_real w33 = (b_0*inv_Jbar_left_0_0) + (b_1*inv_Jbar_left_0_1);
+    const two_finger_ellipse_real w34 = -(M_left_0_0*w33) - (M_left_0_1*((b_0*inv_Jbar_left_1_0) + (b_1*inv_Jbar_left_1_1))) - N_left_0 + tau_left_1;
+    const two_finger_ellipse_real w35 = -(M_left_0_1*w33) - N_left_1 - (b_0*w26) - (b_1*w28) + tau_left_2;
+    const two_finger_ellipse_real gc_0 = (inv_Jbar_left_0_0*w34) + (inv_Jbar_left_1_0*w35);
+    const two_finger_ellipse_real gc_1 = (inv_Jbar_left_0_1*w34) + (inv_Jbar_left_1_1*w35);
+    const two_finger_ellipse_real w36 = (b_2*inv_Jbar_right_0_0) + (b_3*inv_Jbar_right_0_1);
+    const two_finger_ellipse_real w37 = -(M_right_0_0*w36) - (M_right_0_1*((b_2*inv_Jbar_right_1_0) + (b_3*inv_Jbar_right_1_1))) - N_right_0 + tau_right_1;
+    const two_finger_ellipse_real w38 = -(M_right_0_1*w36) - N_right_1 - (b_2*w30) - (b_3*w32) + tau_right_2;
+    const two_finger_ellipse_real gc_2 = (inv_Jbar_right_0_0*w37) + (inv_Jbar_right_1_0*w38);
+    const two_finger_ellipse_real gc_3 = (inv_Jbar_right_0_1*w37) + (inv_Jbar_right_1_1*w38);
     /* M_o + G Mc G^T (3x3) */
-    const two_finger_ellipse_real Aeff_0_0 = Mc_0_0 + Mc_2_2 + 1;
+    const two_finger_ellipse_real Aeff_0_0 = Mc_0_0 + Mc_2_2 + 1.0;
     const two_finger_ellipse_real Aeff_0_1 = Mc_0_1 + Mc_2_3;
-    const two_finger_ellipse_real w39 = Mc_0_0*ro_left_1 - Mc_0_1*ro_left_0;
-    const two_finger_ellipse_real w40 = Mc_2_2*ro_right_1 - Mc_2_3*ro_right_0;
+    const two_finger_ellipse_real w39 = (Mc_0_0*ro_left_1) - (Mc_0_1*ro_left_0);
+    const two_finger_ellipse_real w40 = (Mc_2_2*ro_right_1) - (Mc_2_3*ro_right_0);
     const two_finger_ellipse_real Aeff_0_2 = -w39 - w40;
-    const two_finger_ellipse_real Aeff_1_1 = Mc_1_1 + Mc_3_3 + 1;
-    const two_finger_ellipse_real w41 = Mc_0_1*ro_left_1 - Mc_1_1*ro_left_0;
-    const two_finger_ellipse_real w42 = Mc_2_3*ro_right_1 - Mc_3_3*ro_right_0;
+    const two_finger_ellipse_real Aeff_1_1 = Mc_1_1 + Mc_3_3 + 1.0;
+    const two_finger_ellipse_real w41 = (Mc_0_1*ro_left_1) - (Mc_1_1*ro_left_0);
+    const two_finger_ellipse_real w42 = (Mc_2_3*ro_right_1) - (Mc_3_3*ro_right_0);
     const two_finger_ellipse_real Aeff_1_2 = -w41 - w42;
-    const two_finger_ellipse_real Aeff_2_2 = -ro_left_0*w41 + ro_left_1*w39 - ro_right_0*w42 + ro_right_1*w40 + 0.1;
+    const two_finger_ellipse_real Aeff_2_2 = -(ro_left_0*w41) + (ro_left_1*w39) - (ro_right_0*w42) + (ro_right_1*w40) + 0.1;
     /* closed-form inverse by cofactors: det(M_o + G Mc G^T), one reciprocal */
-    const two_finger_ellipse_real cof_Aeff_0_0 = Aeff_1_1*Aeff_2_2 - (Aeff_1_2*Aeff_1_2);
-    const two_finger_ellipse_real cof_Aeff_0_1 = -Aeff_0_1*Aeff_2_2 + Aeff_0_2*Aeff_1_2;
-    const two_finger_ellipse_real cof_Aeff_0_2 = Aeff_0_1*Aeff_1_2 - Aeff_0_2*Aeff_1_1;
-    const two_finger_ellipse_real cof_Aeff_1_1 = Aeff_0_0*Aeff_2_2 - (Aeff_0_2*Aeff_0_2);
-    const two_finger_ellipse_real cof_Aeff_1_2 = -Aeff_0_0*Aeff_1_2 + Aeff_0_1*Aeff_0_2;
-    const two_finger_ellipse_real cof_Aeff_2_2 = Aeff_0_0*Aeff_1_1 - (Aeff_0_1*Aeff_0_1);
-    const two_finger_ellipse_real det_Aeff = Aeff_0_0*cof_Aeff_0_0 + Aeff_0_1*cof_Aeff_0_1 + Aeff_0_2*cof_Aeff_0_2;
+    const two_finger_ellipse_real cof_Aeff_0_0 = (Aeff_1_1*Aeff_2_2) - (Aeff_1_2*Aeff_1_2);
+    const two_finger_ellipse_real cof_Aeff_0_1 = -(Aeff_0_1*Aeff_2_2) + (Aeff_0_2*Aeff_1_2);
+    const two_finger_ellipse_real cof_Aeff_0_2 = (Aeff_0_1*Aeff_1_2) - (Aeff_0_2*Aeff_1_1);
+    const two_finger_ellipse_real cof_Aeff_1_1 = (Aeff_0_0*Aeff_2_2) - (Aeff_0_2*Aeff_0_2);
+    const two_finger_ellipse_real cof_Aeff_1_2 = -(Aeff_0_0*Aeff_1_2) + (Aeff_0_1*Aeff_0_2);
+    const two_finger_ellipse_real cof_Aeff_2_2 = (Aeff_0_0*Aeff_1_1) - (Aeff_0_1*Aeff_0_1);
+    const two_finger_ellipse_real det_Aeff = (Aeff_0_0*cof_Aeff_0_0) + (Aeff_0_1*cof_Aeff_0_1) + (Aeff_0_2*cof_Aeff_0_2);
     if (!(fabs(det_Aeff) > TWO_FINGER_ELLIPSE_GUARD_TOL * (Aeff_0_0*Aeff_1_1*Aeff_2_2))) {
         return TWO_FINGER_ELLIPSE_ERR_SINGULAR_DYNAMICS; /* det(M_o + G Mc G^T) */
     }
@@ -749,27 +767,27 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real inv_Aeff_2_2 = cof_Aeff_2_2*idet_Aeff;
     const two_finger_ellipse_real w43 = gc_0 + gc_2;
     const two_finger_ellipse_real w44 = gc_1 + gc_3;
-    const two_finger_ellipse_real w45 = -gc_0*ro_left_1 + gc_1*ro_left_0 - gc_2*ro_right_1 + gc_3*ro_right_0;
+    const two_finger_ellipse_real w45 = -(gc_0*ro_left_1) + (gc_1*ro_left_0) - (gc_2*ro_right_1) + (gc_3*ro_right_0);
     /* Xddot from the 3x3 solve; qddot (CHS 4.10); f_c = gc - Mc G^T Xddot */
-    const two_finger_ellipse_real Xdd_0 = inv_Aeff_0_0*w43 + inv_Aeff_0_1*w44 + inv_Aeff_0_2*w45;
-    const two_finger_ellipse_real Xdd_1 = inv_Aeff_0_1*w43 + inv_Aeff_1_1*w44 + inv_Aeff_1_2*w45;
-    const two_finger_ellipse_real Xdd_2 = inv_Aeff_0_2*w43 + inv_Aeff_1_2*w44 + inv_Aeff_2_2*w45;
-    const two_finger_ellipse_real w46 = Xdd_0 - Xdd_2*ro_left_1;
+    const two_finger_ellipse_real Xdd_0 = (inv_Aeff_0_0*w43) + (inv_Aeff_0_1*w44) + (inv_Aeff_0_2*w45);
+    const two_finger_ellipse_real Xdd_1 = (inv_Aeff_0_1*w43) + (inv_Aeff_1_1*w44) + (inv_Aeff_1_2*w45);
+    const two_finger_ellipse_real Xdd_2 = (inv_Aeff_0_2*w43) + (inv_Aeff_1_2*w44) + (inv_Aeff_2_2*w45);
+    const two_finger_ellipse_real w46 = Xdd_0 - (Xdd_2*ro_left_1);
     const two_finger_ellipse_real w47 = b_0 + w46;
-    const two_finger_ellipse_real w48 = Xdd_1 + Xdd_2*ro_left_0;
+    const two_finger_ellipse_real w48 = Xdd_1 + (Xdd_2*ro_left_0);
     const two_finger_ellipse_real w49 = b_1 + w48;
-    const two_finger_ellipse_real qdd_0 = inv_Jbar_left_0_0*w47 + inv_Jbar_left_0_1*w49;
-    const two_finger_ellipse_real qdd_1 = inv_Jbar_left_1_0*w47 + inv_Jbar_left_1_1*w49;
-    const two_finger_ellipse_real w50 = Xdd_0 - Xdd_2*ro_right_1;
+    const two_finger_ellipse_real qdd_0 = (inv_Jbar_left_0_0*w47) + (inv_Jbar_left_0_1*w49);
+    const two_finger_ellipse_real qdd_1 = (inv_Jbar_left_1_0*w47) + (inv_Jbar_left_1_1*w49);
+    const two_finger_ellipse_real w50 = Xdd_0 - (Xdd_2*ro_right_1);
     const two_finger_ellipse_real w51 = b_2 + w50;
-    const two_finger_ellipse_real w52 = Xdd_1 + Xdd_2*ro_right_0;
+    const two_finger_ellipse_real w52 = Xdd_1 + (Xdd_2*ro_right_0);
     const two_finger_ellipse_real w53 = b_3 + w52;
-    const two_finger_ellipse_real qdd_2 = inv_Jbar_right_0_0*w51 + inv_Jbar_right_0_1*w53;
-    const two_finger_ellipse_real qdd_3 = inv_Jbar_right_1_0*w51 + inv_Jbar_right_1_1*w53;
-    const two_finger_ellipse_real fc_plant_0 = -Mc_0_0*w46 - Mc_0_1*w48 + gc_0;
-    const two_finger_ellipse_real fc_plant_1 = -Mc_0_1*w46 - Mc_1_1*w48 + gc_1;
-    const two_finger_ellipse_real fc_plant_2 = -Mc_2_2*w50 - Mc_2_3*w52 + gc_2;
-    const two_finger_ellipse_real fc_plant_3 = -Mc_2_3*w50 - Mc_3_3*w52 + gc_3;
+    const two_finger_ellipse_real qdd_2 = (inv_Jbar_right_0_0*w51) + (inv_Jbar_right_0_1*w53);
+    const two_finger_ellipse_real qdd_3 = (inv_Jbar_right_1_0*w51) + (inv_Jbar_right_1_1*w53);
+    const two_finger_ellipse_real fc_plant_0 = -(Mc_0_0*w46) - (Mc_0_1*w48) + gc_0;
+    const two_finger_ellipse_real fc_plant_1 = -(Mc_0_1*w46) - (Mc_1_1*w48) + gc_1;
+    const two_finger_ellipse_real fc_plant_2 = -(Mc_2_2*w50) - (Mc_2_3*w52) + gc_2;
+    const two_finger_ellipse_real fc_plant_3 = -(Mc_2_3*w50) - (Mc_3_3*w52) + gc_3;
     two_finger_ellipse_real acc_v[7];
     acc_v[0] = Xdd_0;
     acc_v[1] = Xdd_1;
@@ -823,16 +841,18 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real xi_f_left = state[16];
     const two_finger_ellipse_real xi_f_right = state[17];
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_left, sc0_c;
+    two_finger_ellipse_real s_o_left;
+    two_finger_ellipse_real sc0_c;
     two_finger_ellipse_sincos(xi_o_left, &s_o_left, &sc0_c);
-    const two_finger_ellipse_real sp2_o_left = 0.2*(s_o_left*s_o_left) + 0.16;
+    const two_finger_ellipse_real sp2_o_left = (0.2*(s_o_left*s_o_left)) + 0.16;
     const two_finger_ellipse_real sp_o_left = sqrt(sp2_o_left);
     const two_finger_ellipse_real isp_o_left = (1.0/sp_o_left);
     const two_finger_ellipse_real kappa_o_left = 0.24*(isp_o_left*isp_o_left*isp_o_left);
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_left, sc1_c;
+    two_finger_ellipse_real s_f_left;
+    two_finger_ellipse_real sc1_c;
     two_finger_ellipse_sincos(xi_f_left, &s_f_left, &sc1_c);
-    const two_finger_ellipse_real sp2_f_left = 0.03*(s_f_left*s_f_left) + 0.01;
+    const two_finger_ellipse_real sp2_f_left = (0.03*(s_f_left*s_f_left)) + 0.01;
     const two_finger_ellipse_real sp_f_left = sqrt(sp2_f_left);
     const two_finger_ellipse_real isp_f_left = (1.0/sp_f_left);
     const two_finger_ellipse_real kappa_f_left = 0.02*(isp_f_left*isp_f_left*isp_f_left);
@@ -848,16 +868,18 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real xidot_o_left = iksum_left*isp_o_left*(omega_f_left + w0);
     const two_finger_ellipse_real xidot_f_left = -isp_f_left*sp_o_left*xidot_o_left;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_right, sc2_c;
+    two_finger_ellipse_real s_o_right;
+    two_finger_ellipse_real sc2_c;
     two_finger_ellipse_sincos(xi_o_right, &s_o_right, &sc2_c);
-    const two_finger_ellipse_real sp2_o_right = 0.2*(s_o_right*s_o_right) + 0.16;
+    const two_finger_ellipse_real sp2_o_right = (0.2*(s_o_right*s_o_right)) + 0.16;
     const two_finger_ellipse_real sp_o_right = sqrt(sp2_o_right);
     const two_finger_ellipse_real isp_o_right = (1.0/sp_o_right);
     const two_finger_ellipse_real kappa_o_right = 0.24*(isp_o_right*isp_o_right*isp_o_right);
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_right, sc3_c;
+    two_finger_ellipse_real s_f_right;
+    two_finger_ellipse_real sc3_c;
     two_finger_ellipse_sincos(xi_f_right, &s_f_right, &sc3_c);
-    const two_finger_ellipse_real sp2_f_right = 0.03*(s_f_right*s_f_right) + 0.01;
+    const two_finger_ellipse_real sp2_f_right = (0.03*(s_f_right*s_f_right)) + 0.01;
     const two_finger_ellipse_real sp_f_right = sqrt(sp2_f_right);
     const two_finger_ellipse_real isp_f_right = (1.0/sp_f_right);
     const two_finger_ellipse_real kappa_f_right = 0.02*(isp_f_right*isp_f_right*isp_f_right);
@@ -903,33 +925,36 @@ int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two
     const two_finger_ellipse_real xi_o_left = state[14];
     const two_finger_ellipse_real xi_o_right = state[15];
     /* object orientation R_o */
-    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_real s_theta;
+    two_finger_ellipse_real c_theta;
     two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_real s_o_left;
+    two_finger_ellipse_real c_o_left;
     two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_left_0 = c_o_left_0*c_theta - c_o_left_1*s_theta;
-    const two_finger_ellipse_real ro_left_1 = c_o_left_0*s_theta + c_o_left_1*c_theta;
+    const two_finger_ellipse_real ro_left_0 = (c_o_left_0*c_theta) - (c_o_left_1*s_theta);
+    const two_finger_ellipse_real ro_left_1 = (c_o_left_0*s_theta) + (c_o_left_1*c_theta);
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_real s_o_right;
+    two_finger_ellipse_real c_o_right;
     two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_right_0 = c_o_right_0*c_theta - c_o_right_1*s_theta;
-    const two_finger_ellipse_real ro_right_1 = c_o_right_0*s_theta + c_o_right_1*c_theta;
+    const two_finger_ellipse_real ro_right_0 = (c_o_right_0*c_theta) - (c_o_right_1*s_theta);
+    const two_finger_ellipse_real ro_right_1 = (c_o_right_0*s_theta) + (c_o_right_1*c_theta);
     two_finger_ellipse_real G_v[12];
-    G_v[0] = 1;
-    G_v[1] = 0;
-    G_v[2] = 1;
-    G_v[3] = 0;
-    G_v[4] = 0;
-    G_v[5] = 1;
-    G_v[6] = 0;
-    G_v[7] = 1;
+    G_v[0] = 1.0;
+    G_v[1] = 0.0;
+    G_v[2] = 1.0;
+    G_v[3] = 0.0;
+    G_v[4] = 0.0;
+    G_v[5] = 1.0;
+    G_v[6] = 0.0;
+    G_v[7] = 1.0;
     G_v[8] = -ro_left_1;
     G_v[9] = ro_left_0;
     G_v[10] = -ro_right_1;
@@ -964,24 +989,27 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real xi_f_left = state[16];
     const two_finger_ellipse_real xi_f_right = state[17];
     /* forward kinematics of finger left (CHS 3.7) */
-    two_finger_ellipse_real s_q_left_1, c_q_left_1;
+    two_finger_ellipse_real s_q_left_1;
+    two_finger_ellipse_real c_q_left_1;
     two_finger_ellipse_sincos(q_left_1, &s_q_left_1, &c_q_left_1);
-    two_finger_ellipse_real s_q_left_2, c_q_left_2;
+    two_finger_ellipse_real s_q_left_2;
+    two_finger_ellipse_real c_q_left_2;
     two_finger_ellipse_sincos(q_left_2, &s_q_left_2, &c_q_left_2);
-    const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
-    const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
+    const two_finger_ellipse_real c_left_2 = (c_q_left_1*c_q_left_2) - (s_q_left_1*s_q_left_2);
+    const two_finger_ellipse_real s_left_2 = (c_q_left_1*s_q_left_2) + (c_q_left_2*s_q_left_1);
     /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const two_finger_ellipse_real dc_left_2_dq_left_1 = -s_left_2;
     const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
     const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_left, c_f_left;
+    two_finger_ellipse_real s_f_left;
+    two_finger_ellipse_real c_f_left;
     two_finger_ellipse_sincos(xi_f_left, &s_f_left, &c_f_left);
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real rf_left_0 = c_f_left_0*c_left_2 - c_f_left_1*s_left_2;
-    const two_finger_ellipse_real rf_left_1 = c_f_left_0*s_left_2 + c_f_left_1*c_left_2;
+    const two_finger_ellipse_real rf_left_0 = (c_f_left_0*c_left_2) - (c_f_left_1*s_left_2);
+    const two_finger_ellipse_real rf_left_1 = (c_f_left_0*s_left_2) + (c_f_left_1*c_left_2);
     const two_finger_ellipse_real w1 = -rf_left_1;
     /* J-bar_left = U_f J_left (CHS 3.8) */
     const two_finger_ellipse_real Jbar_left_0_0 = dp_left_2_0_dq_left_1 + w1;
@@ -989,24 +1017,27 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real Jbar_left_1_0 = dp_left_2_1_dq_left_1 + rf_left_0;
     const two_finger_ellipse_real Jbar_left_1_1 = c_left_2 + rf_left_0;
     /* forward kinematics of finger right (CHS 3.7) */
-    two_finger_ellipse_real s_q_right_1, c_q_right_1;
+    two_finger_ellipse_real s_q_right_1;
+    two_finger_ellipse_real c_q_right_1;
     two_finger_ellipse_sincos(q_right_1, &s_q_right_1, &c_q_right_1);
-    two_finger_ellipse_real s_q_right_2, c_q_right_2;
+    two_finger_ellipse_real s_q_right_2;
+    two_finger_ellipse_real c_q_right_2;
     two_finger_ellipse_sincos(q_right_2, &s_q_right_2, &c_q_right_2);
-    const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
-    const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
+    const two_finger_ellipse_real c_right_2 = (c_q_right_1*c_q_right_2) - (s_q_right_1*s_q_right_2);
+    const two_finger_ellipse_real s_right_2 = (c_q_right_1*s_q_right_2) + (c_q_right_2*s_q_right_1);
     /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const two_finger_ellipse_real dc_right_2_dq_right_1 = -s_right_2;
     const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
     const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_right, c_f_right;
+    two_finger_ellipse_real s_f_right;
+    two_finger_ellipse_real c_f_right;
     two_finger_ellipse_sincos(xi_f_right, &s_f_right, &c_f_right);
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real rf_right_0 = c_f_right_0*c_right_2 - c_f_right_1*s_right_2;
-    const two_finger_ellipse_real rf_right_1 = c_f_right_0*s_right_2 + c_f_right_1*c_right_2;
+    const two_finger_ellipse_real rf_right_0 = (c_f_right_0*c_right_2) - (c_f_right_1*s_right_2);
+    const two_finger_ellipse_real rf_right_1 = (c_f_right_0*s_right_2) + (c_f_right_1*c_right_2);
     const two_finger_ellipse_real w3 = -rf_right_1;
     /* J-bar_right = U_f J_right (CHS 3.8) */
     const two_finger_ellipse_real Jbar_right_0_0 = dp_right_2_0_dq_right_1 + w3;
@@ -1016,18 +1047,18 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
     two_finger_ellipse_real Jbar_v[16];
     Jbar_v[0] = Jbar_left_0_0;
     Jbar_v[1] = Jbar_left_0_1;
-    Jbar_v[2] = 0;
-    Jbar_v[3] = 0;
+    Jbar_v[2] = 0.0;
+    Jbar_v[3] = 0.0;
     Jbar_v[4] = Jbar_left_1_0;
     Jbar_v[5] = Jbar_left_1_1;
-    Jbar_v[6] = 0;
-    Jbar_v[7] = 0;
-    Jbar_v[8] = 0;
-    Jbar_v[9] = 0;
+    Jbar_v[6] = 0.0;
+    Jbar_v[7] = 0.0;
+    Jbar_v[8] = 0.0;
+    Jbar_v[9] = 0.0;
     Jbar_v[10] = Jbar_right_0_0;
     Jbar_v[11] = Jbar_right_0_1;
-    Jbar_v[12] = 0;
-    Jbar_v[13] = 0;
+    Jbar_v[12] = 0.0;
+    Jbar_v[13] = 0.0;
     Jbar_v[14] = Jbar_right_1_0;
     Jbar_v[15] = Jbar_right_1_1;
     const two_finger_ellipse_real output_probe = (((((Jbar_v[0] * 0.0) + (Jbar_v[1] * 0.0)) + ((Jbar_v[2] * 0.0) + (Jbar_v[3] * 0.0))) + (((Jbar_v[4] * 0.0) + (Jbar_v[5] * 0.0)) + ((Jbar_v[6] * 0.0) + (Jbar_v[7] * 0.0)))) + ((((Jbar_v[8] * 0.0) + (Jbar_v[9] * 0.0)) + ((Jbar_v[10] * 0.0) + (Jbar_v[11] * 0.0))) + (((Jbar_v[12] * 0.0) + (Jbar_v[13] * 0.0)) + ((Jbar_v[14] * 0.0) + (Jbar_v[15] * 0.0)))));
@@ -1053,7 +1084,8 @@ int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ell
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
-    two_finger_ellipse_real w2, w0;
+    two_finger_ellipse_real w2;
+    two_finger_ellipse_real w0;
     two_finger_ellipse_sincos(t, &w2, &w0);
     /* reference X_d(t) and its derivatives */
     const two_finger_ellipse_real ref_0 = 0.1*w0;
@@ -1102,57 +1134,60 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
     const two_finger_ellipse_real xi_o_right = state[15];
     const two_finger_ellipse_real grasp_force = params[2];
     /* object orientation R_o */
-    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_real s_theta;
+    two_finger_ellipse_real c_theta;
     two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_real s_o_left;
+    two_finger_ellipse_real c_o_left;
     two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
     const two_finger_ellipse_real dc_o_left_1 = 0.4*c_o_left;
-    const two_finger_ellipse_real sp2_o_left = 0.2*(s_o_left*s_o_left) + 0.16;
+    const two_finger_ellipse_real sp2_o_left = (0.2*(s_o_left*s_o_left)) + 0.16;
     const two_finger_ellipse_real sp_o_left = sqrt(sp2_o_left);
     const two_finger_ellipse_real isp_o_left = (1.0/sp_o_left);
     const two_finger_ellipse_real n_o_left_0 = dc_o_left_1*isp_o_left;
     const two_finger_ellipse_real n_o_left_1 = -dc_o_left_0*isp_o_left;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_left_0 = c_o_left_0*c_theta - c_o_left_1*s_theta;
-    const two_finger_ellipse_real ro_left_1 = c_o_left_0*s_theta + c_o_left_1*c_theta;
+    const two_finger_ellipse_real ro_left_0 = (c_o_left_0*c_theta) - (c_o_left_1*s_theta);
+    const two_finger_ellipse_real ro_left_1 = (c_o_left_0*s_theta) + (c_o_left_1*c_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const two_finger_ellipse_real nin_left_0 = -c_theta*n_o_left_0 + n_o_left_1*s_theta;
-    const two_finger_ellipse_real nin_left_1 = -c_theta*n_o_left_1 - n_o_left_0*s_theta;
+    const two_finger_ellipse_real nin_left_0 = -(c_theta*n_o_left_0) + (n_o_left_1*s_theta);
+    const two_finger_ellipse_real nin_left_1 = -(c_theta*n_o_left_1) - (n_o_left_0*s_theta);
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_real s_o_right;
+    two_finger_ellipse_real c_o_right;
     two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
     const two_finger_ellipse_real dc_o_right_1 = 0.4*c_o_right;
-    const two_finger_ellipse_real sp2_o_right = 0.2*(s_o_right*s_o_right) + 0.16;
+    const two_finger_ellipse_real sp2_o_right = (0.2*(s_o_right*s_o_right)) + 0.16;
     const two_finger_ellipse_real sp_o_right = sqrt(sp2_o_right);
     const two_finger_ellipse_real isp_o_right = (1.0/sp_o_right);
     const two_finger_ellipse_real n_o_right_0 = dc_o_right_1*isp_o_right;
     const two_finger_ellipse_real n_o_right_1 = -dc_o_right_0*isp_o_right;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_right_0 = c_o_right_0*c_theta - c_o_right_1*s_theta;
-    const two_finger_ellipse_real ro_right_1 = c_o_right_0*s_theta + c_o_right_1*c_theta;
+    const two_finger_ellipse_real ro_right_0 = (c_o_right_0*c_theta) - (c_o_right_1*s_theta);
+    const two_finger_ellipse_real ro_right_1 = (c_o_right_0*s_theta) + (c_o_right_1*c_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const two_finger_ellipse_real nin_right_0 = -c_theta*n_o_right_0 + n_o_right_1*s_theta;
-    const two_finger_ellipse_real nin_right_1 = -c_theta*n_o_right_1 - n_o_right_0*s_theta;
+    const two_finger_ellipse_real nin_right_0 = -(c_theta*n_o_right_0) + (n_o_right_1*s_theta);
+    const two_finger_ellipse_real nin_right_1 = -(c_theta*n_o_right_1) - (n_o_right_0*s_theta);
     /* G G^T (3x3, symmetric) */
     const two_finger_ellipse_real GGt_0_2 = -ro_left_1 - ro_right_1;
     const two_finger_ellipse_real GGt_1_2 = ro_left_0 + ro_right_0;
     const two_finger_ellipse_real GGt_2_2 = (ro_left_0*ro_left_0) + (ro_left_1*ro_left_1) + (ro_right_0*ro_right_0) + (ro_right_1*ro_right_1);
-    const two_finger_ellipse_real w0 = -2*GGt_2_2;
+    const two_finger_ellipse_real w0 = -2.0*GGt_2_2;
     /* closed-form inverse by cofactors: det(G G^T), one reciprocal */
     const two_finger_ellipse_real cof_GGt_0_0 = -(GGt_1_2*GGt_1_2) - w0;
     const two_finger_ellipse_real cof_GGt_0_1 = GGt_0_2*GGt_1_2;
-    const two_finger_ellipse_real cof_GGt_0_2 = -2*GGt_0_2;
+    const two_finger_ellipse_real cof_GGt_0_2 = -2.0*GGt_0_2;
     const two_finger_ellipse_real cof_GGt_1_1 = -(GGt_0_2*GGt_0_2) - w0;
-    const two_finger_ellipse_real cof_GGt_1_2 = -2*GGt_1_2;
-    const two_finger_ellipse_real det_GGt = GGt_0_2*cof_GGt_0_2 + 2*cof_GGt_0_0;
-    if (!(fabs(det_GGt) > TWO_FINGER_ELLIPSE_GUARD_TOL * (4*GGt_2_2))) {
+    const two_finger_ellipse_real cof_GGt_1_2 = -2.0*GGt_1_2;
+    const two_finger_ellipse_real det_GGt = (GGt_0_2*cof_GGt_0_2) + (2.0*cof_GGt_0_0);
+    if (!(fabs(det_GGt) > TWO_FINGER_ELLIPSE_GUARD_TOL * (4.0*GGt_2_2))) {
         return TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP; /* det(G G^T) */
     }
     const two_finger_ellipse_real idet_GGt = (1.0/det_GGt);
@@ -1161,28 +1196,28 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
     const two_finger_ellipse_real inv_GGt_0_2 = cof_GGt_0_2*idet_GGt;
     const two_finger_ellipse_real inv_GGt_1_1 = cof_GGt_1_1*idet_GGt;
     const two_finger_ellipse_real inv_GGt_1_2 = cof_GGt_1_2*idet_GGt;
-    const two_finger_ellipse_real inv_GGt_2_2 = 4*idet_GGt;
+    const two_finger_ellipse_real inv_GGt_2_2 = 4.0*idet_GGt;
     /* G^+ = G^T (G G^T)^-1 (CHS 4.3) */
-    const two_finger_ellipse_real Gp_0_0 = inv_GGt_0_0 - inv_GGt_0_2*ro_left_1;
-    const two_finger_ellipse_real Gp_0_1 = inv_GGt_0_1 - inv_GGt_1_2*ro_left_1;
-    const two_finger_ellipse_real Gp_0_2 = inv_GGt_0_2 - inv_GGt_2_2*ro_left_1;
-    const two_finger_ellipse_real Gp_1_0 = inv_GGt_0_1 + inv_GGt_0_2*ro_left_0;
-    const two_finger_ellipse_real Gp_1_1 = inv_GGt_1_1 + inv_GGt_1_2*ro_left_0;
-    const two_finger_ellipse_real Gp_1_2 = inv_GGt_1_2 + inv_GGt_2_2*ro_left_0;
-    const two_finger_ellipse_real Gp_2_0 = inv_GGt_0_0 - inv_GGt_0_2*ro_right_1;
-    const two_finger_ellipse_real Gp_2_1 = inv_GGt_0_1 - inv_GGt_1_2*ro_right_1;
-    const two_finger_ellipse_real Gp_2_2 = inv_GGt_0_2 - inv_GGt_2_2*ro_right_1;
-    const two_finger_ellipse_real Gp_3_0 = inv_GGt_0_1 + inv_GGt_0_2*ro_right_0;
-    const two_finger_ellipse_real Gp_3_1 = inv_GGt_1_1 + inv_GGt_1_2*ro_right_0;
-    const two_finger_ellipse_real Gp_3_2 = inv_GGt_1_2 + inv_GGt_2_2*ro_right_0;
+    const two_finger_ellipse_real Gp_0_0 = inv_GGt_0_0 - (inv_GGt_0_2*ro_left_1);
+    const two_finger_ellipse_real Gp_0_1 = inv_GGt_0_1 - (inv_GGt_1_2*ro_left_1);
+    const two_finger_ellipse_real Gp_0_2 = inv_GGt_0_2 - (inv_GGt_2_2*ro_left_1);
+    const two_finger_ellipse_real Gp_1_0 = inv_GGt_0_1 + (inv_GGt_0_2*ro_left_0);
+    const two_finger_ellipse_real Gp_1_1 = inv_GGt_1_1 + (inv_GGt_1_2*ro_left_0);
+    const two_finger_ellipse_real Gp_1_2 = inv_GGt_1_2 + (inv_GGt_2_2*ro_left_0);
+    const two_finger_ellipse_real Gp_2_0 = inv_GGt_0_0 - (inv_GGt_0_2*ro_right_1);
+    const two_finger_ellipse_real Gp_2_1 = inv_GGt_0_1 - (inv_GGt_1_2*ro_right_1);
+    const two_finger_ellipse_real Gp_2_2 = inv_GGt_0_2 - (inv_GGt_2_2*ro_right_1);
+    const two_finger_ellipse_real Gp_3_0 = inv_GGt_0_1 + (inv_GGt_0_2*ro_right_0);
+    const two_finger_ellipse_real Gp_3_1 = inv_GGt_1_1 + (inv_GGt_1_2*ro_right_0);
+    const two_finger_ellipse_real Gp_3_2 = inv_GGt_1_2 + (inv_GGt_2_2*ro_right_0);
     /* internal force f_N = grasp_force (I - G^+ G) f_normal (Section 5) */
     const two_finger_ellipse_real Gf_fNu_0 = nin_left_0 + nin_right_0;
     const two_finger_ellipse_real Gf_fNu_1 = nin_left_1 + nin_right_1;
-    const two_finger_ellipse_real Gf_fNu_2 = -nin_left_0*ro_left_1 + nin_left_1*ro_left_0 - nin_right_0*ro_right_1 + nin_right_1*ro_right_0;
-    const two_finger_ellipse_real fNu_0 = -Gf_fNu_0*Gp_0_0 - Gf_fNu_1*Gp_0_1 - Gf_fNu_2*Gp_0_2 + nin_left_0;
-    const two_finger_ellipse_real fNu_1 = -Gf_fNu_0*Gp_1_0 - Gf_fNu_1*Gp_1_1 - Gf_fNu_2*Gp_1_2 + nin_left_1;
-    const two_finger_ellipse_real fNu_2 = -Gf_fNu_0*Gp_2_0 - Gf_fNu_1*Gp_2_1 - Gf_fNu_2*Gp_2_2 + nin_right_0;
-    const two_finger_ellipse_real fNu_3 = -Gf_fNu_0*Gp_3_0 - Gf_fNu_1*Gp_3_1 - Gf_fNu_2*Gp_3_2 + nin_right_1;
+    const two_finger_ellipse_real Gf_fNu_2 = -(nin_left_0*ro_left_1) + (nin_left_1*ro_left_0) - (nin_right_0*ro_right_1) + (nin_right_1*ro_right_0);
+    const two_finger_ellipse_real fNu_0 = -(Gf_fNu_0*Gp_0_0) - (Gf_fNu_1*Gp_0_1) - (Gf_fNu_2*Gp_0_2) + nin_left_0;
+    const two_finger_ellipse_real fNu_1 = -(Gf_fNu_0*Gp_1_0) - (Gf_fNu_1*Gp_1_1) - (Gf_fNu_2*Gp_1_2) + nin_left_1;
+    const two_finger_ellipse_real fNu_2 = -(Gf_fNu_0*Gp_2_0) - (Gf_fNu_1*Gp_2_1) - (Gf_fNu_2*Gp_2_2) + nin_right_0;
+    const two_finger_ellipse_real fNu_3 = -(Gf_fNu_0*Gp_3_0) - (Gf_fNu_1*Gp_3_1) - (Gf_fNu_2*Gp_3_2) + nin_right_1;
     const two_finger_ellipse_real fN_0 = fNu_0*grasp_force;
     const two_finger_ellipse_real fN_1 = fNu_1*grasp_force;
     const two_finger_ellipse_real fN_2 = fNu_2*grasp_force;
@@ -1222,46 +1257,49 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
     const two_finger_ellipse_real xi_o_left = state[14];
     const two_finger_ellipse_real xi_o_right = state[15];
     /* object orientation R_o */
-    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_real s_theta;
+    two_finger_ellipse_real c_theta;
     two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_real s_o_left;
+    two_finger_ellipse_real c_o_left;
     two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
     const two_finger_ellipse_real dc_o_left_1 = 0.4*c_o_left;
-    const two_finger_ellipse_real sp2_o_left = 0.2*(s_o_left*s_o_left) + 0.16;
+    const two_finger_ellipse_real sp2_o_left = (0.2*(s_o_left*s_o_left)) + 0.16;
     const two_finger_ellipse_real sp_o_left = sqrt(sp2_o_left);
     const two_finger_ellipse_real isp_o_left = (1.0/sp_o_left);
     const two_finger_ellipse_real n_o_left_0 = dc_o_left_1*isp_o_left;
     const two_finger_ellipse_real n_o_left_1 = -dc_o_left_0*isp_o_left;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_left_0 = c_o_left_0*c_theta - c_o_left_1*s_theta;
-    const two_finger_ellipse_real ro_left_1 = c_o_left_0*s_theta + c_o_left_1*c_theta;
+    const two_finger_ellipse_real ro_left_0 = (c_o_left_0*c_theta) - (c_o_left_1*s_theta);
+    const two_finger_ellipse_real ro_left_1 = (c_o_left_0*s_theta) + (c_o_left_1*c_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const two_finger_ellipse_real nin_left_0 = -c_theta*n_o_left_0 + n_o_left_1*s_theta;
-    const two_finger_ellipse_real nin_left_1 = -c_theta*n_o_left_1 - n_o_left_0*s_theta;
+    const two_finger_ellipse_real nin_left_0 = -(c_theta*n_o_left_0) + (n_o_left_1*s_theta);
+    const two_finger_ellipse_real nin_left_1 = -(c_theta*n_o_left_1) - (n_o_left_0*s_theta);
     const two_finger_ellipse_real pc_left_0 = ro_left_0 + x;
     const two_finger_ellipse_real pc_left_1 = ro_left_1 + y;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_real s_o_right;
+    two_finger_ellipse_real c_o_right;
     two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
     const two_finger_ellipse_real dc_o_right_1 = 0.4*c_o_right;
-    const two_finger_ellipse_real sp2_o_right = 0.2*(s_o_right*s_o_right) + 0.16;
+    const two_finger_ellipse_real sp2_o_right = (0.2*(s_o_right*s_o_right)) + 0.16;
     const two_finger_ellipse_real sp_o_right = sqrt(sp2_o_right);
     const two_finger_ellipse_real isp_o_right = (1.0/sp_o_right);
     const two_finger_ellipse_real n_o_right_0 = dc_o_right_1*isp_o_right;
     const two_finger_ellipse_real n_o_right_1 = -dc_o_right_0*isp_o_right;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_right_0 = c_o_right_0*c_theta - c_o_right_1*s_theta;
-    const two_finger_ellipse_real ro_right_1 = c_o_right_0*s_theta + c_o_right_1*c_theta;
+    const two_finger_ellipse_real ro_right_0 = (c_o_right_0*c_theta) - (c_o_right_1*s_theta);
+    const two_finger_ellipse_real ro_right_1 = (c_o_right_0*s_theta) + (c_o_right_1*c_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const two_finger_ellipse_real nin_right_0 = -c_theta*n_o_right_0 + n_o_right_1*s_theta;
-    const two_finger_ellipse_real nin_right_1 = -c_theta*n_o_right_1 - n_o_right_0*s_theta;
+    const two_finger_ellipse_real nin_right_0 = -(c_theta*n_o_right_0) + (n_o_right_1*s_theta);
+    const two_finger_ellipse_real nin_right_1 = -(c_theta*n_o_right_1) - (n_o_right_0*s_theta);
     const two_finger_ellipse_real pc_right_0 = ro_right_0 + x;
     const two_finger_ellipse_real pc_right_1 = ro_right_1 + y;
     two_finger_ellipse_real frames_v[8];
@@ -1308,34 +1346,39 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real xi_f_left = state[16];
     const two_finger_ellipse_real xi_f_right = state[17];
     /* object orientation R_o */
-    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_real s_theta;
+    two_finger_ellipse_real c_theta;
     two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger left (CHS 3.7) */
-    two_finger_ellipse_real s_q_left_1, c_q_left_1;
+    two_finger_ellipse_real s_q_left_1;
+    two_finger_ellipse_real c_q_left_1;
     two_finger_ellipse_sincos(q_left_1, &s_q_left_1, &c_q_left_1);
-    two_finger_ellipse_real s_q_left_2, c_q_left_2;
+    two_finger_ellipse_real s_q_left_2;
+    two_finger_ellipse_real c_q_left_2;
     two_finger_ellipse_sincos(q_left_2, &s_q_left_2, &c_q_left_2);
-    const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
-    const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
+    const two_finger_ellipse_real c_left_2 = (c_q_left_1*c_q_left_2) - (s_q_left_1*s_q_left_2);
+    const two_finger_ellipse_real s_left_2 = (c_q_left_1*s_q_left_2) + (c_q_left_2*s_q_left_1);
     /* finger Jacobian J_left = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const two_finger_ellipse_real dc_left_2_dq_left_1 = -s_left_2;
     const two_finger_ellipse_real dp_left_2_0_dq_left_1 = dc_left_2_dq_left_1 - s_q_left_1;
     const two_finger_ellipse_real dp_left_2_1_dq_left_1 = c_left_2 + c_q_left_1;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_real s_o_left;
+    two_finger_ellipse_real c_o_left;
     two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_left, c_f_left;
+    two_finger_ellipse_real s_f_left;
+    two_finger_ellipse_real c_f_left;
     two_finger_ellipse_sincos(xi_f_left, &s_f_left, &c_f_left);
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_left_0 = c_o_left_0*c_theta - c_o_left_1*s_theta;
-    const two_finger_ellipse_real ro_left_1 = c_o_left_0*s_theta + c_o_left_1*c_theta;
-    const two_finger_ellipse_real rf_left_0 = c_f_left_0*c_left_2 - c_f_left_1*s_left_2;
-    const two_finger_ellipse_real rf_left_1 = c_f_left_0*s_left_2 + c_f_left_1*c_left_2;
+    const two_finger_ellipse_real ro_left_0 = (c_o_left_0*c_theta) - (c_o_left_1*s_theta);
+    const two_finger_ellipse_real ro_left_1 = (c_o_left_0*s_theta) + (c_o_left_1*c_theta);
+    const two_finger_ellipse_real rf_left_0 = (c_f_left_0*c_left_2) - (c_f_left_1*s_left_2);
+    const two_finger_ellipse_real rf_left_1 = (c_f_left_0*s_left_2) + (c_f_left_1*c_left_2);
     const two_finger_ellipse_real w1 = -rf_left_1;
     /* J-bar_left = U_f J_left (CHS 3.8) */
     const two_finger_ellipse_real Jbar_left_0_0 = dp_left_2_0_dq_left_1 + w1;
@@ -1346,7 +1389,7 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real w3 = Jbar_left_0_1*Jbar_left_1_0;
     /* closed-form inverse: det(J-bar_left), one reciprocal */
     const two_finger_ellipse_real det_Jbar_left = w2 - w3;
-    if (!(fabs(det_Jbar_left) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * (0.5*(Jbar_left_0_0*Jbar_left_0_0) + 0.5*(Jbar_left_0_1*Jbar_left_0_1) + 0.5*(Jbar_left_1_0*Jbar_left_1_0) + 0.5*(Jbar_left_1_1*Jbar_left_1_1)))) {
+    if (!(fabs(det_Jbar_left) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * ((0.5*(Jbar_left_0_0*Jbar_left_0_0)) + (0.5*(Jbar_left_0_1*Jbar_left_0_1)) + (0.5*(Jbar_left_1_0*Jbar_left_1_0)) + (0.5*(Jbar_left_1_1*Jbar_left_1_1))))) {
         return TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR; /* det(J-bar_left) */
     }
     const two_finger_ellipse_real idet_Jbar_left = (1.0/det_Jbar_left);
@@ -1355,31 +1398,35 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real inv_Jbar_left_1_0 = -Jbar_left_1_0*idet_Jbar_left;
     const two_finger_ellipse_real inv_Jbar_left_1_1 = Jbar_left_0_0*idet_Jbar_left;
     /* forward kinematics of finger right (CHS 3.7) */
-    two_finger_ellipse_real s_q_right_1, c_q_right_1;
+    two_finger_ellipse_real s_q_right_1;
+    two_finger_ellipse_real c_q_right_1;
     two_finger_ellipse_sincos(q_right_1, &s_q_right_1, &c_q_right_1);
-    two_finger_ellipse_real s_q_right_2, c_q_right_2;
+    two_finger_ellipse_real s_q_right_2;
+    two_finger_ellipse_real c_q_right_2;
     two_finger_ellipse_sincos(q_right_2, &s_q_right_2, &c_q_right_2);
-    const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
-    const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
+    const two_finger_ellipse_real c_right_2 = (c_q_right_1*c_q_right_2) - (s_q_right_1*s_q_right_2);
+    const two_finger_ellipse_real s_right_2 = (c_q_right_1*s_q_right_2) + (c_q_right_2*s_q_right_1);
     /* finger Jacobian J_right = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
     const two_finger_ellipse_real dc_right_2_dq_right_1 = -s_right_2;
     const two_finger_ellipse_real dp_right_2_0_dq_right_1 = dc_right_2_dq_right_1 - s_q_right_1;
     const two_finger_ellipse_real dp_right_2_1_dq_right_1 = c_q_right_1 + c_right_2;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_real s_o_right;
+    two_finger_ellipse_real c_o_right;
     two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_right, c_f_right;
+    two_finger_ellipse_real s_f_right;
+    two_finger_ellipse_real c_f_right;
     two_finger_ellipse_sincos(xi_f_right, &s_f_right, &c_f_right);
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_right_0 = c_o_right_0*c_theta - c_o_right_1*s_theta;
-    const two_finger_ellipse_real ro_right_1 = c_o_right_0*s_theta + c_o_right_1*c_theta;
-    const two_finger_ellipse_real rf_right_0 = c_f_right_0*c_right_2 - c_f_right_1*s_right_2;
-    const two_finger_ellipse_real rf_right_1 = c_f_right_0*s_right_2 + c_f_right_1*c_right_2;
+    const two_finger_ellipse_real ro_right_0 = (c_o_right_0*c_theta) - (c_o_right_1*s_theta);
+    const two_finger_ellipse_real ro_right_1 = (c_o_right_0*s_theta) + (c_o_right_1*c_theta);
+    const two_finger_ellipse_real rf_right_0 = (c_f_right_0*c_right_2) - (c_f_right_1*s_right_2);
+    const two_finger_ellipse_real rf_right_1 = (c_f_right_0*s_right_2) + (c_f_right_1*c_right_2);
     const two_finger_ellipse_real w6 = -rf_right_1;
     /* J-bar_right = U_f J_right (CHS 3.8) */
     const two_finger_ellipse_real Jbar_right_0_0 = dp_right_2_0_dq_right_1 + w6;
@@ -1390,7 +1437,7 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real w8 = Jbar_right_0_1*Jbar_right_1_0;
     /* closed-form inverse: det(J-bar_right), one reciprocal */
     const two_finger_ellipse_real det_Jbar_right = w7 - w8;
-    if (!(fabs(det_Jbar_right) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * (0.5*(Jbar_right_0_0*Jbar_right_0_0) + 0.5*(Jbar_right_0_1*Jbar_right_0_1) + 0.5*(Jbar_right_1_0*Jbar_right_1_0) + 0.5*(Jbar_right_1_1*Jbar_right_1_1)))) {
+    if (!(fabs(det_Jbar_right) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * ((0.5*(Jbar_right_0_0*Jbar_right_0_0)) + (0.5*(Jbar_right_0_1*Jbar_right_0_1)) + (0.5*(Jbar_right_1_0*Jbar_right_1_0)) + (0.5*(Jbar_right_1_1*Jbar_right_1_1))))) {
         return TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR; /* det(J-bar_right) */
     }
     const two_finger_ellipse_real idet_Jbar_right = (1.0/det_Jbar_right);
@@ -1399,48 +1446,50 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     const two_finger_ellipse_real inv_Jbar_right_1_0 = -Jbar_right_1_0*idet_Jbar_right;
     const two_finger_ellipse_real inv_Jbar_right_1_1 = Jbar_right_0_0*idet_Jbar_right;
     /* G Jbar^-T and its Gram matrix (Section 3) */
-    const two_finger_ellipse_real GJiT_2_0 = -inv_Jbar_left_0_0*ro_left_1 + inv_Jbar_left_0_1*ro_left_0;
-    const two_finger_ellipse_real GJiT_2_1 = -inv_Jbar_left_1_0*ro_left_1 + inv_Jbar_left_1_1*ro_left_0;
-    const two_finger_ellipse_real GJiT_2_2 = -inv_Jbar_right_0_0*ro_right_1 + inv_Jbar_right_0_1*ro_right_0;
-    const two_finger_ellipse_real GJiT_2_3 = -inv_Jbar_right_1_0*ro_right_1 + inv_Jbar_right_1_1*ro_right_0;
+    const two_finger_ellipse_real GJiT_2_0 = -(inv_Jbar_left_0_0*ro_left_1) + (inv_Jbar_left_0_1*ro_left_0);
+    const two_finger_ellipse_real GJiT_2_1 = -(inv_Jbar_left_1_0*ro_left_1) + (inv_Jbar_left_1_1*ro_left_0);
+    const two_finger_ellipse_real GJiT_2_2 = -(inv_Jbar_right_0_0*ro_right_1) + (inv_Jbar_right_0_1*ro_right_0);
+    const two_finger_ellipse_real GJiT_2_3 = -(inv_Jbar_right_1_0*ro_right_1) + (inv_Jbar_right_1_1*ro_right_0);
     const two_finger_ellipse_real GJS_0_0 = (inv_Jbar_left_0_0*inv_Jbar_left_0_0) + (inv_Jbar_left_1_0*inv_Jbar_left_1_0) + (inv_Jbar_right_0_0*inv_Jbar_right_0_0) + (inv_Jbar_right_1_0*inv_Jbar_right_1_0);
-    const two_finger_ellipse_real GJS_0_1 = inv_Jbar_left_0_0*inv_Jbar_left_0_1 + inv_Jbar_left_1_0*inv_Jbar_left_1_1 + inv_Jbar_right_0_0*inv_Jbar_right_0_1 + inv_Jbar_right_1_0*inv_Jbar_right_1_1;
-    const two_finger_ellipse_real GJS_0_2 = GJiT_2_0*inv_Jbar_left_0_0 + GJiT_2_1*inv_Jbar_left_1_0 + GJiT_2_2*inv_Jbar_right_0_0 + GJiT_2_3*inv_Jbar_right_1_0;
+    const two_finger_ellipse_real GJS_0_1 = (inv_Jbar_left_0_0*inv_Jbar_left_0_1) + (inv_Jbar_left_1_0*inv_Jbar_left_1_1) + (inv_Jbar_right_0_0*inv_Jbar_right_0_1) + (inv_Jbar_right_1_0*inv_Jbar_right_1_1);
+    const two_finger_ellipse_real GJS_0_2 = (GJiT_2_0*inv_Jbar_left_0_0) + (GJiT_2_1*inv_Jbar_left_1_0) + (GJiT_2_2*inv_Jbar_right_0_0) + (GJiT_2_3*inv_Jbar_right_1_0);
     const two_finger_ellipse_real GJS_1_1 = (inv_Jbar_left_0_1*inv_Jbar_left_0_1) + (inv_Jbar_left_1_1*inv_Jbar_left_1_1) + (inv_Jbar_right_0_1*inv_Jbar_right_0_1) + (inv_Jbar_right_1_1*inv_Jbar_right_1_1);
-    const two_finger_ellipse_real GJS_1_2 = GJiT_2_0*inv_Jbar_left_0_1 + GJiT_2_1*inv_Jbar_left_1_1 + GJiT_2_2*inv_Jbar_right_0_1 + GJiT_2_3*inv_Jbar_right_1_1;
+    const two_finger_ellipse_real GJS_1_2 = (GJiT_2_0*inv_Jbar_left_0_1) + (GJiT_2_1*inv_Jbar_left_1_1) + (GJiT_2_2*inv_Jbar_right_0_1) + (GJiT_2_3*inv_Jbar_right_1_1);
     const two_finger_ellipse_real GJS_2_2 = (GJiT_2_0*GJiT_2_0) + (GJiT_2_1*GJiT_2_1) + (GJiT_2_2*GJiT_2_2) + (GJiT_2_3*GJiT_2_3);
     /* eigenvalues of the symmetric 3x3 GJS in closed form (trigonometric) */
-    const two_finger_ellipse_real GJS_q = 0.3333333333333333*GJS_0_0 + 0.3333333333333333*GJS_1_1 + 0.3333333333333333*GJS_2_2;
+    const two_finger_ellipse_real GJS_q = (0.3333333333333333*GJS_0_0) + (0.3333333333333333*GJS_1_1) + (0.3333333333333333*GJS_2_2);
     const two_finger_ellipse_real w10 = -GJS_q;
     const two_finger_ellipse_real GJS_d0 = GJS_0_0 + w10;
     const two_finger_ellipse_real GJS_d1 = GJS_1_1 + w10;
     const two_finger_ellipse_real GJS_d2 = GJS_2_2 + w10;
     const two_finger_ellipse_real w11 = (GJS_1_2*GJS_1_2);
-    const two_finger_ellipse_real GJS_p2 = 2*(GJS_0_1*GJS_0_1) + 2*(GJS_0_2*GJS_0_2) + (GJS_d0*GJS_d0) + (GJS_d1*GJS_d1) + (GJS_d2*GJS_d2) + 2*w11;
-    const two_finger_ellipse_real GJS_p = 0.408248290463863*sqrt(GJS_p2) + 1e-30;
+    const two_finger_ellipse_real GJS_p2 = (2.0*(GJS_0_1*GJS_0_1)) + (2.0*(GJS_0_2*GJS_0_2)) + (GJS_d0*GJS_d0) + (GJS_d1*GJS_d1) + (GJS_d2*GJS_d2) + (2.0*w11);
+    const two_finger_ellipse_real GJS_p = (0.408248290463863*sqrt(GJS_p2)) + 1e-30;
     const two_finger_ellipse_real GJS_ip = (1.0/GJS_p);
     const two_finger_ellipse_real w12 = (GJS_ip*GJS_ip);
     const two_finger_ellipse_real w13 = GJS_0_1*w12;
     const two_finger_ellipse_real w14 = 0.5*GJS_ip;
-    const two_finger_ellipse_real GJS_r = two_finger_ellipse_fmax(-1, two_finger_ellipse_fmin(1, -GJS_0_1*w14*(-GJS_0_2*GJS_1_2*w12 + GJS_d2*w13) + GJS_0_2*w14*(-GJS_0_2*GJS_d1*w12 + GJS_1_2*w13) + GJS_d0*w14*(GJS_d1*GJS_d2*w12 - w11*w12)));
+    const two_finger_ellipse_real GJS_r = two_finger_ellipse_fmax(-1.0, two_finger_ellipse_fmin(1.0, -(GJS_0_1*w14*(-(GJS_0_2*GJS_1_2*w12) + (GJS_d2*w13))) + (GJS_0_2*w14*(-(GJS_0_2*GJS_d1*w12) + (GJS_1_2*w13))) + (GJS_d0*w14*((GJS_d1*GJS_d2*w12) - (w11*w12)))));
     const two_finger_ellipse_real GJS_phi = 0.3333333333333333*acos(GJS_r);
-    const two_finger_ellipse_real w15 = 2*GJS_p;
-    two_finger_ellipse_real sc9_s, sc9_c;
+    const two_finger_ellipse_real w15 = 2.0*GJS_p;
+    two_finger_ellipse_real sc9_s;
+    two_finger_ellipse_real sc9_c;
     two_finger_ellipse_sincos(GJS_phi, &sc9_s, &sc9_c);
-    const two_finger_ellipse_real GJS_lmax = GJS_q + sc9_c*w15;
-    two_finger_ellipse_real sc10_s, sc10_c;
-    two_finger_ellipse_sincos(GJS_phi + 0.16666666666666666*3.141592653589793, &sc10_s, &sc10_c);
-    const two_finger_ellipse_real GJS_lmin = -sc10_s*w15 - w10;
+    const two_finger_ellipse_real GJS_lmax = GJS_q + (sc9_c*w15);
+    two_finger_ellipse_real sc10_s;
+    two_finger_ellipse_real sc10_c;
+    two_finger_ellipse_sincos(GJS_phi + (0.16666666666666666*3.141592653589793), &sc10_s, &sc10_c);
+    const two_finger_ellipse_real GJS_lmin = -(sc10_s*w15) - w10;
     /* singular values and cond(Jbar) block by block */
     const two_finger_ellipse_real JbF_0 = (Jbar_left_0_0*Jbar_left_0_0) + (Jbar_left_0_1*Jbar_left_0_1) + (Jbar_left_1_0*Jbar_left_1_0) + (Jbar_left_1_1*Jbar_left_1_1);
-    const two_finger_ellipse_real Jbsmax_0 = sqrt(0.5*JbF_0 + 0.5*sqrt(two_finger_ellipse_fmax(0, (JbF_0*JbF_0) - det_Jbar_left*(4*w2 - 4*w3))));
+    const two_finger_ellipse_real Jbsmax_0 = sqrt((0.5*JbF_0) + (0.5*sqrt(two_finger_ellipse_fmax(0.0, (JbF_0*JbF_0) - (det_Jbar_left*((4.0*w2) - (4.0*w3)))))));
     const two_finger_ellipse_real Jbsmin_0 = fabs(det_Jbar_left)/Jbsmax_0;
     const two_finger_ellipse_real JbF_1 = (Jbar_right_0_0*Jbar_right_0_0) + (Jbar_right_0_1*Jbar_right_0_1) + (Jbar_right_1_0*Jbar_right_1_0) + (Jbar_right_1_1*Jbar_right_1_1);
-    const two_finger_ellipse_real Jbsmax_1 = sqrt(0.5*JbF_1 + 0.5*sqrt(two_finger_ellipse_fmax(0, (JbF_1*JbF_1) - det_Jbar_right*(4*w7 - 4*w8))));
+    const two_finger_ellipse_real Jbsmax_1 = sqrt((0.5*JbF_1) + (0.5*sqrt(two_finger_ellipse_fmax(0.0, (JbF_1*JbF_1) - (det_Jbar_right*((4.0*w7) - (4.0*w8)))))));
     const two_finger_ellipse_real Jbsmin_1 = fabs(det_Jbar_right)/Jbsmax_1;
     const two_finger_ellipse_real cond_Jbar = two_finger_ellipse_fmax(Jbsmax_0, Jbsmax_1)/two_finger_ellipse_fmin(Jbsmin_0, Jbsmin_1);
-    const two_finger_ellipse_real sigma_min_GJiT = sqrt(two_finger_ellipse_fmax(0, GJS_lmin));
-    const two_finger_ellipse_real sigma_max_GJiT = sqrt(two_finger_ellipse_fmax(0, GJS_lmax));
+    const two_finger_ellipse_real sigma_min_GJiT = sqrt(two_finger_ellipse_fmax(0.0, GJS_lmin));
+    const two_finger_ellipse_real sigma_max_GJiT = sqrt(two_finger_ellipse_fmax(0.0, GJS_lmax));
     two_finger_ellipse_real out_v[3];
     out_v[0] = sigma_min_GJiT;
     out_v[1] = sigma_max_GJiT;
@@ -1481,105 +1530,114 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
     const two_finger_ellipse_real xi_f_left = state[16];
     const two_finger_ellipse_real xi_f_right = state[17];
     /* object orientation R_o */
-    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_real s_theta;
+    two_finger_ellipse_real c_theta;
     two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger left (CHS 3.7) */
-    two_finger_ellipse_real s_q_left_1, c_q_left_1;
+    two_finger_ellipse_real s_q_left_1;
+    two_finger_ellipse_real c_q_left_1;
     two_finger_ellipse_sincos(q_left_1, &s_q_left_1, &c_q_left_1);
-    const two_finger_ellipse_real p_left_1_0 = c_q_left_1 - 1;
-    two_finger_ellipse_real s_q_left_2, c_q_left_2;
+    const two_finger_ellipse_real p_left_1_0 = c_q_left_1 - 1.0;
+    two_finger_ellipse_real s_q_left_2;
+    two_finger_ellipse_real c_q_left_2;
     two_finger_ellipse_sincos(q_left_2, &s_q_left_2, &c_q_left_2);
-    const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
-    const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
+    const two_finger_ellipse_real c_left_2 = (c_q_left_1*c_q_left_2) - (s_q_left_1*s_q_left_2);
+    const two_finger_ellipse_real s_left_2 = (c_q_left_1*s_q_left_2) + (c_q_left_2*s_q_left_1);
     const two_finger_ellipse_real p_left_2_0 = c_left_2 + p_left_1_0;
     const two_finger_ellipse_real p_left_2_1 = s_left_2 + s_q_left_1;
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_real s_o_left;
+    two_finger_ellipse_real c_o_left;
     two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
     const two_finger_ellipse_real dc_o_left_1 = 0.4*c_o_left;
-    const two_finger_ellipse_real sp2_o_left = 0.2*(s_o_left*s_o_left) + 0.16;
+    const two_finger_ellipse_real sp2_o_left = (0.2*(s_o_left*s_o_left)) + 0.16;
     const two_finger_ellipse_real sp_o_left = sqrt(sp2_o_left);
     const two_finger_ellipse_real isp_o_left = (1.0/sp_o_left);
     const two_finger_ellipse_real n_o_left_0 = dc_o_left_1*isp_o_left;
     const two_finger_ellipse_real n_o_left_1 = -dc_o_left_0*isp_o_left;
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_left, c_f_left;
+    two_finger_ellipse_real s_f_left;
+    two_finger_ellipse_real c_f_left;
     two_finger_ellipse_sincos(xi_f_left, &s_f_left, &c_f_left);
     const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
     const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
     const two_finger_ellipse_real dc_f_left_0 = -0.2*s_f_left;
     const two_finger_ellipse_real dc_f_left_1 = 0.1*c_f_left;
-    const two_finger_ellipse_real sp2_f_left = 0.03*(s_f_left*s_f_left) + 0.01;
+    const two_finger_ellipse_real sp2_f_left = (0.03*(s_f_left*s_f_left)) + 0.01;
     const two_finger_ellipse_real sp_f_left = sqrt(sp2_f_left);
     const two_finger_ellipse_real isp_f_left = (1.0/sp_f_left);
     const two_finger_ellipse_real n_f_left_0 = dc_f_left_1*isp_f_left;
     const two_finger_ellipse_real n_f_left_1 = -dc_f_left_0*isp_f_left;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_left_0 = c_o_left_0*c_theta - c_o_left_1*s_theta;
-    const two_finger_ellipse_real ro_left_1 = c_o_left_0*s_theta + c_o_left_1*c_theta;
-    const two_finger_ellipse_real rf_left_0 = c_f_left_0*c_left_2 - c_f_left_1*s_left_2;
-    const two_finger_ellipse_real rf_left_1 = c_f_left_0*s_left_2 + c_f_left_1*c_left_2;
+    const two_finger_ellipse_real ro_left_0 = (c_o_left_0*c_theta) - (c_o_left_1*s_theta);
+    const two_finger_ellipse_real ro_left_1 = (c_o_left_0*s_theta) + (c_o_left_1*c_theta);
+    const two_finger_ellipse_real rf_left_0 = (c_f_left_0*c_left_2) - (c_f_left_1*s_left_2);
+    const two_finger_ellipse_real rf_left_1 = (c_f_left_0*s_left_2) + (c_f_left_1*c_left_2);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const two_finger_ellipse_real nin_left_0 = -c_theta*n_o_left_0 + n_o_left_1*s_theta;
-    const two_finger_ellipse_real nin_left_1 = -c_theta*n_o_left_1 - n_o_left_0*s_theta;
+    const two_finger_ellipse_real nin_left_0 = -(c_theta*n_o_left_0) + (n_o_left_1*s_theta);
+    const two_finger_ellipse_real nin_left_1 = -(c_theta*n_o_left_1) - (n_o_left_0*s_theta);
     const two_finger_ellipse_real pc_left_0 = ro_left_0 + x;
     const two_finger_ellipse_real pc_left_1 = ro_left_1 + y;
     /* forward kinematics of finger right (CHS 3.7) */
-    two_finger_ellipse_real s_q_right_1, c_q_right_1;
+    two_finger_ellipse_real s_q_right_1;
+    two_finger_ellipse_real c_q_right_1;
     two_finger_ellipse_sincos(q_right_1, &s_q_right_1, &c_q_right_1);
-    const two_finger_ellipse_real p_right_1_0 = c_q_right_1 + 1;
-    two_finger_ellipse_real s_q_right_2, c_q_right_2;
+    const two_finger_ellipse_real p_right_1_0 = c_q_right_1 + 1.0;
+    two_finger_ellipse_real s_q_right_2;
+    two_finger_ellipse_real c_q_right_2;
     two_finger_ellipse_sincos(q_right_2, &s_q_right_2, &c_q_right_2);
-    const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
-    const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
+    const two_finger_ellipse_real c_right_2 = (c_q_right_1*c_q_right_2) - (s_q_right_1*s_q_right_2);
+    const two_finger_ellipse_real s_right_2 = (c_q_right_1*s_q_right_2) + (c_q_right_2*s_q_right_1);
     const two_finger_ellipse_real p_right_2_0 = c_right_2 + p_right_1_0;
     const two_finger_ellipse_real p_right_2_1 = s_q_right_1 + s_right_2;
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_real s_o_right;
+    two_finger_ellipse_real c_o_right;
     two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
     const two_finger_ellipse_real dc_o_right_1 = 0.4*c_o_right;
-    const two_finger_ellipse_real sp2_o_right = 0.2*(s_o_right*s_o_right) + 0.16;
+    const two_finger_ellipse_real sp2_o_right = (0.2*(s_o_right*s_o_right)) + 0.16;
     const two_finger_ellipse_real sp_o_right = sqrt(sp2_o_right);
     const two_finger_ellipse_real isp_o_right = (1.0/sp_o_right);
     const two_finger_ellipse_real n_o_right_0 = dc_o_right_1*isp_o_right;
     const two_finger_ellipse_real n_o_right_1 = -dc_o_right_0*isp_o_right;
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_right, c_f_right;
+    two_finger_ellipse_real s_f_right;
+    two_finger_ellipse_real c_f_right;
     two_finger_ellipse_sincos(xi_f_right, &s_f_right, &c_f_right);
     const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
     const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
     const two_finger_ellipse_real dc_f_right_0 = -0.2*s_f_right;
     const two_finger_ellipse_real dc_f_right_1 = 0.1*c_f_right;
-    const two_finger_ellipse_real sp2_f_right = 0.03*(s_f_right*s_f_right) + 0.01;
+    const two_finger_ellipse_real sp2_f_right = (0.03*(s_f_right*s_f_right)) + 0.01;
     const two_finger_ellipse_real sp_f_right = sqrt(sp2_f_right);
     const two_finger_ellipse_real isp_f_right = (1.0/sp_f_right);
     const two_finger_ellipse_real n_f_right_0 = dc_f_right_1*isp_f_right;
     const two_finger_ellipse_real n_f_right_1 = -dc_f_right_0*isp_f_right;
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_right_0 = c_o_right_0*c_theta - c_o_right_1*s_theta;
-    const two_finger_ellipse_real ro_right_1 = c_o_right_0*s_theta + c_o_right_1*c_theta;
-    const two_finger_ellipse_real rf_right_0 = c_f_right_0*c_right_2 - c_f_right_1*s_right_2;
-    const two_finger_ellipse_real rf_right_1 = c_f_right_0*s_right_2 + c_f_right_1*c_right_2;
+    const two_finger_ellipse_real ro_right_0 = (c_o_right_0*c_theta) - (c_o_right_1*s_theta);
+    const two_finger_ellipse_real ro_right_1 = (c_o_right_0*s_theta) + (c_o_right_1*c_theta);
+    const two_finger_ellipse_real rf_right_0 = (c_f_right_0*c_right_2) - (c_f_right_1*s_right_2);
+    const two_finger_ellipse_real rf_right_1 = (c_f_right_0*s_right_2) + (c_f_right_1*c_right_2);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const two_finger_ellipse_real nin_right_0 = -c_theta*n_o_right_0 + n_o_right_1*s_theta;
-    const two_finger_ellipse_real nin_right_1 = -c_theta*n_o_right_1 - n_o_right_0*s_theta;
+    const two_finger_ellipse_real nin_right_0 = -(c_theta*n_o_right_0) + (n_o_right_1*s_theta);
+    const two_finger_ellipse_real nin_right_1 = -(c_theta*n_o_right_1) - (n_o_right_0*s_theta);
     const two_finger_ellipse_real pc_right_0 = ro_right_0 + x;
     const two_finger_ellipse_real pc_right_1 = ro_right_1 + y;
     two_finger_ellipse_real res_v[8];
     res_v[0] = -p_left_2_0 + pc_left_0 - rf_left_0;
     res_v[1] = -p_left_2_1 + pc_left_1 - rf_left_1;
-    res_v[2] = c_left_2*n_f_left_0 - n_f_left_1*s_left_2 - nin_left_0;
-    res_v[3] = c_left_2*n_f_left_1 + n_f_left_0*s_left_2 - nin_left_1;
+    res_v[2] = (c_left_2*n_f_left_0) - (n_f_left_1*s_left_2) - nin_left_0;
+    res_v[3] = (c_left_2*n_f_left_1) + (n_f_left_0*s_left_2) - nin_left_1;
     res_v[4] = -p_right_2_0 + pc_right_0 - rf_right_0;
     res_v[5] = -p_right_2_1 + pc_right_1 - rf_right_1;
-    res_v[6] = c_right_2*n_f_right_0 - n_f_right_1*s_right_2 - nin_right_0;
-    res_v[7] = c_right_2*n_f_right_1 + n_f_right_0*s_right_2 - nin_right_1;
+    res_v[6] = (c_right_2*n_f_right_0) - (n_f_right_1*s_right_2) - nin_right_0;
+    res_v[7] = (c_right_2*n_f_right_1) + (n_f_right_0*s_right_2) - nin_right_1;
     const two_finger_ellipse_real output_probe = ((((res_v[0] * 0.0) + (res_v[1] * 0.0)) + ((res_v[2] * 0.0) + (res_v[3] * 0.0))) + (((res_v[4] * 0.0) + (res_v[5] * 0.0)) + ((res_v[6] * 0.0) + (res_v[7] * 0.0))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
@@ -1613,177 +1671,186 @@ int two_finger_ellipse_constraint_jacobian(const two_finger_ellipse_real *state,
     const two_finger_ellipse_real xi_f_left = state[16];
     const two_finger_ellipse_real xi_f_right = state[17];
     /* object orientation R_o */
-    two_finger_ellipse_real s_theta, c_theta;
+    two_finger_ellipse_real s_theta;
+    two_finger_ellipse_real c_theta;
     two_finger_ellipse_sincos(theta, &s_theta, &c_theta);
     /* forward kinematics of finger left (CHS 3.7) */
-    two_finger_ellipse_real s_q_left_1, c_q_left_1;
+    two_finger_ellipse_real s_q_left_1;
+    two_finger_ellipse_real c_q_left_1;
     two_finger_ellipse_sincos(q_left_1, &s_q_left_1, &c_q_left_1);
-    two_finger_ellipse_real s_q_left_2, c_q_left_2;
+    two_finger_ellipse_real s_q_left_2;
+    two_finger_ellipse_real c_q_left_2;
     two_finger_ellipse_sincos(q_left_2, &s_q_left_2, &c_q_left_2);
-    const two_finger_ellipse_real c_left_2 = c_q_left_1*c_q_left_2 - s_q_left_1*s_q_left_2;
-    const two_finger_ellipse_real s_left_2 = c_q_left_1*s_q_left_2 + c_q_left_2*s_q_left_1;
+    const two_finger_ellipse_real c_left_2 = (c_q_left_1*c_q_left_2) - (s_q_left_1*s_q_left_2);
+    const two_finger_ellipse_real s_left_2 = (c_q_left_1*s_q_left_2) + (c_q_left_2*s_q_left_1);
     /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_left, c_o_left;
+    two_finger_ellipse_real s_o_left;
+    two_finger_ellipse_real c_o_left;
     two_finger_ellipse_sincos(xi_o_left, &s_o_left, &c_o_left);
     const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
     const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
     const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
     const two_finger_ellipse_real dc_o_left_1 = 0.4*c_o_left;
-    const two_finger_ellipse_real sp2_o_left = 0.2*(s_o_left*s_o_left) + 0.16;
+    const two_finger_ellipse_real sp2_o_left = (0.2*(s_o_left*s_o_left)) + 0.16;
     const two_finger_ellipse_real sp_o_left = sqrt(sp2_o_left);
     const two_finger_ellipse_real isp_o_left = (1.0/sp_o_left);
     const two_finger_ellipse_real n_o_left_0 = dc_o_left_1*isp_o_left;
     const two_finger_ellipse_real n_o_left_1 = -dc_o_left_0*isp_o_left;
     /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_left, c_f_left;
+    two_finger_ellipse_real s_f_left;
+    two_finger_ellipse_real c_f_left;
     two_finger_ellipse_sincos(xi_f_left, &s_f_left, &c_f_left);
     const two_finger_ellipse_real dc_f_left_0 = -0.2*s_f_left;
     const two_finger_ellipse_real dc_f_left_1 = 0.1*c_f_left;
-    const two_finger_ellipse_real sp2_f_left = 0.03*(s_f_left*s_f_left) + 0.01;
+    const two_finger_ellipse_real sp2_f_left = (0.03*(s_f_left*s_f_left)) + 0.01;
     const two_finger_ellipse_real sp_f_left = sqrt(sp2_f_left);
     const two_finger_ellipse_real isp_f_left = (1.0/sp_f_left);
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_left_0 = c_o_left_0*c_theta - c_o_left_1*s_theta;
+    const two_finger_ellipse_real ro_left_0 = (c_o_left_0*c_theta) - (c_o_left_1*s_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const two_finger_ellipse_real nin_left_0 = -c_theta*n_o_left_0 + n_o_left_1*s_theta;
+    const two_finger_ellipse_real nin_left_0 = -(c_theta*n_o_left_0) + (n_o_left_1*s_theta);
     /* forward kinematics of finger right (CHS 3.7) */
-    two_finger_ellipse_real s_q_right_1, c_q_right_1;
+    two_finger_ellipse_real s_q_right_1;
+    two_finger_ellipse_real c_q_right_1;
     two_finger_ellipse_sincos(q_right_1, &s_q_right_1, &c_q_right_1);
-    two_finger_ellipse_real s_q_right_2, c_q_right_2;
+    two_finger_ellipse_real s_q_right_2;
+    two_finger_ellipse_real c_q_right_2;
     two_finger_ellipse_sincos(q_right_2, &s_q_right_2, &c_q_right_2);
-    const two_finger_ellipse_real c_right_2 = c_q_right_1*c_q_right_2 - s_q_right_1*s_q_right_2;
-    const two_finger_ellipse_real s_right_2 = c_q_right_1*s_q_right_2 + c_q_right_2*s_q_right_1;
+    const two_finger_ellipse_real c_right_2 = (c_q_right_1*c_q_right_2) - (s_q_right_1*s_q_right_2);
+    const two_finger_ellipse_real s_right_2 = (c_q_right_1*s_q_right_2) + (c_q_right_2*s_q_right_1);
     /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_right, c_o_right;
+    two_finger_ellipse_real s_o_right;
+    two_finger_ellipse_real c_o_right;
     two_finger_ellipse_sincos(xi_o_right, &s_o_right, &c_o_right);
     const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
     const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
     const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
     const two_finger_ellipse_real dc_o_right_1 = 0.4*c_o_right;
-    const two_finger_ellipse_real sp2_o_right = 0.2*(s_o_right*s_o_right) + 0.16;
+    const two_finger_ellipse_real sp2_o_right = (0.2*(s_o_right*s_o_right)) + 0.16;
     const two_finger_ellipse_real sp_o_right = sqrt(sp2_o_right);
     const two_finger_ellipse_real isp_o_right = (1.0/sp_o_right);
     const two_finger_ellipse_real n_o_right_0 = dc_o_right_1*isp_o_right;
     const two_finger_ellipse_real n_o_right_1 = -dc_o_right_0*isp_o_right;
     /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_right, c_f_right;
+    two_finger_ellipse_real s_f_right;
+    two_finger_ellipse_real c_f_right;
     two_finger_ellipse_sincos(xi_f_right, &s_f_right, &c_f_right);
     const two_finger_ellipse_real dc_f_right_0 = -0.2*s_f_right;
     const two_finger_ellipse_real dc_f_right_1 = 0.1*c_f_right;
-    const two_finger_ellipse_real sp2_f_right = 0.03*(s_f_right*s_f_right) + 0.01;
+    const two_finger_ellipse_real sp2_f_right = (0.03*(s_f_right*s_f_right)) + 0.01;
     const two_finger_ellipse_real sp_f_right = sqrt(sp2_f_right);
     const two_finger_ellipse_real isp_f_right = (1.0/sp_f_right);
     /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_right_0 = c_o_right_0*c_theta - c_o_right_1*s_theta;
+    const two_finger_ellipse_real ro_right_0 = (c_o_right_0*c_theta) - (c_o_right_1*s_theta);
     /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const two_finger_ellipse_real nin_right_0 = -c_theta*n_o_right_0 + n_o_right_1*s_theta;
+    const two_finger_ellipse_real nin_right_0 = -(c_theta*n_o_right_0) + (n_o_right_1*s_theta);
     /* Gdot: chain rule through theta and the contact rates */
-    const two_finger_ellipse_real dro_left_0_dtheta = -c_o_left_0*s_theta - c_o_left_1*c_theta;
-    const two_finger_ellipse_real dro_right_0_dtheta = -c_o_right_0*s_theta - c_o_right_1*c_theta;
-    const two_finger_ellipse_real dro_left_1_dxi_o_left = c_theta*dc_o_left_1 + dc_o_left_0*s_theta;
-    const two_finger_ellipse_real dro_left_0_dxi_o_left = c_theta*dc_o_left_0 - dc_o_left_1*s_theta;
-    const two_finger_ellipse_real dro_right_1_dxi_o_right = c_theta*dc_o_right_1 + dc_o_right_0*s_theta;
-    const two_finger_ellipse_real dro_right_0_dxi_o_right = c_theta*dc_o_right_0 - dc_o_right_1*s_theta;
+    const two_finger_ellipse_real dro_left_0_dtheta = -(c_o_left_0*s_theta) - (c_o_left_1*c_theta);
+    const two_finger_ellipse_real dro_right_0_dtheta = -(c_o_right_0*s_theta) - (c_o_right_1*c_theta);
+    const two_finger_ellipse_real dro_left_1_dxi_o_left = (c_theta*dc_o_left_1) + (dc_o_left_0*s_theta);
+    const two_finger_ellipse_real dro_left_0_dxi_o_left = (c_theta*dc_o_left_0) - (dc_o_left_1*s_theta);
+    const two_finger_ellipse_real dro_right_1_dxi_o_right = (c_theta*dc_o_right_1) + (dc_o_right_0*s_theta);
+    const two_finger_ellipse_real dro_right_0_dxi_o_right = (c_theta*dc_o_right_0) - (dc_o_right_1*s_theta);
     /* Jbardot: chain rule through q and the contact rates */
-    const two_finger_ellipse_real drf_left_1_dxi_f_left = c_left_2*dc_f_left_1 + dc_f_left_0*s_left_2;
-    const two_finger_ellipse_real drf_left_0_dxi_f_left = c_left_2*dc_f_left_0 - dc_f_left_1*s_left_2;
-    const two_finger_ellipse_real drf_right_1_dxi_f_right = c_right_2*dc_f_right_1 + dc_f_right_0*s_right_2;
-    const two_finger_ellipse_real drf_right_0_dxi_f_right = c_right_2*dc_f_right_0 - dc_f_right_1*s_right_2;
+    const two_finger_ellipse_real drf_left_1_dxi_f_left = (c_left_2*dc_f_left_1) + (dc_f_left_0*s_left_2);
+    const two_finger_ellipse_real drf_left_0_dxi_f_left = (c_left_2*dc_f_left_0) - (dc_f_left_1*s_left_2);
+    const two_finger_ellipse_real drf_right_1_dxi_f_right = (c_right_2*dc_f_right_1) + (dc_f_right_0*s_right_2);
+    const two_finger_ellipse_real drf_right_0_dxi_f_right = (c_right_2*dc_f_right_0) - (dc_f_right_1*s_right_2);
     /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
-    const two_finger_ellipse_real dnin_left_0_dtheta = c_theta*n_o_left_1 + n_o_left_0*s_theta;
+    const two_finger_ellipse_real dnin_left_0_dtheta = (c_theta*n_o_left_1) + (n_o_left_0*s_theta);
     const two_finger_ellipse_real ddc_o_left_1_dxi_o_left = -c_o_left_1;
     const two_finger_ellipse_real dsp2_o_left_dxi_o_left = c_o_left*c_o_left_1;
     const two_finger_ellipse_real dsp_o_left_dxi_o_left = 0.5*dsp2_o_left_dxi_o_left/sp_o_left;
     const two_finger_ellipse_real disp_o_left_dxi_o_left = -dsp_o_left_dxi_o_left/(sp_o_left*sp_o_left);
-    const two_finger_ellipse_real dn_o_left_0_dxi_o_left = dc_o_left_1*disp_o_left_dxi_o_left + ddc_o_left_1_dxi_o_left*isp_o_left;
+    const two_finger_ellipse_real dn_o_left_0_dxi_o_left = (dc_o_left_1*disp_o_left_dxi_o_left) + (ddc_o_left_1_dxi_o_left*isp_o_left);
     const two_finger_ellipse_real ddc_o_left_0_dxi_o_left = -c_o_left_0;
-    const two_finger_ellipse_real dn_o_left_1_dxi_o_left = -dc_o_left_0*disp_o_left_dxi_o_left - ddc_o_left_0_dxi_o_left*isp_o_left;
-    const two_finger_ellipse_real dnin_left_0_dxi_o_left = -c_theta*dn_o_left_0_dxi_o_left + dn_o_left_1_dxi_o_left*s_theta;
+    const two_finger_ellipse_real dn_o_left_1_dxi_o_left = -(dc_o_left_0*disp_o_left_dxi_o_left) - (ddc_o_left_0_dxi_o_left*isp_o_left);
+    const two_finger_ellipse_real dnin_left_0_dxi_o_left = -(c_theta*dn_o_left_0_dxi_o_left) + (dn_o_left_1_dxi_o_left*s_theta);
     const two_finger_ellipse_real ddc_f_left_1_dxi_f_left = -0.1*s_f_left;
     const two_finger_ellipse_real dsp2_f_left_dxi_f_left = 0.06*c_f_left*s_f_left;
     const two_finger_ellipse_real dsp_f_left_dxi_f_left = 0.5*dsp2_f_left_dxi_f_left/sp_f_left;
     const two_finger_ellipse_real disp_f_left_dxi_f_left = -dsp_f_left_dxi_f_left/(sp_f_left*sp_f_left);
-    const two_finger_ellipse_real dn_f_left_0_dxi_f_left = dc_f_left_1*disp_f_left_dxi_f_left + ddc_f_left_1_dxi_f_left*isp_f_left;
+    const two_finger_ellipse_real dn_f_left_0_dxi_f_left = (dc_f_left_1*disp_f_left_dxi_f_left) + (ddc_f_left_1_dxi_f_left*isp_f_left);
     const two_finger_ellipse_real ddc_f_left_0_dxi_f_left = -0.2*c_f_left;
-    const two_finger_ellipse_real dn_f_left_1_dxi_f_left = -dc_f_left_0*disp_f_left_dxi_f_left - ddc_f_left_0_dxi_f_left*isp_f_left;
-    const two_finger_ellipse_real dnin_left_1_dxi_o_left = -c_theta*dn_o_left_1_dxi_o_left - dn_o_left_0_dxi_o_left*s_theta;
-    const two_finger_ellipse_real dnin_right_0_dtheta = c_theta*n_o_right_1 + n_o_right_0*s_theta;
+    const two_finger_ellipse_real dn_f_left_1_dxi_f_left = -(dc_f_left_0*disp_f_left_dxi_f_left) - (ddc_f_left_0_dxi_f_left*isp_f_left);
+    const two_finger_ellipse_real dnin_left_1_dxi_o_left = -(c_theta*dn_o_left_1_dxi_o_left) - (dn_o_left_0_dxi_o_left*s_theta);
+    const two_finger_ellipse_real dnin_right_0_dtheta = (c_theta*n_o_right_1) + (n_o_right_0*s_theta);
     const two_finger_ellipse_real ddc_o_right_1_dxi_o_right = -c_o_right_1;
     const two_finger_ellipse_real dsp2_o_right_dxi_o_right = c_o_right*c_o_right_1;
     const two_finger_ellipse_real dsp_o_right_dxi_o_right = 0.5*dsp2_o_right_dxi_o_right/sp_o_right;
     const two_finger_ellipse_real disp_o_right_dxi_o_right = -dsp_o_right_dxi_o_right/(sp_o_right*sp_o_right);
-    const two_finger_ellipse_real dn_o_right_0_dxi_o_right = dc_o_right_1*disp_o_right_dxi_o_right + ddc_o_right_1_dxi_o_right*isp_o_right;
+    const two_finger_ellipse_real dn_o_right_0_dxi_o_right = (dc_o_right_1*disp_o_right_dxi_o_right) + (ddc_o_right_1_dxi_o_right*isp_o_right);
     const two_finger_ellipse_real ddc_o_right_0_dxi_o_right = -c_o_right_0;
-    const two_finger_ellipse_real dn_o_right_1_dxi_o_right = -dc_o_right_0*disp_o_right_dxi_o_right - ddc_o_right_0_dxi_o_right*isp_o_right;
-    const two_finger_ellipse_real dnin_right_0_dxi_o_right = -c_theta*dn_o_right_0_dxi_o_right + dn_o_right_1_dxi_o_right*s_theta;
+    const two_finger_ellipse_real dn_o_right_1_dxi_o_right = -(dc_o_right_0*disp_o_right_dxi_o_right) - (ddc_o_right_0_dxi_o_right*isp_o_right);
+    const two_finger_ellipse_real dnin_right_0_dxi_o_right = -(c_theta*dn_o_right_0_dxi_o_right) + (dn_o_right_1_dxi_o_right*s_theta);
     const two_finger_ellipse_real ddc_f_right_1_dxi_f_right = -0.1*s_f_right;
     const two_finger_ellipse_real dsp2_f_right_dxi_f_right = 0.06*c_f_right*s_f_right;
     const two_finger_ellipse_real dsp_f_right_dxi_f_right = 0.5*dsp2_f_right_dxi_f_right/sp_f_right;
     const two_finger_ellipse_real disp_f_right_dxi_f_right = -dsp_f_right_dxi_f_right/(sp_f_right*sp_f_right);
-    const two_finger_ellipse_real dn_f_right_0_dxi_f_right = dc_f_right_1*disp_f_right_dxi_f_right + ddc_f_right_1_dxi_f_right*isp_f_right;
+    const two_finger_ellipse_real dn_f_right_0_dxi_f_right = (dc_f_right_1*disp_f_right_dxi_f_right) + (ddc_f_right_1_dxi_f_right*isp_f_right);
     const two_finger_ellipse_real ddc_f_right_0_dxi_f_right = -0.2*c_f_right;
-    const two_finger_ellipse_real dn_f_right_1_dxi_f_right = -dc_f_right_0*disp_f_right_dxi_f_right - ddc_f_right_0_dxi_f_right*isp_f_right;
-    const two_finger_ellipse_real dnin_right_1_dxi_o_right = -c_theta*dn_o_right_1_dxi_o_right - dn_o_right_0_dxi_o_right*s_theta;
-    const two_finger_ellipse_real Jc_2_5 = c_left_2*dn_f_left_0_dxi_f_left - dn_f_left_1_dxi_f_left*s_left_2;
-    const two_finger_ellipse_real Jc_3_5 = c_left_2*dn_f_left_1_dxi_f_left + dn_f_left_0_dxi_f_left*s_left_2;
-    const two_finger_ellipse_real Jc_6_6 = c_right_2*dn_f_right_0_dxi_f_right - dn_f_right_1_dxi_f_right*s_right_2;
-    const two_finger_ellipse_real Jc_7_6 = c_right_2*dn_f_right_1_dxi_f_right + dn_f_right_0_dxi_f_right*s_right_2;
+    const two_finger_ellipse_real dn_f_right_1_dxi_f_right = -(dc_f_right_0*disp_f_right_dxi_f_right) - (ddc_f_right_0_dxi_f_right*isp_f_right);
+    const two_finger_ellipse_real dnin_right_1_dxi_o_right = -(c_theta*dn_o_right_1_dxi_o_right) - (dn_o_right_0_dxi_o_right*s_theta);
+    const two_finger_ellipse_real Jc_2_5 = (c_left_2*dn_f_left_0_dxi_f_left) - (dn_f_left_1_dxi_f_left*s_left_2);
+    const two_finger_ellipse_real Jc_3_5 = (c_left_2*dn_f_left_1_dxi_f_left) + (dn_f_left_0_dxi_f_left*s_left_2);
+    const two_finger_ellipse_real Jc_6_6 = (c_right_2*dn_f_right_0_dxi_f_right) - (dn_f_right_1_dxi_f_right*s_right_2);
+    const two_finger_ellipse_real Jc_7_6 = (c_right_2*dn_f_right_1_dxi_f_right) + (dn_f_right_0_dxi_f_right*s_right_2);
     two_finger_ellipse_real jac_v[56];
-    jac_v[0] = 1;
-    jac_v[1] = 0;
+    jac_v[0] = 1.0;
+    jac_v[1] = 0.0;
     jac_v[2] = dro_left_0_dtheta;
     jac_v[3] = dro_left_0_dxi_o_left;
-    jac_v[4] = 0;
+    jac_v[4] = 0.0;
     jac_v[5] = -drf_left_0_dxi_f_left;
-    jac_v[6] = 0;
-    jac_v[7] = 0;
-    jac_v[8] = 1;
+    jac_v[6] = 0.0;
+    jac_v[7] = 0.0;
+    jac_v[8] = 1.0;
     jac_v[9] = ro_left_0;
     jac_v[10] = dro_left_1_dxi_o_left;
-    jac_v[11] = 0;
+    jac_v[11] = 0.0;
     jac_v[12] = -drf_left_1_dxi_f_left;
-    jac_v[13] = 0;
-    jac_v[14] = 0;
-    jac_v[15] = 0;
+    jac_v[13] = 0.0;
+    jac_v[14] = 0.0;
+    jac_v[15] = 0.0;
     jac_v[16] = -dnin_left_0_dtheta;
     jac_v[17] = -dnin_left_0_dxi_o_left;
-    jac_v[18] = 0;
+    jac_v[18] = 0.0;
     jac_v[19] = Jc_2_5;
-    jac_v[20] = 0;
-    jac_v[21] = 0;
-    jac_v[22] = 0;
+    jac_v[20] = 0.0;
+    jac_v[21] = 0.0;
+    jac_v[22] = 0.0;
     jac_v[23] = -nin_left_0;
     jac_v[24] = -dnin_left_1_dxi_o_left;
-    jac_v[25] = 0;
+    jac_v[25] = 0.0;
     jac_v[26] = Jc_3_5;
-    jac_v[27] = 0;
-    jac_v[28] = 1;
-    jac_v[29] = 0;
+    jac_v[27] = 0.0;
+    jac_v[28] = 1.0;
+    jac_v[29] = 0.0;
     jac_v[30] = dro_right_0_dtheta;
-    jac_v[31] = 0;
+    jac_v[31] = 0.0;
     jac_v[32] = dro_right_0_dxi_o_right;
-    jac_v[33] = 0;
+    jac_v[33] = 0.0;
     jac_v[34] = -drf_right_0_dxi_f_right;
-    jac_v[35] = 0;
-    jac_v[36] = 1;
+    jac_v[35] = 0.0;
+    jac_v[36] = 1.0;
     jac_v[37] = ro_right_0;
-    jac_v[38] = 0;
+    jac_v[38] = 0.0;
     jac_v[39] = dro_right_1_dxi_o_right;
-    jac_v[40] = 0;
+    jac_v[40] = 0.0;
     jac_v[41] = -drf_right_1_dxi_f_right;
-    jac_v[42] = 0;
-    jac_v[43] = 0;
+    jac_v[42] = 0.0;
+    jac_v[43] = 0.0;
     jac_v[44] = -dnin_right_0_dtheta;
-    jac_v[45] = 0;
+    jac_v[45] = 0.0;
     jac_v[46] = -dnin_right_0_dxi_o_right;
-    jac_v[47] = 0;
+    jac_v[47] = 0.0;
     jac_v[48] = Jc_6_6;
-    jac_v[49] = 0;
-    jac_v[50] = 0;
+    jac_v[49] = 0.0;
+    jac_v[50] = 0.0;
     jac_v[51] = -nin_right_0;
-    jac_v[52] = 0;
+    jac_v[52] = 0.0;
     jac_v[53] = -dnin_right_1_dxi_o_right;
-    jac_v[54] = 0;
+    jac_v[54] = 0.0;
     jac_v[55] = Jc_7_6;
     const two_finger_ellipse_real output_probe = (((((((jac_v[0] * 0.0) + (jac_v[1] * 0.0)) + ((jac_v[2] * 0.0) + (jac_v[3] * 0.0))) + (((jac_v[4] * 0.0) + (jac_v[5] * 0.0)) + ((jac_v[6] * 0.0) + (jac_v[7] * 0.0)))) + ((((jac_v[8] * 0.0) + (jac_v[9] * 0.0)) + ((jac_v[10] * 0.0) + (jac_v[11] * 0.0))) + (((jac_v[12] * 0.0) + (jac_v[13] * 0.0)) + ((jac_v[14] * 0.0) + (jac_v[15] * 0.0))))) + (((((jac_v[16] * 0.0) + (jac_v[17] * 0.0)) + ((jac_v[18] * 0.0) + (jac_v[19] * 0.0))) + (((jac_v[20] * 0.0) + (jac_v[21] * 0.0)) + ((jac_v[22] * 0.0) + (jac_v[23] * 0.0)))) + ((((jac_v[24] * 0.0) + (jac_v[25] * 0.0)) + ((jac_v[26] * 0.0) + (jac_v[27] * 0.0))) + (((jac_v[28] * 0.0) + (jac_v[29] * 0.0)) + ((jac_v[30] * 0.0) + (jac_v[31] * 0.0)))))) + ((((((jac_v[32] * 0.0) + (jac_v[33] * 0.0)) + ((jac_v[34] * 0.0) + (jac_v[35] * 0.0))) + (((jac_v[36] * 0.0) + (jac_v[37] * 0.0)) + ((jac_v[38] * 0.0) + (jac_v[39] * 0.0)))) + ((((jac_v[40] * 0.0) + (jac_v[41] * 0.0)) + ((jac_v[42] * 0.0) + (jac_v[43] * 0.0))) + (((jac_v[44] * 0.0) + (jac_v[45] * 0.0)) + ((jac_v[46] * 0.0) + (jac_v[47] * 0.0))))) + ((((jac_v[48] * 0.0) + (jac_v[49] * 0.0)) + ((jac_v[50] * 0.0) + (jac_v[51] * 0.0))) + (((jac_v[52] * 0.0) + (jac_v[53] * 0.0)) + ((jac_v[54] * 0.0) + (jac_v[55] * 0.0))))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
@@ -1812,38 +1879,40 @@ int two_finger_ellipse_constraint_jacobian(const two_finger_ellipse_real *state,
  * its Cholesky factor); 0 on success, 1 when a pivot is not positive. */
 static int two_finger_ellipse_cholesky_solve(two_finger_ellipse_real *A, two_finger_ellipse_real *b, int n)
 {
-    int i, j, k;
+    int i;
+    int j;
+    int k;
     for (j = 0; j < n; ++j) {
-        two_finger_ellipse_real d = A[j * n + j];
+        two_finger_ellipse_real d = A[(j * n) + j];
         for (k = 0; k < j; ++k) {
-            d -= A[j * n + k] * A[j * n + k];
+            d -= A[(j * n) + k] * A[(j * n) + k];
         }
         if (!(d > 0.0)) {
             return 1;
         }
         d = sqrt(d);
-        A[j * n + j] = d;
+        A[(j * n) + j] = d;
         for (i = j + 1; i < n; ++i) {
-            two_finger_ellipse_real s = A[i * n + j];
+            two_finger_ellipse_real s = A[(i * n) + j];
             for (k = 0; k < j; ++k) {
-                s -= A[i * n + k] * A[j * n + k];
+                s -= A[(i * n) + k] * A[(j * n) + k];
             }
-            A[i * n + j] = s / d;
+            A[(i * n) + j] = s / d;
         }
     }
     for (i = 0; i < n; ++i) {
         two_finger_ellipse_real s = b[i];
         for (k = 0; k < i; ++k) {
-            s -= A[i * n + k] * b[k];
+            s -= A[(i * n) + k] * b[k];
         }
-        b[i] = s / A[i * n + i];
+        b[i] = s / A[(i * n) + i];
     }
     for (i = n - 1; i >= 0; --i) {
         two_finger_ellipse_real s = b[i];
         for (k = i + 1; k < n; ++k) {
-            s -= A[k * n + i] * b[k];
+            s -= A[(k * n) + i] * b[k];
         }
-        b[i] = s / A[i * n + i];
+        b[i] = s / A[(i * n) + i];
     }
     return 0;
 }
@@ -1860,22 +1929,39 @@ static void two_finger_ellipse_est_state(const two_finger_ellipse_real *z, const
         x[TWO_FINGER_ELLIPSE_STATE_Q_OFFSET + i] = q[i];
         x[TWO_FINGER_ELLIPSE_STATE_QDOT_OFFSET + i] = qdot[i];
     }
-    for (i = 0; i < 2 * TWO_FINGER_ELLIPSE_NC; ++i) {
+    for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_NC); ++i) {
         x[TWO_FINGER_ELLIPSE_STATE_XI_OFFSET + i] = z[3 + i];
     }
 }
 
 int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_finger_ellipse_real *qdot, const two_finger_ellipse_real *pose, const two_finger_ellipse_real *prev, two_finger_ellipse_real dt, const two_finger_ellipse_real *params, two_finger_ellipse_real *state)
 {
-    two_finger_ellipse_real x[TWO_FINGER_ELLIPSE_NSTATE], z[TWO_FINGER_ELLIPSE_EST_NZ], zp[TWO_FINGER_ELLIPSE_EST_NZ], scale[TWO_FINGER_ELLIPSE_EST_NZ];
-    two_finger_ellipse_real r[TWO_FINGER_ELLIPSE_EST_NR], J[TWO_FINGER_ELLIPSE_EST_NR * TWO_FINGER_ELLIPSE_EST_NZ], w[TWO_FINGER_ELLIPSE_EST_NR];
-    two_finger_ellipse_real A[TWO_FINGER_ELLIPSE_EST_NZ * TWO_FINGER_ELLIPSE_EST_NZ], b[TWO_FINGER_ELLIPSE_EST_NZ];
-    two_finger_ellipse_real rates[2 * TWO_FINGER_ELLIPSE_NC], G[3 * 2 * TWO_FINGER_ELLIPSE_NC], Jb[2 * TWO_FINGER_ELLIPSE_NC * TWO_FINGER_ELLIPSE_NQ];
-    two_finger_ellipse_real v[2 * TWO_FINGER_ELLIPSE_NC], S[9], Xdot[3];
+    two_finger_ellipse_real x[TWO_FINGER_ELLIPSE_NSTATE];
+    two_finger_ellipse_real z[TWO_FINGER_ELLIPSE_EST_NZ];
+    two_finger_ellipse_real zp[TWO_FINGER_ELLIPSE_EST_NZ];
+    two_finger_ellipse_real scale[TWO_FINGER_ELLIPSE_EST_NZ];
+    two_finger_ellipse_real r[TWO_FINGER_ELLIPSE_EST_NR];
+    two_finger_ellipse_real J[TWO_FINGER_ELLIPSE_EST_NR * TWO_FINGER_ELLIPSE_EST_NZ];
+    two_finger_ellipse_real w[TWO_FINGER_ELLIPSE_EST_NR];
+    two_finger_ellipse_real A[TWO_FINGER_ELLIPSE_EST_NZ * TWO_FINGER_ELLIPSE_EST_NZ];
+    two_finger_ellipse_real b[TWO_FINGER_ELLIPSE_EST_NZ];
+    two_finger_ellipse_real rates[2 * TWO_FINGER_ELLIPSE_NC];
+    two_finger_ellipse_real G[3 * 2 * TWO_FINGER_ELLIPSE_NC];
+    two_finger_ellipse_real Jb[2 * TWO_FINGER_ELLIPSE_NC * TWO_FINGER_ELLIPSE_NQ];
+    two_finger_ellipse_real v[2 * TWO_FINGER_ELLIPSE_NC];
+    two_finger_ellipse_real S[9];
+    two_finger_ellipse_real Xdot[3];
     two_finger_ellipse_real probe = dt * 0.0;
-    int i, j, k, it, pass, st, ok_rates, converged = 0;
+    int i;
+    int j;
+    int k;
+    int it;
+    int pass;
+    int st;
+    int ok_rates;
+    int converged = 0;
     for (i = 0; i < TWO_FINGER_ELLIPSE_NQ; ++i) {
-        probe += q[i] * 0.0 + qdot[i] * 0.0;
+        probe += (q[i] * 0.0) + (qdot[i] * 0.0);
     }
     for (i = 0; i < TWO_FINGER_ELLIPSE_NSTATE; ++i) {
         probe += prev[i] * 0.0;
@@ -1893,12 +1979,12 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
     }
     /* prediction: z_p = z_prev + dt zdot_prev (the contact rates of the previous state) */
     st = two_finger_ellipse_contact_rates(prev, params, rates);
-    ok_rates = (st == TWO_FINGER_ELLIPSE_OK);
+    ok_rates = (st == TWO_FINGER_ELLIPSE_OK) ? 1 : 0;
     for (i = 0; i < 3; ++i) {
-        zp[i] = prev[TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET + i] + dt * prev[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i];
+        zp[i] = prev[TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET + i] + (dt * prev[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i]);
         scale[i] = (i < 2) ? (1.0 / TWO_FINGER_ELLIPSE_EST_LENGTH) : 1.0;
     }
-    for (i = 0; i < 2 * TWO_FINGER_ELLIPSE_NC; ++i) {
+    for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_NC); ++i) {
         zp[3 + i] = prev[TWO_FINGER_ELLIPSE_STATE_XI_OFFSET + i] + (ok_rates ? (dt * rates[i]) : 0.0);
         scale[3 + i] = 1.0;
     }
@@ -1928,7 +2014,7 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
                     g += TWO_FINGER_ELLIPSE_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i] * (z[i] - pose[i]);
                 }
                 for (k = 0; k < TWO_FINGER_ELLIPSE_EST_NR; ++k) {
-                    g += w[k] * w[k] * J[k * TWO_FINGER_ELLIPSE_EST_NZ + i] * r[k];
+                    g += ((w[k] * w[k]) * J[(k * TWO_FINGER_ELLIPSE_EST_NZ) + i]) * r[k];
                 }
                 b[i] = -g;
                 for (j = 0; j <= i; ++j) {
@@ -1937,10 +2023,10 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
                         a += TWO_FINGER_ELLIPSE_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i];
                     }
                     for (k = 0; k < TWO_FINGER_ELLIPSE_EST_NR; ++k) {
-                        a += w[k] * w[k] * J[k * TWO_FINGER_ELLIPSE_EST_NZ + i] * J[k * TWO_FINGER_ELLIPSE_EST_NZ + j];
+                        a += ((w[k] * w[k]) * J[(k * TWO_FINGER_ELLIPSE_EST_NZ) + i]) * J[(k * TWO_FINGER_ELLIPSE_EST_NZ) + j];
                     }
-                    A[i * TWO_FINGER_ELLIPSE_EST_NZ + j] = a;
-                    A[j * TWO_FINGER_ELLIPSE_EST_NZ + i] = a;
+                    A[(i * TWO_FINGER_ELLIPSE_EST_NZ) + j] = a;
+                    A[(j * TWO_FINGER_ELLIPSE_EST_NZ) + i] = a;
                 }
             }
             if (two_finger_ellipse_cholesky_solve(A, b, TWO_FINGER_ELLIPSE_EST_NZ) != 0) {
@@ -1967,21 +2053,21 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
         if (st != TWO_FINGER_ELLIPSE_OK) {
             return st;
         }
-        for (i = 0; i < 2 * TWO_FINGER_ELLIPSE_NC; ++i) {
+        for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_NC); ++i) {
             v[i] = 0.0;
             for (k = 0; k < TWO_FINGER_ELLIPSE_NQ; ++k) {
-                v[i] += Jb[i * TWO_FINGER_ELLIPSE_NQ + k] * qdot[k];
+                v[i] += Jb[(i * TWO_FINGER_ELLIPSE_NQ) + k] * qdot[k];
             }
         }
         for (i = 0; i < 3; ++i) {
             Xdot[i] = 0.0;
-            for (k = 0; k < 2 * TWO_FINGER_ELLIPSE_NC; ++k) {
-                Xdot[i] += G[i * 2 * TWO_FINGER_ELLIPSE_NC + k] * v[k];
+            for (k = 0; k < (2 * TWO_FINGER_ELLIPSE_NC); ++k) {
+                Xdot[i] += G[(i * 2 * TWO_FINGER_ELLIPSE_NC) + k] * v[k];
             }
             for (j = 0; j < 3; ++j) {
-                S[i * 3 + j] = 0.0;
-                for (k = 0; k < 2 * TWO_FINGER_ELLIPSE_NC; ++k) {
-                    S[i * 3 + j] += G[i * 2 * TWO_FINGER_ELLIPSE_NC + k] * G[j * 2 * TWO_FINGER_ELLIPSE_NC + k];
+                S[(i * 3) + j] = 0.0;
+                for (k = 0; k < (2 * TWO_FINGER_ELLIPSE_NC); ++k) {
+                    S[(i * 3) + j] += G[(i * 2 * TWO_FINGER_ELLIPSE_NC) + k] * G[(j * 2 * TWO_FINGER_ELLIPSE_NC) + k];
                 }
             }
         }
@@ -2001,10 +2087,10 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
             }
             for (i = 0; i < 3; ++i) {
                 zp[i] = prev[TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET + i]
-                    + 0.5 * dt * (prev[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i] + Xdot[i]);
+                    + ((0.5 * dt) * (prev[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i] + Xdot[i]));
             }
-            for (i = 0; i < 2 * TWO_FINGER_ELLIPSE_NC; ++i) {
-                zp[3 + i] = prev[TWO_FINGER_ELLIPSE_STATE_XI_OFFSET + i] + 0.5 * dt * (rates[i] + rates_new[i]);
+            for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_NC); ++i) {
+                zp[3 + i] = prev[TWO_FINGER_ELLIPSE_STATE_XI_OFFSET + i] + ((0.5 * dt) * (rates[i] + rates_new[i]));
             }
         }
     }

@@ -108,8 +108,21 @@ class Printer(C99CodePrinter):
     def _print_Rational(self, expr):
         return self.config.literal(float(expr))
 
-    def _print_Integer(self, expr):
-        return str(int(expr))
+    def _print_Integer(self, expr):  # a real literal: no int operand in real arithmetic (MISRA 10.4)
+        return self.config.literal(float(expr))
+
+    def _print_Add(self, expr, order=None):
+        """Terms joined by + and -, every product, quotient or power in parentheses: the
+        precedence is explicit (MISRA 12.1); the order of evaluation is SymPy's, as before."""
+        out = ""
+        for k, term in enumerate(self._as_ordered_terms(expr, order=order)):
+            neg = term.could_extract_minus_sign()
+            body = -term if neg else term
+            text = self._print(body)
+            if isinstance(body, (sympy.Mul, sympy.Pow, sympy.Add)) and not text.startswith("("):
+                text = f"({text})"
+            out += (("-" if neg else "") + text) if k == 0 else ((" - " if neg else " + ") + text)
+        return out
 
     def _print_Float(self, expr):
         return self.config.literal(float(expr))

@@ -68,6 +68,7 @@ def import_mujoco():
 class PlantOptions:
     control_rate: float = 1000.0  # Hz: torques held over 1/control_rate
     torque_limit: float | None = None  # |tau| clipped to this (N m or N), None: unlimited
+    delay: int = 0  # whole control periods between a reading and its torques reaching the motors
     estimate: bool = False  # the controller sees NAME_estimate's state from the joints, not MuJoCo's
     encoder_bits: int | None = None  # with estimate: joint positions rounded to 2^-bits of a turn / hand size
     pose_noise: float | None = None  # with estimate: the object pose is measured too (a camera), with this
@@ -295,6 +296,7 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
     kinds = [kind for f in man["fingers"] for kind in f["joints"]]
     seen = np.asarray(x0, float).copy()  # NAME_estimate's previous estimate
     rng = np.random.default_rng(options.seed)
+    pending: list = []
     for k in range(steps + 1):
         t = k * period
         x = plant.read(xi)
@@ -352,7 +354,8 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
             stop = {"t": t, "step": k, "limit": f"the controller returned {status_meaning(man, status)}"}
         if stop or k == steps:
             break
-        d.ctrl[:] = tau
+        pending.append(tau)  # the torques reach the motors ``delay`` periods later (zero before)
+        d.ctrl[:] = pending.pop(0) if len(pending) > options.delay else 0.0
         t1 = time.perf_counter()
         for _ in range(sub):
             mj.mj_step(m, d)
@@ -463,6 +466,7 @@ def summarize(run_: PlantRun, man: dict, mu_plant: np.ndarray, size: float, idea
         "plant": "mujoco",
         "control_rate_hz": options.control_rate,
         "torque_limit": options.torque_limit,
+        "delay_periods": options.delay,
         "duration": float(run_.t[-1]) if K else 0.0,
         "periods": K - 1,
         "stop": run_.stop,
