@@ -45,10 +45,22 @@ def derive(spec, internal_force: str | None = None, progress=None):
     return prepare(_spec_path(spec), internal_force=internal_force, progress=progress)
 
 
+def with_prefix(spec, prefix: str):
+    """The spec under another name: the generated files, symbols and macros use ``prefix``
+    (``generate --prefix``), so that two builds of one hand (double and float) link together."""
+    import dataclasses
+    import re
+
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,62}", prefix or ""):
+        raise RollgenError(f"--prefix {prefix!r}: must be a C identifier (letters, digits, _; not starting "
+                           "with a digit)")
+    return dataclasses.replace(spec, name=prefix)
+
+
 def generate(spec, out="generated", real: str = "double", backends=("c", "casadi"),
-             internal_force: str | None = None, replace: bool = False) -> Path:
+             internal_force: str | None = None, replace: bool = False, prefix: str | None = None) -> Path:
     """Write ``out/NAME/`` as ``rollgen generate`` does (atomically, never over files rollgen did
-    not write); returns the folder."""
+    not write); returns the folder.  ``prefix`` renames the build (``with_prefix``)."""
     from .emit.writer import write_folder
     from .pipeline import BACKENDS, generated_files, model_for
 
@@ -56,6 +68,8 @@ def generate(spec, out="generated", real: str = "double", backends=("c", "casadi
     if bad:
         raise RollgenError(f"unknown backend {', '.join(bad)} (choose from {', '.join(BACKENDS)})")
     spec_obj = load(spec) if isinstance(spec, (str, Path)) else spec
+    if prefix:
+        spec_obj = with_prefix(spec_obj, prefix)
     model = model_for(spec_obj, None, internal_force)
     target = Path(out) / spec_obj.name
     build = {"real": real, "internal_force": model.internal_force, "backends": ",".join(sorted(backends))}

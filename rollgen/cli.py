@@ -81,6 +81,10 @@ def cmd_generate(args) -> int:
     if bad or not backends:
         raise RollgenError(f"--backend: unknown backend {', '.join(bad) or '(none)'} (choose from {', '.join(BACKENDS)})")
     spec = load_spec(args.spec)
+    if args.prefix:
+        from .api import with_prefix
+
+        spec = with_prefix(spec, args.prefix)
     target = Path(args.out) / spec.name
     mode = args.internal_force or spec.internal_force
     build = {"real": args.real, "internal_force": mode, "backends": ",".join(sorted(backends))}
@@ -581,6 +585,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--replace", action="store_true",
                    help="replace DIR/NAME/ even if it holds another build (other --real, mode or backends)")
     s.add_argument("--real", choices=["double", "float"], default="double", help="real type of the C")
+    s.add_argument("--prefix", default=None, metavar="NAME",
+                   help="name of the files, symbols and macros instead of the spec's name (a C identifier), so "
+                        "that two builds of one hand link into one program, e.g. --real float --prefix hand_f")
     s.add_argument("--backend", default="c,casadi", help="emitters, comma-separated: c, casadi (default both)")
     s.add_argument("--internal-force", choices=["none", "heuristic", "optimal"], default=None,
                    help="how the control law picks f_N (default: the spec's, else heuristic)")

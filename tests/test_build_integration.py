@@ -81,3 +81,42 @@ def test_source_refuses_another_builds_header(tmp_path):
     r = subprocess.run(["gcc", "-std=c99", "-c", str(tmp_path / "two_finger_ellipse.c"), "-o", str(tmp_path / "x.o")],
                        capture_output=True, text=True)
     assert r.returncode != 0 and "is not the header of this two_finger_ellipse.c" in r.stderr
+
+
+BOTH = r"""
+#include <stdio.h>
+#include "two_finger_ellipse.h"
+#include "hand_f.h"
+int main(void)
+{
+    two_finger_ellipse_real p[TWO_FINGER_ELLIPSE_NPARAM] = TWO_FINGER_ELLIPSE_PARAMS_DEFAULT;
+    hand_f_real pf[HAND_F_NPARAM] = HAND_F_PARAMS_DEFAULT;
+    two_finger_ellipse_real ref[TWO_FINGER_ELLIPSE_NREF];
+    hand_f_real reff[HAND_F_NREF];
+    int st = two_finger_ellipse_reference(0.5, p, ref) + hand_f_reference(0.5F, pf, reff);
+    printf("%.9g %.9g\n", ref[0], (double)reff[0]);
+    return st;
+}
+"""
+
+
+def test_prefix_links_a_double_and_a_float_build_into_one_program(tmp_path):
+    """generate --prefix renames files, symbols and macros: the double build and a float build
+    of the same hand compile and link together and agree."""
+    from rollgen.cli import main
+
+    assert main(["generate", str(SPECS["two_finger_ellipse"]), "-o", str(tmp_path), "--backend", "c"]) == 0
+    assert main(["generate", str(SPECS["two_finger_ellipse"]), "-o", str(tmp_path), "--backend", "c",
+                 "--real", "float", "--prefix", "hand_f"]) == 0
+    assert main(["generate", str(SPECS["two_finger_ellipse"]), "-o", str(tmp_path), "--prefix", "1bad"]) == 2
+    (tmp_path / "main.c").write_text(BOTH)
+    exe = tmp_path / "both"
+    r = subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", str(tmp_path / "main.c"),
+                        str(tmp_path / "two_finger_ellipse" / "two_finger_ellipse.c"),
+                        str(tmp_path / "hand_f" / "hand_f.c"), "-I", str(tmp_path / "two_finger_ellipse"),
+                        "-I", str(tmp_path / "hand_f"), "-lm", "-o", str(exe)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    out = subprocess.run([str(exe)], capture_output=True, text=True)
+    assert out.returncode == 0
+    a, b = (float(v) for v in out.stdout.split())
+    assert abs(a - 0.1 * np.cos(0.5)) < 1e-9 and abs(b - a) < 1e-6  # printed to 9 digits
