@@ -59,13 +59,14 @@ def run_case(hand: pipeline.Hand, case: Case, duration: float, out: Path, gif: b
 
 
 def reproduce_mujoco(out: Path, specs: Path, progress: bool = True, gif: bool = True,
-                     duration: float | None = None, hands=tuple(HANDS), spatial_hands=tuple(SPATIAL_HANDS)) -> dict:
-    """Every run of the report (``hands`` with the robustness cases, ``spatial_hands`` nominal),
-    written to ``out``; returns {(hand, mode, case): summary}."""
+                     duration: float | None = None, hands=tuple(HANDS), spatial_hands=tuple(SPATIAL_HANDS),
+                     cases=tuple(ROBUSTNESS)) -> dict:
+    """Every run of the report (``hands`` with the robustness ``cases``, ``spatial_hands``
+    nominal), written to ``out``; returns {(hand, mode, case): summary}."""
     mujoco_plant.import_mujoco()
     results: dict = {}
     plan = [(h, m, NOMINAL) for h in hands for m in MODES]
-    plan += [(h, m, c) for h in hands for m in ("heuristic", "optimal") for c in ROBUSTNESS]
+    plan += [(h, m, c) for h in hands for m in ("heuristic", "optimal") for c in cases]
     plan += [(h, m, NOMINAL) for h in spatial_hands for m in MODES]
     prepared: dict = {}
     for name, mode, case in plan:
@@ -80,7 +81,7 @@ def reproduce_mujoco(out: Path, specs: Path, progress: bool = True, gif: bool = 
         T = hand.man["duration"] if duration is None else duration
         results[(name, mode, case.key)] = run_case(hand, case, T, out / name / mode / case.key, gif,
                                                    pictures=case is NOMINAL)
-    (out / "report.md").write_text("\n".join(report(results, hands, spatial_hands)) + "\n")
+    (out / "report.md").write_text("\n".join(report(results, hands, spatial_hands, cases)) + "\n")
     return results
 
 
@@ -88,7 +89,7 @@ def _e(v) -> str:
     return "—" if v is None else f"{v:.2e}"
 
 
-def report(results: dict, hands, spatial_hands) -> list[str]:
+def report(results: dict, hands, spatial_hands, cases=tuple(ROBUSTNESS)) -> list[str]:
     lines = ["# The memo's Section 5 on MuJoCo", "",
              "rollgen's own simulator enforces rolling exactly, so its contacts can neither slip nor separate.",
              "Here the generated C controller runs at 1 kHz (torques held over each period) on MuJoCo's",
@@ -100,12 +101,12 @@ def report(results: dict, hands, spatial_hands) -> list[str]:
     for name in hands:
         lines += _nominal_table(results, name)
     lines += ["## Robustness: a plant that differs from the controller", "",
-              "| hand | internal force | " + " | ".join([NOMINAL.title] + [c.title for c in ROBUSTNESS]) + " |",
-              "|---|---|" + "---|" * (1 + len(ROBUSTNESS))]
+              "| hand | internal force | " + " | ".join([NOMINAL.title] + [c.title for c in cases]) + " |",
+              "|---|---|" + "---|" * (1 + len(cases))]
     for name in hands:
         for mode in ("heuristic", "optimal"):
             cells = []
-            for case in [NOMINAL] + ROBUSTNESS:
+            for case in [NOMINAL, *cases]:
                 s = results[(name, mode, case.key)]
                 held, text = outcome(s)
                 dev = s["max_deviation_from_ideal_m"]
@@ -113,7 +114,7 @@ def report(results: dict, hands, spatial_hands) -> list[str]:
             lines.append(f"| {name} | {MODES[mode]} | " + " | ".join(cells) + " |")
     lines += ["", "(deviation: the largest distance of the object's centre from rollgen's ideal trajectory; "
               "for a changed plant the ideal is still the controller's model)", ""]
-    lines += ["## Finding", ""] + finding(results, hands) + [""]
+    lines += ["## Finding", ""] + finding(results, hands, cases) + [""]
     if spatial_hands:
         lines += ["## The spatial example hands (nominal plant, 1 kHz)", ""]
     for name in spatial_hands:
@@ -146,7 +147,7 @@ def _nominal_table(results: dict, name: str, level: str = "##") -> list[str]:
     return lines
 
 
-def finding(results: dict, hands) -> list[str]:
+def finding(results: dict, hands, cases=tuple(ROBUSTNESS)) -> list[str]:
     """The outcome in words, from the numbers (whatever they are)."""
     out = []
     for name in hands:
@@ -161,11 +162,13 @@ def finding(results: dict, hands) -> list[str]:
             out.append(f"- {name}, f_N = 0: the grasp failed — {text}{first} — as the memo's Figures predict from "
                        "the forces leaving the cones.")
         for mode in ("heuristic", "optimal"):
-            failed = [c.title for c in [NOMINAL] + ROBUSTNESS if not outcome(results[(name, mode, c.key)])[0]]
+            failed = [c.title for c in [NOMINAL, *cases] if not outcome(results[(name, mode, c.key)])[0]]
             if not failed:
                 out.append(f"- {name}, {MODES[mode]}: held on the nominal plant and under every perturbation.")
             else:
                 out.append(f"- {name}, {MODES[mode]}: lost the grasp with " + ", ".join(failed) + ".")
+    if not any(c.key == "mu-20" for c in cases):
+        return out
     opt_mu = [n for n in hands if not outcome(results[(n, "optimal", "mu-20")])[0]]
     heu_mu = [n for n in hands if outcome(results[(n, "heuristic", "mu-20")])[0]]
     if opt_mu and heu_mu:

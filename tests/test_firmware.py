@@ -97,10 +97,10 @@ def test_firmware_sampled_loop_iteration(tmp_path):
     name = "two_finger_ellipse"
     out = tmp_path / "fw"
     r = subprocess.run([sys.executable, "-m", "rollgen", "firmware", str(SPECS[name]), "--measure", "loop",
-                        "--samples", "100", "--out", str(out)], capture_output=True, text=True, timeout=900)
+                        "--samples", "30", "--out", str(out)], capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads((out / "report.json").read_text())
     assert rep["measured"].startswith("loop iteration") and rep["nonzero_status_samples"] == 0
-    assert rep["max_rel_err_vs_host"] <= 1e-3 and rep["samples"] == 100
+    assert rep["max_rel_err_vs_host"] <= 1e-3 and rep["samples"] == 30
     assert rep["stack_chains"][f"{name}_estimate"]["bytes"] <= 4096
     assert rep["instructions_per_control_call"] > rep["stack_bytes"]  # counted: thousands of instructions

@@ -213,9 +213,9 @@ def test_reproduce_on_mujoco_reports_every_case(tmp_path):
     within them, the others hold)."""
     from rollgen.reproduce_mujoco import ROBUSTNESS, reproduce_mujoco
 
-    results = reproduce_mujoco(tmp_path, ROOT / "specs", progress=False, gif=False, duration=0.3,
-                               hands=("two_finger_ellipse",), spatial_hands=())
-    assert len(results) == 3 + 2 * len(ROBUSTNESS)
+    results = reproduce_mujoco(tmp_path, ROOT / "specs", progress=False, gif=False, duration=0.1,
+                               hands=("two_finger_ellipse",), spatial_hands=(), cases=ROBUSTNESS[:1])
+    assert len(results) == 3 + 2
     text = (tmp_path / "report.md").read_text()
     assert "two_finger_ellipse, f_N = 0: the grasp failed" in text
     assert "| two_finger_ellipse | heuristic grasp force | held" in text

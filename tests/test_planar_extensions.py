@@ -451,9 +451,13 @@ def test_features_at_their_defaults_emit_the_shipped_code():
     variant = pipeline.c_files(pipeline.model_for(spec))
     shipped = ROOT / "generated" / "two_finger_ellipse"
     shipped_sha = load_spec_text(spec_variant("two_finger_ellipse", {})).sha256
+    from rollgen.emit.c import build_id
+
+    ids = build_id(spec.sha256, "double", "heuristic"), build_id(shipped_sha, "double", "heuristic")
     for name in ("two_finger_ellipse.c", "two_finger_ellipse.h"):
-        assert spec.sha256 in variant[name]  # the comment naming the spec's sha256 differs
-        assert variant[name].replace(spec.sha256, shipped_sha) == (shipped / name).read_text(), name
+        assert spec.sha256 in variant[name]  # the comment naming the spec's sha256 differs, and the build id
+        same = variant[name].replace(spec.sha256, shipped_sha).replace(ids[0], ids[1])
+        assert same == (shipped / name).read_text(), name
     man = json.loads(variant["model.json"])
     assert [f.get("mu") for f in man["fingers"]] == [0.5, None]
 
