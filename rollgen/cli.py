@@ -578,7 +578,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how the control law picks f_N (default: the spec's, else heuristic)")
     s.set_defaults(func=cmd_info)
 
-    s = sub.add_parser("generate", help="write the generated C (NAME.h, NAME.c, model.json)")
+    s = sub.add_parser("generate", help="write the generated C (NAME.h, NAME.c, CMakeLists.txt, model.json) and CasADi Functions")
     s.add_argument("spec", help="hand spec (YAML)")
     s.add_argument("-o", "--out", default="generated",
                    help="writes DIR/NAME/ (default: generated/, i.e. generated/NAME/)")
