@@ -58,23 +58,29 @@ def with_prefix(spec, prefix: str):
 
 
 def generate(spec, out="generated", real: str = "double", backends=("c", "casadi"),
-             internal_force: str | None = None, replace: bool = False, prefix: str | None = None) -> Path:
-    """Write ``out/NAME/`` as ``rollgen generate`` does (atomically, never over files rollgen did
-    not write); returns the folder.  ``prefix`` renames the build (``with_prefix``)."""
-    from .emit.writer import write_folder
+             internal_force: str | None = None, replace: bool = False, prefix: str | None = None,
+             progress=None, listing: bool = False):
+    """Write ``out/NAME/`` as ``rollgen generate`` does: atomically, never over files rollgen did
+    not write, and refused before the derivation when the folder holds another build (unless
+    ``replace``).  ``prefix`` renames the build (``with_prefix``).  Returns the folder (with
+    ``listing``: the folder and the names of the files written)."""
+    from .emit.writer import check_target, write_folder
     from .pipeline import BACKENDS, generated_files, model_for
 
     bad = [b for b in backends if b not in BACKENDS]
-    if bad:
-        raise RollgenError(f"unknown backend {', '.join(bad)} (choose from {', '.join(BACKENDS)})")
+    if bad or not backends:
+        raise RollgenError(f"--backend: unknown backend {', '.join(bad) or '(none)'} (choose from {', '.join(BACKENDS)})")
     spec_obj = load(spec) if isinstance(spec, (str, Path)) else spec
     if prefix:
         spec_obj = with_prefix(spec_obj, prefix)
-    model = model_for(spec_obj, None, internal_force)
     target = Path(out) / spec_obj.name
-    build = {"real": real, "internal_force": model.internal_force, "backends": ",".join(sorted(backends))}
-    write_folder(target, generated_files(model, real, tuple(backends)), "out", "generate", build, replace)
-    return target
+    build = {"real": real, "internal_force": internal_force or spec_obj.internal_force,
+             "backends": ",".join(sorted(backends))}
+    check_target(target, "-o", "generate", build, replace)
+    model = model_for(spec_obj, progress, internal_force)
+    files = generated_files(model, real, tuple(backends))
+    write_folder(target, files, "-o", "generate", build, replace)
+    return (target, list(files)) if listing else target
 
 
 def simulate(hand, duration: float | None = None, dt: float = 1e-3, params=None, plant: str = "ideal",
@@ -104,10 +110,11 @@ def simulate(hand, duration: float | None = None, dt: float = 1e-3, params=None,
     raise RollgenError(f"plant must be 'ideal' or 'mujoco', not {plant!r}")
 
 
-def analyze(hand, state=None, params=None):
+def analyze(hand, state=None, params=None, edges: bool = True):
     """The grasp analysis of ``rollgen analyze`` (memo Section 3) at ``state`` (default the
     assembled grasp): a report with ``as_dict()`` (rank of G, prehensility, force closure, the
-    manipulability and force-closure indices, Ferrari-Canny epsilon, cond(J-bar))."""
+    manipulability and force-closure indices, Ferrari-Canny epsilon, cond(J-bar)); for a spatial
+    hand with ``edges`` also epsilon as the cone's edges grow."""
     import numpy as np
 
     x = hand.x0 if state is None else np.asarray(state, float)
@@ -115,7 +122,7 @@ def analyze(hand, state=None, params=None):
     if hand.man.get("space", 2) == 3:
         from .runtime.analysis3d import EDGE_SERIES, analyze_state
 
-        return analyze_state(hand.c, hand.man, x, p, edge_series=EDGE_SERIES)
+        return analyze_state(hand.c, hand.man, x, p, edge_series=EDGE_SERIES if edges else ())
     from .runtime.analysis import analyze_state
 
     return analyze_state(hand.c, hand.man, x, p)

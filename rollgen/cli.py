@@ -72,26 +72,14 @@ def cmd_info(args) -> int:
 
 
 def cmd_generate(args) -> int:
-    from .emit.writer import check_target, write_folder
-    from .pipeline import BACKENDS, generated_files, model_for
+    from .api import generate
     from .spec.load import load_spec
 
-    backends = [b.strip() for b in args.backend.split(",") if b.strip()]
-    bad = [b for b in backends if b not in BACKENDS]
-    if bad or not backends:
-        raise RollgenError(f"--backend: unknown backend {', '.join(bad) or '(none)'} (choose from {', '.join(BACKENDS)})")
+    backends = tuple(b.strip() for b in args.backend.split(",") if b.strip())
     spec = load_spec(args.spec)
-    if args.prefix:
-        from .api import with_prefix
-
-        spec = with_prefix(spec, args.prefix)
-    target = Path(args.out) / spec.name
+    target, files = generate(spec, args.out, args.real, backends, args.internal_force, args.replace, args.prefix,
+                             progress=_progress(sys.stderr.isatty()), listing=True)
     mode = args.internal_force or spec.internal_force
-    build = {"real": args.real, "internal_force": mode, "backends": ",".join(sorted(backends))}
-    check_target(target, "-o", "generate", build, args.replace)
-    model = model_for(spec, _progress(sys.stderr.isatty()), args.internal_force)
-    files = generated_files(model, args.real, backends)
-    write_folder(target, files, "-o", "generate", build, args.replace)
     print(f"wrote {target}/ ({args.real} build, internal force {mode}): " + ", ".join(sorted(files)))
     return 0
 
@@ -355,16 +343,11 @@ def cmd_analyze(args) -> int:
         check_file(Path(args.json), "--json")
     if args.samples < 1:
         raise RollgenError("--samples must be >= 1")
+    from .api import analyze
+
     hand = prepare(args.spec, progress=_progress(sys.stderr.isatty()))
-    spec, c, man, params, x0 = hand.spec, hand.c, hand.man, hand.params, hand.x0
-    if man.get("space", 2) == 3:  # spatial: 6 x 3m G, 3-D friction cones (SOCP), cones by k edges
-        from .runtime.analysis3d import EDGE_SERIES, analyze_state
-
-        rep = analyze_state(c, man, x0, params, edge_series=EDGE_SERIES)
-    else:
-        from .runtime.analysis import analyze_state
-
-        rep = analyze_state(c, man, x0, params)
+    spec, params, x0 = hand.spec, hand.params, hand.x0
+    rep = analyze(hand)  # spatial: 6 x 3m G, 3-D friction cones (SOCP), cones by k edges
     doc = rep.as_dict()
     print(f"{spec.name}: grasp at the assembled initial state")
     for key in ("rank_G", "prehensile", "force_closure", "manipulability_index", "force_closure_index",
@@ -383,7 +366,7 @@ def cmd_analyze(args) -> int:
         if summ["stop"]:
             raise RollgenError(f"the motion cannot be analysed: the simulation {describe_stop(summ['stop'])}")
         idx = np.linspace(0, len(traj.t) - 1, args.samples).astype(int)
-        series = [analyze_state(c, man, traj.state[k], params).as_dict() for k in idx]
+        series = [analyze(hand, traj.state[k], params, edges=False).as_dict() for k in idx]
         keys = ("rank_G", "prehensile", "force_closure", "manipulability_index", "force_closure_index",
                 "epsilon_l1", "cond_jbar", "prehensility_margin")
         doc["trajectory"] = {"t": [float(traj.t[k]) for k in idx], **{k: [s[k] for s in series] for k in keys}}
@@ -406,11 +389,6 @@ def cmd_analyze(args) -> int:
         write_json(Path(args.json), doc, "--json")
         print(f"wrote {args.json}")
     return 0
-
-
-def _span(seg) -> tuple[int, int]:
-    """(start, stop) of a model.json layout segment."""
-    return (seg[0], seg[0] + seg[1]) if isinstance(seg, list) else (seg["start"], seg["stop"])
 
 
 def cmd_firmware(args) -> int:
@@ -440,8 +418,10 @@ def cmd_firmware(args) -> int:
     states, refs, p32 = f32(traj.state[idx]), f32(traj.ref[idx]), f32(params)
     prev, dt = (f32(traj.state[idx - 1]), float(traj.t[1] - traj.t[0])) if measure else (None, 0.0)
     if measure:  # the host runs the same loop in double: the estimate from the joints, then control
-        lay = man["layout"]["state"]
-        qs, qds = slice(*_span(lay["q"])), slice(*_span(lay["qdot"]))
+        from .layout import Layout
+
+        lay = Layout.from_manifest(man).state
+        qs, qds = lay["q"], lay["qdot"]
         seen = [c.call("estimate", x[qs], x[qds], None, xp, np.float32(dt), p32)[1][0] for x, xp in zip(states, prev)]
         host = np.array([c.control(e, r, p32) for e, r in zip(seen, refs)])
     else:

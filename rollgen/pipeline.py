@@ -308,9 +308,14 @@ def run_on_mujoco(hand: Hand, params, x0, duration: float, options, plant_items:
     plant = mujoco_plant.MujocoPlant(xml, hand.man)
     size = hand_size(hand.man, hand.c.grasp_map, x0, params)
     ideal = None
-    if compare:
-        traj, _ = run_closed_loop(hand, params, x0, duration, 1e-3, limits or Limits(), reach=False)
-        ideal = (traj.t, traj.state)
+    if compare:  # the controller's own closed loop: the same for every plant it is compared with
+        key = ("ideal", float(duration), np.asarray(params, float).tobytes(), np.asarray(x0, float).tobytes())
+
+        def make():
+            traj, _ = run_closed_loop(hand, params, x0, duration, 1e-3, limits or Limits(), reach=False)
+            return traj.t, traj.state
+
+        ideal = _cached(hand.model, key, make)
     run = mujoco_plant.run(plant, hand.c, hand.man, x0, params, duration, options, size, progress)
     cmp = mujoco_plant.deviation_from_ideal(run, *ideal, plant.lay) if ideal else None
     summary = mujoco_plant.summarize(run, hand.man, plant.mu, size, cmp, options)

@@ -20,6 +20,7 @@ import pytest
 from rollgen import pipeline
 from rollgen.layout import Layout
 from rollgen.runtime.build import CFunctions, build_shared
+from rollgen.runtime.mujoco_plant import quantize
 from rollgen.runtime.simulate import Limits
 from conftest import SPECS
 
@@ -34,20 +35,15 @@ def prepared(name: str):
     return _cache[name]
 
 
-def quantize(q: np.ndarray, man: dict, bits: int, size: float) -> np.ndarray:
-    kinds = [k for f in man["fingers"] for k in f["joints"]]
-    quantum = np.array([2 * np.pi if k == "revolute" else size for k in kinds]) / 2 ** bits
-    return np.round(q / quantum) * quantum
-
-
 def run_estimates(c, hand, traj, bits=None, size=1.0, step=1):
     lay = Layout.from_manifest(hand.man)
+    kinds = [k for f in hand.man["fingers"] for k in f["joints"]]
     est = traj.state[0].copy()
     errs, statuses = [], []
     dt = traj.t[1] - traj.t[0]
     for k in range(step, len(traj.t), step):
         x = traj.state[k]
-        q = x[lay.state["q"]] if bits is None else quantize(x[lay.state["q"]], hand.man, bits, size)
+        q = quantize(x[lay.state["q"]], kinds, bits, size)
         st, (out,) = c.call("estimate", q, x[lay.state["qdot"]], None, est, dt * step, hand.params)
         statuses.append(st)
         est = np.asarray(out, float)

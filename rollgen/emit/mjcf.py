@@ -34,11 +34,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import sympy
 
 from ..errors import RollgenError
 from ..spec.spatial import quaternion_from_rpy
-from .scale import object_size
+from .scale import object_size, sample_points
 from .templates import environment
 
 TIMESTEP = 1e-4  # s: MuJoCo's integration step (implicitfast)
@@ -91,17 +90,10 @@ def _fmt(values) -> str:
 
 
 def _z_quat(angle: float) -> tuple:
-    return (math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2))
+    return quaternion_from_rpy(0.0, 0.0, angle)
 
 
 # -- shapes ------------------------------------------------------------------------------------
-def _samples(spec, exprs, symbols, grids) -> np.ndarray:
-    f = sympy.lambdify(symbols, [sympy.sympify(e).subs(spec.defaults) for e in exprs], "numpy")
-    mesh = np.meshgrid(*grids, indexing="ij")
-    out = [np.broadcast_to(np.asarray(v, float), mesh[0].shape) for v in f(*mesh)]
-    return np.stack([o.ravel() for o in out], axis=1)
-
-
 def _check_convex(points: np.ndarray, what: str) -> None:
     from scipy.spatial import ConvexHull, QhullError
 
@@ -124,11 +116,11 @@ def _ellipse_axes(spec, shape) -> tuple[float, float, tuple]:
     """(a, b, centre) of an ellipse or circle shape, read from its curve (which may carry a
     centre-of-mass offset) and checked against it."""
     s = shape.s
-    pts = _samples(spec, [shape.x, shape.y], [s], [np.array([0, math.pi / 2, math.pi, 3 * math.pi / 2])])
+    pts = sample_points(spec, [shape.x, shape.y], [s], [np.array([0, math.pi / 2, math.pi, 3 * math.pi / 2])])
     cx, cy = (pts[0, 0] + pts[2, 0]) / 2, (pts[1, 1] + pts[3, 1]) / 2
     a, b = (pts[0, 0] - pts[2, 0]) / 2, (pts[1, 1] - pts[3, 1]) / 2
     t = np.linspace(0, 2 * math.pi, 9)
-    got = _samples(spec, [shape.x, shape.y], [s], [t])
+    got = sample_points(spec, [shape.x, shape.y], [s], [t])
     if not np.allclose(got, np.c_[cx + a * np.cos(t), cy + b * np.sin(t)], atol=1e-12 * max(a, b)):
         raise MjcfError(f"a {shape.kind} shape is not the ellipse its kind says")  # (cannot happen)
     return a, b, (cx, cy)
@@ -142,7 +134,7 @@ def planar_geom(spec, shape, name: str, what: str, assets: list) -> dict:
             return {"name": name, "type": "sphere", "size": (a,), "pos": (cx, cy, 0.0)}
         return {"name": name, "type": "ellipsoid", "size": (a, b, min(a, b)), "pos": (cx, cy, 0.0)}
     t = np.linspace(0, 2 * math.pi, CURVE_POINTS, endpoint=False)
-    pts = _samples(spec, [shape.x, shape.y], [shape.s], [t])
+    pts = sample_points(spec, [shape.x, shape.y], [shape.s], [t])
     _check_convex(pts, what)
     half = float(np.ptp(pts, axis=0).max()) / 2
     verts = np.vstack([np.c_[pts, np.full(len(pts), -half)], np.c_[pts, np.full(len(pts), half)]])
@@ -153,14 +145,14 @@ def planar_geom(spec, shape, name: str, what: str, assets: list) -> dict:
 def spatial_geom(spec, surface, name: str, what: str, assets: list) -> dict:
     """The contact geom of a spatial body's boundary surface."""
     if surface.kind in ("sphere", "ellipsoid"):
-        pts = _samples(spec, surface.c, [surface.u, surface.v], [np.array([0.0]), np.array([0.0, math.pi / 2])])
+        pts = sample_points(spec, surface.c, [surface.u, surface.v], [np.array([0.0]), np.array([0.0, math.pi / 2])])
         a, c = pts[0, 0], pts[1, 2]
-        b = _samples(spec, surface.c, [surface.u, surface.v], [np.array([math.pi / 2]), np.array([0.0])])[0, 1]
+        b = sample_points(spec, surface.c, [surface.u, surface.v], [np.array([math.pi / 2]), np.array([0.0])])[0, 1]
         if surface.kind == "sphere":
             return {"name": name, "type": "sphere", "size": (a,), "pos": (0.0, 0.0, 0.0)}
         return {"name": name, "type": "ellipsoid", "size": (a, b, c), "pos": (0.0, 0.0, 0.0)}
     g = np.linspace(0, 2 * math.pi, SURFACE_POINTS)
-    pts = _samples(spec, surface.c, [surface.u, surface.v], [g, g])
+    pts = sample_points(spec, surface.c, [surface.u, surface.v], [g, g])
     _check_convex(pts, what)
     assets.append({"name": f"{name}_mesh", "vertex": pts})
     return {"name": name, "type": "mesh", "mesh": f"{name}_mesh", "pos": (0.0, 0.0, 0.0)}

@@ -33,14 +33,13 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import RollgenError
 from ..layout import Layout
 from . import quaternion
-from .simulate import contact_mu
 
 LOSS_GAP = 1e-3  # a contact is lost once its gap exceeds this many hand sizes
 SLIP_LIMIT = 1e-2  # a contact has slipped once its slip path exceeds this many hand sizes
@@ -381,7 +380,6 @@ class Comparison:
 
     max_position_deviation_m: float
     max_orientation_deviation_rad: float
-    extra: dict = field(default_factory=dict)
 
 
 def deviation_from_ideal(run_: PlantRun, ideal_t: np.ndarray, ideal_state: np.ndarray, lay: Layout) -> Comparison:
