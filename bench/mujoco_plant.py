@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from rollgen import pipeline  # noqa: E402
 from rollgen.reproduce_mujoco import outcome  # noqa: E402
-from rollgen.runtime.mujoco_plant import PlantOptions  # noqa: E402
+from rollgen.runtime.mujoco_plant import LoopOptions  # noqa: E402
 from rollgen.runtime.simulate import Limits  # noqa: E402
 
 HANDS = ["two_finger_ellipse", "three_finger_rail"]
@@ -36,7 +36,7 @@ LESS_FRICTION = ["mu=-20%"]
 def holds(hand, name: str, value: float, duration: float) -> tuple[bool, str]:
     params = hand.params.copy()
     params[[p["name"] for p in hand.man["params"]].index(name)] = value
-    res = pipeline.run_on_mujoco(hand, params, hand.x0, duration, PlantOptions(), LESS_FRICTION, compare=False)
+    res = pipeline.run_on_mujoco(hand, params, hand.x0, duration, LoopOptions(), LESS_FRICTION, compare=False)
     return outcome(res.summary)
 
 
@@ -73,7 +73,7 @@ def timing(hand, duration: float) -> dict:
     t0 = time.perf_counter()
     pipeline.run_closed_loop(hand, hand.params, hand.x0, duration, 1e-3, Limits(), reach=False)
     ideal = time.perf_counter() - t0
-    res = pipeline.run_on_mujoco(hand, hand.params, hand.x0, duration, PlantOptions(), compare=False)
+    res = pipeline.run_on_mujoco(hand, hand.params, hand.x0, duration, LoopOptions(), compare=False)
     s = res.summary
     return {"duration_s": duration, "mujoco_loop_s_per_s": s["wall_time_per_simulated_second"],
             "mujoco_steps_s_per_s": s["mujoco_time_per_simulated_second"], "ideal_s_per_s": ideal / duration,

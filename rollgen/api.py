@@ -84,29 +84,35 @@ def generate(spec, out="generated", real: str = "double", backends=("c", "casadi
 
 
 def simulate(hand, duration: float | None = None, dt: float = 1e-3, params=None, plant: str = "ideal",
-             **plant_options):
-    """The closed loop of a derived hand.  ``plant="ideal"``: rollgen's own model, rolling
-    enforced (RK4 at ``dt``), returns (Trajectory, summary dict) as ``rollgen simulate``;
-    ``plant="mujoco"``: MuJoCo's contact physics (``pip install 'rollgen[mujoco]'``), with
-    ``plant_options`` of ``runtime.mujoco_plant.PlantOptions`` (control_rate, torque_limit,
-    estimate, encoder_bits, pose_noise) and ``plant_params=["mu=-20%", ...]``; returns a
-    ``pipeline.MujocoResult`` (run, summary, the MJCF)."""
+             **loop_options):
+    """The closed loop of a derived hand.
+
+    ``plant="ideal"``: rollgen's own model, rolling enforced (RK4 at ``dt``); without options the
+    control law runs continuously, returns (Trajectory, summary dict) as ``rollgen simulate``.
+    With any of ``runtime.sampled.LoopOptions``' fields (control_rate, delay, torque_limit,
+    estimate, encoder_bits, pose_noise) or ``plant_params=["object.mass=+20%", ...]`` the loop is
+    sampled as firmware runs it (docs/interface.md §9), one sample per period, same return.
+    ``plant="mujoco"``: MuJoCo's contact physics (``pip install 'rollgen[mujoco]'``), always
+    sampled, the same options; returns a ``pipeline.MujocoResult`` (run, summary, the MJCF)."""
     import numpy as np
 
-    from .pipeline import run_closed_loop, run_on_mujoco
+    from .pipeline import run_closed_loop, run_on_mujoco, run_sampled
+    from .runtime.sampled import LoopOptions
     from .runtime.simulate import Limits
 
     p = hand.params if params is None else np.asarray(params, float)
     T = hand.spec.duration if duration is None else float(duration)
+    items = loop_options.pop("plant_params", None)
+    try:
+        options = LoopOptions(**loop_options)
+    except TypeError as exc:
+        raise RollgenError(f"simulate: {exc}") from None
     if plant == "ideal":
-        if plant_options:
-            raise RollgenError(f"options {', '.join(plant_options)} need plant='mujoco'")
-        return run_closed_loop(hand, p, hand.x0, T, dt, Limits())
+        if not loop_options and not items:
+            return run_closed_loop(hand, p, hand.x0, T, dt, Limits())
+        return run_sampled(hand, p, hand.x0, T, dt, options, items)
     if plant == "mujoco":
-        from .runtime.mujoco_plant import PlantOptions
-
-        items = plant_options.pop("plant_params", None)
-        return run_on_mujoco(hand, p, hand.x0, T, PlantOptions(**plant_options), items)
+        return run_on_mujoco(hand, p, hand.x0, T, options, items)
     raise RollgenError(f"plant must be 'ideal' or 'mujoco', not {plant!r}")
 
 

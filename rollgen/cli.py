@@ -171,7 +171,7 @@ def cmd_mjcf(args) -> int:
 
 
 def _plant_options(args, duration: float):
-    from .runtime.mujoco_plant import PlantOptions
+    from .runtime.sampled import LoopOptions
 
     rate = 1000.0 if args.control_rate is None else args.control_rate
     if not (rate > 0 and math.isfinite(rate)):
@@ -188,7 +188,7 @@ def _plant_options(args, duration: float):
         raise RollgenError("--encoder-bits must be between 1 and 48")
     if args.delay is not None and not 0 <= args.delay <= 1000:
         raise RollgenError("--delay must be between 0 and 1000 control periods")
-    return PlantOptions(control_rate=rate, torque_limit=args.torque_limit, delay=args.delay or 0,
+    return LoopOptions(control_rate=rate, torque_limit=args.torque_limit, delay=args.delay or 0,
                         estimate=args.estimate, encoder_bits=args.encoder_bits, pose_noise=args.object_pose)
 
 
@@ -264,20 +264,27 @@ def cmd_simulate(args) -> int:
     if not args.dt > 0 or not (args.duration is None or args.duration > 0):
         raise RollgenError("--dt and --duration must be > 0")
     limits = _limits(args)
-    if args.plant != "mujoco":
-        for flag, value in (("--control-rate", args.control_rate), ("--torque-limit", args.torque_limit),
-                            ("--plant-param", args.plant_param), ("--estimate", args.estimate or None),
-                            ("--encoder-bits", args.encoder_bits), ("--object-pose", args.object_pose),
-                            ("--delay", args.delay)):
-            if value is not None:
-                raise RollgenError(f"{flag} needs --plant mujoco (the ideal plant runs the control law continuously)")
+    sampled = any(v is not None for v in (args.control_rate, args.torque_limit, args.plant_param, args.delay,
+                                          args.encoder_bits, args.object_pose)) or args.estimate
+    if sampled and args.backend != "c":
+        raise RollgenError("the sampled loop (--control-rate, --delay, --torque-limit, --plant-param, --estimate) "
+                           "runs the compiled C controller; --backend casadi is not supported there")
     hand = _runtime_params(prepare(args.spec, args.internal_force, _progress(tty)), args)
     spec, model, man, params, x0 = hand.spec, hand.model, hand.man, hand.params, hand.x0
     duration = spec.duration if args.duration is None else args.duration
     check_steps(duration, args.dt)
     if args.plant == "mujoco":
         return _simulate_mujoco(args, hand, duration, out, limits)
-    if args.backend == "casadi":
+    options = None
+    if sampled:
+        from .pipeline import run_sampled
+
+        options = _plant_options(args, duration)
+        if options.estimate and "estimate" not in man["functions"]:
+            raise RollgenError(f"--estimate: {spec.name} has no NAME_estimate (it exists for planar hands so far)")
+        traj, summary = run_sampled(hand, params, x0, duration, args.dt, options, args.plant_param, limits,
+                                    not args.no_reach_check, tty)
+    elif args.backend == "casadi":
         from .pipeline import casadi_for, check_motion
         from .runtime.casadi_sim import simulate_casadi
         from .runtime.assemble import hand_size
@@ -299,8 +306,19 @@ def cmd_simulate(args) -> int:
 
             write_pictures(tmp, drawing_for(model), traj, man, params, f"{spec.name}, internal force {model.internal_force}")
     s = summary
-    print(f"{spec.name} ({args.backend}, internal force {model.internal_force}): {s['steps']} steps of {args.dt:g} s in {s['wall_time_s']:.3f} s wall "
-          f"(status {s['status']}: {s['status_meaning']})")
+    if options is None:
+        print(f"{spec.name} ({args.backend}, internal force {model.internal_force}): {s['steps']} steps of {args.dt:g} s "
+              f"in {s['wall_time_s']:.3f} s wall (status {s['status']}: {s['status_meaning']})")
+    else:
+        changed = ", ".join(f"{k}={v}" for k, v in s["loop"]["plant_params"].items())
+        print(f"{spec.name} sampled loop ({options.describe()}; internal force {model.internal_force}; plant "
+              f"{'rollgen model with ' + changed if changed else 'rollgen model'}): {s['steps']} periods, RK4 at "
+              f"{s['integration_step_s']:g} s, in {s['wall_time_s']:.3f} s wall (status {s['status']}: "
+              f"{s['status_meaning']})")
+        if s.get("estimate"):
+            e = s["estimate"]
+            print(f"  state from {spec.name}_estimate: pose error max {e['max_position_error_m']:.2e} m, "
+                  f"{e['max_orientation_error_rad']:.2e} rad; contact coordinates {e['max_contact_coordinate_error']:.2e}")
     if s.get("stop"):
         print(f"  FAILED: {describe_stop(s['stop'])}")
     print(f"  tracking error: max {s['max_tracking_error']:.3e}, final {s['final_tracking_error']:.3e}; "
@@ -594,17 +612,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ideal: rollgen's own model with rolling enforced (default); mujoco: MuJoCo's contact "
                         "dynamics of the hand as rollgen mjcf writes it (contacts may slip and separate)")
     s.add_argument("--control-rate", type=float, default=None, metavar="HZ",
-                   help="mujoco plant: control rate, torques held in between (default 1000)")
+                   help="sample the control law at HZ and hold its torques in between (default: continuous on the ideal "
+                        "plant; 1000 with any of the options below or on --plant mujoco)")
     s.add_argument("--delay", type=int, default=None, metavar="N",
-                   help="mujoco plant: whole control periods between a reading and its torques (default 0)")
+                   help="sampled loop: whole control periods between a reading and its torques (default 0)")
     s.add_argument("--torque-limit", type=float, default=None, metavar="TAU",
-                   help="mujoco plant: clip every joint torque (N m) or force (N) to +-TAU")
+                   help="sampled loop: clip every joint torque (N m) or force (N) to +-TAU")
     s.add_argument("--plant-param", action="append", metavar="NAME=VALUE",
-                   help="mujoco plant: a plant that differs from the controller (repeatable), e.g. mu=-20%%, "
+                   help="sampled loop: a plant that differs from the controller (repeatable; the ideal plant is the "
+                        "changed spec's own model), e.g. mu=-20%%, "
                         "object.mass=+20%%, m_link=0.2, fingers.left.mu=0.3")
     s.add_argument("--estimate", action="store_true",
-                   help="mujoco plant: the controller sees NAME_estimate's state from the joint readings, not "
-                        "MuJoCo's (planar hands)")
+                   help="sampled loop: the controller sees NAME_estimate's state from the joint readings, not the "
+                        "plant's (planar hands)")
     s.add_argument("--encoder-bits", type=int, default=None, metavar="N",
                    help="with --estimate: joint angles read to 2^-N of a turn (prismatic: of the hand's size)")
     s.add_argument("--object-pose", type=float, nargs="?", const=0.0, default=None, metavar="NOISE",

@@ -10,6 +10,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from .errors import RollgenError
 from .emit.manifest import manifest
 from .emit.program import Program, build_program
 from .emit.python import PythonModel
@@ -275,6 +276,74 @@ def run_closed_loop(hand: Hand, params, x0, duration: float, dt: float, limits, 
     return traj, summary
 
 
+def plant_spec_of(hand: Hand, plant_items: list[str] | None):
+    """The plant's spec: the hand's, or the hand's changed by ``--plant-param`` items
+    (``spec.plant``).  Returns (spec, {changed key: value})."""
+    if not plant_items:
+        return hand.spec, {}
+    from pathlib import Path
+
+    from .spec.plant import load_plant_spec
+
+    text = Path(hand.spec.source).read_text(encoding="utf-8")
+    return load_plant_spec(text, hand.spec.source, plant_items)
+
+
+def plant_of(hand: Hand, plant_items: list[str] | None):
+    """The plant a sampled loop runs on: the hand itself, or the changed spec (``plant_spec_of``)
+    taken through the pipeline (derived, compiled, assembled) -- the plant's own model.
+    Returns (plant Hand, {changed key: value})."""
+    if not plant_items:
+        return hand, {}
+    spec, changed = plant_spec_of(hand, plant_items)
+    return prepare(spec, hand.model.internal_force), changed
+
+
+def plant_params_for(hand: Hand, plant: Hand, params) -> np.ndarray:
+    """The plant's runtime parameters: those the plant's spec changed (its default differs from
+    the controller's spec's) at the plant's value, the others at the controller's ``params``."""
+    ctrl = {q["name"]: float(v) for q, v in zip(hand.man["params"], params)}
+    base = {q["name"]: float(q["default"]) for q in hand.man["params"]}
+    out = []
+    for q in plant.man["params"]:
+        name, value = q["name"], float(q["default"])
+        out.append(ctrl[name] if name in ctrl and base[name] == value else value)
+    return np.array(out, dtype=float)
+
+
+def run_sampled(hand: Hand, params, x0, duration: float, dt: float, options, plant_items: list[str] | None = None,
+                limits=None, reach: bool = True, progress: bool = False):
+    """The sampled loop on rollgen's own plant (``runtime.sampled``): the hand's generated C
+    controller every 1 / ``options.control_rate`` s, the plant -- the spec, or the spec changed by
+    ``plant_items`` -- integrated at ``dt`` under the held torques.  Returns (Trajectory, summary)
+    as ``run_closed_loop``, one sample per control period, the summary with the loop's settings
+    (``loop``) and the estimate's error (``estimate``)."""
+    from .runtime import sampled
+    from .runtime.assemble import hand_size
+    from .runtime.simulate import Limits, summarize
+
+    limits = limits or Limits()
+    size = hand_size(hand.man, hand.c.grasp_map, x0, params)
+    if reach:
+        check_motion(hand, params, x0, duration, limits)
+    plant, changed = plant_of(hand, plant_items)
+    firmware = sampled.Firmware(hand.c, hand.man, params, options, size, x0)
+    ideal = sampled.IdealPlant(plant.lib, plant.man, plant_params_for(hand, plant, params), dt, firmware.period,
+                               limits.vector(plant.man, size))
+    traj, seen, wall = sampled.run_ideal(firmware, ideal, plant.x0 if plant_items else x0, duration, progress)
+    if len(traj.t) < 2:
+        from .runtime.simulate import describe_stop
+
+        raise RollgenError("the sampled loop could not take a period from the initial state"
+                           + (f": {describe_stop(traj.stop)}" if traj.stop else f" (status {traj.status})"))
+    summary = summarize(traj, plant.man, np.asarray(params, float), wall)
+    summary.update(plant="ideal", hand_size_m=size, loop=sampled.loop_summary(options, changed),
+                   estimate=sampled.estimate_summary(seen, traj.state, plant.model.layout, options),
+                   limits={"residual": limits.residual, "cond_jbar": limits.cond_jbar, "joint_speed": limits.joint_speed},
+                   integration_step_s=ideal.h)
+    return traj, summary
+
+
 @dataclass
 class MujocoResult:
     """A closed loop on MuJoCo (``run_on_mujoco``): the run, its summary, the MJCF it ran on and
@@ -296,14 +365,7 @@ def run_on_mujoco(hand: Hand, params, x0, duration: float, options, plant_items:
     from .runtime import mujoco_plant
     from .runtime.assemble import hand_size
     from .runtime.simulate import Limits
-    from .spec.plant import load_plant_spec
-
-    plant_spec, changed = hand.spec, {}
-    if plant_items:
-        from pathlib import Path
-
-        text = Path(hand.spec.source).read_text(encoding="utf-8")
-        plant_spec, changed = load_plant_spec(text, hand.spec.source, plant_items)
+    plant_spec, changed = plant_spec_of(hand, plant_items)
     xml = mjcf_for(plant_spec)
     plant = mujoco_plant.MujocoPlant(xml, hand.man)
     size = hand_size(hand.man, hand.c.grasp_map, x0, params)

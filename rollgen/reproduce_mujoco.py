@@ -17,7 +17,7 @@ from pathlib import Path
 from . import pipeline
 from .errors import RollgenError
 from .reproduce import FIGURES, HANDS, MODES, SPATIAL_HANDS
-from .runtime import mujoco_plant
+from .runtime import mujoco_plant, sampled
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,7 @@ def outcome(s: dict) -> tuple[bool, str]:
 
 def run_case(hand: pipeline.Hand, case: Case, duration: float, out: Path, gif: bool, pictures: bool) -> dict:
     res = pipeline.run_on_mujoco(hand, hand.params, hand.x0, duration,
-                                 mujoco_plant.PlantOptions(control_rate=case.rate), list(case.plant))
+                                 sampled.LoopOptions(control_rate=case.rate), list(case.plant))
     out.mkdir(parents=True, exist_ok=True)
     mujoco_plant.write_outputs(out, res.run, hand.man, res.summary, res.xml)
     if pictures:

@@ -38,5 +38,13 @@ def test_public_api_errors(tmp_path):
     hand = rollgen.derive(rollgen.load(SPECS["two_finger_ellipse"]))
     with pytest.raises(rollgen.RollgenError, match="plant"):
         rollgen.simulate(hand, duration=0.1, plant="bullet")
-    with pytest.raises(rollgen.RollgenError, match="need plant='mujoco'"):
-        rollgen.simulate(hand, duration=0.1, control_rate=500.0)
+    with pytest.raises(rollgen.RollgenError, match="unexpected keyword argument 'rate'"):
+        rollgen.simulate(hand, duration=0.1, rate=500.0)
+
+
+def test_public_api_sampled_loop():
+    hand = rollgen.derive(rollgen.load(SPECS["two_finger_ellipse"]))
+    traj, summary = rollgen.simulate(hand, duration=0.2, control_rate=500.0)
+    # one sample per 2 ms period, torques held: the loop is the sampled one, not the continuous
+    assert summary["loop"]["control_rate_hz"] == 500.0 and len(traj.t) == 101
+    assert summary["status"] == 0 and summary["max_deviation_from_linear_error_dynamics"] > 1e-7

@@ -20,7 +20,7 @@ import pytest
 from rollgen import pipeline
 from rollgen.layout import Layout
 from rollgen.runtime.build import CFunctions, build_shared
-from rollgen.runtime.mujoco_plant import quantize
+from rollgen.runtime.sampled import quantize
 from rollgen.runtime.simulate import Limits
 from conftest import SPECS
 

@@ -23,7 +23,7 @@ from rollgen import pipeline
 from rollgen.cli import main
 from rollgen.emit import mjcf
 from rollgen.layout import Layout
-from rollgen.runtime import mujoco_plant
+from rollgen.runtime import mujoco_plant, sampled
 from rollgen.spec.load import load_spec, load_spec_text
 from rollgen.spec.plant import load_plant_spec
 from conftest import ROOT, SPATIAL_SPECS, SPECS
@@ -162,7 +162,7 @@ def test_estimator_recovers_the_contact_coordinates(name):
 @pytest.mark.parametrize("name", ["two_finger_ellipse", "three_finger_rail"])
 def test_heuristic_on_mujoco_follows_the_ideal_trajectory(name):
     hand = prepared(name, "heuristic")
-    res = pipeline.run_on_mujoco(hand, hand.params, hand.x0, 1.0, mujoco_plant.PlantOptions())
+    res = pipeline.run_on_mujoco(hand, hand.params, hand.x0, 1.0, sampled.LoopOptions())
     s = res.summary
     assert s["stop"] is None and s["first_slip"] is None
     size = s["hand_size_m"]
@@ -181,7 +181,7 @@ def test_heuristic_on_mujoco_follows_the_ideal_trajectory(name):
 
 def test_without_internal_force_a_contact_separates_and_the_run_stops():
     hand = prepared("two_finger_ellipse", "none")
-    res = pipeline.run_on_mujoco(hand, hand.params, hand.x0, 1.0, mujoco_plant.PlantOptions(), compare=False)
+    res = pipeline.run_on_mujoco(hand, hand.params, hand.x0, 1.0, sampled.LoopOptions(), compare=False)
     s = res.summary
     assert s["stop"] is not None and s["stop"]["limit"] == "contact lost"
     assert s["stop"]["finger"] in s["contacts"] and s["stop"]["t"] < 0.1
@@ -198,8 +198,9 @@ def test_cli_mjcf_and_simulate_mujoco(tmp_path, capsys):
     user.write_text("<mujoco/>")
     assert main(["mjcf", str(SPECS["two_finger_ellipse"]), "-o", str(user)]) != 0
     assert user.read_text() == "<mujoco/>"
-    assert main(["simulate", str(SPECS["two_finger_ellipse"]), "--control-rate", "500"]) == 2
-    assert "needs --plant mujoco" in capsys.readouterr().err
+    assert main(["simulate", str(SPECS["two_finger_ellipse"]), "--plant", "mujoco", "--backend", "casadi",
+                 "--out", str(tmp_path / "no")]) == 2
+    assert "runs the compiled C controller" in capsys.readouterr().err and not (tmp_path / "no").exists()
     sim = tmp_path / "run"
     code = main(["simulate", str(SPECS["two_finger_ellipse"]), "--plant", "mujoco", "--internal-force", "none",
                  "--duration", "0.5", "--out", str(sim)])
@@ -231,7 +232,7 @@ def test_closed_loop_on_the_estimated_state_with_14_bit_encoders(name, pose):
     the ideal trajectory to 1e-3 hand sizes and 1e-3 rad."""
     hand = prepared(name, "heuristic")
     res = pipeline.run_on_mujoco(hand, hand.params, hand.x0, 1.0,
-                                 mujoco_plant.PlantOptions(estimate=True, encoder_bits=14, pose_noise=pose))
+                                 sampled.LoopOptions(estimate=True, encoder_bits=14, pose_noise=pose))
     s = res.summary
     assert s["stop"] is None and s["first_slip"] is None
     assert s["max_deviation_from_ideal_m"] <= 1e-3 * s["hand_size_m"]

@@ -40,6 +40,7 @@ import numpy as np
 from ..errors import RollgenError
 from ..layout import Layout
 from . import quaternion
+from .sampled import Firmware, LoopOptions, estimate_summary
 
 LOSS_GAP = 1e-3  # a contact is lost once its gap exceeds this many hand sizes
 SLIP_LIMIT = 1e-2  # a contact has slipped once its slip path exceeds this many hand sizes
@@ -47,7 +48,6 @@ ESTIMATE_ITERATIONS = 4  # chord steps per Jacobian (the iteration stops at ESTI
 ESTIMATE_JACOBIANS = 3  # ... and Jacobians per period
 ESTIMATE_TOL = 1e-11  # step size, in units of the contact parameters, that ends the iteration
 FD_STEP = 1e-7  # finite-difference step of the estimator's Jacobian (contact parameters)
-SOFT_STATUSES = ("INFEASIBLE_INTERNAL_FORCE", "INACCURATE_INTERNAL_FORCE")
 
 
 class PlantError(RollgenError):
@@ -61,27 +61,6 @@ def import_mujoco():
         raise PlantError("the MuJoCo plant needs the 'mujoco' package: pip install 'rollgen[mujoco]' "
                          "(or pip install mujoco)") from None
     return mujoco
-
-
-@dataclass(frozen=True)
-class PlantOptions:
-    control_rate: float = 1000.0  # Hz: torques held over 1/control_rate
-    torque_limit: float | None = None  # |tau| clipped to this (N m or N), None: unlimited
-    delay: int = 0  # whole control periods between a reading and its torques reaching the motors
-    estimate: bool = False  # the controller sees NAME_estimate's state from the joints, not MuJoCo's
-    encoder_bits: int | None = None  # with estimate: joint positions rounded to 2^-bits of a turn / hand size
-    pose_noise: float | None = None  # with estimate: the object pose is measured too (a camera), with this
-    # standard deviation (m for x, y; rad for theta; 0: exact); None: not measured
-    seed: int = 0  # of the measurement noise
-
-
-def quantize(q: np.ndarray, kinds: list[str], bits: int | None, size: float) -> np.ndarray:
-    """Encoder readings: revolute angles rounded to 2^-bits of a turn, prismatic positions to
-    2^-bits of the hand's size (None: exact)."""
-    if bits is None:
-        return q
-    quantum = np.array([2 * math.pi if k == "revolute" else size for k in kinds]) / 2.0 ** bits
-    return np.round(q / quantum) * quantum
 
 
 @dataclass
@@ -260,12 +239,8 @@ def estimate_contacts(c, man: dict, x: np.ndarray, params: np.ndarray) -> tuple[
     return x[sl], gap
 
 
-def _status_codes(man: dict) -> set[int]:
-    return {man["status"][k]["code"] for k in SOFT_STATUSES if k in man["status"]} | {0}
-
-
 def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, duration: float,
-        options: PlantOptions, size: float, progress: bool = False) -> PlantRun:
+        options: LoopOptions, size: float, progress: bool = False) -> PlantRun:
     """The closed loop on MuJoCo from rollgen's assembled state x0 (see the module's docstring)."""
     mj, m, d = plant.mj, plant.m, plant.d
     lay = plant.lay
@@ -276,7 +251,7 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
         raise RollgenError(f"--control-rate {options.control_rate:g} Hz: the period must be a whole number of "
                            f"MuJoCo steps of {m.opt.timestep:g} s")
     steps = int(math.floor(duration / period + 1e-9))
-    ok_status = _status_codes(man)
+    firmware = Firmware(c, man, params, options, size, x0)
     plant.set_state(x0)
     xi = np.asarray(x0[lay.state["xi"]], float)
     rec = {k: [] for k in ("t", "state", "ref", "tau", "in_contact", "gap", "slip", "fc", "fc_cmd", "fN", "frames",
@@ -292,10 +267,6 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
     t_wall = time.perf_counter()
     t_mj = 0.0
     names = [f["name"] for f in man["fingers"]]
-    kinds = [kind for f in man["fingers"] for kind in f["joints"]]
-    seen = np.asarray(x0, float).copy()  # NAME_estimate's previous estimate
-    rng = np.random.default_rng(options.seed)
-    pending: list = []
     for k in range(steps + 1):
         t = k * period
         x = plant.read(xi)
@@ -313,28 +284,12 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
             v = plant.point_velocity(plant.tip_bodies[i], p) - plant.point_velocity(plant.object_body, p)
             n = np.r_[fr[i, 1], np.zeros(3 - dim)]
             slip[i] = (v - np.dot(v, n) * n)[:dim]
-        ref = np.asarray(c.reference(t, params), float)
-        est_status = 0
-        if options.estimate:
-            q_meas = quantize(x[lay.state["q"]], kinds, options.encoder_bits, size)
-            pose = None
-            if options.pose_noise is not None:
-                pose = x[lay.state["pose"]] + rng.normal(0.0, options.pose_noise, 3) * (options.pose_noise > 0)
-            est_status, (est,) = c.call("estimate", q_meas, x[lay.state["qdot"]], pose, seen, period if k else 0.0,
-                                        params)
-            seen = np.asarray(est, float)
-        else:
-            seen = x
-        status, outs = c.call("control", seen, ref, params)
-        tau = np.asarray(outs[0], float)
-        if options.torque_limit is not None:
-            tau = np.clip(tau, -options.torque_limit, options.torque_limit)
-        _, fouts = c.call("forward_dynamics", x, tau, params)
-        _, nouts = c.call("internal_force", x, ref, params)
-        for key, val in (("t", t), ("state", x), ("ref", ref), ("tau", tau), ("in_contact", present), ("gap", gap),
+        cmd = firmware.command(k, x)
+        _, fouts = c.call("forward_dynamics", x, cmd.applied, params)
+        for key, val in (("t", t), ("state", x), ("ref", cmd.ref), ("tau", cmd.applied), ("in_contact", present), ("gap", gap),
                          ("slip", slip), ("fc", force.ravel()), ("fc_cmd", np.asarray(fouts[1], float)),
-                         ("fN", np.asarray(nouts[0], float)), ("frames", frames), ("offset", offset), ("flag", status),
-                         ("seen", seen.copy())):
+                         ("fN", cmd.fN), ("frames", frames), ("offset", offset), ("flag", cmd.status),
+                         ("seen", cmd.seen)):
             rec[key].append(val)
         lost = np.flatnonzero(gap > LOSS_GAP * size)
         if not np.all(np.isfinite(x)):
@@ -343,18 +298,11 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
             i = int(lost[0])
             stop = {"t": t, "step": k, "limit": "contact lost", "finger": names[i], "value": float(gap[i]),
                     "threshold": LOSS_GAP * size, "what": "gap between the fingertip and the object, m"}
-        elif est_status != 0:
-            from .build import status_meaning
-
-            stop = {"t": t, "step": k, "limit": f"the state estimate returned {status_meaning(man, est_status)}"}
-        elif status not in ok_status or not np.all(np.isfinite(tau)):
-            from .build import status_meaning
-
-            stop = {"t": t, "step": k, "limit": f"the controller returned {status_meaning(man, status)}"}
+        elif firmware.refusal(cmd):
+            stop = {"t": t, "step": k, "limit": firmware.refusal(cmd)}
         if stop or k == steps:
             break
-        pending.append(tau)  # the torques reach the motors ``delay`` periods later (zero before)
-        d.ctrl[:] = pending.pop(0) if len(pending) > options.delay else 0.0
+        d.ctrl[:] = cmd.applied
         t1 = time.perf_counter()
         for _ in range(sub):
             mj.mj_step(m, d)
@@ -411,19 +359,6 @@ def _first_slip(t: np.ndarray, steps: np.ndarray, limit: float, names: list[str]
     return {"t": float(t[k]), "contact": names[i], "slip_path_m": float(path[k, i]), "limit_m": limit}
 
 
-def _estimate_summary(run_: PlantRun, lay: Layout, options: PlantOptions) -> dict | None:
-    """How far the state the controller saw (NAME_estimate's) was from MuJoCo's."""
-    if not options.estimate:
-        return None
-    d = run_.seen - run_.state
-    ori = lay.state["orientation"]
-    return {"encoder_bits": options.encoder_bits, "object_pose_noise": options.pose_noise,
-            "max_position_error_m": float(np.max(np.linalg.norm(d[:, lay.state["position"]], axis=1))),
-            "max_orientation_error_rad": float(np.max(np.abs(d[:, ori]))),
-            "max_contact_coordinate_error": float(np.max(np.abs(d[:, lay.state["xi"]]))),
-            "max_twist_error": float(np.max(np.abs(d[:, lay.state["twist"]])))}
-
-
 def trajectory_of(run_: PlantRun):
     """The run as a ``simulate.Trajectory`` (for the pictures): MuJoCo's contact forces as fc."""
     from .simulate import Trajectory
@@ -434,7 +369,7 @@ def trajectory_of(run_: PlantRun):
 
 
 def summarize(run_: PlantRun, man: dict, mu_plant: np.ndarray, size: float, ideal: Comparison | None,
-              options: PlantOptions) -> dict:
+              options: LoopOptions) -> dict:
     """The numbers of a MuJoCo run (see docs/interface.md §8 for each key)."""
     from .simulate import cone_ratios, tracking_errors
 
@@ -490,7 +425,7 @@ def summarize(run_: PlantRun, man: dict, mu_plant: np.ndarray, size: float, idea
         "mean_contact_force_error_relative": float(np.mean(np.linalg.norm(got - cmd, axis=2)[settled]) / scale)
         if K > 1 else 0.0,
         "min_normal_force": float(np.min(fn[settled], initial=np.inf)),
-        "estimate": _estimate_summary(run_, lay, options),
+        "estimate": estimate_summary(run_.seen, run_.state, lay, options),
         "controller_status_counts": {str(s): int(np.sum(run_.flag == s)) for s in sorted(set(run_.flag.tolist()))},
         "hand_size_m": size,
         "loss_gap_m": LOSS_GAP * size,

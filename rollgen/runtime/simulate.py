@@ -40,6 +40,7 @@ MAX_STEPS = 2_000_000  # recorded samples per run (about 1.2 GB of trajectory fo
 
 # Harness stop codes (templates/runtime/simulate.c.jinja): a watched limit was passed.
 STOP_CODES = {-1: "contact-constraint residual", -2: "cond(J-bar) of a finger", -3: "joint speed"}
+FIRMWARE_STOP = -4  # a sampled loop (runtime.sampled): the controller's side refused to go on
 
 
 @dataclass(frozen=True)
@@ -289,7 +290,7 @@ def summarize(traj: Trajectory, man: dict, params: np.ndarray, wall: float) -> d
         "grasp_force": float(params[2]),
         "status": int(traj.status),
         "status_meaning": (STOP_CODES[traj.status] + " past its limit") if traj.status in STOP_CODES
-        else status_meaning(man, traj.status),
+        else traj.stop["limit"] if traj.status == FIRMWARE_STOP else status_meaning(man, traj.status),
         "stop": traj.stop,
         "max_tracking_error": float(max(np.max(np.abs(err["position"])), np.max(e_ori))),
         "final_tracking_error": float(max(np.max(np.abs(err["position"][-1])), e_ori[-1])),
