@@ -120,3 +120,67 @@ def test_prefix_links_a_double_and_a_float_build_into_one_program(tmp_path):
     assert out.returncode == 0
     a, b = (float(v) for v in out.stdout.split())
     assert abs(a - 0.1 * np.cos(0.5)) < 1e-9 and abs(b - a) < 1e-6  # printed to 9 digits
+
+
+MACROS = r"""
+#include <stdio.h>
+#include "two_finger_ellipse.h"
+#define N(x) TWO_FINGER_ELLIPSE_##x
+int main(void)
+{
+    two_finger_ellipse_real p[N(NPARAM)] = N(PARAMS_DEFAULT);
+    two_finger_ellipse_real x[N(NSTATE)], ref[N(NREF)], tau[N(NQ)], acc[N(NACC)], fc[N(NFC)];
+    two_finger_ellipse_real frames[N(NFRAMES)], G[N(G_ROWS) * N(G_COLS)];
+    two_finger_ellipse_diagnosis diag;
+    int i;
+    for (i = 0; i < N(NSTATE); ++i) {
+        if (scanf("%lf", &x[i]) != 1) return 3;
+    }
+    if (two_finger_ellipse_reference(0.0, p, ref) != N(OK)) return 4;
+    if (two_finger_ellipse_control_diag(x, ref, p, tau, &diag) != N(OK) || diag.check != NULL) return 5;
+    if (two_finger_ellipse_forward_dynamics(x, tau, p, acc, fc) != N(OK)) return 6;
+    if (two_finger_ellipse_contact_frames(x, p, frames) != N(OK)) return 7;
+    if (two_finger_ellipse_grasp_map(x, p, G) != N(OK)) return 8;
+    printf("%.17g %.17g %.17g\n", acc[N(ACC_XDDOT)], acc[N(ACC_YDDOT)], acc[N(ACC_THETADDOT)]);
+    printf("%.17g %.17g\n", fc[N(FC_LEFT_X)] + fc[N(FC_RIGHT_X)], fc[N(FC_LEFT_Y)] + fc[N(FC_RIGHT_Y)]);
+    printf("%.17g %.17g %.17g %.17g\n", frames[N(FRAMES_RIGHT_P_X)], frames[N(FRAMES_RIGHT_P_Y)],
+           frames[N(FRAMES_RIGHT_N_X)], frames[N(FRAMES_LEFT_N_X)]);
+    printf("%.17g %.17g\n", G[N(G_AT)(2, 2 * N(FINGER_RIGHT) + 1)], ref[N(REF_THETADOT_D)]);
+    x[N(STATE_Q_LEFT_2)] = 0.0 / 0.0;
+    i = two_finger_ellipse_control_diag(x, ref, p, tau, &diag);
+    printf("%d %d %s %s\n", i, diag.finger, diag.check, two_finger_ellipse_status_name(diag.status));
+    return 0;
+}
+"""
+
+
+def test_index_macros_and_diagnosis_mean_what_they_say(tmp_path):
+    """A consumer that addresses every array through the header's index macros gets the memo's
+    closed forms (docs/interface.md §5.1, two fingers at rest at X = (0.1, 1.2, 0), contacts at the
+    ends of the ellipse's major axis): the computed torques give the object the commanded
+    acceleration a = accel_d + kv (twist_d - twist) + kp (pose_d - pose) = (-0.1, 1.0, 2.0)
+    (CHS 4.15 with kv = 10), the contact forces sum to m a (m = 1, no gravity), the right
+    contact point is (0.1 + 0.6, 1.2) with inward normal (-1, 0) (left: (1, 0)), G's torque row
+    at the right finger's y force is its lever arm 0.6, and the _diag variant names what failed."""
+    model = pipeline.model_for(str(SPECS["two_finger_ellipse"]))
+    files = pipeline.generated_files(model, backends=("c",))
+    for name in ("two_finger_ellipse.c", "two_finger_ellipse.h"):
+        (tmp_path / name).write_text(files[name])
+    (tmp_path / "main.c").write_text(MACROS)
+    exe = tmp_path / "macros"
+    r = subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-div-by-zero", str(tmp_path / "main.c"),
+                        str(tmp_path / "two_finger_ellipse.c"), "-I", str(tmp_path), "-lm", "-o", str(exe)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    x0 = pipeline.assembled_state(model)
+    assert np.allclose(x0[:6], [0.1, 1.2, 0, 0, 0, 0]) and np.allclose(x0[14:16], [np.pi, 0.0])
+    out = subprocess.run([str(exe)], input=" ".join(repr(float(v)) for v in x0), capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
+    lines = out.stdout.splitlines()
+    acc = [float(v) for v in lines[0].split()]
+    np.testing.assert_allclose(acc, [-0.1, 1.0, 2.0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose([float(v) for v in lines[1].split()], [-0.1, 1.0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose([float(v) for v in lines[2].split()], [0.7, 1.2, -1.0, 1.0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose([float(v) for v in lines[3].split()], [0.6, 0.2], rtol=0, atol=1e-9)
+    status, finger, *check = lines[4].split()
+    assert (int(status), int(finger)) == (1, -1) and " ".join(check) == "an input is NaN or infinite NONFINITE_INPUT"

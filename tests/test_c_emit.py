@@ -160,22 +160,34 @@ def test_nonfinite_inputs_and_singular_jbar_give_status(hand):
         p[0] = bad
         assert c.call("control", x, ref, p)[0] == codes["NONFINITE_INPUT"]
         assert c.call("reference", bad, hand.params)[0] == codes["NONFINITE_INPUT"]
-    # a singular finger: move the first finger's second joint to a root of det(Jbar_1)
+    y = x.copy()
+    y[0] = np.nan
+    assert c.diagnose("control", y, ref, hand.params)[2:] == (None, "an input is NaN or infinite")
+    # a singular finger: move the first (then the last) finger's second joint to a root of
+    # det(Jbar_i); the _diag variant names that finger and its check
     from scipy.optimize import brentq
 
-    def det1(v):
-        y = x.copy()
-        y[7] = v
-        return np.linalg.det(hand.pm.hand_jacobian(y, hand.params).reshape(2 * hand.nc, hand.nq)[0:2, 0:2])
+    names = [f["name"] for f in man["fingers"]]
+    for i in (0, hand.nc - 1):
+        j = 6 + 2 * i + 1  # each memo finger has two joints
 
-    grid = np.linspace(x[7] - np.pi, x[7] + np.pi, 73)
-    k = next(i for i in range(72) if det1(grid[i]) * det1(grid[i + 1]) < 0)
-    y = x.copy()
-    y[7] = brentq(det1, grid[k], grid[k + 1], xtol=1e-15)
-    assert abs(det1(y[7])) < 1e-12
-    assert c.call("control", y, ref, hand.params)[0] == codes["SINGULAR_JBAR"]
-    assert c.call("forward_dynamics", y, np.zeros(hand.nq), hand.params)[0] == codes["SINGULAR_JBAR"]
-    assert c.call("hand_jacobian", y, hand.params)[0] == 0  # J-bar itself is fine to evaluate
+        def det_i(v):
+            y = x.copy()
+            y[j] = v
+            return np.linalg.det(hand.pm.hand_jacobian(y, hand.params).reshape(2 * hand.nc, hand.nq)[2 * i:2 * i + 2,
+                                                                                                      2 * i:2 * i + 2])
+
+        grid = np.linspace(x[j] - np.pi, x[j] + np.pi, 73)
+        k = next(m for m in range(72) if det_i(grid[m]) * det_i(grid[m + 1]) < 0)
+        y = x.copy()
+        y[j] = brentq(det_i, grid[k], grid[k + 1], xtol=1e-15)
+        assert abs(det_i(y[j])) < 1e-12
+        assert c.call("control", y, ref, hand.params)[0] == codes["SINGULAR_JBAR"]
+        assert c.call("forward_dynamics", y, np.zeros(hand.nq), hand.params)[0] == codes["SINGULAR_JBAR"]
+        assert c.call("hand_jacobian", y, hand.params)[0] == 0  # J-bar itself is fine to evaluate
+        status, _, finger, check = c.diagnose("control", y, ref, hand.params)
+        assert (status, finger, check) == (codes["SINGULAR_JBAR"], names[i], f"det(J-bar_{names[i]})")
+    assert c.diagnose("control", x, ref, hand.params)[::2] == (0, None)
 
 
 def test_never_status_zero_with_nonfinite_output(hand):

@@ -280,6 +280,11 @@ def test_compile_time_settings_take_effect():
             assert s0 == 0
             if np.max(np.abs(tau0)) > tau0.dtype.type(limit_tau):
                 assert status == code["TORQUE_LIMIT"] and np.all(np.isnan(tau)), (real, tau0, limit_tau)
+                # the _diag variant names the finger of the first joint over the limit
+                first = int(np.argmax(np.abs(tau0) > tau0.dtype.type(limit_tau)))
+                owner = [f["name"] for f in man["fingers"] for _ in f["joints"]][first]
+                diag = lib["max_torque"].diagnose("control", x, ref, h.params)
+                assert (diag[0], diag[2]) == (code["TORQUE_LIMIT"], owner), (real, diag)
             else:
                 assert status == 0 and np.array_equal(tau, tau0), (real, tau0, limit_tau)
 

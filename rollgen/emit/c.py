@@ -329,7 +329,8 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
             gd = st.guard
             code = f"{name.upper()}_ERR_{gd.code}"
             body.append({"kind": "flag" if gd.soft else "guard", "value": pr.doprint(gd.value),
-                         "scale": pr.doprint(gd.scale), "code": code, "what": gd.what, "positive": gd.positive,
+                         "scale": pr.doprint(gd.scale), "code": code, "what": c_string(gd.what),
+                         "finger": -1 if gd.finger is None else gd.finger, "positive": gd.positive,
                          "tol": f"{NAME}_{GUARD_TOL.get(gd.code, 'GUARD_TOL')}",
                          "cond_limit": policy and gd.code == "SINGULAR_JBAR"})
     outputs = []
@@ -405,6 +406,9 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
         "tol": config.literal(config.singular_tol),
         "cond_jbar": config.literal(config.singular_cond_jbar),
         "functions": functions,
+        "joint_finger": [i for i, f in enumerate(spec.fingers) for _ in f.joints],
+        "fingers": [f.name for f in spec.fingers],
+        "indices": index_macros(model),
         "lit": config.literal,
         "fabs": "fabs" + ("f" if config.real == "float" else ""),
         "fn": (lambda n: n + ("f" if config.real == "float" else "")),
@@ -418,6 +422,83 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
     header = env.get_template("c/header.h.jinja").render(ctx)
     source = env.get_template("c/source.c.jinja").render(ctx)
     return {f"{spec.name}.h": header, f"{spec.name}.c": source}
+
+
+# Units of the controller's built-in runtime parameters (the spec's own are the spec's).
+PARAM_UNITS = {"kp": "1/s^2", "kv": "1/s", "grasp_force": "N", "mu_margin": "1 (friction coefficient)",
+               "f_min": "N"}
+
+
+def index_macros(model: HandModel) -> list[dict]:
+    """The header's index macros, one group per array: {"title", "entries": [(SUFFIX, index,
+    unit and meaning)]}, NAME_<SUFFIX> = index.  Every element of state, ref, params, acc, fc / fN,
+    xi_dot, frames, residual and grasp_quality's out gets its own index; G and Jbar get
+    row-major element macros (NAME_G_AT, NAME_JBAR_AT)."""
+    spec, lay = model.spec, model.layout
+    dim = lay.dim
+    kinds = [j.kind for f in spec.fingers for j in f.joints]
+    fingers = [f.name for f in spec.fingers]
+    state = [s.name for s in model.state]
+    ang = "rad" if dim == 2 else "quaternion component"
+    q_unit = {"revolute": ("rad", "rad/s", "rad/s^2"), "prismatic": ("m", "m/s", "m/s^2")}
+    xi = "contact parameter of the spec's curve" if dim == 2 else "contact parameter of the spec's surface"
+    seg_unit = {"position": "m", "orientation": ang, "velocity": "m/s", "angular_velocity": "rad/s",
+                "xi_o": xi + ", object", "xi_f": xi + ", fingertip"}
+    st = []
+    for seg in ("position", "orientation", "velocity", "angular_velocity", "q", "qdot", "xi_o", "xi_f"):
+        for k in range(lay.state[seg].start, lay.state[seg].stop):
+            j = k - lay.state[seg].start
+            unit = (q_unit[kinds[j]][0 if seg == "q" else 1] + (" (joint angle)" if kinds[j] == "revolute" else
+                                                               " (joint position)")) if seg in ("q", "qdot") \
+                else seg_unit[seg]
+            st.append((f"STATE_{state[k].upper()}", k, unit))
+    ref_unit = {"pose_d": ["m"] * dim + [ang] * (lay.npose - dim),
+                "twist_d": ["m/s"] * dim + ["rad/s"] * (lay.ntwist - dim),
+                "accel_d": ["m/s^2"] * dim + ["rad/s^2"] * (lay.ntwist - dim)}
+    ref = [s.name for s in model.ref]
+    rf = [(f"REF_{ref[k].upper()}", k, unit) for seg in ("pose_d", "twist_d", "accel_d")
+          for k, unit in zip(range(lay.ref[seg].start, lay.ref[seg].stop), ref_unit[seg])]
+    pr = [(f"PARAM_{p.name.upper()}", k, PARAM_UNITS.get(p.name, "a runtime parameter of the spec"))
+          for k, p in enumerate(spec.params)]
+    twist_dot = [r[:-2] for r in ref[lay.ref["accel_d"].start:lay.ref["accel_d"].stop]]  # xddot_d -> xddot
+    acc = [(f"ACC_{n.upper()}", k, u) for k, (n, u) in enumerate(zip(twist_dot, ref_unit["accel_d"]))]
+    acc += [(f"ACC_QDDOT_{state[lay.state['q'].start + j][2:].upper()}", lay.ntwist + j, q_unit[kinds[j]][2])
+            for j in range(lay.nq)]
+    axes = "XYZ"[:dim]
+    fc = [(f"FC_{f.upper()}_{a}", dim * i + k, "N, base frame, the force finger " + f + " exerts on the object")
+          for i, f in enumerate(fingers) for k, a in enumerate(axes)]
+    xid = [(f"XI_DOT_{state[k].upper()}", k - lay.state["xi"].start, "1/s (rate of the contact parameter)")
+           for k in range(lay.state["xi"].start, lay.state["xi"].stop)]
+    frames = [(f"FRAMES_{f.upper()}_{part}_{a}", 2 * dim * i + dim * h + k, unit)
+              for i, f in enumerate(fingers) for h, (part, unit) in enumerate((("P", "m, contact point, base frame"),
+                                                                              ("N", "1, inward unit normal, base frame")))
+              for k, a in enumerate(axes)]
+    res = [(f"RESIDUAL_{f.upper()}_{part}_{a}", 2 * dim * i + dim * h + k, unit)
+           for i, f in enumerate(fingers)
+           for h, (part, unit) in enumerate((("DP", "m, p_o - p_f (CHS 2.6)"), ("DN", "1, n_o + n_f (CHS 2.10)")))
+           for k, a in enumerate(axes)]
+    quality = [("QUALITY_SIGMA_MIN", 0, "smallest singular value of G Jbar^-T (CHS 3.12)"),
+               ("QUALITY_SIGMA_MAX", 1, "largest singular value of G Jbar^-T (CHS 3.13)"),
+               ("QUALITY_COND_JBAR", 2, "condition number of Jbar")]
+    return [
+        {"title": "state[] (NSTATE)", "entries": st},
+        {"title": "ref[] (NREF)", "entries": rf},
+        {"title": "params[] (NPARAM)", "entries": pr},
+        {"title": "acc[] of forward_dynamics (NACC): the object's acceleration, then qddot", "entries": acc},
+        {"title": "fc[] of forward_dynamics and fN[] of internal_force (NFC)", "entries": fc},
+        {"title": "xi_dot[] of contact_rates (NXI_DOT)", "entries": xid},
+        {"title": "frames[] of contact_frames (NFRAMES): per contact the point, then the normal", "entries": frames},
+        {"title": "res[] of constraint_residual (NRESIDUAL)", "entries": res},
+        {"title": "out[] of grasp_quality (3)", "entries": quality},
+    ]
+
+
+def c_string(text: str) -> str:
+    """A C string literal of ``text`` (ASCII; quotes and backslashes escaped, '?' kept from
+    forming trigraphs)."""
+    body = text.encode("ascii", "replace").decode("ascii")
+    body = body.replace("\\", "\\\\").replace('"', '\\"').replace("?", "\\?").replace("\n", " ")
+    return f'"{body}"'
 
 
 def render_cmake(model: HandModel, real_type: str = "double") -> str:

@@ -33,6 +33,7 @@ class Guard:
     what: str  # human description for comments and errors
     soft: bool = False  # soft: ``value != 0`` sets the status but the function still completes
     positive: bool = False  # ``value > tol * scale`` (a sign condition) instead of ``abs(value) > ...``
+    finger: int | None = None  # the finger (= its contact) the check is about, in spec order; None: the hand
 
 
 class Graph:
@@ -47,6 +48,19 @@ class Graph:
         self.notes: dict[sympy.Symbol, str] = {}  # the memo stage each definition belongs to
         self.companions: dict[sympy.Symbol, list[sympy.Symbol]] = {}  # computed whenever the key is
         self._note = ""
+        self._finger: int | None = None
+
+    def each_finger(self, items):
+        """``enumerate(items)`` for a loop over the fingers (or their contacts, one each): a
+        guard made in the loop's body is about finger i (``Guard.finger``), so that the emitted
+        code can say which finger failed."""
+        outer = self._finger
+        try:
+            for i, item in enumerate(items):
+                self._finger = i
+                yield i, item
+        finally:
+            self._finger = outer
 
     @contextmanager
     def stage(self, note: str):
@@ -107,7 +121,7 @@ class Graph:
             return  # a constant that passes needs no check
         if not isinstance(value, sympy.Symbol) or value not in self.defs:
             raise ValueError(f"guard on {value!r}: only an intermediate can be guarded")
-        self.guards[value] = Guard(value, sympy.sympify(scale), code, what, positive=positive)
+        self.guards[value] = Guard(value, sympy.sympify(scale), code, what, positive=positive, finger=self._finger)
 
     def flag(self, value: sympy.Symbol, code: str, what: str) -> None:
         """A soft check: when ``value`` is nonzero the function returns ``code`` -- with its

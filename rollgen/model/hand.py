@@ -185,7 +185,7 @@ def build_model(spec: HandSpec, progress=None, internal_force: str | None = None
     inward, residual, frames_out, rates_o, rates_f, contact_points = [], [], [], [], [], []
     quantities: dict[str, sympy.Matrix] = {}
     k0 = 0
-    for i, finger in enumerate(spec.fingers):
+    for i, finger in g.each_finger(spec.fingers):
         fname = finger.name
         say(f"finger {fname}: kinematics, contact, dynamics")
         n = len(finger.joints)

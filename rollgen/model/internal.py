@@ -105,9 +105,9 @@ def optimal_internal_force(g: Graph, f_A: sympy.Matrix, normals: list[sympy.Matr
                     + conic.TOLERANCES["double"]["TINY"])
         inv_F = g.let("Fs_inv", 1 / F_s)
         data = []
-        for i in range(nc):
+        for i, _ in g.each_finger(range(nc)):
             mu_i = g.let(f"mu_eff_{i}", mu_eff[i], own=True)
-            g.guard(mu_i, sympy.Integer(1), "EMPTY_FRICTION_CONE", f"contact {i}: mu - mu_margin <= 0 (an empty "
+            g.guard(mu_i, sympy.Integer(1), "EMPTY_FRICTION_CONE", "mu - mu_margin <= 0 (an empty "
                     "tightened cone)", positive=True)
             n = normals[i]
             T = tangent_basis(g, n, f"tb{i}")

@@ -470,7 +470,7 @@ def hand_terms(
     obj_frame = space.RigidFrame(R_o, sympy.Matrix(st.p))
     U_o, blocks, invs, dots, Ms, Ns, inward, res, rates_o, rates_f, Vs, Ts, Jcoms, bterms = ([] for _ in range(14))
     extra = {}
-    for i, f in enumerate(fingers):
+    for i, f in g.each_finger(fingers):
         name = f.name
         q, qd = st.q[i], st.qd[i]
         kin = spatial.finger_forward_kinematics(g, f.joints, q, f.coms, f.mount[0], f.mount[1], name, base=f.base)

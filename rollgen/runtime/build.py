@@ -77,6 +77,12 @@ def _scalar(arg: dict) -> bool:
     return bool(arg.get("scalar")) or (arg["size"] == 1 and arg["name"] == "t")
 
 
+class Diagnosis(ctypes.Structure):
+    """NAME_diagnosis of the generated header."""
+
+    _fields_ = [("status", ctypes.c_int), ("finger", ctypes.c_int), ("check", ctypes.c_char_p)]
+
+
 class CFunctions:
     """The generated functions of one hand, called with numpy arrays.
 
@@ -102,6 +108,9 @@ class CFunctions:
         return a.ctypes.data_as(ctypes.POINTER(self.ctype))
 
     def call(self, name: str, *inputs):
+        return self._invoke(name, inputs)
+
+    def _invoke(self, name: str, inputs, diag=None):
         cf, f = self._fns[name]
         args, keep = [], []
         for spec, v in zip(f["inputs"], inputs):
@@ -116,8 +125,26 @@ class CFunctions:
                 keep.append(a)
                 args.append(self._ptr(a))
         outs = [np.full(o["size"], np.nan, dtype=self.dtype) for o in f["outputs"]]
-        status = cf(*args, *[self._ptr(o) for o in outs])
+        if diag is None:
+            status = cf(*args, *[self._ptr(o) for o in outs])
+        else:
+            fd = getattr(self.lib, f["symbol"] + "_diag")
+            fd.restype = ctypes.c_int
+            fd.argtypes = [*cf.argtypes, ctypes.POINTER(Diagnosis)]
+            status = fd(*args, *[self._ptr(o) for o in outs], ctypes.byref(diag))
         return status, outs
+
+    def diagnose(self, name: str, *inputs) -> tuple[int, list, str | None, str | None]:
+        """(status, outputs, finger name or None, the failed check or None) by NAME_f_diag: which
+        finger's check failed (``NAME_diagnosis``).  Functions without a _diag variant
+        (NAME_estimate) give None, None."""
+        if not hasattr(self.lib, self._fns[name][1]["symbol"] + "_diag"):
+            return (*self.call(name, *inputs), None, None)
+        d = Diagnosis(0, -1, None)
+        status, outs = self._invoke(name, inputs, d)
+        fingers = [g["name"] for g in self.man["fingers"]]
+        finger = fingers[d.finger] if 0 <= d.finger < len(fingers) else None
+        return status, outs, finger, d.check.decode() if d.check else None
 
     def __getattr__(self, name):
         fns = self.__dict__.get("_fns", {})
@@ -125,8 +152,10 @@ class CFunctions:
             def checked(*inputs):
                 status, outs = self.call(name, *inputs)
                 if status != 0:
+                    _, _, finger, check = self.diagnose(name, *inputs)
+                    where = (f" (finger '{finger}': {check})" if finger else f" ({check})") if check else ""
                     raise SingularError(f"{self.man['name']}_{name} returned status {status}: "
-                                        f"{status_meaning(self.man, status)}")
+                                        f"{status_meaning(self.man, status)}{where}")
                 return outs[0] if len(outs) == 1 else outs
             return checked
         raise AttributeError(name)
