@@ -412,6 +412,7 @@ def cmd_analyze(args) -> int:
 def cmd_firmware(args) -> int:
     import numpy as np
 
+    from .emit.c import render_cmake
     from .emit.writer import atomic_folder, check_target
     from .pipeline import c_files, prepare, run_closed_loop
     from .runtime.firmware import build_and_run, report, write_report
@@ -427,32 +428,55 @@ def cmd_firmware(args) -> int:
     traj, summ = run_closed_loop(hand, params, x0, spec.duration, 1e-3, Limits())
     if summ["stop"]:
         raise RollgenError(f"no host trajectory to sample: the simulation {describe_stop(summ['stop'])}")
-    measure = {"control": 0, "estimate": 1, "loop": 2}[args.measure]
+    measure = {"control": 0, "estimate": 1, "loop": 2, "interrupt": 3}[args.measure]
     if measure and "estimate" not in man["functions"]:
         raise RollgenError(f"--measure {args.measure}: {spec.name} has no NAME_estimate (planar hands so far)")
-    idx = np.linspace(1, len(traj.t) - 1, args.samples).astype(int)
+    dt = float(traj.t[1] - traj.t[0])
+    if measure == 3:  # the 1 kHz loop runs on consecutive samples: a window in the middle of the run
+        if abs(dt - 1e-3) > 1e-9:
+            raise RollgenError(f"--measure interrupt: the host run is sampled every {dt:g} s, not 1 ms")
+        if args.samples > len(traj.t) - 1:
+            raise RollgenError(f"--measure interrupt: --samples {args.samples} is more than the run's "
+                               f"{len(traj.t) - 1} periods of 1 ms")
+        start = max(1, (len(traj.t) - args.samples) // 2)
+        idx = np.arange(start, start + args.samples)
+    else:
+        idx = np.linspace(1, len(traj.t) - 1, args.samples).astype(int)
     # the firmware sees float inputs; the host reference is the double C at the same inputs
     f32 = lambda a: np.asarray(a).astype(np.float32).astype(float)  # noqa: E731
     states, refs, p32 = f32(traj.state[idx]), f32(traj.ref[idx]), f32(params)
-    prev, dt = (f32(traj.state[idx - 1]), float(traj.t[1] - traj.t[0])) if measure else (None, 0.0)
+    prev = f32(traj.state[idx - 1]) if measure else None
     if measure:  # the host runs the same loop in double: the estimate from the joints, then control
         from .layout import Layout
 
         lay = Layout.from_manifest(man).state
         qs, qds = lay["q"], lay["qdot"]
-        seen = [c.call("estimate", x[qs], x[qds], None, xp, np.float32(dt), p32)[1][0] for x, xp in zip(states, prev)]
-        host = np.array([c.control(e, r, p32) for e, r in zip(seen, refs)])
+        if measure == 3:  # each estimate from the previous one, from the recorded state before the first
+            est, host = prev[0], []
+            for x, r in zip(states, refs):
+                st, outs = c.call("estimate", x[qs], x[qds], None, est, np.float32(dt), p32)
+                if st == 0:
+                    est = outs[0]
+                    st, outs = c.call("control", est, r, p32)
+                host.append(outs[0] if st == 0 else np.zeros(man["nq"]))  # the firmware commands zero then
+            host = np.array(host)
+        else:
+            seen = [c.call("estimate", x[qs], x[qds], None, xp, np.float32(dt), p32)[1][0]
+                    for x, xp in zip(states, prev)]
+            host = np.array([c.control(e, r, p32) for e, r in zip(seen, refs)])
     else:
         host = np.array([c.control(x, r, p32) for x, r in zip(states, refs)])
     float_c = {k: v for k, v in c_files(model, "float").items() if k.endswith((".c", ".h"))}
+    float_c["CMakeLists.txt"] = render_cmake(model, "float")  # the library target the firmware links
     what = {"control": f"{spec.name}_control call", "estimate": f"{spec.name}_estimate call",
-            "loop": "loop iteration (estimate, then control)"}[args.measure]
+            "loop": "loop iteration (estimate, then control)",
+            "interrupt": "1 kHz loop iteration (SysTick_Handler: estimate, control, torque command)"}[args.measure]
     with atomic_folder(out, "--out", "firmware") as tmp:
         raw = build_and_run(spec.name, float_c, states, refs, p32, man["nq"], tmp, prev=prev, dt=dt, measure=measure)
         doc = report(spec.name, raw, host)
         doc["measured"] = what
         write_report(tmp, doc)
-    print(f"{spec.name} on a Cortex-M4F (QEMU mps2-an386): {doc['samples']} samples, "
+    print(f"{spec.name} on a Cortex-M4F (QEMU mps2-an386, built with CMake): {doc['samples']} samples, "
           f"max relative error vs the host's double {doc['max_rel_err_vs_host']:.2e}")
     print(f"  text {doc['text_bytes']} B, data {doc['data_bytes']} B, bss {doc['bss_bytes']} B, "
           f"heap {doc['heap_bytes']} B (allocation refused at build time)")
@@ -463,13 +487,25 @@ def cmd_firmware(args) -> int:
           f"{doc['max_instructions_per_control_call']} at most "
           f"(= {doc['instructions_per_control_call'] / 168:.1f} us at 168 MHz if one instruction per cycle; "
           f"internal force {model.internal_force})")
-    print(f"wrote {out}/report.json, {out}/{doc['elf']}")
+    ok_loop = True
+    if "loop" in doc:
+        lp = doc["loop"]
+        print(f"  the loop: {lp['ticks']} SysTick interrupts at {lp['rate_hz']} Hz, {lp['overruns']} overruns; "
+              f"stack of one iteration {lp['stack_bytes']} B"
+              f"{'' if lp['stack_bound_exact'] else ' (NOT a bound: ' + '; '.join(lp['stack_notes']) + ')'}: "
+              f"{lp['stack_chain_text']}; with the main thread's {lp['thread_stack_bytes']} B, "
+              f"{lp['firmware_stack_bytes']} B in all")
+        ok_loop = lp["ticks"] == doc["samples"] and lp["overruns"] == 0
+        if not ok_loop:
+            print(f"FAILED: the loop ran {lp['ticks']} iterations for {doc['samples']} samples, "
+                  f"{lp['overruns']} overran their period", file=sys.stderr)
+    print(f"wrote {out}/report.json, {out}/{doc['elf']} (CMake project {out}/src, build {out}/build)")
     if doc["nonzero_status_samples"]:
         codes = {v["code"]: k for k, v in man["status"].items()}
         seen = ", ".join(f"{codes.get(int(st), st)} ({int(st)}) at {n}" for st, n in doc["status_counts"].items())
         print(f"FAILED: {doc['nonzero_status_samples']} of {doc['samples']} samples returned a nonzero status on the "
               f"target: {seen}", file=sys.stderr)
-    return 0 if doc["exit_status"] == 0 and doc["nonzero_status_samples"] == 0 else 1
+    return 0 if doc["exit_status"] == 0 and doc["nonzero_status_samples"] == 0 and ok_loop else 1
 
 
 def shipped_specs() -> Path:
@@ -648,13 +684,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plot", default=None, metavar="DIR", help="write DIR/grasp.png (implies --along-trajectory)")
     s.set_defaults(func=cmd_analyze)
 
-    s = sub.add_parser("firmware", help="run the float controller on an emulated Cortex-M4F and measure it")
+    s = sub.add_parser("firmware", help="build the float controller with CMake for a Cortex-M4F (examples/firmware), "
+                                        "run it on QEMU and measure it")
     s.add_argument("spec", help="hand spec (YAML)")
     s.add_argument("--out", default=None, help="output folder (default: out/firmware/NAME)")
-    s.add_argument("--samples", type=int, default=120, help="states from the host simulation (default 120)")
-    s.add_argument("--measure", choices=["control", "estimate", "loop"], default="control",
-                   help="what the instruction count covers: NAME_control (default), NAME_estimate from the joint "
-                        "readings, or one loop iteration (estimate, then control)")
+    s.add_argument("--samples", type=int, default=120,
+                   help="states from the host simulation (default 120; consecutive ones with --measure interrupt)")
+    s.add_argument("--measure", choices=["control", "estimate", "loop", "interrupt"], default="control",
+                   help="what runs and what the instruction count covers: NAME_control (default), NAME_estimate "
+                        "from the joint readings, or one loop iteration (estimate, then control), each on the "
+                        "samples in a for loop (main.c); or 'interrupt': the 1 kHz control loop in SysTick's "
+                        "interrupt (loop_main.c) on --samples consecutive 1 ms samples, each estimate from the "
+                        "previous one, counting the whole handler and giving its worst stack chain")
     s.add_argument("--internal-force", choices=["none", "heuristic", "optimal"], default=None,
                    help="the internal-force mode of the controller (default: the spec's)")
     s.set_defaults(func=cmd_firmware)

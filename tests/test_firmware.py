@@ -1,6 +1,8 @@
 """The generated float controller on an emulated Cortex-M4F (issue 7): torques agree with the
 host, no heap, small stack (the worst call chain of every entry point, through newlib's libm:
-issue 10, item 8), and a measured instruction count."""
+issue 10, item 8), and a measured instruction count. Built with CMake: the example's project
+add_subdirectory()s the hand's generated CMakeLists.txt, for the Arm toolchain file; the 1 kHz
+control loop in SysTick's interrupt on the same target (issue 14, item 4)."""
 
 import json
 import os
@@ -9,13 +11,15 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from rollgen import pipeline
+from rollgen.emit.c import render_cmake
 from rollgen.runtime import firmware
 from conftest import SPECS
 
-TOOLS = ("arm-none-eabi-gcc", "qemu-system-arm")
+TOOLS = ("arm-none-eabi-gcc", "qemu-system-arm", "cmake")
 missing = [t for t in TOOLS if not shutil.which(t)]
 if missing and not os.environ.get("CI"):
     pytest.skip(f"firmware toolchain not installed ({', '.join(missing)}); .ci/run installs it",
@@ -42,12 +46,31 @@ def test_firmware_on_cortex_m4f(name, tmp_path):
     assert (out / f"{name}.elf").exists()
     nm = subprocess.run(["arm-none-eabi-nm", str(out / f"{name}.elf")], capture_output=True, text=True).stdout
     assert not any(f" {s}\n" in nm for s in ("malloc", "_sbrk", "free")), "heap functions linked"
-    # the files a user copies are the generated ones, unchanged
+    # the files a user copies are the generated ones, unchanged, built through their CMakeLists.txt
     model = pipeline.model_for(str(SPECS[name]))
     files = pipeline.c_files(model, "float")
     for fname in (f"{name}.c", f"{name}.h"):
-        assert (out / "build" / fname).read_text() == files[fname]
+        assert (out / "src" / name / fname).read_text() == files[fname]
+    assert (out / "src" / name / "CMakeLists.txt").read_text() == render_cmake(model, "float")
+    check_cmake_build(out, name, ["main.c", "startup.c", "semihost.c", f"{name}.c"])
     check_stack(name, out, rep, files[f"{name}.h"])
+
+
+def check_cmake_build(out, name, sources):
+    """DIR/build is a CMake build of DIR/src (examples/firmware + the hand's folder) for the Arm
+    toolchain file, compiling every object with the measured target and strict flags."""
+    cache = (out / "build" / "CMakeCache.txt").read_text()
+    assert "arm-none-eabi.cmake" in cache and f"HAND:STRING={name}" in cache
+    comps = json.loads((out / "build" / "compile_commands.json").read_text())
+    compiled = {os.path.basename(c["file"]): c["command"].split() for c in comps}
+    assert set(sources) <= set(compiled), sorted(compiled)
+    for src in sources:
+        args = compiled[src]
+        assert args[0].endswith("arm-none-eabi-gcc")
+        for flag in (*firmware.ARM_FLAGS, *firmware.STRICT, "-fstack-usage"):
+            assert flag in args, (src, flag)
+    lib = comps[[os.path.basename(c["file"]) for c in comps].index(f"{name}.c")]
+    assert "-fno-finite-math-only" in lib["command"]  # the generated library's own flags
 
 
 # sinf's branch for large arguments (Payne-Hanek reduction): what the worst chain goes through
@@ -56,7 +79,8 @@ LIBM_BRANCH = ["sinf", "__ieee754_rem_pio2f", "__kernel_rem_pio2f"]
 
 def check_stack(name, out, rep, header):
     """stack_bytes is the worst call chain over the entry points, not the largest frame."""
-    public = sorted(set(re.findall(rf"\bint ({name}_\w+)\(", header)))
+    # the header's prototypes (int NAME_f(...), const char *NAME_status_name(...), ...)
+    public = sorted(set(re.findall(rf"^[A-Za-z_][\w *]*?\b({name}_\w+)\(", header, re.M)))
     chains = rep["stack_chains"]
     assert sorted(chains) == public and len(public) >= 9
     assert rep["stack_bound_exact"] and rep["stack_bound_notes"] == []
@@ -69,10 +93,11 @@ def check_stack(name, out, rep, header):
         assert c["bytes"] == sum(f["frame_bytes"] for f in c["chain"])  # no tail call on these chains
         assert c["chain"][0]["frame_bytes"] == rep["stack_bytes_per_function"][entry]
     control = chains[f"{name}_control"]
-    fns = [f["function"] for f in control["chain"]]
+    # NAME_control calls its NAME_control_diag twin (the body), which calls sincos
+    fns = [f["function"] for f in control["chain"] if f["function"] != f"{name}_control_diag"]
     assert fns[:2] == [f"{name}_control", f"{name}_sincos"] and fns[2:5] == LIBM_BRANCH, fns
     assert control["bytes"] > control["chain"][0]["frame_bytes"] and rep["stack_bytes"] > largest_frame
-    assert {f["frame_from"] for f in control["chain"][2:]} == {"objdump"}
+    assert {f["frame_from"] for f in control["chain"] if not f["function"].startswith(name)} == {"objdump"}
     # the disassembly, which sizes newlib's frames, gives gcc's -fstack-usage frames on the
     # generated functions, and the same chains when it sizes every frame itself
     elf = out / "build" / f"{name}_entries.elf"
@@ -104,3 +129,73 @@ def test_firmware_sampled_loop_iteration(tmp_path):
     assert rep["max_rel_err_vs_host"] <= 1e-3 and rep["samples"] == 30
     assert rep["stack_chains"][f"{name}_estimate"]["bytes"] <= 4096
     assert rep["instructions_per_control_call"] > rep["stack_bytes"]  # counted: thousands of instructions
+
+
+def vector(elf, index):
+    """Word ``index`` of the ELF's vector table (at address 0)."""
+    dump = subprocess.run(["arm-none-eabi-objdump", "-s", "--start-address=0", "--stop-address=64", str(elf)],
+                          capture_output=True, text=True).stdout
+    words = [w for ln in dump.splitlines() if re.match(r"^ [0-9a-f]{4} ", ln) for w in ln.split()[1:5]]
+    w = words[index]
+    return int.from_bytes(bytes.fromhex(w), "little")
+
+
+def symbol(elf, name):
+    nm = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True).stdout
+    return next(int(p[0], 16) for p in (ln.split() for ln in nm.splitlines()) if len(p) == 3 and p[2] == name)
+
+
+def test_firmware_control_loop_in_systick_interrupt(tmp_path):
+    """--measure interrupt: the 1 kHz loop (SysTick_Handler: the encoders of the next sample,
+    NAME_estimate from the previous estimate, NAME_control, the torque command) on 30 consecutive
+    samples, against the same chained loop on the host (double): the handler ran once per tick,
+    torques within 1e-3, zero heap, its instructions counted and its worst stack chain given;
+    and examples/firmware builds the same loop with the commands of its README."""
+    name = "two_finger_ellipse"
+    out = tmp_path / "fw"
+    r = subprocess.run([sys.executable, "-m", "rollgen", "firmware", str(SPECS[name]), "--measure", "interrupt",
+                        "--samples", "30", "--out", str(out)], capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = json.loads((out / "report.json").read_text())
+    elf = out / f"{name}_loop.elf"
+    assert rep["elf"] == elf.name and elf.exists() and "SysTick" in rep["measured"]
+    assert rep["samples"] == 30 and rep["nonzero_status_samples"] == 0 and rep["exit_status"] == 0
+    assert rep["max_rel_err_vs_host"] <= 1e-3
+    check_cmake_build(out, name, ["loop_main.c", "startup.c", "semihost.c", f"{name}.c"])
+    # the handler ran from the timer: it is SysTick's vector, called by nothing, once per tick
+    lp = rep["loop"]
+    assert vector(elf, 15) == symbol(elf, "SysTick_Handler") | 1
+    assert lp["ticks"] == rep["samples"] and lp["overruns"] == 0 and lp["rate_hz"] == 1000
+    # instructions of the whole handler, per iteration: the estimate's and the control law's
+    assert lp["instructions_per_iteration"] == rep["instructions_per_control_call"] > 5000
+    assert lp["max_instructions_per_iteration"] >= lp["instructions_per_iteration"]
+    # the worst stack of one iteration: the handler's frame + its worst callee's chain (the
+    # entry point's, as the entries ELF gives it) + the exception frame with the FP context
+    chain = lp["stack_chain"]
+    assert chain[0]["function"] == "SysTick_Handler" and lp["stack_bound_exact"]
+    callee = chain[1]["function"]
+    assert callee in (f"{name}_estimate", f"{name}_control")
+    assert lp["handler_stack_bytes"] == sum(c["frame_bytes"] for c in chain)
+    assert lp["handler_stack_bytes"] == chain[0]["frame_bytes"] + rep["stack_chains"][callee]["bytes"]
+    assert lp["exception_frame_bytes"] == 104 and lp["stack_bytes"] == lp["handler_stack_bytes"] + 104
+    assert lp["firmware_stack_bytes"] == lp["stack_bytes"] + lp["thread_stack_bytes"] <= 16 * 1024
+    assert rep["heap_bytes"] == 0
+    nm = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True).stdout
+    assert not any(f" {s}\n" in nm for s in firmware.HEAP_SYMBOLS), "heap functions linked"
+    # the example folder itself, built as its README says, around the hand and samples rollgen wrote
+    fw = firmware.firmware_dir()
+    build = tmp_path / "user-build"
+    cmake = ["cmake", "-S", str(fw), "-B", str(build), f"-DCMAKE_TOOLCHAIN_FILE={fw / 'arm-none-eabi.cmake'}",
+             f"-DHAND={name}", f"-DHAND_DIR={out / 'src' / name}", f"-DSAMPLES_DIR={out / 'src'}"]
+    for cmd in (cmake, ["cmake", "--build", str(build), "--target", f"{name}_loop"]):
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        assert r.returncode == 0, r.stdout + r.stderr
+    assert firmware._sections(build / elf.name) == firmware._sections(elf)  # the same firmware
+
+
+def test_missing_cmake_is_a_clear_error(tmp_path, monkeypatch):
+    which = shutil.which
+    monkeypatch.setattr(firmware.shutil, "which", lambda n: None if n == "cmake" else which(n))
+    with pytest.raises(firmware.ToolchainError, match="cmake not found.*apt-get install cmake"):
+        firmware.build_and_run("leaky", {"leaky.h": "", "leaky.c": ""}, np.zeros((1, 4)), np.zeros((1, 9)),
+                               np.zeros(1), 2, tmp_path / "fw")

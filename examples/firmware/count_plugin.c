@@ -1,10 +1,12 @@
 /*
  * QEMU TCG plugin (host-built) that counts the guest instructions executed between two marker
  * functions: counting starts when the instruction at `begin=ADDR` executes and stops at
- * `end=ADDR`. Writes "regions instructions instructions-of-the-last-region most-in-one-region" to `out=FILE` when
+ * `end=ADDR`; neither marker instruction is counted, unless `count_begin=1` (begin is then the
+ * first instruction of what is measured, e.g. an interrupt handler's entry, and is counted).
+ * Writes "regions instructions instructions-of-the-last-region most-in-one-region" to `out=FILE` when
  * QEMU exits. Used by
- * `rollgen firmware` to count the instructions of each NAME_control call exactly (QEMU models no
- * cycles). Debian's QEMU supports plugins but ships no header, so the few API entry points used
+ * `rollgen firmware` to count the instructions of each NAME_control call, or of each SysTick
+ * interrupt of the control loop, exactly (QEMU models no cycles). Debian's QEMU supports plugins but ships no header, so the few API entry points used
  * are declared here (QEMU plugin API version 1, QEMU 7.x).
  */
 #include <inttypes.h>
@@ -38,7 +40,7 @@ uint64_t qemu_plugin_insn_vaddr(const struct qemu_plugin_insn *insn);
 __attribute__((visibility("default"))) int qemu_plugin_version = 1;
 
 static uint64_t begin_addr, end_addr, count, regions, region_start, last_region, max_region;
-static int counting;
+static int counting, count_begin;
 static const char *out_path = "count.txt";
 
 static void on_begin(unsigned int vcpu, void *u) { (void)vcpu; (void)u; counting = 1; ++regions; region_start = count; }
@@ -61,8 +63,9 @@ static void on_translate(qemu_plugin_id_t id, struct qemu_plugin_tb *tb)
         uint64_t a = qemu_plugin_insn_vaddr(insn);
         if (a == begin_addr) qemu_plugin_register_vcpu_insn_exec_cb(insn, on_begin, QEMU_PLUGIN_CB_NO_REGS, NULL);
         else if (a == end_addr) qemu_plugin_register_vcpu_insn_exec_cb(insn, on_end, QEMU_PLUGIN_CB_NO_REGS, NULL);
-        /* the marker instructions themselves are not counted */
-        if (a != begin_addr && a != end_addr)
+        /* the marker instructions themselves are not counted (begin is, with count_begin=1: its
+         * callback runs after on_begin's, in the order they were registered) */
+        if ((a != begin_addr || count_begin) && a != end_addr)
             qemu_plugin_register_vcpu_insn_exec_cb(insn, on_insn, QEMU_PLUGIN_CB_NO_REGS, NULL);
     }
 }
@@ -87,6 +90,7 @@ __attribute__((visibility("default"))) int qemu_plugin_install(qemu_plugin_id_t 
         if (strncmp(argv[i], "begin=", 6) == 0) begin_addr = strtoull(argv[i] + 6, NULL, 0);
         else if (strncmp(argv[i], "end=", 4) == 0) end_addr = strtoull(argv[i] + 4, NULL, 0);
         else if (strncmp(argv[i], "out=", 4) == 0) out_path = argv[i] + 4;
+        else if (strncmp(argv[i], "count_begin=", 12) == 0) count_begin = atoi(argv[i] + 12);
     }
     if (!begin_addr || !end_addr) return -1;
     qemu_plugin_register_vcpu_tb_trans_cb(id, on_translate);

@@ -5,6 +5,8 @@
 #include "three_finger_ball.h"
 
 #include <math.h>
+#include <stdbool.h>
+#include <stddef.h>
 
 #if !defined(THREE_FINGER_BALL_BUILD_ID) || (THREE_FINGER_BALL_BUILD_ID != 0xDB496888UL)
 #error "three_finger_ball.h is not the header of this three_finger_ball.c (another spec, rollgen version, real type or internal-force mode): regenerate both with rollgen generate"
@@ -41,34 +43,115 @@ static void three_finger_ball_sincos(three_finger_ball_real x, three_finger_ball
     }
     {
         /* x 2/pi + 65536 + 1/2 > 0 for |x| <= 100000.0: truncation rounds to nearest */
-        const long n = (long)(x * 0.6366197723675814 + 65536.5) - 65536L;
+        const three_finger_ball_real shifted = (x * 0.6366197723675814) + 65536.5;
+        const long n = (long)shifted - 65536L;
         const three_finger_ball_real k = (three_finger_ball_real)n;
-        const three_finger_ball_real r = ((x - k * 1.5707963276654482) - k * -8.705515692000731e-10) - k * -3.50343439808993e-19;
+        const three_finger_ball_real r = ((x - (k * 1.5707963276654482)) - (k * (-8.705515692000731e-10))) - (k * (-3.50343439808993e-19));
         const three_finger_ball_real z = r * r;
-        const three_finger_ball_real sr = r + r * z * (((-0.1666666666666663 + z * 0.008333333333321907) + (z * z) * (-0.00019841269829452244 + z * 2.755731358095979e-06)) + ((z * z) * (z * z)) * (-2.505074222357712e-08 + z * 1.5895943103357368e-10));
-        const three_finger_ball_real cr = 1.0 - 0.5 * z + z * z * (((0.04166666666666659 + z * -0.0013888888888872505) + (z * z) * (2.480158728855358e-05 + z * -2.755731410296429e-07)) + ((z * z) * (z * z)) * (2.0875691483269687e-09 + z * -1.1358093609276402e-11));
+        const three_finger_ball_real sr = r + ((r * z) * ((((-0.1666666666666663) + (z * 0.008333333333321907)) + ((z * z) * ((-0.00019841269829452244) + (z * 2.755731358095979e-06)))) + (((z * z) * (z * z)) * ((-2.505074222357712e-08) + (z * 1.5895943103357368e-10)))));
+        const three_finger_ball_real cr = (1.0 - (0.5 * z)) + ((z * z) * (((0.04166666666666659 + (z * (-0.0013888888888872505))) + ((z * z) * (2.480158728855358e-05 + (z * (-2.755731410296429e-07))))) + (((z * z) * (z * z)) * (2.0875691483269687e-09 + (z * (-1.1358093609276402e-11))))));
         const unsigned long q = (unsigned long)n & 3UL;
-        *s = q == 0 ? sr : q == 1 ? cr : q == 2 ? -sr : -cr;
-        *c = q == 0 ? cr : q == 1 ? -sr : q == 2 ? -cr : sr;
+        if (q == 0UL) {
+            *s = sr;
+            *c = cr;
+        } else if (q == 1UL) {
+            *s = cr;
+            *c = -sr;
+        } else if (q == 2UL) {
+            *s = -sr;
+            *c = -cr;
+        } else {
+            *s = -cr;
+            *c = sr;
+        }
     }
 }
 
 /* fmax of two values without a libm call; like fmax, a NaN loses to a number. */
 static three_finger_ball_real three_finger_ball_fmax(three_finger_ball_real a, three_finger_ball_real b)
 {
-    return (a > b || isnan(b)) ? a : b;
+    return ((a > b) || (isnan(b) != 0)) ? a : b;
 }
 
 /* fmin of two values without a libm call; like fmin, a NaN loses to a number. */
 static three_finger_ball_real three_finger_ball_fmin(three_finger_ball_real a, three_finger_ball_real b)
 {
-    return (a < b || isnan(b)) ? a : b;
+    return ((a < b) || (isnan(b) != 0)) ? a : b;
 }
 
 /* Non-finite checks use probes: the sum of (v * 0) over the values is 0 when all are finite and
  * NaN otherwise; not (v - v), which reassociation cancels. They need NaN to be honoured (see the
  * #error above); under reassociation a probe may be regrouped to (a + b + ...) * 0, which can only
  * add a false alarm for finite values whose sum overflows. */
+
+/* The status, and what failed (when the caller asked: diag not NULL). */
+static int three_finger_ball_report(three_finger_ball_diagnosis *diag, int status, int finger, const char *check)
+{
+    if (diag != NULL) {
+        diag->status = status;
+        diag->finger = finger;
+        diag->check = check;
+    }
+    return status;
+}
+#ifdef THREE_FINGER_BALL_MAX_TORQUE
+
+/* The finger each joint belongs to (state order): the torque limit names it. */
+static const int three_finger_ball_joint_finger[THREE_FINGER_BALL_NQ] = { 0, 0, 0, 1, 1, 1, 2, 2, 2 };
+#endif
+
+/* The name of a status code (e.g. "SINGULAR_JBAR"); "UNKNOWN" for a value no function returns. */
+const char *three_finger_ball_status_name(int status)
+{
+    const char *out = "UNKNOWN";
+    switch (status) {
+    case THREE_FINGER_BALL_OK:
+        out = "OK";
+        break;
+    case THREE_FINGER_BALL_ERR_NONFINITE_INPUT:
+        out = "NONFINITE_INPUT";
+        break;
+    case THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT:
+        out = "NONFINITE_OUTPUT";
+        break;
+    case THREE_FINGER_BALL_ERR_SINGULAR_JBAR:
+        out = "SINGULAR_JBAR";
+        break;
+    case THREE_FINGER_BALL_ERR_SINGULAR_GRASP:
+        out = "SINGULAR_GRASP";
+        break;
+    case THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING:
+        out = "DEGENERATE_ROLLING";
+        break;
+    case THREE_FINGER_BALL_ERR_SINGULAR_DYNAMICS:
+        out = "SINGULAR_DYNAMICS";
+        break;
+    case THREE_FINGER_BALL_ERR_INFEASIBLE_INTERNAL_FORCE:
+        out = "INFEASIBLE_INTERNAL_FORCE";
+        break;
+    case THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR:
+        out = "ILL_CONDITIONED_JBAR";
+        break;
+    case THREE_FINGER_BALL_ERR_TORQUE_LIMIT:
+        out = "TORQUE_LIMIT";
+        break;
+    case THREE_FINGER_BALL_ERR_DEGENERATE_CHART:
+        out = "DEGENERATE_CHART";
+        break;
+    case THREE_FINGER_BALL_ERR_INACCURATE_INTERNAL_FORCE:
+        out = "INACCURATE_INTERNAL_FORCE";
+        break;
+    case THREE_FINGER_BALL_ERR_EMPTY_FRICTION_CONE:
+        out = "EMPTY_FRICTION_CONE";
+        break;
+    case THREE_FINGER_BALL_ERR_ESTIMATE_NOT_CONVERGED:
+        out = "ESTIMATE_NOT_CONVERGED";
+        break;
+    default:
+        break;
+    }
+    return out;
+}
 
 /* three_finger_ball_control: Computed-torque control law with internal force (ERRATA E8): joint torques that give the object v_dot = a and omega_dot = alpha.
  *   e_p = p_d - p, e_v = v_d - v, e_w = omega_d - omega, e_R = (R_d R^T - R R_d^T)^vee / 2
@@ -80,10 +163,17 @@ static three_finger_ball_real three_finger_ball_fmin(three_finger_ball_real a, t
  */
 int three_finger_ball_control(const three_finger_ball_real *state, const three_finger_ball_real *ref, const three_finger_ball_real *params, three_finger_ball_real *tau)
 {
+    return three_finger_ball_control_diag(state, ref, params, tau, NULL);
+}
+
+/* three_finger_ball_control_diag: three_finger_ball_control, and what failed in *diag (when not NULL). */
+int three_finger_ball_control_diag(const three_finger_ball_real *state, const three_finger_ball_real *ref, const three_finger_ball_real *params, three_finger_ball_real *tau, three_finger_ball_diagnosis *diag)
+{
     int status = THREE_FINGER_BALL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_ball_real input_probe = ((((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + ((((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (ref[0] * 0.0))) + (((ref[1] * 0.0) + (ref[2] * 0.0)) + ((ref[3] * 0.0) + (ref[4] * 0.0))))) + (((((ref[5] * 0.0) + (ref[6] * 0.0)) + ((ref[7] * 0.0) + (ref[8] * 0.0))) + (((ref[9] * 0.0) + (ref[10] * 0.0)) + ((ref[11] * 0.0) + (ref[12] * 0.0)))) + ((((ref[13] * 0.0) + (ref[14] * 0.0)) + ((ref[15] * 0.0) + (ref[16] * 0.0))) + (((ref[17] * 0.0) + (ref[18] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))))))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0)));
     if (!THREE_FINGER_BALL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_INPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_ball_real x = state[0];
     const three_finger_ball_real y = state[1];
@@ -300,20 +390,20 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
     const three_finger_ball_real adjfro_Jbar_f0 = sqrt((cof_Jbar_f0_0_0*cof_Jbar_f0_0_0) + (cof_Jbar_f0_0_1*cof_Jbar_f0_0_1) + (cof_Jbar_f0_0_2*cof_Jbar_f0_0_2) + (cof_Jbar_f0_1_0*cof_Jbar_f0_1_0) + (cof_Jbar_f0_1_1*cof_Jbar_f0_1_1) + (cof_Jbar_f0_1_2*cof_Jbar_f0_1_2) + (cof_Jbar_f0_2_0*cof_Jbar_f0_2_0) + (cof_Jbar_f0_2_1*cof_Jbar_f0_2_1) + (cof_Jbar_f0_2_2*cof_Jbar_f0_2_2));
     const three_finger_ball_real fro2_Jbar_f0 = (Jbar_f0_0_0*Jbar_f0_0_0) + (Jbar_f0_0_1*Jbar_f0_0_1) + (Jbar_f0_0_2*Jbar_f0_0_2) + (Jbar_f0_1_0*Jbar_f0_1_0) + (Jbar_f0_1_1*Jbar_f0_1_1) + (Jbar_f0_1_2*Jbar_f0_1_2) + (Jbar_f0_2_1*Jbar_f0_2_1) + (Jbar_f0_2_2*Jbar_f0_2_2);
     if (!(fabs(adjfro_Jbar_f0) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.28867513459481287*fro2_Jbar_f0))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) (adjugate) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 0, "det(J-bar_f0) (adjugate)");
     }
 #ifdef THREE_FINGER_BALL_MAX_COND_JBAR
     if (!(fabs(adjfro_Jbar_f0) > THREE_FINGER_BALL_GUARD_TOL_COND * (0.28867513459481287*fro2_Jbar_f0))) {
-        return THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above THREE_FINGER_BALL_MAX_COND_JBAR */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR, 0, "cond of J-bar above THREE_FINGER_BALL_MAX_COND_JBAR");
     }
 #endif
     const three_finger_ball_real fro_Jbar_f0 = sqrt(fro2_Jbar_f0);
     if (!(fabs(det_Jbar_f0) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.5*adjfro_Jbar_f0*fro_Jbar_f0))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 0, "det(J-bar_f0)");
     }
 #ifdef THREE_FINGER_BALL_MAX_COND_JBAR
     if (!(fabs(det_Jbar_f0) > THREE_FINGER_BALL_GUARD_TOL_COND * (0.5*adjfro_Jbar_f0*fro_Jbar_f0))) {
-        return THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above THREE_FINGER_BALL_MAX_COND_JBAR */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR, 0, "cond of J-bar above THREE_FINGER_BALL_MAX_COND_JBAR");
     }
 #endif
     const three_finger_ball_real idet_Jbar_f0 = (1.0/det_Jbar_f0);
@@ -366,7 +456,7 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
     /* closed-form inverse: det(T_o^T T_f) at contact f0, one reciprocal */
     const three_finger_ball_real det_ToTf_f0 = (ToTf_f0_0_0*ToTf_f0_1_1) - (ToTf_f0_0_1*ToTf_f0_1_0);
     if (!(fabs(det_ToTf_f0) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(ToTf_f0_0_0*ToTf_f0_0_0)) + (0.5*(ToTf_f0_0_1*ToTf_f0_0_1)) + (0.5*(ToTf_f0_1_0*ToTf_f0_1_0)) + (0.5*(ToTf_f0_1_1*ToTf_f0_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_CHART; /* det(T_o^T T_f) at contact f0 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, 0, "det(T_o^T T_f) at contact f0");
     }
     const three_finger_ball_real idet_ToTf_f0 = (1.0/det_ToTf_f0);
     const three_finger_ball_real inv_ToTf_f0_0_0 = ToTf_f0_1_1*idet_ToTf_f0;
@@ -398,11 +488,11 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
     const three_finger_ball_real Kroll_f0_1_1 = IIf_f0_1_1 + IIo_f0_1_1;
     const three_finger_ball_real det_Kroll_f0 = (Kroll_f0_0_0*Kroll_f0_1_1) - (Kroll_f0_0_1*Kroll_f0_1_0);
     if (!((det_Kroll_f0) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(IIf_f0_0_0*IIf_f0_0_0)) + (0.5*(IIf_f0_0_1*IIf_f0_0_1)) + (0.5*(IIf_f0_1_0*IIf_f0_1_0)) + (0.5*(IIf_f0_1_1*IIf_f0_1_1)) + (0.5*(IIo_f0_0_0*IIo_f0_0_0)) + (0.5*(IIo_f0_0_1*IIo_f0_0_1)) + (0.5*(IIo_f0_1_0*IIo_f0_1_0)) + (0.5*(IIo_f0_1_1*IIo_f0_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f0 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 0, "det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f0");
     }
     const three_finger_ball_real tr_Kroll_f0 = Kroll_f0_0_0 + Kroll_f0_1_1;
     if (!((tr_Kroll_f0) > THREE_FINGER_BALL_GUARD_TOL * (fabs(IIf_f0_0_0 + IIf_f0_1_1) + fabs(IIo_f0_0_0 + IIo_f0_1_1)))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* trace of the rolling matrix > 0 at contact f0 (relative curvature positive) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 0, "trace of the rolling matrix > 0 at contact f0 (relative curvature positive)");
     }
     const three_finger_ball_real idet_Kroll_f0 = (1.0/det_Kroll_f0);
     const three_finger_ball_real inv_Kroll_f0_0_0 = Kroll_f0_1_1*idet_Kroll_f0;
@@ -612,20 +702,20 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
     const three_finger_ball_real adjfro_Jbar_f1 = sqrt((cof_Jbar_f1_0_0*cof_Jbar_f1_0_0) + (cof_Jbar_f1_0_1*cof_Jbar_f1_0_1) + (cof_Jbar_f1_0_2*cof_Jbar_f1_0_2) + (cof_Jbar_f1_1_0*cof_Jbar_f1_1_0) + (cof_Jbar_f1_1_1*cof_Jbar_f1_1_1) + (cof_Jbar_f1_1_2*cof_Jbar_f1_1_2) + (cof_Jbar_f1_2_0*cof_Jbar_f1_2_0) + (cof_Jbar_f1_2_1*cof_Jbar_f1_2_1) + (cof_Jbar_f1_2_2*cof_Jbar_f1_2_2));
     const three_finger_ball_real fro2_Jbar_f1 = (Jbar_f1_0_0*Jbar_f1_0_0) + (Jbar_f1_0_1*Jbar_f1_0_1) + (Jbar_f1_0_2*Jbar_f1_0_2) + (Jbar_f1_1_0*Jbar_f1_1_0) + (Jbar_f1_1_1*Jbar_f1_1_1) + (Jbar_f1_1_2*Jbar_f1_1_2) + (Jbar_f1_2_1*Jbar_f1_2_1) + (Jbar_f1_2_2*Jbar_f1_2_2);
     if (!(fabs(adjfro_Jbar_f1) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.28867513459481287*fro2_Jbar_f1))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f1) (adjugate) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 1, "det(J-bar_f1) (adjugate)");
     }
 #ifdef THREE_FINGER_BALL_MAX_COND_JBAR
     if (!(fabs(adjfro_Jbar_f1) > THREE_FINGER_BALL_GUARD_TOL_COND * (0.28867513459481287*fro2_Jbar_f1))) {
-        return THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above THREE_FINGER_BALL_MAX_COND_JBAR */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR, 1, "cond of J-bar above THREE_FINGER_BALL_MAX_COND_JBAR");
     }
 #endif
     const three_finger_ball_real fro_Jbar_f1 = sqrt(fro2_Jbar_f1);
     if (!(fabs(det_Jbar_f1) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.5*adjfro_Jbar_f1*fro_Jbar_f1))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f1) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 1, "det(J-bar_f1)");
     }
 #ifdef THREE_FINGER_BALL_MAX_COND_JBAR
     if (!(fabs(det_Jbar_f1) > THREE_FINGER_BALL_GUARD_TOL_COND * (0.5*adjfro_Jbar_f1*fro_Jbar_f1))) {
-        return THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above THREE_FINGER_BALL_MAX_COND_JBAR */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR, 1, "cond of J-bar above THREE_FINGER_BALL_MAX_COND_JBAR");
     }
 #endif
     const three_finger_ball_real idet_Jbar_f1 = (1.0/det_Jbar_f1);
@@ -678,7 +768,7 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
     /* closed-form inverse: det(T_o^T T_f) at contact f1, one reciprocal */
     const three_finger_ball_real det_ToTf_f1 = (ToTf_f1_0_0*ToTf_f1_1_1) - (ToTf_f1_0_1*ToTf_f1_1_0);
     if (!(fabs(det_ToTf_f1) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(ToTf_f1_0_0*ToTf_f1_0_0)) + (0.5*(ToTf_f1_0_1*ToTf_f1_0_1)) + (0.5*(ToTf_f1_1_0*ToTf_f1_1_0)) + (0.5*(ToTf_f1_1_1*ToTf_f1_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_CHART; /* det(T_o^T T_f) at contact f1 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, 1, "det(T_o^T T_f) at contact f1");
     }
     const three_finger_ball_real idet_ToTf_f1 = (1.0/det_ToTf_f1);
     const three_finger_ball_real inv_ToTf_f1_0_0 = ToTf_f1_1_1*idet_ToTf_f1;
@@ -710,11 +800,11 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
     const three_finger_ball_real Kroll_f1_1_1 = IIf_f1_1_1 + IIo_f1_1_1;
     const three_finger_ball_real det_Kroll_f1 = (Kroll_f1_0_0*Kroll_f1_1_1) - (Kroll_f1_0_1*Kroll_f1_1_0);
     if (!((det_Kroll_f1) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(IIf_f1_0_0*IIf_f1_0_0)) + (0.5*(IIf_f1_0_1*IIf_f1_0_1)) + (0.5*(IIf_f1_1_0*IIf_f1_1_0)) + (0.5*(IIf_f1_1_1*IIf_f1_1_1)) + (0.5*(IIo_f1_0_0*IIo_f1_0_0)) + (0.5*(IIo_f1_0_1*IIo_f1_0_1)) + (0.5*(IIo_f1_1_0*IIo_f1_1_0)) + (0.5*(IIo_f1_1_1*IIo_f1_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f1 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 1, "det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f1");
     }
     const three_finger_ball_real tr_Kroll_f1 = Kroll_f1_0_0 + Kroll_f1_1_1;
     if (!((tr_Kroll_f1) > THREE_FINGER_BALL_GUARD_TOL * (fabs(IIf_f1_0_0 + IIf_f1_1_1) + fabs(IIo_f1_0_0 + IIo_f1_1_1)))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* trace of the rolling matrix > 0 at contact f1 (relative curvature positive) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 1, "trace of the rolling matrix > 0 at contact f1 (relative curvature positive)");
     }
     const three_finger_ball_real idet_Kroll_f1 = (1.0/det_Kroll_f1);
     const three_finger_ball_real inv_Kroll_f1_0_0 = Kroll_f1_1_1*idet_Kroll_f1;
@@ -920,20 +1010,20 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
     const three_finger_ball_real adjfro_Jbar_f2 = sqrt((cof_Jbar_f2_0_0*cof_Jbar_f2_0_0) + (cof_Jbar_f2_0_1*cof_Jbar_f2_0_1) + (cof_Jbar_f2_0_2*cof_Jbar_f2_0_2) + (cof_Jbar_f2_1_0*cof_Jbar_f2_1_0) + (cof_Jbar_f2_1_1*cof_Jbar_f2_1_1) + (cof_Jbar_f2_1_2*cof_Jbar_f2_1_2) + (cof_Jbar_f2_2_0*cof_Jbar_f2_2_0) + (cof_Jbar_f2_2_1*cof_Jbar_f2_2_1) + (cof_Jbar_f2_2_2*cof_Jbar_f2_2_2));
     const three_finger_ball_real fro2_Jbar_f2 = (Jbar_f2_0_0*Jbar_f2_0_0) + (Jbar_f2_0_1*Jbar_f2_0_1) + (Jbar_f2_0_2*Jbar_f2_0_2) + (Jbar_f2_1_0*Jbar_f2_1_0) + (Jbar_f2_1_1*Jbar_f2_1_1) + (Jbar_f2_1_2*Jbar_f2_1_2) + (Jbar_f2_2_1*Jbar_f2_2_1) + (Jbar_f2_2_2*Jbar_f2_2_2);
     if (!(fabs(adjfro_Jbar_f2) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.28867513459481287*fro2_Jbar_f2))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f2) (adjugate) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 2, "det(J-bar_f2) (adjugate)");
     }
 #ifdef THREE_FINGER_BALL_MAX_COND_JBAR
     if (!(fabs(adjfro_Jbar_f2) > THREE_FINGER_BALL_GUARD_TOL_COND * (0.28867513459481287*fro2_Jbar_f2))) {
-        return THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above THREE_FINGER_BALL_MAX_COND_JBAR */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR, 2, "cond of J-bar above THREE_FINGER_BALL_MAX_COND_JBAR");
     }
 #endif
     const three_finger_ball_real fro_Jbar_f2 = sqrt(fro2_Jbar_f2);
     if (!(fabs(det_Jbar_f2) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.5*adjfro_Jbar_f2*fro_Jbar_f2))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f2) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 2, "det(J-bar_f2)");
     }
 #ifdef THREE_FINGER_BALL_MAX_COND_JBAR
     if (!(fabs(det_Jbar_f2) > THREE_FINGER_BALL_GUARD_TOL_COND * (0.5*adjfro_Jbar_f2*fro_Jbar_f2))) {
-        return THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above THREE_FINGER_BALL_MAX_COND_JBAR */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR, 2, "cond of J-bar above THREE_FINGER_BALL_MAX_COND_JBAR");
     }
 #endif
     const three_finger_ball_real idet_Jbar_f2 = (1.0/det_Jbar_f2);
@@ -986,7 +1076,7 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
     /* closed-form inverse: det(T_o^T T_f) at contact f2, one reciprocal */
     const three_finger_ball_real det_ToTf_f2 = (ToTf_f2_0_0*ToTf_f2_1_1) - (ToTf_f2_0_1*ToTf_f2_1_0);
     if (!(fabs(det_ToTf_f2) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(ToTf_f2_0_0*ToTf_f2_0_0)) + (0.5*(ToTf_f2_0_1*ToTf_f2_0_1)) + (0.5*(ToTf_f2_1_0*ToTf_f2_1_0)) + (0.5*(ToTf_f2_1_1*ToTf_f2_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_CHART; /* det(T_o^T T_f) at contact f2 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, 2, "det(T_o^T T_f) at contact f2");
     }
     const three_finger_ball_real idet_ToTf_f2 = (1.0/det_ToTf_f2);
     const three_finger_ball_real inv_ToTf_f2_0_0 = ToTf_f2_1_1*idet_ToTf_f2;
@@ -1018,11 +1108,11 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
     const three_finger_ball_real Kroll_f2_1_1 = IIf_f2_1_1 + IIo_f2_1_1;
     const three_finger_ball_real det_Kroll_f2 = (Kroll_f2_0_0*Kroll_f2_1_1) - (Kroll_f2_0_1*Kroll_f2_1_0);
     if (!((det_Kroll_f2) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(IIf_f2_0_0*IIf_f2_0_0)) + (0.5*(IIf_f2_0_1*IIf_f2_0_1)) + (0.5*(IIf_f2_1_0*IIf_f2_1_0)) + (0.5*(IIf_f2_1_1*IIf_f2_1_1)) + (0.5*(IIo_f2_0_0*IIo_f2_0_0)) + (0.5*(IIo_f2_0_1*IIo_f2_0_1)) + (0.5*(IIo_f2_1_0*IIo_f2_1_0)) + (0.5*(IIo_f2_1_1*IIo_f2_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f2 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 2, "det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f2");
     }
     const three_finger_ball_real tr_Kroll_f2 = Kroll_f2_0_0 + Kroll_f2_1_1;
     if (!((tr_Kroll_f2) > THREE_FINGER_BALL_GUARD_TOL * (fabs(IIf_f2_0_0 + IIf_f2_1_1) + fabs(IIo_f2_0_0 + IIo_f2_1_1)))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* trace of the rolling matrix > 0 at contact f2 (relative curvature positive) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 2, "trace of the rolling matrix > 0 at contact f2 (relative curvature positive)");
     }
     const three_finger_ball_real idet_Kroll_f2 = (1.0/det_Kroll_f2);
     const three_finger_ball_real inv_Kroll_f2_0_0 = Kroll_f2_1_1*idet_Kroll_f2;
@@ -1136,7 +1226,7 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
     const three_finger_ball_real cof_GGt_Sc_2_2 = (GGt_Sc_0_0*GGt_Sc_1_1) - (GGt_Sc_0_1*GGt_Sc_0_1);
     const three_finger_ball_real det_GGt_Sc = (GGt_Sc_0_0*cof_GGt_Sc_0_0) + (GGt_Sc_0_1*cof_GGt_Sc_0_1) + (GGt_Sc_0_2*cof_GGt_Sc_0_2);
     if (!(fabs(det_GGt_Sc) > THREE_FINGER_BALL_GUARD_TOL * (GGt_Sc_0_0*GGt_Sc_1_1*GGt_Sc_2_2))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_GRASP; /* det(G G^T): Schur complement */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_GRASP, -1, "det(G G^T): Schur complement");
     }
     const three_finger_ball_real idet_GGt_Sc = (1.0/det_GGt_Sc);
     const three_finger_ball_real inv_GGt_Sc_0_0 = cof_GGt_Sc_0_0*idet_GGt_Sc;
@@ -1147,7 +1237,7 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
     const three_finger_ball_real inv_GGt_Sc_2_2 = cof_GGt_Sc_2_2*idet_GGt_Sc;
     const three_finger_ball_real det_GGt = 27.0*det_GGt_Sc;
     if (!(fabs(det_GGt) > THREE_FINGER_BALL_GUARD_TOL * (27.0*GGt_3_3*GGt_4_4*GGt_5_5))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_GRASP; /* det(G G^T) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_GRASP, -1, "det(G G^T)");
     }
     /* b = Gdot^T X - Jbardot qdot (CHS 4.9), by contact-point accelerations */
     const three_finger_ball_real rdot_o_0_0 = (T_o_f0_0_0*xidot_o_f0_0) + (T_o_f0_0_1*xidot_o_f0_1) - (ro_f0_1*wz) + (ro_f0_2*wy);
@@ -1324,14 +1414,15 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
     tau_v[8] = tau_cmd_8;
     const three_finger_ball_real output_probe = (((((tau_v[0] * 0.0) + (tau_v[1] * 0.0)) + ((tau_v[2] * 0.0) + (tau_v[3] * 0.0))) + (((tau_v[4] * 0.0) + (tau_v[5] * 0.0)) + ((tau_v[6] * 0.0) + (tau_v[7] * 0.0)))) + (tau_v[8] * 0.0));
     if (!THREE_FINGER_BALL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
 #ifdef THREE_FINGER_BALL_MAX_TORQUE
     {
         int i;
         for (i = 0; i < THREE_FINGER_BALL_NQ; ++i) {
             if (!(fabs(tau_v[i]) <= (three_finger_ball_real)(THREE_FINGER_BALL_MAX_TORQUE))) {
-                return THREE_FINGER_BALL_ERR_TORQUE_LIMIT; /* nothing written: the caller keeps its safe torques */
+                /* nothing written: the caller keeps its safe torques */
+                return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_TORQUE_LIMIT, three_finger_ball_joint_finger[i], "|tau| above THREE_FINGER_BALL_MAX_TORQUE");
             }
         }
     }
@@ -1342,7 +1433,7 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
             tau[i] = tau_v[i];
         }
     }
-    return status;
+    return three_finger_ball_report(diag, status, -1, check);
 }
 
 /* three_finger_ball_forward_dynamics: Plant dynamics under the rolling constraints: accelerations and contact forces for given joint torques.
@@ -1353,10 +1444,17 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
  */
 int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, const three_finger_ball_real *tau, const three_finger_ball_real *params, three_finger_ball_real *acc, three_finger_ball_real *fc)
 {
+    return three_finger_ball_forward_dynamics_diag(state, tau, params, acc, fc, NULL);
+}
+
+/* three_finger_ball_forward_dynamics_diag: three_finger_ball_forward_dynamics, and what failed in *diag (when not NULL). */
+int three_finger_ball_forward_dynamics_diag(const three_finger_ball_real *state, const three_finger_ball_real *tau, const three_finger_ball_real *params, three_finger_ball_real *acc, three_finger_ball_real *fc, three_finger_ball_diagnosis *diag)
+{
     int status = THREE_FINGER_BALL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_ball_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + ((((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (tau[0] * 0.0))) + (((tau[1] * 0.0) + (tau[2] * 0.0)) + ((tau[3] * 0.0) + (tau[4] * 0.0))))) + (((((tau[5] * 0.0) + (tau[6] * 0.0)) + ((tau[7] * 0.0) + (tau[8] * 0.0))) + (((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0)))) + (params[4] * 0.0))));
     if (!THREE_FINGER_BALL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_INPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_ball_real qw = state[3];
     const three_finger_ball_real qx = state[4];
@@ -1554,11 +1652,11 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
     const three_finger_ball_real adjfro_Jbar_f0 = sqrt((cof_Jbar_f0_0_0*cof_Jbar_f0_0_0) + (cof_Jbar_f0_0_1*cof_Jbar_f0_0_1) + (cof_Jbar_f0_0_2*cof_Jbar_f0_0_2) + (cof_Jbar_f0_1_0*cof_Jbar_f0_1_0) + (cof_Jbar_f0_1_1*cof_Jbar_f0_1_1) + (cof_Jbar_f0_1_2*cof_Jbar_f0_1_2) + (cof_Jbar_f0_2_0*cof_Jbar_f0_2_0) + (cof_Jbar_f0_2_1*cof_Jbar_f0_2_1) + (cof_Jbar_f0_2_2*cof_Jbar_f0_2_2));
     const three_finger_ball_real fro2_Jbar_f0 = (Jbar_f0_0_0*Jbar_f0_0_0) + (Jbar_f0_0_1*Jbar_f0_0_1) + (Jbar_f0_0_2*Jbar_f0_0_2) + (Jbar_f0_1_0*Jbar_f0_1_0) + (Jbar_f0_1_1*Jbar_f0_1_1) + (Jbar_f0_1_2*Jbar_f0_1_2) + (Jbar_f0_2_1*Jbar_f0_2_1) + (Jbar_f0_2_2*Jbar_f0_2_2);
     if (!(fabs(adjfro_Jbar_f0) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.28867513459481287*fro2_Jbar_f0))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) (adjugate) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 0, "det(J-bar_f0) (adjugate)");
     }
     const three_finger_ball_real fro_Jbar_f0 = sqrt(fro2_Jbar_f0);
     if (!(fabs(det_Jbar_f0) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.5*adjfro_Jbar_f0*fro_Jbar_f0))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 0, "det(J-bar_f0)");
     }
     const three_finger_ball_real idet_Jbar_f0 = (1.0/det_Jbar_f0);
     const three_finger_ball_real inv_Jbar_f0_0_0 = cof_Jbar_f0_0_0*idet_Jbar_f0;
@@ -1610,7 +1708,7 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
     /* closed-form inverse: det(T_o^T T_f) at contact f0, one reciprocal */
     const three_finger_ball_real det_ToTf_f0 = (ToTf_f0_0_0*ToTf_f0_1_1) - (ToTf_f0_0_1*ToTf_f0_1_0);
     if (!(fabs(det_ToTf_f0) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(ToTf_f0_0_0*ToTf_f0_0_0)) + (0.5*(ToTf_f0_0_1*ToTf_f0_0_1)) + (0.5*(ToTf_f0_1_0*ToTf_f0_1_0)) + (0.5*(ToTf_f0_1_1*ToTf_f0_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_CHART; /* det(T_o^T T_f) at contact f0 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, 0, "det(T_o^T T_f) at contact f0");
     }
     const three_finger_ball_real idet_ToTf_f0 = (1.0/det_ToTf_f0);
     const three_finger_ball_real inv_ToTf_f0_0_0 = ToTf_f0_1_1*idet_ToTf_f0;
@@ -1642,11 +1740,11 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
     const three_finger_ball_real Kroll_f0_1_1 = IIf_f0_1_1 + IIo_f0_1_1;
     const three_finger_ball_real det_Kroll_f0 = (Kroll_f0_0_0*Kroll_f0_1_1) - (Kroll_f0_0_1*Kroll_f0_1_0);
     if (!((det_Kroll_f0) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(IIf_f0_0_0*IIf_f0_0_0)) + (0.5*(IIf_f0_0_1*IIf_f0_0_1)) + (0.5*(IIf_f0_1_0*IIf_f0_1_0)) + (0.5*(IIf_f0_1_1*IIf_f0_1_1)) + (0.5*(IIo_f0_0_0*IIo_f0_0_0)) + (0.5*(IIo_f0_0_1*IIo_f0_0_1)) + (0.5*(IIo_f0_1_0*IIo_f0_1_0)) + (0.5*(IIo_f0_1_1*IIo_f0_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f0 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 0, "det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f0");
     }
     const three_finger_ball_real tr_Kroll_f0 = Kroll_f0_0_0 + Kroll_f0_1_1;
     if (!((tr_Kroll_f0) > THREE_FINGER_BALL_GUARD_TOL * (fabs(IIf_f0_0_0 + IIf_f0_1_1) + fabs(IIo_f0_0_0 + IIo_f0_1_1)))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* trace of the rolling matrix > 0 at contact f0 (relative curvature positive) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 0, "trace of the rolling matrix > 0 at contact f0 (relative curvature positive)");
     }
     const three_finger_ball_real idet_Kroll_f0 = (1.0/det_Kroll_f0);
     const three_finger_ball_real inv_Kroll_f0_0_0 = Kroll_f0_1_1*idet_Kroll_f0;
@@ -1852,11 +1950,11 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
     const three_finger_ball_real adjfro_Jbar_f1 = sqrt((cof_Jbar_f1_0_0*cof_Jbar_f1_0_0) + (cof_Jbar_f1_0_1*cof_Jbar_f1_0_1) + (cof_Jbar_f1_0_2*cof_Jbar_f1_0_2) + (cof_Jbar_f1_1_0*cof_Jbar_f1_1_0) + (cof_Jbar_f1_1_1*cof_Jbar_f1_1_1) + (cof_Jbar_f1_1_2*cof_Jbar_f1_1_2) + (cof_Jbar_f1_2_0*cof_Jbar_f1_2_0) + (cof_Jbar_f1_2_1*cof_Jbar_f1_2_1) + (cof_Jbar_f1_2_2*cof_Jbar_f1_2_2));
     const three_finger_ball_real fro2_Jbar_f1 = (Jbar_f1_0_0*Jbar_f1_0_0) + (Jbar_f1_0_1*Jbar_f1_0_1) + (Jbar_f1_0_2*Jbar_f1_0_2) + (Jbar_f1_1_0*Jbar_f1_1_0) + (Jbar_f1_1_1*Jbar_f1_1_1) + (Jbar_f1_1_2*Jbar_f1_1_2) + (Jbar_f1_2_1*Jbar_f1_2_1) + (Jbar_f1_2_2*Jbar_f1_2_2);
     if (!(fabs(adjfro_Jbar_f1) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.28867513459481287*fro2_Jbar_f1))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f1) (adjugate) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 1, "det(J-bar_f1) (adjugate)");
     }
     const three_finger_ball_real fro_Jbar_f1 = sqrt(fro2_Jbar_f1);
     if (!(fabs(det_Jbar_f1) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.5*adjfro_Jbar_f1*fro_Jbar_f1))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f1) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 1, "det(J-bar_f1)");
     }
     const three_finger_ball_real idet_Jbar_f1 = (1.0/det_Jbar_f1);
     const three_finger_ball_real inv_Jbar_f1_0_0 = cof_Jbar_f1_0_0*idet_Jbar_f1;
@@ -1908,7 +2006,7 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
     /* closed-form inverse: det(T_o^T T_f) at contact f1, one reciprocal */
     const three_finger_ball_real det_ToTf_f1 = (ToTf_f1_0_0*ToTf_f1_1_1) - (ToTf_f1_0_1*ToTf_f1_1_0);
     if (!(fabs(det_ToTf_f1) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(ToTf_f1_0_0*ToTf_f1_0_0)) + (0.5*(ToTf_f1_0_1*ToTf_f1_0_1)) + (0.5*(ToTf_f1_1_0*ToTf_f1_1_0)) + (0.5*(ToTf_f1_1_1*ToTf_f1_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_CHART; /* det(T_o^T T_f) at contact f1 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, 1, "det(T_o^T T_f) at contact f1");
     }
     const three_finger_ball_real idet_ToTf_f1 = (1.0/det_ToTf_f1);
     const three_finger_ball_real inv_ToTf_f1_0_0 = ToTf_f1_1_1*idet_ToTf_f1;
@@ -1940,11 +2038,11 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
     const three_finger_ball_real Kroll_f1_1_1 = IIf_f1_1_1 + IIo_f1_1_1;
     const three_finger_ball_real det_Kroll_f1 = (Kroll_f1_0_0*Kroll_f1_1_1) - (Kroll_f1_0_1*Kroll_f1_1_0);
     if (!((det_Kroll_f1) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(IIf_f1_0_0*IIf_f1_0_0)) + (0.5*(IIf_f1_0_1*IIf_f1_0_1)) + (0.5*(IIf_f1_1_0*IIf_f1_1_0)) + (0.5*(IIf_f1_1_1*IIf_f1_1_1)) + (0.5*(IIo_f1_0_0*IIo_f1_0_0)) + (0.5*(IIo_f1_0_1*IIo_f1_0_1)) + (0.5*(IIo_f1_1_0*IIo_f1_1_0)) + (0.5*(IIo_f1_1_1*IIo_f1_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f1 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 1, "det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f1");
     }
     const three_finger_ball_real tr_Kroll_f1 = Kroll_f1_0_0 + Kroll_f1_1_1;
     if (!((tr_Kroll_f1) > THREE_FINGER_BALL_GUARD_TOL * (fabs(IIf_f1_0_0 + IIf_f1_1_1) + fabs(IIo_f1_0_0 + IIo_f1_1_1)))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* trace of the rolling matrix > 0 at contact f1 (relative curvature positive) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 1, "trace of the rolling matrix > 0 at contact f1 (relative curvature positive)");
     }
     const three_finger_ball_real idet_Kroll_f1 = (1.0/det_Kroll_f1);
     const three_finger_ball_real inv_Kroll_f1_0_0 = Kroll_f1_1_1*idet_Kroll_f1;
@@ -2146,11 +2244,11 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
     const three_finger_ball_real adjfro_Jbar_f2 = sqrt((cof_Jbar_f2_0_0*cof_Jbar_f2_0_0) + (cof_Jbar_f2_0_1*cof_Jbar_f2_0_1) + (cof_Jbar_f2_0_2*cof_Jbar_f2_0_2) + (cof_Jbar_f2_1_0*cof_Jbar_f2_1_0) + (cof_Jbar_f2_1_1*cof_Jbar_f2_1_1) + (cof_Jbar_f2_1_2*cof_Jbar_f2_1_2) + (cof_Jbar_f2_2_0*cof_Jbar_f2_2_0) + (cof_Jbar_f2_2_1*cof_Jbar_f2_2_1) + (cof_Jbar_f2_2_2*cof_Jbar_f2_2_2));
     const three_finger_ball_real fro2_Jbar_f2 = (Jbar_f2_0_0*Jbar_f2_0_0) + (Jbar_f2_0_1*Jbar_f2_0_1) + (Jbar_f2_0_2*Jbar_f2_0_2) + (Jbar_f2_1_0*Jbar_f2_1_0) + (Jbar_f2_1_1*Jbar_f2_1_1) + (Jbar_f2_1_2*Jbar_f2_1_2) + (Jbar_f2_2_1*Jbar_f2_2_1) + (Jbar_f2_2_2*Jbar_f2_2_2);
     if (!(fabs(adjfro_Jbar_f2) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.28867513459481287*fro2_Jbar_f2))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f2) (adjugate) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 2, "det(J-bar_f2) (adjugate)");
     }
     const three_finger_ball_real fro_Jbar_f2 = sqrt(fro2_Jbar_f2);
     if (!(fabs(det_Jbar_f2) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.5*adjfro_Jbar_f2*fro_Jbar_f2))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f2) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 2, "det(J-bar_f2)");
     }
     const three_finger_ball_real idet_Jbar_f2 = (1.0/det_Jbar_f2);
     const three_finger_ball_real inv_Jbar_f2_0_0 = cof_Jbar_f2_0_0*idet_Jbar_f2;
@@ -2202,7 +2300,7 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
     /* closed-form inverse: det(T_o^T T_f) at contact f2, one reciprocal */
     const three_finger_ball_real det_ToTf_f2 = (ToTf_f2_0_0*ToTf_f2_1_1) - (ToTf_f2_0_1*ToTf_f2_1_0);
     if (!(fabs(det_ToTf_f2) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(ToTf_f2_0_0*ToTf_f2_0_0)) + (0.5*(ToTf_f2_0_1*ToTf_f2_0_1)) + (0.5*(ToTf_f2_1_0*ToTf_f2_1_0)) + (0.5*(ToTf_f2_1_1*ToTf_f2_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_CHART; /* det(T_o^T T_f) at contact f2 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, 2, "det(T_o^T T_f) at contact f2");
     }
     const three_finger_ball_real idet_ToTf_f2 = (1.0/det_ToTf_f2);
     const three_finger_ball_real inv_ToTf_f2_0_0 = ToTf_f2_1_1*idet_ToTf_f2;
@@ -2234,11 +2332,11 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
     const three_finger_ball_real Kroll_f2_1_1 = IIf_f2_1_1 + IIo_f2_1_1;
     const three_finger_ball_real det_Kroll_f2 = (Kroll_f2_0_0*Kroll_f2_1_1) - (Kroll_f2_0_1*Kroll_f2_1_0);
     if (!((det_Kroll_f2) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(IIf_f2_0_0*IIf_f2_0_0)) + (0.5*(IIf_f2_0_1*IIf_f2_0_1)) + (0.5*(IIf_f2_1_0*IIf_f2_1_0)) + (0.5*(IIf_f2_1_1*IIf_f2_1_1)) + (0.5*(IIo_f2_0_0*IIo_f2_0_0)) + (0.5*(IIo_f2_0_1*IIo_f2_0_1)) + (0.5*(IIo_f2_1_0*IIo_f2_1_0)) + (0.5*(IIo_f2_1_1*IIo_f2_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f2 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 2, "det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f2");
     }
     const three_finger_ball_real tr_Kroll_f2 = Kroll_f2_0_0 + Kroll_f2_1_1;
     if (!((tr_Kroll_f2) > THREE_FINGER_BALL_GUARD_TOL * (fabs(IIf_f2_0_0 + IIf_f2_1_1) + fabs(IIo_f2_0_0 + IIo_f2_1_1)))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* trace of the rolling matrix > 0 at contact f2 (relative curvature positive) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 2, "trace of the rolling matrix > 0 at contact f2 (relative curvature positive)");
     }
     const three_finger_ball_real idet_Kroll_f2 = (1.0/det_Kroll_f2);
     const three_finger_ball_real inv_Kroll_f2_0_0 = Kroll_f2_1_1*idet_Kroll_f2;
@@ -2479,7 +2577,7 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
     const three_finger_ball_real cof_Aeff_A_2_2 = (Aeff_0_0*Aeff_1_1) - (Aeff_0_1*Aeff_0_1);
     const three_finger_ball_real det_Aeff_A = (Aeff_0_0*cof_Aeff_A_0_0) + (Aeff_0_1*cof_Aeff_A_0_1) + (Aeff_0_2*cof_Aeff_A_0_2);
     if (!(fabs(det_Aeff_A) > THREE_FINGER_BALL_GUARD_TOL * (Aeff_0_0*Aeff_1_1*Aeff_2_2))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_DYNAMICS; /* det(M_o + G Mc G^T): upper left 3x3 block */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_DYNAMICS, -1, "det(M_o + G Mc G^T): upper left 3x3 block");
     }
     const three_finger_ball_real idet_Aeff_A = (1.0/det_Aeff_A);
     const three_finger_ball_real inv_Aeff_A_0_0 = cof_Aeff_A_0_0*idet_Aeff_A;
@@ -2511,7 +2609,7 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
     const three_finger_ball_real cof_Aeff_Sc_2_2 = (Aeff_Sc_0_0*Aeff_Sc_1_1) - (Aeff_Sc_0_1*Aeff_Sc_0_1);
     const three_finger_ball_real det_Aeff_Sc = (Aeff_Sc_0_0*cof_Aeff_Sc_0_0) + (Aeff_Sc_0_1*cof_Aeff_Sc_0_1) + (Aeff_Sc_0_2*cof_Aeff_Sc_0_2);
     if (!(fabs(det_Aeff_Sc) > THREE_FINGER_BALL_GUARD_TOL * (Aeff_Sc_0_0*Aeff_Sc_1_1*Aeff_Sc_2_2))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_DYNAMICS; /* det(M_o + G Mc G^T): Schur complement */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_DYNAMICS, -1, "det(M_o + G Mc G^T): Schur complement");
     }
     const three_finger_ball_real idet_Aeff_Sc = (1.0/det_Aeff_Sc);
     const three_finger_ball_real inv_Aeff_Sc_0_0 = cof_Aeff_Sc_0_0*idet_Aeff_Sc;
@@ -2522,7 +2620,7 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
     const three_finger_ball_real inv_Aeff_Sc_2_2 = cof_Aeff_Sc_2_2*idet_Aeff_Sc;
     const three_finger_ball_real det_Aeff = det_Aeff_A*det_Aeff_Sc;
     if (!(fabs(det_Aeff) > THREE_FINGER_BALL_GUARD_TOL * (Aeff_0_0*Aeff_1_1*Aeff_2_2*Aeff_3_3*Aeff_4_4*Aeff_5_5))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_DYNAMICS; /* det(M_o + G Mc G^T) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_DYNAMICS, -1, "det(M_o + G Mc G^T)");
     }
     /* solve with the 6x6 Aeff (block back-substitution) */
     const three_finger_ball_real Xdd_z_0 = (inv_Aeff_A_0_0*rhs_dyn_0) + (inv_Aeff_A_0_1*rhs_dyn_1) + (inv_Aeff_A_0_2*rhs_dyn_2);
@@ -2602,7 +2700,7 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
     fc_v[8] = fc_plant_8;
     const three_finger_ball_real output_probe = ((((((acc_v[0] * 0.0) + (acc_v[1] * 0.0)) + ((acc_v[2] * 0.0) + (acc_v[3] * 0.0))) + (((acc_v[4] * 0.0) + (acc_v[5] * 0.0)) + ((acc_v[6] * 0.0) + (acc_v[7] * 0.0)))) + ((((acc_v[8] * 0.0) + (acc_v[9] * 0.0)) + ((acc_v[10] * 0.0) + (acc_v[11] * 0.0))) + (((acc_v[12] * 0.0) + (acc_v[13] * 0.0)) + ((acc_v[14] * 0.0) + (fc_v[0] * 0.0))))) + ((((fc_v[1] * 0.0) + (fc_v[2] * 0.0)) + ((fc_v[3] * 0.0) + (fc_v[4] * 0.0))) + (((fc_v[5] * 0.0) + (fc_v[6] * 0.0)) + ((fc_v[7] * 0.0) + (fc_v[8] * 0.0)))));
     if (!THREE_FINGER_BALL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -2616,7 +2714,7 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
             fc[i] = fc_v[i];
         }
     }
-    return status;
+    return three_finger_ball_report(diag, status, -1, check);
 }
 
 /* three_finger_ball_contact_rates: Rates of the contact parameters under rolling (ERRATA E7).
@@ -2625,10 +2723,17 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
  */
 int three_finger_ball_contact_rates(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *xi_dot)
 {
+    return three_finger_ball_contact_rates_diag(state, params, xi_dot, NULL);
+}
+
+/* three_finger_ball_contact_rates_diag: three_finger_ball_contact_rates, and what failed in *diag (when not NULL). */
+int three_finger_ball_contact_rates_diag(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *xi_dot, three_finger_ball_diagnosis *diag)
+{
     int status = THREE_FINGER_BALL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_ball_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + (((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
     if (!THREE_FINGER_BALL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_INPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_ball_real qw = state[3];
     const three_finger_ball_real qx = state[4];
@@ -2793,7 +2898,7 @@ int three_finger_ball_contact_rates(const three_finger_ball_real *state, const t
     /* closed-form inverse: det(T_o^T T_f) at contact f0, one reciprocal */
     const three_finger_ball_real det_ToTf_f0 = (ToTf_f0_0_0*ToTf_f0_1_1) - (ToTf_f0_0_1*ToTf_f0_1_0);
     if (!(fabs(det_ToTf_f0) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(ToTf_f0_0_0*ToTf_f0_0_0)) + (0.5*(ToTf_f0_0_1*ToTf_f0_0_1)) + (0.5*(ToTf_f0_1_0*ToTf_f0_1_0)) + (0.5*(ToTf_f0_1_1*ToTf_f0_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_CHART; /* det(T_o^T T_f) at contact f0 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, 0, "det(T_o^T T_f) at contact f0");
     }
     const three_finger_ball_real idet_ToTf_f0 = (1.0/det_ToTf_f0);
     const three_finger_ball_real inv_ToTf_f0_0_0 = ToTf_f0_1_1*idet_ToTf_f0;
@@ -2825,11 +2930,11 @@ int three_finger_ball_contact_rates(const three_finger_ball_real *state, const t
     const three_finger_ball_real Kroll_f0_1_1 = IIf_f0_1_1 + IIo_f0_1_1;
     const three_finger_ball_real det_Kroll_f0 = (Kroll_f0_0_0*Kroll_f0_1_1) - (Kroll_f0_0_1*Kroll_f0_1_0);
     if (!((det_Kroll_f0) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(IIf_f0_0_0*IIf_f0_0_0)) + (0.5*(IIf_f0_0_1*IIf_f0_0_1)) + (0.5*(IIf_f0_1_0*IIf_f0_1_0)) + (0.5*(IIf_f0_1_1*IIf_f0_1_1)) + (0.5*(IIo_f0_0_0*IIo_f0_0_0)) + (0.5*(IIo_f0_0_1*IIo_f0_0_1)) + (0.5*(IIo_f0_1_0*IIo_f0_1_0)) + (0.5*(IIo_f0_1_1*IIo_f0_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f0 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 0, "det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f0");
     }
     const three_finger_ball_real tr_Kroll_f0 = Kroll_f0_0_0 + Kroll_f0_1_1;
     if (!((tr_Kroll_f0) > THREE_FINGER_BALL_GUARD_TOL * (fabs(IIf_f0_0_0 + IIf_f0_1_1) + fabs(IIo_f0_0_0 + IIo_f0_1_1)))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* trace of the rolling matrix > 0 at contact f0 (relative curvature positive) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 0, "trace of the rolling matrix > 0 at contact f0 (relative curvature positive)");
     }
     const three_finger_ball_real idet_Kroll_f0 = (1.0/det_Kroll_f0);
     const three_finger_ball_real inv_Kroll_f0_0_0 = Kroll_f0_1_1*idet_Kroll_f0;
@@ -2957,7 +3062,7 @@ int three_finger_ball_contact_rates(const three_finger_ball_real *state, const t
     /* closed-form inverse: det(T_o^T T_f) at contact f1, one reciprocal */
     const three_finger_ball_real det_ToTf_f1 = (ToTf_f1_0_0*ToTf_f1_1_1) - (ToTf_f1_0_1*ToTf_f1_1_0);
     if (!(fabs(det_ToTf_f1) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(ToTf_f1_0_0*ToTf_f1_0_0)) + (0.5*(ToTf_f1_0_1*ToTf_f1_0_1)) + (0.5*(ToTf_f1_1_0*ToTf_f1_1_0)) + (0.5*(ToTf_f1_1_1*ToTf_f1_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_CHART; /* det(T_o^T T_f) at contact f1 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, 1, "det(T_o^T T_f) at contact f1");
     }
     const three_finger_ball_real idet_ToTf_f1 = (1.0/det_ToTf_f1);
     const three_finger_ball_real inv_ToTf_f1_0_0 = ToTf_f1_1_1*idet_ToTf_f1;
@@ -2989,11 +3094,11 @@ int three_finger_ball_contact_rates(const three_finger_ball_real *state, const t
     const three_finger_ball_real Kroll_f1_1_1 = IIf_f1_1_1 + IIo_f1_1_1;
     const three_finger_ball_real det_Kroll_f1 = (Kroll_f1_0_0*Kroll_f1_1_1) - (Kroll_f1_0_1*Kroll_f1_1_0);
     if (!((det_Kroll_f1) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(IIf_f1_0_0*IIf_f1_0_0)) + (0.5*(IIf_f1_0_1*IIf_f1_0_1)) + (0.5*(IIf_f1_1_0*IIf_f1_1_0)) + (0.5*(IIf_f1_1_1*IIf_f1_1_1)) + (0.5*(IIo_f1_0_0*IIo_f1_0_0)) + (0.5*(IIo_f1_0_1*IIo_f1_0_1)) + (0.5*(IIo_f1_1_0*IIo_f1_1_0)) + (0.5*(IIo_f1_1_1*IIo_f1_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f1 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 1, "det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f1");
     }
     const three_finger_ball_real tr_Kroll_f1 = Kroll_f1_0_0 + Kroll_f1_1_1;
     if (!((tr_Kroll_f1) > THREE_FINGER_BALL_GUARD_TOL * (fabs(IIf_f1_0_0 + IIf_f1_1_1) + fabs(IIo_f1_0_0 + IIo_f1_1_1)))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* trace of the rolling matrix > 0 at contact f1 (relative curvature positive) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 1, "trace of the rolling matrix > 0 at contact f1 (relative curvature positive)");
     }
     const three_finger_ball_real idet_Kroll_f1 = (1.0/det_Kroll_f1);
     const three_finger_ball_real inv_Kroll_f1_0_0 = Kroll_f1_1_1*idet_Kroll_f1;
@@ -3116,7 +3221,7 @@ int three_finger_ball_contact_rates(const three_finger_ball_real *state, const t
     /* closed-form inverse: det(T_o^T T_f) at contact f2, one reciprocal */
     const three_finger_ball_real det_ToTf_f2 = (ToTf_f2_0_0*ToTf_f2_1_1) - (ToTf_f2_0_1*ToTf_f2_1_0);
     if (!(fabs(det_ToTf_f2) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(ToTf_f2_0_0*ToTf_f2_0_0)) + (0.5*(ToTf_f2_0_1*ToTf_f2_0_1)) + (0.5*(ToTf_f2_1_0*ToTf_f2_1_0)) + (0.5*(ToTf_f2_1_1*ToTf_f2_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_CHART; /* det(T_o^T T_f) at contact f2 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, 2, "det(T_o^T T_f) at contact f2");
     }
     const three_finger_ball_real idet_ToTf_f2 = (1.0/det_ToTf_f2);
     const three_finger_ball_real inv_ToTf_f2_0_0 = ToTf_f2_1_1*idet_ToTf_f2;
@@ -3148,11 +3253,11 @@ int three_finger_ball_contact_rates(const three_finger_ball_real *state, const t
     const three_finger_ball_real Kroll_f2_1_1 = IIf_f2_1_1 + IIo_f2_1_1;
     const three_finger_ball_real det_Kroll_f2 = (Kroll_f2_0_0*Kroll_f2_1_1) - (Kroll_f2_0_1*Kroll_f2_1_0);
     if (!((det_Kroll_f2) > THREE_FINGER_BALL_GUARD_TOL * ((0.5*(IIf_f2_0_0*IIf_f2_0_0)) + (0.5*(IIf_f2_0_1*IIf_f2_0_1)) + (0.5*(IIf_f2_1_0*IIf_f2_1_0)) + (0.5*(IIf_f2_1_1*IIf_f2_1_1)) + (0.5*(IIo_f2_0_0*IIo_f2_0_0)) + (0.5*(IIo_f2_0_1*IIo_f2_0_1)) + (0.5*(IIo_f2_1_0*IIo_f2_1_0)) + (0.5*(IIo_f2_1_1*IIo_f2_1_1))))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f2 */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 2, "det of the rolling matrix T_o^T (N_o + N_f A) > 0 at contact f2");
     }
     const three_finger_ball_real tr_Kroll_f2 = Kroll_f2_0_0 + Kroll_f2_1_1;
     if (!((tr_Kroll_f2) > THREE_FINGER_BALL_GUARD_TOL * (fabs(IIf_f2_0_0 + IIf_f2_1_1) + fabs(IIo_f2_0_0 + IIo_f2_1_1)))) {
-        return THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING; /* trace of the rolling matrix > 0 at contact f2 (relative curvature positive) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, 2, "trace of the rolling matrix > 0 at contact f2 (relative curvature positive)");
     }
     const three_finger_ball_real idet_Kroll_f2 = (1.0/det_Kroll_f2);
     const three_finger_ball_real inv_Kroll_f2_0_0 = Kroll_f2_1_1*idet_Kroll_f2;
@@ -3186,7 +3291,7 @@ int three_finger_ball_contact_rates(const three_finger_ball_real *state, const t
     xi_dot_v[11] = xidot_f_f2_1;
     const three_finger_ball_real output_probe = (((((xi_dot_v[0] * 0.0) + (xi_dot_v[1] * 0.0)) + ((xi_dot_v[2] * 0.0) + (xi_dot_v[3] * 0.0))) + (((xi_dot_v[4] * 0.0) + (xi_dot_v[5] * 0.0)) + ((xi_dot_v[6] * 0.0) + (xi_dot_v[7] * 0.0)))) + (((xi_dot_v[8] * 0.0) + (xi_dot_v[9] * 0.0)) + ((xi_dot_v[10] * 0.0) + (xi_dot_v[11] * 0.0))));
     if (!THREE_FINGER_BALL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -3194,7 +3299,7 @@ int three_finger_ball_contact_rates(const three_finger_ball_real *state, const t
             xi_dot[i] = xi_dot_v[i];
         }
     }
-    return status;
+    return three_finger_ball_report(diag, status, -1, check);
 }
 
 /* three_finger_ball_grasp_map: The grasp map G (6 x 3NC, row-major: force rows, then moment rows about the centre).
@@ -3202,10 +3307,17 @@ int three_finger_ball_contact_rates(const three_finger_ball_real *state, const t
  */
 int three_finger_ball_grasp_map(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *G)
 {
+    return three_finger_ball_grasp_map_diag(state, params, G, NULL);
+}
+
+/* three_finger_ball_grasp_map_diag: three_finger_ball_grasp_map, and what failed in *diag (when not NULL). */
+int three_finger_ball_grasp_map_diag(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *G, three_finger_ball_diagnosis *diag)
+{
     int status = THREE_FINGER_BALL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_ball_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + (((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
     if (!THREE_FINGER_BALL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_INPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_ball_real qw = state[3];
     const three_finger_ball_real qx = state[4];
@@ -3345,7 +3457,7 @@ int three_finger_ball_grasp_map(const three_finger_ball_real *state, const three
     G_v[53] = 0.0;
     const three_finger_ball_real output_probe = (((((((G_v[0] * 0.0) + (G_v[1] * 0.0)) + ((G_v[2] * 0.0) + (G_v[3] * 0.0))) + (((G_v[4] * 0.0) + (G_v[5] * 0.0)) + ((G_v[6] * 0.0) + (G_v[7] * 0.0)))) + ((((G_v[8] * 0.0) + (G_v[9] * 0.0)) + ((G_v[10] * 0.0) + (G_v[11] * 0.0))) + (((G_v[12] * 0.0) + (G_v[13] * 0.0)) + ((G_v[14] * 0.0) + (G_v[15] * 0.0))))) + (((((G_v[16] * 0.0) + (G_v[17] * 0.0)) + ((G_v[18] * 0.0) + (G_v[19] * 0.0))) + (((G_v[20] * 0.0) + (G_v[21] * 0.0)) + ((G_v[22] * 0.0) + (G_v[23] * 0.0)))) + ((((G_v[24] * 0.0) + (G_v[25] * 0.0)) + ((G_v[26] * 0.0) + (G_v[27] * 0.0))) + (((G_v[28] * 0.0) + (G_v[29] * 0.0)) + ((G_v[30] * 0.0) + (G_v[31] * 0.0)))))) + ((((((G_v[32] * 0.0) + (G_v[33] * 0.0)) + ((G_v[34] * 0.0) + (G_v[35] * 0.0))) + (((G_v[36] * 0.0) + (G_v[37] * 0.0)) + ((G_v[38] * 0.0) + (G_v[39] * 0.0)))) + ((((G_v[40] * 0.0) + (G_v[41] * 0.0)) + ((G_v[42] * 0.0) + (G_v[43] * 0.0))) + (((G_v[44] * 0.0) + (G_v[45] * 0.0)) + ((G_v[46] * 0.0) + (G_v[47] * 0.0))))) + ((((G_v[48] * 0.0) + (G_v[49] * 0.0)) + ((G_v[50] * 0.0) + (G_v[51] * 0.0))) + ((G_v[52] * 0.0) + (G_v[53] * 0.0)))));
     if (!THREE_FINGER_BALL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -3353,7 +3465,7 @@ int three_finger_ball_grasp_map(const three_finger_ball_real *state, const three
             G[i] = G_v[i];
         }
     }
-    return status;
+    return three_finger_ball_report(diag, status, -1, check);
 }
 
 /* three_finger_ball_hand_jacobian: The hand Jacobian J-bar (3NC x NQ, row-major, block diagonal).
@@ -3361,10 +3473,17 @@ int three_finger_ball_grasp_map(const three_finger_ball_real *state, const three
  */
 int three_finger_ball_hand_jacobian(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *Jbar)
 {
+    return three_finger_ball_hand_jacobian_diag(state, params, Jbar, NULL);
+}
+
+/* three_finger_ball_hand_jacobian_diag: three_finger_ball_hand_jacobian, and what failed in *diag (when not NULL). */
+int three_finger_ball_hand_jacobian_diag(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *Jbar, three_finger_ball_diagnosis *diag)
+{
     int status = THREE_FINGER_BALL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_ball_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + (((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
     if (!THREE_FINGER_BALL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_INPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_ball_real q_f0_1 = state[13];
     const three_finger_ball_real q_f0_2 = state[14];
@@ -3671,7 +3790,7 @@ int three_finger_ball_hand_jacobian(const three_finger_ball_real *state, const t
     Jbar_v[80] = Jbar_f2_2_2;
     const three_finger_ball_real output_probe = ((((((((Jbar_v[0] * 0.0) + (Jbar_v[1] * 0.0)) + ((Jbar_v[2] * 0.0) + (Jbar_v[3] * 0.0))) + (((Jbar_v[4] * 0.0) + (Jbar_v[5] * 0.0)) + ((Jbar_v[6] * 0.0) + (Jbar_v[7] * 0.0)))) + ((((Jbar_v[8] * 0.0) + (Jbar_v[9] * 0.0)) + ((Jbar_v[10] * 0.0) + (Jbar_v[11] * 0.0))) + (((Jbar_v[12] * 0.0) + (Jbar_v[13] * 0.0)) + ((Jbar_v[14] * 0.0) + (Jbar_v[15] * 0.0))))) + (((((Jbar_v[16] * 0.0) + (Jbar_v[17] * 0.0)) + ((Jbar_v[18] * 0.0) + (Jbar_v[19] * 0.0))) + (((Jbar_v[20] * 0.0) + (Jbar_v[21] * 0.0)) + ((Jbar_v[22] * 0.0) + (Jbar_v[23] * 0.0)))) + ((((Jbar_v[24] * 0.0) + (Jbar_v[25] * 0.0)) + ((Jbar_v[26] * 0.0) + (Jbar_v[27] * 0.0))) + (((Jbar_v[28] * 0.0) + (Jbar_v[29] * 0.0)) + ((Jbar_v[30] * 0.0) + (Jbar_v[31] * 0.0)))))) + ((((((Jbar_v[32] * 0.0) + (Jbar_v[33] * 0.0)) + ((Jbar_v[34] * 0.0) + (Jbar_v[35] * 0.0))) + (((Jbar_v[36] * 0.0) + (Jbar_v[37] * 0.0)) + ((Jbar_v[38] * 0.0) + (Jbar_v[39] * 0.0)))) + ((((Jbar_v[40] * 0.0) + (Jbar_v[41] * 0.0)) + ((Jbar_v[42] * 0.0) + (Jbar_v[43] * 0.0))) + (((Jbar_v[44] * 0.0) + (Jbar_v[45] * 0.0)) + ((Jbar_v[46] * 0.0) + (Jbar_v[47] * 0.0))))) + (((((Jbar_v[48] * 0.0) + (Jbar_v[49] * 0.0)) + ((Jbar_v[50] * 0.0) + (Jbar_v[51] * 0.0))) + (((Jbar_v[52] * 0.0) + (Jbar_v[53] * 0.0)) + ((Jbar_v[54] * 0.0) + (Jbar_v[55] * 0.0)))) + ((((Jbar_v[56] * 0.0) + (Jbar_v[57] * 0.0)) + ((Jbar_v[58] * 0.0) + (Jbar_v[59] * 0.0))) + (((Jbar_v[60] * 0.0) + (Jbar_v[61] * 0.0)) + ((Jbar_v[62] * 0.0) + (Jbar_v[63] * 0.0))))))) + ((((((Jbar_v[64] * 0.0) + (Jbar_v[65] * 0.0)) + ((Jbar_v[66] * 0.0) + (Jbar_v[67] * 0.0))) + (((Jbar_v[68] * 0.0) + (Jbar_v[69] * 0.0)) + ((Jbar_v[70] * 0.0) + (Jbar_v[71] * 0.0)))) + ((((Jbar_v[72] * 0.0) + (Jbar_v[73] * 0.0)) + ((Jbar_v[74] * 0.0) + (Jbar_v[75] * 0.0))) + (((Jbar_v[76] * 0.0) + (Jbar_v[77] * 0.0)) + ((Jbar_v[78] * 0.0) + (Jbar_v[79] * 0.0))))) + (Jbar_v[80] * 0.0)));
     if (!THREE_FINGER_BALL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -3679,7 +3798,7 @@ int three_finger_ball_hand_jacobian(const three_finger_ball_real *state, const t
             Jbar[i] = Jbar_v[i];
         }
     }
-    return status;
+    return three_finger_ball_report(diag, status, -1, check);
 }
 
 /* three_finger_ball_reference: The desired object motion at time t: pose, velocities and accelerations.
@@ -3689,10 +3808,17 @@ int three_finger_ball_hand_jacobian(const three_finger_ball_real *state, const t
  */
 int three_finger_ball_reference(three_finger_ball_real t, const three_finger_ball_real *params, three_finger_ball_real *ref)
 {
+    return three_finger_ball_reference_diag(t, params, ref, NULL);
+}
+
+/* three_finger_ball_reference_diag: three_finger_ball_reference, and what failed in *diag (when not NULL). */
+int three_finger_ball_reference_diag(three_finger_ball_real t, const three_finger_ball_real *params, three_finger_ball_real *ref, three_finger_ball_diagnosis *diag)
+{
     int status = THREE_FINGER_BALL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_ball_real input_probe = ((((t * 0.0) + (params[0] * 0.0)) + ((params[1] * 0.0) + (params[2] * 0.0))) + ((params[3] * 0.0) + (params[4] * 0.0)));
     if (!THREE_FINGER_BALL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_INPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     three_finger_ball_real w0;
     three_finger_ball_real w2;
@@ -3769,7 +3895,7 @@ int three_finger_ball_reference(three_finger_ball_real t, const three_finger_bal
     ref_v[18] = ref_18;
     const three_finger_ball_real output_probe = ((((((ref_v[0] * 0.0) + (ref_v[1] * 0.0)) + ((ref_v[2] * 0.0) + (ref_v[3] * 0.0))) + (((ref_v[4] * 0.0) + (ref_v[5] * 0.0)) + ((ref_v[6] * 0.0) + (ref_v[7] * 0.0)))) + ((((ref_v[8] * 0.0) + (ref_v[9] * 0.0)) + ((ref_v[10] * 0.0) + (ref_v[11] * 0.0))) + (((ref_v[12] * 0.0) + (ref_v[13] * 0.0)) + ((ref_v[14] * 0.0) + (ref_v[15] * 0.0))))) + (((ref_v[16] * 0.0) + (ref_v[17] * 0.0)) + (ref_v[18] * 0.0)));
     if (!THREE_FINGER_BALL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -3777,7 +3903,7 @@ int three_finger_ball_reference(three_finger_ball_real t, const three_finger_bal
             ref[i] = ref_v[i];
         }
     }
-    return status;
+    return three_finger_ball_report(diag, status, -1, check);
 }
 
 /* three_finger_ball_internal_force: The internal force f_N the control law applies (G f_N = 0).
@@ -3785,10 +3911,17 @@ int three_finger_ball_reference(three_finger_ball_real t, const three_finger_bal
  */
 int three_finger_ball_internal_force(const three_finger_ball_real *state, const three_finger_ball_real *ref, const three_finger_ball_real *params, three_finger_ball_real *fN)
 {
+    return three_finger_ball_internal_force_diag(state, ref, params, fN, NULL);
+}
+
+/* three_finger_ball_internal_force_diag: three_finger_ball_internal_force, and what failed in *diag (when not NULL). */
+int three_finger_ball_internal_force_diag(const three_finger_ball_real *state, const three_finger_ball_real *ref, const three_finger_ball_real *params, three_finger_ball_real *fN, three_finger_ball_diagnosis *diag)
+{
     int status = THREE_FINGER_BALL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_ball_real input_probe = ((((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + ((((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (ref[0] * 0.0))) + (((ref[1] * 0.0) + (ref[2] * 0.0)) + ((ref[3] * 0.0) + (ref[4] * 0.0))))) + (((((ref[5] * 0.0) + (ref[6] * 0.0)) + ((ref[7] * 0.0) + (ref[8] * 0.0))) + (((ref[9] * 0.0) + (ref[10] * 0.0)) + ((ref[11] * 0.0) + (ref[12] * 0.0)))) + ((((ref[13] * 0.0) + (ref[14] * 0.0)) + ((ref[15] * 0.0) + (ref[16] * 0.0))) + (((ref[17] * 0.0) + (ref[18] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))))))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0)));
     if (!THREE_FINGER_BALL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_INPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_ball_real qw = state[3];
     const three_finger_ball_real qx = state[4];
@@ -3924,7 +4057,7 @@ int three_finger_ball_internal_force(const three_finger_ball_real *state, const 
     const three_finger_ball_real cof_GGt_Sc_2_2 = (GGt_Sc_0_0*GGt_Sc_1_1) - (GGt_Sc_0_1*GGt_Sc_0_1);
     const three_finger_ball_real det_GGt_Sc = (GGt_Sc_0_0*cof_GGt_Sc_0_0) + (GGt_Sc_0_1*cof_GGt_Sc_0_1) + (GGt_Sc_0_2*cof_GGt_Sc_0_2);
     if (!(fabs(det_GGt_Sc) > THREE_FINGER_BALL_GUARD_TOL * (GGt_Sc_0_0*GGt_Sc_1_1*GGt_Sc_2_2))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_GRASP; /* det(G G^T): Schur complement */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_GRASP, -1, "det(G G^T): Schur complement");
     }
     const three_finger_ball_real idet_GGt_Sc = (1.0/det_GGt_Sc);
     const three_finger_ball_real inv_GGt_Sc_0_0 = cof_GGt_Sc_0_0*idet_GGt_Sc;
@@ -3935,7 +4068,7 @@ int three_finger_ball_internal_force(const three_finger_ball_real *state, const 
     const three_finger_ball_real inv_GGt_Sc_2_2 = cof_GGt_Sc_2_2*idet_GGt_Sc;
     const three_finger_ball_real det_GGt = 27.0*det_GGt_Sc;
     if (!(fabs(det_GGt) > THREE_FINGER_BALL_GUARD_TOL * (27.0*GGt_3_3*GGt_4_4*GGt_5_5))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_GRASP; /* det(G G^T) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_GRASP, -1, "det(G G^T)");
     }
     /* internal force f_N = grasp_force (I - G^+ G) f_normal (Section 5) */
     const three_finger_ball_real Gf_fNu_0 = nin_f0_0 + nin_f1_0 + nin_f2_0;
@@ -3989,7 +4122,7 @@ int three_finger_ball_internal_force(const three_finger_ball_real *state, const 
     fN_v[8] = fN_8;
     const three_finger_ball_real output_probe = (((((fN_v[0] * 0.0) + (fN_v[1] * 0.0)) + ((fN_v[2] * 0.0) + (fN_v[3] * 0.0))) + (((fN_v[4] * 0.0) + (fN_v[5] * 0.0)) + ((fN_v[6] * 0.0) + (fN_v[7] * 0.0)))) + (fN_v[8] * 0.0));
     if (!THREE_FINGER_BALL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -3997,7 +4130,7 @@ int three_finger_ball_internal_force(const three_finger_ball_real *state, const 
             fN[i] = fN_v[i];
         }
     }
-    return status;
+    return three_finger_ball_report(diag, status, -1, check);
 }
 
 /* three_finger_ball_contact_frames: Per contact: the contact point and the unit inward object normal -R_o n_o, base frame (for friction cones and pictures).
@@ -4006,10 +4139,17 @@ int three_finger_ball_internal_force(const three_finger_ball_real *state, const 
  */
 int three_finger_ball_contact_frames(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *frames)
 {
+    return three_finger_ball_contact_frames_diag(state, params, frames, NULL);
+}
+
+/* three_finger_ball_contact_frames_diag: three_finger_ball_contact_frames, and what failed in *diag (when not NULL). */
+int three_finger_ball_contact_frames_diag(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *frames, three_finger_ball_diagnosis *diag)
+{
     int status = THREE_FINGER_BALL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_ball_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + (((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
     if (!THREE_FINGER_BALL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_INPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_ball_real x = state[0];
     const three_finger_ball_real y = state[1];
@@ -4131,7 +4271,7 @@ int three_finger_ball_contact_frames(const three_finger_ball_real *state, const 
     frames_v[17] = nin_f2_2;
     const three_finger_ball_real output_probe = ((((((frames_v[0] * 0.0) + (frames_v[1] * 0.0)) + ((frames_v[2] * 0.0) + (frames_v[3] * 0.0))) + (((frames_v[4] * 0.0) + (frames_v[5] * 0.0)) + ((frames_v[6] * 0.0) + (frames_v[7] * 0.0)))) + ((((frames_v[8] * 0.0) + (frames_v[9] * 0.0)) + ((frames_v[10] * 0.0) + (frames_v[11] * 0.0))) + (((frames_v[12] * 0.0) + (frames_v[13] * 0.0)) + ((frames_v[14] * 0.0) + (frames_v[15] * 0.0))))) + ((frames_v[16] * 0.0) + (frames_v[17] * 0.0)));
     if (!THREE_FINGER_BALL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -4139,7 +4279,7 @@ int three_finger_ball_contact_frames(const three_finger_ball_real *state, const 
             frames[i] = frames_v[i];
         }
     }
-    return status;
+    return three_finger_ball_report(diag, status, -1, check);
 }
 
 /* three_finger_ball_grasp_quality: Grasp quality for watching singularities at run time (Section 3).
@@ -4149,10 +4289,17 @@ int three_finger_ball_contact_frames(const three_finger_ball_real *state, const 
  */
 int three_finger_ball_grasp_quality(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *out)
 {
+    return three_finger_ball_grasp_quality_diag(state, params, out, NULL);
+}
+
+/* three_finger_ball_grasp_quality_diag: three_finger_ball_grasp_quality, and what failed in *diag (when not NULL). */
+int three_finger_ball_grasp_quality_diag(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *out, three_finger_ball_diagnosis *diag)
+{
     int status = THREE_FINGER_BALL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_ball_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + (((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
     if (!THREE_FINGER_BALL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_INPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_ball_real qw = state[3];
     const three_finger_ball_real qx = state[4];
@@ -4302,11 +4449,11 @@ int three_finger_ball_grasp_quality(const three_finger_ball_real *state, const t
     /* closed-form inverse by cofactors: det(J-bar_f0), one reciprocal */
     const three_finger_ball_real fro2_Jbar_f0 = JtJ_0_0_0 + JtJ_0_1_1 + JtJ_0_2_2;
     if (!(fabs(adjfro_Jbar_f0) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.28867513459481287*fro2_Jbar_f0))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) (adjugate) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 0, "det(J-bar_f0) (adjugate)");
     }
     const three_finger_ball_real fro_Jbar_f0 = sqrt(fro2_Jbar_f0);
     if (!(fabs(det_Jbar_f0) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.5*adjfro_Jbar_f0*fro_Jbar_f0))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 0, "det(J-bar_f0)");
     }
     const three_finger_ball_real idet_Jbar_f0 = (1.0/det_Jbar_f0);
     const three_finger_ball_real inv_Jbar_f0_0_0 = cof_Jbar_f0_0_0*idet_Jbar_f0;
@@ -4424,11 +4571,11 @@ int three_finger_ball_grasp_quality(const three_finger_ball_real *state, const t
     /* closed-form inverse by cofactors: det(J-bar_f1), one reciprocal */
     const three_finger_ball_real fro2_Jbar_f1 = JtJ_1_0_0 + JtJ_1_1_1 + JtJ_1_2_2;
     if (!(fabs(adjfro_Jbar_f1) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.28867513459481287*fro2_Jbar_f1))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f1) (adjugate) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 1, "det(J-bar_f1) (adjugate)");
     }
     const three_finger_ball_real fro_Jbar_f1 = sqrt(fro2_Jbar_f1);
     if (!(fabs(det_Jbar_f1) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.5*adjfro_Jbar_f1*fro_Jbar_f1))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f1) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 1, "det(J-bar_f1)");
     }
     const three_finger_ball_real idet_Jbar_f1 = (1.0/det_Jbar_f1);
     const three_finger_ball_real inv_Jbar_f1_0_0 = cof_Jbar_f1_0_0*idet_Jbar_f1;
@@ -4542,11 +4689,11 @@ int three_finger_ball_grasp_quality(const three_finger_ball_real *state, const t
     /* closed-form inverse by cofactors: det(J-bar_f2), one reciprocal */
     const three_finger_ball_real fro2_Jbar_f2 = JtJ_2_0_0 + JtJ_2_1_1 + JtJ_2_2_2;
     if (!(fabs(adjfro_Jbar_f2) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.28867513459481287*fro2_Jbar_f2))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f2) (adjugate) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 2, "det(J-bar_f2) (adjugate)");
     }
     const three_finger_ball_real fro_Jbar_f2 = sqrt(fro2_Jbar_f2);
     if (!(fabs(det_Jbar_f2) > THREE_FINGER_BALL_GUARD_TOL_JBAR * (0.5*adjfro_Jbar_f2*fro_Jbar_f2))) {
-        return THREE_FINGER_BALL_ERR_SINGULAR_JBAR; /* det(J-bar_f2) */
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, 2, "det(J-bar_f2)");
     }
     const three_finger_ball_real idet_Jbar_f2 = (1.0/det_Jbar_f2);
     const three_finger_ball_real inv_Jbar_f2_0_0 = cof_Jbar_f2_0_0*idet_Jbar_f2;
@@ -6001,7 +6148,7 @@ int three_finger_ball_grasp_quality(const three_finger_ball_real *state, const t
     out_v[2] = cond_Jbar;
     const three_finger_ball_real output_probe = (((out_v[0] * 0.0) + (out_v[1] * 0.0)) + (out_v[2] * 0.0));
     if (!THREE_FINGER_BALL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -6009,7 +6156,7 @@ int three_finger_ball_grasp_quality(const three_finger_ball_real *state, const t
             out[i] = out_v[i];
         }
     }
-    return status;
+    return three_finger_ball_report(diag, status, -1, check);
 }
 
 /* three_finger_ball_constraint_residual: Residual of the contact constraints, zero on the grasp manifold.
@@ -6018,10 +6165,17 @@ int three_finger_ball_grasp_quality(const three_finger_ball_real *state, const t
  */
 int three_finger_ball_constraint_residual(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *res)
 {
+    return three_finger_ball_constraint_residual_diag(state, params, res, NULL);
+}
+
+/* three_finger_ball_constraint_residual_diag: three_finger_ball_constraint_residual, and what failed in *diag (when not NULL). */
+int three_finger_ball_constraint_residual_diag(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *res, three_finger_ball_diagnosis *diag)
+{
     int status = THREE_FINGER_BALL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_ball_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((state[24] * 0.0) + (state[25] * 0.0)) + ((state[26] * 0.0) + (state[27] * 0.0))) + (((state[28] * 0.0) + (state[29] * 0.0)) + ((state[30] * 0.0) + (state[31] * 0.0)))))) + (((((state[32] * 0.0) + (state[33] * 0.0)) + ((state[34] * 0.0) + (state[35] * 0.0))) + (((state[36] * 0.0) + (state[37] * 0.0)) + ((state[38] * 0.0) + (state[39] * 0.0)))) + ((((state[40] * 0.0) + (state[41] * 0.0)) + ((state[42] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
     if (!THREE_FINGER_BALL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_INPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_ball_real x = state[0];
     const three_finger_ball_real y = state[1];
@@ -6322,7 +6476,7 @@ int three_finger_ball_constraint_residual(const three_finger_ball_real *state, c
     res_v[17] = res_f2_5;
     const three_finger_ball_real output_probe = ((((((res_v[0] * 0.0) + (res_v[1] * 0.0)) + ((res_v[2] * 0.0) + (res_v[3] * 0.0))) + (((res_v[4] * 0.0) + (res_v[5] * 0.0)) + ((res_v[6] * 0.0) + (res_v[7] * 0.0)))) + ((((res_v[8] * 0.0) + (res_v[9] * 0.0)) + ((res_v[10] * 0.0) + (res_v[11] * 0.0))) + (((res_v[12] * 0.0) + (res_v[13] * 0.0)) + ((res_v[14] * 0.0) + (res_v[15] * 0.0))))) + ((res_v[16] * 0.0) + (res_v[17] * 0.0)));
     if (!THREE_FINGER_BALL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT;
+        return three_finger_ball_report(diag, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -6330,5 +6484,5 @@ int three_finger_ball_constraint_residual(const three_finger_ball_real *state, c
             res[i] = res_v[i];
         }
     }
-    return status;
+    return three_finger_ball_report(diag, status, -1, check);
 }

@@ -174,70 +174,204 @@ typedef double three_finger_ball_real;
  * #define THREE_FINGER_BALL_MAX_COND_JBAR ...   (status THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR)
  * #define THREE_FINGER_BALL_MAX_TORQUE ...      (status THREE_FINGER_BALL_ERR_TORQUE_LIMIT) */
 
-#define THREE_FINGER_BALL_OK 0
-#define THREE_FINGER_BALL_ERR_NONFINITE_INPUT 1
-#define THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT 2
-#define THREE_FINGER_BALL_ERR_SINGULAR_JBAR 3
-#define THREE_FINGER_BALL_ERR_SINGULAR_GRASP 4
-#define THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING 5
-#define THREE_FINGER_BALL_ERR_SINGULAR_DYNAMICS 6
-#define THREE_FINGER_BALL_ERR_INFEASIBLE_INTERNAL_FORCE 7
-#define THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR 8
-#define THREE_FINGER_BALL_ERR_TORQUE_LIMIT 9
-#define THREE_FINGER_BALL_ERR_DEGENERATE_CHART 10
-#define THREE_FINGER_BALL_ERR_INACCURATE_INTERNAL_FORCE 11
-#define THREE_FINGER_BALL_ERR_EMPTY_FRICTION_CONE 12
-#define THREE_FINGER_BALL_ERR_ESTIMATE_NOT_CONVERGED 13
+/* Status codes: every function returns one of these as an int (the meanings are listed above;
+ * three_finger_ball_status_name gives the name as a string).  An enum without tag or typedef, so that its
+ * constants are ints (MISRA C 2012 Appendix D: essentially signed, like the returned value). */
+enum {
+    THREE_FINGER_BALL_OK = 0,
+    THREE_FINGER_BALL_ERR_NONFINITE_INPUT = 1,
+    THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT = 2,
+    THREE_FINGER_BALL_ERR_SINGULAR_JBAR = 3,
+    THREE_FINGER_BALL_ERR_SINGULAR_GRASP = 4,
+    THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING = 5,
+    THREE_FINGER_BALL_ERR_SINGULAR_DYNAMICS = 6,
+    THREE_FINGER_BALL_ERR_INFEASIBLE_INTERNAL_FORCE = 7,
+    THREE_FINGER_BALL_ERR_ILL_CONDITIONED_JBAR = 8,
+    THREE_FINGER_BALL_ERR_TORQUE_LIMIT = 9,
+    THREE_FINGER_BALL_ERR_DEGENERATE_CHART = 10,
+    THREE_FINGER_BALL_ERR_INACCURATE_INTERNAL_FORCE = 11,
+    THREE_FINGER_BALL_ERR_EMPTY_FRICTION_CONE = 12,
+    THREE_FINGER_BALL_ERR_ESTIMATE_NOT_CONVERGED = 13
+};
 
-/* Indices into state[] and params[]. */
-#define THREE_FINGER_BALL_STATE_X 0
-#define THREE_FINGER_BALL_STATE_Y 1
-#define THREE_FINGER_BALL_STATE_Z 2
-#define THREE_FINGER_BALL_STATE_QW 3
-#define THREE_FINGER_BALL_STATE_QX 4
-#define THREE_FINGER_BALL_STATE_QY 5
-#define THREE_FINGER_BALL_STATE_QZ 6
-#define THREE_FINGER_BALL_STATE_XDOT 7
-#define THREE_FINGER_BALL_STATE_YDOT 8
-#define THREE_FINGER_BALL_STATE_ZDOT 9
-#define THREE_FINGER_BALL_STATE_WX 10
-#define THREE_FINGER_BALL_STATE_WY 11
-#define THREE_FINGER_BALL_STATE_WZ 12
-#define THREE_FINGER_BALL_STATE_Q_F0_1 13
-#define THREE_FINGER_BALL_STATE_Q_F0_2 14
-#define THREE_FINGER_BALL_STATE_Q_F0_3 15
-#define THREE_FINGER_BALL_STATE_Q_F1_1 16
-#define THREE_FINGER_BALL_STATE_Q_F1_2 17
-#define THREE_FINGER_BALL_STATE_Q_F1_3 18
-#define THREE_FINGER_BALL_STATE_Q_F2_1 19
-#define THREE_FINGER_BALL_STATE_Q_F2_2 20
-#define THREE_FINGER_BALL_STATE_Q_F2_3 21
-#define THREE_FINGER_BALL_STATE_QDOT_F0_1 22
-#define THREE_FINGER_BALL_STATE_QDOT_F0_2 23
-#define THREE_FINGER_BALL_STATE_QDOT_F0_3 24
-#define THREE_FINGER_BALL_STATE_QDOT_F1_1 25
-#define THREE_FINGER_BALL_STATE_QDOT_F1_2 26
-#define THREE_FINGER_BALL_STATE_QDOT_F1_3 27
-#define THREE_FINGER_BALL_STATE_QDOT_F2_1 28
-#define THREE_FINGER_BALL_STATE_QDOT_F2_2 29
-#define THREE_FINGER_BALL_STATE_QDOT_F2_3 30
-#define THREE_FINGER_BALL_STATE_U_O_F0 31
-#define THREE_FINGER_BALL_STATE_V_O_F0 32
-#define THREE_FINGER_BALL_STATE_U_O_F1 33
-#define THREE_FINGER_BALL_STATE_V_O_F1 34
-#define THREE_FINGER_BALL_STATE_U_O_F2 35
-#define THREE_FINGER_BALL_STATE_V_O_F2 36
-#define THREE_FINGER_BALL_STATE_U_F_F0 37
-#define THREE_FINGER_BALL_STATE_V_F_F0 38
-#define THREE_FINGER_BALL_STATE_U_F_F1 39
-#define THREE_FINGER_BALL_STATE_V_F_F1 40
-#define THREE_FINGER_BALL_STATE_U_F_F2 41
-#define THREE_FINGER_BALL_STATE_V_F_F2 42
-#define THREE_FINGER_BALL_PARAM_KP 0
-#define THREE_FINGER_BALL_PARAM_KV 1
-#define THREE_FINGER_BALL_PARAM_GRASP_FORCE 2
-#define THREE_FINGER_BALL_PARAM_MU_MARGIN 3
-#define THREE_FINGER_BALL_PARAM_F_MIN 4
+/* What failed, for the _diag variant of every function (NAME_f_diag(..., &diag) is NAME_f(...)
+ * and, when diag is not NULL, also fills it; NAME_f is NAME_f_diag(..., NULL)):
+ *   status  the value returned (one of the codes above)
+ *   finger  the finger whose check failed, 0-based in spec order (THREE_FINGER_BALL_FINGER_*; its contact
+ *           has the same index), or -1 when the check is about the hand as a whole (G G^T, the
+ *           dynamics, a non-finite input or output) or nothing failed
+ *   check   the failed check in words (e.g. "det(J-bar_left)"; a static string), the soft check
+ *           behind status 7 or 11, or NULL on success */
+typedef struct {
+    int status;
+    int finger;
+    const char *check;
+} three_finger_ball_diagnosis;
+
+/* The name of a status code (e.g. "SINGULAR_JBAR"), or "UNKNOWN". */
+const char *three_finger_ball_status_name(int status);
+
+/* Fingers, in spec order (the index three_finger_ball_diagnosis.finger reports). */
+#define THREE_FINGER_BALL_FINGER_F0 0
+#define THREE_FINGER_BALL_FINGER_F1 1
+#define THREE_FINGER_BALL_FINGER_F2 2
+
+/* Indices of every element of the arrays, with its unit. */
+/* state[] (NSTATE) */
+#define THREE_FINGER_BALL_STATE_X                       0   /* m */
+#define THREE_FINGER_BALL_STATE_Y                       1   /* m */
+#define THREE_FINGER_BALL_STATE_Z                       2   /* m */
+#define THREE_FINGER_BALL_STATE_QW                      3   /* quaternion component */
+#define THREE_FINGER_BALL_STATE_QX                      4   /* quaternion component */
+#define THREE_FINGER_BALL_STATE_QY                      5   /* quaternion component */
+#define THREE_FINGER_BALL_STATE_QZ                      6   /* quaternion component */
+#define THREE_FINGER_BALL_STATE_XDOT                    7   /* m/s */
+#define THREE_FINGER_BALL_STATE_YDOT                    8   /* m/s */
+#define THREE_FINGER_BALL_STATE_ZDOT                    9   /* m/s */
+#define THREE_FINGER_BALL_STATE_WX                      10  /* rad/s */
+#define THREE_FINGER_BALL_STATE_WY                      11  /* rad/s */
+#define THREE_FINGER_BALL_STATE_WZ                      12  /* rad/s */
+#define THREE_FINGER_BALL_STATE_Q_F0_1                  13  /* rad (joint angle) */
+#define THREE_FINGER_BALL_STATE_Q_F0_2                  14  /* rad (joint angle) */
+#define THREE_FINGER_BALL_STATE_Q_F0_3                  15  /* rad (joint angle) */
+#define THREE_FINGER_BALL_STATE_Q_F1_1                  16  /* rad (joint angle) */
+#define THREE_FINGER_BALL_STATE_Q_F1_2                  17  /* rad (joint angle) */
+#define THREE_FINGER_BALL_STATE_Q_F1_3                  18  /* rad (joint angle) */
+#define THREE_FINGER_BALL_STATE_Q_F2_1                  19  /* rad (joint angle) */
+#define THREE_FINGER_BALL_STATE_Q_F2_2                  20  /* rad (joint angle) */
+#define THREE_FINGER_BALL_STATE_Q_F2_3                  21  /* rad (joint angle) */
+#define THREE_FINGER_BALL_STATE_QDOT_F0_1               22  /* rad/s (joint angle) */
+#define THREE_FINGER_BALL_STATE_QDOT_F0_2               23  /* rad/s (joint angle) */
+#define THREE_FINGER_BALL_STATE_QDOT_F0_3               24  /* rad/s (joint angle) */
+#define THREE_FINGER_BALL_STATE_QDOT_F1_1               25  /* rad/s (joint angle) */
+#define THREE_FINGER_BALL_STATE_QDOT_F1_2               26  /* rad/s (joint angle) */
+#define THREE_FINGER_BALL_STATE_QDOT_F1_3               27  /* rad/s (joint angle) */
+#define THREE_FINGER_BALL_STATE_QDOT_F2_1               28  /* rad/s (joint angle) */
+#define THREE_FINGER_BALL_STATE_QDOT_F2_2               29  /* rad/s (joint angle) */
+#define THREE_FINGER_BALL_STATE_QDOT_F2_3               30  /* rad/s (joint angle) */
+#define THREE_FINGER_BALL_STATE_U_O_F0                  31  /* contact parameter of the spec's surface, object */
+#define THREE_FINGER_BALL_STATE_V_O_F0                  32  /* contact parameter of the spec's surface, object */
+#define THREE_FINGER_BALL_STATE_U_O_F1                  33  /* contact parameter of the spec's surface, object */
+#define THREE_FINGER_BALL_STATE_V_O_F1                  34  /* contact parameter of the spec's surface, object */
+#define THREE_FINGER_BALL_STATE_U_O_F2                  35  /* contact parameter of the spec's surface, object */
+#define THREE_FINGER_BALL_STATE_V_O_F2                  36  /* contact parameter of the spec's surface, object */
+#define THREE_FINGER_BALL_STATE_U_F_F0                  37  /* contact parameter of the spec's surface, fingertip */
+#define THREE_FINGER_BALL_STATE_V_F_F0                  38  /* contact parameter of the spec's surface, fingertip */
+#define THREE_FINGER_BALL_STATE_U_F_F1                  39  /* contact parameter of the spec's surface, fingertip */
+#define THREE_FINGER_BALL_STATE_V_F_F1                  40  /* contact parameter of the spec's surface, fingertip */
+#define THREE_FINGER_BALL_STATE_U_F_F2                  41  /* contact parameter of the spec's surface, fingertip */
+#define THREE_FINGER_BALL_STATE_V_F_F2                  42  /* contact parameter of the spec's surface, fingertip */
+/* ref[] (NREF) */
+#define THREE_FINGER_BALL_REF_X_D                       0   /* m */
+#define THREE_FINGER_BALL_REF_Y_D                       1   /* m */
+#define THREE_FINGER_BALL_REF_Z_D                       2   /* m */
+#define THREE_FINGER_BALL_REF_QW_D                      3   /* quaternion component */
+#define THREE_FINGER_BALL_REF_QX_D                      4   /* quaternion component */
+#define THREE_FINGER_BALL_REF_QY_D                      5   /* quaternion component */
+#define THREE_FINGER_BALL_REF_QZ_D                      6   /* quaternion component */
+#define THREE_FINGER_BALL_REF_XDOT_D                    7   /* m/s */
+#define THREE_FINGER_BALL_REF_YDOT_D                    8   /* m/s */
+#define THREE_FINGER_BALL_REF_ZDOT_D                    9   /* m/s */
+#define THREE_FINGER_BALL_REF_WX_D                      10  /* rad/s */
+#define THREE_FINGER_BALL_REF_WY_D                      11  /* rad/s */
+#define THREE_FINGER_BALL_REF_WZ_D                      12  /* rad/s */
+#define THREE_FINGER_BALL_REF_XDDOT_D                   13  /* m/s^2 */
+#define THREE_FINGER_BALL_REF_YDDOT_D                   14  /* m/s^2 */
+#define THREE_FINGER_BALL_REF_ZDDOT_D                   15  /* m/s^2 */
+#define THREE_FINGER_BALL_REF_WXDOT_D                   16  /* rad/s^2 */
+#define THREE_FINGER_BALL_REF_WYDOT_D                   17  /* rad/s^2 */
+#define THREE_FINGER_BALL_REF_WZDOT_D                   18  /* rad/s^2 */
+/* params[] (NPARAM) */
+#define THREE_FINGER_BALL_PARAM_KP                      0   /* 1/s^2 */
+#define THREE_FINGER_BALL_PARAM_KV                      1   /* 1/s */
+#define THREE_FINGER_BALL_PARAM_GRASP_FORCE             2   /* N */
+#define THREE_FINGER_BALL_PARAM_MU_MARGIN               3   /* 1 (friction coefficient) */
+#define THREE_FINGER_BALL_PARAM_F_MIN                   4   /* N */
+/* acc[] of forward_dynamics (NACC): the object's acceleration, then qddot */
+#define THREE_FINGER_BALL_ACC_XDDOT                     0   /* m/s^2 */
+#define THREE_FINGER_BALL_ACC_YDDOT                     1   /* m/s^2 */
+#define THREE_FINGER_BALL_ACC_ZDDOT                     2   /* m/s^2 */
+#define THREE_FINGER_BALL_ACC_WXDOT                     3   /* rad/s^2 */
+#define THREE_FINGER_BALL_ACC_WYDOT                     4   /* rad/s^2 */
+#define THREE_FINGER_BALL_ACC_WZDOT                     5   /* rad/s^2 */
+#define THREE_FINGER_BALL_ACC_QDDOT_F0_1                6   /* rad/s^2 */
+#define THREE_FINGER_BALL_ACC_QDDOT_F0_2                7   /* rad/s^2 */
+#define THREE_FINGER_BALL_ACC_QDDOT_F0_3                8   /* rad/s^2 */
+#define THREE_FINGER_BALL_ACC_QDDOT_F1_1                9   /* rad/s^2 */
+#define THREE_FINGER_BALL_ACC_QDDOT_F1_2                10  /* rad/s^2 */
+#define THREE_FINGER_BALL_ACC_QDDOT_F1_3                11  /* rad/s^2 */
+#define THREE_FINGER_BALL_ACC_QDDOT_F2_1                12  /* rad/s^2 */
+#define THREE_FINGER_BALL_ACC_QDDOT_F2_2                13  /* rad/s^2 */
+#define THREE_FINGER_BALL_ACC_QDDOT_F2_3                14  /* rad/s^2 */
+/* fc[] of forward_dynamics and fN[] of internal_force (NFC) */
+#define THREE_FINGER_BALL_FC_F0_X                       0   /* N, base frame, the force finger f0 exerts on the object */
+#define THREE_FINGER_BALL_FC_F0_Y                       1   /* N, base frame, the force finger f0 exerts on the object */
+#define THREE_FINGER_BALL_FC_F0_Z                       2   /* N, base frame, the force finger f0 exerts on the object */
+#define THREE_FINGER_BALL_FC_F1_X                       3   /* N, base frame, the force finger f1 exerts on the object */
+#define THREE_FINGER_BALL_FC_F1_Y                       4   /* N, base frame, the force finger f1 exerts on the object */
+#define THREE_FINGER_BALL_FC_F1_Z                       5   /* N, base frame, the force finger f1 exerts on the object */
+#define THREE_FINGER_BALL_FC_F2_X                       6   /* N, base frame, the force finger f2 exerts on the object */
+#define THREE_FINGER_BALL_FC_F2_Y                       7   /* N, base frame, the force finger f2 exerts on the object */
+#define THREE_FINGER_BALL_FC_F2_Z                       8   /* N, base frame, the force finger f2 exerts on the object */
+/* xi_dot[] of contact_rates (NXI_DOT) */
+#define THREE_FINGER_BALL_XI_DOT_U_O_F0                 0   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_BALL_XI_DOT_V_O_F0                 1   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_BALL_XI_DOT_U_O_F1                 2   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_BALL_XI_DOT_V_O_F1                 3   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_BALL_XI_DOT_U_O_F2                 4   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_BALL_XI_DOT_V_O_F2                 5   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_BALL_XI_DOT_U_F_F0                 6   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_BALL_XI_DOT_V_F_F0                 7   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_BALL_XI_DOT_U_F_F1                 8   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_BALL_XI_DOT_V_F_F1                 9   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_BALL_XI_DOT_U_F_F2                 10  /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_BALL_XI_DOT_V_F_F2                 11  /* 1/s (rate of the contact parameter) */
+/* frames[] of contact_frames (NFRAMES): per contact the point, then the normal */
+#define THREE_FINGER_BALL_FRAMES_F0_P_X                 0   /* m, contact point, base frame */
+#define THREE_FINGER_BALL_FRAMES_F0_P_Y                 1   /* m, contact point, base frame */
+#define THREE_FINGER_BALL_FRAMES_F0_P_Z                 2   /* m, contact point, base frame */
+#define THREE_FINGER_BALL_FRAMES_F0_N_X                 3   /* 1, inward unit normal, base frame */
+#define THREE_FINGER_BALL_FRAMES_F0_N_Y                 4   /* 1, inward unit normal, base frame */
+#define THREE_FINGER_BALL_FRAMES_F0_N_Z                 5   /* 1, inward unit normal, base frame */
+#define THREE_FINGER_BALL_FRAMES_F1_P_X                 6   /* m, contact point, base frame */
+#define THREE_FINGER_BALL_FRAMES_F1_P_Y                 7   /* m, contact point, base frame */
+#define THREE_FINGER_BALL_FRAMES_F1_P_Z                 8   /* m, contact point, base frame */
+#define THREE_FINGER_BALL_FRAMES_F1_N_X                 9   /* 1, inward unit normal, base frame */
+#define THREE_FINGER_BALL_FRAMES_F1_N_Y                 10  /* 1, inward unit normal, base frame */
+#define THREE_FINGER_BALL_FRAMES_F1_N_Z                 11  /* 1, inward unit normal, base frame */
+#define THREE_FINGER_BALL_FRAMES_F2_P_X                 12  /* m, contact point, base frame */
+#define THREE_FINGER_BALL_FRAMES_F2_P_Y                 13  /* m, contact point, base frame */
+#define THREE_FINGER_BALL_FRAMES_F2_P_Z                 14  /* m, contact point, base frame */
+#define THREE_FINGER_BALL_FRAMES_F2_N_X                 15  /* 1, inward unit normal, base frame */
+#define THREE_FINGER_BALL_FRAMES_F2_N_Y                 16  /* 1, inward unit normal, base frame */
+#define THREE_FINGER_BALL_FRAMES_F2_N_Z                 17  /* 1, inward unit normal, base frame */
+/* res[] of constraint_residual (NRESIDUAL) */
+#define THREE_FINGER_BALL_RESIDUAL_F0_DP_X              0   /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_BALL_RESIDUAL_F0_DP_Y              1   /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_BALL_RESIDUAL_F0_DP_Z              2   /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_BALL_RESIDUAL_F0_DN_X              3   /* 1, n_o + n_f (CHS 2.10) */
+#define THREE_FINGER_BALL_RESIDUAL_F0_DN_Y              4   /* 1, n_o + n_f (CHS 2.10) */
+#define THREE_FINGER_BALL_RESIDUAL_F0_DN_Z              5   /* 1, n_o + n_f (CHS 2.10) */
+#define THREE_FINGER_BALL_RESIDUAL_F1_DP_X              6   /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_BALL_RESIDUAL_F1_DP_Y              7   /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_BALL_RESIDUAL_F1_DP_Z              8   /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_BALL_RESIDUAL_F1_DN_X              9   /* 1, n_o + n_f (CHS 2.10) */
+#define THREE_FINGER_BALL_RESIDUAL_F1_DN_Y              10  /* 1, n_o + n_f (CHS 2.10) */
+#define THREE_FINGER_BALL_RESIDUAL_F1_DN_Z              11  /* 1, n_o + n_f (CHS 2.10) */
+#define THREE_FINGER_BALL_RESIDUAL_F2_DP_X              12  /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_BALL_RESIDUAL_F2_DP_Y              13  /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_BALL_RESIDUAL_F2_DP_Z              14  /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_BALL_RESIDUAL_F2_DN_X              15  /* 1, n_o + n_f (CHS 2.10) */
+#define THREE_FINGER_BALL_RESIDUAL_F2_DN_Y              16  /* 1, n_o + n_f (CHS 2.10) */
+#define THREE_FINGER_BALL_RESIDUAL_F2_DN_Z              17  /* 1, n_o + n_f (CHS 2.10) */
+/* out[] of grasp_quality (3) */
+#define THREE_FINGER_BALL_QUALITY_SIGMA_MIN             0   /* smallest singular value of G Jbar^-T (CHS 3.12) */
+#define THREE_FINGER_BALL_QUALITY_SIGMA_MAX             1   /* largest singular value of G Jbar^-T (CHS 3.13) */
+#define THREE_FINGER_BALL_QUALITY_COND_JBAR             2   /* condition number of Jbar */
+/* G (G_ROWS x G_COLS, dimensionless and m: rows are the object's twist, columns the contact
+ * forces) and Jbar (JBAR_ROWS x NQ) are row-major: */
+#define THREE_FINGER_BALL_G_AT(row, col) (((row) * THREE_FINGER_BALL_G_COLS) + (col))
+#define THREE_FINGER_BALL_JBAR_AT(row, col) (((row) * THREE_FINGER_BALL_NQ) + (col))
 
 /* Layout: offsets of the segments of state[] and ref[], and the lengths of the arrays. */
 #define THREE_FINGER_BALL_STATE_POSITION_OFFSET         0   /* state[0:3] position */
@@ -286,6 +420,7 @@ typedef double three_finger_ball_real;
  * THREE_FINGER_BALL_ERR_TORQUE_LIMIT when compiled with THREE_FINGER_BALL_MAX_TORQUE defined.
  */
 int three_finger_ball_control(const three_finger_ball_real *state, const three_finger_ball_real *ref, const three_finger_ball_real *params, three_finger_ball_real *tau);
+int three_finger_ball_control_diag(const three_finger_ball_real *state, const three_finger_ball_real *ref, const three_finger_ball_real *params, three_finger_ball_real *tau, three_finger_ball_diagnosis *diag);
 
 /*
  * three_finger_ball_forward_dynamics: Plant dynamics under the rolling constraints: accelerations and contact forces for given joint torques.
@@ -305,6 +440,7 @@ int three_finger_ball_control(const three_finger_ball_real *state, const three_f
  * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, THREE_FINGER_BALL_ERR_SINGULAR_DYNAMICS, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, const three_finger_ball_real *tau, const three_finger_ball_real *params, three_finger_ball_real *acc, three_finger_ball_real *fc);
+int three_finger_ball_forward_dynamics_diag(const three_finger_ball_real *state, const three_finger_ball_real *tau, const three_finger_ball_real *params, three_finger_ball_real *acc, three_finger_ball_real *fc, three_finger_ball_diagnosis *diag);
 
 /*
  * three_finger_ball_contact_rates: Rates of the contact parameters under rolling (ERRATA E7).
@@ -320,6 +456,7 @@ int three_finger_ball_forward_dynamics(const three_finger_ball_real *state, cons
  * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_DEGENERATE_ROLLING, THREE_FINGER_BALL_ERR_DEGENERATE_CHART, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ball_contact_rates(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *xi_dot);
+int three_finger_ball_contact_rates_diag(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *xi_dot, three_finger_ball_diagnosis *diag);
 
 /*
  * three_finger_ball_grasp_map: The grasp map G (6 x 3NC, row-major: force rows, then moment rows about the centre).
@@ -334,6 +471,7 @@ int three_finger_ball_contact_rates(const three_finger_ball_real *state, const t
  * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ball_grasp_map(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *G);
+int three_finger_ball_grasp_map_diag(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *G, three_finger_ball_diagnosis *diag);
 
 /*
  * three_finger_ball_hand_jacobian: The hand Jacobian J-bar (3NC x NQ, row-major, block diagonal).
@@ -348,6 +486,7 @@ int three_finger_ball_grasp_map(const three_finger_ball_real *state, const three
  * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ball_hand_jacobian(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *Jbar);
+int three_finger_ball_hand_jacobian_diag(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *Jbar, three_finger_ball_diagnosis *diag);
 
 /*
  * three_finger_ball_reference: The desired object motion at time t: pose, velocities and accelerations.
@@ -364,6 +503,7 @@ int three_finger_ball_hand_jacobian(const three_finger_ball_real *state, const t
  * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ball_reference(three_finger_ball_real t, const three_finger_ball_real *params, three_finger_ball_real *ref);
+int three_finger_ball_reference_diag(three_finger_ball_real t, const three_finger_ball_real *params, three_finger_ball_real *ref, three_finger_ball_diagnosis *diag);
 
 /*
  * three_finger_ball_internal_force: The internal force f_N the control law applies (G f_N = 0).
@@ -379,6 +519,7 @@ int three_finger_ball_reference(three_finger_ball_real t, const three_finger_bal
  * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_SINGULAR_GRASP, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ball_internal_force(const three_finger_ball_real *state, const three_finger_ball_real *ref, const three_finger_ball_real *params, three_finger_ball_real *fN);
+int three_finger_ball_internal_force_diag(const three_finger_ball_real *state, const three_finger_ball_real *ref, const three_finger_ball_real *params, three_finger_ball_real *fN, three_finger_ball_diagnosis *diag);
 
 /*
  * three_finger_ball_contact_frames: Per contact: the contact point and the unit inward object normal -R_o n_o, base frame (for friction cones and pictures).
@@ -394,6 +535,7 @@ int three_finger_ball_internal_force(const three_finger_ball_real *state, const 
  * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ball_contact_frames(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *frames);
+int three_finger_ball_contact_frames_diag(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *frames, three_finger_ball_diagnosis *diag);
 
 /*
  * three_finger_ball_grasp_quality: Grasp quality for watching singularities at run time (Section 3).
@@ -410,6 +552,7 @@ int three_finger_ball_contact_frames(const three_finger_ball_real *state, const 
  * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_SINGULAR_JBAR, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ball_grasp_quality(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *out);
+int three_finger_ball_grasp_quality_diag(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *out, three_finger_ball_diagnosis *diag);
 
 /*
  * three_finger_ball_constraint_residual: Residual of the contact constraints, zero on the grasp manifold.
@@ -425,6 +568,7 @@ int three_finger_ball_grasp_quality(const three_finger_ball_real *state, const t
  * Returns THREE_FINGER_BALL_OK, THREE_FINGER_BALL_ERR_NONFINITE_INPUT, THREE_FINGER_BALL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_ball_constraint_residual(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *res);
+int three_finger_ball_constraint_residual_diag(const three_finger_ball_real *state, const three_finger_ball_real *params, three_finger_ball_real *res, three_finger_ball_diagnosis *diag);
 
 #ifdef __cplusplus
 }

@@ -5,6 +5,8 @@
 #include "three_finger_rail.h"
 
 #include <math.h>
+#include <stdbool.h>
+#include <stddef.h>
 
 #if !defined(THREE_FINGER_RAIL_BUILD_ID) || (THREE_FINGER_RAIL_BUILD_ID != 0xB9C85EFFUL)
 #error "three_finger_rail.h is not the header of this three_finger_rail.c (another spec, rollgen version, real type or internal-force mode): regenerate both with rollgen generate"
@@ -41,34 +43,115 @@ static void three_finger_rail_sincos(three_finger_rail_real x, three_finger_rail
     }
     {
         /* x 2/pi + 65536 + 1/2 > 0 for |x| <= 100000.0: truncation rounds to nearest */
-        const long n = (long)(x * 0.6366197723675814 + 65536.5) - 65536L;
+        const three_finger_rail_real shifted = (x * 0.6366197723675814) + 65536.5;
+        const long n = (long)shifted - 65536L;
         const three_finger_rail_real k = (three_finger_rail_real)n;
-        const three_finger_rail_real r = ((x - k * 1.5707963276654482) - k * -8.705515692000731e-10) - k * -3.50343439808993e-19;
+        const three_finger_rail_real r = ((x - (k * 1.5707963276654482)) - (k * (-8.705515692000731e-10))) - (k * (-3.50343439808993e-19));
         const three_finger_rail_real z = r * r;
-        const three_finger_rail_real sr = r + r * z * (((-0.1666666666666663 + z * 0.008333333333321907) + (z * z) * (-0.00019841269829452244 + z * 2.755731358095979e-06)) + ((z * z) * (z * z)) * (-2.505074222357712e-08 + z * 1.5895943103357368e-10));
-        const three_finger_rail_real cr = 1.0 - 0.5 * z + z * z * (((0.04166666666666659 + z * -0.0013888888888872505) + (z * z) * (2.480158728855358e-05 + z * -2.755731410296429e-07)) + ((z * z) * (z * z)) * (2.0875691483269687e-09 + z * -1.1358093609276402e-11));
+        const three_finger_rail_real sr = r + ((r * z) * ((((-0.1666666666666663) + (z * 0.008333333333321907)) + ((z * z) * ((-0.00019841269829452244) + (z * 2.755731358095979e-06)))) + (((z * z) * (z * z)) * ((-2.505074222357712e-08) + (z * 1.5895943103357368e-10)))));
+        const three_finger_rail_real cr = (1.0 - (0.5 * z)) + ((z * z) * (((0.04166666666666659 + (z * (-0.0013888888888872505))) + ((z * z) * (2.480158728855358e-05 + (z * (-2.755731410296429e-07))))) + (((z * z) * (z * z)) * (2.0875691483269687e-09 + (z * (-1.1358093609276402e-11))))));
         const unsigned long q = (unsigned long)n & 3UL;
-        *s = q == 0 ? sr : q == 1 ? cr : q == 2 ? -sr : -cr;
-        *c = q == 0 ? cr : q == 1 ? -sr : q == 2 ? -cr : sr;
+        if (q == 0UL) {
+            *s = sr;
+            *c = cr;
+        } else if (q == 1UL) {
+            *s = cr;
+            *c = -sr;
+        } else if (q == 2UL) {
+            *s = -sr;
+            *c = -cr;
+        } else {
+            *s = -cr;
+            *c = sr;
+        }
     }
 }
 
 /* fmax of two values without a libm call; like fmax, a NaN loses to a number. */
 static three_finger_rail_real three_finger_rail_fmax(three_finger_rail_real a, three_finger_rail_real b)
 {
-    return (a > b || isnan(b)) ? a : b;
+    return ((a > b) || (isnan(b) != 0)) ? a : b;
 }
 
 /* fmin of two values without a libm call; like fmin, a NaN loses to a number. */
 static three_finger_rail_real three_finger_rail_fmin(three_finger_rail_real a, three_finger_rail_real b)
 {
-    return (a < b || isnan(b)) ? a : b;
+    return ((a < b) || (isnan(b) != 0)) ? a : b;
 }
 
 /* Non-finite checks use probes: the sum of (v * 0) over the values is 0 when all are finite and
  * NaN otherwise; not (v - v), which reassociation cancels. They need NaN to be honoured (see the
  * #error above); under reassociation a probe may be regrouped to (a + b + ...) * 0, which can only
  * add a false alarm for finite values whose sum overflows. */
+
+/* The status, and what failed (when the caller asked: diag not NULL). */
+static int three_finger_rail_report(three_finger_rail_diagnosis *diag, int status, int finger, const char *check)
+{
+    if (diag != NULL) {
+        diag->status = status;
+        diag->finger = finger;
+        diag->check = check;
+    }
+    return status;
+}
+#ifdef THREE_FINGER_RAIL_MAX_TORQUE
+
+/* The finger each joint belongs to (state order): the torque limit names it. */
+static const int three_finger_rail_joint_finger[THREE_FINGER_RAIL_NQ] = { 0, 0, 1, 1, 2, 2 };
+#endif
+
+/* The name of a status code (e.g. "SINGULAR_JBAR"); "UNKNOWN" for a value no function returns. */
+const char *three_finger_rail_status_name(int status)
+{
+    const char *out = "UNKNOWN";
+    switch (status) {
+    case THREE_FINGER_RAIL_OK:
+        out = "OK";
+        break;
+    case THREE_FINGER_RAIL_ERR_NONFINITE_INPUT:
+        out = "NONFINITE_INPUT";
+        break;
+    case THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT:
+        out = "NONFINITE_OUTPUT";
+        break;
+    case THREE_FINGER_RAIL_ERR_SINGULAR_JBAR:
+        out = "SINGULAR_JBAR";
+        break;
+    case THREE_FINGER_RAIL_ERR_SINGULAR_GRASP:
+        out = "SINGULAR_GRASP";
+        break;
+    case THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING:
+        out = "DEGENERATE_ROLLING";
+        break;
+    case THREE_FINGER_RAIL_ERR_SINGULAR_DYNAMICS:
+        out = "SINGULAR_DYNAMICS";
+        break;
+    case THREE_FINGER_RAIL_ERR_INFEASIBLE_INTERNAL_FORCE:
+        out = "INFEASIBLE_INTERNAL_FORCE";
+        break;
+    case THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR:
+        out = "ILL_CONDITIONED_JBAR";
+        break;
+    case THREE_FINGER_RAIL_ERR_TORQUE_LIMIT:
+        out = "TORQUE_LIMIT";
+        break;
+    case THREE_FINGER_RAIL_ERR_DEGENERATE_CHART:
+        out = "DEGENERATE_CHART";
+        break;
+    case THREE_FINGER_RAIL_ERR_INACCURATE_INTERNAL_FORCE:
+        out = "INACCURATE_INTERNAL_FORCE";
+        break;
+    case THREE_FINGER_RAIL_ERR_EMPTY_FRICTION_CONE:
+        out = "EMPTY_FRICTION_CONE";
+        break;
+    case THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED:
+        out = "ESTIMATE_NOT_CONVERGED";
+        break;
+    default:
+        break;
+    }
+    return out;
+}
 
 /* three_finger_rail_control: Computed-torque control law with internal force: joint torques that make the object error obey Eddot + Kv Edot + Kp E = 0.
  *   tau = M qdd_d + N + Jbar^T f_c                       (ERRATA E1, CHS 4.12)
@@ -79,10 +162,17 @@ static three_finger_rail_real three_finger_rail_fmin(three_finger_rail_real a, t
  */
 int three_finger_rail_control(const three_finger_rail_real *state, const three_finger_rail_real *ref, const three_finger_rail_real *params, three_finger_rail_real *tau)
 {
+    return three_finger_rail_control_diag(state, ref, params, tau, NULL);
+}
+
+/* three_finger_rail_control_diag: three_finger_rail_control, and what failed in *diag (when not NULL). */
+int three_finger_rail_control_diag(const three_finger_rail_real *state, const three_finger_rail_real *ref, const three_finger_rail_real *params, three_finger_rail_real *tau, three_finger_rail_diagnosis *diag)
+{
     int status = THREE_FINGER_RAIL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_rail_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((ref[0] * 0.0) + (ref[1] * 0.0)) + ((ref[2] * 0.0) + (ref[3] * 0.0))) + (((ref[4] * 0.0) + (ref[5] * 0.0)) + ((ref[6] * 0.0) + (ref[7] * 0.0)))))) + ((((ref[8] * 0.0) + (params[0] * 0.0)) + ((params[1] * 0.0) + (params[2] * 0.0))) + ((params[3] * 0.0) + (params[4] * 0.0))));
     if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_rail_real x = state[0];
     const three_finger_rail_real y = state[1];
@@ -153,11 +243,11 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     /* closed-form inverse: det(J-bar_f0), one reciprocal */
     const three_finger_rail_real det_Jbar_f0 = rf_f0_1;
     if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(rf_f0_0*rf_f0_0)) + (0.5*(rf_f0_1*rf_f0_1)) + 0.5))) {
-        return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, 0, "det(J-bar_f0)");
     }
 #ifdef THREE_FINGER_RAIL_MAX_COND_JBAR
     if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_GUARD_TOL_COND * ((0.5*(rf_f0_0*rf_f0_0)) + (0.5*(rf_f0_1*rf_f0_1)) + 0.5))) {
-        return THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above THREE_FINGER_RAIL_MAX_COND_JBAR */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR, 0, "cond of J-bar above THREE_FINGER_RAIL_MAX_COND_JBAR");
     }
 #endif
     const three_finger_rail_real idet_Jbar_f0 = (1.0/det_Jbar_f0);
@@ -166,7 +256,7 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     /* rolling at contact f0: contact parameter rates (ERRATA E2) */
     const three_finger_rail_real ksum_f0 = kappa_o_f0 + 6.666666666666667;
     if (!((ksum_f0) > THREE_FINGER_RAIL_GUARD_TOL * ((kappa_o_f0*kappa_o_f0) + 44.44444444444444))) {
-        return THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact f0 */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING, 0, "kappa_o + kappa_f > 0 at contact f0");
     }
     const three_finger_rail_real iksum_f0 = (1.0/ksum_f0);
     const three_finger_rail_real w5 = -thetadot;
@@ -214,11 +304,11 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     /* closed-form inverse: det(J-bar_f1), one reciprocal */
     const three_finger_rail_real det_Jbar_f1 = (dp_f1_j1_0_dq_f1_1*rf_f1_0) - (0.5*rf_f1_1);
     if (!(fabs(det_Jbar_f1) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1)) + (0.5*(rf_f1_0*rf_f1_0)) + (0.5*(rf_f1_1*rf_f1_1)) + 0.125))) {
-        return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f1) */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, 1, "det(J-bar_f1)");
     }
 #ifdef THREE_FINGER_RAIL_MAX_COND_JBAR
     if (!(fabs(det_Jbar_f1) > THREE_FINGER_RAIL_GUARD_TOL_COND * ((0.5*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1)) + (0.5*(rf_f1_0*rf_f1_0)) + (0.5*(rf_f1_1*rf_f1_1)) + 0.125))) {
-        return THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above THREE_FINGER_RAIL_MAX_COND_JBAR */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR, 1, "cond of J-bar above THREE_FINGER_RAIL_MAX_COND_JBAR");
     }
 #endif
     const three_finger_rail_real idet_Jbar_f1 = (1.0/det_Jbar_f1);
@@ -229,7 +319,7 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     /* rolling at contact f1: contact parameter rates (ERRATA E2) */
     const three_finger_rail_real ksum_f1 = kappa_o_f1 + 6.666666666666667;
     if (!((ksum_f1) > THREE_FINGER_RAIL_GUARD_TOL * ((kappa_o_f1*kappa_o_f1) + 44.44444444444444))) {
-        return THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact f1 */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING, 1, "kappa_o + kappa_f > 0 at contact f1");
     }
     const three_finger_rail_real iksum_f1 = (1.0/ksum_f1);
     const three_finger_rail_real xidot_o_f1 = iksum_f1*isp_o_f1*(qdot_f1_2 + w5);
@@ -272,11 +362,11 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     /* closed-form inverse: det(J-bar_f2), one reciprocal */
     const three_finger_rail_real det_Jbar_f2 = (dp_f2_j1_0_dq_f2_1*rf_f2_0) - (0.5*rf_f2_1);
     if (!(fabs(det_Jbar_f2) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1)) + (0.5*(rf_f2_0*rf_f2_0)) + (0.5*(rf_f2_1*rf_f2_1)) + 0.125))) {
-        return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f2) */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, 2, "det(J-bar_f2)");
     }
 #ifdef THREE_FINGER_RAIL_MAX_COND_JBAR
     if (!(fabs(det_Jbar_f2) > THREE_FINGER_RAIL_GUARD_TOL_COND * ((0.5*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1)) + (0.5*(rf_f2_0*rf_f2_0)) + (0.5*(rf_f2_1*rf_f2_1)) + 0.125))) {
-        return THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above THREE_FINGER_RAIL_MAX_COND_JBAR */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR, 2, "cond of J-bar above THREE_FINGER_RAIL_MAX_COND_JBAR");
     }
 #endif
     const three_finger_rail_real idet_Jbar_f2 = (1.0/det_Jbar_f2);
@@ -287,7 +377,7 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     /* rolling at contact f2: contact parameter rates (ERRATA E2) */
     const three_finger_rail_real ksum_f2 = kappa_o_f2 + 6.666666666666667;
     if (!((ksum_f2) > THREE_FINGER_RAIL_GUARD_TOL * ((kappa_o_f2*kappa_o_f2) + 44.44444444444444))) {
-        return THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact f2 */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING, 2, "kappa_o + kappa_f > 0 at contact f2");
     }
     const three_finger_rail_real iksum_f2 = (1.0/ksum_f2);
     const three_finger_rail_real xidot_o_f2 = iksum_f2*isp_o_f2*(qdot_f2_2 + w5);
@@ -347,7 +437,7 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     const three_finger_rail_real cof_GGt_1_2 = -3.0*GGt_1_2;
     const three_finger_rail_real det_GGt = (GGt_0_2*cof_GGt_0_2) + (3.0*cof_GGt_0_0);
     if (!(fabs(det_GGt) > THREE_FINGER_RAIL_GUARD_TOL * (9.0*GGt_2_2))) {
-        return THREE_FINGER_RAIL_ERR_SINGULAR_GRASP; /* det(G G^T) */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_SINGULAR_GRASP, -1, "det(G G^T)");
     }
     const three_finger_rail_real idet_GGt = (1.0/det_GGt);
     const three_finger_rail_real inv_GGt_0_0 = cof_GGt_0_0*idet_GGt;
@@ -444,14 +534,15 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
     tau_v[5] = tau_5;
     const three_finger_rail_real output_probe = ((((tau_v[0] * 0.0) + (tau_v[1] * 0.0)) + ((tau_v[2] * 0.0) + (tau_v[3] * 0.0))) + ((tau_v[4] * 0.0) + (tau_v[5] * 0.0)));
     if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
 #ifdef THREE_FINGER_RAIL_MAX_TORQUE
     {
         int i;
         for (i = 0; i < THREE_FINGER_RAIL_NQ; ++i) {
             if (!(fabs(tau_v[i]) <= (three_finger_rail_real)(THREE_FINGER_RAIL_MAX_TORQUE))) {
-                return THREE_FINGER_RAIL_ERR_TORQUE_LIMIT; /* nothing written: the caller keeps its safe torques */
+                /* nothing written: the caller keeps its safe torques */
+                return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_TORQUE_LIMIT, three_finger_rail_joint_finger[i], "|tau| above THREE_FINGER_RAIL_MAX_TORQUE");
             }
         }
     }
@@ -462,7 +553,7 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
             tau[i] = tau_v[i];
         }
     }
-    return status;
+    return three_finger_rail_report(diag, status, -1, check);
 }
 
 /* three_finger_rail_forward_dynamics: Plant dynamics under the rolling constraints: accelerations and contact forces for given joint torques.
@@ -473,10 +564,17 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
  */
 int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, const three_finger_rail_real *tau, const three_finger_rail_real *params, three_finger_rail_real *acc, three_finger_rail_real *fc)
 {
+    return three_finger_rail_forward_dynamics_diag(state, tau, params, acc, fc, NULL);
+}
+
+/* three_finger_rail_forward_dynamics_diag: three_finger_rail_forward_dynamics, and what failed in *diag (when not NULL). */
+int three_finger_rail_forward_dynamics_diag(const three_finger_rail_real *state, const three_finger_rail_real *tau, const three_finger_rail_real *params, three_finger_rail_real *acc, three_finger_rail_real *fc, three_finger_rail_diagnosis *diag)
+{
     int status = THREE_FINGER_RAIL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_rail_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((tau[0] * 0.0) + (tau[1] * 0.0)) + ((tau[2] * 0.0) + (tau[3] * 0.0))) + (((tau[4] * 0.0) + (tau[5] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0)))))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0)));
     if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_rail_real theta = state[2];
     const three_finger_rail_real thetadot = state[5];
@@ -535,7 +633,7 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     /* closed-form inverse: det(J-bar_f0), one reciprocal */
     const three_finger_rail_real det_Jbar_f0 = rf_f0_1;
     if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(rf_f0_0*rf_f0_0)) + (0.5*(rf_f0_1*rf_f0_1)) + 0.5))) {
-        return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, 0, "det(J-bar_f0)");
     }
     const three_finger_rail_real idet_Jbar_f0 = (1.0/det_Jbar_f0);
     const three_finger_rail_real inv_Jbar_f0_0_0 = idet_Jbar_f0*rf_f0_0;
@@ -543,7 +641,7 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     /* rolling at contact f0: contact parameter rates (ERRATA E2) */
     const three_finger_rail_real ksum_f0 = kappa_o_f0 + 6.666666666666667;
     if (!((ksum_f0) > THREE_FINGER_RAIL_GUARD_TOL * ((kappa_o_f0*kappa_o_f0) + 44.44444444444444))) {
-        return THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact f0 */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING, 0, "kappa_o + kappa_f > 0 at contact f0");
     }
     const three_finger_rail_real iksum_f0 = (1.0/ksum_f0);
     const three_finger_rail_real w5 = -thetadot;
@@ -586,7 +684,7 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     /* closed-form inverse: det(J-bar_f1), one reciprocal */
     const three_finger_rail_real det_Jbar_f1 = (dp_f1_j1_0_dq_f1_1*rf_f1_0) - (0.5*rf_f1_1);
     if (!(fabs(det_Jbar_f1) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1)) + (0.5*(rf_f1_0*rf_f1_0)) + (0.5*(rf_f1_1*rf_f1_1)) + 0.125))) {
-        return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f1) */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, 1, "det(J-bar_f1)");
     }
     const three_finger_rail_real idet_Jbar_f1 = (1.0/det_Jbar_f1);
     const three_finger_rail_real inv_Jbar_f1_0_0 = idet_Jbar_f1*rf_f1_0;
@@ -596,7 +694,7 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     /* rolling at contact f1: contact parameter rates (ERRATA E2) */
     const three_finger_rail_real ksum_f1 = kappa_o_f1 + 6.666666666666667;
     if (!((ksum_f1) > THREE_FINGER_RAIL_GUARD_TOL * ((kappa_o_f1*kappa_o_f1) + 44.44444444444444))) {
-        return THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact f1 */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING, 1, "kappa_o + kappa_f > 0 at contact f1");
     }
     const three_finger_rail_real iksum_f1 = (1.0/ksum_f1);
     const three_finger_rail_real xidot_o_f1 = iksum_f1*isp_o_f1*(qdot_f1_2 + w5);
@@ -634,7 +732,7 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     /* closed-form inverse: det(J-bar_f2), one reciprocal */
     const three_finger_rail_real det_Jbar_f2 = (dp_f2_j1_0_dq_f2_1*rf_f2_0) - (0.5*rf_f2_1);
     if (!(fabs(det_Jbar_f2) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1)) + (0.5*(rf_f2_0*rf_f2_0)) + (0.5*(rf_f2_1*rf_f2_1)) + 0.125))) {
-        return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f2) */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, 2, "det(J-bar_f2)");
     }
     const three_finger_rail_real idet_Jbar_f2 = (1.0/det_Jbar_f2);
     const three_finger_rail_real inv_Jbar_f2_0_0 = idet_Jbar_f2*rf_f2_0;
@@ -644,7 +742,7 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     /* rolling at contact f2: contact parameter rates (ERRATA E2) */
     const three_finger_rail_real ksum_f2 = kappa_o_f2 + 6.666666666666667;
     if (!((ksum_f2) > THREE_FINGER_RAIL_GUARD_TOL * ((kappa_o_f2*kappa_o_f2) + 44.44444444444444))) {
-        return THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact f2 */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING, 2, "kappa_o + kappa_f > 0 at contact f2");
     }
     const three_finger_rail_real iksum_f2 = (1.0/ksum_f2);
     const three_finger_rail_real xidot_o_f2 = iksum_f2*isp_o_f2*(qdot_f2_2 + w5);
@@ -736,7 +834,7 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     const three_finger_rail_real cof_Aeff_2_2 = (Aeff_0_0*Aeff_1_1) - (Aeff_0_1*Aeff_0_1);
     const three_finger_rail_real det_Aeff = (Aeff_0_0*cof_Aeff_0_0) + (Aeff_0_1*cof_Aeff_0_1) + (Aeff_0_2*cof_Aeff_0_2);
     if (!(fabs(det_Aeff) > THREE_FINGER_RAIL_GUARD_TOL * (Aeff_0_0*Aeff_1_1*Aeff_2_2))) {
-        return THREE_FINGER_RAIL_ERR_SINGULAR_DYNAMICS; /* det(M_o + G Mc G^T) */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_SINGULAR_DYNAMICS, -1, "det(M_o + G Mc G^T)");
     }
     const three_finger_rail_real idet_Aeff = (1.0/det_Aeff);
     const three_finger_rail_real inv_Aeff_0_0 = cof_Aeff_0_0*idet_Aeff;
@@ -794,7 +892,7 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
     fc_v[5] = fc_plant_5;
     const three_finger_rail_real output_probe = (((((acc_v[0] * 0.0) + (acc_v[1] * 0.0)) + ((acc_v[2] * 0.0) + (acc_v[3] * 0.0))) + (((acc_v[4] * 0.0) + (acc_v[5] * 0.0)) + ((acc_v[6] * 0.0) + (acc_v[7] * 0.0)))) + ((((acc_v[8] * 0.0) + (fc_v[0] * 0.0)) + ((fc_v[1] * 0.0) + (fc_v[2] * 0.0))) + (((fc_v[3] * 0.0) + (fc_v[4] * 0.0)) + (fc_v[5] * 0.0))));
     if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -808,7 +906,7 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
             fc[i] = fc_v[i];
         }
     }
-    return status;
+    return three_finger_rail_report(diag, status, -1, check);
 }
 
 /* three_finger_rail_contact_rates: Rates of the contact parameters under rolling.
@@ -817,10 +915,17 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
  */
 int three_finger_rail_contact_rates(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *xi_dot)
 {
+    return three_finger_rail_contact_rates_diag(state, params, xi_dot, NULL);
+}
+
+/* three_finger_rail_contact_rates_diag: three_finger_rail_contact_rates, and what failed in *diag (when not NULL). */
+int three_finger_rail_contact_rates_diag(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *xi_dot, three_finger_rail_diagnosis *diag)
+{
     int status = THREE_FINGER_RAIL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
     if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_rail_real thetadot = state[5];
     const three_finger_rail_real qdot_f0_2 = state[13];
@@ -840,7 +945,7 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     /* rolling at contact f0: contact parameter rates (ERRATA E2) */
     const three_finger_rail_real ksum_f0 = kappa_o_f0 + 6.666666666666667;
     if (!((ksum_f0) > THREE_FINGER_RAIL_GUARD_TOL * ((kappa_o_f0*kappa_o_f0) + 44.44444444444444))) {
-        return THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact f0 */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING, 0, "kappa_o + kappa_f > 0 at contact f0");
     }
     const three_finger_rail_real iksum_f0 = (1.0/ksum_f0);
     const three_finger_rail_real w0 = -thetadot;
@@ -857,7 +962,7 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     /* rolling at contact f1: contact parameter rates (ERRATA E2) */
     const three_finger_rail_real ksum_f1 = kappa_o_f1 + 6.666666666666667;
     if (!((ksum_f1) > THREE_FINGER_RAIL_GUARD_TOL * ((kappa_o_f1*kappa_o_f1) + 44.44444444444444))) {
-        return THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact f1 */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING, 1, "kappa_o + kappa_f > 0 at contact f1");
     }
     const three_finger_rail_real iksum_f1 = (1.0/ksum_f1);
     const three_finger_rail_real xidot_o_f1 = iksum_f1*isp_o_f1*(qdot_f1_2 + w0);
@@ -873,7 +978,7 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     /* rolling at contact f2: contact parameter rates (ERRATA E2) */
     const three_finger_rail_real ksum_f2 = kappa_o_f2 + 6.666666666666667;
     if (!((ksum_f2) > THREE_FINGER_RAIL_GUARD_TOL * ((kappa_o_f2*kappa_o_f2) + 44.44444444444444))) {
-        return THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact f2 */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING, 2, "kappa_o + kappa_f > 0 at contact f2");
     }
     const three_finger_rail_real iksum_f2 = (1.0/ksum_f2);
     const three_finger_rail_real xidot_o_f2 = iksum_f2*isp_o_f2*(qdot_f2_2 + w0);
@@ -887,7 +992,7 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
     xi_dot_v[5] = xidot_f_f2;
     const three_finger_rail_real output_probe = ((((xi_dot_v[0] * 0.0) + (xi_dot_v[1] * 0.0)) + ((xi_dot_v[2] * 0.0) + (xi_dot_v[3] * 0.0))) + ((xi_dot_v[4] * 0.0) + (xi_dot_v[5] * 0.0)));
     if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -895,7 +1000,7 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
             xi_dot[i] = xi_dot_v[i];
         }
     }
-    return status;
+    return three_finger_rail_report(diag, status, -1, check);
 }
 
 /* three_finger_rail_grasp_map: The grasp map G (3 x 2NC, row-major).
@@ -903,10 +1008,17 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
  */
 int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *G)
 {
+    return three_finger_rail_grasp_map_diag(state, params, G, NULL);
+}
+
+/* three_finger_rail_grasp_map_diag: three_finger_rail_grasp_map, and what failed in *diag (when not NULL). */
+int three_finger_rail_grasp_map_diag(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *G, three_finger_rail_diagnosis *diag)
+{
     int status = THREE_FINGER_RAIL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
     if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_rail_real theta = state[2];
     const three_finger_rail_real xi_o_f0 = state[18];
@@ -964,7 +1076,7 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
     G_v[17] = ro_f2_0;
     const three_finger_rail_real output_probe = ((((((G_v[0] * 0.0) + (G_v[1] * 0.0)) + ((G_v[2] * 0.0) + (G_v[3] * 0.0))) + (((G_v[4] * 0.0) + (G_v[5] * 0.0)) + ((G_v[6] * 0.0) + (G_v[7] * 0.0)))) + ((((G_v[8] * 0.0) + (G_v[9] * 0.0)) + ((G_v[10] * 0.0) + (G_v[11] * 0.0))) + (((G_v[12] * 0.0) + (G_v[13] * 0.0)) + ((G_v[14] * 0.0) + (G_v[15] * 0.0))))) + ((G_v[16] * 0.0) + (G_v[17] * 0.0)));
     if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -972,7 +1084,7 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
             G[i] = G_v[i];
         }
     }
-    return status;
+    return three_finger_rail_report(diag, status, -1, check);
 }
 
 /* three_finger_rail_hand_jacobian: The hand Jacobian J-bar (2NC x NQ, row-major, block diagonal).
@@ -980,10 +1092,17 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
  */
 int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *Jbar)
 {
+    return three_finger_rail_hand_jacobian_diag(state, params, Jbar, NULL);
+}
+
+/* three_finger_rail_hand_jacobian_diag: three_finger_rail_hand_jacobian, and what failed in *diag (when not NULL). */
+int three_finger_rail_hand_jacobian_diag(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *Jbar, three_finger_rail_diagnosis *diag)
+{
     int status = THREE_FINGER_RAIL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
     if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_rail_real q_f0_2 = state[7];
     const three_finger_rail_real q_f1_2 = state[9];
@@ -1073,7 +1192,7 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
     Jbar_v[35] = rf_f2_0;
     const three_finger_rail_real output_probe = (((((((Jbar_v[0] * 0.0) + (Jbar_v[1] * 0.0)) + ((Jbar_v[2] * 0.0) + (Jbar_v[3] * 0.0))) + (((Jbar_v[4] * 0.0) + (Jbar_v[5] * 0.0)) + ((Jbar_v[6] * 0.0) + (Jbar_v[7] * 0.0)))) + ((((Jbar_v[8] * 0.0) + (Jbar_v[9] * 0.0)) + ((Jbar_v[10] * 0.0) + (Jbar_v[11] * 0.0))) + (((Jbar_v[12] * 0.0) + (Jbar_v[13] * 0.0)) + ((Jbar_v[14] * 0.0) + (Jbar_v[15] * 0.0))))) + (((((Jbar_v[16] * 0.0) + (Jbar_v[17] * 0.0)) + ((Jbar_v[18] * 0.0) + (Jbar_v[19] * 0.0))) + (((Jbar_v[20] * 0.0) + (Jbar_v[21] * 0.0)) + ((Jbar_v[22] * 0.0) + (Jbar_v[23] * 0.0)))) + ((((Jbar_v[24] * 0.0) + (Jbar_v[25] * 0.0)) + ((Jbar_v[26] * 0.0) + (Jbar_v[27] * 0.0))) + (((Jbar_v[28] * 0.0) + (Jbar_v[29] * 0.0)) + ((Jbar_v[30] * 0.0) + (Jbar_v[31] * 0.0)))))) + (((Jbar_v[32] * 0.0) + (Jbar_v[33] * 0.0)) + ((Jbar_v[34] * 0.0) + (Jbar_v[35] * 0.0))));
     if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -1081,7 +1200,7 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
             Jbar[i] = Jbar_v[i];
         }
     }
-    return status;
+    return three_finger_rail_report(diag, status, -1, check);
 }
 
 /* three_finger_rail_reference: The desired object motion and its first two derivatives at time t.
@@ -1089,10 +1208,17 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
  */
 int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rail_real *params, three_finger_rail_real *ref)
 {
+    return three_finger_rail_reference_diag(t, params, ref, NULL);
+}
+
+/* three_finger_rail_reference_diag: three_finger_rail_reference, and what failed in *diag (when not NULL). */
+int three_finger_rail_reference_diag(three_finger_rail_real t, const three_finger_rail_real *params, three_finger_rail_real *ref, three_finger_rail_diagnosis *diag)
+{
     int status = THREE_FINGER_RAIL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_rail_real input_probe = ((((t * 0.0) + (params[0] * 0.0)) + ((params[1] * 0.0) + (params[2] * 0.0))) + ((params[3] * 0.0) + (params[4] * 0.0)));
     if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     three_finger_rail_real w0;
     three_finger_rail_real w5;
@@ -1123,7 +1249,7 @@ int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rai
     ref_v[8] = ref_8;
     const three_finger_rail_real output_probe = (((((ref_v[0] * 0.0) + (ref_v[1] * 0.0)) + ((ref_v[2] * 0.0) + (ref_v[3] * 0.0))) + (((ref_v[4] * 0.0) + (ref_v[5] * 0.0)) + ((ref_v[6] * 0.0) + (ref_v[7] * 0.0)))) + (ref_v[8] * 0.0));
     if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -1131,7 +1257,7 @@ int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rai
             ref[i] = ref_v[i];
         }
     }
-    return status;
+    return three_finger_rail_report(diag, status, -1, check);
 }
 
 /* three_finger_rail_internal_force: The internal force f_N the control law applies (G f_N = 0).
@@ -1139,10 +1265,17 @@ int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rai
  */
 int three_finger_rail_internal_force(const three_finger_rail_real *state, const three_finger_rail_real *ref, const three_finger_rail_real *params, three_finger_rail_real *fN)
 {
+    return three_finger_rail_internal_force_diag(state, ref, params, fN, NULL);
+}
+
+/* three_finger_rail_internal_force_diag: three_finger_rail_internal_force, and what failed in *diag (when not NULL). */
+int three_finger_rail_internal_force_diag(const three_finger_rail_real *state, const three_finger_rail_real *ref, const three_finger_rail_real *params, three_finger_rail_real *fN, three_finger_rail_diagnosis *diag)
+{
     int status = THREE_FINGER_RAIL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_rail_real input_probe = (((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((ref[0] * 0.0) + (ref[1] * 0.0)) + ((ref[2] * 0.0) + (ref[3] * 0.0))) + (((ref[4] * 0.0) + (ref[5] * 0.0)) + ((ref[6] * 0.0) + (ref[7] * 0.0)))))) + ((((ref[8] * 0.0) + (params[0] * 0.0)) + ((params[1] * 0.0) + (params[2] * 0.0))) + ((params[3] * 0.0) + (params[4] * 0.0))));
     if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_rail_real theta = state[2];
     const three_finger_rail_real xi_o_f0 = state[18];
@@ -1223,7 +1356,7 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
     const three_finger_rail_real cof_GGt_1_2 = -3.0*GGt_1_2;
     const three_finger_rail_real det_GGt = (GGt_0_2*cof_GGt_0_2) + (3.0*cof_GGt_0_0);
     if (!(fabs(det_GGt) > THREE_FINGER_RAIL_GUARD_TOL * (9.0*GGt_2_2))) {
-        return THREE_FINGER_RAIL_ERR_SINGULAR_GRASP; /* det(G G^T) */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_SINGULAR_GRASP, -1, "det(G G^T)");
     }
     const three_finger_rail_real idet_GGt = (1.0/det_GGt);
     const three_finger_rail_real inv_GGt_0_0 = cof_GGt_0_0*idet_GGt;
@@ -1276,7 +1409,7 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
     fN_v[5] = fN_5;
     const three_finger_rail_real output_probe = ((((fN_v[0] * 0.0) + (fN_v[1] * 0.0)) + ((fN_v[2] * 0.0) + (fN_v[3] * 0.0))) + ((fN_v[4] * 0.0) + (fN_v[5] * 0.0)));
     if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -1284,7 +1417,7 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
             fN[i] = fN_v[i];
         }
     }
-    return status;
+    return three_finger_rail_report(diag, status, -1, check);
 }
 
 /* three_finger_rail_contact_frames: Per contact: the contact point and the unit inward object normal -R_o n_o, base frame (for friction cones and pictures).
@@ -1293,10 +1426,17 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
  */
 int three_finger_rail_contact_frames(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *frames)
 {
+    return three_finger_rail_contact_frames_diag(state, params, frames, NULL);
+}
+
+/* three_finger_rail_contact_frames_diag: three_finger_rail_contact_frames, and what failed in *diag (when not NULL). */
+int three_finger_rail_contact_frames_diag(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *frames, three_finger_rail_diagnosis *diag)
+{
     int status = THREE_FINGER_RAIL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
     if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_rail_real x = state[0];
     const three_finger_rail_real y = state[1];
@@ -1386,7 +1526,7 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
     frames_v[11] = nin_f2_1;
     const three_finger_rail_real output_probe = (((((frames_v[0] * 0.0) + (frames_v[1] * 0.0)) + ((frames_v[2] * 0.0) + (frames_v[3] * 0.0))) + (((frames_v[4] * 0.0) + (frames_v[5] * 0.0)) + ((frames_v[6] * 0.0) + (frames_v[7] * 0.0)))) + (((frames_v[8] * 0.0) + (frames_v[9] * 0.0)) + ((frames_v[10] * 0.0) + (frames_v[11] * 0.0))));
     if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -1394,7 +1534,7 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
             frames[i] = frames_v[i];
         }
     }
-    return status;
+    return three_finger_rail_report(diag, status, -1, check);
 }
 
 /* three_finger_rail_grasp_quality: Grasp quality for watching singularities at run time (Section 3).
@@ -1404,10 +1544,17 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
  */
 int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *out)
 {
+    return three_finger_rail_grasp_quality_diag(state, params, out, NULL);
+}
+
+/* three_finger_rail_grasp_quality_diag: three_finger_rail_grasp_quality, and what failed in *diag (when not NULL). */
+int three_finger_rail_grasp_quality_diag(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *out, three_finger_rail_diagnosis *diag)
+{
     int status = THREE_FINGER_RAIL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
     if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_rail_real theta = state[2];
     const three_finger_rail_real q_f0_2 = state[7];
@@ -1447,7 +1594,7 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     /* closed-form inverse: det(J-bar_f0), one reciprocal */
     const three_finger_rail_real det_Jbar_f0 = rf_f0_1;
     if (!(fabs(det_Jbar_f0) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(rf_f0_0*rf_f0_0)) + (0.5*(rf_f0_1*rf_f0_1)) + 0.5))) {
-        return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f0) */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, 0, "det(J-bar_f0)");
     }
     const three_finger_rail_real idet_Jbar_f0 = (1.0/det_Jbar_f0);
     const three_finger_rail_real inv_Jbar_f0_0_0 = idet_Jbar_f0*rf_f0_0;
@@ -1481,7 +1628,7 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     /* closed-form inverse: det(J-bar_f1), one reciprocal */
     const three_finger_rail_real det_Jbar_f1 = -(0.5*rf_f1_1) + w1;
     if (!(fabs(det_Jbar_f1) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(dp_f1_j1_0_dq_f1_1*dp_f1_j1_0_dq_f1_1)) + (0.5*(rf_f1_0*rf_f1_0)) + (0.5*(rf_f1_1*rf_f1_1)) + 0.125))) {
-        return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f1) */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, 1, "det(J-bar_f1)");
     }
     const three_finger_rail_real idet_Jbar_f1 = (1.0/det_Jbar_f1);
     const three_finger_rail_real inv_Jbar_f1_0_0 = idet_Jbar_f1*rf_f1_0;
@@ -1513,7 +1660,7 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     /* closed-form inverse: det(J-bar_f2), one reciprocal */
     const three_finger_rail_real det_Jbar_f2 = -(0.5*rf_f2_1) + w3;
     if (!(fabs(det_Jbar_f2) > THREE_FINGER_RAIL_GUARD_TOL_JBAR * ((0.5*(dp_f2_j1_0_dq_f2_1*dp_f2_j1_0_dq_f2_1)) + (0.5*(rf_f2_0*rf_f2_0)) + (0.5*(rf_f2_1*rf_f2_1)) + 0.125))) {
-        return THREE_FINGER_RAIL_ERR_SINGULAR_JBAR; /* det(J-bar_f2) */
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, 2, "det(J-bar_f2)");
     }
     const three_finger_rail_real idet_Jbar_f2 = (1.0/det_Jbar_f2);
     const three_finger_rail_real inv_Jbar_f2_0_0 = idet_Jbar_f2*rf_f2_0;
@@ -1577,7 +1724,7 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
     out_v[2] = cond_Jbar;
     const three_finger_rail_real output_probe = (((out_v[0] * 0.0) + (out_v[1] * 0.0)) + (out_v[2] * 0.0));
     if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -1585,7 +1732,7 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
             out[i] = out_v[i];
         }
     }
-    return status;
+    return three_finger_rail_report(diag, status, -1, check);
 }
 
 /* three_finger_rail_constraint_residual: Residual of the contact constraints, zero on the grasp manifold.
@@ -1594,10 +1741,17 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
  */
 int three_finger_rail_constraint_residual(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *res)
 {
+    return three_finger_rail_constraint_residual_diag(state, params, res, NULL);
+}
+
+/* three_finger_rail_constraint_residual_diag: three_finger_rail_constraint_residual, and what failed in *diag (when not NULL). */
+int three_finger_rail_constraint_residual_diag(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *res, three_finger_rail_diagnosis *diag)
+{
     int status = THREE_FINGER_RAIL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
     if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_rail_real x = state[0];
     const three_finger_rail_real y = state[1];
@@ -1748,7 +1902,7 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
     res_v[11] = (c_q_f2_2*n_f_f2_1) + (n_f_f2_0*s_q_f2_2) - nin_f2_1;
     const three_finger_rail_real output_probe = (((((res_v[0] * 0.0) + (res_v[1] * 0.0)) + ((res_v[2] * 0.0) + (res_v[3] * 0.0))) + (((res_v[4] * 0.0) + (res_v[5] * 0.0)) + ((res_v[6] * 0.0) + (res_v[7] * 0.0)))) + (((res_v[8] * 0.0) + (res_v[9] * 0.0)) + ((res_v[10] * 0.0) + (res_v[11] * 0.0))));
     if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -1756,7 +1910,7 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
             res[i] = res_v[i];
         }
     }
-    return status;
+    return three_finger_rail_report(diag, status, -1, check);
 }
 
 /* three_finger_rail_constraint_jacobian: Jacobian of the contact-constraint residual with respect to the unknowns of the state estimate, z = (x, y, theta, xi_o, xi_f), at fixed joint angles.
@@ -1764,10 +1918,17 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
  */
 int three_finger_rail_constraint_jacobian(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *jac)
 {
+    return three_finger_rail_constraint_jacobian_diag(state, params, jac, NULL);
+}
+
+/* three_finger_rail_constraint_jacobian_diag: three_finger_rail_constraint_jacobian, and what failed in *diag (when not NULL). */
+int three_finger_rail_constraint_jacobian_diag(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *jac, three_finger_rail_diagnosis *diag)
+{
     int status = THREE_FINGER_RAIL_OK;
+    const char *check = NULL; /* the soft check that set status */
     const three_finger_rail_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((state[18] * 0.0) + (state[19] * 0.0))) + (((state[20] * 0.0) + (state[21] * 0.0)) + ((state[22] * 0.0) + (state[23] * 0.0)))) + ((((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0))) + (params[4] * 0.0))));
     if (!THREE_FINGER_RAIL_IS_ZERO(input_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const three_finger_rail_real theta = state[2];
     const three_finger_rail_real q_f0_2 = state[7];
@@ -2038,7 +2199,7 @@ int three_finger_rail_constraint_jacobian(const three_finger_rail_real *state, c
     jac_v[107] = Jc_11_8;
     const three_finger_rail_real output_probe = ((((((((jac_v[0] * 0.0) + (jac_v[1] * 0.0)) + ((jac_v[2] * 0.0) + (jac_v[3] * 0.0))) + (((jac_v[4] * 0.0) + (jac_v[5] * 0.0)) + ((jac_v[6] * 0.0) + (jac_v[7] * 0.0)))) + ((((jac_v[8] * 0.0) + (jac_v[9] * 0.0)) + ((jac_v[10] * 0.0) + (jac_v[11] * 0.0))) + (((jac_v[12] * 0.0) + (jac_v[13] * 0.0)) + ((jac_v[14] * 0.0) + (jac_v[15] * 0.0))))) + (((((jac_v[16] * 0.0) + (jac_v[17] * 0.0)) + ((jac_v[18] * 0.0) + (jac_v[19] * 0.0))) + (((jac_v[20] * 0.0) + (jac_v[21] * 0.0)) + ((jac_v[22] * 0.0) + (jac_v[23] * 0.0)))) + ((((jac_v[24] * 0.0) + (jac_v[25] * 0.0)) + ((jac_v[26] * 0.0) + (jac_v[27] * 0.0))) + (((jac_v[28] * 0.0) + (jac_v[29] * 0.0)) + ((jac_v[30] * 0.0) + (jac_v[31] * 0.0)))))) + ((((((jac_v[32] * 0.0) + (jac_v[33] * 0.0)) + ((jac_v[34] * 0.0) + (jac_v[35] * 0.0))) + (((jac_v[36] * 0.0) + (jac_v[37] * 0.0)) + ((jac_v[38] * 0.0) + (jac_v[39] * 0.0)))) + ((((jac_v[40] * 0.0) + (jac_v[41] * 0.0)) + ((jac_v[42] * 0.0) + (jac_v[43] * 0.0))) + (((jac_v[44] * 0.0) + (jac_v[45] * 0.0)) + ((jac_v[46] * 0.0) + (jac_v[47] * 0.0))))) + (((((jac_v[48] * 0.0) + (jac_v[49] * 0.0)) + ((jac_v[50] * 0.0) + (jac_v[51] * 0.0))) + (((jac_v[52] * 0.0) + (jac_v[53] * 0.0)) + ((jac_v[54] * 0.0) + (jac_v[55] * 0.0)))) + ((((jac_v[56] * 0.0) + (jac_v[57] * 0.0)) + ((jac_v[58] * 0.0) + (jac_v[59] * 0.0))) + (((jac_v[60] * 0.0) + (jac_v[61] * 0.0)) + ((jac_v[62] * 0.0) + (jac_v[63] * 0.0))))))) + (((((((jac_v[64] * 0.0) + (jac_v[65] * 0.0)) + ((jac_v[66] * 0.0) + (jac_v[67] * 0.0))) + (((jac_v[68] * 0.0) + (jac_v[69] * 0.0)) + ((jac_v[70] * 0.0) + (jac_v[71] * 0.0)))) + ((((jac_v[72] * 0.0) + (jac_v[73] * 0.0)) + ((jac_v[74] * 0.0) + (jac_v[75] * 0.0))) + (((jac_v[76] * 0.0) + (jac_v[77] * 0.0)) + ((jac_v[78] * 0.0) + (jac_v[79] * 0.0))))) + (((((jac_v[80] * 0.0) + (jac_v[81] * 0.0)) + ((jac_v[82] * 0.0) + (jac_v[83] * 0.0))) + (((jac_v[84] * 0.0) + (jac_v[85] * 0.0)) + ((jac_v[86] * 0.0) + (jac_v[87] * 0.0)))) + ((((jac_v[88] * 0.0) + (jac_v[89] * 0.0)) + ((jac_v[90] * 0.0) + (jac_v[91] * 0.0))) + (((jac_v[92] * 0.0) + (jac_v[93] * 0.0)) + ((jac_v[94] * 0.0) + (jac_v[95] * 0.0)))))) + (((((jac_v[96] * 0.0) + (jac_v[97] * 0.0)) + ((jac_v[98] * 0.0) + (jac_v[99] * 0.0))) + (((jac_v[100] * 0.0) + (jac_v[101] * 0.0)) + ((jac_v[102] * 0.0) + (jac_v[103] * 0.0)))) + (((jac_v[104] * 0.0) + (jac_v[105] * 0.0)) + ((jac_v[106] * 0.0) + (jac_v[107] * 0.0))))));
     if (!THREE_FINGER_RAIL_IS_ZERO(output_probe)) {
-        return THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT;
+        return three_finger_rail_report(diag, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -2046,7 +2207,7 @@ int three_finger_rail_constraint_jacobian(const three_finger_rail_real *state, c
             jac[i] = jac_v[i];
         }
     }
-    return status;
+    return three_finger_rail_report(diag, status, -1, check);
 }
 
 /* three_finger_rail_estimate: the state from measured joint angles and rates (see three_finger_rail.h).
@@ -2104,9 +2265,10 @@ static int three_finger_rail_cholesky_solve(three_finger_rail_real *A, three_fin
 /* The state with pose and contact coordinates z, joint angles q and rates qdot, twist 0. */
 static void three_finger_rail_est_state(const three_finger_rail_real *z, const three_finger_rail_real *q, const three_finger_rail_real *qdot, three_finger_rail_real *x)
 {
+    three_finger_rail_real *pose = &x[THREE_FINGER_RAIL_STATE_POSE_OFFSET];
     int i;
     for (i = 0; i < 3; ++i) {
-        x[THREE_FINGER_RAIL_STATE_POSE_OFFSET + i] = z[i];
+        pose[i] = z[i];
         x[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i] = 0.0;
     }
     for (i = 0; i < THREE_FINGER_RAIL_NQ; ++i) {
@@ -2136,6 +2298,7 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
     three_finger_rail_real S[9];
     three_finger_rail_real Xdot[3];
     three_finger_rail_real probe = dt * 0.0;
+    const three_finger_rail_real *pose_prev = &prev[THREE_FINGER_RAIL_STATE_POSE_OFFSET];
     int i;
     int j;
     int k;
@@ -2153,7 +2316,7 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
     for (i = 0; i < THREE_FINGER_RAIL_NPARAM; ++i) {
         probe += params[i] * 0.0;
     }
-    if (pose != 0) {
+    if (pose != NULL) {
         for (i = 0; i < 3; ++i) {
             probe += pose[i] * 0.0;
         }
@@ -2163,17 +2326,26 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
     }
     /* prediction: z_p = z_prev + dt zdot_prev (the contact rates of the previous state) */
     st = three_finger_rail_contact_rates(prev, params, rates);
-    ok_rates = (st == THREE_FINGER_RAIL_OK) ? 1 : 0;
+    ok_rates = 0;
+    if (st == THREE_FINGER_RAIL_OK) {
+        ok_rates = 1;
+    }
     for (i = 0; i < 3; ++i) {
-        zp[i] = prev[THREE_FINGER_RAIL_STATE_POSE_OFFSET + i] + (dt * prev[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i]);
-        scale[i] = (i < 2) ? (1.0 / THREE_FINGER_RAIL_EST_LENGTH) : 1.0;
+        zp[i] = pose_prev[i] + (dt * prev[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i]);
+        scale[i] = 1.0;
+        if (i < 2) {
+            scale[i] = 1.0 / THREE_FINGER_RAIL_EST_LENGTH;
+        }
     }
     for (i = 0; i < (2 * THREE_FINGER_RAIL_NC); ++i) {
-        zp[3 + i] = prev[THREE_FINGER_RAIL_STATE_XI_OFFSET + i] + (ok_rates ? (dt * rates[i]) : 0.0);
+        zp[3 + i] = prev[THREE_FINGER_RAIL_STATE_XI_OFFSET + i] + ((ok_rates != 0) ? (dt * rates[i]) : 0.0);
         scale[3 + i] = 1.0;
     }
     for (i = 0; i < THREE_FINGER_RAIL_EST_NR; ++i) {
-        w[i] = ((i % 4) < 2) ? (1.0 / THREE_FINGER_RAIL_EST_LENGTH) : 1.0; /* points, then normals */
+        w[i] = 1.0; /* points (divided by the length), then normals */
+        if ((i % 4) < 2) {
+            w[i] = 1.0 / THREE_FINGER_RAIL_EST_LENGTH;
+        }
     }
     for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
         z[i] = zp[i];
@@ -2194,7 +2366,7 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
             }
             for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
                 three_finger_rail_real g = THREE_FINGER_RAIL_ESTIMATE_DAMPING * scale[i] * scale[i] * (z[i] - zp[i]);
-                if (pose != 0 && i < 3) {
+                if ((pose != NULL) && (i < 3)) {
                     g += THREE_FINGER_RAIL_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i] * (z[i] - pose[i]);
                 }
                 for (k = 0; k < THREE_FINGER_RAIL_EST_NR; ++k) {
@@ -2203,7 +2375,7 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
                 b[i] = -g;
                 for (j = 0; j <= i; ++j) {
                     three_finger_rail_real a = (i == j) ? (THREE_FINGER_RAIL_ESTIMATE_DAMPING * scale[i] * scale[i]) : 0.0;
-                    if (pose != 0 && i == j && i < 3) {
+                    if ((pose != NULL) && (i == j) && (i < 3)) {
                         a += THREE_FINGER_RAIL_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i];
                     }
                     for (k = 0; k < THREE_FINGER_RAIL_EST_NR; ++k) {
@@ -2261,7 +2433,7 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
         for (i = 0; i < 3; ++i) {
             x[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i] = Xdot[i];
         }
-        if (pass == 0 && ok_rates) {
+        if ((pass == 0) && (ok_rates != 0)) {
             /* where the constraints leave the object a freedom (two fingers; three whose normals
              * nearly meet), the prediction decides: predict again with the rates at both ends
              * (trapezoidal, O(dt^3) per sample) and solve once more */
@@ -2270,7 +2442,7 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
                 break;
             }
             for (i = 0; i < 3; ++i) {
-                zp[i] = prev[THREE_FINGER_RAIL_STATE_POSE_OFFSET + i]
+                zp[i] = pose_prev[i]
                     + ((0.5 * dt) * (prev[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i] + Xdot[i]));
             }
             for (i = 0; i < (2 * THREE_FINGER_RAIL_NC); ++i) {

@@ -142,51 +142,148 @@ typedef double three_finger_rail_real;
  * #define THREE_FINGER_RAIL_MAX_COND_JBAR ...   (status THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR)
  * #define THREE_FINGER_RAIL_MAX_TORQUE ...      (status THREE_FINGER_RAIL_ERR_TORQUE_LIMIT) */
 
-#define THREE_FINGER_RAIL_OK 0
-#define THREE_FINGER_RAIL_ERR_NONFINITE_INPUT 1
-#define THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT 2
-#define THREE_FINGER_RAIL_ERR_SINGULAR_JBAR 3
-#define THREE_FINGER_RAIL_ERR_SINGULAR_GRASP 4
-#define THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING 5
-#define THREE_FINGER_RAIL_ERR_SINGULAR_DYNAMICS 6
-#define THREE_FINGER_RAIL_ERR_INFEASIBLE_INTERNAL_FORCE 7
-#define THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR 8
-#define THREE_FINGER_RAIL_ERR_TORQUE_LIMIT 9
-#define THREE_FINGER_RAIL_ERR_DEGENERATE_CHART 10
-#define THREE_FINGER_RAIL_ERR_INACCURATE_INTERNAL_FORCE 11
-#define THREE_FINGER_RAIL_ERR_EMPTY_FRICTION_CONE 12
-#define THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED 13
+/* Status codes: every function returns one of these as an int (the meanings are listed above;
+ * three_finger_rail_status_name gives the name as a string).  An enum without tag or typedef, so that its
+ * constants are ints (MISRA C 2012 Appendix D: essentially signed, like the returned value). */
+enum {
+    THREE_FINGER_RAIL_OK = 0,
+    THREE_FINGER_RAIL_ERR_NONFINITE_INPUT = 1,
+    THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT = 2,
+    THREE_FINGER_RAIL_ERR_SINGULAR_JBAR = 3,
+    THREE_FINGER_RAIL_ERR_SINGULAR_GRASP = 4,
+    THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING = 5,
+    THREE_FINGER_RAIL_ERR_SINGULAR_DYNAMICS = 6,
+    THREE_FINGER_RAIL_ERR_INFEASIBLE_INTERNAL_FORCE = 7,
+    THREE_FINGER_RAIL_ERR_ILL_CONDITIONED_JBAR = 8,
+    THREE_FINGER_RAIL_ERR_TORQUE_LIMIT = 9,
+    THREE_FINGER_RAIL_ERR_DEGENERATE_CHART = 10,
+    THREE_FINGER_RAIL_ERR_INACCURATE_INTERNAL_FORCE = 11,
+    THREE_FINGER_RAIL_ERR_EMPTY_FRICTION_CONE = 12,
+    THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED = 13
+};
 
-/* Indices into state[] and params[]. */
-#define THREE_FINGER_RAIL_STATE_X 0
-#define THREE_FINGER_RAIL_STATE_Y 1
-#define THREE_FINGER_RAIL_STATE_THETA 2
-#define THREE_FINGER_RAIL_STATE_XDOT 3
-#define THREE_FINGER_RAIL_STATE_YDOT 4
-#define THREE_FINGER_RAIL_STATE_THETADOT 5
-#define THREE_FINGER_RAIL_STATE_Q_F0_1 6
-#define THREE_FINGER_RAIL_STATE_Q_F0_2 7
-#define THREE_FINGER_RAIL_STATE_Q_F1_1 8
-#define THREE_FINGER_RAIL_STATE_Q_F1_2 9
-#define THREE_FINGER_RAIL_STATE_Q_F2_1 10
-#define THREE_FINGER_RAIL_STATE_Q_F2_2 11
-#define THREE_FINGER_RAIL_STATE_QDOT_F0_1 12
-#define THREE_FINGER_RAIL_STATE_QDOT_F0_2 13
-#define THREE_FINGER_RAIL_STATE_QDOT_F1_1 14
-#define THREE_FINGER_RAIL_STATE_QDOT_F1_2 15
-#define THREE_FINGER_RAIL_STATE_QDOT_F2_1 16
-#define THREE_FINGER_RAIL_STATE_QDOT_F2_2 17
-#define THREE_FINGER_RAIL_STATE_XI_O_F0 18
-#define THREE_FINGER_RAIL_STATE_XI_O_F1 19
-#define THREE_FINGER_RAIL_STATE_XI_O_F2 20
-#define THREE_FINGER_RAIL_STATE_XI_F_F0 21
-#define THREE_FINGER_RAIL_STATE_XI_F_F1 22
-#define THREE_FINGER_RAIL_STATE_XI_F_F2 23
-#define THREE_FINGER_RAIL_PARAM_KP 0
-#define THREE_FINGER_RAIL_PARAM_KV 1
-#define THREE_FINGER_RAIL_PARAM_GRASP_FORCE 2
-#define THREE_FINGER_RAIL_PARAM_MU_MARGIN 3
-#define THREE_FINGER_RAIL_PARAM_F_MIN 4
+/* What failed, for the _diag variant of every function (NAME_f_diag(..., &diag) is NAME_f(...)
+ * and, when diag is not NULL, also fills it; NAME_f is NAME_f_diag(..., NULL)):
+ *   status  the value returned (one of the codes above)
+ *   finger  the finger whose check failed, 0-based in spec order (THREE_FINGER_RAIL_FINGER_*; its contact
+ *           has the same index), or -1 when the check is about the hand as a whole (G G^T, the
+ *           dynamics, a non-finite input or output) or nothing failed
+ *   check   the failed check in words (e.g. "det(J-bar_left)"; a static string), the soft check
+ *           behind status 7 or 11, or NULL on success */
+typedef struct {
+    int status;
+    int finger;
+    const char *check;
+} three_finger_rail_diagnosis;
+
+/* The name of a status code (e.g. "SINGULAR_JBAR"), or "UNKNOWN". */
+const char *three_finger_rail_status_name(int status);
+
+/* Fingers, in spec order (the index three_finger_rail_diagnosis.finger reports). */
+#define THREE_FINGER_RAIL_FINGER_F0 0
+#define THREE_FINGER_RAIL_FINGER_F1 1
+#define THREE_FINGER_RAIL_FINGER_F2 2
+
+/* Indices of every element of the arrays, with its unit. */
+/* state[] (NSTATE) */
+#define THREE_FINGER_RAIL_STATE_X                       0   /* m */
+#define THREE_FINGER_RAIL_STATE_Y                       1   /* m */
+#define THREE_FINGER_RAIL_STATE_THETA                   2   /* rad */
+#define THREE_FINGER_RAIL_STATE_XDOT                    3   /* m/s */
+#define THREE_FINGER_RAIL_STATE_YDOT                    4   /* m/s */
+#define THREE_FINGER_RAIL_STATE_THETADOT                5   /* rad/s */
+#define THREE_FINGER_RAIL_STATE_Q_F0_1                  6   /* m (joint position) */
+#define THREE_FINGER_RAIL_STATE_Q_F0_2                  7   /* rad (joint angle) */
+#define THREE_FINGER_RAIL_STATE_Q_F1_1                  8   /* m (joint position) */
+#define THREE_FINGER_RAIL_STATE_Q_F1_2                  9   /* rad (joint angle) */
+#define THREE_FINGER_RAIL_STATE_Q_F2_1                  10  /* m (joint position) */
+#define THREE_FINGER_RAIL_STATE_Q_F2_2                  11  /* rad (joint angle) */
+#define THREE_FINGER_RAIL_STATE_QDOT_F0_1               12  /* m/s (joint position) */
+#define THREE_FINGER_RAIL_STATE_QDOT_F0_2               13  /* rad/s (joint angle) */
+#define THREE_FINGER_RAIL_STATE_QDOT_F1_1               14  /* m/s (joint position) */
+#define THREE_FINGER_RAIL_STATE_QDOT_F1_2               15  /* rad/s (joint angle) */
+#define THREE_FINGER_RAIL_STATE_QDOT_F2_1               16  /* m/s (joint position) */
+#define THREE_FINGER_RAIL_STATE_QDOT_F2_2               17  /* rad/s (joint angle) */
+#define THREE_FINGER_RAIL_STATE_XI_O_F0                 18  /* contact parameter of the spec's curve, object */
+#define THREE_FINGER_RAIL_STATE_XI_O_F1                 19  /* contact parameter of the spec's curve, object */
+#define THREE_FINGER_RAIL_STATE_XI_O_F2                 20  /* contact parameter of the spec's curve, object */
+#define THREE_FINGER_RAIL_STATE_XI_F_F0                 21  /* contact parameter of the spec's curve, fingertip */
+#define THREE_FINGER_RAIL_STATE_XI_F_F1                 22  /* contact parameter of the spec's curve, fingertip */
+#define THREE_FINGER_RAIL_STATE_XI_F_F2                 23  /* contact parameter of the spec's curve, fingertip */
+/* ref[] (NREF) */
+#define THREE_FINGER_RAIL_REF_X_D                       0   /* m */
+#define THREE_FINGER_RAIL_REF_Y_D                       1   /* m */
+#define THREE_FINGER_RAIL_REF_THETA_D                   2   /* rad */
+#define THREE_FINGER_RAIL_REF_XDOT_D                    3   /* m/s */
+#define THREE_FINGER_RAIL_REF_YDOT_D                    4   /* m/s */
+#define THREE_FINGER_RAIL_REF_THETADOT_D                5   /* rad/s */
+#define THREE_FINGER_RAIL_REF_XDDOT_D                   6   /* m/s^2 */
+#define THREE_FINGER_RAIL_REF_YDDOT_D                   7   /* m/s^2 */
+#define THREE_FINGER_RAIL_REF_THETADDOT_D               8   /* rad/s^2 */
+/* params[] (NPARAM) */
+#define THREE_FINGER_RAIL_PARAM_KP                      0   /* 1/s^2 */
+#define THREE_FINGER_RAIL_PARAM_KV                      1   /* 1/s */
+#define THREE_FINGER_RAIL_PARAM_GRASP_FORCE             2   /* N */
+#define THREE_FINGER_RAIL_PARAM_MU_MARGIN               3   /* 1 (friction coefficient) */
+#define THREE_FINGER_RAIL_PARAM_F_MIN                   4   /* N */
+/* acc[] of forward_dynamics (NACC): the object's acceleration, then qddot */
+#define THREE_FINGER_RAIL_ACC_XDDOT                     0   /* m/s^2 */
+#define THREE_FINGER_RAIL_ACC_YDDOT                     1   /* m/s^2 */
+#define THREE_FINGER_RAIL_ACC_THETADDOT                 2   /* rad/s^2 */
+#define THREE_FINGER_RAIL_ACC_QDDOT_F0_1                3   /* m/s^2 */
+#define THREE_FINGER_RAIL_ACC_QDDOT_F0_2                4   /* rad/s^2 */
+#define THREE_FINGER_RAIL_ACC_QDDOT_F1_1                5   /* m/s^2 */
+#define THREE_FINGER_RAIL_ACC_QDDOT_F1_2                6   /* rad/s^2 */
+#define THREE_FINGER_RAIL_ACC_QDDOT_F2_1                7   /* m/s^2 */
+#define THREE_FINGER_RAIL_ACC_QDDOT_F2_2                8   /* rad/s^2 */
+/* fc[] of forward_dynamics and fN[] of internal_force (NFC) */
+#define THREE_FINGER_RAIL_FC_F0_X                       0   /* N, base frame, the force finger f0 exerts on the object */
+#define THREE_FINGER_RAIL_FC_F0_Y                       1   /* N, base frame, the force finger f0 exerts on the object */
+#define THREE_FINGER_RAIL_FC_F1_X                       2   /* N, base frame, the force finger f1 exerts on the object */
+#define THREE_FINGER_RAIL_FC_F1_Y                       3   /* N, base frame, the force finger f1 exerts on the object */
+#define THREE_FINGER_RAIL_FC_F2_X                       4   /* N, base frame, the force finger f2 exerts on the object */
+#define THREE_FINGER_RAIL_FC_F2_Y                       5   /* N, base frame, the force finger f2 exerts on the object */
+/* xi_dot[] of contact_rates (NXI_DOT) */
+#define THREE_FINGER_RAIL_XI_DOT_XI_O_F0                0   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_RAIL_XI_DOT_XI_O_F1                1   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_RAIL_XI_DOT_XI_O_F2                2   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_RAIL_XI_DOT_XI_F_F0                3   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_RAIL_XI_DOT_XI_F_F1                4   /* 1/s (rate of the contact parameter) */
+#define THREE_FINGER_RAIL_XI_DOT_XI_F_F2                5   /* 1/s (rate of the contact parameter) */
+/* frames[] of contact_frames (NFRAMES): per contact the point, then the normal */
+#define THREE_FINGER_RAIL_FRAMES_F0_P_X                 0   /* m, contact point, base frame */
+#define THREE_FINGER_RAIL_FRAMES_F0_P_Y                 1   /* m, contact point, base frame */
+#define THREE_FINGER_RAIL_FRAMES_F0_N_X                 2   /* 1, inward unit normal, base frame */
+#define THREE_FINGER_RAIL_FRAMES_F0_N_Y                 3   /* 1, inward unit normal, base frame */
+#define THREE_FINGER_RAIL_FRAMES_F1_P_X                 4   /* m, contact point, base frame */
+#define THREE_FINGER_RAIL_FRAMES_F1_P_Y                 5   /* m, contact point, base frame */
+#define THREE_FINGER_RAIL_FRAMES_F1_N_X                 6   /* 1, inward unit normal, base frame */
+#define THREE_FINGER_RAIL_FRAMES_F1_N_Y                 7   /* 1, inward unit normal, base frame */
+#define THREE_FINGER_RAIL_FRAMES_F2_P_X                 8   /* m, contact point, base frame */
+#define THREE_FINGER_RAIL_FRAMES_F2_P_Y                 9   /* m, contact point, base frame */
+#define THREE_FINGER_RAIL_FRAMES_F2_N_X                 10  /* 1, inward unit normal, base frame */
+#define THREE_FINGER_RAIL_FRAMES_F2_N_Y                 11  /* 1, inward unit normal, base frame */
+/* res[] of constraint_residual (NRESIDUAL) */
+#define THREE_FINGER_RAIL_RESIDUAL_F0_DP_X              0   /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_RAIL_RESIDUAL_F0_DP_Y              1   /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_RAIL_RESIDUAL_F0_DN_X              2   /* 1, n_o + n_f (CHS 2.10) */
+#define THREE_FINGER_RAIL_RESIDUAL_F0_DN_Y              3   /* 1, n_o + n_f (CHS 2.10) */
+#define THREE_FINGER_RAIL_RESIDUAL_F1_DP_X              4   /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_RAIL_RESIDUAL_F1_DP_Y              5   /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_RAIL_RESIDUAL_F1_DN_X              6   /* 1, n_o + n_f (CHS 2.10) */
+#define THREE_FINGER_RAIL_RESIDUAL_F1_DN_Y              7   /* 1, n_o + n_f (CHS 2.10) */
+#define THREE_FINGER_RAIL_RESIDUAL_F2_DP_X              8   /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_RAIL_RESIDUAL_F2_DP_Y              9   /* m, p_o - p_f (CHS 2.6) */
+#define THREE_FINGER_RAIL_RESIDUAL_F2_DN_X              10  /* 1, n_o + n_f (CHS 2.10) */
+#define THREE_FINGER_RAIL_RESIDUAL_F2_DN_Y              11  /* 1, n_o + n_f (CHS 2.10) */
+/* out[] of grasp_quality (3) */
+#define THREE_FINGER_RAIL_QUALITY_SIGMA_MIN             0   /* smallest singular value of G Jbar^-T (CHS 3.12) */
+#define THREE_FINGER_RAIL_QUALITY_SIGMA_MAX             1   /* largest singular value of G Jbar^-T (CHS 3.13) */
+#define THREE_FINGER_RAIL_QUALITY_COND_JBAR             2   /* condition number of Jbar */
+/* G (G_ROWS x G_COLS, dimensionless and m: rows are the object's twist, columns the contact
+ * forces) and Jbar (JBAR_ROWS x NQ) are row-major: */
+#define THREE_FINGER_RAIL_G_AT(row, col) (((row) * THREE_FINGER_RAIL_G_COLS) + (col))
+#define THREE_FINGER_RAIL_JBAR_AT(row, col) (((row) * THREE_FINGER_RAIL_NQ) + (col))
 
 /* Layout: offsets of the segments of state[] and ref[], and the lengths of the arrays. */
 #define THREE_FINGER_RAIL_STATE_POSITION_OFFSET         0   /* state[0:2] position */
@@ -234,6 +331,7 @@ typedef double three_finger_rail_real;
  * THREE_FINGER_RAIL_ERR_TORQUE_LIMIT when compiled with THREE_FINGER_RAIL_MAX_TORQUE defined.
  */
 int three_finger_rail_control(const three_finger_rail_real *state, const three_finger_rail_real *ref, const three_finger_rail_real *params, three_finger_rail_real *tau);
+int three_finger_rail_control_diag(const three_finger_rail_real *state, const three_finger_rail_real *ref, const three_finger_rail_real *params, three_finger_rail_real *tau, three_finger_rail_diagnosis *diag);
 
 /*
  * three_finger_rail_forward_dynamics: Plant dynamics under the rolling constraints: accelerations and contact forces for given joint torques.
@@ -253,6 +351,7 @@ int three_finger_rail_control(const three_finger_rail_real *state, const three_f
  * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING, THREE_FINGER_RAIL_ERR_SINGULAR_DYNAMICS, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, const three_finger_rail_real *tau, const three_finger_rail_real *params, three_finger_rail_real *acc, three_finger_rail_real *fc);
+int three_finger_rail_forward_dynamics_diag(const three_finger_rail_real *state, const three_finger_rail_real *tau, const three_finger_rail_real *params, three_finger_rail_real *acc, three_finger_rail_real *fc, three_finger_rail_diagnosis *diag);
 
 /*
  * three_finger_rail_contact_rates: Rates of the contact parameters under rolling.
@@ -268,6 +367,7 @@ int three_finger_rail_forward_dynamics(const three_finger_rail_real *state, cons
  * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_DEGENERATE_ROLLING, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_contact_rates(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *xi_dot);
+int three_finger_rail_contact_rates_diag(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *xi_dot, three_finger_rail_diagnosis *diag);
 
 /*
  * three_finger_rail_grasp_map: The grasp map G (3 x 2NC, row-major).
@@ -282,6 +382,7 @@ int three_finger_rail_contact_rates(const three_finger_rail_real *state, const t
  * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *G);
+int three_finger_rail_grasp_map_diag(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *G, three_finger_rail_diagnosis *diag);
 
 /*
  * three_finger_rail_hand_jacobian: The hand Jacobian J-bar (2NC x NQ, row-major, block diagonal).
@@ -296,6 +397,7 @@ int three_finger_rail_grasp_map(const three_finger_rail_real *state, const three
  * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *Jbar);
+int three_finger_rail_hand_jacobian_diag(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *Jbar, three_finger_rail_diagnosis *diag);
 
 /*
  * three_finger_rail_reference: The desired object motion and its first two derivatives at time t.
@@ -310,6 +412,7 @@ int three_finger_rail_hand_jacobian(const three_finger_rail_real *state, const t
  * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rail_real *params, three_finger_rail_real *ref);
+int three_finger_rail_reference_diag(three_finger_rail_real t, const three_finger_rail_real *params, three_finger_rail_real *ref, three_finger_rail_diagnosis *diag);
 
 /*
  * three_finger_rail_internal_force: The internal force f_N the control law applies (G f_N = 0).
@@ -325,6 +428,7 @@ int three_finger_rail_reference(three_finger_rail_real t, const three_finger_rai
  * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_SINGULAR_GRASP, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_internal_force(const three_finger_rail_real *state, const three_finger_rail_real *ref, const three_finger_rail_real *params, three_finger_rail_real *fN);
+int three_finger_rail_internal_force_diag(const three_finger_rail_real *state, const three_finger_rail_real *ref, const three_finger_rail_real *params, three_finger_rail_real *fN, three_finger_rail_diagnosis *diag);
 
 /*
  * three_finger_rail_contact_frames: Per contact: the contact point and the unit inward object normal -R_o n_o, base frame (for friction cones and pictures).
@@ -340,6 +444,7 @@ int three_finger_rail_internal_force(const three_finger_rail_real *state, const 
  * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_contact_frames(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *frames);
+int three_finger_rail_contact_frames_diag(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *frames, three_finger_rail_diagnosis *diag);
 
 /*
  * three_finger_rail_grasp_quality: Grasp quality for watching singularities at run time (Section 3).
@@ -356,6 +461,7 @@ int three_finger_rail_contact_frames(const three_finger_rail_real *state, const 
  * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_SINGULAR_JBAR, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *out);
+int three_finger_rail_grasp_quality_diag(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *out, three_finger_rail_diagnosis *diag);
 
 /*
  * three_finger_rail_constraint_residual: Residual of the contact constraints, zero on the grasp manifold.
@@ -371,6 +477,7 @@ int three_finger_rail_grasp_quality(const three_finger_rail_real *state, const t
  * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_constraint_residual(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *res);
+int three_finger_rail_constraint_residual_diag(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *res, three_finger_rail_diagnosis *diag);
 
 /*
  * three_finger_rail_constraint_jacobian: Jacobian of the contact-constraint residual with respect to the unknowns of the state estimate, z = (x, y, theta, xi_o, xi_f), at fixed joint angles.
@@ -385,6 +492,7 @@ int three_finger_rail_constraint_residual(const three_finger_rail_real *state, c
  * Returns THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_NONFINITE_OUTPUT.
  */
 int three_finger_rail_constraint_jacobian(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *jac);
+int three_finger_rail_constraint_jacobian_diag(const three_finger_rail_real *state, const three_finger_rail_real *params, three_finger_rail_real *jac, three_finger_rail_diagnosis *diag);
 
 /*
  * three_finger_rail_estimate: the state from measured joint angles and rates -- what a hand's encoders

@@ -5,6 +5,8 @@
 #include "two_finger_ellipse.h"
 
 #include <math.h>
+#include <stdbool.h>
+#include <stddef.h>
 
 #if !defined(TWO_FINGER_ELLIPSE_BUILD_ID) || (TWO_FINGER_ELLIPSE_BUILD_ID != 0x92A4D523UL)
 #error "two_finger_ellipse.h is not the header of this two_finger_ellipse.c (another spec, rollgen version, real type or internal-force mode): regenerate both with rollgen generate"
@@ -41,34 +43,115 @@ static void two_finger_ellipse_sincos(two_finger_ellipse_real x, two_finger_elli
     }
     {
         /* x 2/pi + 65536 + 1/2 > 0 for |x| <= 100000.0: truncation rounds to nearest */
-        const long n = (long)(x * 0.6366197723675814 + 65536.5) - 65536L;
+        const two_finger_ellipse_real shifted = (x * 0.6366197723675814) + 65536.5;
+        const long n = (long)shifted - 65536L;
         const two_finger_ellipse_real k = (two_finger_ellipse_real)n;
-        const two_finger_ellipse_real r = ((x - k * 1.5707963276654482) - k * -8.705515692000731e-10) - k * -3.50343439808993e-19;
+        const two_finger_ellipse_real r = ((x - (k * 1.5707963276654482)) - (k * (-8.705515692000731e-10))) - (k * (-3.50343439808993e-19));
         const two_finger_ellipse_real z = r * r;
-        const two_finger_ellipse_real sr = r + r * z * (((-0.1666666666666663 + z * 0.008333333333321907) + (z * z) * (-0.00019841269829452244 + z * 2.755731358095979e-06)) + ((z * z) * (z * z)) * (-2.505074222357712e-08 + z * 1.5895943103357368e-10));
-        const two_finger_ellipse_real cr = 1.0 - 0.5 * z + z * z * (((0.04166666666666659 + z * -0.0013888888888872505) + (z * z) * (2.480158728855358e-05 + z * -2.755731410296429e-07)) + ((z * z) * (z * z)) * (2.0875691483269687e-09 + z * -1.1358093609276402e-11));
+        const two_finger_ellipse_real sr = r + ((r * z) * ((((-0.1666666666666663) + (z * 0.008333333333321907)) + ((z * z) * ((-0.00019841269829452244) + (z * 2.755731358095979e-06)))) + (((z * z) * (z * z)) * ((-2.505074222357712e-08) + (z * 1.5895943103357368e-10)))));
+        const two_finger_ellipse_real cr = (1.0 - (0.5 * z)) + ((z * z) * (((0.04166666666666659 + (z * (-0.0013888888888872505))) + ((z * z) * (2.480158728855358e-05 + (z * (-2.755731410296429e-07))))) + (((z * z) * (z * z)) * (2.0875691483269687e-09 + (z * (-1.1358093609276402e-11))))));
         const unsigned long q = (unsigned long)n & 3UL;
-        *s = q == 0 ? sr : q == 1 ? cr : q == 2 ? -sr : -cr;
-        *c = q == 0 ? cr : q == 1 ? -sr : q == 2 ? -cr : sr;
+        if (q == 0UL) {
+            *s = sr;
+            *c = cr;
+        } else if (q == 1UL) {
+            *s = cr;
+            *c = -sr;
+        } else if (q == 2UL) {
+            *s = -sr;
+            *c = -cr;
+        } else {
+            *s = -cr;
+            *c = sr;
+        }
     }
 }
 
 /* fmax of two values without a libm call; like fmax, a NaN loses to a number. */
 static two_finger_ellipse_real two_finger_ellipse_fmax(two_finger_ellipse_real a, two_finger_ellipse_real b)
 {
-    return (a > b || isnan(b)) ? a : b;
+    return ((a > b) || (isnan(b) != 0)) ? a : b;
 }
 
 /* fmin of two values without a libm call; like fmin, a NaN loses to a number. */
 static two_finger_ellipse_real two_finger_ellipse_fmin(two_finger_ellipse_real a, two_finger_ellipse_real b)
 {
-    return (a < b || isnan(b)) ? a : b;
+    return ((a < b) || (isnan(b) != 0)) ? a : b;
 }
 
 /* Non-finite checks use probes: the sum of (v * 0) over the values is 0 when all are finite and
  * NaN otherwise; not (v - v), which reassociation cancels. They need NaN to be honoured (see the
  * #error above); under reassociation a probe may be regrouped to (a + b + ...) * 0, which can only
  * add a false alarm for finite values whose sum overflows. */
+
+/* The status, and what failed (when the caller asked: diag not NULL). */
+static int two_finger_ellipse_report(two_finger_ellipse_diagnosis *diag, int status, int finger, const char *check)
+{
+    if (diag != NULL) {
+        diag->status = status;
+        diag->finger = finger;
+        diag->check = check;
+    }
+    return status;
+}
+#ifdef TWO_FINGER_ELLIPSE_MAX_TORQUE
+
+/* The finger each joint belongs to (state order): the torque limit names it. */
+static const int two_finger_ellipse_joint_finger[TWO_FINGER_ELLIPSE_NQ] = { 0, 0, 1, 1 };
+#endif
+
+/* The name of a status code (e.g. "SINGULAR_JBAR"); "UNKNOWN" for a value no function returns. */
+const char *two_finger_ellipse_status_name(int status)
+{
+    const char *out = "UNKNOWN";
+    switch (status) {
+    case TWO_FINGER_ELLIPSE_OK:
+        out = "OK";
+        break;
+    case TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT:
+        out = "NONFINITE_INPUT";
+        break;
+    case TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT:
+        out = "NONFINITE_OUTPUT";
+        break;
+    case TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR:
+        out = "SINGULAR_JBAR";
+        break;
+    case TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP:
+        out = "SINGULAR_GRASP";
+        break;
+    case TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING:
+        out = "DEGENERATE_ROLLING";
+        break;
+    case TWO_FINGER_ELLIPSE_ERR_SINGULAR_DYNAMICS:
+        out = "SINGULAR_DYNAMICS";
+        break;
+    case TWO_FINGER_ELLIPSE_ERR_INFEASIBLE_INTERNAL_FORCE:
+        out = "INFEASIBLE_INTERNAL_FORCE";
+        break;
+    case TWO_FINGER_ELLIPSE_ERR_ILL_CONDITIONED_JBAR:
+        out = "ILL_CONDITIONED_JBAR";
+        break;
+    case TWO_FINGER_ELLIPSE_ERR_TORQUE_LIMIT:
+        out = "TORQUE_LIMIT";
+        break;
+    case TWO_FINGER_ELLIPSE_ERR_DEGENERATE_CHART:
+        out = "DEGENERATE_CHART";
+        break;
+    case TWO_FINGER_ELLIPSE_ERR_INACCURATE_INTERNAL_FORCE:
+        out = "INACCURATE_INTERNAL_FORCE";
+        break;
+    case TWO_FINGER_ELLIPSE_ERR_EMPTY_FRICTION_CONE:
+        out = "EMPTY_FRICTION_CONE";
+        break;
+    case TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED:
+        out = "ESTIMATE_NOT_CONVERGED";
+        break;
+    default:
+        break;
+    }
+    return out;
+}
 
 /* two_finger_ellipse_control: Computed-torque control law with internal force: joint torques that make the object error obey Eddot + Kv Edot + Kp E = 0.
  *   tau = M qdd_d + N + Jbar^T f_c                       (ERRATA E1, CHS 4.12)
@@ -79,10 +162,17 @@ static two_finger_ellipse_real two_finger_ellipse_fmin(two_finger_ellipse_real a
  */
 int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_finger_ellipse_real *ref, const two_finger_ellipse_real *params, two_finger_ellipse_real *tau)
 {
+    return two_finger_ellipse_control_diag(state, ref, params, tau, NULL);
+}
+
+/* two_finger_ellipse_control_diag: two_finger_ellipse_control, and what failed in *diag (when not NULL). */
+int two_finger_ellipse_control_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *ref, const two_finger_ellipse_real *params, two_finger_ellipse_real *tau, two_finger_ellipse_diagnosis *diag)
+{
     int status = TWO_FINGER_ELLIPSE_OK;
+    const char *check = NULL; /* the soft check that set status */
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((ref[0] * 0.0) + (ref[1] * 0.0))) + (((ref[2] * 0.0) + (ref[3] * 0.0)) + ((ref[4] * 0.0) + (ref[5] * 0.0)))) + ((((ref[6] * 0.0) + (ref[7] * 0.0)) + ((ref[8] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const two_finger_ellipse_real x = state[0];
     const two_finger_ellipse_real y = state[1];
@@ -173,11 +263,11 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     /* closed-form inverse: det(J-bar_left), one reciprocal */
     const two_finger_ellipse_real det_Jbar_left = (Jbar_left_0_0*Jbar_left_1_1) - (Jbar_left_0_1*Jbar_left_1_0);
     if (!(fabs(det_Jbar_left) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * ((0.5*(Jbar_left_0_0*Jbar_left_0_0)) + (0.5*(Jbar_left_0_1*Jbar_left_0_1)) + (0.5*(Jbar_left_1_0*Jbar_left_1_0)) + (0.5*(Jbar_left_1_1*Jbar_left_1_1))))) {
-        return TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR; /* det(J-bar_left) */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR, 0, "det(J-bar_left)");
     }
 #ifdef TWO_FINGER_ELLIPSE_MAX_COND_JBAR
     if (!(fabs(det_Jbar_left) > TWO_FINGER_ELLIPSE_GUARD_TOL_COND * ((0.5*(Jbar_left_0_0*Jbar_left_0_0)) + (0.5*(Jbar_left_0_1*Jbar_left_0_1)) + (0.5*(Jbar_left_1_0*Jbar_left_1_0)) + (0.5*(Jbar_left_1_1*Jbar_left_1_1))))) {
-        return TWO_FINGER_ELLIPSE_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above TWO_FINGER_ELLIPSE_MAX_COND_JBAR */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_ILL_CONDITIONED_JBAR, 0, "cond of J-bar above TWO_FINGER_ELLIPSE_MAX_COND_JBAR");
     }
 #endif
     const two_finger_ellipse_real idet_Jbar_left = (1.0/det_Jbar_left);
@@ -190,7 +280,7 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     /* rolling at contact left: contact parameter rates (ERRATA E2) */
     const two_finger_ellipse_real ksum_left = kappa_f_left + kappa_o_left;
     if (!((ksum_left) > TWO_FINGER_ELLIPSE_GUARD_TOL * ((kappa_f_left*kappa_f_left) + (kappa_o_left*kappa_o_left)))) {
-        return TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact left */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING, 0, "kappa_o + kappa_f > 0 at contact left");
     }
     const two_finger_ellipse_real iksum_left = (1.0/ksum_left);
     const two_finger_ellipse_real w6 = -thetadot;
@@ -265,11 +355,11 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     /* closed-form inverse: det(J-bar_right), one reciprocal */
     const two_finger_ellipse_real det_Jbar_right = (Jbar_right_0_0*Jbar_right_1_1) - (Jbar_right_0_1*Jbar_right_1_0);
     if (!(fabs(det_Jbar_right) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * ((0.5*(Jbar_right_0_0*Jbar_right_0_0)) + (0.5*(Jbar_right_0_1*Jbar_right_0_1)) + (0.5*(Jbar_right_1_0*Jbar_right_1_0)) + (0.5*(Jbar_right_1_1*Jbar_right_1_1))))) {
-        return TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR; /* det(J-bar_right) */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR, 1, "det(J-bar_right)");
     }
 #ifdef TWO_FINGER_ELLIPSE_MAX_COND_JBAR
     if (!(fabs(det_Jbar_right) > TWO_FINGER_ELLIPSE_GUARD_TOL_COND * ((0.5*(Jbar_right_0_0*Jbar_right_0_0)) + (0.5*(Jbar_right_0_1*Jbar_right_0_1)) + (0.5*(Jbar_right_1_0*Jbar_right_1_0)) + (0.5*(Jbar_right_1_1*Jbar_right_1_1))))) {
-        return TWO_FINGER_ELLIPSE_ERR_ILL_CONDITIONED_JBAR; /* cond_2 above TWO_FINGER_ELLIPSE_MAX_COND_JBAR */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_ILL_CONDITIONED_JBAR, 1, "cond of J-bar above TWO_FINGER_ELLIPSE_MAX_COND_JBAR");
     }
 #endif
     const two_finger_ellipse_real idet_Jbar_right = (1.0/det_Jbar_right);
@@ -282,7 +372,7 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     /* rolling at contact right: contact parameter rates (ERRATA E2) */
     const two_finger_ellipse_real ksum_right = kappa_f_right + kappa_o_right;
     if (!((ksum_right) > TWO_FINGER_ELLIPSE_GUARD_TOL * ((kappa_f_right*kappa_f_right) + (kappa_o_right*kappa_o_right)))) {
-        return TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact right */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING, 1, "kappa_o + kappa_f > 0 at contact right");
     }
     const two_finger_ellipse_real iksum_right = (1.0/ksum_right);
     const two_finger_ellipse_real xidot_o_right = iksum_right*isp_o_right*(omega_f_right + w6);
@@ -365,7 +455,7 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     const two_finger_ellipse_real cof_GGt_1_2 = -2.0*GGt_1_2;
     const two_finger_ellipse_real det_GGt = (GGt_0_2*cof_GGt_0_2) + (2.0*cof_GGt_0_0);
     if (!(fabs(det_GGt) > TWO_FINGER_ELLIPSE_GUARD_TOL * (4.0*GGt_2_2))) {
-        return TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP; /* det(G G^T) */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP, -1, "det(G G^T)");
     }
     const two_finger_ellipse_real idet_GGt = (1.0/det_GGt);
     const two_finger_ellipse_real inv_GGt_0_0 = cof_GGt_0_0*idet_GGt;
@@ -441,14 +531,15 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
     tau_v[3] = tau_3;
     const two_finger_ellipse_real output_probe = (((tau_v[0] * 0.0) + (tau_v[1] * 0.0)) + ((tau_v[2] * 0.0) + (tau_v[3] * 0.0)));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
 #ifdef TWO_FINGER_ELLIPSE_MAX_TORQUE
     {
         int i;
         for (i = 0; i < TWO_FINGER_ELLIPSE_NQ; ++i) {
             if (!(fabs(tau_v[i]) <= (two_finger_ellipse_real)(TWO_FINGER_ELLIPSE_MAX_TORQUE))) {
-                return TWO_FINGER_ELLIPSE_ERR_TORQUE_LIMIT; /* nothing written: the caller keeps its safe torques */
+                /* nothing written: the caller keeps its safe torques */
+                return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_TORQUE_LIMIT, two_finger_ellipse_joint_finger[i], "|tau| above TWO_FINGER_ELLIPSE_MAX_TORQUE");
             }
         }
     }
@@ -459,7 +550,7 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
             tau[i] = tau_v[i];
         }
     }
-    return status;
+    return two_finger_ellipse_report(diag, status, -1, check);
 }
 
 /* two_finger_ellipse_forward_dynamics: Plant dynamics under the rolling constraints: accelerations and contact forces for given joint torques.
@@ -470,10 +561,17 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
  */
 int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, const two_finger_ellipse_real *tau, const two_finger_ellipse_real *params, two_finger_ellipse_real *acc, two_finger_ellipse_real *fc)
 {
+    return two_finger_ellipse_forward_dynamics_diag(state, tau, params, acc, fc, NULL);
+}
+
+/* two_finger_ellipse_forward_dynamics_diag: two_finger_ellipse_forward_dynamics, and what failed in *diag (when not NULL). */
+int two_finger_ellipse_forward_dynamics_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *tau, const two_finger_ellipse_real *params, two_finger_ellipse_real *acc, two_finger_ellipse_real *fc, two_finger_ellipse_diagnosis *diag)
+{
     int status = TWO_FINGER_ELLIPSE_OK;
+    const char *check = NULL; /* the soft check that set status */
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((tau[0] * 0.0) + (tau[1] * 0.0))) + (((tau[2] * 0.0) + (tau[3] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0)))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const two_finger_ellipse_real theta = state[2];
     const two_finger_ellipse_real thetadot = state[5];
@@ -550,7 +648,7 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     /* closed-form inverse: det(J-bar_left), one reciprocal */
     const two_finger_ellipse_real det_Jbar_left = (Jbar_left_0_0*Jbar_left_1_1) - (Jbar_left_0_1*Jbar_left_1_0);
     if (!(fabs(det_Jbar_left) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * ((0.5*(Jbar_left_0_0*Jbar_left_0_0)) + (0.5*(Jbar_left_0_1*Jbar_left_0_1)) + (0.5*(Jbar_left_1_0*Jbar_left_1_0)) + (0.5*(Jbar_left_1_1*Jbar_left_1_1))))) {
-        return TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR; /* det(J-bar_left) */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR, 0, "det(J-bar_left)");
     }
     const two_finger_ellipse_real idet_Jbar_left = (1.0/det_Jbar_left);
     const two_finger_ellipse_real inv_Jbar_left_0_0 = Jbar_left_1_1*idet_Jbar_left;
@@ -562,7 +660,7 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     /* rolling at contact left: contact parameter rates (ERRATA E2) */
     const two_finger_ellipse_real ksum_left = kappa_f_left + kappa_o_left;
     if (!((ksum_left) > TWO_FINGER_ELLIPSE_GUARD_TOL * ((kappa_f_left*kappa_f_left) + (kappa_o_left*kappa_o_left)))) {
-        return TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact left */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING, 0, "kappa_o + kappa_f > 0 at contact left");
     }
     const two_finger_ellipse_real iksum_left = (1.0/ksum_left);
     const two_finger_ellipse_real w6 = -thetadot;
@@ -632,7 +730,7 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     /* closed-form inverse: det(J-bar_right), one reciprocal */
     const two_finger_ellipse_real det_Jbar_right = (Jbar_right_0_0*Jbar_right_1_1) - (Jbar_right_0_1*Jbar_right_1_0);
     if (!(fabs(det_Jbar_right) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * ((0.5*(Jbar_right_0_0*Jbar_right_0_0)) + (0.5*(Jbar_right_0_1*Jbar_right_0_1)) + (0.5*(Jbar_right_1_0*Jbar_right_1_0)) + (0.5*(Jbar_right_1_1*Jbar_right_1_1))))) {
-        return TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR; /* det(J-bar_right) */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR, 1, "det(J-bar_right)");
     }
     const two_finger_ellipse_real idet_Jbar_right = (1.0/det_Jbar_right);
     const two_finger_ellipse_real inv_Jbar_right_0_0 = Jbar_right_1_1*idet_Jbar_right;
@@ -644,7 +742,7 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     /* rolling at contact right: contact parameter rates (ERRATA E2) */
     const two_finger_ellipse_real ksum_right = kappa_f_right + kappa_o_right;
     if (!((ksum_right) > TWO_FINGER_ELLIPSE_GUARD_TOL * ((kappa_f_right*kappa_f_right) + (kappa_o_right*kappa_o_right)))) {
-        return TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact right */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING, 1, "kappa_o + kappa_f > 0 at contact right");
     }
     const two_finger_ellipse_real iksum_right = (1.0/ksum_right);
     const two_finger_ellipse_real xidot_o_right = iksum_right*isp_o_right*(omega_f_right + w6);
@@ -756,7 +854,7 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     const two_finger_ellipse_real cof_Aeff_2_2 = (Aeff_0_0*Aeff_1_1) - (Aeff_0_1*Aeff_0_1);
     const two_finger_ellipse_real det_Aeff = (Aeff_0_0*cof_Aeff_0_0) + (Aeff_0_1*cof_Aeff_0_1) + (Aeff_0_2*cof_Aeff_0_2);
     if (!(fabs(det_Aeff) > TWO_FINGER_ELLIPSE_GUARD_TOL * (Aeff_0_0*Aeff_1_1*Aeff_2_2))) {
-        return TWO_FINGER_ELLIPSE_ERR_SINGULAR_DYNAMICS; /* det(M_o + G Mc G^T) */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_SINGULAR_DYNAMICS, -1, "det(M_o + G Mc G^T)");
     }
     const two_finger_ellipse_real idet_Aeff = (1.0/det_Aeff);
     const two_finger_ellipse_real inv_Aeff_0_0 = cof_Aeff_0_0*idet_Aeff;
@@ -803,7 +901,7 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
     fc_v[3] = fc_plant_3;
     const two_finger_ellipse_real output_probe = (((((acc_v[0] * 0.0) + (acc_v[1] * 0.0)) + ((acc_v[2] * 0.0) + (acc_v[3] * 0.0))) + (((acc_v[4] * 0.0) + (acc_v[5] * 0.0)) + ((acc_v[6] * 0.0) + (fc_v[0] * 0.0)))) + (((fc_v[1] * 0.0) + (fc_v[2] * 0.0)) + (fc_v[3] * 0.0)));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -817,7 +915,7 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
             fc[i] = fc_v[i];
         }
     }
-    return status;
+    return two_finger_ellipse_report(diag, status, -1, check);
 }
 
 /* two_finger_ellipse_contact_rates: Rates of the contact parameters under rolling.
@@ -826,10 +924,17 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
  */
 int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *xi_dot)
 {
+    return two_finger_ellipse_contact_rates_diag(state, params, xi_dot, NULL);
+}
+
+/* two_finger_ellipse_contact_rates_diag: two_finger_ellipse_contact_rates, and what failed in *diag (when not NULL). */
+int two_finger_ellipse_contact_rates_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *xi_dot, two_finger_ellipse_diagnosis *diag)
+{
     int status = TWO_FINGER_ELLIPSE_OK;
+    const char *check = NULL; /* the soft check that set status */
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const two_finger_ellipse_real thetadot = state[5];
     const two_finger_ellipse_real qdot_left_1 = state[10];
@@ -861,7 +966,7 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
     /* rolling at contact left: contact parameter rates (ERRATA E2) */
     const two_finger_ellipse_real ksum_left = kappa_f_left + kappa_o_left;
     if (!((ksum_left) > TWO_FINGER_ELLIPSE_GUARD_TOL * ((kappa_f_left*kappa_f_left) + (kappa_o_left*kappa_o_left)))) {
-        return TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact left */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING, 0, "kappa_o + kappa_f > 0 at contact left");
     }
     const two_finger_ellipse_real iksum_left = (1.0/ksum_left);
     const two_finger_ellipse_real w0 = -thetadot;
@@ -888,7 +993,7 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
     /* rolling at contact right: contact parameter rates (ERRATA E2) */
     const two_finger_ellipse_real ksum_right = kappa_f_right + kappa_o_right;
     if (!((ksum_right) > TWO_FINGER_ELLIPSE_GUARD_TOL * ((kappa_f_right*kappa_f_right) + (kappa_o_right*kappa_o_right)))) {
-        return TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING; /* kappa_o + kappa_f > 0 at contact right */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING, 1, "kappa_o + kappa_f > 0 at contact right");
     }
     const two_finger_ellipse_real iksum_right = (1.0/ksum_right);
     const two_finger_ellipse_real xidot_o_right = iksum_right*isp_o_right*(omega_f_right + w0);
@@ -900,7 +1005,7 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
     xi_dot_v[3] = xidot_f_right;
     const two_finger_ellipse_real output_probe = (((xi_dot_v[0] * 0.0) + (xi_dot_v[1] * 0.0)) + ((xi_dot_v[2] * 0.0) + (xi_dot_v[3] * 0.0)));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -908,7 +1013,7 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
             xi_dot[i] = xi_dot_v[i];
         }
     }
-    return status;
+    return two_finger_ellipse_report(diag, status, -1, check);
 }
 
 /* two_finger_ellipse_grasp_map: The grasp map G (3 x 2NC, row-major).
@@ -916,10 +1021,17 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
  */
 int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *G)
 {
+    return two_finger_ellipse_grasp_map_diag(state, params, G, NULL);
+}
+
+/* two_finger_ellipse_grasp_map_diag: two_finger_ellipse_grasp_map, and what failed in *diag (when not NULL). */
+int two_finger_ellipse_grasp_map_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *G, two_finger_ellipse_diagnosis *diag)
+{
     int status = TWO_FINGER_ELLIPSE_OK;
+    const char *check = NULL; /* the soft check that set status */
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const two_finger_ellipse_real theta = state[2];
     const two_finger_ellipse_real xi_o_left = state[14];
@@ -961,7 +1073,7 @@ int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two
     G_v[11] = ro_right_0;
     const two_finger_ellipse_real output_probe = (((((G_v[0] * 0.0) + (G_v[1] * 0.0)) + ((G_v[2] * 0.0) + (G_v[3] * 0.0))) + (((G_v[4] * 0.0) + (G_v[5] * 0.0)) + ((G_v[6] * 0.0) + (G_v[7] * 0.0)))) + (((G_v[8] * 0.0) + (G_v[9] * 0.0)) + ((G_v[10] * 0.0) + (G_v[11] * 0.0))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -969,7 +1081,7 @@ int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two
             G[i] = G_v[i];
         }
     }
-    return status;
+    return two_finger_ellipse_report(diag, status, -1, check);
 }
 
 /* two_finger_ellipse_hand_jacobian: The hand Jacobian J-bar (2NC x NQ, row-major, block diagonal).
@@ -977,10 +1089,17 @@ int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two
  */
 int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *Jbar)
 {
+    return two_finger_ellipse_hand_jacobian_diag(state, params, Jbar, NULL);
+}
+
+/* two_finger_ellipse_hand_jacobian_diag: two_finger_ellipse_hand_jacobian, and what failed in *diag (when not NULL). */
+int two_finger_ellipse_hand_jacobian_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *Jbar, two_finger_ellipse_diagnosis *diag)
+{
     int status = TWO_FINGER_ELLIPSE_OK;
+    const char *check = NULL; /* the soft check that set status */
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const two_finger_ellipse_real q_left_1 = state[6];
     const two_finger_ellipse_real q_left_2 = state[7];
@@ -1063,7 +1182,7 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
     Jbar_v[15] = Jbar_right_1_1;
     const two_finger_ellipse_real output_probe = (((((Jbar_v[0] * 0.0) + (Jbar_v[1] * 0.0)) + ((Jbar_v[2] * 0.0) + (Jbar_v[3] * 0.0))) + (((Jbar_v[4] * 0.0) + (Jbar_v[5] * 0.0)) + ((Jbar_v[6] * 0.0) + (Jbar_v[7] * 0.0)))) + ((((Jbar_v[8] * 0.0) + (Jbar_v[9] * 0.0)) + ((Jbar_v[10] * 0.0) + (Jbar_v[11] * 0.0))) + (((Jbar_v[12] * 0.0) + (Jbar_v[13] * 0.0)) + ((Jbar_v[14] * 0.0) + (Jbar_v[15] * 0.0)))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -1071,7 +1190,7 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
             Jbar[i] = Jbar_v[i];
         }
     }
-    return status;
+    return two_finger_ellipse_report(diag, status, -1, check);
 }
 
 /* two_finger_ellipse_reference: The desired object motion and its first two derivatives at time t.
@@ -1079,10 +1198,17 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
  */
 int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ellipse_real *params, two_finger_ellipse_real *ref)
 {
+    return two_finger_ellipse_reference_diag(t, params, ref, NULL);
+}
+
+/* two_finger_ellipse_reference_diag: two_finger_ellipse_reference, and what failed in *diag (when not NULL). */
+int two_finger_ellipse_reference_diag(two_finger_ellipse_real t, const two_finger_ellipse_real *params, two_finger_ellipse_real *ref, two_finger_ellipse_diagnosis *diag)
+{
     int status = TWO_FINGER_ELLIPSE_OK;
+    const char *check = NULL; /* the soft check that set status */
     const two_finger_ellipse_real input_probe = ((((t * 0.0) + (params[0] * 0.0)) + ((params[1] * 0.0) + (params[2] * 0.0))) + ((params[3] * 0.0) + (params[4] * 0.0)));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     two_finger_ellipse_real w2;
     two_finger_ellipse_real w0;
@@ -1108,7 +1234,7 @@ int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ell
     ref_v[8] = ref_8;
     const two_finger_ellipse_real output_probe = (((((ref_v[0] * 0.0) + (ref_v[1] * 0.0)) + ((ref_v[2] * 0.0) + (ref_v[3] * 0.0))) + (((ref_v[4] * 0.0) + (ref_v[5] * 0.0)) + ((ref_v[6] * 0.0) + (ref_v[7] * 0.0)))) + (ref_v[8] * 0.0));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -1116,7 +1242,7 @@ int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ell
             ref[i] = ref_v[i];
         }
     }
-    return status;
+    return two_finger_ellipse_report(diag, status, -1, check);
 }
 
 /* two_finger_ellipse_internal_force: The internal force f_N the control law applies (G f_N = 0).
@@ -1124,10 +1250,17 @@ int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ell
  */
 int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, const two_finger_ellipse_real *ref, const two_finger_ellipse_real *params, two_finger_ellipse_real *fN)
 {
+    return two_finger_ellipse_internal_force_diag(state, ref, params, fN, NULL);
+}
+
+/* two_finger_ellipse_internal_force_diag: two_finger_ellipse_internal_force, and what failed in *diag (when not NULL). */
+int two_finger_ellipse_internal_force_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *ref, const two_finger_ellipse_real *params, two_finger_ellipse_real *fN, two_finger_ellipse_diagnosis *diag)
+{
     int status = TWO_FINGER_ELLIPSE_OK;
+    const char *check = NULL; /* the soft check that set status */
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + (((((state[16] * 0.0) + (state[17] * 0.0)) + ((ref[0] * 0.0) + (ref[1] * 0.0))) + (((ref[2] * 0.0) + (ref[3] * 0.0)) + ((ref[4] * 0.0) + (ref[5] * 0.0)))) + ((((ref[6] * 0.0) + (ref[7] * 0.0)) + ((ref[8] * 0.0) + (params[0] * 0.0))) + (((params[1] * 0.0) + (params[2] * 0.0)) + ((params[3] * 0.0) + (params[4] * 0.0))))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const two_finger_ellipse_real theta = state[2];
     const two_finger_ellipse_real xi_o_left = state[14];
@@ -1188,7 +1321,7 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
     const two_finger_ellipse_real cof_GGt_1_2 = -2.0*GGt_1_2;
     const two_finger_ellipse_real det_GGt = (GGt_0_2*cof_GGt_0_2) + (2.0*cof_GGt_0_0);
     if (!(fabs(det_GGt) > TWO_FINGER_ELLIPSE_GUARD_TOL * (4.0*GGt_2_2))) {
-        return TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP; /* det(G G^T) */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP, -1, "det(G G^T)");
     }
     const two_finger_ellipse_real idet_GGt = (1.0/det_GGt);
     const two_finger_ellipse_real inv_GGt_0_0 = cof_GGt_0_0*idet_GGt;
@@ -1229,7 +1362,7 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
     fN_v[3] = fN_3;
     const two_finger_ellipse_real output_probe = (((fN_v[0] * 0.0) + (fN_v[1] * 0.0)) + ((fN_v[2] * 0.0) + (fN_v[3] * 0.0)));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -1237,7 +1370,7 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
             fN[i] = fN_v[i];
         }
     }
-    return status;
+    return two_finger_ellipse_report(diag, status, -1, check);
 }
 
 /* two_finger_ellipse_contact_frames: Per contact: the contact point and the unit inward object normal -R_o n_o, base frame (for friction cones and pictures).
@@ -1246,10 +1379,17 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
  */
 int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *frames)
 {
+    return two_finger_ellipse_contact_frames_diag(state, params, frames, NULL);
+}
+
+/* two_finger_ellipse_contact_frames_diag: two_finger_ellipse_contact_frames, and what failed in *diag (when not NULL). */
+int two_finger_ellipse_contact_frames_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *frames, two_finger_ellipse_diagnosis *diag)
+{
     int status = TWO_FINGER_ELLIPSE_OK;
+    const char *check = NULL; /* the soft check that set status */
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const two_finger_ellipse_real x = state[0];
     const two_finger_ellipse_real y = state[1];
@@ -1313,7 +1453,7 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
     frames_v[7] = nin_right_1;
     const two_finger_ellipse_real output_probe = ((((frames_v[0] * 0.0) + (frames_v[1] * 0.0)) + ((frames_v[2] * 0.0) + (frames_v[3] * 0.0))) + (((frames_v[4] * 0.0) + (frames_v[5] * 0.0)) + ((frames_v[6] * 0.0) + (frames_v[7] * 0.0))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -1321,7 +1461,7 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
             frames[i] = frames_v[i];
         }
     }
-    return status;
+    return two_finger_ellipse_report(diag, status, -1, check);
 }
 
 /* two_finger_ellipse_grasp_quality: Grasp quality for watching singularities at run time (Section 3).
@@ -1331,10 +1471,17 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
  */
 int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *out)
 {
+    return two_finger_ellipse_grasp_quality_diag(state, params, out, NULL);
+}
+
+/* two_finger_ellipse_grasp_quality_diag: two_finger_ellipse_grasp_quality, and what failed in *diag (when not NULL). */
+int two_finger_ellipse_grasp_quality_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *out, two_finger_ellipse_diagnosis *diag)
+{
     int status = TWO_FINGER_ELLIPSE_OK;
+    const char *check = NULL; /* the soft check that set status */
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const two_finger_ellipse_real theta = state[2];
     const two_finger_ellipse_real q_left_1 = state[6];
@@ -1390,7 +1537,7 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     /* closed-form inverse: det(J-bar_left), one reciprocal */
     const two_finger_ellipse_real det_Jbar_left = w2 - w3;
     if (!(fabs(det_Jbar_left) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * ((0.5*(Jbar_left_0_0*Jbar_left_0_0)) + (0.5*(Jbar_left_0_1*Jbar_left_0_1)) + (0.5*(Jbar_left_1_0*Jbar_left_1_0)) + (0.5*(Jbar_left_1_1*Jbar_left_1_1))))) {
-        return TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR; /* det(J-bar_left) */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR, 0, "det(J-bar_left)");
     }
     const two_finger_ellipse_real idet_Jbar_left = (1.0/det_Jbar_left);
     const two_finger_ellipse_real inv_Jbar_left_0_0 = Jbar_left_1_1*idet_Jbar_left;
@@ -1438,7 +1585,7 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     /* closed-form inverse: det(J-bar_right), one reciprocal */
     const two_finger_ellipse_real det_Jbar_right = w7 - w8;
     if (!(fabs(det_Jbar_right) > TWO_FINGER_ELLIPSE_GUARD_TOL_JBAR * ((0.5*(Jbar_right_0_0*Jbar_right_0_0)) + (0.5*(Jbar_right_0_1*Jbar_right_0_1)) + (0.5*(Jbar_right_1_0*Jbar_right_1_0)) + (0.5*(Jbar_right_1_1*Jbar_right_1_1))))) {
-        return TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR; /* det(J-bar_right) */
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR, 1, "det(J-bar_right)");
     }
     const two_finger_ellipse_real idet_Jbar_right = (1.0/det_Jbar_right);
     const two_finger_ellipse_real inv_Jbar_right_0_0 = Jbar_right_1_1*idet_Jbar_right;
@@ -1496,7 +1643,7 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
     out_v[2] = cond_Jbar;
     const two_finger_ellipse_real output_probe = (((out_v[0] * 0.0) + (out_v[1] * 0.0)) + (out_v[2] * 0.0));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -1504,7 +1651,7 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
             out[i] = out_v[i];
         }
     }
-    return status;
+    return two_finger_ellipse_report(diag, status, -1, check);
 }
 
 /* two_finger_ellipse_constraint_residual: Residual of the contact constraints, zero on the grasp manifold.
@@ -1513,10 +1660,17 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
  */
 int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *res)
 {
+    return two_finger_ellipse_constraint_residual_diag(state, params, res, NULL);
+}
+
+/* two_finger_ellipse_constraint_residual_diag: two_finger_ellipse_constraint_residual, and what failed in *diag (when not NULL). */
+int two_finger_ellipse_constraint_residual_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *res, two_finger_ellipse_diagnosis *diag)
+{
     int status = TWO_FINGER_ELLIPSE_OK;
+    const char *check = NULL; /* the soft check that set status */
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const two_finger_ellipse_real x = state[0];
     const two_finger_ellipse_real y = state[1];
@@ -1640,7 +1794,7 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
     res_v[7] = (c_right_2*n_f_right_1) + (n_f_right_0*s_right_2) - nin_right_1;
     const two_finger_ellipse_real output_probe = ((((res_v[0] * 0.0) + (res_v[1] * 0.0)) + ((res_v[2] * 0.0) + (res_v[3] * 0.0))) + (((res_v[4] * 0.0) + (res_v[5] * 0.0)) + ((res_v[6] * 0.0) + (res_v[7] * 0.0))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -1648,7 +1802,7 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
             res[i] = res_v[i];
         }
     }
-    return status;
+    return two_finger_ellipse_report(diag, status, -1, check);
 }
 
 /* two_finger_ellipse_constraint_jacobian: Jacobian of the contact-constraint residual with respect to the unknowns of the state estimate, z = (x, y, theta, xi_o, xi_f), at fixed joint angles.
@@ -1656,10 +1810,17 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
  */
 int two_finger_ellipse_constraint_jacobian(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *jac)
 {
+    return two_finger_ellipse_constraint_jacobian_diag(state, params, jac, NULL);
+}
+
+/* two_finger_ellipse_constraint_jacobian_diag: two_finger_ellipse_constraint_jacobian, and what failed in *diag (when not NULL). */
+int two_finger_ellipse_constraint_jacobian_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *jac, two_finger_ellipse_diagnosis *diag)
+{
     int status = TWO_FINGER_ELLIPSE_OK;
+    const char *check = NULL; /* the soft check that set status */
     const two_finger_ellipse_real input_probe = ((((((state[0] * 0.0) + (state[1] * 0.0)) + ((state[2] * 0.0) + (state[3] * 0.0))) + (((state[4] * 0.0) + (state[5] * 0.0)) + ((state[6] * 0.0) + (state[7] * 0.0)))) + ((((state[8] * 0.0) + (state[9] * 0.0)) + ((state[10] * 0.0) + (state[11] * 0.0))) + (((state[12] * 0.0) + (state[13] * 0.0)) + ((state[14] * 0.0) + (state[15] * 0.0))))) + ((((state[16] * 0.0) + (state[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + (params[4] * 0.0))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(input_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, -1, "an input is NaN or infinite");
     }
     const two_finger_ellipse_real theta = state[2];
     const two_finger_ellipse_real q_left_1 = state[6];
@@ -1854,7 +2015,7 @@ int two_finger_ellipse_constraint_jacobian(const two_finger_ellipse_real *state,
     jac_v[55] = Jc_7_6;
     const two_finger_ellipse_real output_probe = (((((((jac_v[0] * 0.0) + (jac_v[1] * 0.0)) + ((jac_v[2] * 0.0) + (jac_v[3] * 0.0))) + (((jac_v[4] * 0.0) + (jac_v[5] * 0.0)) + ((jac_v[6] * 0.0) + (jac_v[7] * 0.0)))) + ((((jac_v[8] * 0.0) + (jac_v[9] * 0.0)) + ((jac_v[10] * 0.0) + (jac_v[11] * 0.0))) + (((jac_v[12] * 0.0) + (jac_v[13] * 0.0)) + ((jac_v[14] * 0.0) + (jac_v[15] * 0.0))))) + (((((jac_v[16] * 0.0) + (jac_v[17] * 0.0)) + ((jac_v[18] * 0.0) + (jac_v[19] * 0.0))) + (((jac_v[20] * 0.0) + (jac_v[21] * 0.0)) + ((jac_v[22] * 0.0) + (jac_v[23] * 0.0)))) + ((((jac_v[24] * 0.0) + (jac_v[25] * 0.0)) + ((jac_v[26] * 0.0) + (jac_v[27] * 0.0))) + (((jac_v[28] * 0.0) + (jac_v[29] * 0.0)) + ((jac_v[30] * 0.0) + (jac_v[31] * 0.0)))))) + ((((((jac_v[32] * 0.0) + (jac_v[33] * 0.0)) + ((jac_v[34] * 0.0) + (jac_v[35] * 0.0))) + (((jac_v[36] * 0.0) + (jac_v[37] * 0.0)) + ((jac_v[38] * 0.0) + (jac_v[39] * 0.0)))) + ((((jac_v[40] * 0.0) + (jac_v[41] * 0.0)) + ((jac_v[42] * 0.0) + (jac_v[43] * 0.0))) + (((jac_v[44] * 0.0) + (jac_v[45] * 0.0)) + ((jac_v[46] * 0.0) + (jac_v[47] * 0.0))))) + ((((jac_v[48] * 0.0) + (jac_v[49] * 0.0)) + ((jac_v[50] * 0.0) + (jac_v[51] * 0.0))) + (((jac_v[52] * 0.0) + (jac_v[53] * 0.0)) + ((jac_v[54] * 0.0) + (jac_v[55] * 0.0))))));
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(output_probe)) {
-        return TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT;
+        return two_finger_ellipse_report(diag, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT, -1, "an output came out NaN or infinite");
     }
     {
         int i;
@@ -1862,7 +2023,7 @@ int two_finger_ellipse_constraint_jacobian(const two_finger_ellipse_real *state,
             jac[i] = jac_v[i];
         }
     }
-    return status;
+    return two_finger_ellipse_report(diag, status, -1, check);
 }
 
 /* two_finger_ellipse_estimate: the state from measured joint angles and rates (see two_finger_ellipse.h).
@@ -1920,9 +2081,10 @@ static int two_finger_ellipse_cholesky_solve(two_finger_ellipse_real *A, two_fin
 /* The state with pose and contact coordinates z, joint angles q and rates qdot, twist 0. */
 static void two_finger_ellipse_est_state(const two_finger_ellipse_real *z, const two_finger_ellipse_real *q, const two_finger_ellipse_real *qdot, two_finger_ellipse_real *x)
 {
+    two_finger_ellipse_real *pose = &x[TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET];
     int i;
     for (i = 0; i < 3; ++i) {
-        x[TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET + i] = z[i];
+        pose[i] = z[i];
         x[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i] = 0.0;
     }
     for (i = 0; i < TWO_FINGER_ELLIPSE_NQ; ++i) {
@@ -1952,6 +2114,7 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
     two_finger_ellipse_real S[9];
     two_finger_ellipse_real Xdot[3];
     two_finger_ellipse_real probe = dt * 0.0;
+    const two_finger_ellipse_real *pose_prev = &prev[TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET];
     int i;
     int j;
     int k;
@@ -1969,7 +2132,7 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
     for (i = 0; i < TWO_FINGER_ELLIPSE_NPARAM; ++i) {
         probe += params[i] * 0.0;
     }
-    if (pose != 0) {
+    if (pose != NULL) {
         for (i = 0; i < 3; ++i) {
             probe += pose[i] * 0.0;
         }
@@ -1979,17 +2142,26 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
     }
     /* prediction: z_p = z_prev + dt zdot_prev (the contact rates of the previous state) */
     st = two_finger_ellipse_contact_rates(prev, params, rates);
-    ok_rates = (st == TWO_FINGER_ELLIPSE_OK) ? 1 : 0;
+    ok_rates = 0;
+    if (st == TWO_FINGER_ELLIPSE_OK) {
+        ok_rates = 1;
+    }
     for (i = 0; i < 3; ++i) {
-        zp[i] = prev[TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET + i] + (dt * prev[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i]);
-        scale[i] = (i < 2) ? (1.0 / TWO_FINGER_ELLIPSE_EST_LENGTH) : 1.0;
+        zp[i] = pose_prev[i] + (dt * prev[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i]);
+        scale[i] = 1.0;
+        if (i < 2) {
+            scale[i] = 1.0 / TWO_FINGER_ELLIPSE_EST_LENGTH;
+        }
     }
     for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_NC); ++i) {
-        zp[3 + i] = prev[TWO_FINGER_ELLIPSE_STATE_XI_OFFSET + i] + (ok_rates ? (dt * rates[i]) : 0.0);
+        zp[3 + i] = prev[TWO_FINGER_ELLIPSE_STATE_XI_OFFSET + i] + ((ok_rates != 0) ? (dt * rates[i]) : 0.0);
         scale[3 + i] = 1.0;
     }
     for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NR; ++i) {
-        w[i] = ((i % 4) < 2) ? (1.0 / TWO_FINGER_ELLIPSE_EST_LENGTH) : 1.0; /* points, then normals */
+        w[i] = 1.0; /* points (divided by the length), then normals */
+        if ((i % 4) < 2) {
+            w[i] = 1.0 / TWO_FINGER_ELLIPSE_EST_LENGTH;
+        }
     }
     for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
         z[i] = zp[i];
@@ -2010,7 +2182,7 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
             }
             for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
                 two_finger_ellipse_real g = TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING * scale[i] * scale[i] * (z[i] - zp[i]);
-                if (pose != 0 && i < 3) {
+                if ((pose != NULL) && (i < 3)) {
                     g += TWO_FINGER_ELLIPSE_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i] * (z[i] - pose[i]);
                 }
                 for (k = 0; k < TWO_FINGER_ELLIPSE_EST_NR; ++k) {
@@ -2019,7 +2191,7 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
                 b[i] = -g;
                 for (j = 0; j <= i; ++j) {
                     two_finger_ellipse_real a = (i == j) ? (TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING * scale[i] * scale[i]) : 0.0;
-                    if (pose != 0 && i == j && i < 3) {
+                    if ((pose != NULL) && (i == j) && (i < 3)) {
                         a += TWO_FINGER_ELLIPSE_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i];
                     }
                     for (k = 0; k < TWO_FINGER_ELLIPSE_EST_NR; ++k) {
@@ -2077,7 +2249,7 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
         for (i = 0; i < 3; ++i) {
             x[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i] = Xdot[i];
         }
-        if (pass == 0 && ok_rates) {
+        if ((pass == 0) && (ok_rates != 0)) {
             /* where the constraints leave the object a freedom (two fingers; three whose normals
              * nearly meet), the prediction decides: predict again with the rates at both ends
              * (trapezoidal, O(dt^3) per sample) and solve once more */
@@ -2086,7 +2258,7 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
                 break;
             }
             for (i = 0; i < 3; ++i) {
-                zp[i] = prev[TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET + i]
+                zp[i] = pose_prev[i]
                     + ((0.5 * dt) * (prev[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i] + Xdot[i]));
             }
             for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_NC); ++i) {

@@ -136,45 +136,127 @@ typedef double two_finger_ellipse_real;
  * #define TWO_FINGER_ELLIPSE_MAX_COND_JBAR ...   (status TWO_FINGER_ELLIPSE_ERR_ILL_CONDITIONED_JBAR)
  * #define TWO_FINGER_ELLIPSE_MAX_TORQUE ...      (status TWO_FINGER_ELLIPSE_ERR_TORQUE_LIMIT) */
 
-#define TWO_FINGER_ELLIPSE_OK 0
-#define TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT 1
-#define TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT 2
-#define TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR 3
-#define TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP 4
-#define TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING 5
-#define TWO_FINGER_ELLIPSE_ERR_SINGULAR_DYNAMICS 6
-#define TWO_FINGER_ELLIPSE_ERR_INFEASIBLE_INTERNAL_FORCE 7
-#define TWO_FINGER_ELLIPSE_ERR_ILL_CONDITIONED_JBAR 8
-#define TWO_FINGER_ELLIPSE_ERR_TORQUE_LIMIT 9
-#define TWO_FINGER_ELLIPSE_ERR_DEGENERATE_CHART 10
-#define TWO_FINGER_ELLIPSE_ERR_INACCURATE_INTERNAL_FORCE 11
-#define TWO_FINGER_ELLIPSE_ERR_EMPTY_FRICTION_CONE 12
-#define TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED 13
+/* Status codes: every function returns one of these as an int (the meanings are listed above;
+ * two_finger_ellipse_status_name gives the name as a string).  An enum without tag or typedef, so that its
+ * constants are ints (MISRA C 2012 Appendix D: essentially signed, like the returned value). */
+enum {
+    TWO_FINGER_ELLIPSE_OK = 0,
+    TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT = 1,
+    TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT = 2,
+    TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR = 3,
+    TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP = 4,
+    TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING = 5,
+    TWO_FINGER_ELLIPSE_ERR_SINGULAR_DYNAMICS = 6,
+    TWO_FINGER_ELLIPSE_ERR_INFEASIBLE_INTERNAL_FORCE = 7,
+    TWO_FINGER_ELLIPSE_ERR_ILL_CONDITIONED_JBAR = 8,
+    TWO_FINGER_ELLIPSE_ERR_TORQUE_LIMIT = 9,
+    TWO_FINGER_ELLIPSE_ERR_DEGENERATE_CHART = 10,
+    TWO_FINGER_ELLIPSE_ERR_INACCURATE_INTERNAL_FORCE = 11,
+    TWO_FINGER_ELLIPSE_ERR_EMPTY_FRICTION_CONE = 12,
+    TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED = 13
+};
 
-/* Indices into state[] and params[]. */
-#define TWO_FINGER_ELLIPSE_STATE_X 0
-#define TWO_FINGER_ELLIPSE_STATE_Y 1
-#define TWO_FINGER_ELLIPSE_STATE_THETA 2
-#define TWO_FINGER_ELLIPSE_STATE_XDOT 3
-#define TWO_FINGER_ELLIPSE_STATE_YDOT 4
-#define TWO_FINGER_ELLIPSE_STATE_THETADOT 5
-#define TWO_FINGER_ELLIPSE_STATE_Q_LEFT_1 6
-#define TWO_FINGER_ELLIPSE_STATE_Q_LEFT_2 7
-#define TWO_FINGER_ELLIPSE_STATE_Q_RIGHT_1 8
-#define TWO_FINGER_ELLIPSE_STATE_Q_RIGHT_2 9
-#define TWO_FINGER_ELLIPSE_STATE_QDOT_LEFT_1 10
-#define TWO_FINGER_ELLIPSE_STATE_QDOT_LEFT_2 11
-#define TWO_FINGER_ELLIPSE_STATE_QDOT_RIGHT_1 12
-#define TWO_FINGER_ELLIPSE_STATE_QDOT_RIGHT_2 13
-#define TWO_FINGER_ELLIPSE_STATE_XI_O_LEFT 14
-#define TWO_FINGER_ELLIPSE_STATE_XI_O_RIGHT 15
-#define TWO_FINGER_ELLIPSE_STATE_XI_F_LEFT 16
-#define TWO_FINGER_ELLIPSE_STATE_XI_F_RIGHT 17
-#define TWO_FINGER_ELLIPSE_PARAM_KP 0
-#define TWO_FINGER_ELLIPSE_PARAM_KV 1
-#define TWO_FINGER_ELLIPSE_PARAM_GRASP_FORCE 2
-#define TWO_FINGER_ELLIPSE_PARAM_MU_MARGIN 3
-#define TWO_FINGER_ELLIPSE_PARAM_F_MIN 4
+/* What failed, for the _diag variant of every function (NAME_f_diag(..., &diag) is NAME_f(...)
+ * and, when diag is not NULL, also fills it; NAME_f is NAME_f_diag(..., NULL)):
+ *   status  the value returned (one of the codes above)
+ *   finger  the finger whose check failed, 0-based in spec order (TWO_FINGER_ELLIPSE_FINGER_*; its contact
+ *           has the same index), or -1 when the check is about the hand as a whole (G G^T, the
+ *           dynamics, a non-finite input or output) or nothing failed
+ *   check   the failed check in words (e.g. "det(J-bar_left)"; a static string), the soft check
+ *           behind status 7 or 11, or NULL on success */
+typedef struct {
+    int status;
+    int finger;
+    const char *check;
+} two_finger_ellipse_diagnosis;
+
+/* The name of a status code (e.g. "SINGULAR_JBAR"), or "UNKNOWN". */
+const char *two_finger_ellipse_status_name(int status);
+
+/* Fingers, in spec order (the index two_finger_ellipse_diagnosis.finger reports). */
+#define TWO_FINGER_ELLIPSE_FINGER_LEFT 0
+#define TWO_FINGER_ELLIPSE_FINGER_RIGHT 1
+
+/* Indices of every element of the arrays, with its unit. */
+/* state[] (NSTATE) */
+#define TWO_FINGER_ELLIPSE_STATE_X                       0   /* m */
+#define TWO_FINGER_ELLIPSE_STATE_Y                       1   /* m */
+#define TWO_FINGER_ELLIPSE_STATE_THETA                   2   /* rad */
+#define TWO_FINGER_ELLIPSE_STATE_XDOT                    3   /* m/s */
+#define TWO_FINGER_ELLIPSE_STATE_YDOT                    4   /* m/s */
+#define TWO_FINGER_ELLIPSE_STATE_THETADOT                5   /* rad/s */
+#define TWO_FINGER_ELLIPSE_STATE_Q_LEFT_1                6   /* rad (joint angle) */
+#define TWO_FINGER_ELLIPSE_STATE_Q_LEFT_2                7   /* rad (joint angle) */
+#define TWO_FINGER_ELLIPSE_STATE_Q_RIGHT_1               8   /* rad (joint angle) */
+#define TWO_FINGER_ELLIPSE_STATE_Q_RIGHT_2               9   /* rad (joint angle) */
+#define TWO_FINGER_ELLIPSE_STATE_QDOT_LEFT_1             10  /* rad/s (joint angle) */
+#define TWO_FINGER_ELLIPSE_STATE_QDOT_LEFT_2             11  /* rad/s (joint angle) */
+#define TWO_FINGER_ELLIPSE_STATE_QDOT_RIGHT_1            12  /* rad/s (joint angle) */
+#define TWO_FINGER_ELLIPSE_STATE_QDOT_RIGHT_2            13  /* rad/s (joint angle) */
+#define TWO_FINGER_ELLIPSE_STATE_XI_O_LEFT               14  /* contact parameter of the spec's curve, object */
+#define TWO_FINGER_ELLIPSE_STATE_XI_O_RIGHT              15  /* contact parameter of the spec's curve, object */
+#define TWO_FINGER_ELLIPSE_STATE_XI_F_LEFT               16  /* contact parameter of the spec's curve, fingertip */
+#define TWO_FINGER_ELLIPSE_STATE_XI_F_RIGHT              17  /* contact parameter of the spec's curve, fingertip */
+/* ref[] (NREF) */
+#define TWO_FINGER_ELLIPSE_REF_X_D                       0   /* m */
+#define TWO_FINGER_ELLIPSE_REF_Y_D                       1   /* m */
+#define TWO_FINGER_ELLIPSE_REF_THETA_D                   2   /* rad */
+#define TWO_FINGER_ELLIPSE_REF_XDOT_D                    3   /* m/s */
+#define TWO_FINGER_ELLIPSE_REF_YDOT_D                    4   /* m/s */
+#define TWO_FINGER_ELLIPSE_REF_THETADOT_D                5   /* rad/s */
+#define TWO_FINGER_ELLIPSE_REF_XDDOT_D                   6   /* m/s^2 */
+#define TWO_FINGER_ELLIPSE_REF_YDDOT_D                   7   /* m/s^2 */
+#define TWO_FINGER_ELLIPSE_REF_THETADDOT_D               8   /* rad/s^2 */
+/* params[] (NPARAM) */
+#define TWO_FINGER_ELLIPSE_PARAM_KP                      0   /* 1/s^2 */
+#define TWO_FINGER_ELLIPSE_PARAM_KV                      1   /* 1/s */
+#define TWO_FINGER_ELLIPSE_PARAM_GRASP_FORCE             2   /* N */
+#define TWO_FINGER_ELLIPSE_PARAM_MU_MARGIN               3   /* 1 (friction coefficient) */
+#define TWO_FINGER_ELLIPSE_PARAM_F_MIN                   4   /* N */
+/* acc[] of forward_dynamics (NACC): the object's acceleration, then qddot */
+#define TWO_FINGER_ELLIPSE_ACC_XDDOT                     0   /* m/s^2 */
+#define TWO_FINGER_ELLIPSE_ACC_YDDOT                     1   /* m/s^2 */
+#define TWO_FINGER_ELLIPSE_ACC_THETADDOT                 2   /* rad/s^2 */
+#define TWO_FINGER_ELLIPSE_ACC_QDDOT_LEFT_1              3   /* rad/s^2 */
+#define TWO_FINGER_ELLIPSE_ACC_QDDOT_LEFT_2              4   /* rad/s^2 */
+#define TWO_FINGER_ELLIPSE_ACC_QDDOT_RIGHT_1             5   /* rad/s^2 */
+#define TWO_FINGER_ELLIPSE_ACC_QDDOT_RIGHT_2             6   /* rad/s^2 */
+/* fc[] of forward_dynamics and fN[] of internal_force (NFC) */
+#define TWO_FINGER_ELLIPSE_FC_LEFT_X                     0   /* N, base frame, the force finger left exerts on the object */
+#define TWO_FINGER_ELLIPSE_FC_LEFT_Y                     1   /* N, base frame, the force finger left exerts on the object */
+#define TWO_FINGER_ELLIPSE_FC_RIGHT_X                    2   /* N, base frame, the force finger right exerts on the object */
+#define TWO_FINGER_ELLIPSE_FC_RIGHT_Y                    3   /* N, base frame, the force finger right exerts on the object */
+/* xi_dot[] of contact_rates (NXI_DOT) */
+#define TWO_FINGER_ELLIPSE_XI_DOT_XI_O_LEFT              0   /* 1/s (rate of the contact parameter) */
+#define TWO_FINGER_ELLIPSE_XI_DOT_XI_O_RIGHT             1   /* 1/s (rate of the contact parameter) */
+#define TWO_FINGER_ELLIPSE_XI_DOT_XI_F_LEFT              2   /* 1/s (rate of the contact parameter) */
+#define TWO_FINGER_ELLIPSE_XI_DOT_XI_F_RIGHT             3   /* 1/s (rate of the contact parameter) */
+/* frames[] of contact_frames (NFRAMES): per contact the point, then the normal */
+#define TWO_FINGER_ELLIPSE_FRAMES_LEFT_P_X               0   /* m, contact point, base frame */
+#define TWO_FINGER_ELLIPSE_FRAMES_LEFT_P_Y               1   /* m, contact point, base frame */
+#define TWO_FINGER_ELLIPSE_FRAMES_LEFT_N_X               2   /* 1, inward unit normal, base frame */
+#define TWO_FINGER_ELLIPSE_FRAMES_LEFT_N_Y               3   /* 1, inward unit normal, base frame */
+#define TWO_FINGER_ELLIPSE_FRAMES_RIGHT_P_X              4   /* m, contact point, base frame */
+#define TWO_FINGER_ELLIPSE_FRAMES_RIGHT_P_Y              5   /* m, contact point, base frame */
+#define TWO_FINGER_ELLIPSE_FRAMES_RIGHT_N_X              6   /* 1, inward unit normal, base frame */
+#define TWO_FINGER_ELLIPSE_FRAMES_RIGHT_N_Y              7   /* 1, inward unit normal, base frame */
+/* res[] of constraint_residual (NRESIDUAL) */
+#define TWO_FINGER_ELLIPSE_RESIDUAL_LEFT_DP_X            0   /* m, p_o - p_f (CHS 2.6) */
+#define TWO_FINGER_ELLIPSE_RESIDUAL_LEFT_DP_Y            1   /* m, p_o - p_f (CHS 2.6) */
+#define TWO_FINGER_ELLIPSE_RESIDUAL_LEFT_DN_X            2   /* 1, n_o + n_f (CHS 2.10) */
+#define TWO_FINGER_ELLIPSE_RESIDUAL_LEFT_DN_Y            3   /* 1, n_o + n_f (CHS 2.10) */
+#define TWO_FINGER_ELLIPSE_RESIDUAL_RIGHT_DP_X           4   /* m, p_o - p_f (CHS 2.6) */
+#define TWO_FINGER_ELLIPSE_RESIDUAL_RIGHT_DP_Y           5   /* m, p_o - p_f (CHS 2.6) */
+#define TWO_FINGER_ELLIPSE_RESIDUAL_RIGHT_DN_X           6   /* 1, n_o + n_f (CHS 2.10) */
+#define TWO_FINGER_ELLIPSE_RESIDUAL_RIGHT_DN_Y           7   /* 1, n_o + n_f (CHS 2.10) */
+/* out[] of grasp_quality (3) */
+#define TWO_FINGER_ELLIPSE_QUALITY_SIGMA_MIN             0   /* smallest singular value of G Jbar^-T (CHS 3.12) */
+#define TWO_FINGER_ELLIPSE_QUALITY_SIGMA_MAX             1   /* largest singular value of G Jbar^-T (CHS 3.13) */
+#define TWO_FINGER_ELLIPSE_QUALITY_COND_JBAR             2   /* condition number of Jbar */
+/* G (G_ROWS x G_COLS, dimensionless and m: rows are the object's twist, columns the contact
+ * forces) and Jbar (JBAR_ROWS x NQ) are row-major: */
+#define TWO_FINGER_ELLIPSE_G_AT(row, col) (((row) * TWO_FINGER_ELLIPSE_G_COLS) + (col))
+#define TWO_FINGER_ELLIPSE_JBAR_AT(row, col) (((row) * TWO_FINGER_ELLIPSE_NQ) + (col))
 
 /* Layout: offsets of the segments of state[] and ref[], and the lengths of the arrays. */
 #define TWO_FINGER_ELLIPSE_STATE_POSITION_OFFSET         0   /* state[0:2] position */
@@ -222,6 +304,7 @@ typedef double two_finger_ellipse_real;
  * TWO_FINGER_ELLIPSE_ERR_TORQUE_LIMIT when compiled with TWO_FINGER_ELLIPSE_MAX_TORQUE defined.
  */
 int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_finger_ellipse_real *ref, const two_finger_ellipse_real *params, two_finger_ellipse_real *tau);
+int two_finger_ellipse_control_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *ref, const two_finger_ellipse_real *params, two_finger_ellipse_real *tau, two_finger_ellipse_diagnosis *diag);
 
 /*
  * two_finger_ellipse_forward_dynamics: Plant dynamics under the rolling constraints: accelerations and contact forces for given joint torques.
@@ -241,6 +324,7 @@ int two_finger_ellipse_control(const two_finger_ellipse_real *state, const two_f
  * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR, TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING, TWO_FINGER_ELLIPSE_ERR_SINGULAR_DYNAMICS, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
  */
 int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, const two_finger_ellipse_real *tau, const two_finger_ellipse_real *params, two_finger_ellipse_real *acc, two_finger_ellipse_real *fc);
+int two_finger_ellipse_forward_dynamics_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *tau, const two_finger_ellipse_real *params, two_finger_ellipse_real *acc, two_finger_ellipse_real *fc, two_finger_ellipse_diagnosis *diag);
 
 /*
  * two_finger_ellipse_contact_rates: Rates of the contact parameters under rolling.
@@ -256,6 +340,7 @@ int two_finger_ellipse_forward_dynamics(const two_finger_ellipse_real *state, co
  * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_DEGENERATE_ROLLING, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
  */
 int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *xi_dot);
+int two_finger_ellipse_contact_rates_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *xi_dot, two_finger_ellipse_diagnosis *diag);
 
 /*
  * two_finger_ellipse_grasp_map: The grasp map G (3 x 2NC, row-major).
@@ -270,6 +355,7 @@ int two_finger_ellipse_contact_rates(const two_finger_ellipse_real *state, const
  * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
  */
 int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *G);
+int two_finger_ellipse_grasp_map_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *G, two_finger_ellipse_diagnosis *diag);
 
 /*
  * two_finger_ellipse_hand_jacobian: The hand Jacobian J-bar (2NC x NQ, row-major, block diagonal).
@@ -284,6 +370,7 @@ int two_finger_ellipse_grasp_map(const two_finger_ellipse_real *state, const two
  * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
  */
 int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *Jbar);
+int two_finger_ellipse_hand_jacobian_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *Jbar, two_finger_ellipse_diagnosis *diag);
 
 /*
  * two_finger_ellipse_reference: The desired object motion and its first two derivatives at time t.
@@ -298,6 +385,7 @@ int two_finger_ellipse_hand_jacobian(const two_finger_ellipse_real *state, const
  * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
  */
 int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ellipse_real *params, two_finger_ellipse_real *ref);
+int two_finger_ellipse_reference_diag(two_finger_ellipse_real t, const two_finger_ellipse_real *params, two_finger_ellipse_real *ref, two_finger_ellipse_diagnosis *diag);
 
 /*
  * two_finger_ellipse_internal_force: The internal force f_N the control law applies (G f_N = 0).
@@ -313,6 +401,7 @@ int two_finger_ellipse_reference(two_finger_ellipse_real t, const two_finger_ell
  * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
  */
 int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, const two_finger_ellipse_real *ref, const two_finger_ellipse_real *params, two_finger_ellipse_real *fN);
+int two_finger_ellipse_internal_force_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *ref, const two_finger_ellipse_real *params, two_finger_ellipse_real *fN, two_finger_ellipse_diagnosis *diag);
 
 /*
  * two_finger_ellipse_contact_frames: Per contact: the contact point and the unit inward object normal -R_o n_o, base frame (for friction cones and pictures).
@@ -328,6 +417,7 @@ int two_finger_ellipse_internal_force(const two_finger_ellipse_real *state, cons
  * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
  */
 int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *frames);
+int two_finger_ellipse_contact_frames_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *frames, two_finger_ellipse_diagnosis *diag);
 
 /*
  * two_finger_ellipse_grasp_quality: Grasp quality for watching singularities at run time (Section 3).
@@ -344,6 +434,7 @@ int two_finger_ellipse_contact_frames(const two_finger_ellipse_real *state, cons
  * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_SINGULAR_JBAR, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
  */
 int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *out);
+int two_finger_ellipse_grasp_quality_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *out, two_finger_ellipse_diagnosis *diag);
 
 /*
  * two_finger_ellipse_constraint_residual: Residual of the contact constraints, zero on the grasp manifold.
@@ -359,6 +450,7 @@ int two_finger_ellipse_grasp_quality(const two_finger_ellipse_real *state, const
  * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
  */
 int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *res);
+int two_finger_ellipse_constraint_residual_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *res, two_finger_ellipse_diagnosis *diag);
 
 /*
  * two_finger_ellipse_constraint_jacobian: Jacobian of the contact-constraint residual with respect to the unknowns of the state estimate, z = (x, y, theta, xi_o, xi_f), at fixed joint angles.
@@ -373,6 +465,7 @@ int two_finger_ellipse_constraint_residual(const two_finger_ellipse_real *state,
  * Returns TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_NONFINITE_OUTPUT.
  */
 int two_finger_ellipse_constraint_jacobian(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *jac);
+int two_finger_ellipse_constraint_jacobian_diag(const two_finger_ellipse_real *state, const two_finger_ellipse_real *params, two_finger_ellipse_real *jac, two_finger_ellipse_diagnosis *diag);
 
 /*
  * two_finger_ellipse_estimate: the state from measured joint angles and rates -- what a hand's encoders

@@ -77,10 +77,10 @@ SINCOS = {
 def estrin(coeffs: list[float], var: str, lit) -> str:
     """sum c_i var^i by Estrin's scheme: pairs (c_2i + c_2i+1 var) combined with var^2, var^4, ...
     -- the same operations as Horner's rule with a dependency chain of log2(n) instead of n."""
-    terms = [lit(c) for c in coeffs]
+    terms = [f"({t})" if t.startswith("-") else t for t in (lit(c) for c in coeffs)]
     power = var
     while len(terms) > 1:
-        terms = [f"({terms[i]} + {power} * {terms[i + 1]})" if i + 1 < len(terms) else terms[i]
+        terms = [f"({terms[i]} + ({power} * {terms[i + 1]}))" if i + 1 < len(terms) else terms[i]
                  for i in range(0, len(terms), 2)]
         power = f"({power} * {power})"
     return terms[0]
@@ -141,6 +141,25 @@ class Printer(C99CodePrinter):
             out = f"(({self._print(cond)}) ? ({self._print(val)}) : {out})"
         return out
 
+    def _print_Relational(self, expr):
+        """Both sides in parentheses unless atoms (MISRA 12.1)."""
+        def side(e):
+            text = self._print(e)
+            return text if (e.is_Atom or text.startswith("(")) and not text.startswith("-") else f"({text})"
+
+        op = {"==": "==", "!=": "!=", "<": "<", "<=": "<=", ">": ">", ">=": ">="}[expr.rel_op]
+        return f"{side(expr.lhs)} {op} {side(expr.rhs)}"
+
+    def _print_And(self, expr):
+        """Every operand in parentheses (MISRA 12.1)."""
+        return " && ".join(f"({self._print(a)})" for a in sorted(expr.args, key=sympy.default_sort_key))
+
+    def _print_Or(self, expr):
+        return " || ".join(f"({self._print(a)})" for a in sorted(expr.args, key=sympy.default_sort_key))
+
+    def _print_Not(self, expr):
+        return f"!({self._print(expr.args[0])})"
+
     def _print_Max(self, expr):
         return self._print_extremum(expr, "fmax")
 
@@ -200,8 +219,9 @@ def nan_probe(values: list[str], zero: str = "0.0") -> str:
 
 
 def _is_truth(expr) -> bool:
-    """A comparison or logical combination (a temporary the CSE made of a condition): held in an
-    int, not a real, so that no real is ever tested for truth (-Wfloat-equal)."""
+    """A comparison or logical combination (a temporary the CSE made of a condition): held in a
+    bool, not a real, so that no real is ever tested for truth (-Wfloat-equal) and conditions are
+    essentially Boolean (MISRA 10.x, 14.4)."""
     return isinstance(expr, (sympy.core.relational.Relational, sympy.logic.boolalg.BooleanFunction))
 
 
@@ -511,7 +531,7 @@ def _sincos_context(config: CConfig) -> dict:
     k = SINCOS[config.real]
     lit = config.literal
     assert k["limit"] * k["two_over_pi"] + 1 < k["offset"] < 2 ** 30  # truncation rounds; fits a long
-    return {"S": estrin(k["S"], "z", lit), "C": estrin(k["C"], "z", lit), "P": [lit(p) for p in k["pio2"]],
+    return {"S": estrin(k["S"], "z", lit), "C": estrin(k["C"], "z", lit), "P": [f"({lit(p)})" if lit(p).startswith("-") else lit(p) for p in k["pio2"]],
             "two_over_pi": lit(k["two_over_pi"]), "offset": k["offset"], "offset_half": lit(k["offset"] + 0.5),
             "limit": lit(k["limit"]),
             "half": lit(0.5), "one": lit(1.0)}

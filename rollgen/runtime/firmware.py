@@ -1,9 +1,12 @@
-"""Cross-compile the generated float controller for a Cortex-M4F, run it under QEMU's
-mps2-an386 board with ARM semihosting, and measure it: agreement with the host's double
-results, text/data/bss, the worst stack of every generated entry point (a static call-graph
-analysis: frames from -fstack-usage and, for newlib/libgcc, from the disassembly), heap (none
-may be referenced or linked) and the exact number of instructions per control call (a QEMU TCG
-plugin counting between markers)."""
+"""Cross-compile the generated float controller for a Cortex-M4F with CMake (the example
+project examples/firmware add_subdirectory()s the hand's generated CMakeLists.txt; the toolchain
+file arm-none-eabi.cmake), run it under QEMU's mps2-an386 board with ARM semihosting, and
+measure it: agreement with the host's double results, text/data/bss, the worst stack of every
+generated entry point (a static call-graph analysis: frames from -fstack-usage and, for
+newlib/libgcc, from the disassembly), heap (none may be referenced or linked) and the exact
+number of instructions per control call (a QEMU TCG plugin counting between markers) -- or, for
+the 1 kHz control loop in SysTick's interrupt (loop_main.c), per loop iteration, with the
+handler's worst stack chain."""
 
 from __future__ import annotations
 
@@ -37,11 +40,11 @@ def firmware_dir() -> Path:
     return resource_dir("firmware")
 
 
-def _tool(name: str) -> str:
+def _tool(name: str, hint: str | None = None) -> str:
     path = shutil.which(name)
     if not path:
-        raise ToolchainError(f"{name} not found: the firmware target needs the Arm toolchain and QEMU "
-                             f"({INSTALL_HINT})")
+        raise ToolchainError(f"{name} not found: the firmware target needs "
+                             + (f"CMake ({hint})" if hint else f"the Arm toolchain and QEMU ({INSTALL_HINT})"))
     return path
 
 
@@ -61,11 +64,16 @@ def c_float_literal(v: float) -> str:
 def samples_header(name: str, states: np.ndarray, refs: np.ndarray, params: np.ndarray, nq: int,
                    prev: np.ndarray | None = None, dt: float = 0.0, measure: int = 0) -> str:
     """samples.h: the recorded states, references and parameters (and for ``measure`` 1, 2 the
-    previous samples' states ``prev``, ``dt`` earlier, for NAME_estimate)."""
+    previous samples' states ``prev``, ``dt`` earlier, for NAME_estimate; for ``measure`` 3
+    consecutive samples, ``dt`` apart, marked RG_LOOP: loop_main.c's control loop runs on them
+    from ``prev``[0], and main.c evaluates them as ``measure`` 2)."""
     rows = lambda a: ",\n".join("    {" + ", ".join(c_float_literal(v) for v in r) + "}" for r in a)  # noqa: E731
     NAME = name.upper()
     loop = "" if prev is None else (
-        f"#define RG_MEASURE {measure}\n#define RG_DT {c_float_literal(dt)}\n#define RG_NSTATE {NAME}_NSTATE\n"
+        ("#define RG_LOOP 1 /* consecutive samples, RG_DT apart: loop_main.c's control loop */\n" if measure == 3
+         else "")
+        + f"#define RG_MEASURE {min(measure, 2)}\n#define RG_DT {c_float_literal(dt)}\n"
+        f"#define RG_NSTATE {NAME}_NSTATE\n"
         f"#define RG_Q_OFFSET {NAME}_STATE_Q_OFFSET\n#define RG_QDOT_OFFSET {NAME}_STATE_QDOT_OFFSET\n"
         f"static const rg_real rg_prev[RG_NSAMPLES][{prev.shape[1]}] = {{\n{rows(prev)}\n}};\n")
     return (f"/* Sample states for the firmware test, recorded from a host simulation by rollgen. */\n"
@@ -113,11 +121,6 @@ def _symbols(elf: Path) -> dict[str, int]:
         if len(parts) == 3:
             syms[parts[2]] = int(parts[0], 16)
     return syms
-
-
-def _stack_usage(build: Path, name: str) -> dict[str, int]:
-    """The frames -fstack-usage reports for the generated code (build/NAME.su)."""
-    return {fn: b for fn, (b, _) in stack_usage_files(build.glob(f"{name}*.su")).items()}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -477,12 +480,22 @@ def chain_text(entry: dict) -> str:
     return " -> ".join(f"{c['function']} {c['frame_bytes']}" for c in entry["chain"]) + f" = {entry['bytes']} B"
 
 
+def _object_source(obj) -> str:
+    """The C file an object was compiled from: x.o, or CMake's CMakeFiles/T.dir/x.c.obj -> x.c."""
+    base = Path(obj).name
+    for ext in (".obj", ".o"):
+        if base.endswith(ext):
+            base = base[: -len(ext)]
+            break
+    return base if base.endswith(".c") else base + ".c"
+
+
 def _heap_references(objs: list[str]) -> list[str]:
     """"file: function -> malloc" for every reference of a compiled object to a heap function
     (its relocations; with -ffunction-sections each section names the function)."""
     found = []
     for obj in objs:
-        out = _run([_tool("arm-none-eabi-objdump"), "-r", obj], "arm-none-eabi-objdump -r").stdout
+        out = _run([_tool("arm-none-eabi-objdump"), "-r", str(obj)], "arm-none-eabi-objdump -r").stdout
         section = ""
         for line in out.splitlines():
             m = re.match(r"RELOCATION RECORDS FOR \[(.*)\]:", line)
@@ -492,7 +505,7 @@ def _heap_references(objs: list[str]) -> list[str]:
             parts = line.split()
             if len(parts) == 3 and parts[2] in HEAP_SYMBOLS:
                 where = re.sub(r"^\.text\.", "", section)
-                found.append(f"{Path(obj).stem}.c: {where} -> {parts[2]}")
+                found.append(f"{_object_source(obj)}: {where} -> {parts[2]}")
     return sorted(set(found))
 
 
@@ -512,19 +525,17 @@ def _refuse_heap(what: str) -> None:
                        f"(report.json's heap_bytes 0 rests on this check)")
 
 
-def _link(gcc: str, build: Path, objs: list[str], elf: Path, extra: list[str] = ()) -> None:
-    cmd = [gcc, *ARM_FLAGS, "-nostartfiles", "--specs=nano.specs", "-T", str(build / "mps2_an386.ld"),
-           "-Wl,--gc-sections", *extra, *objs, "-lm", "-lc", "-lgcc", "-o", str(elf)]
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode != 0:
-        err = (r.stderr or r.stdout).strip()
-        heap = [h for h in HEAP_SYMBOLS if re.search(rf"\b{h}\b", err)]
-        if heap:
-            lines = [ln.split(": ", 1)[-1] for ln in err.splitlines()
-                     if any(re.search(rf"\b{h}\b", ln) for h in HEAP_SYMBOLS)]
-            _refuse_heap(f"linking {elf.name} pulls in heap functions ({', '.join(heap)}) through the C library:\n  "
-                         + "\n  ".join(lines[:6]))
-        raise ToolchainError(f"linking the firmware failed:\n{err}")
+def _refuse_heap_in_link(output: str) -> None:
+    """A failed build whose link needed heap functions (through the C library): refused."""
+    heap = [h for h in HEAP_SYMBOLS if re.search(rf"\b{h}\b", output)]
+    if heap:
+        lines = [ln.split(": ", 1)[-1] for ln in output.splitlines()
+                 if any(re.search(rf"\b{h}\b", ln) for h in HEAP_SYMBOLS)]
+        _refuse_heap(f"linking the firmware pulls in heap functions ({', '.join(heap)}) through the C library:\n  "
+                     + "\n  ".join(lines[:6]))
+
+
+def _refuse_linked_heap(elf: Path) -> None:
     syms = _symbols(elf)
     heap = [h for h in HEAP_SYMBOLS if h in syms]
     if heap:
@@ -533,51 +544,158 @@ def _link(gcc: str, build: Path, objs: list[str], elf: Path, extra: list[str] = 
         _refuse_heap(f"{elf.name} links heap functions ({', '.join(heap)}), called from {', '.join(callers) or '?'}")
 
 
+# ---------------------------------------------------------------------------------------------
+# The build: CMake with the example's project (examples/firmware/CMakeLists.txt), which
+# add_subdirectory()s the hand's generated folder (its CMakeLists.txt: the static library NAME),
+# and the toolchain file arm-none-eabi.cmake.
+
+CMAKE_HINT = "apt-get install cmake"
+# the example project's files, copied into DIR/src with the hand (DIR/src/NAME) and samples.h
+PROJECT_FILES = ("CMakeLists.txt", "arm-none-eabi.cmake", "mps2_an386.ld", "startup.c", "semihost.c", "semihost.h",
+                 "main.c", "loop_main.c")
+# every object of the firmware is compiled with these (checked in compile_commands.json)
+REQUIRED_FLAGS = [*ARM_FLAGS, *STRICT, "-ffunction-sections", "-fdata-sections", "-fstack-usage"]
+# The 1 kHz loop (measure 3): SysTick on the processor clock, which QEMU's mps2-an386 runs at
+# 25 MHz (its external reference clock, CLKSOURCE 0, at 1 MHz; SYST_CALIB's TENMS reads 9999),
+# reloaded every 25 000 ticks. QEMU runs it with -icount: virtual time is 2**shift ns per
+# instruction, so the timer interrupts at the same instruction every run, and the idle time in
+# WFI is skipped (sleep=off).
+LOOP_CORE_CLOCK_HZ = 25_000_000
+LOOP_HZ = 1000
+LOOP_ICOUNT_SHIFT = 3
+# the exception frame the Cortex-M4F pushes on the interrupted stack: r0-r3, r12, lr, pc, xPSR
+# (32 B) and, with an active FP context, s0-s15, FPSCR and a reserved word (72 B)
+EXCEPTION_FRAME_FP = 104
+LOOP_STACK_NOTE = ("stack_bytes = the handler's worst call chain (static, as stack_chains) + the 104 B exception "
+                   "frame with the FP context (26 words: r0-r3, r12, lr, pc, xPSR, s0-s15, FPSCR, reserved; the "
+                   "FPU is on, so the bound assumes an active FP context; lazy stacking reserves the space). No "
+                   "4 B alignment padding: the interrupt is taken only in wait_for_tick, a leaf called from main "
+                   "(sp 8-byte aligned, AAPCS). firmware_stack_bytes adds the main thread's worst chain "
+                   "(reset_handler -> main -> ...): the whole stack the firmware can use")
+
+
+def standin_cmake(name: str, sources: list[str]) -> str:
+    """A CMakeLists.txt for C files given without theirs (test hands): every .c in the library."""
+    return (f"# Written by rollgen firmware: {name}'s C files came without a CMakeLists.txt\n"
+            f"cmake_minimum_required(VERSION 3.13)\nproject({name} C)\n"
+            f"add_library({name} STATIC {' '.join(sources)})\n"
+            f"target_include_directories({name} PUBLIC ${{CMAKE_CURRENT_SOURCE_DIR}})\n"
+            f"target_link_libraries({name} PUBLIC m)\n")
+
+
+def _compilations(build: Path) -> list[dict]:
+    """Every compilation of compile_commands.json: source, object, arguments, target (the
+    CMakeFiles/TARGET.dir folder of the object)."""
+    import shlex
+
+    out = []
+    for e in json.loads((build / "compile_commands.json").read_text()):
+        args = e.get("arguments") or shlex.split(e["command"])
+        obj = Path(e["directory"]) / (e.get("output") or args[args.index("-o") + 1])
+        m = re.search(r"CMakeFiles/([^/]+)\.dir/", obj.as_posix())
+        out.append({"source": Path(e["file"]).name, "object": obj, "args": args, "target": m.group(1) if m else ""})
+    return out
+
+
+def _check_flags(comps: list[dict]) -> None:
+    """The CMake build compiles every object with the measured flags (toolchain file + project)."""
+    for c in comps:
+        missing = [f for f in REQUIRED_FLAGS if f not in c["args"]]
+        opt = [a for a in c["args"] if re.fullmatch(r"-O\S*", a)]
+        if missing or opt[-1:] != ["-O2"]:
+            raise ToolchainError(f"the CMake build compiles {c['source']} without "
+                                 f"{' '.join(missing) or '-O2 last'}: {' '.join(c['args'])}")
+
+
+def cmake_build(src: Path, build: Path, name: str,
+                targets: list[str]) -> tuple[list[dict], subprocess.CompletedProcess]:
+    """Configure src (the example project) for the Arm toolchain and build ``targets``; the
+    compilations and the build's process (the caller refuses heap use before failing on it)."""
+    cmake = _tool("cmake", CMAKE_HINT)
+    _tool("arm-none-eabi-gcc")
+    # the host's flags from the environment are not for the target
+    env = {k: v for k, v in os.environ.items() if k not in ("CFLAGS", "CPPFLAGS", "LDFLAGS", "CMAKE_BUILD_TYPE")}
+    _run([cmake, "-S", str(src), "-B", str(build), f"-DCMAKE_TOOLCHAIN_FILE={src / 'arm-none-eabi.cmake'}",
+          f"-DHAND={name}", "-DCMAKE_EXPORT_COMPILE_COMMANDS=ON", "-DCMAKE_BUILD_TYPE="],
+         "configuring the firmware (cmake)", env=env)
+    r = subprocess.run([cmake, "--build", str(build), "--target", *targets, "--parallel", "2"],
+                       capture_output=True, text=True, env=env)
+    return _compilations(build), r
+
+
+def _qemu(elf: Path, begin: int, end: int, counts: Path, timeout: float, count_begin: bool = False,
+          icount: int | None = None) -> subprocess.CompletedProcess:
+    plugin = (f"{count_plugin()},begin={hex(begin)},end={hex(end)},out={counts}"
+              + (",count_begin=1" if count_begin else ""))
+    cmd = [_tool("qemu-system-arm"), "-M", "mps2-an386", "-nographic", "-semihosting-config", "enable=on,target=native",
+           *(["-icount", f"shift={icount},sleep=off"] if icount is not None else []),
+           "-kernel", str(elf), "-plugin", plugin]
+    try:
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise ToolchainError(f"QEMU did not finish within {timeout:.0f} s") from None
+
+
 def build_and_run(name: str, c_files: dict[str, str], states: np.ndarray, refs: np.ndarray, params: np.ndarray,
                   nq: int, out: Path, timeout: float = 600, prev: np.ndarray | None = None, dt: float = 0.0,
                   measure: int = 0) -> dict:
-    """Build the firmware into ``out`` (NAME.elf and its build folder) and run it; the raw results.
+    """Build the firmware into ``out`` through CMake and run it; the raw results.
 
-    Every .c of ``c_files`` is compiled (NAME.c first). Refused (RollgenError) when any object
-    references a heap function or a link pulls one in. Besides NAME.elf (what main.c uses: the
-    control law), build/NAME_entries.elf keeps every NAME_* entry point for the stack analysis."""
-    gcc = _tool("arm-none-eabi-gcc")
+    ``out``/src is the CMake project: examples/firmware's files, samples.h and the hand's folder
+    NAME/ (``c_files``: NAME.h, NAME.c and its generated CMakeLists.txt; without one, every .c
+    goes into the library); ``out``/build is CMake's build folder. ``measure`` 0-2 run NAME.elf
+    (main.c: the samples in a for loop, see RG_MEASURE), 3 NAME_loop.elf (loop_main.c: the 1 kHz
+    SysTick control loop on consecutive samples; ``prev``[0] initialises its estimate), copied
+    into ``out``. Refused (HeapError) when any object references a heap function or a link pulls
+    one in. build/NAME_entries.elf keeps every NAME_* entry point for the stack analysis."""
     fw = firmware_dir()
     out = Path(out).resolve()
-    build = out / "build"
+    src, build = out / "src", out / "build"
+    hand = src / name
+    hand.mkdir(parents=True, exist_ok=True)
     build.mkdir(parents=True, exist_ok=True)
-    for fname in ("startup.c", "semihost.c", "semihost.h", "main.c", "mps2_an386.ld"):
-        shutil.copy(fw / fname, build / fname)
+    for fname in PROJECT_FILES:
+        shutil.copy(fw / fname, src / fname)
     for fname, text in c_files.items():
-        (build / fname).write_text(text)
-    (build / "samples.h").write_text(samples_header(name, states, refs, params, nq, prev, dt, measure))
-    generated = sorted((f for f in c_files if f.endswith(".c")), key=lambda f: (f != f"{name}.c", f))
-    objs = []
-    for src in (*generated, "startup.c", "semihost.c", "main.c"):
-        obj = build / (Path(src).stem + ".o")
-        _run([gcc, *ARM_FLAGS, *STRICT, "-ffunction-sections", "-fdata-sections", "-fstack-usage",
-              f"-DHAND={name}", "-I", str(build), "-c", str(build / src), "-o", str(obj)],
-             f"arm-none-eabi-gcc {src}", cwd=build)
-        objs.append(str(obj))
+        (hand / fname).write_text(text)
+    if "CMakeLists.txt" not in c_files:
+        sources = sorted((f for f in c_files if f.endswith(".c")), key=lambda f: (f != f"{name}.c", f))
+        (hand / "CMakeLists.txt").write_text(standin_cmake(name, sources))
+    (src / "samples.h").write_text(samples_header(name, states, refs, params, nq, prev, dt, measure))
+    loop = measure == 3
+    run_target = f"{name}_loop" if loop else f"{name}_firmware"
+    comps, r = cmake_build(src, build, name, [run_target, f"{name}_entries"])
+    objs = [c["object"] for c in comps if c["object"].exists()]
     refs_heap = _heap_references(objs)
     if refs_heap:
         _refuse_heap("the code calls heap functions (" + "; ".join(refs_heap) + ")")
-    elf = out / f"{name}.elf"
-    _link(gcc, build, objs, elf)
-    entries = _entry_points(build / f"{name}.o", name)
+    if r.returncode != 0:
+        output = (r.stdout + "\n" + r.stderr).strip()
+        _refuse_heap_in_link(output)
+        raise ToolchainError(f"building the firmware (cmake --build {build}) failed:\n{output[-6000:]}")
+    _check_flags([c for c in comps if c["object"].exists()])
+    run_elf = build / (f"{name}_loop.elf" if loop else f"{name}.elf")
     stack_elf = build / f"{name}_entries.elf"
-    _link(gcc, build, objs, stack_elf, [f"-Wl,--undefined={e}" for e in entries])
-    stack = stack_analysis(stack_elf, stack_usage_files(build.glob("*.su")), entries)
-    qemu = _tool("qemu-system-arm")
+    for e in (run_elf, stack_elf):
+        _refuse_linked_heap(e)
+
+    def su_of(*targets: str) -> dict[str, tuple[int, str]]:  # the .su beside each object of the targets
+        return stack_usage_files(su for c in comps if c["target"] in targets
+                                 and (su := c["object"].with_suffix(".su")).exists())
+
+    hand_obj = next(c["object"] for c in comps if c["target"] == name and c["source"] == f"{name}.c")
+    entries = _entry_points(hand_obj, name)
+    stack = stack_analysis(stack_elf, su_of(name, "rg_board", "rg_main"), entries)
+    elf = out / run_elf.name
+    shutil.copy(run_elf, elf)
     syms = _symbols(elf)
-    begin, end = syms["rg_mark_begin"] & ~1, syms["rg_mark_end"] & ~1
-    counts = out / "build" / "count.txt"
-    cmd = [qemu, "-M", "mps2-an386", "-nographic", "-semihosting-config", "enable=on,target=native",
-           "-kernel", str(elf), "-plugin", f"{count_plugin()},begin={hex(begin)},end={hex(end)},out={counts}"]
-    try:
-        r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        raise ToolchainError(f"QEMU did not finish within {timeout:.0f} s") from None
+    counts = build / "count.txt"
+    if loop:
+        handler = stack_analysis(elf, su_of(name, "rg_board", f"{name}_loop"), ["SysTick_Handler", "reset_handler"])
+        r = _qemu(elf, syms["SysTick_Handler"] & ~1, syms["rg_woken"] & ~1, counts, timeout, count_begin=True,
+                  icount=LOOP_ICOUNT_SHIFT)
+    else:
+        r = _qemu(elf, syms["rg_mark_begin"] & ~1, syms["rg_mark_end"] & ~1, counts, timeout)
     text = r.stdout + "\n" + r.stderr  # semihosting console output may go to either
     lines = [ln for ln in text.splitlines() if re.match(r"^s\d{1,2}( [0-9a-f]{8})+$", ln)]
     if len(lines) != len(states):
@@ -586,26 +704,94 @@ def build_and_run(name: str, c_files: dict[str, str], states: np.ndarray, refs: 
     status = np.array([int(ln.split()[0][1:]) for ln in lines])
     tau = np.array([[struct.unpack("<f", struct.pack("<I", int(h, 16)))[0] for h in ln.split()[1:]] for ln in lines])
     regions, total, last, most = (int(v) for v in counts.read_text().split())
-    sec = _sections(elf)
-    su = _stack_usage(build, name)
-    return {"exit_status": r.returncode, "status": status, "tau": tau, "regions": regions, "instructions": total,
-            "empty_region": last, "most_in_one_region": most, "sections": sec, "stack": su, "stack_analysis": stack, "elf": elf}
+    raw = {"exit_status": r.returncode, "status": status, "tau": tau, "regions": regions, "instructions": total,
+           "empty_region": last, "most_in_one_region": most, "sections": _sections(elf),
+           "stack": {f: b for f, (b, _) in su_of(name).items()}, "stack_analysis": stack, "elf": elf,
+           "build": build, "flags": next(c["args"] for c in comps if c["object"] == hand_obj)}
+    if loop:
+        m = re.search(r"^ticks (\d+) overruns (\d+)$", text, re.M)
+        if not m:
+            raise ToolchainError(f"the control loop did not report its ticks (exit status {r.returncode}):\n"
+                                 f"{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
+        raw["loop"] = {"ticks": int(m.group(1)), "overruns": int(m.group(2)), "stack_analysis": handler}
+    return raw
+
+
+def _flags_text(args: list[str]) -> str:
+    """The flags of a compile command: without the compiler, -I, -o and -c and their files."""
+    out, skip = [], False
+    for a in args[1:]:
+        if skip or a.startswith("-I"):
+            skip = False
+            continue
+        if a in ("-o", "-c"):
+            skip = True
+            continue
+        out.append(a)
+    return " ".join(out)
+
+
+def loop_report(raw: dict) -> dict:
+    """report.json's "loop": the 1 kHz SysTick loop's instructions per iteration, its worst stack."""
+    lp = raw["loop"]
+    entries = lp["stack_analysis"]["entries"]
+    h, thread = entries["SysTick_Handler"], entries["reset_handler"]
+    period = LOOP_CORE_CLOCK_HZ // LOOP_HZ
+    return {
+        "timer": f"SysTick, processor clock (CLKSOURCE 1) at {LOOP_CORE_CLOCK_HZ / 1e6:g} MHz on QEMU mps2-an386, "
+                 f"reload {period - 1}: {LOOP_HZ} Hz",
+        "rate_hz": LOOP_HZ,
+        "iteration": "SysTick_Handler: read q, qdot (the next recorded sample), NAME_estimate from the previous "
+                     "estimate (dt = 1 ms), NAME_control on it, write the torques to the motor driver (volatile)",
+        "ticks": lp["ticks"],
+        "overruns": lp["overruns"],
+        "instructions_per_iteration": raw["instructions"] / max(1, raw["regions"]),
+        "max_instructions_per_iteration": raw["most_in_one_region"],
+        "instructions_counted": "every instruction from SysTick_Handler's first to its exception return, callees "
+                                "included (the count plugin from SysTick_Handler, counted, to rg_woken, the thread's "
+                                "instruction the handler returns to, not counted); the exception entry and return are "
+                                "done by the hardware, not instructions (on a Cortex-M4, about 12 cycles each way, "
+                                "more when the FP context is stacked)",
+        "emulated_time": f"QEMU -icount shift={LOOP_ICOUNT_SHIFT},sleep=off: {2 ** LOOP_ICOUNT_SHIFT} ns of virtual "
+                         f"time per instruction ({1e6 / 2 ** LOOP_ICOUNT_SHIFT:.0f} instructions per 1 ms period), "
+                         "idle WFI time skipped; overruns counts the iterations during which the next tick came",
+        "stack_bytes": int(h["bytes"] + EXCEPTION_FRAME_FP) if h["bytes"] is not None else None,
+        "handler_stack_bytes": h["bytes"],
+        "exception_frame_bytes": EXCEPTION_FRAME_FP,
+        "stack_chain": h["chain"],
+        "stack_chain_text": chain_text(h) + f" (+ {EXCEPTION_FRAME_FP} B exception frame with the FP context)",
+        "stack_bound_exact": h["exact"],
+        "stack_notes": h["notes"],
+        "thread_stack_bytes": thread["bytes"],
+        "thread_stack_chain_text": chain_text(thread),
+        "firmware_stack_bytes": (int(thread["bytes"] + EXCEPTION_FRAME_FP + h["bytes"])
+                                 if None not in (thread["bytes"], h["bytes"]) else None),
+        "stack_method": LOOP_STACK_NOTE,
+    }
 
 
 def report(name: str, raw: dict, host_tau: np.ndarray) -> dict:
     """report.json: sizes, stack (the worst call chain of every entry point), heap, instructions
-    per call, agreement with the host."""
+    per call (or per iteration of the 1 kHz loop, with its "loop" block), agreement with the host."""
     n = len(host_tau)
-    per_call = (raw["instructions"] - raw["empty_region"]) / max(1, raw["regions"] - 1) - raw["empty_region"]
+    if "loop" in raw:  # the handler is counted from its first instruction: no marker overhead
+        per_call, most = raw["instructions"] / max(1, raw["regions"]), raw["most_in_one_region"]
+    else:
+        per_call = (raw["instructions"] - raw["empty_region"]) / max(1, raw["regions"] - 1) - raw["empty_region"]
+        most = raw["most_in_one_region"] - 2 * raw["empty_region"]
     scale = np.maximum(np.max(np.abs(host_tau), axis=1), 1e-6)
     rel = np.max(np.abs(raw["tau"] - host_tau), axis=1) / scale
     sec = raw["sections"]
     fn_stack = {k: v for k, v in raw["stack"].items() if k.startswith(name)}
     chains = {e: {**c, "text": chain_text(c)} for e, c in raw["stack_analysis"]["entries"].items()}
     worst = max(chains.values(), key=lambda c: c["bytes"] or 0)
-    return {
+    doc = {
         "hand": name,
         "target": "Cortex-M4F (QEMU mps2-an386), " + " ".join(ARM_FLAGS),
+        "build": f"cmake -S src -B build -DCMAKE_TOOLCHAIN_FILE=src/arm-none-eabi.cmake -DHAND={name}; cmake --build "
+                 f"build (src: examples/firmware, samples.h and the hand's generated folder src/{name}, which "
+                 "src/CMakeLists.txt add_subdirectory()s: the static library target " + name + ")",
+        "compile_flags": _flags_text(raw["flags"]),
         "text_bytes": int(sec.get(".text", 0) + sec.get(".ARM.exidx", 0)),
         "data_bytes": int(sec.get(".data", 0)),
         "bss_bytes": int(sec.get(".bss", 0)),
@@ -621,7 +807,7 @@ def report(name: str, raw: dict, host_tau: np.ndarray) -> dict:
         "heap_bytes": 0,
         "heap_bytes_how": HEAP_NOTE,
         "instructions_per_control_call": float(per_call),
-        "max_instructions_per_control_call": int(raw["most_in_one_region"] - 2 * raw["empty_region"]),
+        "max_instructions_per_control_call": int(most),
         "samples": int(n),
         "max_rel_err_vs_host": float(np.max(rel)),
         "nonzero_status_samples": int(np.sum(raw["status"] != 0)),
@@ -629,6 +815,9 @@ def report(name: str, raw: dict, host_tau: np.ndarray) -> dict:
         "exit_status": int(raw["exit_status"]),
         "elf": Path(raw["elf"]).name,
     }
+    if "loop" in raw:
+        doc["loop"] = loop_report(raw)
+    return doc
 
 
 def write_report(out: Path, doc: dict) -> None:
