@@ -79,6 +79,14 @@ static three_finger_rail_real three_finger_rail_fmin(three_finger_rail_real a, t
     return ((a < b) || (isnan(b) != 0)) ? a : b;
 }
 
+/* Kernels (straight-line programs called in loops) are kept out of line (GCC, Clang): their
+ * frames then do not stack on each other. */
+#if defined(__GNUC__)
+#define THREE_FINGER_RAIL_KERNEL static __attribute__((noinline)) void
+#else
+#define THREE_FINGER_RAIL_KERNEL static void
+#endif
+
 /* Non-finite checks use probes: the sum of (v * 0) over the values is 0 when all are finite and
  * NaN otherwise; not (v - v), which reassociation cancels. They need NaN to be honoured (see the
  * #error above); under reassociation a probe may be regrouped to (a + b + ...) * 0, which can only
@@ -2220,6 +2228,366 @@ int three_finger_rail_constraint_jacobian_diag(const three_finger_rail_real *sta
 #define THREE_FINGER_RAIL_EST_NR 12
 #define THREE_FINGER_RAIL_EST_LENGTH 0.5
 
+
+/* three_finger_rail_estimate_step: one damped Gauss-Newton step of the state estimate (979 operations) */
+THREE_FINGER_RAIL_KERNEL three_finger_rail_estimate_step(const three_finger_rail_real *state, const three_finger_rail_real *zp, const three_finger_rail_real *pm, const three_finger_rail_real *wts, const three_finger_rail_real *params, three_finger_rail_real *out)
+{
+    (void)params;
+    /* object orientation R_o */
+    three_finger_rail_real s_theta;
+    three_finger_rail_real c_theta;
+    three_finger_rail_sincos(state[2], &s_theta, &c_theta);
+    /* forward kinematics of finger f0 (CHS 3.7) */
+    three_finger_rail_real s_q_f0_2;
+    three_finger_rail_real c_q_f0_2;
+    three_finger_rail_sincos(state[7], &s_q_f0_2, &c_q_f0_2);
+    /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    three_finger_rail_real s_o_f0;
+    three_finger_rail_real c_o_f0;
+    three_finger_rail_sincos(state[18], &s_o_f0, &c_o_f0);
+    const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
+    const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
+    const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
+    const three_finger_rail_real dc_o_f0_1 = 0.35*c_o_f0;
+    const three_finger_rail_real sp2_o_f0 = (0.1275*(s_o_f0*s_o_f0)) + 0.1225;
+    const three_finger_rail_real sp_o_f0 = sqrt(sp2_o_f0);
+    const three_finger_rail_real isp_o_f0 = (1.0/sp_o_f0);
+    const three_finger_rail_real n_o_f0_0 = dc_o_f0_1*isp_o_f0;
+    const three_finger_rail_real n_o_f0_1 = -dc_o_f0_0*isp_o_f0;
+    /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    three_finger_rail_real s_f_f0;
+    three_finger_rail_real c_f_f0;
+    three_finger_rail_sincos(state[21], &s_f_f0, &c_f_f0);
+    const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
+    const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
+    const three_finger_rail_real dc_f_f0_0 = -c_f_f0_1;
+    const three_finger_rail_real n_f_f0_0 = 6.666666666666667*c_f_f0_0;
+    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
+    const three_finger_rail_real dn_f_f0_0_dxi_f_f0 = 6.666666666666667*dc_f_f0_0;
+    /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    const three_finger_rail_real n_f_f0_1 = -dn_f_f0_0_dxi_f_f0;
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const three_finger_rail_real ro_f0_0 = (c_o_f0_0*c_theta) - (c_o_f0_1*s_theta);
+    const three_finger_rail_real ro_f0_1 = (c_o_f0_0*s_theta) + (c_o_f0_1*c_theta);
+    const three_finger_rail_real w7 = c_f_f0_0*c_q_f0_2;
+    const three_finger_rail_real rf_f0_0 = -(c_f_f0_1*s_q_f0_2) + w7;
+    const three_finger_rail_real w8 = c_f_f0_0*s_q_f0_2;
+    const three_finger_rail_real rf_f0_1 = (c_f_f0_1*c_q_f0_2) + w8;
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const three_finger_rail_real nin_f0_0 = -(c_theta*n_o_f0_0) + (n_o_f0_1*s_theta);
+    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
+    const three_finger_rail_real dnin_f0_0_dtheta = (c_theta*n_o_f0_1) + (n_o_f0_0*s_theta);
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const three_finger_rail_real nin_f0_1 = -dnin_f0_0_dtheta;
+    const three_finger_rail_real pc_f0_0 = ro_f0_0 + state[0];
+    const three_finger_rail_real pc_f0_1 = ro_f0_1 + state[1];
+    const three_finger_rail_real w10 = 1.7320508075688772;
+    const three_finger_rail_real w11 = 0.5*state[8];
+    /* forward kinematics of finger f1 (CHS 3.7) */
+    const three_finger_rail_real p_f1_j1_0 = -w10*w11;
+    const three_finger_rail_real p_f1_j1_1 = -w11;
+    three_finger_rail_real s_q_f1_2;
+    three_finger_rail_real c_q_f1_2;
+    three_finger_rail_sincos(state[9], &s_q_f1_2, &c_q_f1_2);
+    /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    three_finger_rail_real s_o_f1;
+    three_finger_rail_real c_o_f1;
+    three_finger_rail_sincos(state[19], &s_o_f1, &c_o_f1);
+    const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
+    const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
+    const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
+    const three_finger_rail_real dc_o_f1_1 = 0.35*c_o_f1;
+    const three_finger_rail_real sp2_o_f1 = (0.1275*(s_o_f1*s_o_f1)) + 0.1225;
+    const three_finger_rail_real sp_o_f1 = sqrt(sp2_o_f1);
+    const three_finger_rail_real isp_o_f1 = (1.0/sp_o_f1);
+    const three_finger_rail_real n_o_f1_0 = dc_o_f1_1*isp_o_f1;
+    const three_finger_rail_real n_o_f1_1 = -dc_o_f1_0*isp_o_f1;
+    /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    three_finger_rail_real s_f_f1;
+    three_finger_rail_real c_f_f1;
+    three_finger_rail_sincos(state[22], &s_f_f1, &c_f_f1);
+    const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
+    const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
+    const three_finger_rail_real dc_f_f1_0 = -c_f_f1_1;
+    const three_finger_rail_real n_f_f1_0 = 6.666666666666667*c_f_f1_0;
+    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
+    const three_finger_rail_real dn_f_f1_0_dxi_f_f1 = 6.666666666666667*dc_f_f1_0;
+    /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    const three_finger_rail_real n_f_f1_1 = -dn_f_f1_0_dxi_f_f1;
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const three_finger_rail_real ro_f1_0 = (c_o_f1_0*c_theta) - (c_o_f1_1*s_theta);
+    const three_finger_rail_real ro_f1_1 = (c_o_f1_0*s_theta) + (c_o_f1_1*c_theta);
+    const three_finger_rail_real w19 = c_f_f1_0*c_q_f1_2;
+    const three_finger_rail_real rf_f1_0 = -(c_f_f1_1*s_q_f1_2) + w19;
+    const three_finger_rail_real w20 = c_f_f1_0*s_q_f1_2;
+    const three_finger_rail_real rf_f1_1 = (c_f_f1_1*c_q_f1_2) + w20;
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const three_finger_rail_real nin_f1_0 = -(c_theta*n_o_f1_0) + (n_o_f1_1*s_theta);
+    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
+    const three_finger_rail_real dnin_f1_0_dtheta = (c_theta*n_o_f1_1) + (n_o_f1_0*s_theta);
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const three_finger_rail_real nin_f1_1 = -dnin_f1_0_dtheta;
+    const three_finger_rail_real pc_f1_0 = ro_f1_0 + state[0];
+    const three_finger_rail_real pc_f1_1 = ro_f1_1 + state[1];
+    const three_finger_rail_real w22 = 0.5*state[10];
+    /* forward kinematics of finger f2 (CHS 3.7) */
+    const three_finger_rail_real p_f2_j1_0 = w10*w22;
+    const three_finger_rail_real p_f2_j1_1 = -w22;
+    three_finger_rail_real s_q_f2_2;
+    three_finger_rail_real c_q_f2_2;
+    three_finger_rail_sincos(state[11], &s_q_f2_2, &c_q_f2_2);
+    /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    three_finger_rail_real s_o_f2;
+    three_finger_rail_real c_o_f2;
+    three_finger_rail_sincos(state[20], &s_o_f2, &c_o_f2);
+    const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
+    const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
+    const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
+    const three_finger_rail_real dc_o_f2_1 = 0.35*c_o_f2;
+    const three_finger_rail_real sp2_o_f2 = (0.1275*(s_o_f2*s_o_f2)) + 0.1225;
+    const three_finger_rail_real sp_o_f2 = sqrt(sp2_o_f2);
+    const three_finger_rail_real isp_o_f2 = (1.0/sp_o_f2);
+    const three_finger_rail_real n_o_f2_0 = dc_o_f2_1*isp_o_f2;
+    const three_finger_rail_real n_o_f2_1 = -dc_o_f2_0*isp_o_f2;
+    /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    three_finger_rail_real s_f_f2;
+    three_finger_rail_real c_f_f2;
+    three_finger_rail_sincos(state[23], &s_f_f2, &c_f_f2);
+    const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
+    const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
+    const three_finger_rail_real dc_f_f2_0 = -c_f_f2_1;
+    const three_finger_rail_real n_f_f2_0 = 6.666666666666667*c_f_f2_0;
+    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
+    const three_finger_rail_real dn_f_f2_0_dxi_f_f2 = 6.666666666666667*dc_f_f2_0;
+    /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    const three_finger_rail_real n_f_f2_1 = -dn_f_f2_0_dxi_f_f2;
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const three_finger_rail_real ro_f2_0 = (c_o_f2_0*c_theta) - (c_o_f2_1*s_theta);
+    const three_finger_rail_real ro_f2_1 = (c_o_f2_0*s_theta) + (c_o_f2_1*c_theta);
+    const three_finger_rail_real w30 = c_f_f2_0*c_q_f2_2;
+    const three_finger_rail_real rf_f2_0 = -(c_f_f2_1*s_q_f2_2) + w30;
+    const three_finger_rail_real w31 = c_f_f2_0*s_q_f2_2;
+    const three_finger_rail_real rf_f2_1 = (c_f_f2_1*c_q_f2_2) + w31;
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const three_finger_rail_real nin_f2_0 = -(c_theta*n_o_f2_0) + (n_o_f2_1*s_theta);
+    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
+    const three_finger_rail_real dnin_f2_0_dtheta = (c_theta*n_o_f2_1) + (n_o_f2_0*s_theta);
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const three_finger_rail_real nin_f2_1 = -dnin_f2_0_dtheta;
+    const three_finger_rail_real pc_f2_0 = ro_f2_0 + state[0];
+    const three_finger_rail_real pc_f2_1 = ro_f2_1 + state[1];
+    /* Gdot: chain rule through theta and the contact rates */
+    const three_finger_rail_real dro_f0_0_dtheta = -ro_f0_1;
+    const three_finger_rail_real dro_f1_0_dtheta = -ro_f1_1;
+    const three_finger_rail_real dro_f2_0_dtheta = -ro_f2_1;
+    const three_finger_rail_real dro_f0_1_dxi_o_f0 = (c_theta*dc_o_f0_1) + (dc_o_f0_0*s_theta);
+    const three_finger_rail_real dro_f0_0_dxi_o_f0 = (c_theta*dc_o_f0_0) - (dc_o_f0_1*s_theta);
+    const three_finger_rail_real dro_f1_1_dxi_o_f1 = (c_theta*dc_o_f1_1) + (dc_o_f1_0*s_theta);
+    const three_finger_rail_real dro_f1_0_dxi_o_f1 = (c_theta*dc_o_f1_0) - (dc_o_f1_1*s_theta);
+    const three_finger_rail_real dro_f2_1_dxi_o_f2 = (c_theta*dc_o_f2_1) + (dc_o_f2_0*s_theta);
+    const three_finger_rail_real dro_f2_0_dxi_o_f2 = (c_theta*dc_o_f2_0) - (dc_o_f2_1*s_theta);
+    /* Jbardot: chain rule through q and the contact rates */
+    const three_finger_rail_real drf_f0_1_dxi_f_f0 = (dc_f_f0_0*s_q_f0_2) + w7;
+    const three_finger_rail_real drf_f0_0_dxi_f_f0 = (c_q_f0_2*dc_f_f0_0) - w8;
+    const three_finger_rail_real drf_f1_1_dxi_f_f1 = (dc_f_f1_0*s_q_f1_2) + w19;
+    const three_finger_rail_real drf_f1_0_dxi_f_f1 = (c_q_f1_2*dc_f_f1_0) - w20;
+    const three_finger_rail_real drf_f2_1_dxi_f_f2 = (dc_f_f2_0*s_q_f2_2) + w30;
+    const three_finger_rail_real drf_f2_0_dxi_f_f2 = (c_q_f2_2*dc_f_f2_0) - w31;
+    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
+    const three_finger_rail_real ddc_o_f0_1_dxi_o_f0 = -c_o_f0_1;
+    const three_finger_rail_real dsp2_o_f0_dxi_o_f0 = 0.255*c_o_f0*s_o_f0;
+    const three_finger_rail_real dsp_o_f0_dxi_o_f0 = 0.5*dsp2_o_f0_dxi_o_f0/sp_o_f0;
+    const three_finger_rail_real disp_o_f0_dxi_o_f0 = -dsp_o_f0_dxi_o_f0/(sp_o_f0*sp_o_f0);
+    const three_finger_rail_real dn_o_f0_0_dxi_o_f0 = (dc_o_f0_1*disp_o_f0_dxi_o_f0) + (ddc_o_f0_1_dxi_o_f0*isp_o_f0);
+    const three_finger_rail_real ddc_o_f0_0_dxi_o_f0 = -c_o_f0_0;
+    const three_finger_rail_real dn_o_f0_1_dxi_o_f0 = -(dc_o_f0_0*disp_o_f0_dxi_o_f0) - (ddc_o_f0_0_dxi_o_f0*isp_o_f0);
+    const three_finger_rail_real dnin_f0_0_dxi_o_f0 = -(c_theta*dn_o_f0_0_dxi_o_f0) + (dn_o_f0_1_dxi_o_f0*s_theta);
+    const three_finger_rail_real ddc_f_f0_0_dxi_f_f0 = -c_f_f0_0;
+    const three_finger_rail_real dn_f_f0_1_dxi_f_f0 = -6.666666666666667*ddc_f_f0_0_dxi_f_f0;
+    const three_finger_rail_real dnin_f0_1_dxi_o_f0 = -(c_theta*dn_o_f0_1_dxi_o_f0) - (dn_o_f0_0_dxi_o_f0*s_theta);
+    const three_finger_rail_real ddc_o_f1_1_dxi_o_f1 = -c_o_f1_1;
+    const three_finger_rail_real dsp2_o_f1_dxi_o_f1 = 0.255*c_o_f1*s_o_f1;
+    const three_finger_rail_real dsp_o_f1_dxi_o_f1 = 0.5*dsp2_o_f1_dxi_o_f1/sp_o_f1;
+    const three_finger_rail_real disp_o_f1_dxi_o_f1 = -dsp_o_f1_dxi_o_f1/(sp_o_f1*sp_o_f1);
+    const three_finger_rail_real dn_o_f1_0_dxi_o_f1 = (dc_o_f1_1*disp_o_f1_dxi_o_f1) + (ddc_o_f1_1_dxi_o_f1*isp_o_f1);
+    const three_finger_rail_real ddc_o_f1_0_dxi_o_f1 = -c_o_f1_0;
+    const three_finger_rail_real dn_o_f1_1_dxi_o_f1 = -(dc_o_f1_0*disp_o_f1_dxi_o_f1) - (ddc_o_f1_0_dxi_o_f1*isp_o_f1);
+    const three_finger_rail_real dnin_f1_0_dxi_o_f1 = -(c_theta*dn_o_f1_0_dxi_o_f1) + (dn_o_f1_1_dxi_o_f1*s_theta);
+    const three_finger_rail_real ddc_f_f1_0_dxi_f_f1 = -c_f_f1_0;
+    const three_finger_rail_real dn_f_f1_1_dxi_f_f1 = -6.666666666666667*ddc_f_f1_0_dxi_f_f1;
+    const three_finger_rail_real dnin_f1_1_dxi_o_f1 = -(c_theta*dn_o_f1_1_dxi_o_f1) - (dn_o_f1_0_dxi_o_f1*s_theta);
+    const three_finger_rail_real ddc_o_f2_1_dxi_o_f2 = -c_o_f2_1;
+    const three_finger_rail_real dsp2_o_f2_dxi_o_f2 = 0.255*c_o_f2*s_o_f2;
+    const three_finger_rail_real dsp_o_f2_dxi_o_f2 = 0.5*dsp2_o_f2_dxi_o_f2/sp_o_f2;
+    const three_finger_rail_real disp_o_f2_dxi_o_f2 = -dsp_o_f2_dxi_o_f2/(sp_o_f2*sp_o_f2);
+    const three_finger_rail_real dn_o_f2_0_dxi_o_f2 = (dc_o_f2_1*disp_o_f2_dxi_o_f2) + (ddc_o_f2_1_dxi_o_f2*isp_o_f2);
+    const three_finger_rail_real ddc_o_f2_0_dxi_o_f2 = -c_o_f2_0;
+    const three_finger_rail_real dn_o_f2_1_dxi_o_f2 = -(dc_o_f2_0*disp_o_f2_dxi_o_f2) - (ddc_o_f2_0_dxi_o_f2*isp_o_f2);
+    const three_finger_rail_real dnin_f2_0_dxi_o_f2 = -(c_theta*dn_o_f2_0_dxi_o_f2) + (dn_o_f2_1_dxi_o_f2*s_theta);
+    const three_finger_rail_real ddc_f_f2_0_dxi_f_f2 = -c_f_f2_0;
+    const three_finger_rail_real dn_f_f2_1_dxi_f_f2 = -6.666666666666667*ddc_f_f2_0_dxi_f_f2;
+    const three_finger_rail_real dnin_f2_1_dxi_o_f2 = -(c_theta*dn_o_f2_1_dxi_o_f2) - (dn_o_f2_0_dxi_o_f2*s_theta);
+    const three_finger_rail_real Jc_2_6 = (c_q_f0_2*dn_f_f0_0_dxi_f_f0) - (dn_f_f0_1_dxi_f_f0*s_q_f0_2);
+    const three_finger_rail_real Jc_3_6 = (c_q_f0_2*dn_f_f0_1_dxi_f_f0) + (dn_f_f0_0_dxi_f_f0*s_q_f0_2);
+    const three_finger_rail_real Jc_6_7 = (c_q_f1_2*dn_f_f1_0_dxi_f_f1) - (dn_f_f1_1_dxi_f_f1*s_q_f1_2);
+    const three_finger_rail_real Jc_7_7 = (c_q_f1_2*dn_f_f1_1_dxi_f_f1) + (dn_f_f1_0_dxi_f_f1*s_q_f1_2);
+    const three_finger_rail_real Jc_10_8 = (c_q_f2_2*dn_f_f2_0_dxi_f_f2) - (dn_f_f2_1_dxi_f_f2*s_q_f2_2);
+    const three_finger_rail_real Jc_11_8 = (c_q_f2_2*dn_f_f2_1_dxi_f_f2) + (dn_f_f2_0_dxi_f_f2*s_q_f2_2);
+    /* estimate: one damped Gauss-Newton step on the contact constraints (CHS 2.6, 2.10): (J^T W^2 J + lambda D^2 + w_X D_X^2) dz = -gradient */
+    const three_finger_rail_real est_wr0 = wts[0]*(pc_f0_0 - rf_f0_0);
+    const three_finger_rail_real est_wr1 = wts[0]*(pc_f0_1 - state[6] - rf_f0_1);
+    const three_finger_rail_real est_wr2 = (c_q_f0_2*n_f_f0_0) - (n_f_f0_1*s_q_f0_2) - nin_f0_0;
+    const three_finger_rail_real est_wr3 = (c_q_f0_2*n_f_f0_1) + (n_f_f0_0*s_q_f0_2) - nin_f0_1;
+    const three_finger_rail_real est_wr4 = wts[0]*(-p_f1_j1_0 + pc_f1_0 - rf_f1_0);
+    const three_finger_rail_real est_wr5 = wts[0]*(-p_f1_j1_1 + pc_f1_1 - rf_f1_1);
+    const three_finger_rail_real est_wr6 = (c_q_f1_2*n_f_f1_0) - (n_f_f1_1*s_q_f1_2) - nin_f1_0;
+    const three_finger_rail_real est_wr7 = (c_q_f1_2*n_f_f1_1) + (n_f_f1_0*s_q_f1_2) - nin_f1_1;
+    const three_finger_rail_real est_wr8 = wts[0]*(-p_f2_j1_0 + pc_f2_0 - rf_f2_0);
+    const three_finger_rail_real est_wr9 = wts[0]*(-p_f2_j1_1 + pc_f2_1 - rf_f2_1);
+    const three_finger_rail_real est_wr10 = (c_q_f2_2*n_f_f2_0) - (n_f_f2_1*s_q_f2_2) - nin_f2_0;
+    const three_finger_rail_real est_wr11 = (c_q_f2_2*n_f_f2_1) + (n_f_f2_0*s_q_f2_2) - nin_f2_1;
+    const three_finger_rail_real est_wj0_2 = dro_f0_0_dtheta*wts[0];
+    const three_finger_rail_real est_wj0_3 = dro_f0_0_dxi_o_f0*wts[0];
+    const three_finger_rail_real est_wj0_6 = -drf_f0_0_dxi_f_f0*wts[0];
+    const three_finger_rail_real est_wj1_2 = ro_f0_0*wts[0];
+    const three_finger_rail_real est_wj1_3 = dro_f0_1_dxi_o_f0*wts[0];
+    const three_finger_rail_real est_wj1_6 = -drf_f0_1_dxi_f_f0*wts[0];
+    const three_finger_rail_real est_wj4_2 = dro_f1_0_dtheta*wts[0];
+    const three_finger_rail_real est_wj4_4 = dro_f1_0_dxi_o_f1*wts[0];
+    const three_finger_rail_real est_wj4_7 = -drf_f1_0_dxi_f_f1*wts[0];
+    const three_finger_rail_real est_wj5_2 = ro_f1_0*wts[0];
+    const three_finger_rail_real est_wj5_4 = dro_f1_1_dxi_o_f1*wts[0];
+    const three_finger_rail_real est_wj5_7 = -drf_f1_1_dxi_f_f1*wts[0];
+    const three_finger_rail_real est_wj8_2 = dro_f2_0_dtheta*wts[0];
+    const three_finger_rail_real est_wj8_5 = dro_f2_0_dxi_o_f2*wts[0];
+    const three_finger_rail_real est_wj8_8 = -drf_f2_0_dxi_f_f2*wts[0];
+    const three_finger_rail_real est_wj9_2 = ro_f2_0*wts[0];
+    const three_finger_rail_real est_wj9_5 = dro_f2_1_dxi_o_f2*wts[0];
+    const three_finger_rail_real est_wj9_8 = -drf_f2_1_dxi_f_f2*wts[0];
+    const three_finger_rail_real est_g0 = (dnin_f0_0_dxi_o_f0*est_wr2) + (dnin_f0_1_dxi_o_f0*est_wr3) - (est_wj0_3*est_wr0) - (est_wj1_3*est_wr1) - (wts[1]*(state[18] - zp[3]));
+    const three_finger_rail_real est_H0_0 = (dnin_f0_0_dxi_o_f0*dnin_f0_0_dxi_o_f0) + (dnin_f0_1_dxi_o_f0*dnin_f0_1_dxi_o_f0) + (est_wj0_3*est_wj0_3) + (est_wj1_3*est_wj1_3) + wts[1];
+    const three_finger_rail_real est_g1 = -(Jc_2_6*est_wr2) - (Jc_3_6*est_wr3) - (est_wj0_6*est_wr0) - (est_wj1_6*est_wr1) - (wts[1]*(state[21] - zp[6]));
+    const three_finger_rail_real est_H0_1 = -(Jc_2_6*dnin_f0_0_dxi_o_f0) - (Jc_3_6*dnin_f0_1_dxi_o_f0) + (est_wj0_3*est_wj0_6) + (est_wj1_3*est_wj1_6);
+    const three_finger_rail_real est_H1_1 = (Jc_2_6*Jc_2_6) + (Jc_3_6*Jc_3_6) + (est_wj0_6*est_wj0_6) + (est_wj1_6*est_wj1_6) + wts[1];
+    const three_finger_rail_real est_g2 = (dnin_f1_0_dxi_o_f1*est_wr6) + (dnin_f1_1_dxi_o_f1*est_wr7) - (est_wj4_4*est_wr4) - (est_wj5_4*est_wr5) - (wts[1]*(state[19] - zp[4]));
+    const three_finger_rail_real est_H2_2 = (dnin_f1_0_dxi_o_f1*dnin_f1_0_dxi_o_f1) + (dnin_f1_1_dxi_o_f1*dnin_f1_1_dxi_o_f1) + (est_wj4_4*est_wj4_4) + (est_wj5_4*est_wj5_4) + wts[1];
+    const three_finger_rail_real est_g3 = -(Jc_6_7*est_wr6) - (Jc_7_7*est_wr7) - (est_wj4_7*est_wr4) - (est_wj5_7*est_wr5) - (wts[1]*(state[22] - zp[7]));
+    const three_finger_rail_real est_H2_3 = -(Jc_6_7*dnin_f1_0_dxi_o_f1) - (Jc_7_7*dnin_f1_1_dxi_o_f1) + (est_wj4_4*est_wj4_7) + (est_wj5_4*est_wj5_7);
+    const three_finger_rail_real est_H3_3 = (Jc_6_7*Jc_6_7) + (Jc_7_7*Jc_7_7) + (est_wj4_7*est_wj4_7) + (est_wj5_7*est_wj5_7) + wts[1];
+    const three_finger_rail_real est_g4 = (dnin_f2_0_dxi_o_f2*est_wr10) + (dnin_f2_1_dxi_o_f2*est_wr11) - (est_wj8_5*est_wr8) - (est_wj9_5*est_wr9) - (wts[1]*(state[20] - zp[5]));
+    const three_finger_rail_real est_H4_4 = (dnin_f2_0_dxi_o_f2*dnin_f2_0_dxi_o_f2) + (dnin_f2_1_dxi_o_f2*dnin_f2_1_dxi_o_f2) + (est_wj8_5*est_wj8_5) + (est_wj9_5*est_wj9_5) + wts[1];
+    const three_finger_rail_real est_g5 = -(Jc_10_8*est_wr10) - (Jc_11_8*est_wr11) - (est_wj8_8*est_wr8) - (est_wj9_8*est_wr9) - (wts[1]*(state[23] - zp[8]));
+    const three_finger_rail_real est_H4_5 = -(Jc_10_8*dnin_f2_0_dxi_o_f2) - (Jc_11_8*dnin_f2_1_dxi_o_f2) + (est_wj8_5*est_wj8_8) + (est_wj9_5*est_wj9_8);
+    const three_finger_rail_real est_H5_5 = (Jc_10_8*Jc_10_8) + (Jc_11_8*Jc_11_8) + (est_wj8_8*est_wj8_8) + (est_wj9_8*est_wj9_8) + wts[1];
+    const three_finger_rail_real w33 = (wts[0]*wts[0]);
+    const three_finger_rail_real w34 = w33*wts[1];
+    const three_finger_rail_real w35 = w33*wts[2];
+    const three_finger_rail_real est_g6 = -(est_wr0*wts[0]) - (est_wr4*wts[0]) - (est_wr8*wts[0]) - (w34*(state[0] - zp[0])) - (w35*(-pm[0] + state[0]));
+    const three_finger_rail_real est_H0_6 = est_wj0_3*wts[0];
+    const three_finger_rail_real est_H1_6 = est_wj0_6*wts[0];
+    const three_finger_rail_real est_H2_6 = est_wj4_4*wts[0];
+    const three_finger_rail_real est_H3_6 = est_wj4_7*wts[0];
+    const three_finger_rail_real est_H4_6 = est_wj8_5*wts[0];
+    const three_finger_rail_real est_H5_6 = est_wj8_8*wts[0];
+    const three_finger_rail_real est_H6_6 = (3.0*w33) + w34 + w35;
+    const three_finger_rail_real est_g7 = -(est_wr1*wts[0]) - (est_wr5*wts[0]) - (est_wr9*wts[0]) - (w34*(state[1] - zp[1])) - (w35*(-pm[1] + state[1]));
+    const three_finger_rail_real est_H0_7 = est_wj1_3*wts[0];
+    const three_finger_rail_real est_H1_7 = est_wj1_6*wts[0];
+    const three_finger_rail_real est_H2_7 = est_wj5_4*wts[0];
+    const three_finger_rail_real est_H3_7 = est_wj5_7*wts[0];
+    const three_finger_rail_real est_H4_7 = est_wj9_5*wts[0];
+    const three_finger_rail_real est_H5_7 = est_wj9_8*wts[0];
+    const three_finger_rail_real est_g8 = (dnin_f0_0_dtheta*est_wr2) + (dnin_f1_0_dtheta*est_wr6) + (dnin_f2_0_dtheta*est_wr10) - (est_wj0_2*est_wr0) - (est_wj1_2*est_wr1) - (est_wj4_2*est_wr4) - (est_wj5_2*est_wr5) - (est_wj8_2*est_wr8) - (est_wj9_2*est_wr9) + (est_wr11*nin_f2_0) + (est_wr3*nin_f0_0) + (est_wr7*nin_f1_0) - (wts[1]*(state[2] - zp[2])) - (wts[2]*(-pm[2] + state[2]));
+    const three_finger_rail_real est_H0_8 = (dnin_f0_0_dtheta*dnin_f0_0_dxi_o_f0) + (dnin_f0_1_dxi_o_f0*nin_f0_0) + (est_wj0_2*est_wj0_3) + (est_wj1_2*est_wj1_3);
+    const three_finger_rail_real est_H1_8 = -(Jc_2_6*dnin_f0_0_dtheta) - (Jc_3_6*nin_f0_0) + (est_wj0_2*est_wj0_6) + (est_wj1_2*est_wj1_6);
+    const three_finger_rail_real est_H2_8 = (dnin_f1_0_dtheta*dnin_f1_0_dxi_o_f1) + (dnin_f1_1_dxi_o_f1*nin_f1_0) + (est_wj4_2*est_wj4_4) + (est_wj5_2*est_wj5_4);
+    const three_finger_rail_real est_H3_8 = -(Jc_6_7*dnin_f1_0_dtheta) - (Jc_7_7*nin_f1_0) + (est_wj4_2*est_wj4_7) + (est_wj5_2*est_wj5_7);
+    const three_finger_rail_real est_H4_8 = (dnin_f2_0_dtheta*dnin_f2_0_dxi_o_f2) + (dnin_f2_1_dxi_o_f2*nin_f2_0) + (est_wj8_2*est_wj8_5) + (est_wj9_2*est_wj9_5);
+    const three_finger_rail_real est_H5_8 = -(Jc_10_8*dnin_f2_0_dtheta) - (Jc_11_8*nin_f2_0) + (est_wj8_2*est_wj8_8) + (est_wj9_2*est_wj9_8);
+    const three_finger_rail_real est_H6_8 = (est_wj0_2*wts[0]) + (est_wj4_2*wts[0]) + (est_wj8_2*wts[0]);
+    const three_finger_rail_real est_H7_8 = (est_wj1_2*wts[0]) + (est_wj5_2*wts[0]) + (est_wj9_2*wts[0]);
+    const three_finger_rail_real est_H8_8 = (dnin_f0_0_dtheta*dnin_f0_0_dtheta) + (dnin_f1_0_dtheta*dnin_f1_0_dtheta) + (dnin_f2_0_dtheta*dnin_f2_0_dtheta) + (est_wj0_2*est_wj0_2) + (est_wj1_2*est_wj1_2) + (est_wj4_2*est_wj4_2) + (est_wj5_2*est_wj5_2) + (est_wj8_2*est_wj8_2) + (est_wj9_2*est_wj9_2) + (nin_f0_0*nin_f0_0) + (nin_f1_0*nin_f1_0) + (nin_f2_0*nin_f2_0) + wts[1] + wts[2];
+    const three_finger_rail_real est_L_inv0 = (1.0/(sqrt(est_H0_0)));
+    const three_finger_rail_real est_L_1_0 = est_H0_1*est_L_inv0;
+    const three_finger_rail_real est_L_6_0 = est_H0_6*est_L_inv0;
+    const three_finger_rail_real est_L_7_0 = est_H0_7*est_L_inv0;
+    const three_finger_rail_real est_L_8_0 = est_H0_8*est_L_inv0;
+    const three_finger_rail_real est_L_piv1 = est_H1_1 - (est_L_1_0*est_L_1_0);
+    const three_finger_rail_real est_L_inv1 = (1.0/(sqrt(est_L_piv1)));
+    const three_finger_rail_real est_L_6_1 = est_L_inv1*(est_H1_6 - (est_L_1_0*est_L_6_0));
+    const three_finger_rail_real est_L_7_1 = est_L_inv1*(est_H1_7 - (est_L_1_0*est_L_7_0));
+    const three_finger_rail_real est_L_8_1 = est_L_inv1*(est_H1_8 - (est_L_1_0*est_L_8_0));
+    const three_finger_rail_real est_L_inv2 = (1.0/(sqrt(est_H2_2)));
+    const three_finger_rail_real est_L_3_2 = est_H2_3*est_L_inv2;
+    const three_finger_rail_real est_L_6_2 = est_H2_6*est_L_inv2;
+    const three_finger_rail_real est_L_7_2 = est_H2_7*est_L_inv2;
+    const three_finger_rail_real est_L_8_2 = est_H2_8*est_L_inv2;
+    const three_finger_rail_real est_L_piv3 = est_H3_3 - (est_L_3_2*est_L_3_2);
+    const three_finger_rail_real est_L_inv3 = (1.0/(sqrt(est_L_piv3)));
+    const three_finger_rail_real est_L_6_3 = est_L_inv3*(est_H3_6 - (est_L_3_2*est_L_6_2));
+    const three_finger_rail_real est_L_7_3 = est_L_inv3*(est_H3_7 - (est_L_3_2*est_L_7_2));
+    const three_finger_rail_real est_L_8_3 = est_L_inv3*(est_H3_8 - (est_L_3_2*est_L_8_2));
+    const three_finger_rail_real est_L_inv4 = (1.0/(sqrt(est_H4_4)));
+    const three_finger_rail_real est_L_5_4 = est_H4_5*est_L_inv4;
+    const three_finger_rail_real est_L_6_4 = est_H4_6*est_L_inv4;
+    const three_finger_rail_real est_L_7_4 = est_H4_7*est_L_inv4;
+    const three_finger_rail_real est_L_8_4 = est_H4_8*est_L_inv4;
+    const three_finger_rail_real est_L_piv5 = est_H5_5 - (est_L_5_4*est_L_5_4);
+    const three_finger_rail_real est_L_inv5 = (1.0/(sqrt(est_L_piv5)));
+    const three_finger_rail_real est_L_6_5 = est_L_inv5*(est_H5_6 - (est_L_5_4*est_L_6_4));
+    const three_finger_rail_real est_L_7_5 = est_L_inv5*(est_H5_7 - (est_L_5_4*est_L_7_4));
+    const three_finger_rail_real est_L_8_5 = est_L_inv5*(est_H5_8 - (est_L_5_4*est_L_8_4));
+    const three_finger_rail_real w36 = -est_H6_6;
+    const three_finger_rail_real est_L_piv6 = -(est_L_6_0*est_L_6_0) - (est_L_6_1*est_L_6_1) - (est_L_6_2*est_L_6_2) - (est_L_6_3*est_L_6_3) - (est_L_6_4*est_L_6_4) - (est_L_6_5*est_L_6_5) - w36;
+    const three_finger_rail_real est_L_inv6 = (1.0/(sqrt(est_L_piv6)));
+    const three_finger_rail_real est_L_7_6 = est_L_inv6*(-(est_L_6_0*est_L_7_0) - (est_L_6_1*est_L_7_1) - (est_L_6_2*est_L_7_2) - (est_L_6_3*est_L_7_3) - (est_L_6_4*est_L_7_4) - (est_L_6_5*est_L_7_5));
+    const three_finger_rail_real est_L_8_6 = est_L_inv6*(est_H6_8 - (est_L_6_0*est_L_8_0) - (est_L_6_1*est_L_8_1) - (est_L_6_2*est_L_8_2) - (est_L_6_3*est_L_8_3) - (est_L_6_4*est_L_8_4) - (est_L_6_5*est_L_8_5));
+    const three_finger_rail_real est_L_piv7 = -(est_L_7_0*est_L_7_0) - (est_L_7_1*est_L_7_1) - (est_L_7_2*est_L_7_2) - (est_L_7_3*est_L_7_3) - (est_L_7_4*est_L_7_4) - (est_L_7_5*est_L_7_5) - (est_L_7_6*est_L_7_6) - w36;
+    const three_finger_rail_real est_L_inv7 = (1.0/(sqrt(est_L_piv7)));
+    const three_finger_rail_real est_L_8_7 = est_L_inv7*(est_H7_8 - (est_L_7_0*est_L_8_0) - (est_L_7_1*est_L_8_1) - (est_L_7_2*est_L_8_2) - (est_L_7_3*est_L_8_3) - (est_L_7_4*est_L_8_4) - (est_L_7_5*est_L_8_5) - (est_L_7_6*est_L_8_6));
+    const three_finger_rail_real est_L_piv8 = est_H8_8 - (est_L_8_0*est_L_8_0) - (est_L_8_1*est_L_8_1) - (est_L_8_2*est_L_8_2) - (est_L_8_3*est_L_8_3) - (est_L_8_4*est_L_8_4) - (est_L_8_5*est_L_8_5) - (est_L_8_6*est_L_8_6) - (est_L_8_7*est_L_8_7);
+    const three_finger_rail_real est_L_inv8 = (1.0/(sqrt(est_L_piv8)));
+    const three_finger_rail_real est_L_w0 = est_L_inv0*est_g0;
+    const three_finger_rail_real est_L_w1 = est_L_inv1*(-(est_L_1_0*est_L_w0) + est_g1);
+    const three_finger_rail_real est_L_w2 = est_L_inv2*est_g2;
+    const three_finger_rail_real est_L_w3 = est_L_inv3*(-(est_L_3_2*est_L_w2) + est_g3);
+    const three_finger_rail_real est_L_w4 = est_L_inv4*est_g4;
+    const three_finger_rail_real est_L_w5 = est_L_inv5*(-(est_L_5_4*est_L_w4) + est_g5);
+    const three_finger_rail_real est_L_w6 = est_L_inv6*(-(est_L_6_0*est_L_w0) - (est_L_6_1*est_L_w1) - (est_L_6_2*est_L_w2) - (est_L_6_3*est_L_w3) - (est_L_6_4*est_L_w4) - (est_L_6_5*est_L_w5) + est_g6);
+    const three_finger_rail_real est_L_w7 = est_L_inv7*(-(est_L_7_0*est_L_w0) - (est_L_7_1*est_L_w1) - (est_L_7_2*est_L_w2) - (est_L_7_3*est_L_w3) - (est_L_7_4*est_L_w4) - (est_L_7_5*est_L_w5) - (est_L_7_6*est_L_w6) + est_g7);
+    const three_finger_rail_real est_L_w8 = est_L_inv8*(-(est_L_8_0*est_L_w0) - (est_L_8_1*est_L_w1) - (est_L_8_2*est_L_w2) - (est_L_8_3*est_L_w3) - (est_L_8_4*est_L_w4) - (est_L_8_5*est_L_w5) - (est_L_8_6*est_L_w6) - (est_L_8_7*est_L_w7) + est_g8);
+    const three_finger_rail_real est_L_x8 = est_L_inv8*est_L_w8;
+    const three_finger_rail_real est_L_x7 = est_L_inv7*(-(est_L_8_7*est_L_x8) + est_L_w7);
+    const three_finger_rail_real est_L_x6 = est_L_inv6*(-(est_L_7_6*est_L_x7) - (est_L_8_6*est_L_x8) + est_L_w6);
+    const three_finger_rail_real est_L_x5 = est_L_inv5*(-(est_L_6_5*est_L_x6) - (est_L_7_5*est_L_x7) - (est_L_8_5*est_L_x8) + est_L_w5);
+    const three_finger_rail_real est_L_x4 = est_L_inv4*(-(est_L_5_4*est_L_x5) - (est_L_6_4*est_L_x6) - (est_L_7_4*est_L_x7) - (est_L_8_4*est_L_x8) + est_L_w4);
+    const three_finger_rail_real est_L_x3 = est_L_inv3*(-(est_L_6_3*est_L_x6) - (est_L_7_3*est_L_x7) - (est_L_8_3*est_L_x8) + est_L_w3);
+    const three_finger_rail_real est_L_x2 = est_L_inv2*(-(est_L_3_2*est_L_x3) - (est_L_6_2*est_L_x6) - (est_L_7_2*est_L_x7) - (est_L_8_2*est_L_x8) + est_L_w2);
+    const three_finger_rail_real est_L_x1 = est_L_inv1*(-(est_L_6_1*est_L_x6) - (est_L_7_1*est_L_x7) - (est_L_8_1*est_L_x8) + est_L_w1);
+    const three_finger_rail_real est_L_x0 = est_L_inv0*(-(est_L_1_0*est_L_x1) - (est_L_6_0*est_L_x6) - (est_L_7_0*est_L_x7) - (est_L_8_0*est_L_x8) + est_L_w0);
+    const three_finger_rail_real est_z0 = est_L_x6 + state[0];
+    const three_finger_rail_real est_z1 = est_L_x7 + state[1];
+    const three_finger_rail_real est_z2 = est_L_x8 + state[2];
+    const three_finger_rail_real est_z3 = est_L_x0 + state[18];
+    const three_finger_rail_real est_z4 = est_L_x2 + state[19];
+    const three_finger_rail_real est_z5 = est_L_x4 + state[20];
+    const three_finger_rail_real est_z6 = est_L_x1 + state[21];
+    const three_finger_rail_real est_z7 = est_L_x3 + state[22];
+    const three_finger_rail_real est_z8 = est_L_x5 + state[23];
+    out[0] = est_z0;
+    out[1] = est_z1;
+    out[2] = est_z2;
+    out[3] = est_z3;
+    out[4] = est_z4;
+    out[5] = est_z5;
+    out[6] = est_z6;
+    out[7] = est_z7;
+    out[8] = est_z8;
+    out[9] = three_finger_rail_fmax(three_finger_rail_fmax(three_finger_rail_fmax(fabs(est_L_x0), fabs(est_L_x1)), three_finger_rail_fmax(fabs(est_L_x2), fabs(est_L_x3))), three_finger_rail_fmax(three_finger_rail_fmax(fabs(est_L_x4), fabs(est_L_x5)), three_finger_rail_fmax(fabs(est_L_x8), three_finger_rail_fmax(fabs(est_L_x6*wts[0]), fabs(est_L_x7*wts[0])))));
+    out[10] = three_finger_rail_fmax(three_finger_rail_fmax(three_finger_rail_fmax(fabs(est_wr0), three_finger_rail_fmax(fabs(est_wr1), fabs(est_wr10))), three_finger_rail_fmax(fabs(est_wr11), three_finger_rail_fmax(fabs(est_wr2), fabs(est_wr3)))), three_finger_rail_fmax(three_finger_rail_fmax(fabs(est_wr4), three_finger_rail_fmax(fabs(est_wr5), fabs(est_wr6))), three_finger_rail_fmax(fabs(est_wr7), three_finger_rail_fmax(fabs(est_wr8), fabs(est_wr9)))));
+}
+
+
 /* Solve A x = b in place (b), A n x n symmetric positive definite (row-major, overwritten by
  * its Cholesky factor); 0 on success, 1 when a pivot is not positive. */
 static int three_finger_rail_cholesky_solve(three_finger_rail_real *A, three_finger_rail_real *b, int n)
@@ -2285,12 +2653,10 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
     three_finger_rail_real x[THREE_FINGER_RAIL_NSTATE];
     three_finger_rail_real z[THREE_FINGER_RAIL_EST_NZ];
     three_finger_rail_real zp[THREE_FINGER_RAIL_EST_NZ];
-    three_finger_rail_real scale[THREE_FINGER_RAIL_EST_NZ];
-    three_finger_rail_real r[THREE_FINGER_RAIL_EST_NR];
-    three_finger_rail_real J[THREE_FINGER_RAIL_EST_NR * THREE_FINGER_RAIL_EST_NZ];
-    three_finger_rail_real w[THREE_FINGER_RAIL_EST_NR];
-    three_finger_rail_real A[THREE_FINGER_RAIL_EST_NZ * THREE_FINGER_RAIL_EST_NZ];
-    three_finger_rail_real b[THREE_FINGER_RAIL_EST_NZ];
+    three_finger_rail_real pm[3];
+    three_finger_rail_real wts[3];
+    three_finger_rail_real out[THREE_FINGER_RAIL_EST_NZ + 2];
+    three_finger_rail_real rmax = 0.0;
     three_finger_rail_real rates[2 * THREE_FINGER_RAIL_NC];
     three_finger_rail_real G[3 * 2 * THREE_FINGER_RAIL_NC];
     three_finger_rail_real Jb[2 * THREE_FINGER_RAIL_NC * THREE_FINGER_RAIL_NQ];
@@ -2332,69 +2698,40 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
     }
     for (i = 0; i < 3; ++i) {
         zp[i] = pose_prev[i] + (dt * prev[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i]);
-        scale[i] = 1.0;
-        if (i < 2) {
-            scale[i] = 1.0 / THREE_FINGER_RAIL_EST_LENGTH;
-        }
     }
     for (i = 0; i < (2 * THREE_FINGER_RAIL_NC); ++i) {
         zp[3 + i] = prev[THREE_FINGER_RAIL_STATE_XI_OFFSET + i] + ((ok_rates != 0) ? (dt * rates[i]) : 0.0);
-        scale[3 + i] = 1.0;
-    }
-    for (i = 0; i < THREE_FINGER_RAIL_EST_NR; ++i) {
-        w[i] = 1.0; /* points (divided by the length), then normals */
-        if ((i % 4) < 2) {
-            w[i] = 1.0 / THREE_FINGER_RAIL_EST_LENGTH;
-        }
     }
     for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
         z[i] = zp[i];
+    }
+    /* the step's weights: 1/L (points and positions in hand lengths), the prediction's, the pose's */
+    wts[0] = 1.0 / THREE_FINGER_RAIL_EST_LENGTH;
+    wts[1] = THREE_FINGER_RAIL_ESTIMATE_DAMPING;
+    wts[2] = 0.0;
+    for (i = 0; i < 3; ++i) {
+        pm[i] = zp[i];
+    }
+    if (pose != NULL) {
+        wts[2] = THREE_FINGER_RAIL_ESTIMATE_POSE_WEIGHT;
+        for (i = 0; i < 3; ++i) {
+            pm[i] = pose[i];
+        }
     }
     for (pass = 0; pass < 2; ++pass) {
         /* damped Gauss-Newton on the contact constraints (CHS 2.6, 2.10) */
         converged = 0;
         for (it = 0; it < THREE_FINGER_RAIL_ESTIMATE_ITERATIONS; ++it) {
-            three_finger_rail_real step = 0.0;
             three_finger_rail_est_state(z, q, qdot, x);
-            st = three_finger_rail_constraint_residual(x, params, r);
-            if (st != THREE_FINGER_RAIL_OK) {
-                return st;
-            }
-            st = three_finger_rail_constraint_jacobian(x, params, J);
-            if (st != THREE_FINGER_RAIL_OK) {
-                return st;
+            three_finger_rail_estimate_step(x, zp, pm, wts, params, out);
+            if (!(out[THREE_FINGER_RAIL_EST_NZ] < 1e+30)) {
+                return THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED; /* a non-finite step: nothing written */
             }
             for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
-                three_finger_rail_real g = THREE_FINGER_RAIL_ESTIMATE_DAMPING * scale[i] * scale[i] * (z[i] - zp[i]);
-                if ((pose != NULL) && (i < 3)) {
-                    g += THREE_FINGER_RAIL_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i] * (z[i] - pose[i]);
-                }
-                for (k = 0; k < THREE_FINGER_RAIL_EST_NR; ++k) {
-                    g += ((w[k] * w[k]) * J[(k * THREE_FINGER_RAIL_EST_NZ) + i]) * r[k];
-                }
-                b[i] = -g;
-                for (j = 0; j <= i; ++j) {
-                    three_finger_rail_real a = (i == j) ? (THREE_FINGER_RAIL_ESTIMATE_DAMPING * scale[i] * scale[i]) : 0.0;
-                    if ((pose != NULL) && (i == j) && (i < 3)) {
-                        a += THREE_FINGER_RAIL_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i];
-                    }
-                    for (k = 0; k < THREE_FINGER_RAIL_EST_NR; ++k) {
-                        a += ((w[k] * w[k]) * J[(k * THREE_FINGER_RAIL_EST_NZ) + i]) * J[(k * THREE_FINGER_RAIL_EST_NZ) + j];
-                    }
-                    A[(i * THREE_FINGER_RAIL_EST_NZ) + j] = a;
-                    A[(j * THREE_FINGER_RAIL_EST_NZ) + i] = a;
-                }
+                z[i] = out[i];
             }
-            if (three_finger_rail_cholesky_solve(A, b, THREE_FINGER_RAIL_EST_NZ) != 0) {
-                return THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED;
-            }
-            for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
-                z[i] += b[i];
-                if (fabs(b[i] * scale[i]) > step) {
-                    step = fabs(b[i] * scale[i]);
-                }
-            }
-            if (step < THREE_FINGER_RAIL_ESTIMATE_TOL) {
+            rmax = out[THREE_FINGER_RAIL_EST_NZ + 1]; /* the residual at the step's start */
+            if (out[THREE_FINGER_RAIL_EST_NZ] < THREE_FINGER_RAIL_ESTIMATE_TOL) {
                 converged = 1;
                 break;
             }
@@ -2450,15 +2787,10 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
             }
         }
     }
-    /* the constraints must be met: fingers that are not on the object have no estimate */
-    st = three_finger_rail_constraint_residual(x, params, r);
-    if (st != THREE_FINGER_RAIL_OK) {
-        return st;
-    }
-    for (i = 0; i < THREE_FINGER_RAIL_EST_NR; ++i) {
-        if (!(fabs(w[i] * r[i]) <= THREE_FINGER_RAIL_ESTIMATE_RESIDUAL)) {
-            converged = 0;
-        }
+    /* the constraints must be met: fingers that are not on the object have no estimate (the
+     * residual at the last step's start, within ESTIMATE_TOL of the estimate when converged) */
+    if (!(rmax <= THREE_FINGER_RAIL_ESTIMATE_RESIDUAL)) {
+        converged = 0;
     }
     for (i = 0; i < THREE_FINGER_RAIL_NSTATE; ++i) {
         state[i] = x[i];

@@ -523,15 +523,16 @@ int three_finger_rail_constraint_jacobian_diag(const three_finger_rail_real *sta
  * THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED (state written: the last
  * iterate), or the status of a function it calls (nothing written).  No allocation.
  *
- * Operations after common-subexpression elimination: 35243.
- * (At most: 2 passes of THREE_FINGER_RAIL_ESTIMATE_ITERATIONS steps, each the residual, its Jacobian and a
- * 9 x 9 Cholesky solve.)
+ * Operations after common-subexpression elimination: 12556.
+ * (At most: 2 passes of THREE_FINGER_RAIL_ESTIMATE_ITERATIONS steps, each one call of the kernel
+ * three_finger_rail_estimate_step -- the residual, its Jacobian, the weighted normal equations and their
+ * unrolled 9 x 9 Cholesky solve as one program of 979 operations.)
  */
 #ifndef THREE_FINGER_RAIL_ESTIMATE_ITERATIONS
 #define THREE_FINGER_RAIL_ESTIMATE_ITERATIONS 6
 #endif
 #ifndef THREE_FINGER_RAIL_ESTIMATE_TOL
-#define THREE_FINGER_RAIL_ESTIMATE_TOL 1e-10
+#define THREE_FINGER_RAIL_ESTIMATE_TOL 1e-05
 #endif
 #ifndef THREE_FINGER_RAIL_ESTIMATE_DAMPING
 #define THREE_FINGER_RAIL_ESTIMATE_DAMPING 1.0

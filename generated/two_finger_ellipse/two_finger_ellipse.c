@@ -79,6 +79,14 @@ static two_finger_ellipse_real two_finger_ellipse_fmin(two_finger_ellipse_real a
     return ((a < b) || (isnan(b) != 0)) ? a : b;
 }
 
+/* Kernels (straight-line programs called in loops) are kept out of line (GCC, Clang): their
+ * frames then do not stack on each other. */
+#if defined(__GNUC__)
+#define TWO_FINGER_ELLIPSE_KERNEL static __attribute__((noinline)) void
+#else
+#define TWO_FINGER_ELLIPSE_KERNEL static void
+#endif
+
 /* Non-finite checks use probes: the sum of (v * 0) over the values is 0 when all are finite and
  * NaN otherwise; not (v - v), which reassociation cancels. They need NaN to be honoured (see the
  * #error above); under reassociation a probe may be regrouped to (a + b + ...) * 0, which can only
@@ -2036,6 +2044,282 @@ int two_finger_ellipse_constraint_jacobian_diag(const two_finger_ellipse_real *s
 #define TWO_FINGER_ELLIPSE_EST_NR 8
 #define TWO_FINGER_ELLIPSE_EST_LENGTH 0.6
 
+
+/* two_finger_ellipse_estimate_step: one damped Gauss-Newton step of the state estimate (734 operations) */
+TWO_FINGER_ELLIPSE_KERNEL two_finger_ellipse_estimate_step(const two_finger_ellipse_real *state, const two_finger_ellipse_real *zp, const two_finger_ellipse_real *pm, const two_finger_ellipse_real *wts, const two_finger_ellipse_real *params, two_finger_ellipse_real *out)
+{
+    (void)params;
+    /* object orientation R_o */
+    two_finger_ellipse_real s_theta;
+    two_finger_ellipse_real c_theta;
+    two_finger_ellipse_sincos(state[2], &s_theta, &c_theta);
+    /* forward kinematics of finger left (CHS 3.7) */
+    two_finger_ellipse_real s_q_left_1;
+    two_finger_ellipse_real c_q_left_1;
+    two_finger_ellipse_sincos(state[6], &s_q_left_1, &c_q_left_1);
+    const two_finger_ellipse_real p_left_1_0 = c_q_left_1 - 1.0;
+    two_finger_ellipse_real s_q_left_2;
+    two_finger_ellipse_real c_q_left_2;
+    two_finger_ellipse_sincos(state[7], &s_q_left_2, &c_q_left_2);
+    const two_finger_ellipse_real c_left_2 = (c_q_left_1*c_q_left_2) - (s_q_left_1*s_q_left_2);
+    const two_finger_ellipse_real s_left_2 = (c_q_left_1*s_q_left_2) + (c_q_left_2*s_q_left_1);
+    const two_finger_ellipse_real p_left_2_0 = c_left_2 + p_left_1_0;
+    const two_finger_ellipse_real p_left_2_1 = s_left_2 + s_q_left_1;
+    /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    two_finger_ellipse_real s_o_left;
+    two_finger_ellipse_real c_o_left;
+    two_finger_ellipse_sincos(state[14], &s_o_left, &c_o_left);
+    const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
+    const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
+    const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
+    const two_finger_ellipse_real dc_o_left_1 = 0.4*c_o_left;
+    const two_finger_ellipse_real sp2_o_left = (0.2*(s_o_left*s_o_left)) + 0.16;
+    const two_finger_ellipse_real sp_o_left = sqrt(sp2_o_left);
+    const two_finger_ellipse_real isp_o_left = (1.0/sp_o_left);
+    const two_finger_ellipse_real n_o_left_0 = dc_o_left_1*isp_o_left;
+    const two_finger_ellipse_real n_o_left_1 = -dc_o_left_0*isp_o_left;
+    /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    two_finger_ellipse_real s_f_left;
+    two_finger_ellipse_real c_f_left;
+    two_finger_ellipse_sincos(state[16], &s_f_left, &c_f_left);
+    const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
+    const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
+    const two_finger_ellipse_real dc_f_left_0 = -0.2*s_f_left;
+    const two_finger_ellipse_real dc_f_left_1 = 0.1*c_f_left;
+    const two_finger_ellipse_real sp2_f_left = (0.03*(s_f_left*s_f_left)) + 0.01;
+    const two_finger_ellipse_real sp_f_left = sqrt(sp2_f_left);
+    const two_finger_ellipse_real isp_f_left = (1.0/sp_f_left);
+    const two_finger_ellipse_real n_f_left_0 = dc_f_left_1*isp_f_left;
+    const two_finger_ellipse_real n_f_left_1 = -dc_f_left_0*isp_f_left;
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const two_finger_ellipse_real ro_left_0 = (c_o_left_0*c_theta) - (c_o_left_1*s_theta);
+    const two_finger_ellipse_real ro_left_1 = (c_o_left_0*s_theta) + (c_o_left_1*c_theta);
+    const two_finger_ellipse_real rf_left_0 = (c_f_left_0*c_left_2) - (c_f_left_1*s_left_2);
+    const two_finger_ellipse_real rf_left_1 = (c_f_left_0*s_left_2) + (c_f_left_1*c_left_2);
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const two_finger_ellipse_real nin_left_0 = -(c_theta*n_o_left_0) + (n_o_left_1*s_theta);
+    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
+    const two_finger_ellipse_real dnin_left_0_dtheta = (c_theta*n_o_left_1) + (n_o_left_0*s_theta);
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const two_finger_ellipse_real nin_left_1 = -dnin_left_0_dtheta;
+    const two_finger_ellipse_real pc_left_0 = ro_left_0 + state[0];
+    const two_finger_ellipse_real pc_left_1 = ro_left_1 + state[1];
+    /* forward kinematics of finger right (CHS 3.7) */
+    two_finger_ellipse_real s_q_right_1;
+    two_finger_ellipse_real c_q_right_1;
+    two_finger_ellipse_sincos(state[8], &s_q_right_1, &c_q_right_1);
+    const two_finger_ellipse_real p_right_1_0 = c_q_right_1 + 1.0;
+    two_finger_ellipse_real s_q_right_2;
+    two_finger_ellipse_real c_q_right_2;
+    two_finger_ellipse_sincos(state[9], &s_q_right_2, &c_q_right_2);
+    const two_finger_ellipse_real c_right_2 = (c_q_right_1*c_q_right_2) - (s_q_right_1*s_q_right_2);
+    const two_finger_ellipse_real s_right_2 = (c_q_right_1*s_q_right_2) + (c_q_right_2*s_q_right_1);
+    const two_finger_ellipse_real p_right_2_0 = c_right_2 + p_right_1_0;
+    const two_finger_ellipse_real p_right_2_1 = s_q_right_1 + s_right_2;
+    /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    two_finger_ellipse_real s_o_right;
+    two_finger_ellipse_real c_o_right;
+    two_finger_ellipse_sincos(state[15], &s_o_right, &c_o_right);
+    const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
+    const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
+    const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
+    const two_finger_ellipse_real dc_o_right_1 = 0.4*c_o_right;
+    const two_finger_ellipse_real sp2_o_right = (0.2*(s_o_right*s_o_right)) + 0.16;
+    const two_finger_ellipse_real sp_o_right = sqrt(sp2_o_right);
+    const two_finger_ellipse_real isp_o_right = (1.0/sp_o_right);
+    const two_finger_ellipse_real n_o_right_0 = dc_o_right_1*isp_o_right;
+    const two_finger_ellipse_real n_o_right_1 = -dc_o_right_0*isp_o_right;
+    /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
+    two_finger_ellipse_real s_f_right;
+    two_finger_ellipse_real c_f_right;
+    two_finger_ellipse_sincos(state[17], &s_f_right, &c_f_right);
+    const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
+    const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
+    const two_finger_ellipse_real dc_f_right_0 = -0.2*s_f_right;
+    const two_finger_ellipse_real dc_f_right_1 = 0.1*c_f_right;
+    const two_finger_ellipse_real sp2_f_right = (0.03*(s_f_right*s_f_right)) + 0.01;
+    const two_finger_ellipse_real sp_f_right = sqrt(sp2_f_right);
+    const two_finger_ellipse_real isp_f_right = (1.0/sp_f_right);
+    const two_finger_ellipse_real n_f_right_0 = dc_f_right_1*isp_f_right;
+    const two_finger_ellipse_real n_f_right_1 = -dc_f_right_0*isp_f_right;
+    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
+    const two_finger_ellipse_real ro_right_0 = (c_o_right_0*c_theta) - (c_o_right_1*s_theta);
+    const two_finger_ellipse_real ro_right_1 = (c_o_right_0*s_theta) + (c_o_right_1*c_theta);
+    const two_finger_ellipse_real rf_right_0 = (c_f_right_0*c_right_2) - (c_f_right_1*s_right_2);
+    const two_finger_ellipse_real rf_right_1 = (c_f_right_0*s_right_2) + (c_f_right_1*c_right_2);
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const two_finger_ellipse_real nin_right_0 = -(c_theta*n_o_right_0) + (n_o_right_1*s_theta);
+    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
+    const two_finger_ellipse_real dnin_right_0_dtheta = (c_theta*n_o_right_1) + (n_o_right_0*s_theta);
+    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
+    const two_finger_ellipse_real nin_right_1 = -dnin_right_0_dtheta;
+    const two_finger_ellipse_real pc_right_0 = ro_right_0 + state[0];
+    const two_finger_ellipse_real pc_right_1 = ro_right_1 + state[1];
+    /* Gdot: chain rule through theta and the contact rates */
+    const two_finger_ellipse_real dro_left_0_dtheta = -ro_left_1;
+    const two_finger_ellipse_real dro_right_0_dtheta = -ro_right_1;
+    const two_finger_ellipse_real dro_left_1_dxi_o_left = (c_theta*dc_o_left_1) + (dc_o_left_0*s_theta);
+    const two_finger_ellipse_real dro_left_0_dxi_o_left = (c_theta*dc_o_left_0) - (dc_o_left_1*s_theta);
+    const two_finger_ellipse_real dro_right_1_dxi_o_right = (c_theta*dc_o_right_1) + (dc_o_right_0*s_theta);
+    const two_finger_ellipse_real dro_right_0_dxi_o_right = (c_theta*dc_o_right_0) - (dc_o_right_1*s_theta);
+    /* Jbardot: chain rule through q and the contact rates */
+    const two_finger_ellipse_real drf_left_1_dxi_f_left = (c_left_2*dc_f_left_1) + (dc_f_left_0*s_left_2);
+    const two_finger_ellipse_real drf_left_0_dxi_f_left = (c_left_2*dc_f_left_0) - (dc_f_left_1*s_left_2);
+    const two_finger_ellipse_real drf_right_1_dxi_f_right = (c_right_2*dc_f_right_1) + (dc_f_right_0*s_right_2);
+    const two_finger_ellipse_real drf_right_0_dxi_f_right = (c_right_2*dc_f_right_0) - (dc_f_right_1*s_right_2);
+    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
+    const two_finger_ellipse_real ddc_o_left_1_dxi_o_left = -c_o_left_1;
+    const two_finger_ellipse_real dsp2_o_left_dxi_o_left = c_o_left*c_o_left_1;
+    const two_finger_ellipse_real dsp_o_left_dxi_o_left = 0.5*dsp2_o_left_dxi_o_left/sp_o_left;
+    const two_finger_ellipse_real disp_o_left_dxi_o_left = -dsp_o_left_dxi_o_left/(sp_o_left*sp_o_left);
+    const two_finger_ellipse_real dn_o_left_0_dxi_o_left = (dc_o_left_1*disp_o_left_dxi_o_left) + (ddc_o_left_1_dxi_o_left*isp_o_left);
+    const two_finger_ellipse_real ddc_o_left_0_dxi_o_left = -c_o_left_0;
+    const two_finger_ellipse_real dn_o_left_1_dxi_o_left = -(dc_o_left_0*disp_o_left_dxi_o_left) - (ddc_o_left_0_dxi_o_left*isp_o_left);
+    const two_finger_ellipse_real dnin_left_0_dxi_o_left = -(c_theta*dn_o_left_0_dxi_o_left) + (dn_o_left_1_dxi_o_left*s_theta);
+    const two_finger_ellipse_real ddc_f_left_1_dxi_f_left = -c_f_left_1;
+    const two_finger_ellipse_real dsp2_f_left_dxi_f_left = 0.06*c_f_left*s_f_left;
+    const two_finger_ellipse_real dsp_f_left_dxi_f_left = 0.5*dsp2_f_left_dxi_f_left/sp_f_left;
+    const two_finger_ellipse_real disp_f_left_dxi_f_left = -dsp_f_left_dxi_f_left/(sp_f_left*sp_f_left);
+    const two_finger_ellipse_real dn_f_left_0_dxi_f_left = (dc_f_left_1*disp_f_left_dxi_f_left) + (ddc_f_left_1_dxi_f_left*isp_f_left);
+    const two_finger_ellipse_real ddc_f_left_0_dxi_f_left = -c_f_left_0;
+    const two_finger_ellipse_real dn_f_left_1_dxi_f_left = -(dc_f_left_0*disp_f_left_dxi_f_left) - (ddc_f_left_0_dxi_f_left*isp_f_left);
+    const two_finger_ellipse_real dnin_left_1_dxi_o_left = -(c_theta*dn_o_left_1_dxi_o_left) - (dn_o_left_0_dxi_o_left*s_theta);
+    const two_finger_ellipse_real ddc_o_right_1_dxi_o_right = -c_o_right_1;
+    const two_finger_ellipse_real dsp2_o_right_dxi_o_right = c_o_right*c_o_right_1;
+    const two_finger_ellipse_real dsp_o_right_dxi_o_right = 0.5*dsp2_o_right_dxi_o_right/sp_o_right;
+    const two_finger_ellipse_real disp_o_right_dxi_o_right = -dsp_o_right_dxi_o_right/(sp_o_right*sp_o_right);
+    const two_finger_ellipse_real dn_o_right_0_dxi_o_right = (dc_o_right_1*disp_o_right_dxi_o_right) + (ddc_o_right_1_dxi_o_right*isp_o_right);
+    const two_finger_ellipse_real ddc_o_right_0_dxi_o_right = -c_o_right_0;
+    const two_finger_ellipse_real dn_o_right_1_dxi_o_right = -(dc_o_right_0*disp_o_right_dxi_o_right) - (ddc_o_right_0_dxi_o_right*isp_o_right);
+    const two_finger_ellipse_real dnin_right_0_dxi_o_right = -(c_theta*dn_o_right_0_dxi_o_right) + (dn_o_right_1_dxi_o_right*s_theta);
+    const two_finger_ellipse_real ddc_f_right_1_dxi_f_right = -c_f_right_1;
+    const two_finger_ellipse_real dsp2_f_right_dxi_f_right = 0.06*c_f_right*s_f_right;
+    const two_finger_ellipse_real dsp_f_right_dxi_f_right = 0.5*dsp2_f_right_dxi_f_right/sp_f_right;
+    const two_finger_ellipse_real disp_f_right_dxi_f_right = -dsp_f_right_dxi_f_right/(sp_f_right*sp_f_right);
+    const two_finger_ellipse_real dn_f_right_0_dxi_f_right = (dc_f_right_1*disp_f_right_dxi_f_right) + (ddc_f_right_1_dxi_f_right*isp_f_right);
+    const two_finger_ellipse_real ddc_f_right_0_dxi_f_right = -c_f_right_0;
+    const two_finger_ellipse_real dn_f_right_1_dxi_f_right = -(dc_f_right_0*disp_f_right_dxi_f_right) - (ddc_f_right_0_dxi_f_right*isp_f_right);
+    const two_finger_ellipse_real dnin_right_1_dxi_o_right = -(c_theta*dn_o_right_1_dxi_o_right) - (dn_o_right_0_dxi_o_right*s_theta);
+    const two_finger_ellipse_real Jc_2_5 = (c_left_2*dn_f_left_0_dxi_f_left) - (dn_f_left_1_dxi_f_left*s_left_2);
+    const two_finger_ellipse_real Jc_3_5 = (c_left_2*dn_f_left_1_dxi_f_left) + (dn_f_left_0_dxi_f_left*s_left_2);
+    const two_finger_ellipse_real Jc_6_6 = (c_right_2*dn_f_right_0_dxi_f_right) - (dn_f_right_1_dxi_f_right*s_right_2);
+    const two_finger_ellipse_real Jc_7_6 = (c_right_2*dn_f_right_1_dxi_f_right) + (dn_f_right_0_dxi_f_right*s_right_2);
+    /* estimate: one damped Gauss-Newton step on the contact constraints (CHS 2.6, 2.10): (J^T W^2 J + lambda D^2 + w_X D_X^2) dz = -gradient */
+    const two_finger_ellipse_real est_wr0 = wts[0]*(-p_left_2_0 + pc_left_0 - rf_left_0);
+    const two_finger_ellipse_real est_wr1 = wts[0]*(-p_left_2_1 + pc_left_1 - rf_left_1);
+    const two_finger_ellipse_real est_wr2 = (c_left_2*n_f_left_0) - (n_f_left_1*s_left_2) - nin_left_0;
+    const two_finger_ellipse_real est_wr3 = (c_left_2*n_f_left_1) + (n_f_left_0*s_left_2) - nin_left_1;
+    const two_finger_ellipse_real est_wr4 = wts[0]*(-p_right_2_0 + pc_right_0 - rf_right_0);
+    const two_finger_ellipse_real est_wr5 = wts[0]*(-p_right_2_1 + pc_right_1 - rf_right_1);
+    const two_finger_ellipse_real est_wr6 = (c_right_2*n_f_right_0) - (n_f_right_1*s_right_2) - nin_right_0;
+    const two_finger_ellipse_real est_wr7 = (c_right_2*n_f_right_1) + (n_f_right_0*s_right_2) - nin_right_1;
+    const two_finger_ellipse_real est_wj0_2 = dro_left_0_dtheta*wts[0];
+    const two_finger_ellipse_real est_wj0_3 = dro_left_0_dxi_o_left*wts[0];
+    const two_finger_ellipse_real est_wj0_5 = -drf_left_0_dxi_f_left*wts[0];
+    const two_finger_ellipse_real est_wj1_2 = ro_left_0*wts[0];
+    const two_finger_ellipse_real est_wj1_3 = dro_left_1_dxi_o_left*wts[0];
+    const two_finger_ellipse_real est_wj1_5 = -drf_left_1_dxi_f_left*wts[0];
+    const two_finger_ellipse_real est_wj4_2 = dro_right_0_dtheta*wts[0];
+    const two_finger_ellipse_real est_wj4_4 = dro_right_0_dxi_o_right*wts[0];
+    const two_finger_ellipse_real est_wj4_6 = -drf_right_0_dxi_f_right*wts[0];
+    const two_finger_ellipse_real est_wj5_2 = ro_right_0*wts[0];
+    const two_finger_ellipse_real est_wj5_4 = dro_right_1_dxi_o_right*wts[0];
+    const two_finger_ellipse_real est_wj5_6 = -drf_right_1_dxi_f_right*wts[0];
+    const two_finger_ellipse_real est_g0 = (dnin_left_0_dxi_o_left*est_wr2) + (dnin_left_1_dxi_o_left*est_wr3) - (est_wj0_3*est_wr0) - (est_wj1_3*est_wr1) - (wts[1]*(state[14] - zp[3]));
+    const two_finger_ellipse_real est_H0_0 = (dnin_left_0_dxi_o_left*dnin_left_0_dxi_o_left) + (dnin_left_1_dxi_o_left*dnin_left_1_dxi_o_left) + (est_wj0_3*est_wj0_3) + (est_wj1_3*est_wj1_3) + wts[1];
+    const two_finger_ellipse_real est_g1 = -(Jc_2_5*est_wr2) - (Jc_3_5*est_wr3) - (est_wj0_5*est_wr0) - (est_wj1_5*est_wr1) - (wts[1]*(state[16] - zp[5]));
+    const two_finger_ellipse_real est_H0_1 = -(Jc_2_5*dnin_left_0_dxi_o_left) - (Jc_3_5*dnin_left_1_dxi_o_left) + (est_wj0_3*est_wj0_5) + (est_wj1_3*est_wj1_5);
+    const two_finger_ellipse_real est_H1_1 = (Jc_2_5*Jc_2_5) + (Jc_3_5*Jc_3_5) + (est_wj0_5*est_wj0_5) + (est_wj1_5*est_wj1_5) + wts[1];
+    const two_finger_ellipse_real est_g2 = (dnin_right_0_dxi_o_right*est_wr6) + (dnin_right_1_dxi_o_right*est_wr7) - (est_wj4_4*est_wr4) - (est_wj5_4*est_wr5) - (wts[1]*(state[15] - zp[4]));
+    const two_finger_ellipse_real est_H2_2 = (dnin_right_0_dxi_o_right*dnin_right_0_dxi_o_right) + (dnin_right_1_dxi_o_right*dnin_right_1_dxi_o_right) + (est_wj4_4*est_wj4_4) + (est_wj5_4*est_wj5_4) + wts[1];
+    const two_finger_ellipse_real est_g3 = -(Jc_6_6*est_wr6) - (Jc_7_6*est_wr7) - (est_wj4_6*est_wr4) - (est_wj5_6*est_wr5) - (wts[1]*(state[17] - zp[6]));
+    const two_finger_ellipse_real est_H2_3 = -(Jc_6_6*dnin_right_0_dxi_o_right) - (Jc_7_6*dnin_right_1_dxi_o_right) + (est_wj4_4*est_wj4_6) + (est_wj5_4*est_wj5_6);
+    const two_finger_ellipse_real est_H3_3 = (Jc_6_6*Jc_6_6) + (Jc_7_6*Jc_7_6) + (est_wj4_6*est_wj4_6) + (est_wj5_6*est_wj5_6) + wts[1];
+    const two_finger_ellipse_real w16 = (wts[0]*wts[0]);
+    const two_finger_ellipse_real w17 = w16*wts[1];
+    const two_finger_ellipse_real w18 = w16*wts[2];
+    const two_finger_ellipse_real est_g4 = -(est_wr0*wts[0]) - (est_wr4*wts[0]) - (w17*(state[0] - zp[0])) - (w18*(-pm[0] + state[0]));
+    const two_finger_ellipse_real est_H0_4 = est_wj0_3*wts[0];
+    const two_finger_ellipse_real est_H1_4 = est_wj0_5*wts[0];
+    const two_finger_ellipse_real est_H2_4 = est_wj4_4*wts[0];
+    const two_finger_ellipse_real est_H3_4 = est_wj4_6*wts[0];
+    const two_finger_ellipse_real est_H4_4 = (2.0*w16) + w17 + w18;
+    const two_finger_ellipse_real est_g5 = -(est_wr1*wts[0]) - (est_wr5*wts[0]) - (w17*(state[1] - zp[1])) - (w18*(-pm[1] + state[1]));
+    const two_finger_ellipse_real est_H0_5 = est_wj1_3*wts[0];
+    const two_finger_ellipse_real est_H1_5 = est_wj1_5*wts[0];
+    const two_finger_ellipse_real est_H2_5 = est_wj5_4*wts[0];
+    const two_finger_ellipse_real est_H3_5 = est_wj5_6*wts[0];
+    const two_finger_ellipse_real est_g6 = (dnin_left_0_dtheta*est_wr2) + (dnin_right_0_dtheta*est_wr6) - (est_wj0_2*est_wr0) - (est_wj1_2*est_wr1) - (est_wj4_2*est_wr4) - (est_wj5_2*est_wr5) + (est_wr3*nin_left_0) + (est_wr7*nin_right_0) - (wts[1]*(state[2] - zp[2])) - (wts[2]*(-pm[2] + state[2]));
+    const two_finger_ellipse_real est_H0_6 = (dnin_left_0_dtheta*dnin_left_0_dxi_o_left) + (dnin_left_1_dxi_o_left*nin_left_0) + (est_wj0_2*est_wj0_3) + (est_wj1_2*est_wj1_3);
+    const two_finger_ellipse_real est_H1_6 = -(Jc_2_5*dnin_left_0_dtheta) - (Jc_3_5*nin_left_0) + (est_wj0_2*est_wj0_5) + (est_wj1_2*est_wj1_5);
+    const two_finger_ellipse_real est_H2_6 = (dnin_right_0_dtheta*dnin_right_0_dxi_o_right) + (dnin_right_1_dxi_o_right*nin_right_0) + (est_wj4_2*est_wj4_4) + (est_wj5_2*est_wj5_4);
+    const two_finger_ellipse_real est_H3_6 = -(Jc_6_6*dnin_right_0_dtheta) - (Jc_7_6*nin_right_0) + (est_wj4_2*est_wj4_6) + (est_wj5_2*est_wj5_6);
+    const two_finger_ellipse_real est_H4_6 = (est_wj0_2*wts[0]) + (est_wj4_2*wts[0]);
+    const two_finger_ellipse_real est_H5_6 = (est_wj1_2*wts[0]) + (est_wj5_2*wts[0]);
+    const two_finger_ellipse_real est_H6_6 = (dnin_left_0_dtheta*dnin_left_0_dtheta) + (dnin_right_0_dtheta*dnin_right_0_dtheta) + (est_wj0_2*est_wj0_2) + (est_wj1_2*est_wj1_2) + (est_wj4_2*est_wj4_2) + (est_wj5_2*est_wj5_2) + (nin_left_0*nin_left_0) + (nin_right_0*nin_right_0) + wts[1] + wts[2];
+    const two_finger_ellipse_real est_L_inv0 = (1.0/(sqrt(est_H0_0)));
+    const two_finger_ellipse_real est_L_1_0 = est_H0_1*est_L_inv0;
+    const two_finger_ellipse_real est_L_4_0 = est_H0_4*est_L_inv0;
+    const two_finger_ellipse_real est_L_5_0 = est_H0_5*est_L_inv0;
+    const two_finger_ellipse_real est_L_6_0 = est_H0_6*est_L_inv0;
+    const two_finger_ellipse_real est_L_piv1 = est_H1_1 - (est_L_1_0*est_L_1_0);
+    const two_finger_ellipse_real est_L_inv1 = (1.0/(sqrt(est_L_piv1)));
+    const two_finger_ellipse_real est_L_4_1 = est_L_inv1*(est_H1_4 - (est_L_1_0*est_L_4_0));
+    const two_finger_ellipse_real est_L_5_1 = est_L_inv1*(est_H1_5 - (est_L_1_0*est_L_5_0));
+    const two_finger_ellipse_real est_L_6_1 = est_L_inv1*(est_H1_6 - (est_L_1_0*est_L_6_0));
+    const two_finger_ellipse_real est_L_inv2 = (1.0/(sqrt(est_H2_2)));
+    const two_finger_ellipse_real est_L_3_2 = est_H2_3*est_L_inv2;
+    const two_finger_ellipse_real est_L_4_2 = est_H2_4*est_L_inv2;
+    const two_finger_ellipse_real est_L_5_2 = est_H2_5*est_L_inv2;
+    const two_finger_ellipse_real est_L_6_2 = est_H2_6*est_L_inv2;
+    const two_finger_ellipse_real est_L_piv3 = est_H3_3 - (est_L_3_2*est_L_3_2);
+    const two_finger_ellipse_real est_L_inv3 = (1.0/(sqrt(est_L_piv3)));
+    const two_finger_ellipse_real est_L_4_3 = est_L_inv3*(est_H3_4 - (est_L_3_2*est_L_4_2));
+    const two_finger_ellipse_real est_L_5_3 = est_L_inv3*(est_H3_5 - (est_L_3_2*est_L_5_2));
+    const two_finger_ellipse_real est_L_6_3 = est_L_inv3*(est_H3_6 - (est_L_3_2*est_L_6_2));
+    const two_finger_ellipse_real w19 = -est_H4_4;
+    const two_finger_ellipse_real est_L_piv4 = -(est_L_4_0*est_L_4_0) - (est_L_4_1*est_L_4_1) - (est_L_4_2*est_L_4_2) - (est_L_4_3*est_L_4_3) - w19;
+    const two_finger_ellipse_real est_L_inv4 = (1.0/(sqrt(est_L_piv4)));
+    const two_finger_ellipse_real est_L_5_4 = est_L_inv4*(-(est_L_4_0*est_L_5_0) - (est_L_4_1*est_L_5_1) - (est_L_4_2*est_L_5_2) - (est_L_4_3*est_L_5_3));
+    const two_finger_ellipse_real est_L_6_4 = est_L_inv4*(est_H4_6 - (est_L_4_0*est_L_6_0) - (est_L_4_1*est_L_6_1) - (est_L_4_2*est_L_6_2) - (est_L_4_3*est_L_6_3));
+    const two_finger_ellipse_real est_L_piv5 = -(est_L_5_0*est_L_5_0) - (est_L_5_1*est_L_5_1) - (est_L_5_2*est_L_5_2) - (est_L_5_3*est_L_5_3) - (est_L_5_4*est_L_5_4) - w19;
+    const two_finger_ellipse_real est_L_inv5 = (1.0/(sqrt(est_L_piv5)));
+    const two_finger_ellipse_real est_L_6_5 = est_L_inv5*(est_H5_6 - (est_L_5_0*est_L_6_0) - (est_L_5_1*est_L_6_1) - (est_L_5_2*est_L_6_2) - (est_L_5_3*est_L_6_3) - (est_L_5_4*est_L_6_4));
+    const two_finger_ellipse_real est_L_piv6 = est_H6_6 - (est_L_6_0*est_L_6_0) - (est_L_6_1*est_L_6_1) - (est_L_6_2*est_L_6_2) - (est_L_6_3*est_L_6_3) - (est_L_6_4*est_L_6_4) - (est_L_6_5*est_L_6_5);
+    const two_finger_ellipse_real est_L_inv6 = (1.0/(sqrt(est_L_piv6)));
+    const two_finger_ellipse_real est_L_w0 = est_L_inv0*est_g0;
+    const two_finger_ellipse_real est_L_w1 = est_L_inv1*(-(est_L_1_0*est_L_w0) + est_g1);
+    const two_finger_ellipse_real est_L_w2 = est_L_inv2*est_g2;
+    const two_finger_ellipse_real est_L_w3 = est_L_inv3*(-(est_L_3_2*est_L_w2) + est_g3);
+    const two_finger_ellipse_real est_L_w4 = est_L_inv4*(-(est_L_4_0*est_L_w0) - (est_L_4_1*est_L_w1) - (est_L_4_2*est_L_w2) - (est_L_4_3*est_L_w3) + est_g4);
+    const two_finger_ellipse_real est_L_w5 = est_L_inv5*(-(est_L_5_0*est_L_w0) - (est_L_5_1*est_L_w1) - (est_L_5_2*est_L_w2) - (est_L_5_3*est_L_w3) - (est_L_5_4*est_L_w4) + est_g5);
+    const two_finger_ellipse_real est_L_w6 = est_L_inv6*(-(est_L_6_0*est_L_w0) - (est_L_6_1*est_L_w1) - (est_L_6_2*est_L_w2) - (est_L_6_3*est_L_w3) - (est_L_6_4*est_L_w4) - (est_L_6_5*est_L_w5) + est_g6);
+    const two_finger_ellipse_real est_L_x6 = est_L_inv6*est_L_w6;
+    const two_finger_ellipse_real est_L_x5 = est_L_inv5*(-(est_L_6_5*est_L_x6) + est_L_w5);
+    const two_finger_ellipse_real est_L_x4 = est_L_inv4*(-(est_L_5_4*est_L_x5) - (est_L_6_4*est_L_x6) + est_L_w4);
+    const two_finger_ellipse_real est_L_x3 = est_L_inv3*(-(est_L_4_3*est_L_x4) - (est_L_5_3*est_L_x5) - (est_L_6_3*est_L_x6) + est_L_w3);
+    const two_finger_ellipse_real est_L_x2 = est_L_inv2*(-(est_L_3_2*est_L_x3) - (est_L_4_2*est_L_x4) - (est_L_5_2*est_L_x5) - (est_L_6_2*est_L_x6) + est_L_w2);
+    const two_finger_ellipse_real est_L_x1 = est_L_inv1*(-(est_L_4_1*est_L_x4) - (est_L_5_1*est_L_x5) - (est_L_6_1*est_L_x6) + est_L_w1);
+    const two_finger_ellipse_real est_L_x0 = est_L_inv0*(-(est_L_1_0*est_L_x1) - (est_L_4_0*est_L_x4) - (est_L_5_0*est_L_x5) - (est_L_6_0*est_L_x6) + est_L_w0);
+    const two_finger_ellipse_real est_z0 = est_L_x4 + state[0];
+    const two_finger_ellipse_real est_z1 = est_L_x5 + state[1];
+    const two_finger_ellipse_real est_z2 = est_L_x6 + state[2];
+    const two_finger_ellipse_real est_z3 = est_L_x0 + state[14];
+    const two_finger_ellipse_real est_z4 = est_L_x2 + state[15];
+    const two_finger_ellipse_real est_z5 = est_L_x1 + state[16];
+    const two_finger_ellipse_real est_z6 = est_L_x3 + state[17];
+    out[0] = est_z0;
+    out[1] = est_z1;
+    out[2] = est_z2;
+    out[3] = est_z3;
+    out[4] = est_z4;
+    out[5] = est_z5;
+    out[6] = est_z6;
+    out[7] = two_finger_ellipse_fmax(two_finger_ellipse_fmax(fabs(est_L_x0), two_finger_ellipse_fmax(fabs(est_L_x1), fabs(est_L_x2))), two_finger_ellipse_fmax(two_finger_ellipse_fmax(fabs(est_L_x3), fabs(est_L_x6)), two_finger_ellipse_fmax(fabs(est_L_x4*wts[0]), fabs(est_L_x5*wts[0]))));
+    out[8] = two_finger_ellipse_fmax(two_finger_ellipse_fmax(two_finger_ellipse_fmax(fabs(est_wr0), fabs(est_wr1)), two_finger_ellipse_fmax(fabs(est_wr2), fabs(est_wr3))), two_finger_ellipse_fmax(two_finger_ellipse_fmax(fabs(est_wr4), fabs(est_wr5)), two_finger_ellipse_fmax(fabs(est_wr6), fabs(est_wr7))));
+}
+
+
 /* Solve A x = b in place (b), A n x n symmetric positive definite (row-major, overwritten by
  * its Cholesky factor); 0 on success, 1 when a pivot is not positive. */
 static int two_finger_ellipse_cholesky_solve(two_finger_ellipse_real *A, two_finger_ellipse_real *b, int n)
@@ -2101,12 +2385,10 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
     two_finger_ellipse_real x[TWO_FINGER_ELLIPSE_NSTATE];
     two_finger_ellipse_real z[TWO_FINGER_ELLIPSE_EST_NZ];
     two_finger_ellipse_real zp[TWO_FINGER_ELLIPSE_EST_NZ];
-    two_finger_ellipse_real scale[TWO_FINGER_ELLIPSE_EST_NZ];
-    two_finger_ellipse_real r[TWO_FINGER_ELLIPSE_EST_NR];
-    two_finger_ellipse_real J[TWO_FINGER_ELLIPSE_EST_NR * TWO_FINGER_ELLIPSE_EST_NZ];
-    two_finger_ellipse_real w[TWO_FINGER_ELLIPSE_EST_NR];
-    two_finger_ellipse_real A[TWO_FINGER_ELLIPSE_EST_NZ * TWO_FINGER_ELLIPSE_EST_NZ];
-    two_finger_ellipse_real b[TWO_FINGER_ELLIPSE_EST_NZ];
+    two_finger_ellipse_real pm[3];
+    two_finger_ellipse_real wts[3];
+    two_finger_ellipse_real out[TWO_FINGER_ELLIPSE_EST_NZ + 2];
+    two_finger_ellipse_real rmax = 0.0;
     two_finger_ellipse_real rates[2 * TWO_FINGER_ELLIPSE_NC];
     two_finger_ellipse_real G[3 * 2 * TWO_FINGER_ELLIPSE_NC];
     two_finger_ellipse_real Jb[2 * TWO_FINGER_ELLIPSE_NC * TWO_FINGER_ELLIPSE_NQ];
@@ -2148,69 +2430,40 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
     }
     for (i = 0; i < 3; ++i) {
         zp[i] = pose_prev[i] + (dt * prev[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i]);
-        scale[i] = 1.0;
-        if (i < 2) {
-            scale[i] = 1.0 / TWO_FINGER_ELLIPSE_EST_LENGTH;
-        }
     }
     for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_NC); ++i) {
         zp[3 + i] = prev[TWO_FINGER_ELLIPSE_STATE_XI_OFFSET + i] + ((ok_rates != 0) ? (dt * rates[i]) : 0.0);
-        scale[3 + i] = 1.0;
-    }
-    for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NR; ++i) {
-        w[i] = 1.0; /* points (divided by the length), then normals */
-        if ((i % 4) < 2) {
-            w[i] = 1.0 / TWO_FINGER_ELLIPSE_EST_LENGTH;
-        }
     }
     for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
         z[i] = zp[i];
+    }
+    /* the step's weights: 1/L (points and positions in hand lengths), the prediction's, the pose's */
+    wts[0] = 1.0 / TWO_FINGER_ELLIPSE_EST_LENGTH;
+    wts[1] = TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING;
+    wts[2] = 0.0;
+    for (i = 0; i < 3; ++i) {
+        pm[i] = zp[i];
+    }
+    if (pose != NULL) {
+        wts[2] = TWO_FINGER_ELLIPSE_ESTIMATE_POSE_WEIGHT;
+        for (i = 0; i < 3; ++i) {
+            pm[i] = pose[i];
+        }
     }
     for (pass = 0; pass < 2; ++pass) {
         /* damped Gauss-Newton on the contact constraints (CHS 2.6, 2.10) */
         converged = 0;
         for (it = 0; it < TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS; ++it) {
-            two_finger_ellipse_real step = 0.0;
             two_finger_ellipse_est_state(z, q, qdot, x);
-            st = two_finger_ellipse_constraint_residual(x, params, r);
-            if (st != TWO_FINGER_ELLIPSE_OK) {
-                return st;
-            }
-            st = two_finger_ellipse_constraint_jacobian(x, params, J);
-            if (st != TWO_FINGER_ELLIPSE_OK) {
-                return st;
+            two_finger_ellipse_estimate_step(x, zp, pm, wts, params, out);
+            if (!(out[TWO_FINGER_ELLIPSE_EST_NZ] < 1e+30)) {
+                return TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED; /* a non-finite step: nothing written */
             }
             for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
-                two_finger_ellipse_real g = TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING * scale[i] * scale[i] * (z[i] - zp[i]);
-                if ((pose != NULL) && (i < 3)) {
-                    g += TWO_FINGER_ELLIPSE_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i] * (z[i] - pose[i]);
-                }
-                for (k = 0; k < TWO_FINGER_ELLIPSE_EST_NR; ++k) {
-                    g += ((w[k] * w[k]) * J[(k * TWO_FINGER_ELLIPSE_EST_NZ) + i]) * r[k];
-                }
-                b[i] = -g;
-                for (j = 0; j <= i; ++j) {
-                    two_finger_ellipse_real a = (i == j) ? (TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING * scale[i] * scale[i]) : 0.0;
-                    if ((pose != NULL) && (i == j) && (i < 3)) {
-                        a += TWO_FINGER_ELLIPSE_ESTIMATE_POSE_WEIGHT * scale[i] * scale[i];
-                    }
-                    for (k = 0; k < TWO_FINGER_ELLIPSE_EST_NR; ++k) {
-                        a += ((w[k] * w[k]) * J[(k * TWO_FINGER_ELLIPSE_EST_NZ) + i]) * J[(k * TWO_FINGER_ELLIPSE_EST_NZ) + j];
-                    }
-                    A[(i * TWO_FINGER_ELLIPSE_EST_NZ) + j] = a;
-                    A[(j * TWO_FINGER_ELLIPSE_EST_NZ) + i] = a;
-                }
+                z[i] = out[i];
             }
-            if (two_finger_ellipse_cholesky_solve(A, b, TWO_FINGER_ELLIPSE_EST_NZ) != 0) {
-                return TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED;
-            }
-            for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
-                z[i] += b[i];
-                if (fabs(b[i] * scale[i]) > step) {
-                    step = fabs(b[i] * scale[i]);
-                }
-            }
-            if (step < TWO_FINGER_ELLIPSE_ESTIMATE_TOL) {
+            rmax = out[TWO_FINGER_ELLIPSE_EST_NZ + 1]; /* the residual at the step's start */
+            if (out[TWO_FINGER_ELLIPSE_EST_NZ] < TWO_FINGER_ELLIPSE_ESTIMATE_TOL) {
                 converged = 1;
                 break;
             }
@@ -2266,15 +2519,10 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
             }
         }
     }
-    /* the constraints must be met: fingers that are not on the object have no estimate */
-    st = two_finger_ellipse_constraint_residual(x, params, r);
-    if (st != TWO_FINGER_ELLIPSE_OK) {
-        return st;
-    }
-    for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NR; ++i) {
-        if (!(fabs(w[i] * r[i]) <= TWO_FINGER_ELLIPSE_ESTIMATE_RESIDUAL)) {
-            converged = 0;
-        }
+    /* the constraints must be met: fingers that are not on the object have no estimate (the
+     * residual at the last step's start, within ESTIMATE_TOL of the estimate when converged) */
+    if (!(rmax <= TWO_FINGER_ELLIPSE_ESTIMATE_RESIDUAL)) {
+        converged = 0;
     }
     for (i = 0; i < TWO_FINGER_ELLIPSE_NSTATE; ++i) {
         state[i] = x[i];

@@ -496,15 +496,16 @@ int two_finger_ellipse_constraint_jacobian_diag(const two_finger_ellipse_real *s
  * TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED (state written: the last
  * iterate), or the status of a function it calls (nothing written).  No allocation.
  *
- * Operations after common-subexpression elimination: 18438.
- * (At most: 2 passes of TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS steps, each the residual, its Jacobian and a
- * 7 x 7 Cholesky solve.)
+ * Operations after common-subexpression elimination: 9418.
+ * (At most: 2 passes of TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS steps, each one call of the kernel
+ * two_finger_ellipse_estimate_step -- the residual, its Jacobian, the weighted normal equations and their
+ * unrolled 7 x 7 Cholesky solve as one program of 734 operations.)
  */
 #ifndef TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS
 #define TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS 6
 #endif
 #ifndef TWO_FINGER_ELLIPSE_ESTIMATE_TOL
-#define TWO_FINGER_ELLIPSE_ESTIMATE_TOL 1e-10
+#define TWO_FINGER_ELLIPSE_ESTIMATE_TOL 1e-05
 #endif
 #ifndef TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING
 #define TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING 1.0

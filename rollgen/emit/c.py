@@ -232,23 +232,7 @@ def describe_solver(name: str, shape: conic.Shape, config: CConfig) -> dict:
     NAME = name.upper()
     names = {sym: f"{NAME}_IPM_{key}" for key, sym in conic.SETTINGS.items()}
     pr = Printer(config, names, prefix=name)
-    kernels = []
-    for kname, k in conic.kernels(shape).items():
-        for arg, syms, _ in k.fn.inputs:  # the arguments' elements are read in place
-            if isinstance(syms, list):
-                names.update({sym: f"{arg}[{j}]" for j, sym in enumerate(syms)})
-        prog = build_graph_program(k.graph, k.fn)
-        body, last = [], None
-        for st in prog.body:
-            note = k.graph.notes.get(st.sym) if st.named else None
-            if note and note != last:
-                body.append({"kind": "comment", "text": note})
-                last = note
-            body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": pr.doprint(st.expr),
-                         "truth": _is_truth(st.expr)})
-        outputs = [{"name": arg, "exprs": [pr.doprint(e) for e in exprs]} for arg, exprs in prog.outputs]
-        kernels.append({"name": kname, "doc": k.fn.doc, "body": body, "outputs": outputs, "ops": prog.ops,
-                        "args": [arg for arg, _, _ in k.fn.inputs]})
+    kernels = [describe_kernel(kname, k.graph, k.fn, pr, names) for kname, k in conic.kernels(shape).items()]
     return {
         "symbol": f"{name}_socp", "nc": shape.nc, "dt": shape.dt, "k": shape.k, "np": shape.data_size,
         "n1": shape.state_size(1), "n2": shape.state_size(2), "iterations": conic.PHASE_ITERATIONS,
@@ -260,6 +244,73 @@ def describe_solver(name: str, shape: conic.Shape, config: CConfig) -> dict:
     }
 
 
+class SharedTrig:
+    """Every sin/cos pair of a program from one NAME_sincos call, emitted into ``body`` where
+    the angle is first used; where the model names the pair (s_theta, c_theta = sin, cos of
+    theta) the call writes those variables directly."""
+
+    def __init__(self, prog: Program, pr: Printer, body: list):
+        self.pr, self.body = pr, body
+        self.named: dict = {}
+        for st in prog.body:
+            if isinstance(st, Assign) and isinstance(st.expr, (sympy.sin, sympy.cos)):
+                self.named.setdefault(st.expr.args[0], {})["s" if isinstance(st.expr, sympy.sin) else "c"] = st.sym
+        self.trig: dict = {}  # angle -> {"s": symbol, "c": symbol} holding its sine and cosine
+
+    def replace(self, expr):
+        """expr with sin(a), cos(a) replaced by the results of a NAME_sincos call."""
+        found = sorted(expr.atoms(sympy.sin, sympy.cos), key=sympy.default_sort_key)
+        if not found:
+            return expr
+        subs = {}
+        for f in found:
+            arg = f.args[0]
+            if arg not in self.trig:
+                k = len(self.trig)
+                names = self.named.get(arg, {})
+                out = {p: names.get(p, sympy.Symbol(f"sc{k}_{p}", real=True)) for p in ("s", "c")}
+                self.trig[arg] = out
+                self.body.append({"kind": "sincos", "arg": self.pr.doprint(arg), "s": self.pr.doprint(out["s"]),
+                                  "c": self.pr.doprint(out["c"])})
+            subs[f] = self.trig[arg]["s" if isinstance(f, sympy.sin) else "c"]
+        return expr.xreplace(subs)
+
+    def defines(self, st) -> bool:
+        """A named sin or cos stage: defined (with its partner) by one call; nothing else to print."""
+        if isinstance(st.expr, (sympy.sin, sympy.cos)) and st.sym in self.named[st.expr.args[0]].values():
+            self.replace(st.expr)
+            return True
+        return False
+
+
+def describe_kernel(kname: str, graph, fn, pr: Printer, names: dict, program: Program | None = None) -> dict:
+    """A static kernel of the source: a straight-line program over ``graph`` whose array inputs
+    are read in place (their symbols print as arg[j]) and whose outputs go to out[]; no guards
+    (a kernel's callers check what it returns)."""
+    for arg, syms, _ in fn.inputs:
+        if isinstance(syms, list):
+            names.update({sym: f"{arg}[{j}]" for j, sym in enumerate(syms)})
+    prog = program or build_graph_program(graph, fn)
+    body, last = [], None
+    sc = SharedTrig(prog, pr, body)
+    for st in prog.body:
+        if isinstance(st, Check):
+            raise ValueError(f"kernel {kname}: a guarded intermediate ({st.guard.what}) is not supported in a kernel")
+        note = graph.notes.get(st.sym) if st.named else None
+        if note and note != last:
+            body.append({"kind": "comment", "text": note})
+            last = note
+        if sc.defines(st):
+            continue
+        body.append({"kind": "assign", "name": pr.doprint(st.sym), "expr": pr.doprint(sc.replace(st.expr)),
+                     "truth": _is_truth(st.expr)})
+    outputs = [{"name": arg, "exprs": [pr.doprint(sc.replace(sympy.sympify(e))) for e in exprs]}
+               for arg, exprs in prog.outputs]
+    unused = [arg for arg, syms, _ in fn.inputs if isinstance(syms, list) and not set(syms) & set(prog.used_inputs)]
+    return {"name": kname, "doc": fn.doc, "body": body, "outputs": outputs, "ops": prog.ops,
+            "args": [arg for arg, _, _ in fn.inputs], "unused": unused}
+
+
 def describe_estimator(model: HandModel, programs: dict[str, Program], config: CConfig) -> dict | None:
     """The template's view of NAME_estimate (planar hands; None for spatial ones): sizes, the
     length scale that weights points against normals, the settings macros, the worst-case cost."""
@@ -267,12 +318,18 @@ def describe_estimator(model: HandModel, programs: dict[str, Program], config: C
         return None
     NAME = model.name.upper()
     nc = model.layout.nc
-    return {"symbol": f"{model.name}_estimate", "nz": 3 + 2 * nc, "nr": 4 * nc,
+    names: dict = {}
+    pr = Printer(config, names, prefix=model.name)
+    step = describe_kernel("step", model.graph, model.kernels["estimate_step"], pr, names, estimate.step_program(model))
+    return {"symbol": f"{model.name}_estimate", "nz": 3 + 2 * nc, "nr": 4 * nc, "step": step,
+            "step_symbol": f"{model.name}_estimate_step",
+            "helpers": sorted(pr.helpers),
             "corrector": True,  # predict twice: the constraints may leave a freedom (two fingers) or nearly
             "length": config.literal(object_size(model.spec)),
             "settings": [{"name": f"{NAME}_ESTIMATE_{k}", "value": str(v[config.real]) if k == "ITERATIONS"
                           else config.literal(v[config.real])} for k, v in estimate.SETTINGS.items()],
-            "ops": estimate.worst_ops({n: p.ops for n, p in programs.items()}, nc, model.layout.nq, config.real),
+            "ops": estimate.worst_ops({n: p.ops for n, p in programs.items()}, step["ops"], nc, model.layout.nq,
+                                     config.real),
             "passes": estimate.PASSES}
 
 
@@ -296,31 +353,8 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
     NAME = name.upper()
     policy = fn.name == "control"  # the optional limits (status 8, 9) are the controller's
     body, last_note, solves = [], None, {}
-    # every sin/cos pair comes from one NAME_sincos call; where the model names the pair (s_theta,
-    # c_theta = sin, cos of theta) the call writes those variables directly
-    named_trig: dict = {}
-    for st in prog.body:
-        if isinstance(st, Assign) and isinstance(st.expr, (sympy.sin, sympy.cos)):
-            named_trig.setdefault(st.expr.args[0], {})["s" if isinstance(st.expr, sympy.sin) else "c"] = st.sym
-    trig: dict = {}  # angle -> {"s": symbol, "c": symbol} holding its sine and cosine
-
-    def with_sincos(expr):
-        """Replace sin(a), cos(a) by the results of a NAME_sincos call, emitted on first use."""
-        found = sorted(expr.atoms(sympy.sin, sympy.cos), key=sympy.default_sort_key)
-        if not found:
-            return expr
-        subs = {}
-        for f in found:
-            arg = f.args[0]
-            if arg not in trig:
-                k = len(trig)
-                names = named_trig.get(arg, {})
-                out = {p: names.get(p, sympy.Symbol(f"sc{k}_{p}", real=True)) for p in ("s", "c")}
-                trig[arg] = out
-                body.append({"kind": "sincos", "arg": pr.doprint(arg), "s": pr.doprint(out["s"]),
-                             "c": pr.doprint(out["c"])})
-            subs[f] = trig[arg]["s" if isinstance(f, sympy.sin) else "c"]
-        return expr.xreplace(subs)
+    sc = SharedTrig(prog, pr, body)
+    with_sincos = sc.replace
 
     for st in prog.body:
         if isinstance(st, Assign):
@@ -328,8 +362,7 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
             if note and note != last_note:
                 body.append({"kind": "comment", "text": note})
                 last_note = note
-            if isinstance(st.expr, (sympy.sin, sympy.cos)) and st.sym in named_trig[st.expr.args[0]].values():
-                with_sincos(st.expr)  # defines this stage (and its partner) with one call
+            if sc.defines(st):
                 continue
             if isinstance(st.expr, conic.ConicSolve):
                 # one solver call per distinct problem; its components are read from the result
@@ -404,6 +437,7 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
     shapes = {b["shape"] for f in functions for b in f["body"] if b["kind"] == "socp"}
     assert len(shapes) <= 1, shapes  # one internal-force problem per hand
     socp = describe_solver(spec.name, conic.Shape(*shapes.pop()), config) if shapes else None
+    est = describe_estimator(model, programs, config)
     ctx = {
         "name": spec.name,
         "NAME": spec.name.upper(),
@@ -434,8 +468,8 @@ def render_c(model: HandModel, programs: dict[str, Program], real_type: str = "d
         "fn": (lambda n: n + ("f" if config.real == "float" else "")),
         "sincos": _sincos_context(config),
         "socp": socp,
-        "estimate": describe_estimator(model, programs, config),
-        "helpers": sorted({h for d in [*functions, socp or {}] for h in d.get("helpers", [])}),
+        "estimate": est,
+        "helpers": sorted({h for d in [*functions, socp or {}, est or {}] for h in d.get("helpers", [])}),
         "internal_force": model.internal_force,
         "build_id": build_id(spec.sha256, config.real, model.internal_force),
     }

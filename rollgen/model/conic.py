@@ -54,9 +54,13 @@ from .graph import Graph
 # source defines them as overridable macros; CasADi and Python use the double values.
 BALL_RADIUS = 1000.0  # phase I: |y| <= R, the least violation is sought among |f_N| <= R F_s
 FREEZE = 0.1  # phase I stops once t < -FREEZE: a strictly feasible point with margin 0.1 F_s
+RAY_MARGIN = 0.25  # the closed-form start (``ray_point``): every normal force this far inside its cone
+RESTART_BACK = 0.2  # phase II starts this fraction of the way from the cones' boundary to phase I's point (on the ray from 0)
+RAY_CONE = 0.01  # ... used when each contact force along the squeeze direction has (mu' f_n)^2 - |f_t|^2 > this (mu' f_n)^2
 STEP_FRACTION = 0.99  # fraction of the step to the cone boundary
 NEAR = 100.0  # a step that rounding would take outside ends a phase as converged once mu < NEAR TOL_MU scale
-MU0_FRACTION = 0.1  # first duals: centred, at mu0 = max(least squares, 1, 0.1 max s)
+MU0_FRACTION = 0.1  # first duals: centred, at mu0 = max(least squares, floor, 0.1 max s)
+MU0_FLOOR = 0.1  # ... floor 1 in phase I, this in phase II
 PHASE_ITERATIONS = {1: 20, 2: 25}  # at most this many iterations per phase
 TOLERANCES = {  # converged: mu < TOL_MU * scale and |r_x| < TOL_R * max(1, |z|), or mu < FLOOR * scale;
     # infeasible: phase II's shift sigma = t* + SHIFT_MARGIN (1 + t*) (wide enough for the precision)
@@ -125,8 +129,8 @@ class Shape:
     def variables(self, phase: int) -> int:
         return self.k + (1 if phase == 1 else 0)
 
-    def state_size(self, phase: int) -> int:  # phase I: (y, t, z); phase II: (y, z, sigma)
-        return self.variables(phase) + self.rows(phase) + (1 if phase == 2 else 0)
+    def state_size(self, phase: int) -> int:  # phase I: (y, t, z, done); phase II: (y, z, sigma, done)
+        return self.variables(phase) + self.rows(phase) + (2 if phase == 2 else 1)
 
 
 def conic_problem(shape: Shape, p: list, phase: int, sigma=None):
@@ -159,6 +163,44 @@ def conic_problem(shape: Shape, p: list, phase: int, sigma=None):
     return G, h, P, q
 
 
+def slacks(g: Graph, shape: Shape, p: list, phase: int, x: list, tag: str, sigma=None, h=True) -> list:
+    """s = h - G x of ``conic_problem`` (-G x without h), contact by contact: the normal force
+    f_n = alpha + beta.y (+ t or sigma) once, then f_n - f_min and (mu' f_n, at + Bt y)."""
+    k, zero = shape.k, sympy.Integer(0)
+    y = x[:k]
+    shift = (x[k] if phase == 1 else sigma) if h else (x[k] if phase == 1 else zero)
+    lin, soc = [], []
+    for i in range(shape.nc):
+        c = shape.contact(p, i)
+        fn = g.let(f"{tag}fn{i}", (c["alpha"] if h else zero) + shift + _dot(c["beta"], y))
+        lin.append(g.let(f"{tag}{i}", fn - shape.f_min(p)) if h else fn)
+        soc.append(g.let(f"{tag}{shape.nc + i * (1 + shape.dt)}", c["mu"] * fn))
+        soc += [g.let(f"{tag}{shape.nc + i * (1 + shape.dt) + 1 + r}", (c["at"][r] if h else zero) + _dot(c["Bt"][r], y))
+                for r in range(shape.dt)]
+    ball = [sympy.Float(BALL_RADIUS) if h else zero] + list(y) if phase == 1 else []
+    return lin + soc + ball
+
+
+def g_transpose(g: Graph, shape: Shape, p: list, phase: int, z: list, tag: str) -> list:
+    """G^T z of ``conic_problem``, contact by contact: the normal rows' weight z_lin + mu' z_soc,0
+    once per contact."""
+    k, nc, dt = shape.k, shape.nc, shape.dt
+    out = [sympy.Integer(0)] * shape.variables(phase)
+    for i in range(nc):
+        c = shape.contact(p, i)
+        o = nc + i * (1 + dt)
+        wn = g.let(f"{tag}wn{i}", z[i] + c["mu"] * z[o])
+        for j in range(k):
+            out[j] += -c["beta"][j] * wn - sympy.Add(*[c["Bt"][r][j] * z[o + 1 + r] for r in range(dt)])
+        if phase == 1:
+            out[k] += -wn
+    if phase == 1:
+        o = nc * (2 + dt)
+        for j in range(k):
+            out[j] += -z[o + 1 + j]
+    return out
+
+
 def _max(*args):
     """max of the arguments, unevaluated (SymPy's Max compares every pair symbolically)."""
     return sympy.Max(*args, evaluate=False) if len(args) > 1 else sympy.sympify(args[0])
@@ -178,43 +220,44 @@ def _J(v):
 
 
 class Scaling:
-    """The Nesterov-Todd scaling W of one cone at (s, z): W z = W^-1 s = lambda."""
+    """The Nesterov-Todd scaling W of one cone at (s, z): W z = W^-1 s = lambda.  For Q^p,
+    W = eta W-bar with W-bar = [[w_0, w_1'], [w_1, I + w_1 w_1' / (1 + w_0)]] at the scaling point
+    w (w' J w = 1); lambda in closed form (CVXOPT's compute_scaling); ``det`` = lambda' J lambda."""
 
     def __init__(self, g: Graph, s: list, z: list, name: str):
         T = SETTINGS
         self.size = len(s)
-        if self.size == 1:  # (clamped: a slack lost to rounding must not give NaN)
-            sc, zc = _max(s[0], T["TINY"]), _max(z[0], T["TINY"])
-            self.w = g.let(f"{name}_w", sympy.sqrt(sc / zc))
-            self.lam = [g.let(f"{name}_lam", sympy.sqrt(sc * zc))]
+        if self.size == 1:  # s, z > 0: every iterate is checked strictly inside
+            self.lam = [g.let(f"{name}_lam", sympy.sqrt(s[0] * z[0]))]
+            self.iw = g.let(f"{name}_iw", self.lam[0] / s[0])  # W^-1 = sqrt(z / s)
             return
         ds = g.let(f"{name}_ds", _max(s[0] ** 2 - _dot(s[1:], s[1:]), T["DET_FLOOR"] * s[0] ** 2))
         dz = g.let(f"{name}_dz", _max(z[0] ** 2 - _dot(z[1:], z[1:]), T["DET_FLOOR"] * z[0] ** 2))
         ns, nz = g.let(f"{name}_ns", sympy.sqrt(ds)), g.let(f"{name}_nz", sympy.sqrt(dz))
-        sb = [g.let(f"{name}_sb{j}", x / ns) for j, x in enumerate(s)]
-        zb = [g.let(f"{name}_zb{j}", x / nz) for j, x in enumerate(z)]
-        gam = g.let(f"{name}_gam", sympy.sqrt(_max((1 + _dot(sb, zb)) / 2, T["TINY"])))
-        wb = [g.let(f"{name}_wb{j}", (a + b) / (2 * gam)) for j, (a, b) in enumerate(zip(sb, _J(zb)))]
-        vs = g.let(f"{name}_vs", 1 / sympy.sqrt(_max(2 * (wb[0] + 1), T["TINY"])))
-        self.v = [g.let(f"{name}_v0", (wb[0] + 1) * vs)] + [g.let(f"{name}_v{j + 1}", x * vs) for j, x in enumerate(wb[1:])]
-        self.eta = g.let(f"{name}_eta", sympy.sqrt(ns / nz))
-        self.ieta = g.let(f"{name}_ieta", 1 / self.eta)
-        self.lam = [g.let(f"{name}_lam{j}", e) for j, e in enumerate(self.apply(z))]
-
-    def apply(self, u: list) -> list:
-        """W u = eta (2 v (v^T u) - J u)."""
-        if self.size == 1:
-            return [self.w * u[0]]
-        vu = _dot(self.v, u)
-        return [self.eta * (2 * vj * vu - ju) for vj, ju in zip(self.v, _J(u))]
+        ins, inz = g.let(f"{name}_ins", 1 / ns), g.let(f"{name}_inz", 1 / nz)
+        sb = [g.let(f"{name}_sb{j}", x * ins) for j, x in enumerate(s)]
+        zb = [g.let(f"{name}_zb{j}", x * inz) for j, x in enumerate(z)]
+        sz = g.let(f"{name}_sz", _dot(sb, zb))
+        gam = g.let(f"{name}_gam", sympy.sqrt(_max((1 + sz) / 2, T["TINY"])))
+        ig = g.let(f"{name}_ig", 1 / (2 * gam))
+        self.w = [g.let(f"{name}_w{j}", (a + b) * ig) for j, (a, b) in enumerate(zip(sb, _J(zb)))]
+        self.c = g.let(f"{name}_c", 1 / (1 + self.w[0]))
+        self.ieta = g.let(f"{name}_ieta", sympy.sqrt(nz * ins))
+        self.det = g.let(f"{name}_det", ns * nz)
+        root = g.let(f"{name}_root", sympy.sqrt(self.det))
+        lt = g.let(f"{name}_lt", root / (sb[0] + zb[0] + 2 * gam))
+        self.lam = [g.let(f"{name}_lam0", root * gam)] + [
+            g.let(f"{name}_lam{j + 1}", lt * ((gam + zb[0]) * a + (gam + sb[0]) * b)) for j, (a, b) in
+            enumerate(zip(sb[1:], zb[1:]))]
 
     def apply_inverse(self, u: list) -> list:
-        """W^-1 u = (2 J v (v^T J u) - J u) / eta."""
+        """W^-1 u = (J W-bar J u) / eta = (w_0 u_0 - w_1.u_1, u_1 + (c w_1.u_1 - u_0) w_1) / eta."""
         if self.size == 1:
-            return [u[0] / self.w]
-        Jv, Ju = _J(self.v), _J(u)
-        vJu = _dot(Jv, u)
-        return [self.ieta * (2 * a * vJu - b) for a, b in zip(Jv, Ju)]
+            return [u[0] * self.iw]
+        w = self.w
+        wu = _dot(w[1:], u[1:])
+        f = self.c * wu - u[0]
+        return [self.ieta * (w[0] * u[0] - wu)] + [self.ieta * (b + f * a) for a, b in zip(w[1:], u[1:])]
 
 
 def _jordan_product(u: list, v: list) -> list:
@@ -223,26 +266,27 @@ def _jordan_product(u: list, v: list) -> list:
     return [_dot(u, v)] + [u[0] * b + v[0] * a for a, b in zip(u[1:], v[1:])]
 
 
-def _jordan_divide(g: Graph, lam: list, r: list, name: str) -> list:
-    """x with lam o x = r (the arrow matrix of lam inverted)."""
+def _jordan_divide(g: Graph, lam: list, r: list, name: str, det=None) -> list:
+    """x with lam o x = r (the arrow matrix of lam inverted; det = lam' J lam when known)."""
     if len(lam) == 1:
         return [r[0] / lam[0]]
-    det = _max(lam[0] ** 2 - _dot(lam[1:], lam[1:]), SETTINGS["TINY"])
+    det = _max(lam[0] ** 2 - _dot(lam[1:], lam[1:]) if det is None else det, SETTINGS["TINY"])
     x0 = g.let(f"{name}_x0", (lam[0] * r[0] - _dot(lam[1:], r[1:])) / det)
     return [x0] + [(b - x0 * a) / lam[0] for a, b in zip(lam[1:], r[1:])]
 
 
-def _step_ratio(lam: list, d: list):
-    """1 / (largest step alpha with lam + alpha d in the cone), 0 when unbounded: for Q^p the
-    smaller Jordan eigenvalue of lam^-1/2 d lam^-1/2 is (B - sqrt(B^2 - A C)) / C with
-    A = d'Jd, B = lam'Jd, C = lam'Jlam (B^2 >= A C for lam inside)."""
+def _step_ratio(lam: list, d: list, det=None):
+    """1 / (largest step alpha with lam + alpha d in the cone), <= 0 when unbounded (callers take
+    the max with a positive floor): for Q^p the smaller Jordan eigenvalue of lam^-1/2 d lam^-1/2
+    is (B - sqrt(B^2 - A C)) / C with A = d'Jd, B = lam'Jd, C = lam'Jlam (B^2 >= A C for lam
+    inside; det: C when known)."""
     if len(lam) == 1:
-        return _max(0, -d[0] / lam[0])
+        return -d[0] / lam[0]
     A = d[0] ** 2 - _dot(d[1:], d[1:])
     B = lam[0] * d[0] - _dot(lam[1:], d[1:])
-    C = _max(lam[0] ** 2 - _dot(lam[1:], lam[1:]), SETTINGS["TINY"])
+    C = _max(lam[0] ** 2 - _dot(lam[1:], lam[1:]) if det is None else det, SETTINGS["TINY"])
     root = sympy.sqrt(_max(B ** 2 - A * C, 0))
-    return _max(0, sympy.Piecewise((-A / (root + B), B > 0), ((root - B) / C, True)))
+    return sympy.Piecewise((-A / (root + B), B > 0), ((root - B) / C, True))
 
 
 def _cholesky_solve(g: Graph, H: list, name: str):
@@ -269,44 +313,61 @@ def _cholesky_solve(g: Graph, H: list, name: str):
     return solve
 
 
-def centred_duals(g: Graph, blocks, s: list, G: list, P: list, q: list, x: list, name: str) -> list:
+def centred_duals(g: Graph, shape: Shape, p: list, phase: int, s: list, x: list, name: str, floor) -> list:
     """z = mu0 s^-1 per cone (so s o z = mu0 e, perfectly centred), with mu0 the least-squares
-    fit of the dual residual P x + q + G^T z, at least 1 and MU0_FRACTION max s."""
+    fit of the dual residual P x + q + G^T z, at least ``floor`` and MU0_FRACTION max s."""
+    _, _, P, q = conic_problem(shape, p, phase, sympy.Integer(0))
     inv = []
-    for o, size in blocks:
+    for o, size in shape.blocks(phase):
         sb = s[o:o + size]
         if size == 1:
             inv.append(g.let(f"{name}_si{o}", 1 / sb[0]))
         else:
-            det = g.let(f"{name}_sd{o}", sb[0] ** 2 - _dot(sb[1:], sb[1:]))  # s strictly inside here
-            inv += [g.let(f"{name}_si{o + j}", e / det) for j, e in enumerate(_J(sb))]
-    n = len(x)
-    v = [g.let(f"{name}_v{j}", sympy.Add(*[G[r][j] * inv[r] for r in range(len(G))])) for j in range(n)]
-    gx = [P[j] * x[j] + q[j] for j in range(n)]
-    ls = -_dot(gx, v) / _dot(v, v)
-    mu0 = g.let(f"{name}_mu0", _max(ls, 1, MU0_FRACTION * _max(*[s[o] for o, _ in blocks])))
+            det = g.let(f"{name}_sd{o}", 1 / (sb[0] ** 2 - _dot(sb[1:], sb[1:])))  # s strictly inside here
+            inv += [g.let(f"{name}_si{o + j}", e * det) for j, e in enumerate(_J(sb))]
+    v = [g.let(f"{name}_v{j}", e) for j, e in enumerate(g_transpose(g, shape, p, phase, inv, f"{name}_g"))]
+    gx = [P[j] * x[j] + q[j] for j in range(len(x))]
+    ls = -g.let(f"{name}_gv", _dot(gx, v)) / _dot(v, v)
+    mu0 = g.let(f"{name}_mu0", _max(ls, floor, MU0_FRACTION * _max(*[s[o] for o, _ in shape.blocks(phase)])))
     return [g.let(f"{name}_z{r}", mu0 * e) for r, e in enumerate(inv)]
 
 
-def ipm_iteration(g: Graph, blocks, G: list, h: list, P: list, q: list, x: list, z: list, extra_done=None):
-    """One predictor-corrector iteration from a strictly feasible (x, z): (x', z', flag)."""
+def ipm_iteration(g: Graph, shape: Shape, p: list, phase: int, x: list, z: list, done_in, sigma=None,
+                  extra_done=None):
+    """One predictor-corrector iteration of ``phase``'s program from a strictly feasible (x, z):
+    (x', z', flag, done').  done_in: 1 when (x, z) has ended the phase (x' = x, flag 1); else flag
+    1 when the step's point meets the tolerances (x' is that point), 0 when it does not, 2 when it
+    is not strictly inside (x' = x); done' = 1 for flag 1."""
     T = SETTINGS
+    G, h, P, q = conic_problem(shape, p, phase, sigma)
+    blocks = shape.blocks(phase)
     m, n = len(G), len(x)
     nu = len(blocks)
-    with g.stage("slacks s = h - G x, dual residual r_x = P x + q + G^T z, duality measure mu = s'z / nu"):
-        s = [g.let(f"s{r}", h[r] - _dot(G[r], x)) for r in range(m)]
-        rx = [g.let(f"rx{j}", P[j] * x[j] + q[j] + sympy.Add(*[G[r][j] * z[r] for r in range(m)])) for j in range(n)]
-        mu = g.let("mu", _dot(s, z) / nu)
-        scale = g.let("scale", _max(1, *[s[o] * z[o] for o, _ in blocks]))
-        zmax = g.let("zmax", _max(1, *[sympy.Abs(e) for e in z]))
-        rmax = g.let("rmax", _max(*[sympy.Abs(e) for e in rx]))
+
+    def converged(s, x, z, tag):
+        """(1 when (x, z) with slacks s meets the tolerances, else 0; r_x; mu; scale)."""
+        gz = g_transpose(g, shape, p, phase, z, f"{tag}g")
+        rx = [g.let(f"{tag}rx{j}", P[j] * x[j] + q[j] + e) for j, e in enumerate(gz)]
+        mu = g.let(f"{tag}mu", g.let(f"{tag}sz", _dot(s, z)) / nu)
+        scale = g.let(f"{tag}scale", _max(1, *[s[o] * z[o] for o, _ in blocks]))
+        zmax = _max(1, *[z[o] for o, _ in blocks])  # max |z_r|: z is inside its cones (z_0 >= |z_r|)
+        rmax = _max(*[sympy.Abs(e) for e in rx])
         test = _min(_max(mu / (T["TOL_MU"] * scale), rmax / (T["TOL_R"] * zmax)), mu / (T["FLOOR"] * scale))
         if extra_done is not None:
-            test = _min(test, extra_done)
-        done = g.let("done", sympy.Piecewise((1, test < 1), (0, True)))
+            test = _min(test, extra_done(x))
+        return g.let(f"{tag}done", sympy.Piecewise((1, test < 1), (0, True))), rx, mu, scale
+
+    with g.stage("slacks s = h - G x, dual residual r_x = P x + q + G^T z, duality measure mu = s'z / nu"):
+        s = slacks(g, shape, p, phase, x, "s", sigma)
+        gz = g_transpose(g, shape, p, phase, z, "g")
+        rx = [g.let(f"rx{j}", P[j] * x[j] + q[j] + e) for j, e in enumerate(gz)]
+        mu = g.let("mu", g.let("sz", _dot(s, z)) / nu)
+        scale = g.let("scale", _max(1, *[s[o] * z[o] for o, _ in blocks]))
+        done = g.let("done", sympy.Piecewise((1, done_in > sympy.Rational(1, 2)), (0, True)))
     with g.stage("Nesterov-Todd scaling of every cone, lambda = W z; G-hat = W^-1 G; H = P + G-hat' G-hat"):
         sc = [Scaling(g, s[o:o + size], z[o:o + size], f"c{o}") for o, size in blocks]
         lam = [e for w in sc for e in w.lam]
+        dets = [getattr(w, "det", None) for w in sc]
         cols = []
         for j in range(n):
             col = [G[r][j] for r in range(m)]
@@ -319,34 +380,37 @@ def ipm_iteration(g: Graph, blocks, G: list, h: list, P: list, q: list, x: list,
     def direction(bs: list, rhs_x: list, tag: str):
         rhs = [g.let(f"{tag}_r{j}", rhs_x[j] - _dot(cols[j], bs)) for j in range(n)]
         dx = solve(rhs, tag)
-        Ghdx = [_dot([cols[j][r] for j in range(n)], dx) for r in range(m)]
-        ds = [g.let(f"{tag}_ds{r}", -e) for r, e in enumerate(Ghdx)]
+        Ghdx = [g.let(f"{tag}_gd{r}", _dot([cols[j][r] for j in range(n)], dx)) for r in range(m)]
+        ds = [-e for e in Ghdx]
         dz = [g.let(f"{tag}_dz{r}", bs[r] + e) for r, e in enumerate(Ghdx)]
         return dx, ds, dz
 
     def ratio(ds, dz):
-        return _max(*[_step_ratio(lam[o:o + size], d[o:o + size]) for o, size in blocks for d in (ds, dz)])
+        return _max(*[_step_ratio(lam[o:o + size], d[o:o + size], det) for (o, size), det in zip(blocks, dets)
+                      for d in (ds, dz)])
 
     with g.stage("predictor: the affine-scaling direction (W^-T ds + W dz = -lambda)"):
         _, ds_a, dz_a = direction([-e for e in lam], [-e for e in rx], "a")
         alpha_a = g.let("alpha_a", 1 / _max(1, ratio(ds_a, dz_a)))
-        mu_a = _dot([l + alpha_a * d for l, d in zip(lam, ds_a)], [l + alpha_a * d for l, d in zip(lam, dz_a)]) / nu
-        sigma = g.let("sigma", _min(1, (mu_a / _max(mu, T["TINY"])) ** 3))
+        # (lambda + a ds)'(lambda + a dz) / nu with ds + dz = -lambda and lambda' lambda = s'z
+        mu_a = (1 - alpha_a) * mu + alpha_a ** 2 * g.let("dsdz", _dot(ds_a, dz_a)) / nu
+        centre = g.let("centre", _min(1, (mu_a / mu) ** 3))  # mu > 0: s, z strictly inside
     with g.stage("corrector: lambda o (W^-T ds + W dz) = sigma mu e - lambda o lambda - ds_a o dz_a"):
         bs = []
-        for (o, size) in blocks:
+        smu = g.let("smu", centre * mu)
+        for (o, size), det in zip(blocks, dets):
             cross = _jordan_product(ds_a[o:o + size], dz_a[o:o + size])
-            target = [sigma * mu * (1 if j == 0 else 0) - c for j, c in enumerate(cross)]
-            bs += [-l + e for l, e in zip(lam[o:o + size], _jordan_divide(g, lam[o:o + size], target, f"jd{o}"))]
+            target = [smu * (1 if j == 0 else 0) - c for j, c in enumerate(cross)]
+            bs += [-l + e for l, e in zip(lam[o:o + size], _jordan_divide(g, lam[o:o + size], target, f"jd{o}", det))]
         bs = [g.let(f"bs{r}", e) for r, e in enumerate(bs)]
-        dx, ds, dz = direction(bs, [-(1 - sigma) * e for e in rx], "c")
+        dx, ds, dz = direction(bs, [-(1 - centre) * e for e in rx], "c")
         alpha = g.let("alpha", STEP_FRACTION / _max(STEP_FRACTION, ratio(ds, dz)))
     with g.stage("update x + alpha dx, z + alpha W^-1 dz; kept when converged (flag 1) or when the new "
                  "point is not strictly inside the cones (rounding; flag 2)"):
         dzu = [e for w, (o, size) in zip(sc, blocks) for e in w.apply_inverse(dz[o:o + size])]
         x_try = [g.let(f"xt{j}", a + alpha * d) for j, (a, d) in enumerate(zip(x, dx))]
         z_try = [g.let(f"zt{r}", a + alpha * d) for r, (a, d) in enumerate(zip(z, dzu))]
-        s_try = [g.let(f"st{r}", h[r] - _dot(G[r], x_try)) for r in range(m)]
+        s_try = slacks(g, shape, p, phase, x_try, "st", sigma)
         inside = []
         for o, size in blocks:
             for v in (s_try[o:o + size], z_try[o:o + size]):
@@ -354,14 +418,17 @@ def ipm_iteration(g: Graph, blocks, G: list, h: list, P: list, q: list, x: list,
                 if size > 1:
                     inside.append(v[0] ** 2 - _dot(v[1:], v[1:]) > -T["DET_FLOOR"] * v[0] ** 2)
         ok = g.let("inside", sympy.Piecewise((1, sympy.And(*inside)), (0, True)))
+        # the new point's own test: a step that converges ends the phase with that step (flag 1)
+        done_try, _, _, _ = converged(s_try, x_try, z_try, "t")
         # a step rounding would take outside, once mu is within NEAR of the tolerance, ends the phase as converged
         near = mu < NEAR * T["TOL_MU"] * scale
-        flag = g.let("flag", sympy.Piecewise((1, done > sympy.Rational(1, 2)), (0, ok > sympy.Rational(1, 2)),
-                                             (1, near), (2, True)))
-        take = flag < sympy.Rational(1, 2)
+        half = sympy.Rational(1, 2)
+        flag = g.let("flag", sympy.Piecewise((1, done > half), (done_try, ok > half), (1, near), (2, True)))
+        take = sympy.And(done < half, ok > half)
         x_new = [sympy.Piecewise((b, take), (a, True)) for a, b in zip(x, x_try)]
         z_new = [sympy.Piecewise((b, take), (a, True)) for a, b in zip(z, z_try)]
-    return x_new, z_new, flag
+        done_out = sympy.Piecewise((1, sympy.Abs(flag - 1) < half), (0, True))
+    return x_new, z_new, flag, done_out
 
 
 # -- the five kernels -------------------------------------------------------------------------
@@ -373,6 +440,49 @@ def start_point(shape: Shape, p: list):
         c = shape.contact(p, i)
         bounds += [shape.f_min(p) - c["alpha"], sympy.sqrt(_dot(c["at"], c["at"])) / c["mu"] - c["alpha"]]
     return [sympy.Integer(0)] * shape.k + [1 + _max(*bounds)]
+
+
+def _entry(g: Graph, u: list, w: list, name: str):
+    """The least theta >= 0 with u + theta w in the cone (size 1: linear, else Q^size), given
+    that u + theta w is strictly inside it for some theta > 0 and beyond (w inside the cone) or at
+    theta = 1: 0 when u is inside, else the root of (u + theta w)' J (u + theta w) = A theta^2 +
+    2 B theta + C where the path enters the cone, (sqrt(B^2 - A C) - B) / A, computed without
+    cancellation as -C / (B + sqrt(B^2 - A C)) when B > 0."""
+    if len(u) == 1:
+        return sympy.Piecewise((0, u[0] > 0), (-u[0] / _max(w[0], SETTINGS["TINY"]), True))
+    A = g.let(f"{name}_A", w[0] ** 2 - _dot(w[1:], w[1:]))
+    B = g.let(f"{name}_B", u[0] * w[0] - _dot(u[1:], w[1:]))
+    C = g.let(f"{name}_C", u[0] ** 2 - _dot(u[1:], u[1:]))
+    root = g.let(f"{name}_root", sympy.sqrt(_max(B ** 2 - A * C, 0)))
+    return sympy.Piecewise((0, sympy.And(u[0] > 0, C > 0)), (-C / (B + root), B > 0),
+                           ((root - B) / _max(A, SETTINGS["TINY"]), True))
+
+
+def ray_scale(g: Graph, blocks, u: list, w: list, name: str):
+    """The least theta >= 0 with u + theta w in every cone (``_entry`` of each)."""
+    return g.let(f"{name}_theta", _max(0, *[_entry(g, u[o:o + size], w[o:o + size], f"{name}{o}")
+                                            for o, size in blocks]))
+
+
+def ray_point(g: Graph, shape: Shape, p: list):
+    """A strictly feasible point in closed form, when the squeeze direction d = sum_i beta_i (the
+    heuristic internal force N N^T n in the whitened coordinates) presses every contact strictly
+    into its cone: y = lambda d with the least lambda >= 0 that holds every normal force RAY_MARGIN
+    inside its cone.  (ok, y): ok is false when some contact force along d is not inside its
+    cone by RAY_CONE or the point is beyond BALL_RADIUS / 2 (phase I then runs from y = 0)."""
+    k = shape.k
+    d = [g.let(f"ray_d{j}", sympy.Add(*[shape.contact(p, i)["beta"][j] for i in range(shape.nc)])) for j in range(k)]
+    _, h, _, _ = conic_problem(shape, p, 2, sympy.Float(-RAY_MARGIN))  # the cones shifted by the margin
+    blocks = shape.blocks(2)
+    w = slacks(g, shape, p, 2, d, "ray_w", h=False)  # each row along d
+    ok = []
+    for o, size in blocks:
+        ok.append(w[o] > 0)
+        if size > 1:
+            ok.append(w[o] ** 2 - _dot(w[o + 1:o + size], w[o + 1:o + size]) > RAY_CONE * w[o] ** 2)
+    lam = ray_scale(g, blocks, h, w, "ray")
+    ok.append(lam ** 2 * _dot(d, d) < (BALL_RADIUS / 2) ** 2)
+    return sympy.And(*ok), [lam * e for e in d]
 
 
 @dataclass
@@ -411,33 +521,46 @@ def kernels(shape: Shape) -> dict[str, Kernel]:
         out[name] = Kernel(fn, g)
 
     g = graph()
-    with g.stage("phase I start: y = 0, t0 strictly feasible, centred duals"):
-        x = [g.let(f"x_start{j}", e) for j, e in enumerate(start_point(shape, p))]
-        G, h, P, q = conic_problem(shape, p, 1)
-        s = [g.let(f"s{r}", h[r] - _dot(G[r], x)) for r in range(m1)]
-        z = centred_duals(g, b1, s, G, P, q, x, "z")
-    make("start", "phase I's first iterate (y, t, z)", [("p", p)], [("x1", x + z)], g)
+    with g.stage("phase I start: y on the squeeze ray with t0 = -RAY_MARGIN / 2 when that point is strictly feasible "
+                 "(phase I is then done), else y = 0 and t0 strictly feasible; the duals centred at the latter"):
+        ok, y_ray = ray_point(g, shape, p)
+        ray = g.let("ray_ok", sympy.Piecewise((1, ok), (0, True)))
+        use = ray > sympy.Rational(1, 2)
+        x0 = [g.let(f"x_zero{j}", e) for j, e in enumerate(start_point(shape, p))]
+        x = [g.let(f"x_start{j}", sympy.Piecewise((a, use), (b, True)))
+             for j, (a, b) in enumerate(zip(y_ray + [sympy.Float(-RAY_MARGIN / 2)], x0))]
+        # (any strictly inside duals make a strictly feasible iterate with the ray's point, which
+        # step1 returns at once: phase I is done there)
+        z = centred_duals(g, shape, p, 1, slacks(g, shape, p, 1, x0, "s"), x0, "z", 1)
+    make("start", "phase I's first iterate (y, t, z, done: 1 when it already ends phase I)", [("p", p)],
+         [("x1", x + z + [ray])], g)
 
     g = graph()
-    G, h, P, q = conic_problem(shape, p, 1)
-    x, z, done = ipm_iteration(g, b1, G, h, P, q, x1[:v1], x1[v1:], extra_done=1 + x1[k] + FREEZE)
-    make("step1", "one phase I iteration (min t)", [("p", p), ("x1", x1)], [("x1n", x + z + [done])], g)
+    x, z, flag, done = ipm_iteration(g, shape, p, 1, x1[:v1], x1[v1:v1 + m1], x1[n1 - 1],
+                                     extra_done=lambda x: 1 + x[k] + FREEZE)
+    make("step1", "one phase I iteration (min t)", [("p", p), ("x1", x1)], [("x1n", x + z + [done, flag])], g)
 
     g = graph()
     with g.stage("phase II start: sigma = 0 if t < 0 else t + margin (1 + t); y from phase I; centred duals"):
         t = x1[k]
         sigma = g.let("sigma", sympy.Piecewise((0, t < 0), (t + SETTINGS["SHIFT_MARGIN"] * (1 + t), True)))
-        G, h, P, q = conic_problem(shape, p, 2, sigma)
+        _, h, _, _ = conic_problem(shape, p, 2, sigma)
         y = x1[:k]
-        s = [g.let(f"s{r}", h[r] - _dot(G[r], y)) for r in range(m2)]
-        z = centred_duals(g, b2, s, G, P, q, y, "z")
-    make("restart", "phase II's first iterate (y, z, sigma)", [("p", p), ("x1", x1)], [("x2", list(y) + z + [sigma])], g)
+        # feasible: phase I's y drawn back towards 0, to RESTART_BACK of the way from the least
+        # theta y in the cones to y itself
+        w = slacks(g, shape, p, 2, y, "w", h=False)  # -G y
+        entry = ray_scale(g, b2, h, w, "back")
+        theta = g.let("theta", sympy.Piecewise((_min(1, entry + RESTART_BACK * (1 - entry)), t < 0), (1, True)))
+        y = [g.let(f"y{j}", theta * e) for j, e in enumerate(y)]
+        z = centred_duals(g, shape, p, 2, slacks(g, shape, p, 2, y, "s", sigma), y, "z", MU0_FLOOR)
+    make("restart", "phase II's first iterate (y, z, sigma, done = 0)", [("p", p), ("x1", x1)],
+         [("x2", list(y) + z + [sigma, sympy.Integer(0)])], g)
 
     g = graph()
-    sigma = x2[-1]
-    G, h, P, q = conic_problem(shape, p, 2, sigma)
-    y, z, done = ipm_iteration(g, b2, G, h, P, q, x2[:k], x2[k:k + m2])
-    make("step2", "one phase II iteration (min |y|^2)", [("p", p), ("x2", x2)], [("x2n", y + z + [sigma, done])], g)
+    sigma = x2[k + m2]
+    y, z, flag, done = ipm_iteration(g, shape, p, 2, x2[:k], x2[k:k + m2], x2[n2 - 1], sigma)
+    make("step2", "one phase II iteration (min |y|^2)", [("p", p), ("x2", x2)], [("x2n", y + z + [sigma, done, flag])],
+         g)
 
     g = graph()
     with g.stage("result: y, infeasible (phase I's t >= 0), inaccurate (a phase stopped before its tolerance: "
@@ -470,6 +593,11 @@ def run_solve(shape: Shape, call, p, stop=None):
             used += 1
         return x, flag, used
 
-    x1, flag1, used1 = phase("step1", call("start", p), shape.state_size(1), PHASE_ITERATIONS[1])
+    first = call("start", p)
+    n1 = shape.state_size(1)
+    if stop is not None and stop(first[n1 - 1]):  # start's point ends phase I (step1 returns it, flag 1)
+        x1, flag1, used1 = first[:n1], first[n1 - 1], 0
+    else:
+        x1, flag1, used1 = phase("step1", first[:n1], n1, PHASE_ITERATIONS[1])
     x2, flag2, used2 = phase("step2", call("restart", p, x1), shape.state_size(2), PHASE_ITERATIONS[2])
     return call("finish", x1, x2, flag1, flag2), {"step1": used1, "step2": used2}

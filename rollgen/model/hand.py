@@ -12,6 +12,7 @@ from ..layout import Layout
 from ..spec.load import HandSpec
 from ..errors import SpecError
 from . import contact, control, dynamics, grasp, internal, kinematics
+from . import estimate
 from .graph import Graph
 from .kinematics import Frame
 from .linalg import block_diag, inverse_2x2
@@ -93,6 +94,7 @@ class HandModel:
     t: sympy.Symbol
     functions: dict[str, Function]
     quantities: dict[str, sympy.Matrix]  # named memo quantities for inspection and validation
+    kernels: dict[str, Function] = field(default_factory=dict)  # static helpers of the C (not public)
     derive_seconds: float = 0.0
     internal_force: str = "heuristic"
     cache: dict = field(default_factory=dict, repr=False, compare=False)  # emitted artefacts (pipeline)
@@ -145,6 +147,22 @@ def constraint_jacobian(g: Graph, residual: sympy.Matrix, unknowns: list) -> sym
     d(p_o)/d(xi_o) = r (-sin xi_o, cos xi_o)."""
     with g.stage("Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10)"):
         return g.let_matrix("Jc", sympy.Matrix([[g.d(r, u) for u in unknowns] for r in residual]))
+
+
+def estimate_step_kernel(g: Graph, residual: sympy.Matrix, jac: sympy.Matrix, z: list, S, P) -> Function:
+    """The kernel of one NAME_estimate iteration (model.estimate.gauss_newton_step): inputs the
+    state (X, q and xi at the current iterate), the prediction zp, the measured pose pm and the
+    weights wts = [1/L, lambda, w_X]; output [z + dz, max |D dz|, max |W r|]."""
+    nz = len(z)
+    zp = [sympy.Symbol(f"zp_{j}", real=True) for j in range(nz)]
+    pm = [sympy.Symbol(f"pm_{j}", real=True) for j in range(3)]
+    wts = [sympy.Symbol(f"wts_{j}", real=True) for j in range(len(estimate.WEIGHTS))]
+    g.reserve("zp", "pm", "wts", *(v.name for v in zp + pm + wts))
+    z_new, step, rmax = estimate.gauss_newton_step(g, residual, jac, z, zp, pm, wts)
+    return Function("estimate_step", "one damped Gauss-Newton step of the state estimate",
+                    [], [S, ("zp", zp, "prediction"), ("pm", pm, "measured pose"),
+                         ("wts", wts, "[1/L, damping, pose weight]"), P],
+                    [("out", sympy.Matrix([*z_new, step, rmax]), "[z + dz, max |D dz|, max |W r|]")])
 
 
 def build_model(spec: HandSpec, progress=None, internal_force: str | None = None) -> HandModel:
@@ -283,6 +301,7 @@ def build_model(spec: HandSpec, progress=None, internal_force: str | None = None
         "residual": sympy.Matrix.vstack(*residual),
     })
 
+    jac = constraint_jacobian(g, quantities["residual"], [*X, *xi_o, *xi_f])
     S, R, P, T = ("state", state, "state vector (layout in the header)"), ("ref", ref, "reference [X_d, Xdot_d, Xddot_d]"), \
         ("params", params, "runtime parameters"), ("tau", tau, "joint torques (NQ)")
     functions = {
@@ -344,10 +363,11 @@ def build_model(spec: HandSpec, progress=None, internal_force: str | None = None
             "constraint_jacobian", "Jacobian of the contact-constraint residual with respect to the "
             "unknowns of the state estimate, z = (x, y, theta, xi_o, xi_f), at fixed joint angles.",
             ["J = d[p_o - p_f; R_o n_o + R_f n_f] / d(x, y, theta, xi_o (NC), xi_f (NC))   (CHS 2.6, 2.10)"],
-            [S, P], [("jac", constraint_jacobian(g, quantities["residual"], [*X, *xi_o, *xi_f]),
-                      "4 NC x (3 + 2 NC), row-major")]),
+            [S, P], [("jac", jac, "4 NC x (3 + 2 NC), row-major")]),
     }
+    say("state estimate: the Gauss-Newton step")
+    kernels = {"estimate_step": estimate_step_kernel(g, quantities["residual"], jac, [*X, *xi_o, *xi_f], S, P)}
     model = HandModel(spec=spec, graph=g, state=state, ref=ref, params=params, tau=tau, t=spec.t,
-                      functions=functions, quantities=quantities, internal_force=mode)
+                      functions=functions, quantities=quantities, internal_force=mode, kernels=kernels)
     model.derive_seconds = time.perf_counter() - t0
     return model

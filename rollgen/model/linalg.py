@@ -264,3 +264,27 @@ def symmetric_eigenvalues_jacobi(g: Graph, S: sympy.Matrix, name: str, sweeps: i
                     for (i, j), v in new.items():
                         A[i, j] = A[j, i] = v
     return [A[i, i] for i in range(n)]
+
+
+def cholesky_solve(g: Graph, H: sympy.Matrix, b: sympy.Matrix, name: str) -> sympy.Matrix:
+    """x with H x = b for a symmetric positive definite n x n H, by an unrolled Cholesky
+    factorization H = L L^T (one reciprocal square root per pivot, no guard: the caller's H must
+    be positive definite by construction, e.g. a damped Gauss-Newton matrix J^T J + lambda D^2).
+    Entries that are exactly zero stay zero and cost nothing, so an arrow-shaped H ordered with
+    its dense block last factors without fill-in.
+    Example: H = [[4, 2], [2, 3]], b = (2, 1): L = [[2, 0], [1, sqrt 2]], x = (1/2, 0)."""
+    n = H.rows
+    L = [[sympy.Integer(0)] * n for _ in range(n)]
+    inv = []
+    for j in range(n):
+        piv = g.let(f"{name}_piv{j}", H[j, j] - sympy.Add(*[L[j][p] ** 2 for p in range(j)]))
+        inv.append(g.let(f"{name}_inv{j}", 1 / sympy.sqrt(piv)))
+        for i in range(j + 1, n):
+            L[i][j] = g.let(f"{name}_{i}_{j}", (H[i, j] - sympy.Add(*[L[i][p] * L[j][p] for p in range(j)])) * inv[j])
+    w = []
+    for i in range(n):
+        w.append(g.let(f"{name}_w{i}", (b[i] - sympy.Add(*[L[i][p] * w[p] for p in range(i)])) * inv[i]))
+    x = [sympy.Integer(0)] * n
+    for i in reversed(range(n)):
+        x[i] = g.let(f"{name}_x{i}", (w[i] - sympy.Add(*[L[p][i] * x[p] for p in range(i + 1, n)])) * inv[i])
+    return sympy.Matrix(x)
