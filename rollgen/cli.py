@@ -192,6 +192,17 @@ def _plant_options(args, duration: float):
                         estimate=args.estimate, encoder_bits=args.encoder_bits, pose_noise=args.object_pose)
 
 
+def _print_estimate(name: str, e: dict | None) -> None:
+    """The console line of a sampled loop on NAME_estimate's state (summary's ``estimate``)."""
+    if not e:
+        return
+    bits = f"{e['encoder_bits']}-bit encoders" if e["encoder_bits"] else "exact encoders"
+    if e["object_pose_noise"] is not None:
+        bits += f", object pose measured (noise {e['object_pose_noise']:g})"
+    print(f"  state from {name}_estimate ({bits}): pose error max {e['max_position_error_m']:.2e} m, "
+          f"{e['max_orientation_error_rad']:.2e} rad; contact coordinates {e['max_contact_coordinate_error']:.2e}")
+
+
 def _simulate_mujoco(args, hand, duration: float, out: Path, limits) -> int:
     from .emit.writer import atomic_folder
     from .pipeline import run_on_mujoco
@@ -228,13 +239,7 @@ def _simulate_mujoco(args, hand, duration: float, out: Path, limits) -> int:
               f"{f', first separation at t = {sep:.4g} s' if sep is not None else ''}; slip speed max "
               f"{s['max_slip_velocity_m_s'][i]:.3g} m/s, net slip {s['net_slip_m'][i]:.3g} m; MuJoCo friction "
               f"ratio max {s['worst_friction_ratio_mujoco'][i]:.3g}; penetration max {s['max_penetration_m'][i]:.3g} m")
-    if s.get("estimate"):
-        e = s["estimate"]
-        bits = f"{e['encoder_bits']}-bit encoders" if e["encoder_bits"] else "exact encoders"
-        if e["object_pose_noise"] is not None:
-            bits += f", object pose measured (noise {e['object_pose_noise']:g})"
-        print(f"  state from {hand.spec.name}_estimate ({bits}): pose error max {e['max_position_error_m']:.2e} m, "
-              f"{e['max_orientation_error_rad']:.2e} rad; contact coordinates {e['max_contact_coordinate_error']:.2e}")
+    _print_estimate(hand.spec.name, s.get("estimate"))
     print(f"  contact force realised vs commanded: mean {s['mean_contact_force_error_relative']:.2e}, max "
           f"{s['max_contact_force_error_relative']:.2e} (relative to the largest commanded)")
     failed = False
@@ -315,10 +320,7 @@ def cmd_simulate(args) -> int:
               f"{'rollgen model with ' + changed if changed else 'rollgen model'}): {s['steps']} periods, RK4 at "
               f"{s['integration_step_s']:g} s, in {s['wall_time_s']:.3f} s wall (status {s['status']}: "
               f"{s['status_meaning']})")
-        if s.get("estimate"):
-            e = s["estimate"]
-            print(f"  state from {spec.name}_estimate: pose error max {e['max_position_error_m']:.2e} m, "
-                  f"{e['max_orientation_error_rad']:.2e} rad; contact coordinates {e['max_contact_coordinate_error']:.2e}")
+        _print_estimate(spec.name, s.get("estimate"))
     if s.get("stop"):
         print(f"  FAILED: {describe_stop(s['stop'])}")
     print(f"  tracking error: max {s['max_tracking_error']:.3e}, final {s['final_tracking_error']:.3e}; "

@@ -94,16 +94,6 @@ __attribute__((noinline, noclone)) static void wait_for_tick(void)
     __asm__ volatile("wfi\n\tcpsie i\n\t.global rg_woken\nrg_woken:\n\tcpsid i" ::: "memory");
 }
 
-static void put_hex(uint32_t v, char *out)
-{
-    static const char digits[] = "0123456789abcdef";
-    int i;
-    for (i = 7; i >= 0; --i) {
-        out[i] = digits[v & 0xF];
-        v >>= 4;
-    }
-}
-
 static int put_dec(uint32_t v, char *out)
 {
     char tmp[10];
@@ -142,7 +132,7 @@ int main(void)
             union { float f; uint32_t u; } bits;
             bits.f = (float)log_tau[k][i];
             line[n++] = ' ';
-            put_hex(bits.u, line + n);
+            semihost_hex(bits.u, line + n);
             n += 8;
         }
         line[n++] = '\n';

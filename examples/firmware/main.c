@@ -27,16 +27,6 @@
 __attribute__((noinline)) void rg_mark_begin(void) { __asm__ volatile(""); }
 __attribute__((noinline)) void rg_mark_end(void) { __asm__ volatile(""); }
 
-static void put_hex(uint32_t v, char *out)
-{
-    static const char digits[] = "0123456789abcdef";
-    int i;
-    for (i = 7; i >= 0; --i) {
-        out[i] = digits[v & 0xF];
-        v >>= 4;
-    }
-}
-
 int main(void)
 {
     int k, i, failures = 0;
@@ -70,7 +60,7 @@ int main(void)
             union { float f; uint32_t u; } bits;
             bits.f = tau[i];
             line[n++] = ' ';
-            put_hex(bits.u, line + n);
+            semihost_hex(bits.u, line + n);
             n += 8;
         }
         line[n++] = '\n';

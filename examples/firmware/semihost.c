@@ -21,3 +21,13 @@ void semihost_exit(int status)
     const uint32_t block[2] = {0x20026u, (uint32_t)status};
     for (;;) semihost_call(0x20, block);
 }
+
+void semihost_hex(uint32_t v, char *out)
+{
+    static const char digits[] = "0123456789abcdef";
+    int i;
+    for (i = 7; i >= 0; --i) {
+        out[i] = digits[v & 0xFu];
+        v >>= 4;
+    }
+}

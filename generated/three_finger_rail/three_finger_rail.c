@@ -80,8 +80,11 @@ static three_finger_rail_real three_finger_rail_fmin(three_finger_rail_real a, t
 }
 
 /* Kernels (straight-line programs called in loops) are kept out of line (GCC, Clang): their
- * frames then do not stack on each other. */
-#if defined(__GNUC__)
+ * frames then do not stack on each other; and not cloned (GCC), so that a stack analysis finds
+ * each under its own name. */
+#if defined(__GNUC__) && !defined(__clang__)
+#define THREE_FINGER_RAIL_KERNEL static __attribute__((noinline, noclone)) void
+#elif defined(__GNUC__)
 #define THREE_FINGER_RAIL_KERNEL static __attribute__((noinline)) void
 #else
 #define THREE_FINGER_RAIL_KERNEL static void

@@ -80,8 +80,11 @@ static two_finger_ellipse_real two_finger_ellipse_fmin(two_finger_ellipse_real a
 }
 
 /* Kernels (straight-line programs called in loops) are kept out of line (GCC, Clang): their
- * frames then do not stack on each other. */
-#if defined(__GNUC__)
+ * frames then do not stack on each other; and not cloned (GCC), so that a stack analysis finds
+ * each under its own name. */
+#if defined(__GNUC__) && !defined(__clang__)
+#define TWO_FINGER_ELLIPSE_KERNEL static __attribute__((noinline, noclone)) void
+#elif defined(__GNUC__)
 #define TWO_FINGER_ELLIPSE_KERNEL static __attribute__((noinline)) void
 #else
 #define TWO_FINGER_ELLIPSE_KERNEL static void
