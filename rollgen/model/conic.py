@@ -17,26 +17,36 @@ predictor-corrector with Nesterov-Todd scaling, the method of CVXOPT's coneqp, E
 * Phase I finds the least violation t* = min t such that every contact force, shifted by t
   along its normal (f_n + t), is in its cone, over |y| <= R (R = ``BALL_RADIUS`` force scales).
   It starts from y = 0 and a t that makes every cone strictly feasible, and stops as soon as
-  t < -``FREEZE`` (strictly feasible with a margin).
+  t < -``FREEZE`` (strictly feasible with a margin).  It is skipped (``ray_point``) when the
+  squeeze direction d = sum_i beta_i (the heuristic internal force) presses every contact
+  strictly into its cone: y = lambda d with the least lambda holding every normal force
+  ``RAY_MARGIN`` inside its cone is then strictly feasible in closed form, with t = -RAY_MARGIN / 2.
+  (That needs d inside every cone, so an infeasible problem always goes through phase I.)
 * Phase II minimises |y|^2 with the cones shifted by sigma = 0 when phase I found t < 0,
   else by sigma = t* + SHIFT_MARGIN (1 + t*) (10^-6 in double, 10^-3 in float; infeasible: the least-norm force whose worst
-  violation is within a hair of the least possible).  It starts from phase I's point, which is
-  strictly inside, and stays primal feasible at every iterate (the slacks are h - G x), so its
-  output is strictly inside the (shifted) cones whatever the iteration count.
+  violation is within a hair of the least possible).  It starts from phase I's point drawn back
+  along the ray from 0 (``RESTART_BACK`` of the way from where that ray enters the cones; the
+  least norm is the projection of 0 on them), which is strictly inside, and stays primal
+  feasible at every iterate (the slacks are h - G x), so its output is strictly inside the
+  (shifted) cones whatever the iteration count.
 
 Each iteration is one kernel call: a fixed, straight-line program (the Cholesky factorization of
-the small reduced KKT matrix unrolled), so a solve costs at most ``PHASE_ITERATIONS`` calls.  An
-iterate that has converged (duality measure and dual residual below the tolerances, relative to
-the problem's own scale) is returned unchanged, and callers may stop there.
+the small reduced KKT matrix unrolled), so a solve costs at most ``PHASE_ITERATIONS`` calls.  Each
+call tests the point it steps to (duality measure and dual residual below the tolerances,
+relative to the problem's own scale) and says so, so a phase ends with the step that converges;
+the state carries that as ``done``, and an iterate that has converged is returned unchanged.
 
-Kernels (each a ``Function`` over its own ``Graph``):
-    start(p) -> x1                    phase I's first iterate
+Kernels (each a ``Function`` over its own ``Graph``; states x1 = (y, t, z, done) and
+x2 = (y, z, sigma, done), ``Shape.state_size``):
+    start(p) -> x1                    phase I's first iterate (done = 1: phase I skipped)
     step1(p, x1) -> (x1', flag)       one phase I iteration
-    restart(p, x1) -> x2              phase II's first iterate (sigma carried in x2)
+    restart(p, x1) -> x2              phase II's first iterate (sigma carried in x2, done = 0)
     step2(p, x2) -> (x2', flag)       one phase II iteration
     finish(x1, x2, flag1, flag2) -> (y, infeasible, inaccurate)
-flag: 0 stepped, 1 converged (x unchanged), 2 the step would leave the cones by rounding (x
-unchanged; the phase stops there, inaccurate).  Callers stop a phase at the first nonzero flag.
+flag: 0 stepped, 1 converged (x' the step's point, which meets the tolerances, or x unchanged
+when x had converged already: done), 2 the step would leave the cones by rounding (x unchanged;
+the phase stops there, inaccurate).  Callers stop a phase at the first nonzero flag, and need
+not call step1 at all when start's done is 1 (step1 would return x1 with flag 1).
 
 The opaque node ``ConicSolve(i, nc, dt, k, *p)`` stands for one solve in a hand's graph.
 """
