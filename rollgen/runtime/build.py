@@ -129,8 +129,9 @@ class CFunctions:
             status = cf(*args, *[self._ptr(o) for o in outs])
         else:
             fd = getattr(self.lib, f["symbol"] + "_diag")
-            fd.restype = ctypes.c_int
-            fd.argtypes = [*cf.argtypes, ctypes.POINTER(Diagnosis)]
+            if fd.argtypes is None:  # declared once per library handle
+                fd.restype = ctypes.c_int
+                fd.argtypes = [*cf.argtypes, ctypes.POINTER(Diagnosis)]
             status = fd(*args, *[self._ptr(o) for o in outs], ctypes.byref(diag))
         return status, outs
 

@@ -298,8 +298,8 @@ def run(plant: MujocoPlant, c, man: dict, x0: np.ndarray, params: np.ndarray, du
             i = int(lost[0])
             stop = {"t": t, "step": k, "limit": "contact lost", "finger": names[i], "value": float(gap[i]),
                     "threshold": LOSS_GAP * size, "what": "gap between the fingertip and the object, m"}
-        elif firmware.refusal(cmd):
-            stop = {"t": t, "step": k, "limit": firmware.refusal(cmd)}
+        elif (why := firmware.refusal(cmd)) is not None:
+            stop = {"t": t, "step": k, "limit": why}
         if stop or k == steps:
             break
         d.ctrl[:] = cmd.applied
