@@ -211,6 +211,34 @@ def test_solver_kernels_match_clarabel_on_random_problems():
     assert kinds[0] >= 20 and kinds[1] >= 5, kinds
 
 
+def test_solver_early_stops_change_nothing():
+    """run_solve's early stops (the C's: phase I not run when start's point ends it, each phase
+    ended at its first nonzero flag) give exactly what running every iteration gives (CasADi's
+    unrolled calls): a converged iterate is returned unchanged; and the phase-I skip is taken
+    only where it proves feasibility."""
+    from rollgen.emit.python import lambdify_program
+
+    rng = np.random.default_rng(3)
+    subs = {sym: conic.TOLERANCES["double"][name] for name, sym in conic.SETTINGS.items()}
+    by_shape, skipped = {}, 0
+    for trial in range(40):
+        dim = 2 if trial % 2 == 0 else 3
+        shape, p, _ = _random_problem(rng, int(rng.integers(2, 4)), dim)
+        if shape not in by_shape:
+            by_shape[shape] = {name: lambdify_program(k.graph, [a for _, a, _ in k.fn.inputs],
+                                                      [m for _, m, _ in k.fn.outputs], subs)
+                               for name, k in conic.kernels(shape).items()}
+        fns = by_shape[shape]
+        call = lambda name, *args: fns[name](*args)[0].ravel()  # noqa: E731
+        stopped, counts = conic.run_solve(shape, call, np.asarray(p, float), stop=lambda flag: flag > 0.5)
+        full, _ = conic.run_solve(shape, call, np.asarray(p, float))
+        np.testing.assert_array_equal(stopped, full)
+        if call("start", np.asarray(p, float))[shape.state_size(1) - 1] > 0.5:
+            skipped += 1
+            assert counts["step1"] == 0 and stopped[shape.k] == 0  # feasible: not reported infeasible
+    assert skipped >= 3
+
+
 def test_consistency_casadi_optimal_internal_force_matches_c(optimal):
     """Consistency check: the CasADi Functions and the C are printed from the same staged
     program, so this tests the printers, not the physics (which test_optimal_internal_force_

@@ -64,13 +64,13 @@ from .graph import Graph
 # source defines them as overridable macros; CasADi and Python use the double values.
 BALL_RADIUS = 1000.0  # phase I: |y| <= R, the least violation is sought among |f_N| <= R F_s
 FREEZE = 0.1  # phase I stops once t < -FREEZE: a strictly feasible point with margin 0.1 F_s
-RAY_MARGIN = 0.25  # the closed-form start (``ray_point``): every normal force this far inside its cone
-RESTART_BACK = 0.2  # phase II starts this fraction of the way from the cones' boundary to phase I's point (on the ray from 0)
-RAY_CONE = 0.01  # ... used when each contact force along the squeeze direction has (mu' f_n)^2 - |f_t|^2 > this (mu' f_n)^2
+RAY_MARGIN = 0.25  # the closed-form start (``ray_point``) holds every normal force this far inside its cone,
+RAY_CONE = 0.01  # ... used when every contact force along the squeeze direction has (mu' f_n)^2 - |f_t|^2 > this (mu' f_n)^2
+RESTART_BACK = 0.5  # phase II starts this fraction of the way from the cones' boundary to phase I's point (ray from 0)
 STEP_FRACTION = 0.99  # fraction of the step to the cone boundary
 NEAR = 100.0  # a step that rounding would take outside ends a phase as converged once mu < NEAR TOL_MU scale
-MU0_FRACTION = 0.1  # first duals: centred, at mu0 = max(least squares, floor, 0.1 max s)
-MU0_FLOOR = 0.1  # ... floor 1 in phase I, this in phase II
+MU0_FRACTION = 0.1  # first duals: centred, at mu0 = max(least squares (phase II), floor, 0.1 max s)
+MU0_FLOOR = 0.1  # ... floor: 1 in phase I, this in phase II
 PHASE_ITERATIONS = {1: 20, 2: 25}  # at most this many iterations per phase
 TOLERANCES = {  # converged: mu < TOL_MU * scale and |r_x| < TOL_R * max(1, |z|), or mu < FLOOR * scale;
     # infeasible: phase II's shift sigma = t* + SHIFT_MARGIN (1 + t*) (wide enough for the precision)
@@ -248,7 +248,7 @@ class Scaling:
         sb = [g.let(f"{name}_sb{j}", x * ins) for j, x in enumerate(s)]
         zb = [g.let(f"{name}_zb{j}", x * inz) for j, x in enumerate(z)]
         sz = g.let(f"{name}_sz", _dot(sb, zb))
-        gam = g.let(f"{name}_gam", sympy.sqrt(_max((1 + sz) / 2, T["TINY"])))
+        gam = g.let(f"{name}_gam", sympy.sqrt((1 + sz) / 2))  # sb.zb >= 0 for sb, zb inside: no clamp
         ig = g.let(f"{name}_ig", 1 / (2 * gam))
         self.w = [g.let(f"{name}_w{j}", (a + b) * ig) for j, (a, b) in enumerate(zip(sb, _J(zb)))]
         self.c = g.let(f"{name}_c", 1 / (1 + self.w[0]))
@@ -280,7 +280,7 @@ def _jordan_divide(g: Graph, lam: list, r: list, name: str, det=None) -> list:
     """x with lam o x = r (the arrow matrix of lam inverted; det = lam' J lam when known)."""
     if len(lam) == 1:
         return [r[0] / lam[0]]
-    det = _max(lam[0] ** 2 - _dot(lam[1:], lam[1:]) if det is None else det, SETTINGS["TINY"])
+    det = _max(lam[0] ** 2 - _dot(lam[1:], lam[1:]), SETTINGS["TINY"]) if det is None else det
     x0 = g.let(f"{name}_x0", (lam[0] * r[0] - _dot(lam[1:], r[1:])) / det)
     return [x0] + [(b - x0 * a) / lam[0] for a, b in zip(lam[1:], r[1:])]
 
@@ -294,8 +294,8 @@ def _step_ratio(lam: list, d: list, det=None):
         return -d[0] / lam[0]
     A = d[0] ** 2 - _dot(d[1:], d[1:])
     B = lam[0] * d[0] - _dot(lam[1:], d[1:])
-    C = _max(lam[0] ** 2 - _dot(lam[1:], lam[1:]) if det is None else det, SETTINGS["TINY"])
-    root = sympy.sqrt(_max(B ** 2 - A * C, 0))
+    C = _max(lam[0] ** 2 - _dot(lam[1:], lam[1:]), SETTINGS["TINY"]) if det is None else det
+    root = sympy.sqrt(sympy.Abs(B ** 2 - A * C))  # (B^2 - A C >= 0 but for rounding)
     return sympy.Piecewise((-A / (root + B), B > 0), ((root - B) / C, True))
 
 
@@ -323,7 +323,7 @@ def _cholesky_solve(g: Graph, H: list, name: str):
     return solve
 
 
-def centred_duals(g: Graph, shape: Shape, p: list, phase: int, s: list, x: list, name: str, floor) -> list:
+def centred_duals(g: Graph, shape: Shape, p: list, phase: int, s: list, x: list, name: str, floor, fit=True) -> list:
     """z = mu0 s^-1 per cone (so s o z = mu0 e, perfectly centred), with mu0 the least-squares
     fit of the dual residual P x + q + G^T z, at least ``floor`` and MU0_FRACTION max s."""
     _, _, P, q = conic_problem(shape, p, phase, sympy.Integer(0))
@@ -335,10 +335,13 @@ def centred_duals(g: Graph, shape: Shape, p: list, phase: int, s: list, x: list,
         else:
             det = g.let(f"{name}_sd{o}", 1 / (sb[0] ** 2 - _dot(sb[1:], sb[1:])))  # s strictly inside here
             inv += [g.let(f"{name}_si{o + j}", e * det) for j, e in enumerate(_J(sb))]
-    v = [g.let(f"{name}_v{j}", e) for j, e in enumerate(g_transpose(g, shape, p, phase, inv, f"{name}_g"))]
-    gx = [P[j] * x[j] + q[j] for j in range(len(x))]
-    ls = -g.let(f"{name}_gv", _dot(gx, v)) / _dot(v, v)
-    mu0 = g.let(f"{name}_mu0", _max(ls, floor, MU0_FRACTION * _max(*[s[o] for o, _ in shape.blocks(phase)])))
+    if fit:
+        v = [g.let(f"{name}_v{j}", e) for j, e in enumerate(g_transpose(g, shape, p, phase, inv, f"{name}_g"))]
+        gx = [P[j] * x[j] + q[j] for j in range(len(x))]
+        ls = [-g.let(f"{name}_gv", _dot(gx, v)) / _dot(v, v)]
+    else:
+        ls = []
+    mu0 = g.let(f"{name}_mu0", _max(*ls, floor, MU0_FRACTION * _max(*[s[o] for o, _ in shape.blocks(phase)])))
     return [g.let(f"{name}_z{r}", mu0 * e) for r, e in enumerate(inv)]
 
 
@@ -355,7 +358,8 @@ def ipm_iteration(g: Graph, shape: Shape, p: list, phase: int, x: list, z: list,
     nu = len(blocks)
 
     def converged(s, x, z, tag):
-        """(1 when (x, z) with slacks s meets the tolerances, else 0; r_x; mu; scale)."""
+        """1 when (x, z) with slacks s meets the tolerances (mu < TOL_MU scale and |r_x| < TOL_R
+        max(1, |z|), or mu < FLOOR scale, scale = max(1, s_0 z_0 of every cone)), else 0."""
         gz = g_transpose(g, shape, p, phase, z, f"{tag}g")
         rx = [g.let(f"{tag}rx{j}", P[j] * x[j] + q[j] + e) for j, e in enumerate(gz)]
         mu = g.let(f"{tag}mu", g.let(f"{tag}sz", _dot(s, z)) / nu)
@@ -365,7 +369,7 @@ def ipm_iteration(g: Graph, shape: Shape, p: list, phase: int, x: list, z: list,
         test = _min(_max(mu / (T["TOL_MU"] * scale), rmax / (T["TOL_R"] * zmax)), mu / (T["FLOOR"] * scale))
         if extra_done is not None:
             test = _min(test, extra_done(x))
-        return g.let(f"{tag}done", sympy.Piecewise((1, test < 1), (0, True))), rx, mu, scale
+        return g.let(f"{tag}done", sympy.Piecewise((1, test < 1), (0, True)))
 
     with g.stage("slacks s = h - G x, dual residual r_x = P x + q + G^T z, duality measure mu = s'z / nu"):
         s = slacks(g, shape, p, phase, x, "s", sigma)
@@ -415,8 +419,8 @@ def ipm_iteration(g: Graph, shape: Shape, p: list, phase: int, x: list, z: list,
         bs = [g.let(f"bs{r}", e) for r, e in enumerate(bs)]
         dx, ds, dz = direction(bs, [-(1 - centre) * e for e in rx], "c")
         alpha = g.let("alpha", STEP_FRACTION / _max(STEP_FRACTION, ratio(ds, dz)))
-    with g.stage("update x + alpha dx, z + alpha W^-1 dz; kept when converged (flag 1) or when the new "
-                 "point is not strictly inside the cones (rounding; flag 2)"):
+    with g.stage("update x + alpha dx, z + alpha W^-1 dz, flag 1 when that point meets the tolerances; x kept when "
+                 "it had converged (done) or when the new point is not strictly inside the cones (rounding; flag 2)"):
         dzu = [e for w, (o, size) in zip(sc, blocks) for e in w.apply_inverse(dz[o:o + size])]
         x_try = [g.let(f"xt{j}", a + alpha * d) for j, (a, d) in enumerate(zip(x, dx))]
         z_try = [g.let(f"zt{r}", a + alpha * d) for r, (a, d) in enumerate(zip(z, dzu))]
@@ -429,7 +433,7 @@ def ipm_iteration(g: Graph, shape: Shape, p: list, phase: int, x: list, z: list,
                     inside.append(v[0] ** 2 - _dot(v[1:], v[1:]) > -T["DET_FLOOR"] * v[0] ** 2)
         ok = g.let("inside", sympy.Piecewise((1, sympy.And(*inside)), (0, True)))
         # the new point's own test: a step that converges ends the phase with that step (flag 1)
-        done_try, _, _, _ = converged(s_try, x_try, z_try, "t")
+        done_try = converged(s_try, x_try, z_try, "t")
         # a step rounding would take outside, once mu is within NEAR of the tolerance, ends the phase as converged
         near = mu < NEAR * T["TOL_MU"] * scale
         half = sympy.Rational(1, 2)
@@ -463,7 +467,7 @@ def _entry(g: Graph, u: list, w: list, name: str):
     A = g.let(f"{name}_A", w[0] ** 2 - _dot(w[1:], w[1:]))
     B = g.let(f"{name}_B", u[0] * w[0] - _dot(u[1:], w[1:]))
     C = g.let(f"{name}_C", u[0] ** 2 - _dot(u[1:], u[1:]))
-    root = g.let(f"{name}_root", sympy.sqrt(_max(B ** 2 - A * C, 0)))
+    root = g.let(f"{name}_root", sympy.sqrt(sympy.Abs(B ** 2 - A * C)))  # (>= 0 but for rounding)
     return sympy.Piecewise((0, sympy.And(u[0] > 0, C > 0)), (-C / (B + root), B > 0),
                            ((root - B) / _max(A, SETTINGS["TINY"]), True))
 
@@ -541,7 +545,7 @@ def kernels(shape: Shape) -> dict[str, Kernel]:
              for j, (a, b) in enumerate(zip(y_ray + [sympy.Float(-RAY_MARGIN / 2)], x0))]
         # (any strictly inside duals make a strictly feasible iterate with the ray's point, which
         # step1 returns at once: phase I is done there)
-        z = centred_duals(g, shape, p, 1, slacks(g, shape, p, 1, x0, "s"), x0, "z", 1)
+        z = centred_duals(g, shape, p, 1, slacks(g, shape, p, 1, x0, "s"), x0, "z", 1, fit=False)
     make("start", "phase I's first iterate (y, t, z, done: 1 when it already ends phase I)", [("p", p)],
          [("x1", x + z + [ray])], g)
 
@@ -589,25 +593,26 @@ def kernels(shape: Shape) -> dict[str, Kernel]:
 def run_solve(shape: Shape, call, p, stop=None):
     """One solve, the order every backend runs the kernels in: start, phase I iterations,
     restart, phase II iterations, finish.  ``call(name, *args)`` evaluates kernel ``name`` and
-    returns its output vector (sliceable); ``stop(flag)`` ends a phase at a nonzero flag (the C's
-    early stop; None runs every iteration, which gives the same result since a stopped iterate
-    is returned unchanged).  Returns (finish's output [y, infeasible, inaccurate], iterations
-    taken per phase)."""
+    returns its output vector (sliceable); ``stop(flag)`` ends a phase at a nonzero flag and skips
+    phase I when start's point ends it (done = 1) -- the C's early stops; None runs every
+    iteration, which gives the same result since an iterate that has ended its phase is returned
+    unchanged.  Returns (finish's output [y, infeasible, inaccurate], iteration kernel calls per
+    phase)."""
     def phase(name, x, size, count):
-        flag, used = 0, 0
+        flag, calls = 0, 0
         for _ in range(count):
             nxt = call(name, p, x)
             x, flag = nxt[:size], nxt[size]
+            calls += 1
             if stop is not None and stop(flag):
                 break
-            used += 1
-        return x, flag, used
+        return x, flag, calls
 
     first = call("start", p)
     n1 = shape.state_size(1)
     if stop is not None and stop(first[n1 - 1]):  # start's point ends phase I (step1 returns it, flag 1)
-        x1, flag1, used1 = first[:n1], first[n1 - 1], 0
+        x1, flag1, calls1 = first[:n1], first[n1 - 1], 0
     else:
-        x1, flag1, used1 = phase("step1", first[:n1], n1, PHASE_ITERATIONS[1])
-    x2, flag2, used2 = phase("step2", call("restart", p, x1), shape.state_size(2), PHASE_ITERATIONS[2])
-    return call("finish", x1, x2, flag1, flag2), {"step1": used1, "step2": used2}
+        x1, flag1, calls1 = phase("step1", first[:n1], n1, PHASE_ITERATIONS[1])
+    x2, flag2, calls2 = phase("step2", call("restart", p, x1), shape.state_size(2), PHASE_ITERATIONS[2])
+    return call("finish", x1, x2, flag1, flag2), {"step1": calls1, "step2": calls2}
