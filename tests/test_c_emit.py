@@ -20,7 +20,8 @@ from rollgen import pipeline
 from rollgen.runtime.build import STRICT_FLAGS, compile_c, find_compiler
 from conftest import ROOT, SPATIAL_SPECS, SPECS
 
-DOUBLE_MATH = {"sin", "cos", "tan", "sqrt", "fabs", "pow", "exp", "log", "sincos", "atan2", "acos", "fmax", "fmin"}
+DOUBLE_MATH = {"sin", "cos", "tan", "sqrt", "fabs", "pow", "exp", "log", "sincos", "atan2", "acos", "fmax", "fmin",
+               "frexp"}
 COMPILERS = [c for c in ("gcc", "clang") if shutil.which(c)]
 
 
@@ -50,12 +51,13 @@ def test_strict_compile(hand, real, cc, mode, tmp_path):
 def test_float_build_uses_float_literals_and_functions(hand):
     files = pipeline.c_files(hand.model, "float")
     src = files[f"{hand.name}.c"]
-    assert "sinf(" in src and "sqrtf(" in src and "fabsf(" in src
+    assert "frexpf(" in src and "sqrtf(" in src and "fabsf(" in src and "sinf(" not in src  # sincos: no libm sinf
     import re
     # the code of the source and of the header (its settings' defaults are literals too)
     body = re.sub(r"/\*.*?\*/", "", files[f"{hand.name}.h"] + src, flags=re.S)
     body = re.sub(r'^#error ".*"$', "", body, flags=re.M)
     body = re.sub(r'"[^"\n]*"', '""', body)  # string literals (the version macro) hold no numbers
+    body = re.sub(r"\b0[xX][0-9A-Fa-f]+[uUlL]*", "0", body)  # hexadecimal integers (the sincos table of 2/pi)
     double_calls = re.findall(r"(?<![\w.])(sin|cos|tan|sqrt|fabs|pow|exp|log|acos|atan2|fmax|fmin)\s*\(", body)
     assert not double_calls, double_calls
     lits = re.findall(r"(?<![\w.])(?:\d+\.\d*|\.\d+|\d+(?=[eE]))(?:[eE][-+]?\d+)?[fFlL]?", body)
@@ -120,12 +122,15 @@ def test_emitted_sincos_matches_libm_everywhere(hand):
 
 
 def test_emitted_sincos_of_the_float_build(hand):
-    """The float build's sincos (its own reduction constants and limit 1e4) against double NumPy at
-    the float32 times: within a few float ulps of the results, near multiples of pi/4 included."""
+    """The float build's sincos (its own reduction constants and limit 1e4; beyond it, its
+    Payne-Hanek reduction) against double NumPy at the float32 times: within a few float ulps of
+    the results, near multiples of pi/4 included, and up to the largest float."""
     _, c, _ = pipeline.compiled(hand.model, "float", harness=False)
     quadrants = np.pi / 4 * np.arange(-76, 77)
+    huge = np.random.default_rng(2).uniform(4, 38.2, 300)  # 2 t (the rail's) stays a float
     ts = np.concatenate([np.linspace(-60, 60, 2401), quadrants, quadrants + np.pi / 8,
-                         [1e4 - 1, 1e4 + 1, -3e7]]).astype(np.float32).astype(float)
+                         [1e4 - 1, 1e4 + 1, -3e7, 1.7e38, -1.7e38], 10 ** huge, -10 ** huge,
+                         np.pi / 4 * 10 ** np.arange(5, 12)]).astype(np.float32).astype(float)
     for t in ts:
         ref = c.reference(t, hand.params)
         expect = _desired_pose(hand.name, t)

@@ -31,26 +31,29 @@
  * sin and cos of x together: Cody-Waite reduction by pi/2 (k = nearest integer of x 2/pi, by an
  * integer conversion that reassociation cannot fold; r = x - k pi/2 in three exact parts),
  * polynomial kernels on [-pi/4, pi/4] (sin r = r + r^3 S(r^2), cos r = 1 - r^2/2 + r^4 C(r^2)),
- * the quadrant k mod 4; libm beyond |x| > 100000.0. Every independent angle's sine and
- * cosine come from one call.
+ * the quadrant k mod 4; libm beyond |x| > 100000.0.
+ * Every independent angle's sine and cosine come from one call.
  */
 static void three_finger_ellipsoid_sincos(three_finger_ellipsoid_real x, three_finger_ellipsoid_real *s, three_finger_ellipsoid_real *c)
 {
+    three_finger_ellipsoid_real r;
+    unsigned long q;
     if (!(fabs(x) <= 100000.0)) {
         *s = sin(x);
         *c = cos(x);
         return;
-    }
-    {
+    } else {
         /* x 2/pi + 65536 + 1/2 > 0 for |x| <= 100000.0: truncation rounds to nearest */
         const three_finger_ellipsoid_real shifted = (x * 0.6366197723675814) + 65536.5;
         const long n = (long)shifted - 65536L;
         const three_finger_ellipsoid_real k = (three_finger_ellipsoid_real)n;
-        const three_finger_ellipsoid_real r = ((x - (k * 1.5707963276654482)) - (k * (-8.705515692000731e-10))) - (k * (-3.50343439808993e-19));
+        r = ((x - (k * 1.5707963276654482)) - (k * (-8.705515692000731e-10))) - (k * (-3.50343439808993e-19));
+        q = (unsigned long)n & 3UL;
+    }
+    {
         const three_finger_ellipsoid_real z = r * r;
         const three_finger_ellipsoid_real sr = r + ((r * z) * ((((-0.1666666666666663) + (z * 0.008333333333321907)) + ((z * z) * ((-0.00019841269829452244) + (z * 2.755731358095979e-06)))) + (((z * z) * (z * z)) * ((-2.505074222357712e-08) + (z * 1.5895943103357368e-10)))));
         const three_finger_ellipsoid_real cr = (1.0 - (0.5 * z)) + ((z * z) * (((0.04166666666666659 + (z * (-0.0013888888888872505))) + ((z * z) * (2.480158728855358e-05 + (z * (-2.755731410296429e-07))))) + (((z * z) * (z * z)) * (2.0875691483269687e-09 + (z * (-1.1358093609276402e-11))))));
-        const unsigned long q = (unsigned long)n & 3UL;
         if (q == 0UL) {
             *s = sr;
             *c = cr;

@@ -8,6 +8,8 @@ in the float build."""
 
 from __future__ import annotations
 
+import re
+
 from dataclasses import dataclass
 
 import sympy
@@ -17,7 +19,7 @@ from sympy.printing.c import C99CodePrinter
 from .. import __version__
 from ..model.hand import SINGULAR_COND_JBAR, SINGULAR_TOL, STATUS_CODES, HandModel, status_codes
 from ..model import conic
-from .program import Assign, Check, Program, build_graph_program, solver_costs
+from .program import Assign, Check, Program, affine_after_solve, build_graph_program, solver_costs
 from . import estimate
 from .scale import object_size
 from .templates import environment
@@ -333,9 +335,48 @@ def describe_estimator(model: HandModel, programs: dict[str, Program], config: C
             "passes": estimate.PASSES}
 
 
+_IDENT = re.compile(r"\b[A-Za-z_][A-Za-z_0-9]*\b")
+
+
+def split_at_solve(body: list, unpack: list, outputs: list, args: list) -> dict | None:
+    """A function that calls the internal-force solver, cut at the call: the statements before
+    it become a function of their own (NAME_f_model, out of line), which writes the solver's
+    data and the values the rest reads (``keep``: with ``affine_after_solve``, the outputs at
+    y = 0 and their derivatives in y) into the caller's arrays.  The solver's frame then stacks
+    on the caller's small one, not on the model's.  None for a function without a solver call
+    (or with more than one)."""
+    at = [k for k, b in enumerate(body) if b["kind"] == "socp"]
+    if len(at) != 1:
+        return None
+    pre, solve, post = body[:at[0]], body[at[0]], body[at[0] + 1:]
+    defined = []
+    for b in pre:
+        defined += [b["name"]] if b["kind"] == "assign" else [b["s"], b["c"]] if b["kind"] == "sincos" else []
+    texts = [b.get("expr", "") + " " + b.get("value", "") + " " + b.get("scale", "") for b in post]
+    texts += [e for o in outputs for e in o["exprs"]]
+    used_after = {w for t in texts for w in _IDENT.findall(t)}
+    keep = [n for n in defined if n in used_after]
+    truth = {b["name"] for b in pre if b["kind"] == "assign" and b["truth"]}
+    if truth & set(keep):
+        return None  # a truth value carried across the call: not supported (none today)
+    used_before = {w for b in pre for t in (b.get("expr", ""), b.get("value", ""), b.get("scale", ""), b.get("arg", ""))
+                   for w in _IDENT.findall(t)} | {w for e in solve["p"] for w in _IDENT.findall(e)}
+    inputs = [a for a in args if not a["out"]]
+    return {
+        "pre": pre, "post": post, "socp": solve, "keep": keep,
+        "unpack_pre": [u for u in unpack if u["name"] in used_before],
+        "unpack_post": [u for u in unpack if u["name"] in used_after],
+        "inputs": inputs,
+        "unused": [a["name"] for a in inputs if a["array"] and not any(
+            u["expr"].startswith(a["name"] + "[") for u in unpack if u["name"] in used_before)],
+        "flags": any(b["kind"] == "flag" for b in pre),
+    }
+
+
 def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
     """The template's view of one function: everything decided, nothing formatted."""
     name = model.name
+    prog = affine_after_solve(prog)
     fn = prog.fn
     names: dict[sympy.Symbol, str] = {}
     unpack, args, probes = [], [], []
@@ -391,6 +432,7 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
         args.append({"name": arg, "const": False, "array": True, "doc": doc, "size": len(exprs), "out": True})
         outputs.append({"name": arg, "size": len(exprs), "shape": list(m.shape),
                         "exprs": [pr.doprint(with_sincos(sympy.sympify(e))) for e in exprs]})
+    split = split_at_solve(body, unpack, outputs, args)
     codes = sorted({g.code for g in prog.guards}, key=lambda c: STATUS_CODES[c][0])
     optional = []
     if policy and "SINGULAR_JBAR" in codes:
@@ -412,6 +454,7 @@ def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:
         "outputs": outputs,
         "ops": prog.ops,
         "solves": sum(1 for b in body if b["kind"] == "socp"),
+        "split": split,
         "status": ["OK", "NONFINITE_INPUT", *codes, "NONFINITE_OUTPUT"],
         "optional_status": optional,  # (code, macro): returned only when the macro is defined
         "torque_limit": torque,  # the output NAME_MAX_TORQUE bounds
@@ -561,13 +604,28 @@ def render_cmake(model: HandModel, real_type: str = "double") -> str:
         name=model.name, NAME=model.name.upper(), version=__version__, real=real_type)
 
 
+def _payne_hanek(config: CConfig) -> dict:
+    """The float sincos's large-argument reduction: 2/pi's bits as 32-bit words after PAD zero
+    bits (enough words for the largest float, whose window starts at bit 103 and spans 96 + 32
+    bits), and pi/2 2^-62 (the scale of the fraction)."""
+    if config.real != "float":
+        return {}
+    pad = 32  # bit i of 2/pi sits at i + pad - 1: i0 = j - 1 >= -31 for |x| > the limit
+    words = 10
+    nbits = 32 * words - pad
+    two_over_pi = int(sympy.floor(2 / sympy.pi * sympy.Integer(2) ** nbits))  # exact: b_1 ... b_nbits
+    table = [f"0x{(two_over_pi >> (32 * (words - 1 - k))) & 0xFFFFFFFF:08X}UL" for k in range(words)]
+    return {"pad": pad, "table": table, "pio2_2m62": config.literal(float(sympy.pi / 2 / 2 ** 62)),
+            "max": config.literal(3.4028234663852886e38), "two_32": config.literal(2.0 ** 32)}
+
+
 def _sincos_context(config: CConfig) -> dict:
     k = SINCOS[config.real]
     lit = config.literal
     assert k["limit"] * k["two_over_pi"] + 1 < k["offset"] < 2 ** 30  # truncation rounds; fits a long
     return {"S": estrin(k["S"], "z", lit), "C": estrin(k["C"], "z", lit), "P": [f"({lit(p)})" if lit(p).startswith("-") else lit(p) for p in k["pio2"]],
             "two_over_pi": lit(k["two_over_pi"]), "offset": k["offset"], "offset_half": lit(k["offset"] + 0.5),
-            "limit": lit(k["limit"]),
+            "limit": lit(k["limit"]), **_payne_hanek(config),
             "half": lit(0.5), "one": lit(1.0)}
 
 

@@ -113,6 +113,78 @@ def build_graph_program(g: Graph, fn: Function) -> Program:
     return Program(fn, body, out, used)
 
 
+def affine_after_solve(prog: Program) -> Program:
+    """The program with what follows its solver call written as affine functions of the
+    solution, their coefficients computed before the call.
+
+    A computed-torque law uses the internal-force solution y linearly: tau = tau_0 + B y with
+    tau_0 the torques at y = 0 and B = d tau / d y (ERRATA E8 with f_N = N L^-T F_s y).  Computing
+    tau_0 and B before the solve leaves, after it, only B y and the solver's own soft checks, so
+    that a backend can run the part before the call in a frame of its own and carry just these
+    values across the call (the C does: its stack then holds the model's frame or the solver's,
+    not both).  Statements after the call that do not depend on it move before it.  The program
+    is returned unchanged when it calls no solver, calls it for more than one problem, or uses
+    the solution other than affinely (or a check after the call reads more than its flags).
+
+    Inputs: a Program.  Output: an equivalent Program (the same outputs up to rounding).
+    Example: out = a + b * ConicSolve(0, ...) becomes aff_out0 = a, aff_out0_y0 = b before the
+    solve and out = aff_out0 + aff_out0_y0 * y0 after it."""
+    from ..model.conic import ConicSolve
+
+    body = prog.body
+    solves = [k for k, st in enumerate(body) if isinstance(st, Assign) and isinstance(st.expr, ConicSolve)]
+    if not solves or len({tuple(body[k].expr.args[4:]) for k in solves}) != 1:
+        return prog
+    first = solves[0]
+    reads = {body[k].sym: int(body[k].expr.args[0]) for k in solves}
+    y = [s for s, i in reads.items() if i >= 0]
+    dependent = set(reads)
+    pre, post_checks, post = list(body[:first]), [], []
+    for st in body[first:]:
+        if isinstance(st, Assign):
+            if st.sym in reads or st.expr.free_symbols & dependent:
+                dependent.add(st.sym)
+                if st.sym not in reads:
+                    post.append(st)
+            else:
+                pre.append(st)
+        elif (st.guard.value.free_symbols | st.guard.scale.free_symbols) & dependent:
+            if not (st.guard.value.free_symbols | st.guard.scale.free_symbols) <= set(reads):
+                return prog
+            post_checks.append(st)
+        else:
+            pre.append(st)
+    env: dict = {}
+    for st in post:
+        env[st.sym] = st.expr.xreplace(env)
+    zero = {s: sympy.Integer(0) for s in y}
+    terms, outputs = [], []
+    for arg, exprs in prog.outputs:
+        out = []
+        for j, e in enumerate(exprs):
+            e = sympy.sympify(e).xreplace(env)
+            if e.free_symbols & (set(reads) - set(y)):
+                return prog
+            coeffs = [e.diff(s) for s in y]
+            if any(c.free_symbols & dependent for c in coeffs):
+                return prog  # not affine in the solution
+            base = sympy.Symbol(f"aff_{arg}{j}", real=True)
+            terms.append((base, e.xreplace(zero)))
+            value = base
+            for s, c in zip(y, coeffs):
+                if c != 0:
+                    sym = sympy.Symbol(f"aff_{arg}{j}_{s.name}", real=True)
+                    terms.append((sym, c))
+                    value = value + sym * s
+            out.append(value)
+        outputs.append((arg, out))
+    temps, reduced = sympy.cse([e for _, e in terms], symbols=sympy.numbered_symbols("aff_w", real=True), order="none")
+    pre += [Assign(t, e, named=False) for t, e in temps]
+    pre += [Assign(sym, e, named=False) for (sym, _), e in zip(terms, reduced)]
+    solve_reads = [body[k] for k in solves]
+    return Program(prog.fn, pre + solve_reads + post_checks, outputs, prog.used_inputs)
+
+
 def solver_costs(shape) -> dict:
     """Operations of each kernel of the internal-force solver (model/conic.py) after CSE, and
     the worst case of one solve: every kernel once and each iteration kernel as often as its
