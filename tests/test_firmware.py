@@ -17,7 +17,7 @@ import pytest
 from rollgen import pipeline
 from rollgen.emit.c import render_cmake
 from rollgen.runtime import firmware
-from conftest import SPECS
+from conftest import SPATIAL_SPECS, SPECS
 
 TOOLS = ("arm-none-eabi-gcc", "qemu-system-arm", "cmake")
 missing = [t for t in TOOLS if not shutil.which(t)]
@@ -54,6 +54,26 @@ def test_firmware_on_cortex_m4f(name, tmp_path):
     assert (out / "src" / name / "CMakeLists.txt").read_text() == render_cmake(model, "float")
     check_cmake_build(out, name, ["main.c", "startup.c", "semihost.c", f"{name}.c"])
     check_stack(name, out, rep, files[f"{name}.h"])
+
+
+def test_firmware_spatial_hand_with_the_optimal_internal_force(tmp_path):
+    """Issue 12, item 4: the spatial example hand with the exact optimal internal force (the
+    cone program's interior-point kernels) on the target: torques within 1e-3 of the host's
+    double at >= 100 states, every call converged, no heap, and the worst stack chain of the
+    control law -- the model out of line, then the solver's kernels -- within 2 KiB as a bound
+    (every frame sized, no recursion)."""
+    name = "three_finger_ball"
+    out = tmp_path / "fw"
+    r = subprocess.run([sys.executable, "-m", "rollgen", "firmware", str(SPATIAL_SPECS[name]), "--internal-force",
+                        "optimal", "--out", str(out)], capture_output=True, text=True, timeout=1800)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["samples"] >= 100 and rep["nonzero_status_samples"] == 0 and rep["heap_bytes"] == 0
+    assert rep["max_rel_err_vs_host"] <= 1e-3
+    control = rep["stack_chains"][f"{name}_control"]
+    assert control["exact"] and control["bytes"] <= 2048, control["text"]
+    assert f"{name}_control_model" in control["text"]  # the model's frame is not under the solver's
+    assert rep["instructions_per_control_call"] > 5000  # counted: the solver's iterations
 
 
 def check_cmake_build(out, name, sources):
