@@ -167,7 +167,8 @@ def test_firmware_control_loop_in_systick_interrupt(tmp_path):
     assert vector(elf, 15) == symbol(elf, "SysTick_Handler") | 1
     assert lp["ticks"] == rep["samples"] and lp["overruns"] == 0 and lp["rate_hz"] == 1000
     # instructions of the whole handler, per iteration: the estimate's and the control law's
-    assert lp["instructions_per_iteration"] == rep["instructions_per_control_call"] > 5000
+    # (about 2 800 and 1 600: more than either alone)
+    assert lp["instructions_per_iteration"] == rep["instructions_per_control_call"] > 4000
     assert lp["max_instructions_per_iteration"] >= lp["instructions_per_iteration"]
     # the worst stack of one iteration: the handler's frame + its worst callee's chain (the
     # entry point's, as the entries ELF gives it) + the exception frame with the FP context

@@ -2223,293 +2223,494 @@ int three_finger_rail_constraint_jacobian_diag(const three_finger_rail_real *sta
 
 /* three_finger_rail_estimate: the state from measured joint angles and rates (see three_finger_rail.h).
  * The unknowns z = (x, y, theta, xi_o (NC), xi_f (NC)) solve the contact constraints (CHS 2.6,
- * 2.10) at the measured q: damped Gauss-Newton from the prediction z_p = z_prev + dt zdot_prev
- * (zdot from three_finger_rail_contact_rates), minimising |W r(z)|^2 + DAMPING |D (z - z_p)|^2 with the
- * point rows of r and the positions in z divided by the hand's length L; then Xdot from
- * Jbar qdot = G^T Xdot by least squares (CHS 3.1, 3.8). */
+ * 2.10) at the measured q: damped Gauss-Newton from the Euler prediction z_e = z_prev + dt zdot_prev
+ * (zdot: the rolling rates, ERRATA E2), minimising |W r(z)|^2 + DAMPING |D (z - z_p)|^2 with the
+ * point rows of r and the positions in z divided by the hand's length L, z_p the trapezoidal
+ * prediction z_prev + dt (zdot_prev + zdot_e) / 2 (zdot_e at z_e with the measured q, qdot); then
+ * Xdot from Jbar qdot = G^T Xdot by least squares (CHS 3.1, 3.8).  Two kernels: the prediction
+ * (once) and the step with Xdot at the new iterate (per step); the sines and cosines of the joint
+ * angles and of the iterate are computed once and passed. */
 #define THREE_FINGER_RAIL_EST_NZ 9
-#define THREE_FINGER_RAIL_EST_NR 12
+#define THREE_FINGER_RAIL_EST_NZA 7
+#define THREE_FINGER_RAIL_EST_NQA 3
 #define THREE_FINGER_RAIL_EST_LENGTH 0.5
+/* offsets in the prediction's out[]: z_e, z_p, s and c of the joint angles, of z_e's angles */
+#define THREE_FINGER_RAIL_EST_PRED_ZP THREE_FINGER_RAIL_EST_NZ
+#define THREE_FINGER_RAIL_EST_PRED_TQ (2 * THREE_FINGER_RAIL_EST_NZ)
+#define THREE_FINGER_RAIL_EST_PRED_TZ ((2 * THREE_FINGER_RAIL_EST_NZ) + (2 * THREE_FINGER_RAIL_EST_NQA))
+#define THREE_FINGER_RAIL_EST_PRED_TURN (THREE_FINGER_RAIL_EST_PRED_TZ + (2 * THREE_FINGER_RAIL_EST_NZA))
+#define THREE_FINGER_RAIL_EST_PRED_SIZE (THREE_FINGER_RAIL_EST_PRED_TURN + 1)
+/* offsets in the step's out[]: z + dz, the step, the residual, s and c of the angles, Xdot, G G^T regular */
+#define THREE_FINGER_RAIL_EST_STEP THREE_FINGER_RAIL_EST_NZ
+#define THREE_FINGER_RAIL_EST_RES (THREE_FINGER_RAIL_EST_NZ + 1)
+#define THREE_FINGER_RAIL_EST_TZ (THREE_FINGER_RAIL_EST_NZ + 2)
+#define THREE_FINGER_RAIL_EST_XDOT (THREE_FINGER_RAIL_EST_TZ + (2 * THREE_FINGER_RAIL_EST_NZA))
+#define THREE_FINGER_RAIL_EST_GRASP (THREE_FINGER_RAIL_EST_XDOT + 3)
+#define THREE_FINGER_RAIL_EST_OUT_SIZE (THREE_FINGER_RAIL_EST_GRASP + 1)
+/* the kernels rotate sines and cosines by at most this angle (rad; beyond it they are recomputed) */
+#define THREE_FINGER_RAIL_EST_SMALL_ANGLE 0.015625
+
+/* The sines and cosines of z's angles by sincos calls: tz[2k], tz[2k + 1] of angle k. */
+static void three_finger_rail_est_trig(const three_finger_rail_real *z, three_finger_rail_real *tz)
+{
+    /* the index in z of each angle whose sine and cosine the kernels pass (their order in tz) */
+    static const int angle[THREE_FINGER_RAIL_EST_NZA] = { 2, 3, 6, 4, 7, 5, 8 };
+    int k;
+    for (k = 0; k < THREE_FINGER_RAIL_EST_NZA; ++k) {
+        three_finger_rail_sincos(z[angle[k]], &tz[2 * k], &tz[(2 * k) + 1]);
+    }
+}
 
 
-/* three_finger_rail_estimate_step: one damped Gauss-Newton step of the state estimate (979 operations) */
-THREE_FINGER_RAIL_KERNEL three_finger_rail_estimate_step(const three_finger_rail_real *state, const three_finger_rail_real *zp, const three_finger_rail_real *pm, const three_finger_rail_real *wts, const three_finger_rail_real *params, three_finger_rail_real *out)
+/* three_finger_rail_estimate_predict: the predictions of the state estimate, the joint angles' sines and cosines (415 operations) */
+THREE_FINGER_RAIL_KERNEL three_finger_rail_estimate_predict(const three_finger_rail_real *prev, const three_finger_rail_real *q, const three_finger_rail_real *qdot, const three_finger_rail_real *wts, const three_finger_rail_real *params, three_finger_rail_real *out)
 {
     (void)params;
-    /* object orientation R_o */
-    three_finger_rail_real s_theta;
-    three_finger_rail_real c_theta;
-    three_finger_rail_sincos(state[2], &s_theta, &c_theta);
-    /* forward kinematics of finger f0 (CHS 3.7) */
-    three_finger_rail_real s_q_f0_2;
-    three_finger_rail_real c_q_f0_2;
-    three_finger_rail_sincos(state[7], &s_q_f0_2, &c_q_f0_2);
-    /* curve o_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f0;
-    three_finger_rail_real c_o_f0;
-    three_finger_rail_sincos(state[18], &s_o_f0, &c_o_f0);
-    const three_finger_rail_real c_o_f0_0 = 0.5*c_o_f0;
-    const three_finger_rail_real c_o_f0_1 = 0.35*s_o_f0;
-    const three_finger_rail_real dc_o_f0_0 = -0.5*s_o_f0;
-    const three_finger_rail_real dc_o_f0_1 = 0.35*c_o_f0;
-    const three_finger_rail_real sp2_o_f0 = (0.1275*(s_o_f0*s_o_f0)) + 0.1225;
-    const three_finger_rail_real sp_o_f0 = sqrt(sp2_o_f0);
-    const three_finger_rail_real isp_o_f0 = (1.0/sp_o_f0);
-    const three_finger_rail_real n_o_f0_0 = dc_o_f0_1*isp_o_f0;
-    const three_finger_rail_real n_o_f0_1 = -dc_o_f0_0*isp_o_f0;
-    /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f0;
-    three_finger_rail_real c_f_f0;
-    three_finger_rail_sincos(state[21], &s_f_f0, &c_f_f0);
-    const three_finger_rail_real c_f_f0_0 = 0.15*c_f_f0;
-    const three_finger_rail_real c_f_f0_1 = 0.15*s_f_f0;
-    const three_finger_rail_real dc_f_f0_0 = -c_f_f0_1;
-    const three_finger_rail_real n_f_f0_0 = 6.666666666666667*c_f_f0_0;
-    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
-    const three_finger_rail_real dn_f_f0_0_dxi_f_f0 = 6.666666666666667*dc_f_f0_0;
-    /* curve f_f0: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real n_f_f0_1 = -dn_f_f0_0_dxi_f_f0;
-    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f0_0 = (c_o_f0_0*c_theta) - (c_o_f0_1*s_theta);
-    const three_finger_rail_real ro_f0_1 = (c_o_f0_0*s_theta) + (c_o_f0_1*c_theta);
-    const three_finger_rail_real w7 = c_f_f0_0*c_q_f0_2;
-    const three_finger_rail_real rf_f0_0 = -(c_f_f0_1*s_q_f0_2) + w7;
-    const three_finger_rail_real w8 = c_f_f0_0*s_q_f0_2;
-    const three_finger_rail_real rf_f0_1 = (c_f_f0_1*c_q_f0_2) + w8;
-    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f0_0 = -(c_theta*n_o_f0_0) + (n_o_f0_1*s_theta);
-    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
-    const three_finger_rail_real dnin_f0_0_dtheta = (c_theta*n_o_f0_1) + (n_o_f0_0*s_theta);
-    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f0_1 = -dnin_f0_0_dtheta;
-    const three_finger_rail_real pc_f0_0 = ro_f0_0 + state[0];
-    const three_finger_rail_real pc_f0_1 = ro_f0_1 + state[1];
-    const three_finger_rail_real w10 = 1.7320508075688772;
-    const three_finger_rail_real w11 = 0.5*state[8];
-    /* forward kinematics of finger f1 (CHS 3.7) */
-    const three_finger_rail_real p_f1_j1_0 = -w10*w11;
-    const three_finger_rail_real p_f1_j1_1 = -w11;
-    three_finger_rail_real s_q_f1_2;
-    three_finger_rail_real c_q_f1_2;
-    three_finger_rail_sincos(state[9], &s_q_f1_2, &c_q_f1_2);
-    /* curve o_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f1;
-    three_finger_rail_real c_o_f1;
-    three_finger_rail_sincos(state[19], &s_o_f1, &c_o_f1);
-    const three_finger_rail_real c_o_f1_0 = 0.5*c_o_f1;
-    const three_finger_rail_real c_o_f1_1 = 0.35*s_o_f1;
-    const three_finger_rail_real dc_o_f1_0 = -0.5*s_o_f1;
-    const three_finger_rail_real dc_o_f1_1 = 0.35*c_o_f1;
-    const three_finger_rail_real sp2_o_f1 = (0.1275*(s_o_f1*s_o_f1)) + 0.1225;
-    const three_finger_rail_real sp_o_f1 = sqrt(sp2_o_f1);
-    const three_finger_rail_real isp_o_f1 = (1.0/sp_o_f1);
-    const three_finger_rail_real n_o_f1_0 = dc_o_f1_1*isp_o_f1;
-    const three_finger_rail_real n_o_f1_1 = -dc_o_f1_0*isp_o_f1;
-    /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f1;
-    three_finger_rail_real c_f_f1;
-    three_finger_rail_sincos(state[22], &s_f_f1, &c_f_f1);
-    const three_finger_rail_real c_f_f1_0 = 0.15*c_f_f1;
-    const three_finger_rail_real c_f_f1_1 = 0.15*s_f_f1;
-    const three_finger_rail_real dc_f_f1_0 = -c_f_f1_1;
-    const three_finger_rail_real n_f_f1_0 = 6.666666666666667*c_f_f1_0;
-    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
-    const three_finger_rail_real dn_f_f1_0_dxi_f_f1 = 6.666666666666667*dc_f_f1_0;
-    /* curve f_f1: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real n_f_f1_1 = -dn_f_f1_0_dxi_f_f1;
-    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f1_0 = (c_o_f1_0*c_theta) - (c_o_f1_1*s_theta);
-    const three_finger_rail_real ro_f1_1 = (c_o_f1_0*s_theta) + (c_o_f1_1*c_theta);
-    const three_finger_rail_real w19 = c_f_f1_0*c_q_f1_2;
-    const three_finger_rail_real rf_f1_0 = -(c_f_f1_1*s_q_f1_2) + w19;
-    const three_finger_rail_real w20 = c_f_f1_0*s_q_f1_2;
-    const three_finger_rail_real rf_f1_1 = (c_f_f1_1*c_q_f1_2) + w20;
-    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f1_0 = -(c_theta*n_o_f1_0) + (n_o_f1_1*s_theta);
-    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
-    const three_finger_rail_real dnin_f1_0_dtheta = (c_theta*n_o_f1_1) + (n_o_f1_0*s_theta);
-    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f1_1 = -dnin_f1_0_dtheta;
-    const three_finger_rail_real pc_f1_0 = ro_f1_0 + state[0];
-    const three_finger_rail_real pc_f1_1 = ro_f1_1 + state[1];
-    const three_finger_rail_real w22 = 0.5*state[10];
-    /* forward kinematics of finger f2 (CHS 3.7) */
-    const three_finger_rail_real p_f2_j1_0 = w10*w22;
-    const three_finger_rail_real p_f2_j1_1 = -w22;
-    three_finger_rail_real s_q_f2_2;
-    three_finger_rail_real c_q_f2_2;
-    three_finger_rail_sincos(state[11], &s_q_f2_2, &c_q_f2_2);
-    /* curve o_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_o_f2;
-    three_finger_rail_real c_o_f2;
-    three_finger_rail_sincos(state[20], &s_o_f2, &c_o_f2);
-    const three_finger_rail_real c_o_f2_0 = 0.5*c_o_f2;
-    const three_finger_rail_real c_o_f2_1 = 0.35*s_o_f2;
-    const three_finger_rail_real dc_o_f2_0 = -0.5*s_o_f2;
-    const three_finger_rail_real dc_o_f2_1 = 0.35*c_o_f2;
-    const three_finger_rail_real sp2_o_f2 = (0.1275*(s_o_f2*s_o_f2)) + 0.1225;
-    const three_finger_rail_real sp_o_f2 = sqrt(sp2_o_f2);
-    const three_finger_rail_real isp_o_f2 = (1.0/sp_o_f2);
-    const three_finger_rail_real n_o_f2_0 = dc_o_f2_1*isp_o_f2;
-    const three_finger_rail_real n_o_f2_1 = -dc_o_f2_0*isp_o_f2;
-    /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    three_finger_rail_real s_f_f2;
-    three_finger_rail_real c_f_f2;
-    three_finger_rail_sincos(state[23], &s_f_f2, &c_f_f2);
-    const three_finger_rail_real c_f_f2_0 = 0.15*c_f_f2;
-    const three_finger_rail_real c_f_f2_1 = 0.15*s_f_f2;
-    const three_finger_rail_real dc_f_f2_0 = -c_f_f2_1;
-    const three_finger_rail_real n_f_f2_0 = 6.666666666666667*c_f_f2_0;
-    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
-    const three_finger_rail_real dn_f_f2_0_dxi_f_f2 = 6.666666666666667*dc_f_f2_0;
-    /* curve f_f2: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    const three_finger_rail_real n_f_f2_1 = -dn_f_f2_0_dxi_f_f2;
-    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const three_finger_rail_real ro_f2_0 = (c_o_f2_0*c_theta) - (c_o_f2_1*s_theta);
-    const three_finger_rail_real ro_f2_1 = (c_o_f2_0*s_theta) + (c_o_f2_1*c_theta);
-    const three_finger_rail_real w30 = c_f_f2_0*c_q_f2_2;
-    const three_finger_rail_real rf_f2_0 = -(c_f_f2_1*s_q_f2_2) + w30;
-    const three_finger_rail_real w31 = c_f_f2_0*s_q_f2_2;
-    const three_finger_rail_real rf_f2_1 = (c_f_f2_1*c_q_f2_2) + w31;
-    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f2_0 = -(c_theta*n_o_f2_0) + (n_o_f2_1*s_theta);
-    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
-    const three_finger_rail_real dnin_f2_0_dtheta = (c_theta*n_o_f2_1) + (n_o_f2_0*s_theta);
-    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const three_finger_rail_real nin_f2_1 = -dnin_f2_0_dtheta;
-    const three_finger_rail_real pc_f2_0 = ro_f2_0 + state[0];
-    const three_finger_rail_real pc_f2_1 = ro_f2_1 + state[1];
-    /* Gdot: chain rule through theta and the contact rates */
-    const three_finger_rail_real dro_f0_0_dtheta = -ro_f0_1;
-    const three_finger_rail_real dro_f1_0_dtheta = -ro_f1_1;
-    const three_finger_rail_real dro_f2_0_dtheta = -ro_f2_1;
-    const three_finger_rail_real dro_f0_1_dxi_o_f0 = (c_theta*dc_o_f0_1) + (dc_o_f0_0*s_theta);
-    const three_finger_rail_real dro_f0_0_dxi_o_f0 = (c_theta*dc_o_f0_0) - (dc_o_f0_1*s_theta);
-    const three_finger_rail_real dro_f1_1_dxi_o_f1 = (c_theta*dc_o_f1_1) + (dc_o_f1_0*s_theta);
-    const three_finger_rail_real dro_f1_0_dxi_o_f1 = (c_theta*dc_o_f1_0) - (dc_o_f1_1*s_theta);
-    const three_finger_rail_real dro_f2_1_dxi_o_f2 = (c_theta*dc_o_f2_1) + (dc_o_f2_0*s_theta);
-    const three_finger_rail_real dro_f2_0_dxi_o_f2 = (c_theta*dc_o_f2_0) - (dc_o_f2_1*s_theta);
-    /* Jbardot: chain rule through q and the contact rates */
-    const three_finger_rail_real drf_f0_1_dxi_f_f0 = (dc_f_f0_0*s_q_f0_2) + w7;
-    const three_finger_rail_real drf_f0_0_dxi_f_f0 = (c_q_f0_2*dc_f_f0_0) - w8;
-    const three_finger_rail_real drf_f1_1_dxi_f_f1 = (dc_f_f1_0*s_q_f1_2) + w19;
-    const three_finger_rail_real drf_f1_0_dxi_f_f1 = (c_q_f1_2*dc_f_f1_0) - w20;
-    const three_finger_rail_real drf_f2_1_dxi_f_f2 = (dc_f_f2_0*s_q_f2_2) + w30;
-    const three_finger_rail_real drf_f2_0_dxi_f_f2 = (c_q_f2_2*dc_f_f2_0) - w31;
-    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
-    const three_finger_rail_real ddc_o_f0_1_dxi_o_f0 = -c_o_f0_1;
-    const three_finger_rail_real dsp2_o_f0_dxi_o_f0 = 0.255*c_o_f0*s_o_f0;
-    const three_finger_rail_real dsp_o_f0_dxi_o_f0 = 0.5*dsp2_o_f0_dxi_o_f0/sp_o_f0;
-    const three_finger_rail_real disp_o_f0_dxi_o_f0 = -dsp_o_f0_dxi_o_f0/(sp_o_f0*sp_o_f0);
-    const three_finger_rail_real dn_o_f0_0_dxi_o_f0 = (dc_o_f0_1*disp_o_f0_dxi_o_f0) + (ddc_o_f0_1_dxi_o_f0*isp_o_f0);
-    const three_finger_rail_real ddc_o_f0_0_dxi_o_f0 = -c_o_f0_0;
-    const three_finger_rail_real dn_o_f0_1_dxi_o_f0 = -(dc_o_f0_0*disp_o_f0_dxi_o_f0) - (ddc_o_f0_0_dxi_o_f0*isp_o_f0);
-    const three_finger_rail_real dnin_f0_0_dxi_o_f0 = -(c_theta*dn_o_f0_0_dxi_o_f0) + (dn_o_f0_1_dxi_o_f0*s_theta);
-    const three_finger_rail_real ddc_f_f0_0_dxi_f_f0 = -c_f_f0_0;
-    const three_finger_rail_real dn_f_f0_1_dxi_f_f0 = -6.666666666666667*ddc_f_f0_0_dxi_f_f0;
-    const three_finger_rail_real dnin_f0_1_dxi_o_f0 = -(c_theta*dn_o_f0_1_dxi_o_f0) - (dn_o_f0_0_dxi_o_f0*s_theta);
-    const three_finger_rail_real ddc_o_f1_1_dxi_o_f1 = -c_o_f1_1;
-    const three_finger_rail_real dsp2_o_f1_dxi_o_f1 = 0.255*c_o_f1*s_o_f1;
-    const three_finger_rail_real dsp_o_f1_dxi_o_f1 = 0.5*dsp2_o_f1_dxi_o_f1/sp_o_f1;
-    const three_finger_rail_real disp_o_f1_dxi_o_f1 = -dsp_o_f1_dxi_o_f1/(sp_o_f1*sp_o_f1);
-    const three_finger_rail_real dn_o_f1_0_dxi_o_f1 = (dc_o_f1_1*disp_o_f1_dxi_o_f1) + (ddc_o_f1_1_dxi_o_f1*isp_o_f1);
-    const three_finger_rail_real ddc_o_f1_0_dxi_o_f1 = -c_o_f1_0;
-    const three_finger_rail_real dn_o_f1_1_dxi_o_f1 = -(dc_o_f1_0*disp_o_f1_dxi_o_f1) - (ddc_o_f1_0_dxi_o_f1*isp_o_f1);
-    const three_finger_rail_real dnin_f1_0_dxi_o_f1 = -(c_theta*dn_o_f1_0_dxi_o_f1) + (dn_o_f1_1_dxi_o_f1*s_theta);
-    const three_finger_rail_real ddc_f_f1_0_dxi_f_f1 = -c_f_f1_0;
-    const three_finger_rail_real dn_f_f1_1_dxi_f_f1 = -6.666666666666667*ddc_f_f1_0_dxi_f_f1;
-    const three_finger_rail_real dnin_f1_1_dxi_o_f1 = -(c_theta*dn_o_f1_1_dxi_o_f1) - (dn_o_f1_0_dxi_o_f1*s_theta);
-    const three_finger_rail_real ddc_o_f2_1_dxi_o_f2 = -c_o_f2_1;
-    const three_finger_rail_real dsp2_o_f2_dxi_o_f2 = 0.255*c_o_f2*s_o_f2;
-    const three_finger_rail_real dsp_o_f2_dxi_o_f2 = 0.5*dsp2_o_f2_dxi_o_f2/sp_o_f2;
-    const three_finger_rail_real disp_o_f2_dxi_o_f2 = -dsp_o_f2_dxi_o_f2/(sp_o_f2*sp_o_f2);
-    const three_finger_rail_real dn_o_f2_0_dxi_o_f2 = (dc_o_f2_1*disp_o_f2_dxi_o_f2) + (ddc_o_f2_1_dxi_o_f2*isp_o_f2);
-    const three_finger_rail_real ddc_o_f2_0_dxi_o_f2 = -c_o_f2_0;
-    const three_finger_rail_real dn_o_f2_1_dxi_o_f2 = -(dc_o_f2_0*disp_o_f2_dxi_o_f2) - (ddc_o_f2_0_dxi_o_f2*isp_o_f2);
-    const three_finger_rail_real dnin_f2_0_dxi_o_f2 = -(c_theta*dn_o_f2_0_dxi_o_f2) + (dn_o_f2_1_dxi_o_f2*s_theta);
-    const three_finger_rail_real ddc_f_f2_0_dxi_f_f2 = -c_f_f2_0;
-    const three_finger_rail_real dn_f_f2_1_dxi_f_f2 = -6.666666666666667*ddc_f_f2_0_dxi_f_f2;
-    const three_finger_rail_real dnin_f2_1_dxi_o_f2 = -(c_theta*dn_o_f2_1_dxi_o_f2) - (dn_o_f2_0_dxi_o_f2*s_theta);
-    const three_finger_rail_real Jc_2_6 = (c_q_f0_2*dn_f_f0_0_dxi_f_f0) - (dn_f_f0_1_dxi_f_f0*s_q_f0_2);
-    const three_finger_rail_real Jc_3_6 = (c_q_f0_2*dn_f_f0_1_dxi_f_f0) + (dn_f_f0_0_dxi_f_f0*s_q_f0_2);
-    const three_finger_rail_real Jc_6_7 = (c_q_f1_2*dn_f_f1_0_dxi_f_f1) - (dn_f_f1_1_dxi_f_f1*s_q_f1_2);
-    const three_finger_rail_real Jc_7_7 = (c_q_f1_2*dn_f_f1_1_dxi_f_f1) + (dn_f_f1_0_dxi_f_f1*s_q_f1_2);
-    const three_finger_rail_real Jc_10_8 = (c_q_f2_2*dn_f_f2_0_dxi_f_f2) - (dn_f_f2_1_dxi_f_f2*s_q_f2_2);
-    const three_finger_rail_real Jc_11_8 = (c_q_f2_2*dn_f_f2_1_dxi_f_f2) + (dn_f_f2_0_dxi_f_f2*s_q_f2_2);
+    /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
+    const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
+    /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
+    const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
+    /* estimate: the prediction by the rolling rates at prev (ERRATA E2) */
+    three_finger_rail_real s_o_f0_prev;
+    three_finger_rail_real c_o_f0_prev;
+    three_finger_rail_sincos(prev[18], &s_o_f0_prev, &c_o_f0_prev);
+    three_finger_rail_real s_o_f1_prev;
+    three_finger_rail_real c_o_f1_prev;
+    three_finger_rail_sincos(prev[19], &s_o_f1_prev, &c_o_f1_prev);
+    three_finger_rail_real s_o_f2_prev;
+    three_finger_rail_real c_o_f2_prev;
+    three_finger_rail_sincos(prev[20], &s_o_f2_prev, &c_o_f2_prev);
+    const three_finger_rail_real sp2_o_f0_prev = (0.1275*(s_o_f0_prev*s_o_f0_prev)) + 0.1225;
+    const three_finger_rail_real sp_o_f0_prev = sqrt(sp2_o_f0_prev);
+    const three_finger_rail_real isp_o_f0_prev = (1.0/sp_o_f0_prev);
+    const three_finger_rail_real kappa_o_f0_prev = 0.175*(isp_o_f0_prev*isp_o_f0_prev*isp_o_f0_prev);
+    const three_finger_rail_real ksum_f0_prev = kappa_o_f0_prev + 6.666666666666667;
+    const three_finger_rail_real iksum_f0_prev = (1.0/ksum_f0_prev);
+    const three_finger_rail_real w1 = -prev[5];
+    const three_finger_rail_real xidot_o_f0_prev = iksum_f0_prev*isp_o_f0_prev*(prev[13] + w1);
+    const three_finger_rail_real xidot_f_f0_prev = -6.666666666666667*sp_o_f0_prev*xidot_o_f0_prev;
+    const three_finger_rail_real sp2_o_f1_prev = (0.1275*(s_o_f1_prev*s_o_f1_prev)) + 0.1225;
+    const three_finger_rail_real sp_o_f1_prev = sqrt(sp2_o_f1_prev);
+    const three_finger_rail_real isp_o_f1_prev = (1.0/sp_o_f1_prev);
+    const three_finger_rail_real kappa_o_f1_prev = 0.175*(isp_o_f1_prev*isp_o_f1_prev*isp_o_f1_prev);
+    const three_finger_rail_real ksum_f1_prev = kappa_o_f1_prev + 6.666666666666667;
+    const three_finger_rail_real iksum_f1_prev = (1.0/ksum_f1_prev);
+    const three_finger_rail_real xidot_o_f1_prev = iksum_f1_prev*isp_o_f1_prev*(prev[15] + w1);
+    const three_finger_rail_real xidot_f_f1_prev = -6.666666666666667*sp_o_f1_prev*xidot_o_f1_prev;
+    const three_finger_rail_real sp2_o_f2_prev = (0.1275*(s_o_f2_prev*s_o_f2_prev)) + 0.1225;
+    const three_finger_rail_real sp_o_f2_prev = sqrt(sp2_o_f2_prev);
+    const three_finger_rail_real isp_o_f2_prev = (1.0/sp_o_f2_prev);
+    const three_finger_rail_real kappa_o_f2_prev = 0.175*(isp_o_f2_prev*isp_o_f2_prev*isp_o_f2_prev);
+    const three_finger_rail_real ksum_f2_prev = kappa_o_f2_prev + 6.666666666666667;
+    const three_finger_rail_real iksum_f2_prev = (1.0/ksum_f2_prev);
+    const three_finger_rail_real xidot_o_f2_prev = iksum_f2_prev*isp_o_f2_prev*(prev[17] + w1);
+    const three_finger_rail_real xidot_f_f2_prev = -6.666666666666667*sp_o_f2_prev*xidot_o_f2_prev;
+    const three_finger_rail_real est_dze0 = prev[3]*wts[3];
+    const three_finger_rail_real est_dze1 = prev[4]*wts[3];
+    const three_finger_rail_real est_dze2 = prev[5]*wts[3];
+    const bool w2 = ksum_f0_prev > (wts[4]*((kappa_o_f0_prev*kappa_o_f0_prev) + 44.44444444444444));
+    const bool w3 = ksum_f1_prev > (wts[4]*((kappa_o_f1_prev*kappa_o_f1_prev) + 44.44444444444444));
+    const bool w4 = ksum_f2_prev > (wts[4]*((kappa_o_f2_prev*kappa_o_f2_prev) + 44.44444444444444));
+    const bool w5 = (w2) && (w3) && (w4);
+    const three_finger_rail_real w6 = ((w5) ? (xidot_o_f0_prev) : (0.0));
+    const three_finger_rail_real est_dze3 = w6*wts[3];
+    const three_finger_rail_real w7 = ((w5) ? (xidot_o_f1_prev) : (0.0));
+    const three_finger_rail_real est_dze4 = w7*wts[3];
+    const three_finger_rail_real w8 = ((w5) ? (xidot_o_f2_prev) : (0.0));
+    const three_finger_rail_real est_dze5 = w8*wts[3];
+    const three_finger_rail_real w9 = ((w5) ? (xidot_f_f0_prev) : (0.0));
+    const three_finger_rail_real est_dze6 = w9*wts[3];
+    const three_finger_rail_real w10 = ((w5) ? (xidot_f_f1_prev) : (0.0));
+    const three_finger_rail_real est_dze7 = w10*wts[3];
+    const three_finger_rail_real w11 = ((w5) ? (xidot_f_f2_prev) : (0.0));
+    const three_finger_rail_real est_dze8 = w11*wts[3];
+    const three_finger_rail_real est_ze0 = est_dze0 + prev[0];
+    const three_finger_rail_real est_ze1 = est_dze1 + prev[1];
+    const three_finger_rail_real est_ze2 = est_dze2 + prev[2];
+    const three_finger_rail_real est_ze3 = est_dze3 + prev[18];
+    const three_finger_rail_real est_ze4 = est_dze4 + prev[19];
+    const three_finger_rail_real est_ze5 = est_dze5 + prev[20];
+    const three_finger_rail_real est_ze6 = est_dze6 + prev[21];
+    const three_finger_rail_real est_ze7 = est_dze7 + prev[22];
+    const three_finger_rail_real est_ze8 = est_dze8 + prev[23];
+    /* estimate: sines and cosines of the joint angles and of the prediction's angles */
+    three_finger_rail_real s_q_f0_2_m;
+    three_finger_rail_real c_q_f0_2_m;
+    three_finger_rail_sincos(q[1], &s_q_f0_2_m, &c_q_f0_2_m);
+    three_finger_rail_real s_q_f1_2_m;
+    three_finger_rail_real c_q_f1_2_m;
+    three_finger_rail_sincos(q[3], &s_q_f1_2_m, &c_q_f1_2_m);
+    three_finger_rail_real s_q_f2_2_m;
+    three_finger_rail_real c_q_f2_2_m;
+    three_finger_rail_sincos(q[5], &s_q_f2_2_m, &c_q_f2_2_m);
+    three_finger_rail_real s_theta_e;
+    three_finger_rail_real c_theta_e;
+    three_finger_rail_sincos(est_ze2, &s_theta_e, &c_theta_e);
+    const three_finger_rail_real sd_o_f0_e = (est_dze3 * ((1.0 + ((est_dze3 * est_dze3) * (-0.16666666666666666))) + (((est_dze3 * est_dze3) * (est_dze3 * est_dze3)) * 0.008333333333333333)));
+    const three_finger_rail_real cd_o_f0_e = ((1.0 + ((est_dze3 * est_dze3) * (-0.5))) + (((est_dze3 * est_dze3) * (est_dze3 * est_dze3)) * (0.041666666666666664 + ((est_dze3 * est_dze3) * (-0.001388888888888889)))));
+    const three_finger_rail_real s_o_f0_e = (c_o_f0_prev*sd_o_f0_e) + (cd_o_f0_e*s_o_f0_prev);
+    const three_finger_rail_real c_o_f0_e = (c_o_f0_prev*cd_o_f0_e) - (s_o_f0_prev*sd_o_f0_e);
+    three_finger_rail_real s_f_f0_e;
+    three_finger_rail_real c_f_f0_e;
+    three_finger_rail_sincos(est_ze6, &s_f_f0_e, &c_f_f0_e);
+    const three_finger_rail_real sd_o_f1_e = (est_dze4 * ((1.0 + ((est_dze4 * est_dze4) * (-0.16666666666666666))) + (((est_dze4 * est_dze4) * (est_dze4 * est_dze4)) * 0.008333333333333333)));
+    const three_finger_rail_real cd_o_f1_e = ((1.0 + ((est_dze4 * est_dze4) * (-0.5))) + (((est_dze4 * est_dze4) * (est_dze4 * est_dze4)) * (0.041666666666666664 + ((est_dze4 * est_dze4) * (-0.001388888888888889)))));
+    const three_finger_rail_real s_o_f1_e = (c_o_f1_prev*sd_o_f1_e) + (cd_o_f1_e*s_o_f1_prev);
+    const three_finger_rail_real c_o_f1_e = (c_o_f1_prev*cd_o_f1_e) - (s_o_f1_prev*sd_o_f1_e);
+    three_finger_rail_real s_f_f1_e;
+    three_finger_rail_real c_f_f1_e;
+    three_finger_rail_sincos(est_ze7, &s_f_f1_e, &c_f_f1_e);
+    const three_finger_rail_real sd_o_f2_e = (est_dze5 * ((1.0 + ((est_dze5 * est_dze5) * (-0.16666666666666666))) + (((est_dze5 * est_dze5) * (est_dze5 * est_dze5)) * 0.008333333333333333)));
+    const three_finger_rail_real cd_o_f2_e = ((1.0 + ((est_dze5 * est_dze5) * (-0.5))) + (((est_dze5 * est_dze5) * (est_dze5 * est_dze5)) * (0.041666666666666664 + ((est_dze5 * est_dze5) * (-0.001388888888888889)))));
+    const three_finger_rail_real s_o_f2_e = (c_o_f2_prev*sd_o_f2_e) + (cd_o_f2_e*s_o_f2_prev);
+    const three_finger_rail_real c_o_f2_e = (c_o_f2_prev*cd_o_f2_e) - (s_o_f2_prev*sd_o_f2_e);
+    three_finger_rail_real s_f_f2_e;
+    three_finger_rail_real c_f_f2_e;
+    three_finger_rail_sincos(est_ze8, &s_f_f2_e, &c_f_f2_e);
+    const three_finger_rail_real c_o_f0_0_e = 0.5*c_o_f0_e;
+    const three_finger_rail_real c_o_f0_1_e = 0.35*s_o_f0_e;
+    const three_finger_rail_real c_f_f0_0_e = 0.15*c_f_f0_e;
+    const three_finger_rail_real c_f_f0_1_e = 0.15*s_f_f0_e;
+    const three_finger_rail_real ro_f0_0_e = (c_o_f0_0_e*c_theta_e) - (c_o_f0_1_e*s_theta_e);
+    const three_finger_rail_real ro_f0_1_e = (c_o_f0_0_e*s_theta_e) + (c_o_f0_1_e*c_theta_e);
+    const three_finger_rail_real rf_f0_0_e = (c_f_f0_0_e*c_q_f0_2_m) - (c_f_f0_1_e*s_q_f0_2_m);
+    const three_finger_rail_real rf_f0_1_e = (c_f_f0_0_e*s_q_f0_2_m) + (c_f_f0_1_e*c_q_f0_2_m);
+    const three_finger_rail_real c_o_f1_0_e = 0.5*c_o_f1_e;
+    const three_finger_rail_real c_o_f1_1_e = 0.35*s_o_f1_e;
+    const three_finger_rail_real c_f_f1_0_e = 0.15*c_f_f1_e;
+    const three_finger_rail_real c_f_f1_1_e = 0.15*s_f_f1_e;
+    const three_finger_rail_real ro_f1_0_e = (c_o_f1_0_e*c_theta_e) - (c_o_f1_1_e*s_theta_e);
+    const three_finger_rail_real ro_f1_1_e = (c_o_f1_0_e*s_theta_e) + (c_o_f1_1_e*c_theta_e);
+    const three_finger_rail_real rf_f1_0_e = (c_f_f1_0_e*c_q_f1_2_m) - (c_f_f1_1_e*s_q_f1_2_m);
+    const three_finger_rail_real rf_f1_1_e = (c_f_f1_0_e*s_q_f1_2_m) + (c_f_f1_1_e*c_q_f1_2_m);
+    const three_finger_rail_real c_o_f2_0_e = 0.5*c_o_f2_e;
+    const three_finger_rail_real c_o_f2_1_e = 0.35*s_o_f2_e;
+    const three_finger_rail_real c_f_f2_0_e = 0.15*c_f_f2_e;
+    const three_finger_rail_real c_f_f2_1_e = 0.15*s_f_f2_e;
+    const three_finger_rail_real ro_f2_0_e = (c_o_f2_0_e*c_theta_e) - (c_o_f2_1_e*s_theta_e);
+    const three_finger_rail_real ro_f2_1_e = (c_o_f2_0_e*s_theta_e) + (c_o_f2_1_e*c_theta_e);
+    const three_finger_rail_real rf_f2_0_e = (c_f_f2_0_e*c_q_f2_2_m) - (c_f_f2_1_e*s_q_f2_2_m);
+    const three_finger_rail_real rf_f2_1_e = (c_f_f2_0_e*s_q_f2_2_m) + (c_f_f2_1_e*c_q_f2_2_m);
+    /* estimate: Xdot by least squares, (G G^T) Xdot = G Jbar qdot (CHS 3.1, 3.8) */
+    const three_finger_rail_real est_v_e0 = -qdot[1]*rf_f0_1_e;
+    const three_finger_rail_real est_v_e1 = qdot[0] + (qdot[1]*rf_f0_0_e);
+    const three_finger_rail_real est_v_e2 = (dp_f1_j1_0_dq_f1_1*qdot[2]) - (qdot[3]*rf_f1_1_e);
+    const three_finger_rail_real est_v_e3 = -(0.5*qdot[2]) + (qdot[3]*rf_f1_0_e);
+    const three_finger_rail_real est_v_e4 = (dp_f2_j1_0_dq_f2_1*qdot[4]) - (qdot[5]*rf_f2_1_e);
+    const three_finger_rail_real est_v_e5 = -(0.5*qdot[4]) + (qdot[5]*rf_f2_0_e);
+    const three_finger_rail_real est_Gv_e0 = est_v_e0 + est_v_e2 + est_v_e4;
+    const three_finger_rail_real est_Gv_e1 = est_v_e1 + est_v_e3 + est_v_e5;
+    const three_finger_rail_real est_Gv_e2 = -(est_v_e0*ro_f0_1_e) + (est_v_e1*ro_f0_0_e) - (est_v_e2*ro_f1_1_e) + (est_v_e3*ro_f1_0_e) - (est_v_e4*ro_f2_1_e) + (est_v_e5*ro_f2_0_e);
+    const three_finger_rail_real est_S_e0_2 = -ro_f0_1_e - ro_f1_1_e - ro_f2_1_e;
+    const three_finger_rail_real est_S_e1_2 = ro_f0_0_e + ro_f1_0_e + ro_f2_0_e;
+    const three_finger_rail_real est_S_e2_2 = (ro_f0_0_e*ro_f0_0_e) + (ro_f0_1_e*ro_f0_1_e) + (ro_f1_0_e*ro_f1_0_e) + (ro_f1_1_e*ro_f1_1_e) + (ro_f2_0_e*ro_f2_0_e) + (ro_f2_1_e*ro_f2_1_e);
+    const three_finger_rail_real w12 = -3.0*est_S_e2_2;
+    const three_finger_rail_real est_cof_e0_0 = -(est_S_e1_2*est_S_e1_2) - w12;
+    const three_finger_rail_real est_cof_e0_1 = est_S_e0_2*est_S_e1_2;
+    const three_finger_rail_real est_cof_e0_2 = -3.0*est_S_e0_2;
+    const three_finger_rail_real est_cof_e1_1 = -(est_S_e0_2*est_S_e0_2) - w12;
+    const three_finger_rail_real est_cof_e1_2 = -3.0*est_S_e1_2;
+    const three_finger_rail_real est_det_e = (est_S_e0_2*est_cof_e0_2) + (3.0*est_cof_e0_0);
+    const three_finger_rail_real est_idet_e = (1.0/est_det_e);
+    const three_finger_rail_real est_Xdot_e0 = est_idet_e*((est_Gv_e0*est_cof_e0_0) + (est_Gv_e1*est_cof_e0_1) + (est_Gv_e2*est_cof_e0_2));
+    const three_finger_rail_real est_Xdot_e1 = est_idet_e*((est_Gv_e0*est_cof_e0_1) + (est_Gv_e1*est_cof_e1_1) + (est_Gv_e2*est_cof_e1_2));
+    const three_finger_rail_real est_Xdot_e2 = est_idet_e*((est_Gv_e0*est_cof_e0_2) + (est_Gv_e1*est_cof_e1_2) + (9.0*est_Gv_e2));
+    const three_finger_rail_real sp2_o_f0_e = (0.1275*(s_o_f0_e*s_o_f0_e)) + 0.1225;
+    const three_finger_rail_real sp_o_f0_e = sqrt(sp2_o_f0_e);
+    const three_finger_rail_real isp_o_f0_e = (1.0/sp_o_f0_e);
+    const three_finger_rail_real kappa_o_f0_e = 0.175*(isp_o_f0_e*isp_o_f0_e*isp_o_f0_e);
+    const three_finger_rail_real ksum_f0_e = kappa_o_f0_e + 6.666666666666667;
+    const three_finger_rail_real iksum_f0_e = (1.0/ksum_f0_e);
+    const three_finger_rail_real xidot_o_f0_e = iksum_f0_e*isp_o_f0_e*(-est_Xdot_e2 + qdot[1]);
+    const three_finger_rail_real xidot_f_f0_e = -6.666666666666667*sp_o_f0_e*xidot_o_f0_e;
+    const three_finger_rail_real sp2_o_f1_e = (0.1275*(s_o_f1_e*s_o_f1_e)) + 0.1225;
+    const three_finger_rail_real sp_o_f1_e = sqrt(sp2_o_f1_e);
+    const three_finger_rail_real isp_o_f1_e = (1.0/sp_o_f1_e);
+    const three_finger_rail_real kappa_o_f1_e = 0.175*(isp_o_f1_e*isp_o_f1_e*isp_o_f1_e);
+    const three_finger_rail_real ksum_f1_e = kappa_o_f1_e + 6.666666666666667;
+    const three_finger_rail_real iksum_f1_e = (1.0/ksum_f1_e);
+    const three_finger_rail_real xidot_o_f1_e = iksum_f1_e*isp_o_f1_e*(-est_Xdot_e2 + qdot[3]);
+    const three_finger_rail_real xidot_f_f1_e = -6.666666666666667*sp_o_f1_e*xidot_o_f1_e;
+    const three_finger_rail_real sp2_o_f2_e = (0.1275*(s_o_f2_e*s_o_f2_e)) + 0.1225;
+    const three_finger_rail_real sp_o_f2_e = sqrt(sp2_o_f2_e);
+    const three_finger_rail_real isp_o_f2_e = (1.0/sp_o_f2_e);
+    const three_finger_rail_real kappa_o_f2_e = 0.175*(isp_o_f2_e*isp_o_f2_e*isp_o_f2_e);
+    const three_finger_rail_real ksum_f2_e = kappa_o_f2_e + 6.666666666666667;
+    const three_finger_rail_real iksum_f2_e = (1.0/ksum_f2_e);
+    const three_finger_rail_real xidot_o_f2_e = iksum_f2_e*isp_o_f2_e*(-est_Xdot_e2 + qdot[5]);
+    const three_finger_rail_real xidot_f_f2_e = -6.666666666666667*sp_o_f2_e*xidot_o_f2_e;
+    const three_finger_rail_real w13 = 0.5*wts[3];
+    const bool w14 = (w2) && (w3) && (w4) && (est_det_e > (9.0*est_S_e2_2*wts[4])) && (ksum_f0_e > (wts[4]*((kappa_o_f0_e*kappa_o_f0_e) + 44.44444444444444))) && (ksum_f1_e > (wts[4]*((kappa_o_f1_e*kappa_o_f1_e) + 44.44444444444444))) && (ksum_f2_e > (wts[4]*((kappa_o_f2_e*kappa_o_f2_e) + 44.44444444444444)));
+    /* estimate: the trapezoidal prediction z_p = z_prev + dt (zdot_prev + zdot_e) / 2 */
+    const three_finger_rail_real est_zp0 = ((w14) ? (prev[0] + (w13*(est_Xdot_e0 + prev[3]))) : (est_ze0));
+    const three_finger_rail_real est_zp1 = ((w14) ? (prev[1] + (w13*(est_Xdot_e1 + prev[4]))) : (est_ze1));
+    const three_finger_rail_real est_zp2 = ((w14) ? (prev[2] + (w13*(est_Xdot_e2 + prev[5]))) : (est_ze2));
+    const three_finger_rail_real est_zp3 = ((w14) ? (prev[18] + (w13*(w6 + xidot_o_f0_e))) : (est_ze3));
+    const three_finger_rail_real est_zp4 = ((w14) ? (prev[19] + (w13*(w7 + xidot_o_f1_e))) : (est_ze4));
+    const three_finger_rail_real est_zp5 = ((w14) ? (prev[20] + (w13*(w8 + xidot_o_f2_e))) : (est_ze5));
+    const three_finger_rail_real est_zp6 = ((w14) ? (prev[21] + (w13*(w9 + xidot_f_f0_e))) : (est_ze6));
+    const three_finger_rail_real est_zp7 = ((w14) ? (prev[22] + (w13*(w10 + xidot_f_f1_e))) : (est_ze7));
+    const three_finger_rail_real est_zp8 = ((w14) ? (prev[23] + (w13*(w11 + xidot_f_f2_e))) : (est_ze8));
+    out[0] = est_ze0;
+    out[1] = est_ze1;
+    out[2] = est_ze2;
+    out[3] = est_ze3;
+    out[4] = est_ze4;
+    out[5] = est_ze5;
+    out[6] = est_ze6;
+    out[7] = est_ze7;
+    out[8] = est_ze8;
+    out[9] = est_zp0;
+    out[10] = est_zp1;
+    out[11] = est_zp2;
+    out[12] = est_zp3;
+    out[13] = est_zp4;
+    out[14] = est_zp5;
+    out[15] = est_zp6;
+    out[16] = est_zp7;
+    out[17] = est_zp8;
+    out[18] = s_q_f0_2_m;
+    out[19] = c_q_f0_2_m;
+    out[20] = s_q_f1_2_m;
+    out[21] = c_q_f1_2_m;
+    out[22] = s_q_f2_2_m;
+    out[23] = c_q_f2_2_m;
+    out[24] = s_theta_e;
+    out[25] = c_theta_e;
+    out[26] = s_o_f0_e;
+    out[27] = c_o_f0_e;
+    out[28] = s_f_f0_e;
+    out[29] = c_f_f0_e;
+    out[30] = s_o_f1_e;
+    out[31] = c_o_f1_e;
+    out[32] = s_f_f1_e;
+    out[33] = c_f_f1_e;
+    out[34] = s_o_f2_e;
+    out[35] = c_o_f2_e;
+    out[36] = s_f_f2_e;
+    out[37] = c_f_f2_e;
+    out[38] = three_finger_rail_fmax(fabs(est_dze3), three_finger_rail_fmax(fabs(est_dze4), fabs(est_dze5)));
+}
+
+
+/* three_finger_rail_estimate_step: one damped Gauss-Newton step of the state estimate, and Xdot at the new iterate (1159 operations) */
+THREE_FINGER_RAIL_KERNEL three_finger_rail_estimate_step(const three_finger_rail_real *z, const three_finger_rail_real *tz, const three_finger_rail_real *q, const three_finger_rail_real *tq, const three_finger_rail_real *qdot, const three_finger_rail_real *zp, const three_finger_rail_real *pm, const three_finger_rail_real *wts, const three_finger_rail_real *params, three_finger_rail_real *out)
+{
+    (void)params;
+    /* finger Jacobian J_f2 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
+    const three_finger_rail_real dp_f2_j1_0_dq_f2_1 = 0.8660254037844386;
+    /* finger Jacobian J_f1 = d(x_f, y_f, theta_f)/dq (CHS 3.7) */
+    const three_finger_rail_real dp_f1_j1_0_dq_f1_1 = -dp_f2_j1_0_dq_f2_1;
+    const three_finger_rail_real c_o_f0_0_it = 0.5*tz[3];
+    const three_finger_rail_real c_o_f0_1_it = 0.35*tz[2];
+    const three_finger_rail_real dc_o_f0_0_it = -0.5*tz[2];
+    const three_finger_rail_real dc_o_f0_1_it = 0.35*tz[3];
+    const three_finger_rail_real sp2_o_f0_it = (0.1275*(tz[2]*tz[2])) + 0.1225;
+    const three_finger_rail_real sp_o_f0_it = sqrt(sp2_o_f0_it);
+    const three_finger_rail_real isp_o_f0_it = (1.0/sp_o_f0_it);
+    const three_finger_rail_real n_o_f0_0_it = dc_o_f0_1_it*isp_o_f0_it;
+    const three_finger_rail_real n_o_f0_1_it = -dc_o_f0_0_it*isp_o_f0_it;
+    const three_finger_rail_real c_f_f0_0_it = 0.15*tz[5];
+    const three_finger_rail_real c_f_f0_1_it = 0.15*tz[4];
+    const three_finger_rail_real dc_f_f0_0_it = -c_f_f0_1_it;
+    const three_finger_rail_real n_f_f0_0_it = 6.666666666666667*c_f_f0_0_it;
+    const three_finger_rail_real dn_f_f0_0_dxi_f_f0_it = 6.666666666666667*dc_f_f0_0_it;
+    const three_finger_rail_real n_f_f0_1_it = -dn_f_f0_0_dxi_f_f0_it;
+    const three_finger_rail_real ro_f0_0_it = (c_o_f0_0_it*tz[1]) - (c_o_f0_1_it*tz[0]);
+    const three_finger_rail_real ro_f0_1_it = (c_o_f0_0_it*tz[0]) + (c_o_f0_1_it*tz[1]);
+    const three_finger_rail_real w8 = c_f_f0_0_it*tq[1];
+    const three_finger_rail_real rf_f0_0_it = -(c_f_f0_1_it*tq[0]) + w8;
+    const three_finger_rail_real w9 = c_f_f0_0_it*tq[0];
+    const three_finger_rail_real rf_f0_1_it = (c_f_f0_1_it*tq[1]) + w9;
+    const three_finger_rail_real nin_f0_0_it = (tz[0]*n_o_f0_1_it) - (tz[1]*n_o_f0_0_it);
+    const three_finger_rail_real dnin_f0_0_dtheta_it = (tz[0]*n_o_f0_0_it) + (tz[1]*n_o_f0_1_it);
+    const three_finger_rail_real nin_f0_1_it = -dnin_f0_0_dtheta_it;
+    const three_finger_rail_real pc_f0_0_it = z[0] + ro_f0_0_it;
+    const three_finger_rail_real pc_f0_1_it = z[1] + ro_f0_1_it;
+    const three_finger_rail_real p_f1_j1_0_it = -dp_f2_j1_0_dq_f2_1*q[2];
+    const three_finger_rail_real p_f1_j1_1_it = -0.5*q[2];
+    const three_finger_rail_real c_o_f1_0_it = 0.5*tz[7];
+    const three_finger_rail_real c_o_f1_1_it = 0.35*tz[6];
+    const three_finger_rail_real dc_o_f1_0_it = -0.5*tz[6];
+    const three_finger_rail_real dc_o_f1_1_it = 0.35*tz[7];
+    const three_finger_rail_real sp2_o_f1_it = (0.1275*(tz[6]*tz[6])) + 0.1225;
+    const three_finger_rail_real sp_o_f1_it = sqrt(sp2_o_f1_it);
+    const three_finger_rail_real isp_o_f1_it = (1.0/sp_o_f1_it);
+    const three_finger_rail_real n_o_f1_0_it = dc_o_f1_1_it*isp_o_f1_it;
+    const three_finger_rail_real n_o_f1_1_it = -dc_o_f1_0_it*isp_o_f1_it;
+    const three_finger_rail_real c_f_f1_0_it = 0.15*tz[9];
+    const three_finger_rail_real c_f_f1_1_it = 0.15*tz[8];
+    const three_finger_rail_real dc_f_f1_0_it = -c_f_f1_1_it;
+    const three_finger_rail_real n_f_f1_0_it = 6.666666666666667*c_f_f1_0_it;
+    const three_finger_rail_real dn_f_f1_0_dxi_f_f1_it = 6.666666666666667*dc_f_f1_0_it;
+    const three_finger_rail_real n_f_f1_1_it = -dn_f_f1_0_dxi_f_f1_it;
+    const three_finger_rail_real ro_f1_0_it = (c_o_f1_0_it*tz[1]) - (c_o_f1_1_it*tz[0]);
+    const three_finger_rail_real ro_f1_1_it = (c_o_f1_0_it*tz[0]) + (c_o_f1_1_it*tz[1]);
+    const three_finger_rail_real w18 = c_f_f1_0_it*tq[3];
+    const three_finger_rail_real rf_f1_0_it = -(c_f_f1_1_it*tq[2]) + w18;
+    const three_finger_rail_real w19 = c_f_f1_0_it*tq[2];
+    const three_finger_rail_real rf_f1_1_it = (c_f_f1_1_it*tq[3]) + w19;
+    const three_finger_rail_real nin_f1_0_it = (tz[0]*n_o_f1_1_it) - (tz[1]*n_o_f1_0_it);
+    const three_finger_rail_real dnin_f1_0_dtheta_it = (tz[0]*n_o_f1_0_it) + (tz[1]*n_o_f1_1_it);
+    const three_finger_rail_real nin_f1_1_it = -dnin_f1_0_dtheta_it;
+    const three_finger_rail_real pc_f1_0_it = z[0] + ro_f1_0_it;
+    const three_finger_rail_real pc_f1_1_it = z[1] + ro_f1_1_it;
+    const three_finger_rail_real p_f2_j1_0_it = dp_f2_j1_0_dq_f2_1*q[4];
+    const three_finger_rail_real p_f2_j1_1_it = -0.5*q[4];
+    const three_finger_rail_real c_o_f2_0_it = 0.5*tz[11];
+    const three_finger_rail_real c_o_f2_1_it = 0.35*tz[10];
+    const three_finger_rail_real dc_o_f2_0_it = -0.5*tz[10];
+    const three_finger_rail_real dc_o_f2_1_it = 0.35*tz[11];
+    const three_finger_rail_real sp2_o_f2_it = (0.1275*(tz[10]*tz[10])) + 0.1225;
+    const three_finger_rail_real sp_o_f2_it = sqrt(sp2_o_f2_it);
+    const three_finger_rail_real isp_o_f2_it = (1.0/sp_o_f2_it);
+    const three_finger_rail_real n_o_f2_0_it = dc_o_f2_1_it*isp_o_f2_it;
+    const three_finger_rail_real n_o_f2_1_it = -dc_o_f2_0_it*isp_o_f2_it;
+    const three_finger_rail_real c_f_f2_0_it = 0.15*tz[13];
+    const three_finger_rail_real c_f_f2_1_it = 0.15*tz[12];
+    const three_finger_rail_real dc_f_f2_0_it = -c_f_f2_1_it;
+    const three_finger_rail_real n_f_f2_0_it = 6.666666666666667*c_f_f2_0_it;
+    const three_finger_rail_real dn_f_f2_0_dxi_f_f2_it = 6.666666666666667*dc_f_f2_0_it;
+    const three_finger_rail_real n_f_f2_1_it = -dn_f_f2_0_dxi_f_f2_it;
+    const three_finger_rail_real ro_f2_0_it = (c_o_f2_0_it*tz[1]) - (c_o_f2_1_it*tz[0]);
+    const three_finger_rail_real ro_f2_1_it = (c_o_f2_0_it*tz[0]) + (c_o_f2_1_it*tz[1]);
+    const three_finger_rail_real w28 = c_f_f2_0_it*tq[5];
+    const three_finger_rail_real rf_f2_0_it = -(c_f_f2_1_it*tq[4]) + w28;
+    const three_finger_rail_real w29 = c_f_f2_0_it*tq[4];
+    const three_finger_rail_real rf_f2_1_it = (c_f_f2_1_it*tq[5]) + w29;
+    const three_finger_rail_real nin_f2_0_it = (tz[0]*n_o_f2_1_it) - (tz[1]*n_o_f2_0_it);
+    const three_finger_rail_real dnin_f2_0_dtheta_it = (tz[0]*n_o_f2_0_it) + (tz[1]*n_o_f2_1_it);
+    const three_finger_rail_real nin_f2_1_it = -dnin_f2_0_dtheta_it;
+    const three_finger_rail_real pc_f2_0_it = z[0] + ro_f2_0_it;
+    const three_finger_rail_real pc_f2_1_it = z[1] + ro_f2_1_it;
+    const three_finger_rail_real dro_f0_0_dtheta_it = -ro_f0_1_it;
+    const three_finger_rail_real dro_f1_0_dtheta_it = -ro_f1_1_it;
+    const three_finger_rail_real dro_f2_0_dtheta_it = -ro_f2_1_it;
+    const three_finger_rail_real dro_f0_1_dxi_o_f0_it = (dc_o_f0_0_it*tz[0]) + (dc_o_f0_1_it*tz[1]);
+    const three_finger_rail_real dro_f0_0_dxi_o_f0_it = (dc_o_f0_0_it*tz[1]) - (dc_o_f0_1_it*tz[0]);
+    const three_finger_rail_real dro_f1_1_dxi_o_f1_it = (dc_o_f1_0_it*tz[0]) + (dc_o_f1_1_it*tz[1]);
+    const three_finger_rail_real dro_f1_0_dxi_o_f1_it = (dc_o_f1_0_it*tz[1]) - (dc_o_f1_1_it*tz[0]);
+    const three_finger_rail_real dro_f2_1_dxi_o_f2_it = (dc_o_f2_0_it*tz[0]) + (dc_o_f2_1_it*tz[1]);
+    const three_finger_rail_real dro_f2_0_dxi_o_f2_it = (dc_o_f2_0_it*tz[1]) - (dc_o_f2_1_it*tz[0]);
+    const three_finger_rail_real drf_f0_1_dxi_f_f0_it = (dc_f_f0_0_it*tq[0]) + w8;
+    const three_finger_rail_real drf_f0_0_dxi_f_f0_it = (dc_f_f0_0_it*tq[1]) - w9;
+    const three_finger_rail_real drf_f1_1_dxi_f_f1_it = (dc_f_f1_0_it*tq[2]) + w18;
+    const three_finger_rail_real drf_f1_0_dxi_f_f1_it = (dc_f_f1_0_it*tq[3]) - w19;
+    const three_finger_rail_real drf_f2_1_dxi_f_f2_it = (dc_f_f2_0_it*tq[4]) + w28;
+    const three_finger_rail_real drf_f2_0_dxi_f_f2_it = (dc_f_f2_0_it*tq[5]) - w29;
+    const three_finger_rail_real ddc_o_f0_1_dxi_o_f0_it = -c_o_f0_1_it;
+    const three_finger_rail_real dsp2_o_f0_dxi_o_f0_it = 0.255*tz[2]*tz[3];
+    const three_finger_rail_real dsp_o_f0_dxi_o_f0_it = 0.5*dsp2_o_f0_dxi_o_f0_it/sp_o_f0_it;
+    const three_finger_rail_real disp_o_f0_dxi_o_f0_it = -dsp_o_f0_dxi_o_f0_it/(sp_o_f0_it*sp_o_f0_it);
+    const three_finger_rail_real dn_o_f0_0_dxi_o_f0_it = (dc_o_f0_1_it*disp_o_f0_dxi_o_f0_it) + (ddc_o_f0_1_dxi_o_f0_it*isp_o_f0_it);
+    const three_finger_rail_real ddc_o_f0_0_dxi_o_f0_it = -c_o_f0_0_it;
+    const three_finger_rail_real dn_o_f0_1_dxi_o_f0_it = -(dc_o_f0_0_it*disp_o_f0_dxi_o_f0_it) - (ddc_o_f0_0_dxi_o_f0_it*isp_o_f0_it);
+    const three_finger_rail_real dnin_f0_0_dxi_o_f0_it = -(dn_o_f0_0_dxi_o_f0_it*tz[1]) + (dn_o_f0_1_dxi_o_f0_it*tz[0]);
+    const three_finger_rail_real ddc_f_f0_0_dxi_f_f0_it = -c_f_f0_0_it;
+    const three_finger_rail_real dn_f_f0_1_dxi_f_f0_it = -6.666666666666667*ddc_f_f0_0_dxi_f_f0_it;
+    const three_finger_rail_real dnin_f0_1_dxi_o_f0_it = -(dn_o_f0_0_dxi_o_f0_it*tz[0]) - (dn_o_f0_1_dxi_o_f0_it*tz[1]);
+    const three_finger_rail_real ddc_o_f1_1_dxi_o_f1_it = -c_o_f1_1_it;
+    const three_finger_rail_real dsp2_o_f1_dxi_o_f1_it = 0.255*tz[6]*tz[7];
+    const three_finger_rail_real dsp_o_f1_dxi_o_f1_it = 0.5*dsp2_o_f1_dxi_o_f1_it/sp_o_f1_it;
+    const three_finger_rail_real disp_o_f1_dxi_o_f1_it = -dsp_o_f1_dxi_o_f1_it/(sp_o_f1_it*sp_o_f1_it);
+    const three_finger_rail_real dn_o_f1_0_dxi_o_f1_it = (dc_o_f1_1_it*disp_o_f1_dxi_o_f1_it) + (ddc_o_f1_1_dxi_o_f1_it*isp_o_f1_it);
+    const three_finger_rail_real ddc_o_f1_0_dxi_o_f1_it = -c_o_f1_0_it;
+    const three_finger_rail_real dn_o_f1_1_dxi_o_f1_it = -(dc_o_f1_0_it*disp_o_f1_dxi_o_f1_it) - (ddc_o_f1_0_dxi_o_f1_it*isp_o_f1_it);
+    const three_finger_rail_real dnin_f1_0_dxi_o_f1_it = -(dn_o_f1_0_dxi_o_f1_it*tz[1]) + (dn_o_f1_1_dxi_o_f1_it*tz[0]);
+    const three_finger_rail_real ddc_f_f1_0_dxi_f_f1_it = -c_f_f1_0_it;
+    const three_finger_rail_real dn_f_f1_1_dxi_f_f1_it = -6.666666666666667*ddc_f_f1_0_dxi_f_f1_it;
+    const three_finger_rail_real dnin_f1_1_dxi_o_f1_it = -(dn_o_f1_0_dxi_o_f1_it*tz[0]) - (dn_o_f1_1_dxi_o_f1_it*tz[1]);
+    const three_finger_rail_real ddc_o_f2_1_dxi_o_f2_it = -c_o_f2_1_it;
+    const three_finger_rail_real dsp2_o_f2_dxi_o_f2_it = 0.255*tz[10]*tz[11];
+    const three_finger_rail_real dsp_o_f2_dxi_o_f2_it = 0.5*dsp2_o_f2_dxi_o_f2_it/sp_o_f2_it;
+    const three_finger_rail_real disp_o_f2_dxi_o_f2_it = -dsp_o_f2_dxi_o_f2_it/(sp_o_f2_it*sp_o_f2_it);
+    const three_finger_rail_real dn_o_f2_0_dxi_o_f2_it = (dc_o_f2_1_it*disp_o_f2_dxi_o_f2_it) + (ddc_o_f2_1_dxi_o_f2_it*isp_o_f2_it);
+    const three_finger_rail_real ddc_o_f2_0_dxi_o_f2_it = -c_o_f2_0_it;
+    const three_finger_rail_real dn_o_f2_1_dxi_o_f2_it = -(dc_o_f2_0_it*disp_o_f2_dxi_o_f2_it) - (ddc_o_f2_0_dxi_o_f2_it*isp_o_f2_it);
+    const three_finger_rail_real dnin_f2_0_dxi_o_f2_it = -(dn_o_f2_0_dxi_o_f2_it*tz[1]) + (dn_o_f2_1_dxi_o_f2_it*tz[0]);
+    const three_finger_rail_real ddc_f_f2_0_dxi_f_f2_it = -c_f_f2_0_it;
+    const three_finger_rail_real dn_f_f2_1_dxi_f_f2_it = -6.666666666666667*ddc_f_f2_0_dxi_f_f2_it;
+    const three_finger_rail_real dnin_f2_1_dxi_o_f2_it = -(dn_o_f2_0_dxi_o_f2_it*tz[0]) - (dn_o_f2_1_dxi_o_f2_it*tz[1]);
+    const three_finger_rail_real Jc_2_6_it = (dn_f_f0_0_dxi_f_f0_it*tq[1]) - (dn_f_f0_1_dxi_f_f0_it*tq[0]);
+    const three_finger_rail_real Jc_3_6_it = (dn_f_f0_0_dxi_f_f0_it*tq[0]) + (dn_f_f0_1_dxi_f_f0_it*tq[1]);
+    const three_finger_rail_real Jc_6_7_it = (dn_f_f1_0_dxi_f_f1_it*tq[3]) - (dn_f_f1_1_dxi_f_f1_it*tq[2]);
+    const three_finger_rail_real Jc_7_7_it = (dn_f_f1_0_dxi_f_f1_it*tq[2]) + (dn_f_f1_1_dxi_f_f1_it*tq[3]);
+    const three_finger_rail_real Jc_10_8_it = (dn_f_f2_0_dxi_f_f2_it*tq[5]) - (dn_f_f2_1_dxi_f_f2_it*tq[4]);
+    const three_finger_rail_real Jc_11_8_it = (dn_f_f2_0_dxi_f_f2_it*tq[4]) + (dn_f_f2_1_dxi_f_f2_it*tq[5]);
     /* estimate: one damped Gauss-Newton step on the contact constraints (CHS 2.6, 2.10): (J^T W^2 J + lambda D^2 + w_X D_X^2) dz = -gradient */
-    const three_finger_rail_real est_wr0 = wts[0]*(pc_f0_0 - rf_f0_0);
-    const three_finger_rail_real est_wr1 = wts[0]*(pc_f0_1 - state[6] - rf_f0_1);
-    const three_finger_rail_real est_wr2 = (c_q_f0_2*n_f_f0_0) - (n_f_f0_1*s_q_f0_2) - nin_f0_0;
-    const three_finger_rail_real est_wr3 = (c_q_f0_2*n_f_f0_1) + (n_f_f0_0*s_q_f0_2) - nin_f0_1;
-    const three_finger_rail_real est_wr4 = wts[0]*(-p_f1_j1_0 + pc_f1_0 - rf_f1_0);
-    const three_finger_rail_real est_wr5 = wts[0]*(-p_f1_j1_1 + pc_f1_1 - rf_f1_1);
-    const three_finger_rail_real est_wr6 = (c_q_f1_2*n_f_f1_0) - (n_f_f1_1*s_q_f1_2) - nin_f1_0;
-    const three_finger_rail_real est_wr7 = (c_q_f1_2*n_f_f1_1) + (n_f_f1_0*s_q_f1_2) - nin_f1_1;
-    const three_finger_rail_real est_wr8 = wts[0]*(-p_f2_j1_0 + pc_f2_0 - rf_f2_0);
-    const three_finger_rail_real est_wr9 = wts[0]*(-p_f2_j1_1 + pc_f2_1 - rf_f2_1);
-    const three_finger_rail_real est_wr10 = (c_q_f2_2*n_f_f2_0) - (n_f_f2_1*s_q_f2_2) - nin_f2_0;
-    const three_finger_rail_real est_wr11 = (c_q_f2_2*n_f_f2_1) + (n_f_f2_0*s_q_f2_2) - nin_f2_1;
-    const three_finger_rail_real est_wj0_2 = dro_f0_0_dtheta*wts[0];
-    const three_finger_rail_real est_wj0_3 = dro_f0_0_dxi_o_f0*wts[0];
-    const three_finger_rail_real est_wj0_6 = -drf_f0_0_dxi_f_f0*wts[0];
-    const three_finger_rail_real est_wj1_2 = ro_f0_0*wts[0];
-    const three_finger_rail_real est_wj1_3 = dro_f0_1_dxi_o_f0*wts[0];
-    const three_finger_rail_real est_wj1_6 = -drf_f0_1_dxi_f_f0*wts[0];
-    const three_finger_rail_real est_wj4_2 = dro_f1_0_dtheta*wts[0];
-    const three_finger_rail_real est_wj4_4 = dro_f1_0_dxi_o_f1*wts[0];
-    const three_finger_rail_real est_wj4_7 = -drf_f1_0_dxi_f_f1*wts[0];
-    const three_finger_rail_real est_wj5_2 = ro_f1_0*wts[0];
-    const three_finger_rail_real est_wj5_4 = dro_f1_1_dxi_o_f1*wts[0];
-    const three_finger_rail_real est_wj5_7 = -drf_f1_1_dxi_f_f1*wts[0];
-    const three_finger_rail_real est_wj8_2 = dro_f2_0_dtheta*wts[0];
-    const three_finger_rail_real est_wj8_5 = dro_f2_0_dxi_o_f2*wts[0];
-    const three_finger_rail_real est_wj8_8 = -drf_f2_0_dxi_f_f2*wts[0];
-    const three_finger_rail_real est_wj9_2 = ro_f2_0*wts[0];
-    const three_finger_rail_real est_wj9_5 = dro_f2_1_dxi_o_f2*wts[0];
-    const three_finger_rail_real est_wj9_8 = -drf_f2_1_dxi_f_f2*wts[0];
-    const three_finger_rail_real est_g0 = (dnin_f0_0_dxi_o_f0*est_wr2) + (dnin_f0_1_dxi_o_f0*est_wr3) - (est_wj0_3*est_wr0) - (est_wj1_3*est_wr1) - (wts[1]*(state[18] - zp[3]));
-    const three_finger_rail_real est_H0_0 = (dnin_f0_0_dxi_o_f0*dnin_f0_0_dxi_o_f0) + (dnin_f0_1_dxi_o_f0*dnin_f0_1_dxi_o_f0) + (est_wj0_3*est_wj0_3) + (est_wj1_3*est_wj1_3) + wts[1];
-    const three_finger_rail_real est_g1 = -(Jc_2_6*est_wr2) - (Jc_3_6*est_wr3) - (est_wj0_6*est_wr0) - (est_wj1_6*est_wr1) - (wts[1]*(state[21] - zp[6]));
-    const three_finger_rail_real est_H0_1 = -(Jc_2_6*dnin_f0_0_dxi_o_f0) - (Jc_3_6*dnin_f0_1_dxi_o_f0) + (est_wj0_3*est_wj0_6) + (est_wj1_3*est_wj1_6);
-    const three_finger_rail_real est_H1_1 = (Jc_2_6*Jc_2_6) + (Jc_3_6*Jc_3_6) + (est_wj0_6*est_wj0_6) + (est_wj1_6*est_wj1_6) + wts[1];
-    const three_finger_rail_real est_g2 = (dnin_f1_0_dxi_o_f1*est_wr6) + (dnin_f1_1_dxi_o_f1*est_wr7) - (est_wj4_4*est_wr4) - (est_wj5_4*est_wr5) - (wts[1]*(state[19] - zp[4]));
-    const three_finger_rail_real est_H2_2 = (dnin_f1_0_dxi_o_f1*dnin_f1_0_dxi_o_f1) + (dnin_f1_1_dxi_o_f1*dnin_f1_1_dxi_o_f1) + (est_wj4_4*est_wj4_4) + (est_wj5_4*est_wj5_4) + wts[1];
-    const three_finger_rail_real est_g3 = -(Jc_6_7*est_wr6) - (Jc_7_7*est_wr7) - (est_wj4_7*est_wr4) - (est_wj5_7*est_wr5) - (wts[1]*(state[22] - zp[7]));
-    const three_finger_rail_real est_H2_3 = -(Jc_6_7*dnin_f1_0_dxi_o_f1) - (Jc_7_7*dnin_f1_1_dxi_o_f1) + (est_wj4_4*est_wj4_7) + (est_wj5_4*est_wj5_7);
-    const three_finger_rail_real est_H3_3 = (Jc_6_7*Jc_6_7) + (Jc_7_7*Jc_7_7) + (est_wj4_7*est_wj4_7) + (est_wj5_7*est_wj5_7) + wts[1];
-    const three_finger_rail_real est_g4 = (dnin_f2_0_dxi_o_f2*est_wr10) + (dnin_f2_1_dxi_o_f2*est_wr11) - (est_wj8_5*est_wr8) - (est_wj9_5*est_wr9) - (wts[1]*(state[20] - zp[5]));
-    const three_finger_rail_real est_H4_4 = (dnin_f2_0_dxi_o_f2*dnin_f2_0_dxi_o_f2) + (dnin_f2_1_dxi_o_f2*dnin_f2_1_dxi_o_f2) + (est_wj8_5*est_wj8_5) + (est_wj9_5*est_wj9_5) + wts[1];
-    const three_finger_rail_real est_g5 = -(Jc_10_8*est_wr10) - (Jc_11_8*est_wr11) - (est_wj8_8*est_wr8) - (est_wj9_8*est_wr9) - (wts[1]*(state[23] - zp[8]));
-    const three_finger_rail_real est_H4_5 = -(Jc_10_8*dnin_f2_0_dxi_o_f2) - (Jc_11_8*dnin_f2_1_dxi_o_f2) + (est_wj8_5*est_wj8_8) + (est_wj9_5*est_wj9_8);
-    const three_finger_rail_real est_H5_5 = (Jc_10_8*Jc_10_8) + (Jc_11_8*Jc_11_8) + (est_wj8_8*est_wj8_8) + (est_wj9_8*est_wj9_8) + wts[1];
-    const three_finger_rail_real w33 = (wts[0]*wts[0]);
-    const three_finger_rail_real w34 = w33*wts[1];
-    const three_finger_rail_real w35 = w33*wts[2];
-    const three_finger_rail_real est_g6 = -(est_wr0*wts[0]) - (est_wr4*wts[0]) - (est_wr8*wts[0]) - (w34*(state[0] - zp[0])) - (w35*(-pm[0] + state[0]));
+    const three_finger_rail_real est_wr0 = wts[0]*(pc_f0_0_it - rf_f0_0_it);
+    const three_finger_rail_real est_wr1 = wts[0]*(pc_f0_1_it - q[0] - rf_f0_1_it);
+    const three_finger_rail_real est_wr2 = -(tq[0]*n_f_f0_1_it) + (tq[1]*n_f_f0_0_it) - nin_f0_0_it;
+    const three_finger_rail_real est_wr3 = (tq[0]*n_f_f0_0_it) + (tq[1]*n_f_f0_1_it) - nin_f0_1_it;
+    const three_finger_rail_real est_wr4 = wts[0]*(-p_f1_j1_0_it + pc_f1_0_it - rf_f1_0_it);
+    const three_finger_rail_real est_wr5 = wts[0]*(-p_f1_j1_1_it + pc_f1_1_it - rf_f1_1_it);
+    const three_finger_rail_real est_wr6 = -(tq[2]*n_f_f1_1_it) + (tq[3]*n_f_f1_0_it) - nin_f1_0_it;
+    const three_finger_rail_real est_wr7 = (tq[2]*n_f_f1_0_it) + (tq[3]*n_f_f1_1_it) - nin_f1_1_it;
+    const three_finger_rail_real est_wr8 = wts[0]*(-p_f2_j1_0_it + pc_f2_0_it - rf_f2_0_it);
+    const three_finger_rail_real est_wr9 = wts[0]*(-p_f2_j1_1_it + pc_f2_1_it - rf_f2_1_it);
+    const three_finger_rail_real est_wr10 = -(tq[4]*n_f_f2_1_it) + (tq[5]*n_f_f2_0_it) - nin_f2_0_it;
+    const three_finger_rail_real est_wr11 = (tq[4]*n_f_f2_0_it) + (tq[5]*n_f_f2_1_it) - nin_f2_1_it;
+    const three_finger_rail_real est_wj0_2 = dro_f0_0_dtheta_it*wts[0];
+    const three_finger_rail_real est_wj0_3 = dro_f0_0_dxi_o_f0_it*wts[0];
+    const three_finger_rail_real est_wj0_6 = -drf_f0_0_dxi_f_f0_it*wts[0];
+    const three_finger_rail_real est_wj1_2 = ro_f0_0_it*wts[0];
+    const three_finger_rail_real est_wj1_3 = dro_f0_1_dxi_o_f0_it*wts[0];
+    const three_finger_rail_real est_wj1_6 = -drf_f0_1_dxi_f_f0_it*wts[0];
+    const three_finger_rail_real est_wj4_2 = dro_f1_0_dtheta_it*wts[0];
+    const three_finger_rail_real est_wj4_4 = dro_f1_0_dxi_o_f1_it*wts[0];
+    const three_finger_rail_real est_wj4_7 = -drf_f1_0_dxi_f_f1_it*wts[0];
+    const three_finger_rail_real est_wj5_2 = ro_f1_0_it*wts[0];
+    const three_finger_rail_real est_wj5_4 = dro_f1_1_dxi_o_f1_it*wts[0];
+    const three_finger_rail_real est_wj5_7 = -drf_f1_1_dxi_f_f1_it*wts[0];
+    const three_finger_rail_real est_wj8_2 = dro_f2_0_dtheta_it*wts[0];
+    const three_finger_rail_real est_wj8_5 = dro_f2_0_dxi_o_f2_it*wts[0];
+    const three_finger_rail_real est_wj8_8 = -drf_f2_0_dxi_f_f2_it*wts[0];
+    const three_finger_rail_real est_wj9_2 = ro_f2_0_it*wts[0];
+    const three_finger_rail_real est_wj9_5 = dro_f2_1_dxi_o_f2_it*wts[0];
+    const three_finger_rail_real est_wj9_8 = -drf_f2_1_dxi_f_f2_it*wts[0];
+    const three_finger_rail_real est_g0 = (dnin_f0_0_dxi_o_f0_it*est_wr2) + (dnin_f0_1_dxi_o_f0_it*est_wr3) - (est_wj0_3*est_wr0) - (est_wj1_3*est_wr1) - (wts[1]*(z[3] - zp[3]));
+    const three_finger_rail_real est_H0_0 = (dnin_f0_0_dxi_o_f0_it*dnin_f0_0_dxi_o_f0_it) + (dnin_f0_1_dxi_o_f0_it*dnin_f0_1_dxi_o_f0_it) + (est_wj0_3*est_wj0_3) + (est_wj1_3*est_wj1_3) + wts[1];
+    const three_finger_rail_real est_g1 = -(Jc_2_6_it*est_wr2) - (Jc_3_6_it*est_wr3) - (est_wj0_6*est_wr0) - (est_wj1_6*est_wr1) - (wts[1]*(z[6] - zp[6]));
+    const three_finger_rail_real est_H0_1 = -(Jc_2_6_it*dnin_f0_0_dxi_o_f0_it) - (Jc_3_6_it*dnin_f0_1_dxi_o_f0_it) + (est_wj0_3*est_wj0_6) + (est_wj1_3*est_wj1_6);
+    const three_finger_rail_real est_H1_1 = (Jc_2_6_it*Jc_2_6_it) + (Jc_3_6_it*Jc_3_6_it) + (est_wj0_6*est_wj0_6) + (est_wj1_6*est_wj1_6) + wts[1];
+    const three_finger_rail_real est_g2 = (dnin_f1_0_dxi_o_f1_it*est_wr6) + (dnin_f1_1_dxi_o_f1_it*est_wr7) - (est_wj4_4*est_wr4) - (est_wj5_4*est_wr5) - (wts[1]*(z[4] - zp[4]));
+    const three_finger_rail_real est_H2_2 = (dnin_f1_0_dxi_o_f1_it*dnin_f1_0_dxi_o_f1_it) + (dnin_f1_1_dxi_o_f1_it*dnin_f1_1_dxi_o_f1_it) + (est_wj4_4*est_wj4_4) + (est_wj5_4*est_wj5_4) + wts[1];
+    const three_finger_rail_real est_g3 = -(Jc_6_7_it*est_wr6) - (Jc_7_7_it*est_wr7) - (est_wj4_7*est_wr4) - (est_wj5_7*est_wr5) - (wts[1]*(z[7] - zp[7]));
+    const three_finger_rail_real est_H2_3 = -(Jc_6_7_it*dnin_f1_0_dxi_o_f1_it) - (Jc_7_7_it*dnin_f1_1_dxi_o_f1_it) + (est_wj4_4*est_wj4_7) + (est_wj5_4*est_wj5_7);
+    const three_finger_rail_real est_H3_3 = (Jc_6_7_it*Jc_6_7_it) + (Jc_7_7_it*Jc_7_7_it) + (est_wj4_7*est_wj4_7) + (est_wj5_7*est_wj5_7) + wts[1];
+    const three_finger_rail_real est_g4 = (dnin_f2_0_dxi_o_f2_it*est_wr10) + (dnin_f2_1_dxi_o_f2_it*est_wr11) - (est_wj8_5*est_wr8) - (est_wj9_5*est_wr9) - (wts[1]*(z[5] - zp[5]));
+    const three_finger_rail_real est_H4_4 = (dnin_f2_0_dxi_o_f2_it*dnin_f2_0_dxi_o_f2_it) + (dnin_f2_1_dxi_o_f2_it*dnin_f2_1_dxi_o_f2_it) + (est_wj8_5*est_wj8_5) + (est_wj9_5*est_wj9_5) + wts[1];
+    const three_finger_rail_real est_g5 = -(Jc_10_8_it*est_wr10) - (Jc_11_8_it*est_wr11) - (est_wj8_8*est_wr8) - (est_wj9_8*est_wr9) - (wts[1]*(z[8] - zp[8]));
+    const three_finger_rail_real est_H4_5 = -(Jc_10_8_it*dnin_f2_0_dxi_o_f2_it) - (Jc_11_8_it*dnin_f2_1_dxi_o_f2_it) + (est_wj8_5*est_wj8_8) + (est_wj9_5*est_wj9_8);
+    const three_finger_rail_real est_H5_5 = (Jc_10_8_it*Jc_10_8_it) + (Jc_11_8_it*Jc_11_8_it) + (est_wj8_8*est_wj8_8) + (est_wj9_8*est_wj9_8) + wts[1];
+    const three_finger_rail_real w31 = (wts[0]*wts[0]);
+    const three_finger_rail_real w32 = w31*wts[1];
+    const three_finger_rail_real w33 = w31*wts[2];
+    const three_finger_rail_real est_g6 = -(est_wr0*wts[0]) - (est_wr4*wts[0]) - (est_wr8*wts[0]) - (w32*(z[0] - zp[0])) - (w33*(z[0] - pm[0]));
     const three_finger_rail_real est_H0_6 = est_wj0_3*wts[0];
     const three_finger_rail_real est_H1_6 = est_wj0_6*wts[0];
     const three_finger_rail_real est_H2_6 = est_wj4_4*wts[0];
     const three_finger_rail_real est_H3_6 = est_wj4_7*wts[0];
     const three_finger_rail_real est_H4_6 = est_wj8_5*wts[0];
     const three_finger_rail_real est_H5_6 = est_wj8_8*wts[0];
-    const three_finger_rail_real est_H6_6 = (3.0*w33) + w34 + w35;
-    const three_finger_rail_real est_g7 = -(est_wr1*wts[0]) - (est_wr5*wts[0]) - (est_wr9*wts[0]) - (w34*(state[1] - zp[1])) - (w35*(-pm[1] + state[1]));
+    const three_finger_rail_real est_H6_6 = (3.0*w31) + w32 + w33;
+    const three_finger_rail_real est_g7 = -(est_wr1*wts[0]) - (est_wr5*wts[0]) - (est_wr9*wts[0]) - (w32*(z[1] - zp[1])) - (w33*(z[1] - pm[1]));
     const three_finger_rail_real est_H0_7 = est_wj1_3*wts[0];
     const three_finger_rail_real est_H1_7 = est_wj1_6*wts[0];
     const three_finger_rail_real est_H2_7 = est_wj5_4*wts[0];
     const three_finger_rail_real est_H3_7 = est_wj5_7*wts[0];
     const three_finger_rail_real est_H4_7 = est_wj9_5*wts[0];
     const three_finger_rail_real est_H5_7 = est_wj9_8*wts[0];
-    const three_finger_rail_real est_g8 = (dnin_f0_0_dtheta*est_wr2) + (dnin_f1_0_dtheta*est_wr6) + (dnin_f2_0_dtheta*est_wr10) - (est_wj0_2*est_wr0) - (est_wj1_2*est_wr1) - (est_wj4_2*est_wr4) - (est_wj5_2*est_wr5) - (est_wj8_2*est_wr8) - (est_wj9_2*est_wr9) + (est_wr11*nin_f2_0) + (est_wr3*nin_f0_0) + (est_wr7*nin_f1_0) - (wts[1]*(state[2] - zp[2])) - (wts[2]*(-pm[2] + state[2]));
-    const three_finger_rail_real est_H0_8 = (dnin_f0_0_dtheta*dnin_f0_0_dxi_o_f0) + (dnin_f0_1_dxi_o_f0*nin_f0_0) + (est_wj0_2*est_wj0_3) + (est_wj1_2*est_wj1_3);
-    const three_finger_rail_real est_H1_8 = -(Jc_2_6*dnin_f0_0_dtheta) - (Jc_3_6*nin_f0_0) + (est_wj0_2*est_wj0_6) + (est_wj1_2*est_wj1_6);
-    const three_finger_rail_real est_H2_8 = (dnin_f1_0_dtheta*dnin_f1_0_dxi_o_f1) + (dnin_f1_1_dxi_o_f1*nin_f1_0) + (est_wj4_2*est_wj4_4) + (est_wj5_2*est_wj5_4);
-    const three_finger_rail_real est_H3_8 = -(Jc_6_7*dnin_f1_0_dtheta) - (Jc_7_7*nin_f1_0) + (est_wj4_2*est_wj4_7) + (est_wj5_2*est_wj5_7);
-    const three_finger_rail_real est_H4_8 = (dnin_f2_0_dtheta*dnin_f2_0_dxi_o_f2) + (dnin_f2_1_dxi_o_f2*nin_f2_0) + (est_wj8_2*est_wj8_5) + (est_wj9_2*est_wj9_5);
-    const three_finger_rail_real est_H5_8 = -(Jc_10_8*dnin_f2_0_dtheta) - (Jc_11_8*nin_f2_0) + (est_wj8_2*est_wj8_8) + (est_wj9_2*est_wj9_8);
+    const three_finger_rail_real est_g8 = (dnin_f0_0_dtheta_it*est_wr2) + (dnin_f1_0_dtheta_it*est_wr6) + (dnin_f2_0_dtheta_it*est_wr10) - (est_wj0_2*est_wr0) - (est_wj1_2*est_wr1) - (est_wj4_2*est_wr4) - (est_wj5_2*est_wr5) - (est_wj8_2*est_wr8) - (est_wj9_2*est_wr9) + (est_wr11*nin_f2_0_it) + (est_wr3*nin_f0_0_it) + (est_wr7*nin_f1_0_it) - (wts[1]*(z[2] - zp[2])) - (wts[2]*(z[2] - pm[2]));
+    const three_finger_rail_real est_H0_8 = (dnin_f0_0_dtheta_it*dnin_f0_0_dxi_o_f0_it) + (dnin_f0_1_dxi_o_f0_it*nin_f0_0_it) + (est_wj0_2*est_wj0_3) + (est_wj1_2*est_wj1_3);
+    const three_finger_rail_real est_H1_8 = -(Jc_2_6_it*dnin_f0_0_dtheta_it) - (Jc_3_6_it*nin_f0_0_it) + (est_wj0_2*est_wj0_6) + (est_wj1_2*est_wj1_6);
+    const three_finger_rail_real est_H2_8 = (dnin_f1_0_dtheta_it*dnin_f1_0_dxi_o_f1_it) + (dnin_f1_1_dxi_o_f1_it*nin_f1_0_it) + (est_wj4_2*est_wj4_4) + (est_wj5_2*est_wj5_4);
+    const three_finger_rail_real est_H3_8 = -(Jc_6_7_it*dnin_f1_0_dtheta_it) - (Jc_7_7_it*nin_f1_0_it) + (est_wj4_2*est_wj4_7) + (est_wj5_2*est_wj5_7);
+    const three_finger_rail_real est_H4_8 = (dnin_f2_0_dtheta_it*dnin_f2_0_dxi_o_f2_it) + (dnin_f2_1_dxi_o_f2_it*nin_f2_0_it) + (est_wj8_2*est_wj8_5) + (est_wj9_2*est_wj9_5);
+    const three_finger_rail_real est_H5_8 = -(Jc_10_8_it*dnin_f2_0_dtheta_it) - (Jc_11_8_it*nin_f2_0_it) + (est_wj8_2*est_wj8_8) + (est_wj9_2*est_wj9_8);
     const three_finger_rail_real est_H6_8 = (est_wj0_2*wts[0]) + (est_wj4_2*wts[0]) + (est_wj8_2*wts[0]);
     const three_finger_rail_real est_H7_8 = (est_wj1_2*wts[0]) + (est_wj5_2*wts[0]) + (est_wj9_2*wts[0]);
-    const three_finger_rail_real est_H8_8 = (dnin_f0_0_dtheta*dnin_f0_0_dtheta) + (dnin_f1_0_dtheta*dnin_f1_0_dtheta) + (dnin_f2_0_dtheta*dnin_f2_0_dtheta) + (est_wj0_2*est_wj0_2) + (est_wj1_2*est_wj1_2) + (est_wj4_2*est_wj4_2) + (est_wj5_2*est_wj5_2) + (est_wj8_2*est_wj8_2) + (est_wj9_2*est_wj9_2) + (nin_f0_0*nin_f0_0) + (nin_f1_0*nin_f1_0) + (nin_f2_0*nin_f2_0) + wts[1] + wts[2];
+    const three_finger_rail_real est_H8_8 = (dnin_f0_0_dtheta_it*dnin_f0_0_dtheta_it) + (dnin_f1_0_dtheta_it*dnin_f1_0_dtheta_it) + (dnin_f2_0_dtheta_it*dnin_f2_0_dtheta_it) + (est_wj0_2*est_wj0_2) + (est_wj1_2*est_wj1_2) + (est_wj4_2*est_wj4_2) + (est_wj5_2*est_wj5_2) + (est_wj8_2*est_wj8_2) + (est_wj9_2*est_wj9_2) + (nin_f0_0_it*nin_f0_0_it) + (nin_f1_0_it*nin_f1_0_it) + (nin_f2_0_it*nin_f2_0_it) + wts[1] + wts[2];
     const three_finger_rail_real est_L_inv0 = (1.0/(sqrt(est_H0_0)));
     const three_finger_rail_real est_L_1_0 = est_H0_1*est_L_inv0;
     const three_finger_rail_real est_L_6_0 = est_H0_6*est_L_inv0;
@@ -2540,12 +2741,12 @@ THREE_FINGER_RAIL_KERNEL three_finger_rail_estimate_step(const three_finger_rail
     const three_finger_rail_real est_L_6_5 = est_L_inv5*(est_H5_6 - (est_L_5_4*est_L_6_4));
     const three_finger_rail_real est_L_7_5 = est_L_inv5*(est_H5_7 - (est_L_5_4*est_L_7_4));
     const three_finger_rail_real est_L_8_5 = est_L_inv5*(est_H5_8 - (est_L_5_4*est_L_8_4));
-    const three_finger_rail_real w36 = -est_H6_6;
-    const three_finger_rail_real est_L_piv6 = -(est_L_6_0*est_L_6_0) - (est_L_6_1*est_L_6_1) - (est_L_6_2*est_L_6_2) - (est_L_6_3*est_L_6_3) - (est_L_6_4*est_L_6_4) - (est_L_6_5*est_L_6_5) - w36;
+    const three_finger_rail_real w34 = -est_H6_6;
+    const three_finger_rail_real est_L_piv6 = -(est_L_6_0*est_L_6_0) - (est_L_6_1*est_L_6_1) - (est_L_6_2*est_L_6_2) - (est_L_6_3*est_L_6_3) - (est_L_6_4*est_L_6_4) - (est_L_6_5*est_L_6_5) - w34;
     const three_finger_rail_real est_L_inv6 = (1.0/(sqrt(est_L_piv6)));
     const three_finger_rail_real est_L_7_6 = est_L_inv6*(-(est_L_6_0*est_L_7_0) - (est_L_6_1*est_L_7_1) - (est_L_6_2*est_L_7_2) - (est_L_6_3*est_L_7_3) - (est_L_6_4*est_L_7_4) - (est_L_6_5*est_L_7_5));
     const three_finger_rail_real est_L_8_6 = est_L_inv6*(est_H6_8 - (est_L_6_0*est_L_8_0) - (est_L_6_1*est_L_8_1) - (est_L_6_2*est_L_8_2) - (est_L_6_3*est_L_8_3) - (est_L_6_4*est_L_8_4) - (est_L_6_5*est_L_8_5));
-    const three_finger_rail_real est_L_piv7 = -(est_L_7_0*est_L_7_0) - (est_L_7_1*est_L_7_1) - (est_L_7_2*est_L_7_2) - (est_L_7_3*est_L_7_3) - (est_L_7_4*est_L_7_4) - (est_L_7_5*est_L_7_5) - (est_L_7_6*est_L_7_6) - w36;
+    const three_finger_rail_real est_L_piv7 = -(est_L_7_0*est_L_7_0) - (est_L_7_1*est_L_7_1) - (est_L_7_2*est_L_7_2) - (est_L_7_3*est_L_7_3) - (est_L_7_4*est_L_7_4) - (est_L_7_5*est_L_7_5) - (est_L_7_6*est_L_7_6) - w34;
     const three_finger_rail_real est_L_inv7 = (1.0/(sqrt(est_L_piv7)));
     const three_finger_rail_real est_L_8_7 = est_L_inv7*(est_H7_8 - (est_L_7_0*est_L_8_0) - (est_L_7_1*est_L_8_1) - (est_L_7_2*est_L_8_2) - (est_L_7_3*est_L_8_3) - (est_L_7_4*est_L_8_4) - (est_L_7_5*est_L_8_5) - (est_L_7_6*est_L_8_6));
     const three_finger_rail_real est_L_piv8 = est_H8_8 - (est_L_8_0*est_L_8_0) - (est_L_8_1*est_L_8_1) - (est_L_8_2*est_L_8_2) - (est_L_8_3*est_L_8_3) - (est_L_8_4*est_L_8_4) - (est_L_8_5*est_L_8_5) - (est_L_8_6*est_L_8_6) - (est_L_8_7*est_L_8_7);
@@ -2568,15 +2769,92 @@ THREE_FINGER_RAIL_KERNEL three_finger_rail_estimate_step(const three_finger_rail
     const three_finger_rail_real est_L_x2 = est_L_inv2*(-(est_L_3_2*est_L_x3) - (est_L_6_2*est_L_x6) - (est_L_7_2*est_L_x7) - (est_L_8_2*est_L_x8) + est_L_w2);
     const three_finger_rail_real est_L_x1 = est_L_inv1*(-(est_L_6_1*est_L_x6) - (est_L_7_1*est_L_x7) - (est_L_8_1*est_L_x8) + est_L_w1);
     const three_finger_rail_real est_L_x0 = est_L_inv0*(-(est_L_1_0*est_L_x1) - (est_L_6_0*est_L_x6) - (est_L_7_0*est_L_x7) - (est_L_8_0*est_L_x8) + est_L_w0);
-    const three_finger_rail_real est_z0 = est_L_x6 + state[0];
-    const three_finger_rail_real est_z1 = est_L_x7 + state[1];
-    const three_finger_rail_real est_z2 = est_L_x8 + state[2];
-    const three_finger_rail_real est_z3 = est_L_x0 + state[18];
-    const three_finger_rail_real est_z4 = est_L_x2 + state[19];
-    const three_finger_rail_real est_z5 = est_L_x4 + state[20];
-    const three_finger_rail_real est_z6 = est_L_x1 + state[21];
-    const three_finger_rail_real est_z7 = est_L_x3 + state[22];
-    const three_finger_rail_real est_z8 = est_L_x5 + state[23];
+    const three_finger_rail_real est_z0 = est_L_x6 + z[0];
+    const three_finger_rail_real est_z1 = est_L_x7 + z[1];
+    const three_finger_rail_real est_z2 = est_L_x8 + z[2];
+    const three_finger_rail_real est_z3 = est_L_x0 + z[3];
+    const three_finger_rail_real est_z4 = est_L_x2 + z[4];
+    const three_finger_rail_real est_z5 = est_L_x4 + z[5];
+    const three_finger_rail_real est_z6 = est_L_x1 + z[6];
+    const three_finger_rail_real est_z7 = est_L_x3 + z[7];
+    const three_finger_rail_real est_z8 = est_L_x5 + z[8];
+    /* estimate: sines and cosines at the new iterate, rotated by dz */
+    const three_finger_rail_real sd_theta_new = (est_L_x8 * ((1.0 + ((est_L_x8 * est_L_x8) * (-0.16666666666666666))) + (((est_L_x8 * est_L_x8) * (est_L_x8 * est_L_x8)) * 0.008333333333333333)));
+    const three_finger_rail_real cd_theta_new = ((1.0 + ((est_L_x8 * est_L_x8) * (-0.5))) + (((est_L_x8 * est_L_x8) * (est_L_x8 * est_L_x8)) * (0.041666666666666664 + ((est_L_x8 * est_L_x8) * (-0.001388888888888889)))));
+    const three_finger_rail_real s_theta_new = (cd_theta_new*tz[0]) + (tz[1]*sd_theta_new);
+    const three_finger_rail_real c_theta_new = (cd_theta_new*tz[1]) - (tz[0]*sd_theta_new);
+    const three_finger_rail_real sd_o_f0_new = (est_L_x0 * ((1.0 + ((est_L_x0 * est_L_x0) * (-0.16666666666666666))) + (((est_L_x0 * est_L_x0) * (est_L_x0 * est_L_x0)) * 0.008333333333333333)));
+    const three_finger_rail_real cd_o_f0_new = ((1.0 + ((est_L_x0 * est_L_x0) * (-0.5))) + (((est_L_x0 * est_L_x0) * (est_L_x0 * est_L_x0)) * (0.041666666666666664 + ((est_L_x0 * est_L_x0) * (-0.001388888888888889)))));
+    const three_finger_rail_real s_o_f0_new = (cd_o_f0_new*tz[2]) + (tz[3]*sd_o_f0_new);
+    const three_finger_rail_real c_o_f0_new = (cd_o_f0_new*tz[3]) - (tz[2]*sd_o_f0_new);
+    const three_finger_rail_real sd_f_f0_new = (est_L_x1 * ((1.0 + ((est_L_x1 * est_L_x1) * (-0.16666666666666666))) + (((est_L_x1 * est_L_x1) * (est_L_x1 * est_L_x1)) * 0.008333333333333333)));
+    const three_finger_rail_real cd_f_f0_new = ((1.0 + ((est_L_x1 * est_L_x1) * (-0.5))) + (((est_L_x1 * est_L_x1) * (est_L_x1 * est_L_x1)) * (0.041666666666666664 + ((est_L_x1 * est_L_x1) * (-0.001388888888888889)))));
+    const three_finger_rail_real s_f_f0_new = (cd_f_f0_new*tz[4]) + (tz[5]*sd_f_f0_new);
+    const three_finger_rail_real c_f_f0_new = (cd_f_f0_new*tz[5]) - (tz[4]*sd_f_f0_new);
+    const three_finger_rail_real sd_o_f1_new = (est_L_x2 * ((1.0 + ((est_L_x2 * est_L_x2) * (-0.16666666666666666))) + (((est_L_x2 * est_L_x2) * (est_L_x2 * est_L_x2)) * 0.008333333333333333)));
+    const three_finger_rail_real cd_o_f1_new = ((1.0 + ((est_L_x2 * est_L_x2) * (-0.5))) + (((est_L_x2 * est_L_x2) * (est_L_x2 * est_L_x2)) * (0.041666666666666664 + ((est_L_x2 * est_L_x2) * (-0.001388888888888889)))));
+    const three_finger_rail_real s_o_f1_new = (cd_o_f1_new*tz[6]) + (tz[7]*sd_o_f1_new);
+    const three_finger_rail_real c_o_f1_new = (cd_o_f1_new*tz[7]) - (tz[6]*sd_o_f1_new);
+    const three_finger_rail_real sd_f_f1_new = (est_L_x3 * ((1.0 + ((est_L_x3 * est_L_x3) * (-0.16666666666666666))) + (((est_L_x3 * est_L_x3) * (est_L_x3 * est_L_x3)) * 0.008333333333333333)));
+    const three_finger_rail_real cd_f_f1_new = ((1.0 + ((est_L_x3 * est_L_x3) * (-0.5))) + (((est_L_x3 * est_L_x3) * (est_L_x3 * est_L_x3)) * (0.041666666666666664 + ((est_L_x3 * est_L_x3) * (-0.001388888888888889)))));
+    const three_finger_rail_real s_f_f1_new = (cd_f_f1_new*tz[8]) + (tz[9]*sd_f_f1_new);
+    const three_finger_rail_real c_f_f1_new = (cd_f_f1_new*tz[9]) - (tz[8]*sd_f_f1_new);
+    const three_finger_rail_real sd_o_f2_new = (est_L_x4 * ((1.0 + ((est_L_x4 * est_L_x4) * (-0.16666666666666666))) + (((est_L_x4 * est_L_x4) * (est_L_x4 * est_L_x4)) * 0.008333333333333333)));
+    const three_finger_rail_real cd_o_f2_new = ((1.0 + ((est_L_x4 * est_L_x4) * (-0.5))) + (((est_L_x4 * est_L_x4) * (est_L_x4 * est_L_x4)) * (0.041666666666666664 + ((est_L_x4 * est_L_x4) * (-0.001388888888888889)))));
+    const three_finger_rail_real s_o_f2_new = (cd_o_f2_new*tz[10]) + (tz[11]*sd_o_f2_new);
+    const three_finger_rail_real c_o_f2_new = (cd_o_f2_new*tz[11]) - (tz[10]*sd_o_f2_new);
+    const three_finger_rail_real sd_f_f2_new = (est_L_x5 * ((1.0 + ((est_L_x5 * est_L_x5) * (-0.16666666666666666))) + (((est_L_x5 * est_L_x5) * (est_L_x5 * est_L_x5)) * 0.008333333333333333)));
+    const three_finger_rail_real cd_f_f2_new = ((1.0 + ((est_L_x5 * est_L_x5) * (-0.5))) + (((est_L_x5 * est_L_x5) * (est_L_x5 * est_L_x5)) * (0.041666666666666664 + ((est_L_x5 * est_L_x5) * (-0.001388888888888889)))));
+    const three_finger_rail_real s_f_f2_new = (cd_f_f2_new*tz[12]) + (tz[13]*sd_f_f2_new);
+    const three_finger_rail_real c_f_f2_new = (cd_f_f2_new*tz[13]) - (tz[12]*sd_f_f2_new);
+    const three_finger_rail_real c_o_f0_0_new = 0.5*c_o_f0_new;
+    const three_finger_rail_real c_o_f0_1_new = 0.35*s_o_f0_new;
+    const three_finger_rail_real c_f_f0_0_new = 0.15*c_f_f0_new;
+    const three_finger_rail_real c_f_f0_1_new = 0.15*s_f_f0_new;
+    const three_finger_rail_real ro_f0_0_new = (c_o_f0_0_new*c_theta_new) - (c_o_f0_1_new*s_theta_new);
+    const three_finger_rail_real ro_f0_1_new = (c_o_f0_0_new*s_theta_new) + (c_o_f0_1_new*c_theta_new);
+    const three_finger_rail_real rf_f0_0_new = (c_f_f0_0_new*tq[1]) - (c_f_f0_1_new*tq[0]);
+    const three_finger_rail_real rf_f0_1_new = (c_f_f0_0_new*tq[0]) + (c_f_f0_1_new*tq[1]);
+    const three_finger_rail_real c_o_f1_0_new = 0.5*c_o_f1_new;
+    const three_finger_rail_real c_o_f1_1_new = 0.35*s_o_f1_new;
+    const three_finger_rail_real c_f_f1_0_new = 0.15*c_f_f1_new;
+    const three_finger_rail_real c_f_f1_1_new = 0.15*s_f_f1_new;
+    const three_finger_rail_real ro_f1_0_new = (c_o_f1_0_new*c_theta_new) - (c_o_f1_1_new*s_theta_new);
+    const three_finger_rail_real ro_f1_1_new = (c_o_f1_0_new*s_theta_new) + (c_o_f1_1_new*c_theta_new);
+    const three_finger_rail_real rf_f1_0_new = (c_f_f1_0_new*tq[3]) - (c_f_f1_1_new*tq[2]);
+    const three_finger_rail_real rf_f1_1_new = (c_f_f1_0_new*tq[2]) + (c_f_f1_1_new*tq[3]);
+    const three_finger_rail_real c_o_f2_0_new = 0.5*c_o_f2_new;
+    const three_finger_rail_real c_o_f2_1_new = 0.35*s_o_f2_new;
+    const three_finger_rail_real c_f_f2_0_new = 0.15*c_f_f2_new;
+    const three_finger_rail_real c_f_f2_1_new = 0.15*s_f_f2_new;
+    const three_finger_rail_real ro_f2_0_new = (c_o_f2_0_new*c_theta_new) - (c_o_f2_1_new*s_theta_new);
+    const three_finger_rail_real ro_f2_1_new = (c_o_f2_0_new*s_theta_new) + (c_o_f2_1_new*c_theta_new);
+    const three_finger_rail_real rf_f2_0_new = (c_f_f2_0_new*tq[5]) - (c_f_f2_1_new*tq[4]);
+    const three_finger_rail_real rf_f2_1_new = (c_f_f2_0_new*tq[4]) + (c_f_f2_1_new*tq[5]);
+    /* estimate: Xdot by least squares, (G G^T) Xdot = G Jbar qdot (CHS 3.1, 3.8) */
+    const three_finger_rail_real est_v_new0 = -qdot[1]*rf_f0_1_new;
+    const three_finger_rail_real est_v_new1 = qdot[0] + (qdot[1]*rf_f0_0_new);
+    const three_finger_rail_real est_v_new2 = (dp_f1_j1_0_dq_f1_1*qdot[2]) - (qdot[3]*rf_f1_1_new);
+    const three_finger_rail_real est_v_new3 = -(0.5*qdot[2]) + (qdot[3]*rf_f1_0_new);
+    const three_finger_rail_real est_v_new4 = (dp_f2_j1_0_dq_f2_1*qdot[4]) - (qdot[5]*rf_f2_1_new);
+    const three_finger_rail_real est_v_new5 = -(0.5*qdot[4]) + (qdot[5]*rf_f2_0_new);
+    const three_finger_rail_real est_Gv_new0 = est_v_new0 + est_v_new2 + est_v_new4;
+    const three_finger_rail_real est_Gv_new1 = est_v_new1 + est_v_new3 + est_v_new5;
+    const three_finger_rail_real est_Gv_new2 = -(est_v_new0*ro_f0_1_new) + (est_v_new1*ro_f0_0_new) - (est_v_new2*ro_f1_1_new) + (est_v_new3*ro_f1_0_new) - (est_v_new4*ro_f2_1_new) + (est_v_new5*ro_f2_0_new);
+    const three_finger_rail_real est_S_new0_2 = -ro_f0_1_new - ro_f1_1_new - ro_f2_1_new;
+    const three_finger_rail_real est_S_new1_2 = ro_f0_0_new + ro_f1_0_new + ro_f2_0_new;
+    const three_finger_rail_real est_S_new2_2 = (ro_f0_0_new*ro_f0_0_new) + (ro_f0_1_new*ro_f0_1_new) + (ro_f1_0_new*ro_f1_0_new) + (ro_f1_1_new*ro_f1_1_new) + (ro_f2_0_new*ro_f2_0_new) + (ro_f2_1_new*ro_f2_1_new);
+    const three_finger_rail_real w35 = -3.0*est_S_new2_2;
+    const three_finger_rail_real est_cof_new0_0 = -(est_S_new1_2*est_S_new1_2) - w35;
+    const three_finger_rail_real est_cof_new0_1 = est_S_new0_2*est_S_new1_2;
+    const three_finger_rail_real est_cof_new0_2 = -3.0*est_S_new0_2;
+    const three_finger_rail_real est_cof_new1_1 = -(est_S_new0_2*est_S_new0_2) - w35;
+    const three_finger_rail_real est_cof_new1_2 = -3.0*est_S_new1_2;
+    const three_finger_rail_real est_det_new = (est_S_new0_2*est_cof_new0_2) + (3.0*est_cof_new0_0);
+    const three_finger_rail_real est_idet_new = (1.0/est_det_new);
+    const three_finger_rail_real est_Xdot_new0 = est_idet_new*((est_Gv_new0*est_cof_new0_0) + (est_Gv_new1*est_cof_new0_1) + (est_Gv_new2*est_cof_new0_2));
+    const three_finger_rail_real est_Xdot_new1 = est_idet_new*((est_Gv_new0*est_cof_new0_1) + (est_Gv_new1*est_cof_new1_1) + (est_Gv_new2*est_cof_new1_2));
+    const three_finger_rail_real est_Xdot_new2 = est_idet_new*((est_Gv_new0*est_cof_new0_2) + (est_Gv_new1*est_cof_new1_2) + (9.0*est_Gv_new2));
     out[0] = est_z0;
     out[1] = est_z1;
     out[2] = est_z2;
@@ -2588,132 +2866,56 @@ THREE_FINGER_RAIL_KERNEL three_finger_rail_estimate_step(const three_finger_rail
     out[8] = est_z8;
     out[9] = three_finger_rail_fmax(three_finger_rail_fmax(three_finger_rail_fmax(fabs(est_L_x0), fabs(est_L_x1)), three_finger_rail_fmax(fabs(est_L_x2), fabs(est_L_x3))), three_finger_rail_fmax(three_finger_rail_fmax(fabs(est_L_x4), fabs(est_L_x5)), three_finger_rail_fmax(fabs(est_L_x8), three_finger_rail_fmax(fabs(est_L_x6*wts[0]), fabs(est_L_x7*wts[0])))));
     out[10] = three_finger_rail_fmax(three_finger_rail_fmax(three_finger_rail_fmax(fabs(est_wr0), three_finger_rail_fmax(fabs(est_wr1), fabs(est_wr10))), three_finger_rail_fmax(fabs(est_wr11), three_finger_rail_fmax(fabs(est_wr2), fabs(est_wr3)))), three_finger_rail_fmax(three_finger_rail_fmax(fabs(est_wr4), three_finger_rail_fmax(fabs(est_wr5), fabs(est_wr6))), three_finger_rail_fmax(fabs(est_wr7), three_finger_rail_fmax(fabs(est_wr8), fabs(est_wr9)))));
+    out[11] = s_theta_new;
+    out[12] = c_theta_new;
+    out[13] = s_o_f0_new;
+    out[14] = c_o_f0_new;
+    out[15] = s_f_f0_new;
+    out[16] = c_f_f0_new;
+    out[17] = s_o_f1_new;
+    out[18] = c_o_f1_new;
+    out[19] = s_f_f1_new;
+    out[20] = c_f_f1_new;
+    out[21] = s_o_f2_new;
+    out[22] = c_o_f2_new;
+    out[23] = s_f_f2_new;
+    out[24] = c_f_f2_new;
+    out[25] = est_Xdot_new0;
+    out[26] = est_Xdot_new1;
+    out[27] = est_Xdot_new2;
+    out[28] = ((est_det_new > (9.0*est_S_new2_2*wts[4])) ? (1.0) : (0.0));
 }
 
-
-/* Solve A x = b in place (b), A n x n symmetric positive definite (row-major, overwritten by
- * its Cholesky factor); 0 on success, 1 when a pivot is not positive. */
-static int three_finger_rail_cholesky_solve(three_finger_rail_real *A, three_finger_rail_real *b, int n)
-{
-    int i;
-    int j;
-    int k;
-    for (j = 0; j < n; ++j) {
-        three_finger_rail_real d = A[(j * n) + j];
-        for (k = 0; k < j; ++k) {
-            d -= A[(j * n) + k] * A[(j * n) + k];
-        }
-        if (!(d > 0.0)) {
-            return 1;
-        }
-        d = sqrt(d);
-        A[(j * n) + j] = d;
-        for (i = j + 1; i < n; ++i) {
-            three_finger_rail_real s = A[(i * n) + j];
-            for (k = 0; k < j; ++k) {
-                s -= A[(i * n) + k] * A[(j * n) + k];
-            }
-            A[(i * n) + j] = s / d;
-        }
-    }
-    for (i = 0; i < n; ++i) {
-        three_finger_rail_real s = b[i];
-        for (k = 0; k < i; ++k) {
-            s -= A[(i * n) + k] * b[k];
-        }
-        b[i] = s / A[(i * n) + i];
-    }
-    for (i = n - 1; i >= 0; --i) {
-        three_finger_rail_real s = b[i];
-        for (k = i + 1; k < n; ++k) {
-            s -= A[(k * n) + i] * b[k];
-        }
-        b[i] = s / A[(i * n) + i];
-    }
-    return 0;
-}
-
-/* The state with pose and contact coordinates z, joint angles q and rates qdot, twist 0. */
-static void three_finger_rail_est_state(const three_finger_rail_real *z, const three_finger_rail_real *q, const three_finger_rail_real *qdot, three_finger_rail_real *x)
-{
-    three_finger_rail_real *pose = &x[THREE_FINGER_RAIL_STATE_POSE_OFFSET];
-    int i;
-    for (i = 0; i < 3; ++i) {
-        pose[i] = z[i];
-        x[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i] = 0.0;
-    }
-    for (i = 0; i < THREE_FINGER_RAIL_NQ; ++i) {
-        x[THREE_FINGER_RAIL_STATE_Q_OFFSET + i] = q[i];
-        x[THREE_FINGER_RAIL_STATE_QDOT_OFFSET + i] = qdot[i];
-    }
-    for (i = 0; i < (2 * THREE_FINGER_RAIL_NC); ++i) {
-        x[THREE_FINGER_RAIL_STATE_XI_OFFSET + i] = z[3 + i];
-    }
-}
 
 int three_finger_rail_estimate(const three_finger_rail_real *q, const three_finger_rail_real *qdot, const three_finger_rail_real *pose, const three_finger_rail_real *prev, three_finger_rail_real dt, const three_finger_rail_real *params, three_finger_rail_real *state)
 {
-    three_finger_rail_real x[THREE_FINGER_RAIL_NSTATE];
-    three_finger_rail_real z[THREE_FINGER_RAIL_EST_NZ];
-    three_finger_rail_real zp[THREE_FINGER_RAIL_EST_NZ];
+    three_finger_rail_real pred[THREE_FINGER_RAIL_EST_PRED_SIZE];
+    three_finger_rail_real cur[THREE_FINGER_RAIL_EST_NZ + (2 * THREE_FINGER_RAIL_EST_NZA)]; /* the iterate z, then s and c of its angles */
+    three_finger_rail_real out[THREE_FINGER_RAIL_EST_OUT_SIZE];
     three_finger_rail_real pm[3];
-    three_finger_rail_real wts[3];
-    three_finger_rail_real out[THREE_FINGER_RAIL_EST_NZ + 2];
+    three_finger_rail_real wts[5];
     three_finger_rail_real rmax = 0.0;
-    three_finger_rail_real rates[2 * THREE_FINGER_RAIL_NC];
-    three_finger_rail_real G[3 * 2 * THREE_FINGER_RAIL_NC];
-    three_finger_rail_real Jb[2 * THREE_FINGER_RAIL_NC * THREE_FINGER_RAIL_NQ];
-    three_finger_rail_real v[2 * THREE_FINGER_RAIL_NC];
-    three_finger_rail_real S[9];
-    three_finger_rail_real Xdot[3];
-    three_finger_rail_real probe = dt * 0.0;
-    const three_finger_rail_real *pose_prev = &prev[THREE_FINGER_RAIL_STATE_POSE_OFFSET];
+    three_finger_rail_real *pose_out = &state[THREE_FINGER_RAIL_STATE_POSE_OFFSET];
+    three_finger_rail_real probe = (((((((q[0] * 0.0) + (q[1] * 0.0)) + ((q[2] * 0.0) + (q[3] * 0.0))) + (((q[4] * 0.0) + (q[5] * 0.0)) + ((qdot[0] * 0.0) + (qdot[1] * 0.0)))) + ((((qdot[2] * 0.0) + (qdot[3] * 0.0)) + ((qdot[4] * 0.0) + (qdot[5] * 0.0))) + (((prev[0] * 0.0) + (prev[1] * 0.0)) + ((prev[2] * 0.0) + (prev[3] * 0.0))))) + (((((prev[4] * 0.0) + (prev[5] * 0.0)) + ((prev[6] * 0.0) + (prev[7] * 0.0))) + (((prev[8] * 0.0) + (prev[9] * 0.0)) + ((prev[10] * 0.0) + (prev[11] * 0.0)))) + ((((prev[12] * 0.0) + (prev[13] * 0.0)) + ((prev[14] * 0.0) + (prev[15] * 0.0))) + (((prev[16] * 0.0) + (prev[17] * 0.0)) + ((prev[18] * 0.0) + (prev[19] * 0.0)))))) + (((((prev[20] * 0.0) + (prev[21] * 0.0)) + ((prev[22] * 0.0) + (prev[23] * 0.0))) + (((params[0] * 0.0) + (params[1] * 0.0)) + ((params[2] * 0.0) + (params[3] * 0.0)))) + ((params[4] * 0.0) + (dt * 0.0))));
     int i;
-    int j;
-    int k;
     int it;
-    int pass;
-    int st;
-    int ok_rates;
     int converged = 0;
-    for (i = 0; i < THREE_FINGER_RAIL_NQ; ++i) {
-        probe += (q[i] * 0.0) + (qdot[i] * 0.0);
-    }
-    for (i = 0; i < THREE_FINGER_RAIL_NSTATE; ++i) {
-        probe += prev[i] * 0.0;
-    }
-    for (i = 0; i < THREE_FINGER_RAIL_NPARAM; ++i) {
-        probe += params[i] * 0.0;
-    }
     if (pose != NULL) {
-        for (i = 0; i < 3; ++i) {
-            probe += pose[i] * 0.0;
-        }
+        probe += (((pose[0] * 0.0) + (pose[1] * 0.0)) + (pose[2] * 0.0));
     }
     if (!THREE_FINGER_RAIL_IS_ZERO(probe)) {
         return THREE_FINGER_RAIL_ERR_NONFINITE_INPUT;
     }
-    /* prediction: z_p = z_prev + dt zdot_prev (the contact rates of the previous state) */
-    st = three_finger_rail_contact_rates(prev, params, rates);
-    ok_rates = 0;
-    if (st == THREE_FINGER_RAIL_OK) {
-        ok_rates = 1;
-    }
-    for (i = 0; i < 3; ++i) {
-        zp[i] = pose_prev[i] + (dt * prev[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i]);
-    }
-    for (i = 0; i < (2 * THREE_FINGER_RAIL_NC); ++i) {
-        zp[3 + i] = prev[THREE_FINGER_RAIL_STATE_XI_OFFSET + i] + ((ok_rates != 0) ? (dt * rates[i]) : 0.0);
-    }
-    for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
-        z[i] = zp[i];
-    }
-    /* the step's weights: 1/L (points and positions in hand lengths), the prediction's, the pose's */
+    /* the weights: 1/L (points and positions in hand lengths), the prediction's, the pose's; dt; the guards' tolerance */
     wts[0] = 1.0 / THREE_FINGER_RAIL_EST_LENGTH;
     wts[1] = THREE_FINGER_RAIL_ESTIMATE_DAMPING;
     wts[2] = 0.0;
+    wts[3] = dt;
+    wts[4] = THREE_FINGER_RAIL_GUARD_TOL;
+    /* the predictions z_e (Euler) and z_p (trapezoidal), the sines and cosines of q and of z_e's angles */
+    three_finger_rail_estimate_predict(prev, q, qdot, wts, params, pred);
     for (i = 0; i < 3; ++i) {
-        pm[i] = zp[i];
+        pm[i] = pred[i];
     }
     if (pose != NULL) {
         wts[2] = THREE_FINGER_RAIL_ESTIMATE_POSE_WEIGHT;
@@ -2721,82 +2923,59 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
             pm[i] = pose[i];
         }
     }
-    for (pass = 0; pass < 2; ++pass) {
-        /* damped Gauss-Newton on the contact constraints (CHS 2.6, 2.10) */
-        converged = 0;
-        for (it = 0; it < THREE_FINGER_RAIL_ESTIMATE_ITERATIONS; ++it) {
-            three_finger_rail_est_state(z, q, qdot, x);
-            three_finger_rail_estimate_step(x, zp, pm, wts, params, out);
-            if (!(out[THREE_FINGER_RAIL_EST_NZ] < 1e+30)) {
-                return THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED; /* a non-finite step: nothing written */
-            }
-            for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
-                z[i] = out[i];
-            }
-            rmax = out[THREE_FINGER_RAIL_EST_NZ + 1]; /* the residual at the step's start */
-            if (out[THREE_FINGER_RAIL_EST_NZ] < THREE_FINGER_RAIL_ESTIMATE_TOL) {
-                converged = 1;
-                break;
-            }
+    for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
+        cur[i] = pred[i];
+    }
+    for (i = 0; i < (2 * THREE_FINGER_RAIL_EST_NZA); ++i) {
+        cur[THREE_FINGER_RAIL_EST_NZ + i] = pred[THREE_FINGER_RAIL_EST_PRED_TZ + i];
+    }
+    if (!(pred[THREE_FINGER_RAIL_EST_PRED_TURN] <= THREE_FINGER_RAIL_EST_SMALL_ANGLE)) {
+        three_finger_rail_est_trig(cur, &cur[THREE_FINGER_RAIL_EST_NZ]); /* rotated too far from prev's: anew */
+    }
+    /* damped Gauss-Newton on the contact constraints (CHS 2.6, 2.10) from z_e, Xdot at each new iterate */
+    out[THREE_FINGER_RAIL_EST_GRASP] = 0.0;
+    for (it = 0; it < THREE_FINGER_RAIL_ESTIMATE_ITERATIONS; ++it) {
+        three_finger_rail_estimate_step(cur, &cur[THREE_FINGER_RAIL_EST_NZ], q, &pred[THREE_FINGER_RAIL_EST_PRED_TQ], qdot, &pred[THREE_FINGER_RAIL_EST_PRED_ZP], pm, wts, params, out);
+        if (!(out[THREE_FINGER_RAIL_EST_STEP] < 1e+30)) {
+            return THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED; /* a non-finite step: nothing written */
         }
-        /* Xdot by least squares on Jbar qdot = G^T Xdot: (G G^T) Xdot = G (Jbar qdot) (CHS 3.1, 3.8) */
-        three_finger_rail_est_state(z, q, qdot, x);
-        st = three_finger_rail_grasp_map(x, params, G);
-        if (st != THREE_FINGER_RAIL_OK) {
-            return st;
+        for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
+            cur[i] = out[i];
         }
-        st = three_finger_rail_hand_jacobian(x, params, Jb);
-        if (st != THREE_FINGER_RAIL_OK) {
-            return st;
+        for (i = 0; i < (2 * THREE_FINGER_RAIL_EST_NZA); ++i) {
+            cur[THREE_FINGER_RAIL_EST_NZ + i] = out[THREE_FINGER_RAIL_EST_TZ + i];
         }
-        for (i = 0; i < (2 * THREE_FINGER_RAIL_NC); ++i) {
-            v[i] = 0.0;
-            for (k = 0; k < THREE_FINGER_RAIL_NQ; ++k) {
-                v[i] += Jb[(i * THREE_FINGER_RAIL_NQ) + k] * qdot[k];
-            }
+        rmax = out[THREE_FINGER_RAIL_EST_RES]; /* the residual at the step's start */
+        if (!(out[THREE_FINGER_RAIL_EST_STEP] <= THREE_FINGER_RAIL_EST_SMALL_ANGLE)) {
+            /* a step this large (it bounds every angle's change) leaves the rotated sines and
+             * cosines, and the Xdot from them, inexact: recompute them, go on */
+            three_finger_rail_est_trig(cur, &cur[THREE_FINGER_RAIL_EST_NZ]);
+        } else if (out[THREE_FINGER_RAIL_EST_STEP] < THREE_FINGER_RAIL_ESTIMATE_TOL) {
+            converged = 1;
+            break;
+        } else {
+            /* not converged yet: the next step from here */
         }
-        for (i = 0; i < 3; ++i) {
-            Xdot[i] = 0.0;
-            for (k = 0; k < (2 * THREE_FINGER_RAIL_NC); ++k) {
-                Xdot[i] += G[(i * 2 * THREE_FINGER_RAIL_NC) + k] * v[k];
-            }
-            for (j = 0; j < 3; ++j) {
-                S[(i * 3) + j] = 0.0;
-                for (k = 0; k < (2 * THREE_FINGER_RAIL_NC); ++k) {
-                    S[(i * 3) + j] += G[(i * 2 * THREE_FINGER_RAIL_NC) + k] * G[(j * 2 * THREE_FINGER_RAIL_NC) + k];
-                }
-            }
-        }
-        if (three_finger_rail_cholesky_solve(S, Xdot, 3) != 0) {
-            return THREE_FINGER_RAIL_ERR_SINGULAR_GRASP;
-        }
-        for (i = 0; i < 3; ++i) {
-            x[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i] = Xdot[i];
-        }
-        if ((pass == 0) && (ok_rates != 0)) {
-            /* where the constraints leave the object a freedom (two fingers; three whose normals
-             * nearly meet), the prediction decides: predict again with the rates at both ends
-             * (trapezoidal, O(dt^3) per sample) and solve once more */
-            three_finger_rail_real rates_new[2 * THREE_FINGER_RAIL_NC];
-            if (three_finger_rail_contact_rates(x, params, rates_new) != THREE_FINGER_RAIL_OK) {
-                break;
-            }
-            for (i = 0; i < 3; ++i) {
-                zp[i] = pose_prev[i]
-                    + ((0.5 * dt) * (prev[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i] + Xdot[i]));
-            }
-            for (i = 0; i < (2 * THREE_FINGER_RAIL_NC); ++i) {
-                zp[3 + i] = prev[THREE_FINGER_RAIL_STATE_XI_OFFSET + i] + ((0.5 * dt) * (rates[i] + rates_new[i]));
-            }
-        }
+    }
+    /* Xdot by least squares on Jbar qdot = G^T Xdot at the estimate (CHS 3.1, 3.8) */
+    if (!(out[THREE_FINGER_RAIL_EST_GRASP] > 0.5)) {
+        return THREE_FINGER_RAIL_ERR_SINGULAR_GRASP;
     }
     /* the constraints must be met: fingers that are not on the object have no estimate (the
      * residual at the last step's start, within ESTIMATE_TOL of the estimate when converged) */
     if (!(rmax <= THREE_FINGER_RAIL_ESTIMATE_RESIDUAL)) {
         converged = 0;
     }
-    for (i = 0; i < THREE_FINGER_RAIL_NSTATE; ++i) {
-        state[i] = x[i];
+    for (i = 0; i < 3; ++i) {
+        pose_out[i] = out[i];
+        state[THREE_FINGER_RAIL_STATE_TWIST_OFFSET + i] = out[THREE_FINGER_RAIL_EST_XDOT + i];
+    }
+    for (i = 0; i < THREE_FINGER_RAIL_NQ; ++i) {
+        state[THREE_FINGER_RAIL_STATE_Q_OFFSET + i] = q[i];
+        state[THREE_FINGER_RAIL_STATE_QDOT_OFFSET + i] = qdot[i];
+    }
+    for (i = 0; i < (2 * THREE_FINGER_RAIL_NC); ++i) {
+        state[THREE_FINGER_RAIL_STATE_XI_OFFSET + i] = out[3 + i];
     }
     return converged ? THREE_FINGER_RAIL_OK : THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED;
 }

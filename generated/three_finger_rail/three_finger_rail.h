@@ -498,11 +498,12 @@ int three_finger_rail_constraint_jacobian_diag(const three_finger_rail_real *sta
  * three_finger_rail_estimate: the state from measured joint angles and rates -- what a hand's encoders
  * give -- for the other functions.  The object pose X and the contact coordinates xi_o, xi_f
  * solve the contact constraints (CHS 2.6, 2.10) at the measured q by at most
- * THREE_FINGER_RAIL_ESTIMATE_ITERATIONS damped Gauss-Newton steps from the prediction
- * z_p = z_prev + dt zdot_prev of the previous state (the rolling rates, three_finger_rail_contact_rates);
- * the prediction's weight THREE_FINGER_RAIL_ESTIMATE_DAMPING pins what the constraints leave free (with two
- * fingers the object may slide between the tips: the prediction fixes it) and filters encoder
- * noise.  Point residuals and
+ * THREE_FINGER_RAIL_ESTIMATE_ITERATIONS damped Gauss-Newton steps from the Euler prediction
+ * z_e = z_prev + dt zdot_prev of the previous state (zdot: the rolling rates), towards the
+ * trapezoidal prediction z_p = z_prev + dt (zdot_prev + zdot_e) / 2 (zdot_e at z_e with the
+ * measured q and qdot); the prediction's weight THREE_FINGER_RAIL_ESTIMATE_DAMPING pins what the
+ * constraints leave free (with two fingers the object may slide between the tips: the prediction
+ * fixes it) and filters encoder noise.  Point residuals and
  * positions are measured in units of the hand's length 0.5 m.  Then Xdot solves
  * Jbar qdot = G^T Xdot by least squares (CHS 3.1, 3.8).  Call it every sample with the previous
  * estimate (or, at start, an assembled state) as prev and the sample period as dt.
@@ -521,12 +522,14 @@ int three_finger_rail_constraint_jacobian_diag(const three_finger_rail_real *sta
  * estimate is below THREE_FINGER_RAIL_ESTIMATE_RESIDUAL (both in hand lengths: measurement noise leaves a
  * residual; fingers that are not on the object leave a large one).  Returns
  * THREE_FINGER_RAIL_OK, THREE_FINGER_RAIL_ERR_NONFINITE_INPUT, THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED (state written: the last
- * iterate), or the status of a function it calls (nothing written).  No allocation.
+ * iterate; nothing written when a step came out non-finite), or THREE_FINGER_RAIL_ERR_SINGULAR_GRASP (G G^T
+ * singular at the estimate: nothing written).  No allocation.
  *
- * Operations after common-subexpression elimination: 12556.
- * (At most: 2 passes of THREE_FINGER_RAIL_ESTIMATE_ITERATIONS steps, each one call of the kernel
- * three_finger_rail_estimate_step -- the residual, its Jacobian, the weighted normal equations and their
- * unrolled 9 x 9 Cholesky solve as one program of 979 operations.)
+ * Operations after common-subexpression elimination: 7369.
+ * (At most: one call of the kernel three_finger_rail_estimate_predict (415 operations:
+ * the predictions, the sines and cosines of the joint angles) and THREE_FINGER_RAIL_ESTIMATE_ITERATIONS of
+ * three_finger_rail_estimate_step (1159 operations: the residual, its Jacobian, the weighted
+ * normal equations and their unrolled 9 x 9 Cholesky solve, Xdot at the new iterate).)
  */
 #ifndef THREE_FINGER_RAIL_ESTIMATE_ITERATIONS
 #define THREE_FINGER_RAIL_ESTIMATE_ITERATIONS 6

@@ -2039,227 +2039,440 @@ int two_finger_ellipse_constraint_jacobian_diag(const two_finger_ellipse_real *s
 
 /* two_finger_ellipse_estimate: the state from measured joint angles and rates (see two_finger_ellipse.h).
  * The unknowns z = (x, y, theta, xi_o (NC), xi_f (NC)) solve the contact constraints (CHS 2.6,
- * 2.10) at the measured q: damped Gauss-Newton from the prediction z_p = z_prev + dt zdot_prev
- * (zdot from two_finger_ellipse_contact_rates), minimising |W r(z)|^2 + DAMPING |D (z - z_p)|^2 with the
- * point rows of r and the positions in z divided by the hand's length L; then Xdot from
- * Jbar qdot = G^T Xdot by least squares (CHS 3.1, 3.8). */
+ * 2.10) at the measured q: damped Gauss-Newton from the Euler prediction z_e = z_prev + dt zdot_prev
+ * (zdot: the rolling rates, ERRATA E2), minimising |W r(z)|^2 + DAMPING |D (z - z_p)|^2 with the
+ * point rows of r and the positions in z divided by the hand's length L, z_p the trapezoidal
+ * prediction z_prev + dt (zdot_prev + zdot_e) / 2 (zdot_e at z_e with the measured q, qdot); then
+ * Xdot from Jbar qdot = G^T Xdot by least squares (CHS 3.1, 3.8).  Two kernels: the prediction
+ * (once) and the step with Xdot at the new iterate (per step); the sines and cosines of the joint
+ * angles and of the iterate are computed once and passed. */
 #define TWO_FINGER_ELLIPSE_EST_NZ 7
-#define TWO_FINGER_ELLIPSE_EST_NR 8
+#define TWO_FINGER_ELLIPSE_EST_NZA 5
+#define TWO_FINGER_ELLIPSE_EST_NQA 4
 #define TWO_FINGER_ELLIPSE_EST_LENGTH 0.6
+/* offsets in the prediction's out[]: z_e, z_p, s and c of the joint angles, of z_e's angles */
+#define TWO_FINGER_ELLIPSE_EST_PRED_ZP TWO_FINGER_ELLIPSE_EST_NZ
+#define TWO_FINGER_ELLIPSE_EST_PRED_TQ (2 * TWO_FINGER_ELLIPSE_EST_NZ)
+#define TWO_FINGER_ELLIPSE_EST_PRED_TZ ((2 * TWO_FINGER_ELLIPSE_EST_NZ) + (2 * TWO_FINGER_ELLIPSE_EST_NQA))
+#define TWO_FINGER_ELLIPSE_EST_PRED_TURN (TWO_FINGER_ELLIPSE_EST_PRED_TZ + (2 * TWO_FINGER_ELLIPSE_EST_NZA))
+#define TWO_FINGER_ELLIPSE_EST_PRED_SIZE (TWO_FINGER_ELLIPSE_EST_PRED_TURN + 1)
+/* offsets in the step's out[]: z + dz, the step, the residual, s and c of the angles, Xdot, G G^T regular */
+#define TWO_FINGER_ELLIPSE_EST_STEP TWO_FINGER_ELLIPSE_EST_NZ
+#define TWO_FINGER_ELLIPSE_EST_RES (TWO_FINGER_ELLIPSE_EST_NZ + 1)
+#define TWO_FINGER_ELLIPSE_EST_TZ (TWO_FINGER_ELLIPSE_EST_NZ + 2)
+#define TWO_FINGER_ELLIPSE_EST_XDOT (TWO_FINGER_ELLIPSE_EST_TZ + (2 * TWO_FINGER_ELLIPSE_EST_NZA))
+#define TWO_FINGER_ELLIPSE_EST_GRASP (TWO_FINGER_ELLIPSE_EST_XDOT + 3)
+#define TWO_FINGER_ELLIPSE_EST_OUT_SIZE (TWO_FINGER_ELLIPSE_EST_GRASP + 1)
+/* the kernels rotate sines and cosines by at most this angle (rad; beyond it they are recomputed) */
+#define TWO_FINGER_ELLIPSE_EST_SMALL_ANGLE 0.015625
+
+/* The sines and cosines of z's angles by sincos calls: tz[2k], tz[2k + 1] of angle k. */
+static void two_finger_ellipse_est_trig(const two_finger_ellipse_real *z, two_finger_ellipse_real *tz)
+{
+    /* the index in z of each angle whose sine and cosine the kernels pass (their order in tz) */
+    static const int angle[TWO_FINGER_ELLIPSE_EST_NZA] = { 2, 3, 5, 4, 6 };
+    int k;
+    for (k = 0; k < TWO_FINGER_ELLIPSE_EST_NZA; ++k) {
+        two_finger_ellipse_sincos(z[angle[k]], &tz[2 * k], &tz[(2 * k) + 1]);
+    }
+}
 
 
-/* two_finger_ellipse_estimate_step: one damped Gauss-Newton step of the state estimate (734 operations) */
-TWO_FINGER_ELLIPSE_KERNEL two_finger_ellipse_estimate_step(const two_finger_ellipse_real *state, const two_finger_ellipse_real *zp, const two_finger_ellipse_real *pm, const two_finger_ellipse_real *wts, const two_finger_ellipse_real *params, two_finger_ellipse_real *out)
+/* two_finger_ellipse_estimate_predict: the predictions of the state estimate, the joint angles' sines and cosines (376 operations) */
+TWO_FINGER_ELLIPSE_KERNEL two_finger_ellipse_estimate_predict(const two_finger_ellipse_real *prev, const two_finger_ellipse_real *q, const two_finger_ellipse_real *qdot, const two_finger_ellipse_real *wts, const two_finger_ellipse_real *params, two_finger_ellipse_real *out)
 {
     (void)params;
-    /* object orientation R_o */
-    two_finger_ellipse_real s_theta;
-    two_finger_ellipse_real c_theta;
-    two_finger_ellipse_sincos(state[2], &s_theta, &c_theta);
-    /* forward kinematics of finger left (CHS 3.7) */
-    two_finger_ellipse_real s_q_left_1;
-    two_finger_ellipse_real c_q_left_1;
-    two_finger_ellipse_sincos(state[6], &s_q_left_1, &c_q_left_1);
-    const two_finger_ellipse_real p_left_1_0 = c_q_left_1 - 1.0;
-    two_finger_ellipse_real s_q_left_2;
-    two_finger_ellipse_real c_q_left_2;
-    two_finger_ellipse_sincos(state[7], &s_q_left_2, &c_q_left_2);
-    const two_finger_ellipse_real c_left_2 = (c_q_left_1*c_q_left_2) - (s_q_left_1*s_q_left_2);
-    const two_finger_ellipse_real s_left_2 = (c_q_left_1*s_q_left_2) + (c_q_left_2*s_q_left_1);
-    const two_finger_ellipse_real p_left_2_0 = c_left_2 + p_left_1_0;
-    const two_finger_ellipse_real p_left_2_1 = s_left_2 + s_q_left_1;
-    /* curve o_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_left;
-    two_finger_ellipse_real c_o_left;
-    two_finger_ellipse_sincos(state[14], &s_o_left, &c_o_left);
-    const two_finger_ellipse_real c_o_left_0 = 0.6*c_o_left;
-    const two_finger_ellipse_real c_o_left_1 = 0.4*s_o_left;
-    const two_finger_ellipse_real dc_o_left_0 = -0.6*s_o_left;
-    const two_finger_ellipse_real dc_o_left_1 = 0.4*c_o_left;
-    const two_finger_ellipse_real sp2_o_left = (0.2*(s_o_left*s_o_left)) + 0.16;
-    const two_finger_ellipse_real sp_o_left = sqrt(sp2_o_left);
-    const two_finger_ellipse_real isp_o_left = (1.0/sp_o_left);
-    const two_finger_ellipse_real n_o_left_0 = dc_o_left_1*isp_o_left;
-    const two_finger_ellipse_real n_o_left_1 = -dc_o_left_0*isp_o_left;
-    /* curve f_left: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_left;
-    two_finger_ellipse_real c_f_left;
-    two_finger_ellipse_sincos(state[16], &s_f_left, &c_f_left);
-    const two_finger_ellipse_real c_f_left_0 = 0.2*c_f_left;
-    const two_finger_ellipse_real c_f_left_1 = 0.1*s_f_left;
-    const two_finger_ellipse_real dc_f_left_0 = -0.2*s_f_left;
-    const two_finger_ellipse_real dc_f_left_1 = 0.1*c_f_left;
-    const two_finger_ellipse_real sp2_f_left = (0.03*(s_f_left*s_f_left)) + 0.01;
-    const two_finger_ellipse_real sp_f_left = sqrt(sp2_f_left);
-    const two_finger_ellipse_real isp_f_left = (1.0/sp_f_left);
-    const two_finger_ellipse_real n_f_left_0 = dc_f_left_1*isp_f_left;
-    const two_finger_ellipse_real n_f_left_1 = -dc_f_left_0*isp_f_left;
-    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_left_0 = (c_o_left_0*c_theta) - (c_o_left_1*s_theta);
-    const two_finger_ellipse_real ro_left_1 = (c_o_left_0*s_theta) + (c_o_left_1*c_theta);
-    const two_finger_ellipse_real rf_left_0 = (c_f_left_0*c_left_2) - (c_f_left_1*s_left_2);
-    const two_finger_ellipse_real rf_left_1 = (c_f_left_0*s_left_2) + (c_f_left_1*c_left_2);
-    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const two_finger_ellipse_real nin_left_0 = -(c_theta*n_o_left_0) + (n_o_left_1*s_theta);
-    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
-    const two_finger_ellipse_real dnin_left_0_dtheta = (c_theta*n_o_left_1) + (n_o_left_0*s_theta);
-    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const two_finger_ellipse_real nin_left_1 = -dnin_left_0_dtheta;
-    const two_finger_ellipse_real pc_left_0 = ro_left_0 + state[0];
-    const two_finger_ellipse_real pc_left_1 = ro_left_1 + state[1];
-    /* forward kinematics of finger right (CHS 3.7) */
-    two_finger_ellipse_real s_q_right_1;
-    two_finger_ellipse_real c_q_right_1;
-    two_finger_ellipse_sincos(state[8], &s_q_right_1, &c_q_right_1);
-    const two_finger_ellipse_real p_right_1_0 = c_q_right_1 + 1.0;
-    two_finger_ellipse_real s_q_right_2;
-    two_finger_ellipse_real c_q_right_2;
-    two_finger_ellipse_sincos(state[9], &s_q_right_2, &c_q_right_2);
-    const two_finger_ellipse_real c_right_2 = (c_q_right_1*c_q_right_2) - (s_q_right_1*s_q_right_2);
-    const two_finger_ellipse_real s_right_2 = (c_q_right_1*s_q_right_2) + (c_q_right_2*s_q_right_1);
-    const two_finger_ellipse_real p_right_2_0 = c_right_2 + p_right_1_0;
-    const two_finger_ellipse_real p_right_2_1 = s_q_right_1 + s_right_2;
-    /* curve o_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_o_right;
-    two_finger_ellipse_real c_o_right;
-    two_finger_ellipse_sincos(state[15], &s_o_right, &c_o_right);
-    const two_finger_ellipse_real c_o_right_0 = 0.6*c_o_right;
-    const two_finger_ellipse_real c_o_right_1 = 0.4*s_o_right;
-    const two_finger_ellipse_real dc_o_right_0 = -0.6*s_o_right;
-    const two_finger_ellipse_real dc_o_right_1 = 0.4*c_o_right;
-    const two_finger_ellipse_real sp2_o_right = (0.2*(s_o_right*s_o_right)) + 0.16;
-    const two_finger_ellipse_real sp_o_right = sqrt(sp2_o_right);
-    const two_finger_ellipse_real isp_o_right = (1.0/sp_o_right);
-    const two_finger_ellipse_real n_o_right_0 = dc_o_right_1*isp_o_right;
-    const two_finger_ellipse_real n_o_right_1 = -dc_o_right_0*isp_o_right;
-    /* curve f_right: c, c', |c'|, outward normal, curvature (ERRATA E2) */
-    two_finger_ellipse_real s_f_right;
-    two_finger_ellipse_real c_f_right;
-    two_finger_ellipse_sincos(state[17], &s_f_right, &c_f_right);
-    const two_finger_ellipse_real c_f_right_0 = 0.2*c_f_right;
-    const two_finger_ellipse_real c_f_right_1 = 0.1*s_f_right;
-    const two_finger_ellipse_real dc_f_right_0 = -0.2*s_f_right;
-    const two_finger_ellipse_real dc_f_right_1 = 0.1*c_f_right;
-    const two_finger_ellipse_real sp2_f_right = (0.03*(s_f_right*s_f_right)) + 0.01;
-    const two_finger_ellipse_real sp_f_right = sqrt(sp2_f_right);
-    const two_finger_ellipse_real isp_f_right = (1.0/sp_f_right);
-    const two_finger_ellipse_real n_f_right_0 = dc_f_right_1*isp_f_right;
-    const two_finger_ellipse_real n_f_right_1 = -dc_f_right_0*isp_f_right;
-    /* R c: contact point from the body origin, base orientation (CHS 2.13) */
-    const two_finger_ellipse_real ro_right_0 = (c_o_right_0*c_theta) - (c_o_right_1*s_theta);
-    const two_finger_ellipse_real ro_right_1 = (c_o_right_0*s_theta) + (c_o_right_1*c_theta);
-    const two_finger_ellipse_real rf_right_0 = (c_f_right_0*c_right_2) - (c_f_right_1*s_right_2);
-    const two_finger_ellipse_real rf_right_1 = (c_f_right_0*s_right_2) + (c_f_right_1*c_right_2);
-    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const two_finger_ellipse_real nin_right_0 = -(c_theta*n_o_right_0) + (n_o_right_1*s_theta);
-    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
-    const two_finger_ellipse_real dnin_right_0_dtheta = (c_theta*n_o_right_1) + (n_o_right_0*s_theta);
-    /* contact point x_o + R_o c_o (CHS 2.1) and inward normal -R_o n_o */
-    const two_finger_ellipse_real nin_right_1 = -dnin_right_0_dtheta;
-    const two_finger_ellipse_real pc_right_0 = ro_right_0 + state[0];
-    const two_finger_ellipse_real pc_right_1 = ro_right_1 + state[1];
-    /* Gdot: chain rule through theta and the contact rates */
-    const two_finger_ellipse_real dro_left_0_dtheta = -ro_left_1;
-    const two_finger_ellipse_real dro_right_0_dtheta = -ro_right_1;
-    const two_finger_ellipse_real dro_left_1_dxi_o_left = (c_theta*dc_o_left_1) + (dc_o_left_0*s_theta);
-    const two_finger_ellipse_real dro_left_0_dxi_o_left = (c_theta*dc_o_left_0) - (dc_o_left_1*s_theta);
-    const two_finger_ellipse_real dro_right_1_dxi_o_right = (c_theta*dc_o_right_1) + (dc_o_right_0*s_theta);
-    const two_finger_ellipse_real dro_right_0_dxi_o_right = (c_theta*dc_o_right_0) - (dc_o_right_1*s_theta);
-    /* Jbardot: chain rule through q and the contact rates */
-    const two_finger_ellipse_real drf_left_1_dxi_f_left = (c_left_2*dc_f_left_1) + (dc_f_left_0*s_left_2);
-    const two_finger_ellipse_real drf_left_0_dxi_f_left = (c_left_2*dc_f_left_0) - (dc_f_left_1*s_left_2);
-    const two_finger_ellipse_real drf_right_1_dxi_f_right = (c_right_2*dc_f_right_1) + (dc_f_right_0*s_right_2);
-    const two_finger_ellipse_real drf_right_0_dxi_f_right = (c_right_2*dc_f_right_0) - (dc_f_right_1*s_right_2);
-    /* Jacobian of the contact constraints with respect to (X, xi_o, xi_f) (CHS 2.6, 2.10) */
-    const two_finger_ellipse_real ddc_o_left_1_dxi_o_left = -c_o_left_1;
-    const two_finger_ellipse_real dsp2_o_left_dxi_o_left = c_o_left*c_o_left_1;
-    const two_finger_ellipse_real dsp_o_left_dxi_o_left = 0.5*dsp2_o_left_dxi_o_left/sp_o_left;
-    const two_finger_ellipse_real disp_o_left_dxi_o_left = -dsp_o_left_dxi_o_left/(sp_o_left*sp_o_left);
-    const two_finger_ellipse_real dn_o_left_0_dxi_o_left = (dc_o_left_1*disp_o_left_dxi_o_left) + (ddc_o_left_1_dxi_o_left*isp_o_left);
-    const two_finger_ellipse_real ddc_o_left_0_dxi_o_left = -c_o_left_0;
-    const two_finger_ellipse_real dn_o_left_1_dxi_o_left = -(dc_o_left_0*disp_o_left_dxi_o_left) - (ddc_o_left_0_dxi_o_left*isp_o_left);
-    const two_finger_ellipse_real dnin_left_0_dxi_o_left = -(c_theta*dn_o_left_0_dxi_o_left) + (dn_o_left_1_dxi_o_left*s_theta);
-    const two_finger_ellipse_real ddc_f_left_1_dxi_f_left = -c_f_left_1;
-    const two_finger_ellipse_real dsp2_f_left_dxi_f_left = 0.06*c_f_left*s_f_left;
-    const two_finger_ellipse_real dsp_f_left_dxi_f_left = 0.5*dsp2_f_left_dxi_f_left/sp_f_left;
-    const two_finger_ellipse_real disp_f_left_dxi_f_left = -dsp_f_left_dxi_f_left/(sp_f_left*sp_f_left);
-    const two_finger_ellipse_real dn_f_left_0_dxi_f_left = (dc_f_left_1*disp_f_left_dxi_f_left) + (ddc_f_left_1_dxi_f_left*isp_f_left);
-    const two_finger_ellipse_real ddc_f_left_0_dxi_f_left = -c_f_left_0;
-    const two_finger_ellipse_real dn_f_left_1_dxi_f_left = -(dc_f_left_0*disp_f_left_dxi_f_left) - (ddc_f_left_0_dxi_f_left*isp_f_left);
-    const two_finger_ellipse_real dnin_left_1_dxi_o_left = -(c_theta*dn_o_left_1_dxi_o_left) - (dn_o_left_0_dxi_o_left*s_theta);
-    const two_finger_ellipse_real ddc_o_right_1_dxi_o_right = -c_o_right_1;
-    const two_finger_ellipse_real dsp2_o_right_dxi_o_right = c_o_right*c_o_right_1;
-    const two_finger_ellipse_real dsp_o_right_dxi_o_right = 0.5*dsp2_o_right_dxi_o_right/sp_o_right;
-    const two_finger_ellipse_real disp_o_right_dxi_o_right = -dsp_o_right_dxi_o_right/(sp_o_right*sp_o_right);
-    const two_finger_ellipse_real dn_o_right_0_dxi_o_right = (dc_o_right_1*disp_o_right_dxi_o_right) + (ddc_o_right_1_dxi_o_right*isp_o_right);
-    const two_finger_ellipse_real ddc_o_right_0_dxi_o_right = -c_o_right_0;
-    const two_finger_ellipse_real dn_o_right_1_dxi_o_right = -(dc_o_right_0*disp_o_right_dxi_o_right) - (ddc_o_right_0_dxi_o_right*isp_o_right);
-    const two_finger_ellipse_real dnin_right_0_dxi_o_right = -(c_theta*dn_o_right_0_dxi_o_right) + (dn_o_right_1_dxi_o_right*s_theta);
-    const two_finger_ellipse_real ddc_f_right_1_dxi_f_right = -c_f_right_1;
-    const two_finger_ellipse_real dsp2_f_right_dxi_f_right = 0.06*c_f_right*s_f_right;
-    const two_finger_ellipse_real dsp_f_right_dxi_f_right = 0.5*dsp2_f_right_dxi_f_right/sp_f_right;
-    const two_finger_ellipse_real disp_f_right_dxi_f_right = -dsp_f_right_dxi_f_right/(sp_f_right*sp_f_right);
-    const two_finger_ellipse_real dn_f_right_0_dxi_f_right = (dc_f_right_1*disp_f_right_dxi_f_right) + (ddc_f_right_1_dxi_f_right*isp_f_right);
-    const two_finger_ellipse_real ddc_f_right_0_dxi_f_right = -c_f_right_0;
-    const two_finger_ellipse_real dn_f_right_1_dxi_f_right = -(dc_f_right_0*disp_f_right_dxi_f_right) - (ddc_f_right_0_dxi_f_right*isp_f_right);
-    const two_finger_ellipse_real dnin_right_1_dxi_o_right = -(c_theta*dn_o_right_1_dxi_o_right) - (dn_o_right_0_dxi_o_right*s_theta);
-    const two_finger_ellipse_real Jc_2_5 = (c_left_2*dn_f_left_0_dxi_f_left) - (dn_f_left_1_dxi_f_left*s_left_2);
-    const two_finger_ellipse_real Jc_3_5 = (c_left_2*dn_f_left_1_dxi_f_left) + (dn_f_left_0_dxi_f_left*s_left_2);
-    const two_finger_ellipse_real Jc_6_6 = (c_right_2*dn_f_right_0_dxi_f_right) - (dn_f_right_1_dxi_f_right*s_right_2);
-    const two_finger_ellipse_real Jc_7_6 = (c_right_2*dn_f_right_1_dxi_f_right) + (dn_f_right_0_dxi_f_right*s_right_2);
+    /* estimate: the prediction by the rolling rates at prev (ERRATA E2) */
+    two_finger_ellipse_real s_o_left_prev;
+    two_finger_ellipse_real c_o_left_prev;
+    two_finger_ellipse_sincos(prev[14], &s_o_left_prev, &c_o_left_prev);
+    two_finger_ellipse_real s_f_left_prev;
+    two_finger_ellipse_real c_f_left_prev;
+    two_finger_ellipse_sincos(prev[16], &s_f_left_prev, &c_f_left_prev);
+    two_finger_ellipse_real s_o_right_prev;
+    two_finger_ellipse_real c_o_right_prev;
+    two_finger_ellipse_sincos(prev[15], &s_o_right_prev, &c_o_right_prev);
+    two_finger_ellipse_real s_f_right_prev;
+    two_finger_ellipse_real c_f_right_prev;
+    two_finger_ellipse_sincos(prev[17], &s_f_right_prev, &c_f_right_prev);
+    const two_finger_ellipse_real sp2_o_left_prev = (0.2*(s_o_left_prev*s_o_left_prev)) + 0.16;
+    const two_finger_ellipse_real sp_o_left_prev = sqrt(sp2_o_left_prev);
+    const two_finger_ellipse_real isp_o_left_prev = (1.0/sp_o_left_prev);
+    const two_finger_ellipse_real kappa_o_left_prev = 0.24*(isp_o_left_prev*isp_o_left_prev*isp_o_left_prev);
+    const two_finger_ellipse_real sp2_f_left_prev = (0.03*(s_f_left_prev*s_f_left_prev)) + 0.01;
+    const two_finger_ellipse_real sp_f_left_prev = sqrt(sp2_f_left_prev);
+    const two_finger_ellipse_real isp_f_left_prev = (1.0/sp_f_left_prev);
+    const two_finger_ellipse_real kappa_f_left_prev = 0.02*(isp_f_left_prev*isp_f_left_prev*isp_f_left_prev);
+    const two_finger_ellipse_real omega_f_left_prev = prev[10] + prev[11];
+    const two_finger_ellipse_real ksum_left_prev = kappa_f_left_prev + kappa_o_left_prev;
+    const two_finger_ellipse_real iksum_left_prev = (1.0/ksum_left_prev);
+    const two_finger_ellipse_real w0 = -prev[5];
+    const two_finger_ellipse_real xidot_o_left_prev = iksum_left_prev*isp_o_left_prev*(omega_f_left_prev + w0);
+    const two_finger_ellipse_real xidot_f_left_prev = -isp_f_left_prev*sp_o_left_prev*xidot_o_left_prev;
+    const two_finger_ellipse_real sp2_o_right_prev = (0.2*(s_o_right_prev*s_o_right_prev)) + 0.16;
+    const two_finger_ellipse_real sp_o_right_prev = sqrt(sp2_o_right_prev);
+    const two_finger_ellipse_real isp_o_right_prev = (1.0/sp_o_right_prev);
+    const two_finger_ellipse_real kappa_o_right_prev = 0.24*(isp_o_right_prev*isp_o_right_prev*isp_o_right_prev);
+    const two_finger_ellipse_real sp2_f_right_prev = (0.03*(s_f_right_prev*s_f_right_prev)) + 0.01;
+    const two_finger_ellipse_real sp_f_right_prev = sqrt(sp2_f_right_prev);
+    const two_finger_ellipse_real isp_f_right_prev = (1.0/sp_f_right_prev);
+    const two_finger_ellipse_real kappa_f_right_prev = 0.02*(isp_f_right_prev*isp_f_right_prev*isp_f_right_prev);
+    const two_finger_ellipse_real omega_f_right_prev = prev[12] + prev[13];
+    const two_finger_ellipse_real ksum_right_prev = kappa_f_right_prev + kappa_o_right_prev;
+    const two_finger_ellipse_real iksum_right_prev = (1.0/ksum_right_prev);
+    const two_finger_ellipse_real xidot_o_right_prev = iksum_right_prev*isp_o_right_prev*(omega_f_right_prev + w0);
+    const two_finger_ellipse_real xidot_f_right_prev = -isp_f_right_prev*sp_o_right_prev*xidot_o_right_prev;
+    const two_finger_ellipse_real est_dze0 = prev[3]*wts[3];
+    const two_finger_ellipse_real est_dze1 = prev[4]*wts[3];
+    const two_finger_ellipse_real est_dze2 = prev[5]*wts[3];
+    const bool w1 = ksum_left_prev > (wts[4]*((kappa_f_left_prev*kappa_f_left_prev) + (kappa_o_left_prev*kappa_o_left_prev)));
+    const bool w2 = ksum_right_prev > (wts[4]*((kappa_f_right_prev*kappa_f_right_prev) + (kappa_o_right_prev*kappa_o_right_prev)));
+    const bool w3 = (w1) && (w2);
+    const two_finger_ellipse_real w4 = ((w3) ? (xidot_o_left_prev) : (0.0));
+    const two_finger_ellipse_real est_dze3 = w4*wts[3];
+    const two_finger_ellipse_real w5 = ((w3) ? (xidot_o_right_prev) : (0.0));
+    const two_finger_ellipse_real est_dze4 = w5*wts[3];
+    const two_finger_ellipse_real w6 = ((w3) ? (xidot_f_left_prev) : (0.0));
+    const two_finger_ellipse_real est_dze5 = w6*wts[3];
+    const two_finger_ellipse_real w7 = ((w3) ? (xidot_f_right_prev) : (0.0));
+    const two_finger_ellipse_real est_dze6 = w7*wts[3];
+    const two_finger_ellipse_real est_ze0 = est_dze0 + prev[0];
+    const two_finger_ellipse_real est_ze1 = est_dze1 + prev[1];
+    const two_finger_ellipse_real est_ze2 = est_dze2 + prev[2];
+    const two_finger_ellipse_real est_ze3 = est_dze3 + prev[14];
+    const two_finger_ellipse_real est_ze4 = est_dze4 + prev[15];
+    const two_finger_ellipse_real est_ze5 = est_dze5 + prev[16];
+    const two_finger_ellipse_real est_ze6 = est_dze6 + prev[17];
+    /* estimate: sines and cosines of the joint angles and of the prediction's angles */
+    two_finger_ellipse_real s_q_left_1_m;
+    two_finger_ellipse_real c_q_left_1_m;
+    two_finger_ellipse_sincos(q[0], &s_q_left_1_m, &c_q_left_1_m);
+    two_finger_ellipse_real s_q_left_2_m;
+    two_finger_ellipse_real c_q_left_2_m;
+    two_finger_ellipse_sincos(q[1], &s_q_left_2_m, &c_q_left_2_m);
+    two_finger_ellipse_real s_q_right_1_m;
+    two_finger_ellipse_real c_q_right_1_m;
+    two_finger_ellipse_sincos(q[2], &s_q_right_1_m, &c_q_right_1_m);
+    two_finger_ellipse_real s_q_right_2_m;
+    two_finger_ellipse_real c_q_right_2_m;
+    two_finger_ellipse_sincos(q[3], &s_q_right_2_m, &c_q_right_2_m);
+    two_finger_ellipse_real s_theta_e;
+    two_finger_ellipse_real c_theta_e;
+    two_finger_ellipse_sincos(est_ze2, &s_theta_e, &c_theta_e);
+    const two_finger_ellipse_real sd_o_left_e = (est_dze3 * ((1.0 + ((est_dze3 * est_dze3) * (-0.16666666666666666))) + (((est_dze3 * est_dze3) * (est_dze3 * est_dze3)) * 0.008333333333333333)));
+    const two_finger_ellipse_real cd_o_left_e = ((1.0 + ((est_dze3 * est_dze3) * (-0.5))) + (((est_dze3 * est_dze3) * (est_dze3 * est_dze3)) * (0.041666666666666664 + ((est_dze3 * est_dze3) * (-0.001388888888888889)))));
+    const two_finger_ellipse_real s_o_left_e = (c_o_left_prev*sd_o_left_e) + (cd_o_left_e*s_o_left_prev);
+    const two_finger_ellipse_real c_o_left_e = (c_o_left_prev*cd_o_left_e) - (s_o_left_prev*sd_o_left_e);
+    const two_finger_ellipse_real sd_f_left_e = (est_dze5 * ((1.0 + ((est_dze5 * est_dze5) * (-0.16666666666666666))) + (((est_dze5 * est_dze5) * (est_dze5 * est_dze5)) * 0.008333333333333333)));
+    const two_finger_ellipse_real cd_f_left_e = ((1.0 + ((est_dze5 * est_dze5) * (-0.5))) + (((est_dze5 * est_dze5) * (est_dze5 * est_dze5)) * (0.041666666666666664 + ((est_dze5 * est_dze5) * (-0.001388888888888889)))));
+    const two_finger_ellipse_real s_f_left_e = (c_f_left_prev*sd_f_left_e) + (cd_f_left_e*s_f_left_prev);
+    const two_finger_ellipse_real c_f_left_e = (c_f_left_prev*cd_f_left_e) - (s_f_left_prev*sd_f_left_e);
+    const two_finger_ellipse_real sd_o_right_e = (est_dze4 * ((1.0 + ((est_dze4 * est_dze4) * (-0.16666666666666666))) + (((est_dze4 * est_dze4) * (est_dze4 * est_dze4)) * 0.008333333333333333)));
+    const two_finger_ellipse_real cd_o_right_e = ((1.0 + ((est_dze4 * est_dze4) * (-0.5))) + (((est_dze4 * est_dze4) * (est_dze4 * est_dze4)) * (0.041666666666666664 + ((est_dze4 * est_dze4) * (-0.001388888888888889)))));
+    const two_finger_ellipse_real s_o_right_e = (c_o_right_prev*sd_o_right_e) + (cd_o_right_e*s_o_right_prev);
+    const two_finger_ellipse_real c_o_right_e = (c_o_right_prev*cd_o_right_e) - (s_o_right_prev*sd_o_right_e);
+    const two_finger_ellipse_real sd_f_right_e = (est_dze6 * ((1.0 + ((est_dze6 * est_dze6) * (-0.16666666666666666))) + (((est_dze6 * est_dze6) * (est_dze6 * est_dze6)) * 0.008333333333333333)));
+    const two_finger_ellipse_real cd_f_right_e = ((1.0 + ((est_dze6 * est_dze6) * (-0.5))) + (((est_dze6 * est_dze6) * (est_dze6 * est_dze6)) * (0.041666666666666664 + ((est_dze6 * est_dze6) * (-0.001388888888888889)))));
+    const two_finger_ellipse_real s_f_right_e = (c_f_right_prev*sd_f_right_e) + (cd_f_right_e*s_f_right_prev);
+    const two_finger_ellipse_real c_f_right_e = (c_f_right_prev*cd_f_right_e) - (s_f_right_prev*sd_f_right_e);
+    const two_finger_ellipse_real c_left_2_e = (c_q_left_1_m*c_q_left_2_m) - (s_q_left_1_m*s_q_left_2_m);
+    const two_finger_ellipse_real s_left_2_e = (c_q_left_1_m*s_q_left_2_m) + (c_q_left_2_m*s_q_left_1_m);
+    const two_finger_ellipse_real dc_left_2_dq_left_1_e = -s_left_2_e;
+    const two_finger_ellipse_real dp_left_2_0_dq_left_1_e = dc_left_2_dq_left_1_e - s_q_left_1_m;
+    const two_finger_ellipse_real dp_left_2_1_dq_left_1_e = c_left_2_e + c_q_left_1_m;
+    const two_finger_ellipse_real c_o_left_0_e = 0.6*c_o_left_e;
+    const two_finger_ellipse_real c_o_left_1_e = 0.4*s_o_left_e;
+    const two_finger_ellipse_real c_f_left_0_e = 0.2*c_f_left_e;
+    const two_finger_ellipse_real c_f_left_1_e = 0.1*s_f_left_e;
+    const two_finger_ellipse_real ro_left_0_e = (c_o_left_0_e*c_theta_e) - (c_o_left_1_e*s_theta_e);
+    const two_finger_ellipse_real ro_left_1_e = (c_o_left_0_e*s_theta_e) + (c_o_left_1_e*c_theta_e);
+    const two_finger_ellipse_real rf_left_0_e = (c_f_left_0_e*c_left_2_e) - (c_f_left_1_e*s_left_2_e);
+    const two_finger_ellipse_real rf_left_1_e = (c_f_left_0_e*s_left_2_e) + (c_f_left_1_e*c_left_2_e);
+    const two_finger_ellipse_real w9 = -rf_left_1_e;
+    const two_finger_ellipse_real Jbar_left_0_0_e = dp_left_2_0_dq_left_1_e + w9;
+    const two_finger_ellipse_real Jbar_left_0_1_e = dc_left_2_dq_left_1_e + w9;
+    const two_finger_ellipse_real Jbar_left_1_0_e = dp_left_2_1_dq_left_1_e + rf_left_0_e;
+    const two_finger_ellipse_real Jbar_left_1_1_e = c_left_2_e + rf_left_0_e;
+    const two_finger_ellipse_real c_right_2_e = (c_q_right_1_m*c_q_right_2_m) - (s_q_right_1_m*s_q_right_2_m);
+    const two_finger_ellipse_real s_right_2_e = (c_q_right_1_m*s_q_right_2_m) + (c_q_right_2_m*s_q_right_1_m);
+    const two_finger_ellipse_real dc_right_2_dq_right_1_e = -s_right_2_e;
+    const two_finger_ellipse_real dp_right_2_0_dq_right_1_e = dc_right_2_dq_right_1_e - s_q_right_1_m;
+    const two_finger_ellipse_real dp_right_2_1_dq_right_1_e = c_q_right_1_m + c_right_2_e;
+    const two_finger_ellipse_real c_o_right_0_e = 0.6*c_o_right_e;
+    const two_finger_ellipse_real c_o_right_1_e = 0.4*s_o_right_e;
+    const two_finger_ellipse_real c_f_right_0_e = 0.2*c_f_right_e;
+    const two_finger_ellipse_real c_f_right_1_e = 0.1*s_f_right_e;
+    const two_finger_ellipse_real ro_right_0_e = (c_o_right_0_e*c_theta_e) - (c_o_right_1_e*s_theta_e);
+    const two_finger_ellipse_real ro_right_1_e = (c_o_right_0_e*s_theta_e) + (c_o_right_1_e*c_theta_e);
+    const two_finger_ellipse_real rf_right_0_e = (c_f_right_0_e*c_right_2_e) - (c_f_right_1_e*s_right_2_e);
+    const two_finger_ellipse_real rf_right_1_e = (c_f_right_0_e*s_right_2_e) + (c_f_right_1_e*c_right_2_e);
+    const two_finger_ellipse_real w11 = -rf_right_1_e;
+    const two_finger_ellipse_real Jbar_right_0_0_e = dp_right_2_0_dq_right_1_e + w11;
+    const two_finger_ellipse_real Jbar_right_0_1_e = dc_right_2_dq_right_1_e + w11;
+    const two_finger_ellipse_real Jbar_right_1_0_e = dp_right_2_1_dq_right_1_e + rf_right_0_e;
+    const two_finger_ellipse_real Jbar_right_1_1_e = c_right_2_e + rf_right_0_e;
+    /* estimate: Xdot by least squares, (G G^T) Xdot = G Jbar qdot (CHS 3.1, 3.8) */
+    const two_finger_ellipse_real est_v_e0 = (Jbar_left_0_0_e*qdot[0]) + (Jbar_left_0_1_e*qdot[1]);
+    const two_finger_ellipse_real est_v_e1 = (Jbar_left_1_0_e*qdot[0]) + (Jbar_left_1_1_e*qdot[1]);
+    const two_finger_ellipse_real est_v_e2 = (Jbar_right_0_0_e*qdot[2]) + (Jbar_right_0_1_e*qdot[3]);
+    const two_finger_ellipse_real est_v_e3 = (Jbar_right_1_0_e*qdot[2]) + (Jbar_right_1_1_e*qdot[3]);
+    const two_finger_ellipse_real est_Gv_e0 = est_v_e0 + est_v_e2;
+    const two_finger_ellipse_real est_Gv_e1 = est_v_e1 + est_v_e3;
+    const two_finger_ellipse_real est_Gv_e2 = -(est_v_e0*ro_left_1_e) + (est_v_e1*ro_left_0_e) - (est_v_e2*ro_right_1_e) + (est_v_e3*ro_right_0_e);
+    const two_finger_ellipse_real est_S_e0_2 = -ro_left_1_e - ro_right_1_e;
+    const two_finger_ellipse_real est_S_e1_2 = ro_left_0_e + ro_right_0_e;
+    const two_finger_ellipse_real est_S_e2_2 = (ro_left_0_e*ro_left_0_e) + (ro_left_1_e*ro_left_1_e) + (ro_right_0_e*ro_right_0_e) + (ro_right_1_e*ro_right_1_e);
+    const two_finger_ellipse_real w12 = -2.0*est_S_e2_2;
+    const two_finger_ellipse_real est_cof_e0_0 = -(est_S_e1_2*est_S_e1_2) - w12;
+    const two_finger_ellipse_real est_cof_e0_1 = est_S_e0_2*est_S_e1_2;
+    const two_finger_ellipse_real est_cof_e0_2 = -2.0*est_S_e0_2;
+    const two_finger_ellipse_real est_cof_e1_1 = -(est_S_e0_2*est_S_e0_2) - w12;
+    const two_finger_ellipse_real est_cof_e1_2 = -2.0*est_S_e1_2;
+    const two_finger_ellipse_real est_det_e = (est_S_e0_2*est_cof_e0_2) + (2.0*est_cof_e0_0);
+    const two_finger_ellipse_real est_idet_e = (1.0/est_det_e);
+    const two_finger_ellipse_real est_Xdot_e0 = est_idet_e*((est_Gv_e0*est_cof_e0_0) + (est_Gv_e1*est_cof_e0_1) + (est_Gv_e2*est_cof_e0_2));
+    const two_finger_ellipse_real est_Xdot_e1 = est_idet_e*((est_Gv_e0*est_cof_e0_1) + (est_Gv_e1*est_cof_e1_1) + (est_Gv_e2*est_cof_e1_2));
+    const two_finger_ellipse_real est_Xdot_e2 = est_idet_e*((est_Gv_e0*est_cof_e0_2) + (est_Gv_e1*est_cof_e1_2) + (4.0*est_Gv_e2));
+    const two_finger_ellipse_real sp2_o_left_e = (0.2*(s_o_left_e*s_o_left_e)) + 0.16;
+    const two_finger_ellipse_real sp_o_left_e = sqrt(sp2_o_left_e);
+    const two_finger_ellipse_real isp_o_left_e = (1.0/sp_o_left_e);
+    const two_finger_ellipse_real kappa_o_left_e = 0.24*(isp_o_left_e*isp_o_left_e*isp_o_left_e);
+    const two_finger_ellipse_real sp2_f_left_e = (0.03*(s_f_left_e*s_f_left_e)) + 0.01;
+    const two_finger_ellipse_real sp_f_left_e = sqrt(sp2_f_left_e);
+    const two_finger_ellipse_real isp_f_left_e = (1.0/sp_f_left_e);
+    const two_finger_ellipse_real kappa_f_left_e = 0.02*(isp_f_left_e*isp_f_left_e*isp_f_left_e);
+    const two_finger_ellipse_real omega_f_left_e = qdot[0] + qdot[1];
+    const two_finger_ellipse_real ksum_left_e = kappa_f_left_e + kappa_o_left_e;
+    const two_finger_ellipse_real iksum_left_e = (1.0/ksum_left_e);
+    const two_finger_ellipse_real xidot_o_left_e = iksum_left_e*isp_o_left_e*(-est_Xdot_e2 + omega_f_left_e);
+    const two_finger_ellipse_real xidot_f_left_e = -isp_f_left_e*sp_o_left_e*xidot_o_left_e;
+    const two_finger_ellipse_real sp2_o_right_e = (0.2*(s_o_right_e*s_o_right_e)) + 0.16;
+    const two_finger_ellipse_real sp_o_right_e = sqrt(sp2_o_right_e);
+    const two_finger_ellipse_real isp_o_right_e = (1.0/sp_o_right_e);
+    const two_finger_ellipse_real kappa_o_right_e = 0.24*(isp_o_right_e*isp_o_right_e*isp_o_right_e);
+    const two_finger_ellipse_real sp2_f_right_e = (0.03*(s_f_right_e*s_f_right_e)) + 0.01;
+    const two_finger_ellipse_real sp_f_right_e = sqrt(sp2_f_right_e);
+    const two_finger_ellipse_real isp_f_right_e = (1.0/sp_f_right_e);
+    const two_finger_ellipse_real kappa_f_right_e = 0.02*(isp_f_right_e*isp_f_right_e*isp_f_right_e);
+    const two_finger_ellipse_real omega_f_right_e = qdot[2] + qdot[3];
+    const two_finger_ellipse_real ksum_right_e = kappa_f_right_e + kappa_o_right_e;
+    const two_finger_ellipse_real iksum_right_e = (1.0/ksum_right_e);
+    const two_finger_ellipse_real xidot_o_right_e = iksum_right_e*isp_o_right_e*(-est_Xdot_e2 + omega_f_right_e);
+    const two_finger_ellipse_real xidot_f_right_e = -isp_f_right_e*sp_o_right_e*xidot_o_right_e;
+    const two_finger_ellipse_real w13 = 0.5*wts[3];
+    const bool w14 = (w1) && (w2) && (est_det_e > (4.0*est_S_e2_2*wts[4])) && (ksum_left_e > (wts[4]*((kappa_f_left_e*kappa_f_left_e) + (kappa_o_left_e*kappa_o_left_e)))) && (ksum_right_e > (wts[4]*((kappa_f_right_e*kappa_f_right_e) + (kappa_o_right_e*kappa_o_right_e))));
+    /* estimate: the trapezoidal prediction z_p = z_prev + dt (zdot_prev + zdot_e) / 2 */
+    const two_finger_ellipse_real est_zp0 = ((w14) ? (prev[0] + (w13*(est_Xdot_e0 + prev[3]))) : (est_ze0));
+    const two_finger_ellipse_real est_zp1 = ((w14) ? (prev[1] + (w13*(est_Xdot_e1 + prev[4]))) : (est_ze1));
+    const two_finger_ellipse_real est_zp2 = ((w14) ? (prev[2] + (w13*(est_Xdot_e2 + prev[5]))) : (est_ze2));
+    const two_finger_ellipse_real est_zp3 = ((w14) ? (prev[14] + (w13*(w4 + xidot_o_left_e))) : (est_ze3));
+    const two_finger_ellipse_real est_zp4 = ((w14) ? (prev[15] + (w13*(w5 + xidot_o_right_e))) : (est_ze4));
+    const two_finger_ellipse_real est_zp5 = ((w14) ? (prev[16] + (w13*(w6 + xidot_f_left_e))) : (est_ze5));
+    const two_finger_ellipse_real est_zp6 = ((w14) ? (prev[17] + (w13*(w7 + xidot_f_right_e))) : (est_ze6));
+    out[0] = est_ze0;
+    out[1] = est_ze1;
+    out[2] = est_ze2;
+    out[3] = est_ze3;
+    out[4] = est_ze4;
+    out[5] = est_ze5;
+    out[6] = est_ze6;
+    out[7] = est_zp0;
+    out[8] = est_zp1;
+    out[9] = est_zp2;
+    out[10] = est_zp3;
+    out[11] = est_zp4;
+    out[12] = est_zp5;
+    out[13] = est_zp6;
+    out[14] = s_q_left_1_m;
+    out[15] = c_q_left_1_m;
+    out[16] = s_q_left_2_m;
+    out[17] = c_q_left_2_m;
+    out[18] = s_q_right_1_m;
+    out[19] = c_q_right_1_m;
+    out[20] = s_q_right_2_m;
+    out[21] = c_q_right_2_m;
+    out[22] = s_theta_e;
+    out[23] = c_theta_e;
+    out[24] = s_o_left_e;
+    out[25] = c_o_left_e;
+    out[26] = s_f_left_e;
+    out[27] = c_f_left_e;
+    out[28] = s_o_right_e;
+    out[29] = c_o_right_e;
+    out[30] = s_f_right_e;
+    out[31] = c_f_right_e;
+    out[32] = two_finger_ellipse_fmax(two_finger_ellipse_fmax(fabs(est_dze3), fabs(est_dze4)), two_finger_ellipse_fmax(fabs(est_dze5), fabs(est_dze6)));
+}
+
+
+/* two_finger_ellipse_estimate_step: one damped Gauss-Newton step of the state estimate, and Xdot at the new iterate (877 operations) */
+TWO_FINGER_ELLIPSE_KERNEL two_finger_ellipse_estimate_step(const two_finger_ellipse_real *z, const two_finger_ellipse_real *tz, const two_finger_ellipse_real *q, const two_finger_ellipse_real *tq, const two_finger_ellipse_real *qdot, const two_finger_ellipse_real *zp, const two_finger_ellipse_real *pm, const two_finger_ellipse_real *wts, const two_finger_ellipse_real *params, two_finger_ellipse_real *out)
+{
+    (void)q;
+    (void)params;
+    const two_finger_ellipse_real p_left_1_0_it = tq[1] - 1.0;
+    const two_finger_ellipse_real c_left_2_it = -(tq[0]*tq[2]) + (tq[1]*tq[3]);
+    const two_finger_ellipse_real s_left_2_it = (tq[0]*tq[3]) + (tq[1]*tq[2]);
+    const two_finger_ellipse_real p_left_2_0_it = c_left_2_it + p_left_1_0_it;
+    const two_finger_ellipse_real p_left_2_1_it = tq[0] + s_left_2_it;
+    const two_finger_ellipse_real c_o_left_0_it = 0.6*tz[3];
+    const two_finger_ellipse_real c_o_left_1_it = 0.4*tz[2];
+    const two_finger_ellipse_real dc_o_left_0_it = -0.6*tz[2];
+    const two_finger_ellipse_real dc_o_left_1_it = 0.4*tz[3];
+    const two_finger_ellipse_real sp2_o_left_it = (0.2*(tz[2]*tz[2])) + 0.16;
+    const two_finger_ellipse_real sp_o_left_it = sqrt(sp2_o_left_it);
+    const two_finger_ellipse_real isp_o_left_it = (1.0/sp_o_left_it);
+    const two_finger_ellipse_real n_o_left_0_it = dc_o_left_1_it*isp_o_left_it;
+    const two_finger_ellipse_real n_o_left_1_it = -dc_o_left_0_it*isp_o_left_it;
+    const two_finger_ellipse_real c_f_left_0_it = 0.2*tz[5];
+    const two_finger_ellipse_real c_f_left_1_it = 0.1*tz[4];
+    const two_finger_ellipse_real dc_f_left_0_it = -0.2*tz[4];
+    const two_finger_ellipse_real dc_f_left_1_it = 0.1*tz[5];
+    const two_finger_ellipse_real sp2_f_left_it = (0.03*(tz[4]*tz[4])) + 0.01;
+    const two_finger_ellipse_real sp_f_left_it = sqrt(sp2_f_left_it);
+    const two_finger_ellipse_real isp_f_left_it = (1.0/sp_f_left_it);
+    const two_finger_ellipse_real n_f_left_0_it = dc_f_left_1_it*isp_f_left_it;
+    const two_finger_ellipse_real n_f_left_1_it = -dc_f_left_0_it*isp_f_left_it;
+    const two_finger_ellipse_real ro_left_0_it = (c_o_left_0_it*tz[1]) - (c_o_left_1_it*tz[0]);
+    const two_finger_ellipse_real ro_left_1_it = (c_o_left_0_it*tz[0]) + (c_o_left_1_it*tz[1]);
+    const two_finger_ellipse_real rf_left_0_it = (c_f_left_0_it*c_left_2_it) - (c_f_left_1_it*s_left_2_it);
+    const two_finger_ellipse_real rf_left_1_it = (c_f_left_0_it*s_left_2_it) + (c_f_left_1_it*c_left_2_it);
+    const two_finger_ellipse_real nin_left_0_it = (tz[0]*n_o_left_1_it) - (tz[1]*n_o_left_0_it);
+    const two_finger_ellipse_real dnin_left_0_dtheta_it = (tz[0]*n_o_left_0_it) + (tz[1]*n_o_left_1_it);
+    const two_finger_ellipse_real nin_left_1_it = -dnin_left_0_dtheta_it;
+    const two_finger_ellipse_real pc_left_0_it = z[0] + ro_left_0_it;
+    const two_finger_ellipse_real pc_left_1_it = z[1] + ro_left_1_it;
+    const two_finger_ellipse_real p_right_1_0_it = tq[5] + 1.0;
+    const two_finger_ellipse_real c_right_2_it = -(tq[4]*tq[6]) + (tq[5]*tq[7]);
+    const two_finger_ellipse_real s_right_2_it = (tq[4]*tq[7]) + (tq[5]*tq[6]);
+    const two_finger_ellipse_real p_right_2_0_it = c_right_2_it + p_right_1_0_it;
+    const two_finger_ellipse_real p_right_2_1_it = tq[4] + s_right_2_it;
+    const two_finger_ellipse_real c_o_right_0_it = 0.6*tz[7];
+    const two_finger_ellipse_real c_o_right_1_it = 0.4*tz[6];
+    const two_finger_ellipse_real dc_o_right_0_it = -0.6*tz[6];
+    const two_finger_ellipse_real dc_o_right_1_it = 0.4*tz[7];
+    const two_finger_ellipse_real sp2_o_right_it = (0.2*(tz[6]*tz[6])) + 0.16;
+    const two_finger_ellipse_real sp_o_right_it = sqrt(sp2_o_right_it);
+    const two_finger_ellipse_real isp_o_right_it = (1.0/sp_o_right_it);
+    const two_finger_ellipse_real n_o_right_0_it = dc_o_right_1_it*isp_o_right_it;
+    const two_finger_ellipse_real n_o_right_1_it = -dc_o_right_0_it*isp_o_right_it;
+    const two_finger_ellipse_real c_f_right_0_it = 0.2*tz[9];
+    const two_finger_ellipse_real c_f_right_1_it = 0.1*tz[8];
+    const two_finger_ellipse_real dc_f_right_0_it = -0.2*tz[8];
+    const two_finger_ellipse_real dc_f_right_1_it = 0.1*tz[9];
+    const two_finger_ellipse_real sp2_f_right_it = (0.03*(tz[8]*tz[8])) + 0.01;
+    const two_finger_ellipse_real sp_f_right_it = sqrt(sp2_f_right_it);
+    const two_finger_ellipse_real isp_f_right_it = (1.0/sp_f_right_it);
+    const two_finger_ellipse_real n_f_right_0_it = dc_f_right_1_it*isp_f_right_it;
+    const two_finger_ellipse_real n_f_right_1_it = -dc_f_right_0_it*isp_f_right_it;
+    const two_finger_ellipse_real ro_right_0_it = (c_o_right_0_it*tz[1]) - (c_o_right_1_it*tz[0]);
+    const two_finger_ellipse_real ro_right_1_it = (c_o_right_0_it*tz[0]) + (c_o_right_1_it*tz[1]);
+    const two_finger_ellipse_real rf_right_0_it = (c_f_right_0_it*c_right_2_it) - (c_f_right_1_it*s_right_2_it);
+    const two_finger_ellipse_real rf_right_1_it = (c_f_right_0_it*s_right_2_it) + (c_f_right_1_it*c_right_2_it);
+    const two_finger_ellipse_real nin_right_0_it = (tz[0]*n_o_right_1_it) - (tz[1]*n_o_right_0_it);
+    const two_finger_ellipse_real dnin_right_0_dtheta_it = (tz[0]*n_o_right_0_it) + (tz[1]*n_o_right_1_it);
+    const two_finger_ellipse_real nin_right_1_it = -dnin_right_0_dtheta_it;
+    const two_finger_ellipse_real pc_right_0_it = z[0] + ro_right_0_it;
+    const two_finger_ellipse_real pc_right_1_it = z[1] + ro_right_1_it;
+    const two_finger_ellipse_real dro_left_0_dtheta_it = -ro_left_1_it;
+    const two_finger_ellipse_real dro_right_0_dtheta_it = -ro_right_1_it;
+    const two_finger_ellipse_real dro_left_1_dxi_o_left_it = (dc_o_left_0_it*tz[0]) + (dc_o_left_1_it*tz[1]);
+    const two_finger_ellipse_real dro_left_0_dxi_o_left_it = (dc_o_left_0_it*tz[1]) - (dc_o_left_1_it*tz[0]);
+    const two_finger_ellipse_real dro_right_1_dxi_o_right_it = (dc_o_right_0_it*tz[0]) + (dc_o_right_1_it*tz[1]);
+    const two_finger_ellipse_real dro_right_0_dxi_o_right_it = (dc_o_right_0_it*tz[1]) - (dc_o_right_1_it*tz[0]);
+    const two_finger_ellipse_real drf_left_1_dxi_f_left_it = (c_left_2_it*dc_f_left_1_it) + (dc_f_left_0_it*s_left_2_it);
+    const two_finger_ellipse_real drf_left_0_dxi_f_left_it = (c_left_2_it*dc_f_left_0_it) - (dc_f_left_1_it*s_left_2_it);
+    const two_finger_ellipse_real drf_right_1_dxi_f_right_it = (c_right_2_it*dc_f_right_1_it) + (dc_f_right_0_it*s_right_2_it);
+    const two_finger_ellipse_real drf_right_0_dxi_f_right_it = (c_right_2_it*dc_f_right_0_it) - (dc_f_right_1_it*s_right_2_it);
+    const two_finger_ellipse_real ddc_o_left_1_dxi_o_left_it = -c_o_left_1_it;
+    const two_finger_ellipse_real dsp2_o_left_dxi_o_left_it = c_o_left_1_it*tz[3];
+    const two_finger_ellipse_real dsp_o_left_dxi_o_left_it = 0.5*dsp2_o_left_dxi_o_left_it/sp_o_left_it;
+    const two_finger_ellipse_real disp_o_left_dxi_o_left_it = -dsp_o_left_dxi_o_left_it/(sp_o_left_it*sp_o_left_it);
+    const two_finger_ellipse_real dn_o_left_0_dxi_o_left_it = (dc_o_left_1_it*disp_o_left_dxi_o_left_it) + (ddc_o_left_1_dxi_o_left_it*isp_o_left_it);
+    const two_finger_ellipse_real ddc_o_left_0_dxi_o_left_it = -c_o_left_0_it;
+    const two_finger_ellipse_real dn_o_left_1_dxi_o_left_it = -(dc_o_left_0_it*disp_o_left_dxi_o_left_it) - (ddc_o_left_0_dxi_o_left_it*isp_o_left_it);
+    const two_finger_ellipse_real dnin_left_0_dxi_o_left_it = -(dn_o_left_0_dxi_o_left_it*tz[1]) + (dn_o_left_1_dxi_o_left_it*tz[0]);
+    const two_finger_ellipse_real ddc_f_left_1_dxi_f_left_it = -c_f_left_1_it;
+    const two_finger_ellipse_real dsp2_f_left_dxi_f_left_it = 0.06*tz[4]*tz[5];
+    const two_finger_ellipse_real dsp_f_left_dxi_f_left_it = 0.5*dsp2_f_left_dxi_f_left_it/sp_f_left_it;
+    const two_finger_ellipse_real disp_f_left_dxi_f_left_it = -dsp_f_left_dxi_f_left_it/(sp_f_left_it*sp_f_left_it);
+    const two_finger_ellipse_real dn_f_left_0_dxi_f_left_it = (dc_f_left_1_it*disp_f_left_dxi_f_left_it) + (ddc_f_left_1_dxi_f_left_it*isp_f_left_it);
+    const two_finger_ellipse_real ddc_f_left_0_dxi_f_left_it = -c_f_left_0_it;
+    const two_finger_ellipse_real dn_f_left_1_dxi_f_left_it = -(dc_f_left_0_it*disp_f_left_dxi_f_left_it) - (ddc_f_left_0_dxi_f_left_it*isp_f_left_it);
+    const two_finger_ellipse_real dnin_left_1_dxi_o_left_it = -(dn_o_left_0_dxi_o_left_it*tz[0]) - (dn_o_left_1_dxi_o_left_it*tz[1]);
+    const two_finger_ellipse_real ddc_o_right_1_dxi_o_right_it = -c_o_right_1_it;
+    const two_finger_ellipse_real dsp2_o_right_dxi_o_right_it = c_o_right_1_it*tz[7];
+    const two_finger_ellipse_real dsp_o_right_dxi_o_right_it = 0.5*dsp2_o_right_dxi_o_right_it/sp_o_right_it;
+    const two_finger_ellipse_real disp_o_right_dxi_o_right_it = -dsp_o_right_dxi_o_right_it/(sp_o_right_it*sp_o_right_it);
+    const two_finger_ellipse_real dn_o_right_0_dxi_o_right_it = (dc_o_right_1_it*disp_o_right_dxi_o_right_it) + (ddc_o_right_1_dxi_o_right_it*isp_o_right_it);
+    const two_finger_ellipse_real ddc_o_right_0_dxi_o_right_it = -c_o_right_0_it;
+    const two_finger_ellipse_real dn_o_right_1_dxi_o_right_it = -(dc_o_right_0_it*disp_o_right_dxi_o_right_it) - (ddc_o_right_0_dxi_o_right_it*isp_o_right_it);
+    const two_finger_ellipse_real dnin_right_0_dxi_o_right_it = -(dn_o_right_0_dxi_o_right_it*tz[1]) + (dn_o_right_1_dxi_o_right_it*tz[0]);
+    const two_finger_ellipse_real ddc_f_right_1_dxi_f_right_it = -c_f_right_1_it;
+    const two_finger_ellipse_real dsp2_f_right_dxi_f_right_it = 0.06*tz[8]*tz[9];
+    const two_finger_ellipse_real dsp_f_right_dxi_f_right_it = 0.5*dsp2_f_right_dxi_f_right_it/sp_f_right_it;
+    const two_finger_ellipse_real disp_f_right_dxi_f_right_it = -dsp_f_right_dxi_f_right_it/(sp_f_right_it*sp_f_right_it);
+    const two_finger_ellipse_real dn_f_right_0_dxi_f_right_it = (dc_f_right_1_it*disp_f_right_dxi_f_right_it) + (ddc_f_right_1_dxi_f_right_it*isp_f_right_it);
+    const two_finger_ellipse_real ddc_f_right_0_dxi_f_right_it = -c_f_right_0_it;
+    const two_finger_ellipse_real dn_f_right_1_dxi_f_right_it = -(dc_f_right_0_it*disp_f_right_dxi_f_right_it) - (ddc_f_right_0_dxi_f_right_it*isp_f_right_it);
+    const two_finger_ellipse_real dnin_right_1_dxi_o_right_it = -(dn_o_right_0_dxi_o_right_it*tz[0]) - (dn_o_right_1_dxi_o_right_it*tz[1]);
+    const two_finger_ellipse_real Jc_2_5_it = (c_left_2_it*dn_f_left_0_dxi_f_left_it) - (dn_f_left_1_dxi_f_left_it*s_left_2_it);
+    const two_finger_ellipse_real Jc_3_5_it = (c_left_2_it*dn_f_left_1_dxi_f_left_it) + (dn_f_left_0_dxi_f_left_it*s_left_2_it);
+    const two_finger_ellipse_real Jc_6_6_it = (c_right_2_it*dn_f_right_0_dxi_f_right_it) - (dn_f_right_1_dxi_f_right_it*s_right_2_it);
+    const two_finger_ellipse_real Jc_7_6_it = (c_right_2_it*dn_f_right_1_dxi_f_right_it) + (dn_f_right_0_dxi_f_right_it*s_right_2_it);
     /* estimate: one damped Gauss-Newton step on the contact constraints (CHS 2.6, 2.10): (J^T W^2 J + lambda D^2 + w_X D_X^2) dz = -gradient */
-    const two_finger_ellipse_real est_wr0 = wts[0]*(-p_left_2_0 + pc_left_0 - rf_left_0);
-    const two_finger_ellipse_real est_wr1 = wts[0]*(-p_left_2_1 + pc_left_1 - rf_left_1);
-    const two_finger_ellipse_real est_wr2 = (c_left_2*n_f_left_0) - (n_f_left_1*s_left_2) - nin_left_0;
-    const two_finger_ellipse_real est_wr3 = (c_left_2*n_f_left_1) + (n_f_left_0*s_left_2) - nin_left_1;
-    const two_finger_ellipse_real est_wr4 = wts[0]*(-p_right_2_0 + pc_right_0 - rf_right_0);
-    const two_finger_ellipse_real est_wr5 = wts[0]*(-p_right_2_1 + pc_right_1 - rf_right_1);
-    const two_finger_ellipse_real est_wr6 = (c_right_2*n_f_right_0) - (n_f_right_1*s_right_2) - nin_right_0;
-    const two_finger_ellipse_real est_wr7 = (c_right_2*n_f_right_1) + (n_f_right_0*s_right_2) - nin_right_1;
-    const two_finger_ellipse_real est_wj0_2 = dro_left_0_dtheta*wts[0];
-    const two_finger_ellipse_real est_wj0_3 = dro_left_0_dxi_o_left*wts[0];
-    const two_finger_ellipse_real est_wj0_5 = -drf_left_0_dxi_f_left*wts[0];
-    const two_finger_ellipse_real est_wj1_2 = ro_left_0*wts[0];
-    const two_finger_ellipse_real est_wj1_3 = dro_left_1_dxi_o_left*wts[0];
-    const two_finger_ellipse_real est_wj1_5 = -drf_left_1_dxi_f_left*wts[0];
-    const two_finger_ellipse_real est_wj4_2 = dro_right_0_dtheta*wts[0];
-    const two_finger_ellipse_real est_wj4_4 = dro_right_0_dxi_o_right*wts[0];
-    const two_finger_ellipse_real est_wj4_6 = -drf_right_0_dxi_f_right*wts[0];
-    const two_finger_ellipse_real est_wj5_2 = ro_right_0*wts[0];
-    const two_finger_ellipse_real est_wj5_4 = dro_right_1_dxi_o_right*wts[0];
-    const two_finger_ellipse_real est_wj5_6 = -drf_right_1_dxi_f_right*wts[0];
-    const two_finger_ellipse_real est_g0 = (dnin_left_0_dxi_o_left*est_wr2) + (dnin_left_1_dxi_o_left*est_wr3) - (est_wj0_3*est_wr0) - (est_wj1_3*est_wr1) - (wts[1]*(state[14] - zp[3]));
-    const two_finger_ellipse_real est_H0_0 = (dnin_left_0_dxi_o_left*dnin_left_0_dxi_o_left) + (dnin_left_1_dxi_o_left*dnin_left_1_dxi_o_left) + (est_wj0_3*est_wj0_3) + (est_wj1_3*est_wj1_3) + wts[1];
-    const two_finger_ellipse_real est_g1 = -(Jc_2_5*est_wr2) - (Jc_3_5*est_wr3) - (est_wj0_5*est_wr0) - (est_wj1_5*est_wr1) - (wts[1]*(state[16] - zp[5]));
-    const two_finger_ellipse_real est_H0_1 = -(Jc_2_5*dnin_left_0_dxi_o_left) - (Jc_3_5*dnin_left_1_dxi_o_left) + (est_wj0_3*est_wj0_5) + (est_wj1_3*est_wj1_5);
-    const two_finger_ellipse_real est_H1_1 = (Jc_2_5*Jc_2_5) + (Jc_3_5*Jc_3_5) + (est_wj0_5*est_wj0_5) + (est_wj1_5*est_wj1_5) + wts[1];
-    const two_finger_ellipse_real est_g2 = (dnin_right_0_dxi_o_right*est_wr6) + (dnin_right_1_dxi_o_right*est_wr7) - (est_wj4_4*est_wr4) - (est_wj5_4*est_wr5) - (wts[1]*(state[15] - zp[4]));
-    const two_finger_ellipse_real est_H2_2 = (dnin_right_0_dxi_o_right*dnin_right_0_dxi_o_right) + (dnin_right_1_dxi_o_right*dnin_right_1_dxi_o_right) + (est_wj4_4*est_wj4_4) + (est_wj5_4*est_wj5_4) + wts[1];
-    const two_finger_ellipse_real est_g3 = -(Jc_6_6*est_wr6) - (Jc_7_6*est_wr7) - (est_wj4_6*est_wr4) - (est_wj5_6*est_wr5) - (wts[1]*(state[17] - zp[6]));
-    const two_finger_ellipse_real est_H2_3 = -(Jc_6_6*dnin_right_0_dxi_o_right) - (Jc_7_6*dnin_right_1_dxi_o_right) + (est_wj4_4*est_wj4_6) + (est_wj5_4*est_wj5_6);
-    const two_finger_ellipse_real est_H3_3 = (Jc_6_6*Jc_6_6) + (Jc_7_6*Jc_7_6) + (est_wj4_6*est_wj4_6) + (est_wj5_6*est_wj5_6) + wts[1];
-    const two_finger_ellipse_real w16 = (wts[0]*wts[0]);
-    const two_finger_ellipse_real w17 = w16*wts[1];
-    const two_finger_ellipse_real w18 = w16*wts[2];
-    const two_finger_ellipse_real est_g4 = -(est_wr0*wts[0]) - (est_wr4*wts[0]) - (w17*(state[0] - zp[0])) - (w18*(-pm[0] + state[0]));
+    const two_finger_ellipse_real est_wr0 = wts[0]*(-p_left_2_0_it + pc_left_0_it - rf_left_0_it);
+    const two_finger_ellipse_real est_wr1 = wts[0]*(-p_left_2_1_it + pc_left_1_it - rf_left_1_it);
+    const two_finger_ellipse_real est_wr2 = (c_left_2_it*n_f_left_0_it) - (n_f_left_1_it*s_left_2_it) - nin_left_0_it;
+    const two_finger_ellipse_real est_wr3 = (c_left_2_it*n_f_left_1_it) + (n_f_left_0_it*s_left_2_it) - nin_left_1_it;
+    const two_finger_ellipse_real est_wr4 = wts[0]*(-p_right_2_0_it + pc_right_0_it - rf_right_0_it);
+    const two_finger_ellipse_real est_wr5 = wts[0]*(-p_right_2_1_it + pc_right_1_it - rf_right_1_it);
+    const two_finger_ellipse_real est_wr6 = (c_right_2_it*n_f_right_0_it) - (n_f_right_1_it*s_right_2_it) - nin_right_0_it;
+    const two_finger_ellipse_real est_wr7 = (c_right_2_it*n_f_right_1_it) + (n_f_right_0_it*s_right_2_it) - nin_right_1_it;
+    const two_finger_ellipse_real est_wj0_2 = dro_left_0_dtheta_it*wts[0];
+    const two_finger_ellipse_real est_wj0_3 = dro_left_0_dxi_o_left_it*wts[0];
+    const two_finger_ellipse_real est_wj0_5 = -drf_left_0_dxi_f_left_it*wts[0];
+    const two_finger_ellipse_real est_wj1_2 = ro_left_0_it*wts[0];
+    const two_finger_ellipse_real est_wj1_3 = dro_left_1_dxi_o_left_it*wts[0];
+    const two_finger_ellipse_real est_wj1_5 = -drf_left_1_dxi_f_left_it*wts[0];
+    const two_finger_ellipse_real est_wj4_2 = dro_right_0_dtheta_it*wts[0];
+    const two_finger_ellipse_real est_wj4_4 = dro_right_0_dxi_o_right_it*wts[0];
+    const two_finger_ellipse_real est_wj4_6 = -drf_right_0_dxi_f_right_it*wts[0];
+    const two_finger_ellipse_real est_wj5_2 = ro_right_0_it*wts[0];
+    const two_finger_ellipse_real est_wj5_4 = dro_right_1_dxi_o_right_it*wts[0];
+    const two_finger_ellipse_real est_wj5_6 = -drf_right_1_dxi_f_right_it*wts[0];
+    const two_finger_ellipse_real est_g0 = (dnin_left_0_dxi_o_left_it*est_wr2) + (dnin_left_1_dxi_o_left_it*est_wr3) - (est_wj0_3*est_wr0) - (est_wj1_3*est_wr1) - (wts[1]*(z[3] - zp[3]));
+    const two_finger_ellipse_real est_H0_0 = (dnin_left_0_dxi_o_left_it*dnin_left_0_dxi_o_left_it) + (dnin_left_1_dxi_o_left_it*dnin_left_1_dxi_o_left_it) + (est_wj0_3*est_wj0_3) + (est_wj1_3*est_wj1_3) + wts[1];
+    const two_finger_ellipse_real est_g1 = -(Jc_2_5_it*est_wr2) - (Jc_3_5_it*est_wr3) - (est_wj0_5*est_wr0) - (est_wj1_5*est_wr1) - (wts[1]*(z[5] - zp[5]));
+    const two_finger_ellipse_real est_H0_1 = -(Jc_2_5_it*dnin_left_0_dxi_o_left_it) - (Jc_3_5_it*dnin_left_1_dxi_o_left_it) + (est_wj0_3*est_wj0_5) + (est_wj1_3*est_wj1_5);
+    const two_finger_ellipse_real est_H1_1 = (Jc_2_5_it*Jc_2_5_it) + (Jc_3_5_it*Jc_3_5_it) + (est_wj0_5*est_wj0_5) + (est_wj1_5*est_wj1_5) + wts[1];
+    const two_finger_ellipse_real est_g2 = (dnin_right_0_dxi_o_right_it*est_wr6) + (dnin_right_1_dxi_o_right_it*est_wr7) - (est_wj4_4*est_wr4) - (est_wj5_4*est_wr5) - (wts[1]*(z[4] - zp[4]));
+    const two_finger_ellipse_real est_H2_2 = (dnin_right_0_dxi_o_right_it*dnin_right_0_dxi_o_right_it) + (dnin_right_1_dxi_o_right_it*dnin_right_1_dxi_o_right_it) + (est_wj4_4*est_wj4_4) + (est_wj5_4*est_wj5_4) + wts[1];
+    const two_finger_ellipse_real est_g3 = -(Jc_6_6_it*est_wr6) - (Jc_7_6_it*est_wr7) - (est_wj4_6*est_wr4) - (est_wj5_6*est_wr5) - (wts[1]*(z[6] - zp[6]));
+    const two_finger_ellipse_real est_H2_3 = -(Jc_6_6_it*dnin_right_0_dxi_o_right_it) - (Jc_7_6_it*dnin_right_1_dxi_o_right_it) + (est_wj4_4*est_wj4_6) + (est_wj5_4*est_wj5_6);
+    const two_finger_ellipse_real est_H3_3 = (Jc_6_6_it*Jc_6_6_it) + (Jc_7_6_it*Jc_7_6_it) + (est_wj4_6*est_wj4_6) + (est_wj5_6*est_wj5_6) + wts[1];
+    const two_finger_ellipse_real w18 = (wts[0]*wts[0]);
+    const two_finger_ellipse_real w19 = w18*wts[1];
+    const two_finger_ellipse_real w20 = w18*wts[2];
+    const two_finger_ellipse_real est_g4 = -(est_wr0*wts[0]) - (est_wr4*wts[0]) - (w19*(z[0] - zp[0])) - (w20*(z[0] - pm[0]));
     const two_finger_ellipse_real est_H0_4 = est_wj0_3*wts[0];
     const two_finger_ellipse_real est_H1_4 = est_wj0_5*wts[0];
     const two_finger_ellipse_real est_H2_4 = est_wj4_4*wts[0];
     const two_finger_ellipse_real est_H3_4 = est_wj4_6*wts[0];
-    const two_finger_ellipse_real est_H4_4 = (2.0*w16) + w17 + w18;
-    const two_finger_ellipse_real est_g5 = -(est_wr1*wts[0]) - (est_wr5*wts[0]) - (w17*(state[1] - zp[1])) - (w18*(-pm[1] + state[1]));
+    const two_finger_ellipse_real est_H4_4 = (2.0*w18) + w19 + w20;
+    const two_finger_ellipse_real est_g5 = -(est_wr1*wts[0]) - (est_wr5*wts[0]) - (w19*(z[1] - zp[1])) - (w20*(z[1] - pm[1]));
     const two_finger_ellipse_real est_H0_5 = est_wj1_3*wts[0];
     const two_finger_ellipse_real est_H1_5 = est_wj1_5*wts[0];
     const two_finger_ellipse_real est_H2_5 = est_wj5_4*wts[0];
     const two_finger_ellipse_real est_H3_5 = est_wj5_6*wts[0];
-    const two_finger_ellipse_real est_g6 = (dnin_left_0_dtheta*est_wr2) + (dnin_right_0_dtheta*est_wr6) - (est_wj0_2*est_wr0) - (est_wj1_2*est_wr1) - (est_wj4_2*est_wr4) - (est_wj5_2*est_wr5) + (est_wr3*nin_left_0) + (est_wr7*nin_right_0) - (wts[1]*(state[2] - zp[2])) - (wts[2]*(-pm[2] + state[2]));
-    const two_finger_ellipse_real est_H0_6 = (dnin_left_0_dtheta*dnin_left_0_dxi_o_left) + (dnin_left_1_dxi_o_left*nin_left_0) + (est_wj0_2*est_wj0_3) + (est_wj1_2*est_wj1_3);
-    const two_finger_ellipse_real est_H1_6 = -(Jc_2_5*dnin_left_0_dtheta) - (Jc_3_5*nin_left_0) + (est_wj0_2*est_wj0_5) + (est_wj1_2*est_wj1_5);
-    const two_finger_ellipse_real est_H2_6 = (dnin_right_0_dtheta*dnin_right_0_dxi_o_right) + (dnin_right_1_dxi_o_right*nin_right_0) + (est_wj4_2*est_wj4_4) + (est_wj5_2*est_wj5_4);
-    const two_finger_ellipse_real est_H3_6 = -(Jc_6_6*dnin_right_0_dtheta) - (Jc_7_6*nin_right_0) + (est_wj4_2*est_wj4_6) + (est_wj5_2*est_wj5_6);
+    const two_finger_ellipse_real est_g6 = (dnin_left_0_dtheta_it*est_wr2) + (dnin_right_0_dtheta_it*est_wr6) - (est_wj0_2*est_wr0) - (est_wj1_2*est_wr1) - (est_wj4_2*est_wr4) - (est_wj5_2*est_wr5) + (est_wr3*nin_left_0_it) + (est_wr7*nin_right_0_it) - (wts[1]*(z[2] - zp[2])) - (wts[2]*(z[2] - pm[2]));
+    const two_finger_ellipse_real est_H0_6 = (dnin_left_0_dtheta_it*dnin_left_0_dxi_o_left_it) + (dnin_left_1_dxi_o_left_it*nin_left_0_it) + (est_wj0_2*est_wj0_3) + (est_wj1_2*est_wj1_3);
+    const two_finger_ellipse_real est_H1_6 = -(Jc_2_5_it*dnin_left_0_dtheta_it) - (Jc_3_5_it*nin_left_0_it) + (est_wj0_2*est_wj0_5) + (est_wj1_2*est_wj1_5);
+    const two_finger_ellipse_real est_H2_6 = (dnin_right_0_dtheta_it*dnin_right_0_dxi_o_right_it) + (dnin_right_1_dxi_o_right_it*nin_right_0_it) + (est_wj4_2*est_wj4_4) + (est_wj5_2*est_wj5_4);
+    const two_finger_ellipse_real est_H3_6 = -(Jc_6_6_it*dnin_right_0_dtheta_it) - (Jc_7_6_it*nin_right_0_it) + (est_wj4_2*est_wj4_6) + (est_wj5_2*est_wj5_6);
     const two_finger_ellipse_real est_H4_6 = (est_wj0_2*wts[0]) + (est_wj4_2*wts[0]);
     const two_finger_ellipse_real est_H5_6 = (est_wj1_2*wts[0]) + (est_wj5_2*wts[0]);
-    const two_finger_ellipse_real est_H6_6 = (dnin_left_0_dtheta*dnin_left_0_dtheta) + (dnin_right_0_dtheta*dnin_right_0_dtheta) + (est_wj0_2*est_wj0_2) + (est_wj1_2*est_wj1_2) + (est_wj4_2*est_wj4_2) + (est_wj5_2*est_wj5_2) + (nin_left_0*nin_left_0) + (nin_right_0*nin_right_0) + wts[1] + wts[2];
+    const two_finger_ellipse_real est_H6_6 = (dnin_left_0_dtheta_it*dnin_left_0_dtheta_it) + (dnin_right_0_dtheta_it*dnin_right_0_dtheta_it) + (est_wj0_2*est_wj0_2) + (est_wj1_2*est_wj1_2) + (est_wj4_2*est_wj4_2) + (est_wj5_2*est_wj5_2) + (nin_left_0_it*nin_left_0_it) + (nin_right_0_it*nin_right_0_it) + wts[1] + wts[2];
     const two_finger_ellipse_real est_L_inv0 = (1.0/(sqrt(est_H0_0)));
     const two_finger_ellipse_real est_L_1_0 = est_H0_1*est_L_inv0;
     const two_finger_ellipse_real est_L_4_0 = est_H0_4*est_L_inv0;
@@ -2280,12 +2493,12 @@ TWO_FINGER_ELLIPSE_KERNEL two_finger_ellipse_estimate_step(const two_finger_elli
     const two_finger_ellipse_real est_L_4_3 = est_L_inv3*(est_H3_4 - (est_L_3_2*est_L_4_2));
     const two_finger_ellipse_real est_L_5_3 = est_L_inv3*(est_H3_5 - (est_L_3_2*est_L_5_2));
     const two_finger_ellipse_real est_L_6_3 = est_L_inv3*(est_H3_6 - (est_L_3_2*est_L_6_2));
-    const two_finger_ellipse_real w19 = -est_H4_4;
-    const two_finger_ellipse_real est_L_piv4 = -(est_L_4_0*est_L_4_0) - (est_L_4_1*est_L_4_1) - (est_L_4_2*est_L_4_2) - (est_L_4_3*est_L_4_3) - w19;
+    const two_finger_ellipse_real w21 = -est_H4_4;
+    const two_finger_ellipse_real est_L_piv4 = -(est_L_4_0*est_L_4_0) - (est_L_4_1*est_L_4_1) - (est_L_4_2*est_L_4_2) - (est_L_4_3*est_L_4_3) - w21;
     const two_finger_ellipse_real est_L_inv4 = (1.0/(sqrt(est_L_piv4)));
     const two_finger_ellipse_real est_L_5_4 = est_L_inv4*(-(est_L_4_0*est_L_5_0) - (est_L_4_1*est_L_5_1) - (est_L_4_2*est_L_5_2) - (est_L_4_3*est_L_5_3));
     const two_finger_ellipse_real est_L_6_4 = est_L_inv4*(est_H4_6 - (est_L_4_0*est_L_6_0) - (est_L_4_1*est_L_6_1) - (est_L_4_2*est_L_6_2) - (est_L_4_3*est_L_6_3));
-    const two_finger_ellipse_real est_L_piv5 = -(est_L_5_0*est_L_5_0) - (est_L_5_1*est_L_5_1) - (est_L_5_2*est_L_5_2) - (est_L_5_3*est_L_5_3) - (est_L_5_4*est_L_5_4) - w19;
+    const two_finger_ellipse_real est_L_piv5 = -(est_L_5_0*est_L_5_0) - (est_L_5_1*est_L_5_1) - (est_L_5_2*est_L_5_2) - (est_L_5_3*est_L_5_3) - (est_L_5_4*est_L_5_4) - w21;
     const two_finger_ellipse_real est_L_inv5 = (1.0/(sqrt(est_L_piv5)));
     const two_finger_ellipse_real est_L_6_5 = est_L_inv5*(est_H5_6 - (est_L_5_0*est_L_6_0) - (est_L_5_1*est_L_6_1) - (est_L_5_2*est_L_6_2) - (est_L_5_3*est_L_6_3) - (est_L_5_4*est_L_6_4));
     const two_finger_ellipse_real est_L_piv6 = est_H6_6 - (est_L_6_0*est_L_6_0) - (est_L_6_1*est_L_6_1) - (est_L_6_2*est_L_6_2) - (est_L_6_3*est_L_6_3) - (est_L_6_4*est_L_6_4) - (est_L_6_5*est_L_6_5);
@@ -2304,13 +2517,88 @@ TWO_FINGER_ELLIPSE_KERNEL two_finger_ellipse_estimate_step(const two_finger_elli
     const two_finger_ellipse_real est_L_x2 = est_L_inv2*(-(est_L_3_2*est_L_x3) - (est_L_4_2*est_L_x4) - (est_L_5_2*est_L_x5) - (est_L_6_2*est_L_x6) + est_L_w2);
     const two_finger_ellipse_real est_L_x1 = est_L_inv1*(-(est_L_4_1*est_L_x4) - (est_L_5_1*est_L_x5) - (est_L_6_1*est_L_x6) + est_L_w1);
     const two_finger_ellipse_real est_L_x0 = est_L_inv0*(-(est_L_1_0*est_L_x1) - (est_L_4_0*est_L_x4) - (est_L_5_0*est_L_x5) - (est_L_6_0*est_L_x6) + est_L_w0);
-    const two_finger_ellipse_real est_z0 = est_L_x4 + state[0];
-    const two_finger_ellipse_real est_z1 = est_L_x5 + state[1];
-    const two_finger_ellipse_real est_z2 = est_L_x6 + state[2];
-    const two_finger_ellipse_real est_z3 = est_L_x0 + state[14];
-    const two_finger_ellipse_real est_z4 = est_L_x2 + state[15];
-    const two_finger_ellipse_real est_z5 = est_L_x1 + state[16];
-    const two_finger_ellipse_real est_z6 = est_L_x3 + state[17];
+    const two_finger_ellipse_real est_z0 = est_L_x4 + z[0];
+    const two_finger_ellipse_real est_z1 = est_L_x5 + z[1];
+    const two_finger_ellipse_real est_z2 = est_L_x6 + z[2];
+    const two_finger_ellipse_real est_z3 = est_L_x0 + z[3];
+    const two_finger_ellipse_real est_z4 = est_L_x2 + z[4];
+    const two_finger_ellipse_real est_z5 = est_L_x1 + z[5];
+    const two_finger_ellipse_real est_z6 = est_L_x3 + z[6];
+    /* estimate: sines and cosines at the new iterate, rotated by dz */
+    const two_finger_ellipse_real sd_theta_new = (est_L_x6 * ((1.0 + ((est_L_x6 * est_L_x6) * (-0.16666666666666666))) + (((est_L_x6 * est_L_x6) * (est_L_x6 * est_L_x6)) * 0.008333333333333333)));
+    const two_finger_ellipse_real cd_theta_new = ((1.0 + ((est_L_x6 * est_L_x6) * (-0.5))) + (((est_L_x6 * est_L_x6) * (est_L_x6 * est_L_x6)) * (0.041666666666666664 + ((est_L_x6 * est_L_x6) * (-0.001388888888888889)))));
+    const two_finger_ellipse_real s_theta_new = (cd_theta_new*tz[0]) + (tz[1]*sd_theta_new);
+    const two_finger_ellipse_real c_theta_new = (cd_theta_new*tz[1]) - (tz[0]*sd_theta_new);
+    const two_finger_ellipse_real sd_o_left_new = (est_L_x0 * ((1.0 + ((est_L_x0 * est_L_x0) * (-0.16666666666666666))) + (((est_L_x0 * est_L_x0) * (est_L_x0 * est_L_x0)) * 0.008333333333333333)));
+    const two_finger_ellipse_real cd_o_left_new = ((1.0 + ((est_L_x0 * est_L_x0) * (-0.5))) + (((est_L_x0 * est_L_x0) * (est_L_x0 * est_L_x0)) * (0.041666666666666664 + ((est_L_x0 * est_L_x0) * (-0.001388888888888889)))));
+    const two_finger_ellipse_real s_o_left_new = (cd_o_left_new*tz[2]) + (tz[3]*sd_o_left_new);
+    const two_finger_ellipse_real c_o_left_new = (cd_o_left_new*tz[3]) - (tz[2]*sd_o_left_new);
+    const two_finger_ellipse_real sd_f_left_new = (est_L_x1 * ((1.0 + ((est_L_x1 * est_L_x1) * (-0.16666666666666666))) + (((est_L_x1 * est_L_x1) * (est_L_x1 * est_L_x1)) * 0.008333333333333333)));
+    const two_finger_ellipse_real cd_f_left_new = ((1.0 + ((est_L_x1 * est_L_x1) * (-0.5))) + (((est_L_x1 * est_L_x1) * (est_L_x1 * est_L_x1)) * (0.041666666666666664 + ((est_L_x1 * est_L_x1) * (-0.001388888888888889)))));
+    const two_finger_ellipse_real s_f_left_new = (cd_f_left_new*tz[4]) + (tz[5]*sd_f_left_new);
+    const two_finger_ellipse_real c_f_left_new = (cd_f_left_new*tz[5]) - (tz[4]*sd_f_left_new);
+    const two_finger_ellipse_real sd_o_right_new = (est_L_x2 * ((1.0 + ((est_L_x2 * est_L_x2) * (-0.16666666666666666))) + (((est_L_x2 * est_L_x2) * (est_L_x2 * est_L_x2)) * 0.008333333333333333)));
+    const two_finger_ellipse_real cd_o_right_new = ((1.0 + ((est_L_x2 * est_L_x2) * (-0.5))) + (((est_L_x2 * est_L_x2) * (est_L_x2 * est_L_x2)) * (0.041666666666666664 + ((est_L_x2 * est_L_x2) * (-0.001388888888888889)))));
+    const two_finger_ellipse_real s_o_right_new = (cd_o_right_new*tz[6]) + (tz[7]*sd_o_right_new);
+    const two_finger_ellipse_real c_o_right_new = (cd_o_right_new*tz[7]) - (tz[6]*sd_o_right_new);
+    const two_finger_ellipse_real sd_f_right_new = (est_L_x3 * ((1.0 + ((est_L_x3 * est_L_x3) * (-0.16666666666666666))) + (((est_L_x3 * est_L_x3) * (est_L_x3 * est_L_x3)) * 0.008333333333333333)));
+    const two_finger_ellipse_real cd_f_right_new = ((1.0 + ((est_L_x3 * est_L_x3) * (-0.5))) + (((est_L_x3 * est_L_x3) * (est_L_x3 * est_L_x3)) * (0.041666666666666664 + ((est_L_x3 * est_L_x3) * (-0.001388888888888889)))));
+    const two_finger_ellipse_real s_f_right_new = (cd_f_right_new*tz[8]) + (tz[9]*sd_f_right_new);
+    const two_finger_ellipse_real c_f_right_new = (cd_f_right_new*tz[9]) - (tz[8]*sd_f_right_new);
+    const two_finger_ellipse_real dc_left_2_dq_left_1_new = -s_left_2_it;
+    const two_finger_ellipse_real dp_left_2_0_dq_left_1_new = dc_left_2_dq_left_1_new - tq[0];
+    const two_finger_ellipse_real dp_left_2_1_dq_left_1_new = c_left_2_it + tq[1];
+    const two_finger_ellipse_real c_o_left_0_new = 0.6*c_o_left_new;
+    const two_finger_ellipse_real c_o_left_1_new = 0.4*s_o_left_new;
+    const two_finger_ellipse_real c_f_left_0_new = 0.2*c_f_left_new;
+    const two_finger_ellipse_real c_f_left_1_new = 0.1*s_f_left_new;
+    const two_finger_ellipse_real ro_left_0_new = (c_o_left_0_new*c_theta_new) - (c_o_left_1_new*s_theta_new);
+    const two_finger_ellipse_real ro_left_1_new = (c_o_left_0_new*s_theta_new) + (c_o_left_1_new*c_theta_new);
+    const two_finger_ellipse_real rf_left_0_new = (c_f_left_0_new*c_left_2_it) - (c_f_left_1_new*s_left_2_it);
+    const two_finger_ellipse_real rf_left_1_new = (c_f_left_0_new*s_left_2_it) + (c_f_left_1_new*c_left_2_it);
+    const two_finger_ellipse_real w22 = -rf_left_1_new;
+    const two_finger_ellipse_real Jbar_left_0_0_new = dp_left_2_0_dq_left_1_new + w22;
+    const two_finger_ellipse_real Jbar_left_0_1_new = dc_left_2_dq_left_1_new + w22;
+    const two_finger_ellipse_real Jbar_left_1_0_new = dp_left_2_1_dq_left_1_new + rf_left_0_new;
+    const two_finger_ellipse_real Jbar_left_1_1_new = c_left_2_it + rf_left_0_new;
+    const two_finger_ellipse_real dc_right_2_dq_right_1_new = -s_right_2_it;
+    const two_finger_ellipse_real dp_right_2_0_dq_right_1_new = dc_right_2_dq_right_1_new - tq[4];
+    const two_finger_ellipse_real dp_right_2_1_dq_right_1_new = c_right_2_it + tq[5];
+    const two_finger_ellipse_real c_o_right_0_new = 0.6*c_o_right_new;
+    const two_finger_ellipse_real c_o_right_1_new = 0.4*s_o_right_new;
+    const two_finger_ellipse_real c_f_right_0_new = 0.2*c_f_right_new;
+    const two_finger_ellipse_real c_f_right_1_new = 0.1*s_f_right_new;
+    const two_finger_ellipse_real ro_right_0_new = (c_o_right_0_new*c_theta_new) - (c_o_right_1_new*s_theta_new);
+    const two_finger_ellipse_real ro_right_1_new = (c_o_right_0_new*s_theta_new) + (c_o_right_1_new*c_theta_new);
+    const two_finger_ellipse_real rf_right_0_new = (c_f_right_0_new*c_right_2_it) - (c_f_right_1_new*s_right_2_it);
+    const two_finger_ellipse_real rf_right_1_new = (c_f_right_0_new*s_right_2_it) + (c_f_right_1_new*c_right_2_it);
+    const two_finger_ellipse_real w23 = -rf_right_1_new;
+    const two_finger_ellipse_real Jbar_right_0_0_new = dp_right_2_0_dq_right_1_new + w23;
+    const two_finger_ellipse_real Jbar_right_0_1_new = dc_right_2_dq_right_1_new + w23;
+    const two_finger_ellipse_real Jbar_right_1_0_new = dp_right_2_1_dq_right_1_new + rf_right_0_new;
+    const two_finger_ellipse_real Jbar_right_1_1_new = c_right_2_it + rf_right_0_new;
+    /* estimate: Xdot by least squares, (G G^T) Xdot = G Jbar qdot (CHS 3.1, 3.8) */
+    const two_finger_ellipse_real est_v_new0 = (Jbar_left_0_0_new*qdot[0]) + (Jbar_left_0_1_new*qdot[1]);
+    const two_finger_ellipse_real est_v_new1 = (Jbar_left_1_0_new*qdot[0]) + (Jbar_left_1_1_new*qdot[1]);
+    const two_finger_ellipse_real est_v_new2 = (Jbar_right_0_0_new*qdot[2]) + (Jbar_right_0_1_new*qdot[3]);
+    const two_finger_ellipse_real est_v_new3 = (Jbar_right_1_0_new*qdot[2]) + (Jbar_right_1_1_new*qdot[3]);
+    const two_finger_ellipse_real est_Gv_new0 = est_v_new0 + est_v_new2;
+    const two_finger_ellipse_real est_Gv_new1 = est_v_new1 + est_v_new3;
+    const two_finger_ellipse_real est_Gv_new2 = -(est_v_new0*ro_left_1_new) + (est_v_new1*ro_left_0_new) - (est_v_new2*ro_right_1_new) + (est_v_new3*ro_right_0_new);
+    const two_finger_ellipse_real est_S_new0_2 = -ro_left_1_new - ro_right_1_new;
+    const two_finger_ellipse_real est_S_new1_2 = ro_left_0_new + ro_right_0_new;
+    const two_finger_ellipse_real est_S_new2_2 = (ro_left_0_new*ro_left_0_new) + (ro_left_1_new*ro_left_1_new) + (ro_right_0_new*ro_right_0_new) + (ro_right_1_new*ro_right_1_new);
+    const two_finger_ellipse_real w24 = -2.0*est_S_new2_2;
+    const two_finger_ellipse_real est_cof_new0_0 = -(est_S_new1_2*est_S_new1_2) - w24;
+    const two_finger_ellipse_real est_cof_new0_1 = est_S_new0_2*est_S_new1_2;
+    const two_finger_ellipse_real est_cof_new0_2 = -2.0*est_S_new0_2;
+    const two_finger_ellipse_real est_cof_new1_1 = -(est_S_new0_2*est_S_new0_2) - w24;
+    const two_finger_ellipse_real est_cof_new1_2 = -2.0*est_S_new1_2;
+    const two_finger_ellipse_real est_det_new = (est_S_new0_2*est_cof_new0_2) + (2.0*est_cof_new0_0);
+    const two_finger_ellipse_real est_idet_new = (1.0/est_det_new);
+    const two_finger_ellipse_real est_Xdot_new0 = est_idet_new*((est_Gv_new0*est_cof_new0_0) + (est_Gv_new1*est_cof_new0_1) + (est_Gv_new2*est_cof_new0_2));
+    const two_finger_ellipse_real est_Xdot_new1 = est_idet_new*((est_Gv_new0*est_cof_new0_1) + (est_Gv_new1*est_cof_new1_1) + (est_Gv_new2*est_cof_new1_2));
+    const two_finger_ellipse_real est_Xdot_new2 = est_idet_new*((est_Gv_new0*est_cof_new0_2) + (est_Gv_new1*est_cof_new1_2) + (4.0*est_Gv_new2));
     out[0] = est_z0;
     out[1] = est_z1;
     out[2] = est_z2;
@@ -2320,132 +2608,52 @@ TWO_FINGER_ELLIPSE_KERNEL two_finger_ellipse_estimate_step(const two_finger_elli
     out[6] = est_z6;
     out[7] = two_finger_ellipse_fmax(two_finger_ellipse_fmax(fabs(est_L_x0), two_finger_ellipse_fmax(fabs(est_L_x1), fabs(est_L_x2))), two_finger_ellipse_fmax(two_finger_ellipse_fmax(fabs(est_L_x3), fabs(est_L_x6)), two_finger_ellipse_fmax(fabs(est_L_x4*wts[0]), fabs(est_L_x5*wts[0]))));
     out[8] = two_finger_ellipse_fmax(two_finger_ellipse_fmax(two_finger_ellipse_fmax(fabs(est_wr0), fabs(est_wr1)), two_finger_ellipse_fmax(fabs(est_wr2), fabs(est_wr3))), two_finger_ellipse_fmax(two_finger_ellipse_fmax(fabs(est_wr4), fabs(est_wr5)), two_finger_ellipse_fmax(fabs(est_wr6), fabs(est_wr7))));
+    out[9] = s_theta_new;
+    out[10] = c_theta_new;
+    out[11] = s_o_left_new;
+    out[12] = c_o_left_new;
+    out[13] = s_f_left_new;
+    out[14] = c_f_left_new;
+    out[15] = s_o_right_new;
+    out[16] = c_o_right_new;
+    out[17] = s_f_right_new;
+    out[18] = c_f_right_new;
+    out[19] = est_Xdot_new0;
+    out[20] = est_Xdot_new1;
+    out[21] = est_Xdot_new2;
+    out[22] = ((est_det_new > (4.0*est_S_new2_2*wts[4])) ? (1.0) : (0.0));
 }
 
-
-/* Solve A x = b in place (b), A n x n symmetric positive definite (row-major, overwritten by
- * its Cholesky factor); 0 on success, 1 when a pivot is not positive. */
-static int two_finger_ellipse_cholesky_solve(two_finger_ellipse_real *A, two_finger_ellipse_real *b, int n)
-{
-    int i;
-    int j;
-    int k;
-    for (j = 0; j < n; ++j) {
-        two_finger_ellipse_real d = A[(j * n) + j];
-        for (k = 0; k < j; ++k) {
-            d -= A[(j * n) + k] * A[(j * n) + k];
-        }
-        if (!(d > 0.0)) {
-            return 1;
-        }
-        d = sqrt(d);
-        A[(j * n) + j] = d;
-        for (i = j + 1; i < n; ++i) {
-            two_finger_ellipse_real s = A[(i * n) + j];
-            for (k = 0; k < j; ++k) {
-                s -= A[(i * n) + k] * A[(j * n) + k];
-            }
-            A[(i * n) + j] = s / d;
-        }
-    }
-    for (i = 0; i < n; ++i) {
-        two_finger_ellipse_real s = b[i];
-        for (k = 0; k < i; ++k) {
-            s -= A[(i * n) + k] * b[k];
-        }
-        b[i] = s / A[(i * n) + i];
-    }
-    for (i = n - 1; i >= 0; --i) {
-        two_finger_ellipse_real s = b[i];
-        for (k = i + 1; k < n; ++k) {
-            s -= A[(k * n) + i] * b[k];
-        }
-        b[i] = s / A[(i * n) + i];
-    }
-    return 0;
-}
-
-/* The state with pose and contact coordinates z, joint angles q and rates qdot, twist 0. */
-static void two_finger_ellipse_est_state(const two_finger_ellipse_real *z, const two_finger_ellipse_real *q, const two_finger_ellipse_real *qdot, two_finger_ellipse_real *x)
-{
-    two_finger_ellipse_real *pose = &x[TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET];
-    int i;
-    for (i = 0; i < 3; ++i) {
-        pose[i] = z[i];
-        x[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i] = 0.0;
-    }
-    for (i = 0; i < TWO_FINGER_ELLIPSE_NQ; ++i) {
-        x[TWO_FINGER_ELLIPSE_STATE_Q_OFFSET + i] = q[i];
-        x[TWO_FINGER_ELLIPSE_STATE_QDOT_OFFSET + i] = qdot[i];
-    }
-    for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_NC); ++i) {
-        x[TWO_FINGER_ELLIPSE_STATE_XI_OFFSET + i] = z[3 + i];
-    }
-}
 
 int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_finger_ellipse_real *qdot, const two_finger_ellipse_real *pose, const two_finger_ellipse_real *prev, two_finger_ellipse_real dt, const two_finger_ellipse_real *params, two_finger_ellipse_real *state)
 {
-    two_finger_ellipse_real x[TWO_FINGER_ELLIPSE_NSTATE];
-    two_finger_ellipse_real z[TWO_FINGER_ELLIPSE_EST_NZ];
-    two_finger_ellipse_real zp[TWO_FINGER_ELLIPSE_EST_NZ];
+    two_finger_ellipse_real pred[TWO_FINGER_ELLIPSE_EST_PRED_SIZE];
+    two_finger_ellipse_real cur[TWO_FINGER_ELLIPSE_EST_NZ + (2 * TWO_FINGER_ELLIPSE_EST_NZA)]; /* the iterate z, then s and c of its angles */
+    two_finger_ellipse_real out[TWO_FINGER_ELLIPSE_EST_OUT_SIZE];
     two_finger_ellipse_real pm[3];
-    two_finger_ellipse_real wts[3];
-    two_finger_ellipse_real out[TWO_FINGER_ELLIPSE_EST_NZ + 2];
+    two_finger_ellipse_real wts[5];
     two_finger_ellipse_real rmax = 0.0;
-    two_finger_ellipse_real rates[2 * TWO_FINGER_ELLIPSE_NC];
-    two_finger_ellipse_real G[3 * 2 * TWO_FINGER_ELLIPSE_NC];
-    two_finger_ellipse_real Jb[2 * TWO_FINGER_ELLIPSE_NC * TWO_FINGER_ELLIPSE_NQ];
-    two_finger_ellipse_real v[2 * TWO_FINGER_ELLIPSE_NC];
-    two_finger_ellipse_real S[9];
-    two_finger_ellipse_real Xdot[3];
-    two_finger_ellipse_real probe = dt * 0.0;
-    const two_finger_ellipse_real *pose_prev = &prev[TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET];
+    two_finger_ellipse_real *pose_out = &state[TWO_FINGER_ELLIPSE_STATE_POSE_OFFSET];
+    two_finger_ellipse_real probe = ((((((q[0] * 0.0) + (q[1] * 0.0)) + ((q[2] * 0.0) + (q[3] * 0.0))) + (((qdot[0] * 0.0) + (qdot[1] * 0.0)) + ((qdot[2] * 0.0) + (qdot[3] * 0.0)))) + ((((prev[0] * 0.0) + (prev[1] * 0.0)) + ((prev[2] * 0.0) + (prev[3] * 0.0))) + (((prev[4] * 0.0) + (prev[5] * 0.0)) + ((prev[6] * 0.0) + (prev[7] * 0.0))))) + (((((prev[8] * 0.0) + (prev[9] * 0.0)) + ((prev[10] * 0.0) + (prev[11] * 0.0))) + (((prev[12] * 0.0) + (prev[13] * 0.0)) + ((prev[14] * 0.0) + (prev[15] * 0.0)))) + ((((prev[16] * 0.0) + (prev[17] * 0.0)) + ((params[0] * 0.0) + (params[1] * 0.0))) + (((params[2] * 0.0) + (params[3] * 0.0)) + ((params[4] * 0.0) + (dt * 0.0))))));
     int i;
-    int j;
-    int k;
     int it;
-    int pass;
-    int st;
-    int ok_rates;
     int converged = 0;
-    for (i = 0; i < TWO_FINGER_ELLIPSE_NQ; ++i) {
-        probe += (q[i] * 0.0) + (qdot[i] * 0.0);
-    }
-    for (i = 0; i < TWO_FINGER_ELLIPSE_NSTATE; ++i) {
-        probe += prev[i] * 0.0;
-    }
-    for (i = 0; i < TWO_FINGER_ELLIPSE_NPARAM; ++i) {
-        probe += params[i] * 0.0;
-    }
     if (pose != NULL) {
-        for (i = 0; i < 3; ++i) {
-            probe += pose[i] * 0.0;
-        }
+        probe += (((pose[0] * 0.0) + (pose[1] * 0.0)) + (pose[2] * 0.0));
     }
     if (!TWO_FINGER_ELLIPSE_IS_ZERO(probe)) {
         return TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT;
     }
-    /* prediction: z_p = z_prev + dt zdot_prev (the contact rates of the previous state) */
-    st = two_finger_ellipse_contact_rates(prev, params, rates);
-    ok_rates = 0;
-    if (st == TWO_FINGER_ELLIPSE_OK) {
-        ok_rates = 1;
-    }
-    for (i = 0; i < 3; ++i) {
-        zp[i] = pose_prev[i] + (dt * prev[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i]);
-    }
-    for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_NC); ++i) {
-        zp[3 + i] = prev[TWO_FINGER_ELLIPSE_STATE_XI_OFFSET + i] + ((ok_rates != 0) ? (dt * rates[i]) : 0.0);
-    }
-    for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
-        z[i] = zp[i];
-    }
-    /* the step's weights: 1/L (points and positions in hand lengths), the prediction's, the pose's */
+    /* the weights: 1/L (points and positions in hand lengths), the prediction's, the pose's; dt; the guards' tolerance */
     wts[0] = 1.0 / TWO_FINGER_ELLIPSE_EST_LENGTH;
     wts[1] = TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING;
     wts[2] = 0.0;
+    wts[3] = dt;
+    wts[4] = TWO_FINGER_ELLIPSE_GUARD_TOL;
+    /* the predictions z_e (Euler) and z_p (trapezoidal), the sines and cosines of q and of z_e's angles */
+    two_finger_ellipse_estimate_predict(prev, q, qdot, wts, params, pred);
     for (i = 0; i < 3; ++i) {
-        pm[i] = zp[i];
+        pm[i] = pred[i];
     }
     if (pose != NULL) {
         wts[2] = TWO_FINGER_ELLIPSE_ESTIMATE_POSE_WEIGHT;
@@ -2453,82 +2661,59 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
             pm[i] = pose[i];
         }
     }
-    for (pass = 0; pass < 2; ++pass) {
-        /* damped Gauss-Newton on the contact constraints (CHS 2.6, 2.10) */
-        converged = 0;
-        for (it = 0; it < TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS; ++it) {
-            two_finger_ellipse_est_state(z, q, qdot, x);
-            two_finger_ellipse_estimate_step(x, zp, pm, wts, params, out);
-            if (!(out[TWO_FINGER_ELLIPSE_EST_NZ] < 1e+30)) {
-                return TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED; /* a non-finite step: nothing written */
-            }
-            for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
-                z[i] = out[i];
-            }
-            rmax = out[TWO_FINGER_ELLIPSE_EST_NZ + 1]; /* the residual at the step's start */
-            if (out[TWO_FINGER_ELLIPSE_EST_NZ] < TWO_FINGER_ELLIPSE_ESTIMATE_TOL) {
-                converged = 1;
-                break;
-            }
+    for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
+        cur[i] = pred[i];
+    }
+    for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_EST_NZA); ++i) {
+        cur[TWO_FINGER_ELLIPSE_EST_NZ + i] = pred[TWO_FINGER_ELLIPSE_EST_PRED_TZ + i];
+    }
+    if (!(pred[TWO_FINGER_ELLIPSE_EST_PRED_TURN] <= TWO_FINGER_ELLIPSE_EST_SMALL_ANGLE)) {
+        two_finger_ellipse_est_trig(cur, &cur[TWO_FINGER_ELLIPSE_EST_NZ]); /* rotated too far from prev's: anew */
+    }
+    /* damped Gauss-Newton on the contact constraints (CHS 2.6, 2.10) from z_e, Xdot at each new iterate */
+    out[TWO_FINGER_ELLIPSE_EST_GRASP] = 0.0;
+    for (it = 0; it < TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS; ++it) {
+        two_finger_ellipse_estimate_step(cur, &cur[TWO_FINGER_ELLIPSE_EST_NZ], q, &pred[TWO_FINGER_ELLIPSE_EST_PRED_TQ], qdot, &pred[TWO_FINGER_ELLIPSE_EST_PRED_ZP], pm, wts, params, out);
+        if (!(out[TWO_FINGER_ELLIPSE_EST_STEP] < 1e+30)) {
+            return TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED; /* a non-finite step: nothing written */
         }
-        /* Xdot by least squares on Jbar qdot = G^T Xdot: (G G^T) Xdot = G (Jbar qdot) (CHS 3.1, 3.8) */
-        two_finger_ellipse_est_state(z, q, qdot, x);
-        st = two_finger_ellipse_grasp_map(x, params, G);
-        if (st != TWO_FINGER_ELLIPSE_OK) {
-            return st;
+        for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
+            cur[i] = out[i];
         }
-        st = two_finger_ellipse_hand_jacobian(x, params, Jb);
-        if (st != TWO_FINGER_ELLIPSE_OK) {
-            return st;
+        for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_EST_NZA); ++i) {
+            cur[TWO_FINGER_ELLIPSE_EST_NZ + i] = out[TWO_FINGER_ELLIPSE_EST_TZ + i];
         }
-        for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_NC); ++i) {
-            v[i] = 0.0;
-            for (k = 0; k < TWO_FINGER_ELLIPSE_NQ; ++k) {
-                v[i] += Jb[(i * TWO_FINGER_ELLIPSE_NQ) + k] * qdot[k];
-            }
+        rmax = out[TWO_FINGER_ELLIPSE_EST_RES]; /* the residual at the step's start */
+        if (!(out[TWO_FINGER_ELLIPSE_EST_STEP] <= TWO_FINGER_ELLIPSE_EST_SMALL_ANGLE)) {
+            /* a step this large (it bounds every angle's change) leaves the rotated sines and
+             * cosines, and the Xdot from them, inexact: recompute them, go on */
+            two_finger_ellipse_est_trig(cur, &cur[TWO_FINGER_ELLIPSE_EST_NZ]);
+        } else if (out[TWO_FINGER_ELLIPSE_EST_STEP] < TWO_FINGER_ELLIPSE_ESTIMATE_TOL) {
+            converged = 1;
+            break;
+        } else {
+            /* not converged yet: the next step from here */
         }
-        for (i = 0; i < 3; ++i) {
-            Xdot[i] = 0.0;
-            for (k = 0; k < (2 * TWO_FINGER_ELLIPSE_NC); ++k) {
-                Xdot[i] += G[(i * 2 * TWO_FINGER_ELLIPSE_NC) + k] * v[k];
-            }
-            for (j = 0; j < 3; ++j) {
-                S[(i * 3) + j] = 0.0;
-                for (k = 0; k < (2 * TWO_FINGER_ELLIPSE_NC); ++k) {
-                    S[(i * 3) + j] += G[(i * 2 * TWO_FINGER_ELLIPSE_NC) + k] * G[(j * 2 * TWO_FINGER_ELLIPSE_NC) + k];
-                }
-            }
-        }
-        if (two_finger_ellipse_cholesky_solve(S, Xdot, 3) != 0) {
-            return TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP;
-        }
-        for (i = 0; i < 3; ++i) {
-            x[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i] = Xdot[i];
-        }
-        if ((pass == 0) && (ok_rates != 0)) {
-            /* where the constraints leave the object a freedom (two fingers; three whose normals
-             * nearly meet), the prediction decides: predict again with the rates at both ends
-             * (trapezoidal, O(dt^3) per sample) and solve once more */
-            two_finger_ellipse_real rates_new[2 * TWO_FINGER_ELLIPSE_NC];
-            if (two_finger_ellipse_contact_rates(x, params, rates_new) != TWO_FINGER_ELLIPSE_OK) {
-                break;
-            }
-            for (i = 0; i < 3; ++i) {
-                zp[i] = pose_prev[i]
-                    + ((0.5 * dt) * (prev[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i] + Xdot[i]));
-            }
-            for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_NC); ++i) {
-                zp[3 + i] = prev[TWO_FINGER_ELLIPSE_STATE_XI_OFFSET + i] + ((0.5 * dt) * (rates[i] + rates_new[i]));
-            }
-        }
+    }
+    /* Xdot by least squares on Jbar qdot = G^T Xdot at the estimate (CHS 3.1, 3.8) */
+    if (!(out[TWO_FINGER_ELLIPSE_EST_GRASP] > 0.5)) {
+        return TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP;
     }
     /* the constraints must be met: fingers that are not on the object have no estimate (the
      * residual at the last step's start, within ESTIMATE_TOL of the estimate when converged) */
     if (!(rmax <= TWO_FINGER_ELLIPSE_ESTIMATE_RESIDUAL)) {
         converged = 0;
     }
-    for (i = 0; i < TWO_FINGER_ELLIPSE_NSTATE; ++i) {
-        state[i] = x[i];
+    for (i = 0; i < 3; ++i) {
+        pose_out[i] = out[i];
+        state[TWO_FINGER_ELLIPSE_STATE_TWIST_OFFSET + i] = out[TWO_FINGER_ELLIPSE_EST_XDOT + i];
+    }
+    for (i = 0; i < TWO_FINGER_ELLIPSE_NQ; ++i) {
+        state[TWO_FINGER_ELLIPSE_STATE_Q_OFFSET + i] = q[i];
+        state[TWO_FINGER_ELLIPSE_STATE_QDOT_OFFSET + i] = qdot[i];
+    }
+    for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_NC); ++i) {
+        state[TWO_FINGER_ELLIPSE_STATE_XI_OFFSET + i] = out[3 + i];
     }
     return converged ? TWO_FINGER_ELLIPSE_OK : TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED;
 }

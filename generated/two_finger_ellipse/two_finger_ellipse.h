@@ -471,11 +471,12 @@ int two_finger_ellipse_constraint_jacobian_diag(const two_finger_ellipse_real *s
  * two_finger_ellipse_estimate: the state from measured joint angles and rates -- what a hand's encoders
  * give -- for the other functions.  The object pose X and the contact coordinates xi_o, xi_f
  * solve the contact constraints (CHS 2.6, 2.10) at the measured q by at most
- * TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS damped Gauss-Newton steps from the prediction
- * z_p = z_prev + dt zdot_prev of the previous state (the rolling rates, two_finger_ellipse_contact_rates);
- * the prediction's weight TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING pins what the constraints leave free (with two
- * fingers the object may slide between the tips: the prediction fixes it) and filters encoder
- * noise.  Point residuals and
+ * TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS damped Gauss-Newton steps from the Euler prediction
+ * z_e = z_prev + dt zdot_prev of the previous state (zdot: the rolling rates), towards the
+ * trapezoidal prediction z_p = z_prev + dt (zdot_prev + zdot_e) / 2 (zdot_e at z_e with the
+ * measured q and qdot); the prediction's weight TWO_FINGER_ELLIPSE_ESTIMATE_DAMPING pins what the
+ * constraints leave free (with two fingers the object may slide between the tips: the prediction
+ * fixes it) and filters encoder noise.  Point residuals and
  * positions are measured in units of the hand's length 0.6 m.  Then Xdot solves
  * Jbar qdot = G^T Xdot by least squares (CHS 3.1, 3.8).  Call it every sample with the previous
  * estimate (or, at start, an assembled state) as prev and the sample period as dt.
@@ -494,12 +495,14 @@ int two_finger_ellipse_constraint_jacobian_diag(const two_finger_ellipse_real *s
  * estimate is below TWO_FINGER_ELLIPSE_ESTIMATE_RESIDUAL (both in hand lengths: measurement noise leaves a
  * residual; fingers that are not on the object leave a large one).  Returns
  * TWO_FINGER_ELLIPSE_OK, TWO_FINGER_ELLIPSE_ERR_NONFINITE_INPUT, TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED (state written: the last
- * iterate), or the status of a function it calls (nothing written).  No allocation.
+ * iterate; nothing written when a step came out non-finite), or TWO_FINGER_ELLIPSE_ERR_SINGULAR_GRASP (G G^T
+ * singular at the estimate: nothing written).  No allocation.
  *
- * Operations after common-subexpression elimination: 9418.
- * (At most: 2 passes of TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS steps, each one call of the kernel
- * two_finger_ellipse_estimate_step -- the residual, its Jacobian, the weighted normal equations and their
- * unrolled 7 x 7 Cholesky solve as one program of 734 operations.)
+ * Operations after common-subexpression elimination: 5638.
+ * (At most: one call of the kernel two_finger_ellipse_estimate_predict (376 operations:
+ * the predictions, the sines and cosines of the joint angles) and TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS of
+ * two_finger_ellipse_estimate_step (877 operations: the residual, its Jacobian, the weighted
+ * normal equations and their unrolled 7 x 7 Cholesky solve, Xdot at the new iterate).)
  */
 #ifndef TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS
 #define TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS 6

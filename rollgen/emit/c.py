@@ -17,6 +17,7 @@ from sympy.printing.c import C99CodePrinter
 from .. import __version__
 from ..model.hand import SINGULAR_COND_JBAR, SINGULAR_TOL, STATUS_CODES, HandModel, status_codes
 from ..model import conic
+from ..model.estimate import SMALL_ANGLE, EstimateModel
 from .program import Assign, Check, Program, build_graph_program, solver_costs
 from . import estimate
 from .scale import object_size
@@ -72,6 +73,14 @@ SINCOS = {
               "pio2": [1.5703125, 0.0004837512969970703, 7.549790126404332e-08],
               "two_over_pi": 0.6366197723675814, "offset": 8192, "limit": 1e4},
 }
+
+
+# sin d = d S(d^2), cos d = C(d^2) for the estimate's small rotations |d| <= 1/64 (model/estimate.py
+# SMALL_ANGLE): Taylor coefficients up to the first term above rounding at 1/64 (the next one is
+# 1/64^4 / 120 = 5e-10 of d in float, 1/64^6 / 5040 = 3e-15 of d in double: below half an ulp of
+# the sums they enter, which are of order 1).
+SMALL_SIN = {"float": [1.0, -1.0 / 6.0], "double": [1.0, -1.0 / 6.0, 1.0 / 120.0]}
+SMALL_COS = {"float": [1.0, -0.5, 1.0 / 24.0], "double": [1.0, -0.5, 1.0 / 24.0, -1.0 / 720.0]}
 
 
 def estrin(coeffs: list[float], var: str, lit) -> str:
@@ -159,6 +168,23 @@ class Printer(C99CodePrinter):
 
     def _print_Not(self, expr):
         return f"!({self._print(expr.args[0])})"
+
+    def _print_sin_small(self, expr):
+        """sin d, |d| <= SMALL_ANGLE (model/estimate.py): Taylor to d^3 (float), d^5 (double) --
+        the first omitted term is below the rounding of the result there."""
+        return f"({self._small_arg(expr)} * {estrin(SMALL_SIN[self.config.real], self._small_sq(expr), self.config.literal)})"
+
+    def _print_cos_small(self, expr):
+        """cos d, |d| <= SMALL_ANGLE: Taylor to d^4 (float), d^6 (double)."""
+        return estrin(SMALL_COS[self.config.real], self._small_sq(expr), self.config.literal)
+
+    def _small_arg(self, expr) -> str:
+        text = self._print(expr.args[0])
+        return text if expr.args[0].is_Atom and not text.startswith("-") else f"({text})"
+
+    def _small_sq(self, expr) -> str:
+        a = self._small_arg(expr)
+        return f"({a} * {a})"
 
     def _print_Max(self, expr):
         return self._print_extremum(expr, "fmax")
@@ -320,17 +346,32 @@ def describe_estimator(model: HandModel, programs: dict[str, Program], config: C
     nc = model.layout.nc
     names: dict = {}
     pr = Printer(config, names, prefix=model.name)
-    step = describe_kernel("step", model.graph, model.kernels["estimate_step"], pr, names, estimate.step_program(model))
-    return {"symbol": f"{model.name}_estimate", "nz": 3 + 2 * nc, "nr": 4 * nc, "step": step,
-            "step_symbol": f"{model.name}_estimate_step",
+    progs = estimate.kernel_programs(model)
+    kernels = {k: describe_kernel(k, model.graph, model.kernels[k], pr, names, progs[k]) for k in estimate.KERNELS}
+    sizes = {arg: len(syms) for arg, syms, _ in model.kernels["estimate_step"].inputs}
+    nz, nza, nqa = 3 + 2 * nc, sizes["tz"] // 2, sizes["tq"] // 2
+    nq, nstate, nparam = model.layout.nq, len(model.state), len(model.params)
+    zero = config.literal(0.0)
+    probe = nan_probe([f"q[{k}]" for k in range(nq)] + [f"qdot[{k}]" for k in range(nq)]
+                      + [f"prev[{k}]" for k in range(nstate)] + [f"params[{k}]" for k in range(nparam)] + ["dt"], zero)
+    angles = [str(k) for k in _estimate_angles(model)]
+    return {"symbol": f"{model.name}_estimate", "nz": nz, "nza": nza, "nqa": nqa, "angles": angles,
+            "input_probe": probe, "pose_probe": nan_probe([f"pose[{k}]" for k in range(3)], zero),
+            "small_angle": config.literal(SMALL_ANGLE),
+            "predict": kernels["estimate_predict"], "predict_symbol": f"{model.name}_estimate_predict",
+            "step": kernels["estimate_step"], "step_symbol": f"{model.name}_estimate_step",
             "helpers": sorted(pr.helpers),
-            "corrector": True,  # predict twice: the constraints may leave a freedom (two fingers) or nearly
             "length": config.literal(object_size(model.spec)),
             "settings": [{"name": f"{NAME}_ESTIMATE_{k}", "value": str(v[config.real]) if k == "ITERATIONS"
                           else config.literal(v[config.real])} for k, v in estimate.SETTINGS.items()],
-            "ops": estimate.worst_ops({n: p.ops for n, p in programs.items()}, step["ops"], nc, model.layout.nq,
-                                     config.real),
-            "passes": estimate.PASSES}
+            "ops": estimate.worst_ops(model, config.real)}
+
+
+def _estimate_angles(model: HandModel) -> list[int]:
+    """The index in z = (X, xi_o, xi_f) of each angle whose sine and cosine the estimate's
+    kernels pass (their order in tz)."""
+    est = EstimateModel(model.graph, model.state, model.nq, model.nc, model.quantities, sympy.zeros(0, 0))
+    return est.z_angles
 
 
 def describe_function(model: HandModel, prog: Program, config: CConfig) -> dict:

@@ -38,8 +38,7 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
                        {"name": "dt", "size": 1, "scalar": True, "doc": "time since prev (s)"},
                        {"name": "params", "size": len(model.params), "doc": "runtime parameters"}],
             "outputs": [{"name": "state", "size": n, "shape": [n, 1], "doc": "the state estimate"}],
-            "ops": estimate.worst_ops({k: p.ops for k, p in programs.items()}, estimate.step_program(model).ops, spec.nc,
-                                      nq, real),
+            "ops": estimate.worst_ops(model, real),
             "doc": "the state from measured joint angles and rates (damped Gauss-Newton)"}
     return {
         "name": spec.name,

@@ -149,22 +149,6 @@ def constraint_jacobian(g: Graph, residual: sympy.Matrix, unknowns: list) -> sym
         return g.let_matrix("Jc", sympy.Matrix([[g.d(r, u) for u in unknowns] for r in residual]))
 
 
-def estimate_step_kernel(g: Graph, residual: sympy.Matrix, jac: sympy.Matrix, z: list, S, P) -> Function:
-    """The kernel of one NAME_estimate iteration (model.estimate.gauss_newton_step): inputs the
-    state (X, q and xi at the current iterate), the prediction zp, the measured pose pm and the
-    weights wts = [1/L, lambda, w_X]; output [z + dz, max |D dz|, max |W r|]."""
-    nz = len(z)
-    zp = [sympy.Symbol(f"zp_{j}", real=True) for j in range(nz)]
-    pm = [sympy.Symbol(f"pm_{j}", real=True) for j in range(3)]
-    wts = [sympy.Symbol(f"wts_{j}", real=True) for j in range(len(estimate.WEIGHTS))]
-    g.reserve("zp", "pm", "wts", *(v.name for v in zp + pm + wts))
-    z_new, step, rmax = estimate.gauss_newton_step(g, residual, jac, z, zp, pm, wts)
-    return Function("estimate_step", "one damped Gauss-Newton step of the state estimate",
-                    [], [S, ("zp", zp, "prediction"), ("pm", pm, "measured pose"),
-                         ("wts", wts, "[1/L, damping, pose weight]"), P],
-                    [("out", sympy.Matrix([*z_new, step, rmax]), "[z + dz, max |D dz|, max |W r|]")])
-
-
 def build_model(spec: HandSpec, progress=None, internal_force: str | None = None) -> HandModel:
     """Derive every quantity of the method for ``spec``.  ``progress(msg)`` reports stages;
     ``internal_force`` (none | heuristic | optimal) overrides the spec's mode."""
@@ -366,7 +350,7 @@ def build_model(spec: HandSpec, progress=None, internal_force: str | None = None
             [S, P], [("jac", jac, "4 NC x (3 + 2 NC), row-major")]),
     }
     say("state estimate: the Gauss-Newton step")
-    kernels = {"estimate_step": estimate_step_kernel(g, quantities["residual"], jac, [*X, *xi_o, *xi_f], S, P)}
+    kernels = estimate.kernels(estimate.EstimateModel(g, state, nq, nc, quantities, jac), params)
     model = HandModel(spec=spec, graph=g, state=state, ref=ref, params=params, tau=tau, t=spec.t,
                       functions=functions, quantities=quantities, internal_force=mode, kernels=kernels)
     model.derive_seconds = time.perf_counter() - t0
