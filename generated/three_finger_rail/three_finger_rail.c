@@ -2890,7 +2890,9 @@ THREE_FINGER_RAIL_KERNEL three_finger_rail_estimate_step(const three_finger_rail
 int three_finger_rail_estimate(const three_finger_rail_real *q, const three_finger_rail_real *qdot, const three_finger_rail_real *pose, const three_finger_rail_real *prev, three_finger_rail_real dt, const three_finger_rail_real *params, three_finger_rail_real *state)
 {
     three_finger_rail_real pred[THREE_FINGER_RAIL_EST_PRED_SIZE];
-    three_finger_rail_real cur[THREE_FINGER_RAIL_EST_NZ + (2 * THREE_FINGER_RAIL_EST_NZA)]; /* the iterate z, then s and c of its angles */
+    three_finger_rail_real cur[THREE_FINGER_RAIL_EST_NZ + (2 * THREE_FINGER_RAIL_EST_NZA)]; /* an iterate z, then s and c of its angles */
+    const three_finger_rail_real *zc = pred; /* the iterate (first z_e) and the sines and cosines of its angles */
+    const three_finger_rail_real *tzc = &pred[THREE_FINGER_RAIL_EST_PRED_TZ];
     three_finger_rail_real out[THREE_FINGER_RAIL_EST_OUT_SIZE];
     three_finger_rail_real pm[3];
     three_finger_rail_real wts[5];
@@ -2923,21 +2925,30 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
             pm[i] = pose[i];
         }
     }
-    for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
-        cur[i] = pred[i];
-    }
-    for (i = 0; i < (2 * THREE_FINGER_RAIL_EST_NZA); ++i) {
-        cur[THREE_FINGER_RAIL_EST_NZ + i] = pred[THREE_FINGER_RAIL_EST_PRED_TZ + i];
-    }
     if (!(pred[THREE_FINGER_RAIL_EST_PRED_TURN] <= THREE_FINGER_RAIL_EST_SMALL_ANGLE)) {
-        three_finger_rail_est_trig(cur, &cur[THREE_FINGER_RAIL_EST_NZ]); /* rotated too far from prev's: anew */
+        /* rotated too far from prev's: the sines and cosines of z_e anew */
+        for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
+            cur[i] = pred[i];
+        }
+        three_finger_rail_est_trig(cur, &cur[THREE_FINGER_RAIL_EST_NZ]);
+        zc = cur;
+        tzc = &cur[THREE_FINGER_RAIL_EST_NZ];
     }
     /* damped Gauss-Newton on the contact constraints (CHS 2.6, 2.10) from z_e, Xdot at each new iterate */
     out[THREE_FINGER_RAIL_EST_GRASP] = 0.0;
     for (it = 0; it < THREE_FINGER_RAIL_ESTIMATE_ITERATIONS; ++it) {
-        three_finger_rail_estimate_step(cur, &cur[THREE_FINGER_RAIL_EST_NZ], q, &pred[THREE_FINGER_RAIL_EST_PRED_TQ], qdot, &pred[THREE_FINGER_RAIL_EST_PRED_ZP], pm, wts, params, out);
+        bool small_step;
+        three_finger_rail_estimate_step(zc, tzc, q, &pred[THREE_FINGER_RAIL_EST_PRED_TQ], qdot, &pred[THREE_FINGER_RAIL_EST_PRED_ZP], pm, wts, params, out);
         if (!(out[THREE_FINGER_RAIL_EST_STEP] < 1e+30)) {
             return THREE_FINGER_RAIL_ERR_ESTIMATE_NOT_CONVERGED; /* a non-finite step: nothing written */
+        }
+        rmax = out[THREE_FINGER_RAIL_EST_RES]; /* the residual at the step's start */
+        /* the step bounds every angle's change: above SMALL_ANGLE the rotated sines and cosines
+         * (and the Xdot from them) are inexact, and are recomputed before the next step */
+        small_step = out[THREE_FINGER_RAIL_EST_STEP] <= THREE_FINGER_RAIL_EST_SMALL_ANGLE;
+        if (small_step && (out[THREE_FINGER_RAIL_EST_STEP] < THREE_FINGER_RAIL_ESTIMATE_TOL)) {
+            converged = 1;
+            break;
         }
         for (i = 0; i < THREE_FINGER_RAIL_EST_NZ; ++i) {
             cur[i] = out[i];
@@ -2945,17 +2956,11 @@ int three_finger_rail_estimate(const three_finger_rail_real *q, const three_fing
         for (i = 0; i < (2 * THREE_FINGER_RAIL_EST_NZA); ++i) {
             cur[THREE_FINGER_RAIL_EST_NZ + i] = out[THREE_FINGER_RAIL_EST_TZ + i];
         }
-        rmax = out[THREE_FINGER_RAIL_EST_RES]; /* the residual at the step's start */
-        if (!(out[THREE_FINGER_RAIL_EST_STEP] <= THREE_FINGER_RAIL_EST_SMALL_ANGLE)) {
-            /* a step this large (it bounds every angle's change) leaves the rotated sines and
-             * cosines, and the Xdot from them, inexact: recompute them, go on */
+        if (!small_step) {
             three_finger_rail_est_trig(cur, &cur[THREE_FINGER_RAIL_EST_NZ]);
-        } else if (out[THREE_FINGER_RAIL_EST_STEP] < THREE_FINGER_RAIL_ESTIMATE_TOL) {
-            converged = 1;
-            break;
-        } else {
-            /* not converged yet: the next step from here */
         }
+        zc = cur;
+        tzc = &cur[THREE_FINGER_RAIL_EST_NZ];
     }
     /* Xdot by least squares on Jbar qdot = G^T Xdot at the estimate (CHS 3.1, 3.8) */
     if (!(out[THREE_FINGER_RAIL_EST_GRASP] > 0.5)) {

@@ -2628,7 +2628,9 @@ TWO_FINGER_ELLIPSE_KERNEL two_finger_ellipse_estimate_step(const two_finger_elli
 int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_finger_ellipse_real *qdot, const two_finger_ellipse_real *pose, const two_finger_ellipse_real *prev, two_finger_ellipse_real dt, const two_finger_ellipse_real *params, two_finger_ellipse_real *state)
 {
     two_finger_ellipse_real pred[TWO_FINGER_ELLIPSE_EST_PRED_SIZE];
-    two_finger_ellipse_real cur[TWO_FINGER_ELLIPSE_EST_NZ + (2 * TWO_FINGER_ELLIPSE_EST_NZA)]; /* the iterate z, then s and c of its angles */
+    two_finger_ellipse_real cur[TWO_FINGER_ELLIPSE_EST_NZ + (2 * TWO_FINGER_ELLIPSE_EST_NZA)]; /* an iterate z, then s and c of its angles */
+    const two_finger_ellipse_real *zc = pred; /* the iterate (first z_e) and the sines and cosines of its angles */
+    const two_finger_ellipse_real *tzc = &pred[TWO_FINGER_ELLIPSE_EST_PRED_TZ];
     two_finger_ellipse_real out[TWO_FINGER_ELLIPSE_EST_OUT_SIZE];
     two_finger_ellipse_real pm[3];
     two_finger_ellipse_real wts[5];
@@ -2661,21 +2663,30 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
             pm[i] = pose[i];
         }
     }
-    for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
-        cur[i] = pred[i];
-    }
-    for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_EST_NZA); ++i) {
-        cur[TWO_FINGER_ELLIPSE_EST_NZ + i] = pred[TWO_FINGER_ELLIPSE_EST_PRED_TZ + i];
-    }
     if (!(pred[TWO_FINGER_ELLIPSE_EST_PRED_TURN] <= TWO_FINGER_ELLIPSE_EST_SMALL_ANGLE)) {
-        two_finger_ellipse_est_trig(cur, &cur[TWO_FINGER_ELLIPSE_EST_NZ]); /* rotated too far from prev's: anew */
+        /* rotated too far from prev's: the sines and cosines of z_e anew */
+        for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
+            cur[i] = pred[i];
+        }
+        two_finger_ellipse_est_trig(cur, &cur[TWO_FINGER_ELLIPSE_EST_NZ]);
+        zc = cur;
+        tzc = &cur[TWO_FINGER_ELLIPSE_EST_NZ];
     }
     /* damped Gauss-Newton on the contact constraints (CHS 2.6, 2.10) from z_e, Xdot at each new iterate */
     out[TWO_FINGER_ELLIPSE_EST_GRASP] = 0.0;
     for (it = 0; it < TWO_FINGER_ELLIPSE_ESTIMATE_ITERATIONS; ++it) {
-        two_finger_ellipse_estimate_step(cur, &cur[TWO_FINGER_ELLIPSE_EST_NZ], q, &pred[TWO_FINGER_ELLIPSE_EST_PRED_TQ], qdot, &pred[TWO_FINGER_ELLIPSE_EST_PRED_ZP], pm, wts, params, out);
+        bool small_step;
+        two_finger_ellipse_estimate_step(zc, tzc, q, &pred[TWO_FINGER_ELLIPSE_EST_PRED_TQ], qdot, &pred[TWO_FINGER_ELLIPSE_EST_PRED_ZP], pm, wts, params, out);
         if (!(out[TWO_FINGER_ELLIPSE_EST_STEP] < 1e+30)) {
             return TWO_FINGER_ELLIPSE_ERR_ESTIMATE_NOT_CONVERGED; /* a non-finite step: nothing written */
+        }
+        rmax = out[TWO_FINGER_ELLIPSE_EST_RES]; /* the residual at the step's start */
+        /* the step bounds every angle's change: above SMALL_ANGLE the rotated sines and cosines
+         * (and the Xdot from them) are inexact, and are recomputed before the next step */
+        small_step = out[TWO_FINGER_ELLIPSE_EST_STEP] <= TWO_FINGER_ELLIPSE_EST_SMALL_ANGLE;
+        if (small_step && (out[TWO_FINGER_ELLIPSE_EST_STEP] < TWO_FINGER_ELLIPSE_ESTIMATE_TOL)) {
+            converged = 1;
+            break;
         }
         for (i = 0; i < TWO_FINGER_ELLIPSE_EST_NZ; ++i) {
             cur[i] = out[i];
@@ -2683,17 +2694,11 @@ int two_finger_ellipse_estimate(const two_finger_ellipse_real *q, const two_fing
         for (i = 0; i < (2 * TWO_FINGER_ELLIPSE_EST_NZA); ++i) {
             cur[TWO_FINGER_ELLIPSE_EST_NZ + i] = out[TWO_FINGER_ELLIPSE_EST_TZ + i];
         }
-        rmax = out[TWO_FINGER_ELLIPSE_EST_RES]; /* the residual at the step's start */
-        if (!(out[TWO_FINGER_ELLIPSE_EST_STEP] <= TWO_FINGER_ELLIPSE_EST_SMALL_ANGLE)) {
-            /* a step this large (it bounds every angle's change) leaves the rotated sines and
-             * cosines, and the Xdot from them, inexact: recompute them, go on */
+        if (!small_step) {
             two_finger_ellipse_est_trig(cur, &cur[TWO_FINGER_ELLIPSE_EST_NZ]);
-        } else if (out[TWO_FINGER_ELLIPSE_EST_STEP] < TWO_FINGER_ELLIPSE_ESTIMATE_TOL) {
-            converged = 1;
-            break;
-        } else {
-            /* not converged yet: the next step from here */
         }
+        zc = cur;
+        tzc = &cur[TWO_FINGER_ELLIPSE_EST_NZ];
     }
     /* Xdot by least squares on Jbar qdot = G^T Xdot at the estimate (CHS 3.1, 3.8) */
     if (!(out[TWO_FINGER_ELLIPSE_EST_GRASP] > 0.5)) {

@@ -1,11 +1,25 @@
-"""The state estimate's Gauss-Newton step (planar hands), as one symbolic kernel.
+"""The state estimate's kernels (planar hands): prediction and damped Gauss-Newton steps.
 
 ``NAME_estimate`` (templates/c/source.c.jinja, docs/interface.md §3.2.1) finds the object pose
 X and the contact coordinates xi_o, xi_f from measured joint angles q by damped Gauss-Newton
-steps on the contact constraints (CHS 2.6, 2.10).  One step is built here as a straight-line
-program over the hand's graph -- the residual, its Jacobian, the weighted normal equations and
-their unrolled Cholesky solve share every intermediate (the trigonometry of q, theta and xi
-included) -- and emitted as a static kernel, as the internal-force solver's iterations are.
+steps on the contact constraints (CHS 2.6, 2.10), from a prediction by the rolling rates.  Two
+kernels, straight-line programs over the hand's graph emitted as static C functions (as the
+internal-force solver's iterations are), do all of it (``kernels``):
+
+* ``estimate_predict``, once per call: the Euler prediction z_e from prev, Xdot and the rolling
+  rates at z_e with the measured q, qdot, and from them the trapezoidal prediction z_p -- O(dt^3)
+  per sample, which is what makes the estimate exact where the constraints leave a freedom (two
+  fingers' sliding) -- in one pass: the trapezoid's end-point rates at z_e, within O(dt^2) of the
+  state, keep its order;
+* ``estimate_step``, per step: one damped Gauss-Newton step (``gauss_newton_step``) from z
+  towards z_p, then Xdot at the new iterate by least squares on Jbar qdot = G^T Xdot (CHS 3.1,
+  3.8).
+
+Each model quantity is taken at the kernel's point by ``at_point``, which defines anew only the
+intermediates that depend on what the point replaces: the sines and cosines of q and of the
+iterate are kernel inputs computed once per call, and those of an angle moved by a small
+increment (xi from prev by dt xidot, the iterate by dz) are rotated from the known ones
+(``EstimateModel.rotated``), not recomputed by sincos.
 
 With z = (x, y, theta, xi_o (NC), xi_f (NC)), r(z; q) the residual of the contact constraints,
 W and D the weights that measure point rows and positions in hand lengths (1/L, normals and
@@ -90,8 +104,10 @@ class cos_small(sympy.Function):
 
 
 # the largest angle the sines and cosines of the estimate's kernels are rotated by (rad): the
-# Taylor polynomials of sin_small and cos_small are exact to rounding below it (model.json, C)
+# Taylor polynomials of sin_small and cos_small (emit/c.py) are exact to rounding below it; the C
+# recomputes by sincos what moved further
 SMALL_ANGLE = 1.0 / 64.0
+
 
 def at_point(g: Graph, exprs, subs: dict, tag: str) -> list:
     """``exprs`` (over the hand's graph) with the inputs and placeholders of ``subs`` replaced:
@@ -149,13 +165,6 @@ class EstimateModel:
         self.rates, self.G, self.Jbar = quantities["xi_dot"], quantities["G"], quantities["Jbar"]
         rolling = [gd for gd in g.guards.values() if gd.code == "DEGENERATE_ROLLING"]
         self.rolling = [(gd.value, gd.scale) for gd in rolling]  # kappa_o + kappa_f > tol (kappa_o^2 + kappa_f^2)
-
-    def trig(self, z: list, tag: str) -> list:
-        """[s, c] of each angle of z, interleaved: one sincos call each in the emitted kernel."""
-        out = []
-        for (s, _), k in zip(self.z_trig, self.z_angles):
-            out += [self.g.let(f"{s.name}_{tag}", sympy.sin(z[k])), self.g.let(f"c{s.name[1:]}_{tag}", sympy.cos(z[k]))]
-        return out
 
     def rotated(self, s0, c0, d, name: str) -> tuple:
         """sin and cos of a + d from those of a and a small increment d (|d| <= SMALL_ANGLE): the
