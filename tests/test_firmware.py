@@ -93,8 +93,23 @@ def check_cmake_build(out, name, sources):
     assert "-fno-finite-math-only" in lib["command"]  # the generated library's own flags
 
 
-# sinf's branch for large arguments (Payne-Hanek reduction): what the worst chain goes through
-LIBM_BRANCH = ["sinf", "__ieee754_rem_pio2f", "__kernel_rem_pio2f"]
+def prologue_bytes(disassembly: str, fn: str) -> int:
+    """The bytes a leaf function's prologue reserves, read off its first instructions (push,
+    vpush, sub sp) independently of rollgen's stack analysis."""
+    body = disassembly.split(f"<{fn}>:\n", 1)[1].split("\n\n", 1)[0].splitlines()
+    total = 0
+    for ln in body[:8]:
+        if m := re.search(r"\tpush(?:\.w)?\t\{(.*)\}", ln):
+            total += 4 * len(m.group(1).split(", "))
+        elif m := re.search(r"\tvpush\t\{(.*)\}", ln):
+            for item in m.group(1).split(", "):  # d8, or d8-d11
+                lo, _, hi = item.partition("-")
+                total += 8 * (int((hi or lo)[1:]) - int(lo[1:]) + 1)
+        elif m := re.search(r"\tsub(?:\.w)?\tsp, (?:sp, )?#(\d+)", ln):
+            total += int(m.group(1))
+        elif re.search(r"\t(b|bl|bx|pop)(\.n|\.w)?\t", ln):
+            break
+    return total
 
 
 def check_stack(name, out, rep, header):
@@ -113,9 +128,11 @@ def check_stack(name, out, rep, header):
         assert c["bytes"] == sum(f["frame_bytes"] for f in c["chain"])  # no tail call on these chains
         assert c["chain"][0]["frame_bytes"] == rep["stack_bytes_per_function"][entry]
     control = chains[f"{name}_control"]
-    # NAME_control calls its NAME_control_diag twin (the body), which calls sincos
+    # NAME_control calls its NAME_control_diag twin (the body), which calls sincos, whose
+    # reduction of huge angles calls newlib's frexpf -- and no libm sine (none is linked)
     fns = [f["function"] for f in control["chain"] if f["function"] != f"{name}_control_diag"]
-    assert fns[:2] == [f"{name}_control", f"{name}_sincos"] and fns[2:5] == LIBM_BRANCH, fns
+    assert fns == [f"{name}_control", f"{name}_sincos", "frexpf"], fns
+    assert not {"sinf", "cosf", "__kernel_rem_pio2f"} & set(rep["stack_frame_bytes"])
     assert control["bytes"] > control["chain"][0]["frame_bytes"] and rep["stack_bytes"] > largest_frame
     assert {f["frame_from"] for f in control["chain"] if not f["function"].startswith(name)} == {"objdump"}
     # the disassembly, which sizes newlib's frames, gives gcc's -fstack-usage frames on the
@@ -125,15 +142,13 @@ def check_stack(name, out, rep, header):
     for fn, b in rep["stack_bytes_per_function"].items():
         assert dis["objdump_frames"][fn] == b, fn
     assert {e: c["bytes"] for e, c in dis["entries"].items()} == {e: c["bytes"] for e, c in chains.items()}
-    # __kernel_rem_pio2f's frame, read off its prologue independently of the analysis
+    # newlib's frames on the chains, read off their prologues independently of the analysis
     text = subprocess.run(["arm-none-eabi-objdump", "-d", "--no-show-raw-insn", str(elf)], capture_output=True,
                           text=True).stdout
-    body = text.split("<__kernel_rem_pio2f>:\n", 1)[1].split("\n\n", 1)[0].splitlines()[:3]
-    regs = re.search(r"\{(.*)\}", body[0]).group(1).split(", ")
-    d = re.search(r"vpush\t\{d(\d+)-d(\d+)\}", body[1])
-    sub = int(re.search(r"sub\tsp, #(\d+)", body[2]).group(1))
-    expect = 4 * len(regs) + 8 * (int(d.group(2)) - int(d.group(1)) + 1) + sub
-    assert rep["stack_frame_bytes"]["__kernel_rem_pio2f"] == expect
+    libm = {f["function"] for c in chains.values() for f in c["chain"] if f["frame_from"] == "objdump"}
+    assert "frexpf" in libm
+    for fn in libm | {f for f in rep["stack_frame_bytes"] if not f.startswith(name)}:
+        assert rep["stack_frame_bytes"][fn] == prologue_bytes(text, fn), fn
 
 
 def test_firmware_sampled_loop_iteration(tmp_path):
