@@ -20,7 +20,7 @@ from .. import __version__
 from ..model.hand import SINGULAR_COND_JBAR, SINGULAR_TOL, STATUS_CODES, HandModel, status_codes
 from ..model import conic
 from ..model.estimate import SMALL_ANGLE, EstimateModel
-from .program import Assign, Check, Program, affine_after_solve, build_graph_program, solver_costs
+from .program import Assign, Check, Program, affine_after_solve, build_graph_program, kernel_programs, solver_costs
 from . import estimate
 from .scale import object_size
 from .templates import environment
@@ -260,7 +260,9 @@ def describe_solver(name: str, shape: conic.Shape, config: CConfig) -> dict:
     NAME = name.upper()
     names = {sym: f"{NAME}_IPM_{key}" for key, sym in conic.SETTINGS.items()}
     pr = Printer(config, names, prefix=name)
-    kernels = [describe_kernel(kname, k.graph, k.fn, pr, names) for kname, k in conic.kernels(shape).items()]
+    progs = kernel_programs(shape)
+    kernels = [describe_kernel(kname, k.graph, k.fn, pr, names, progs[kname])
+               for kname, k in conic.kernels(shape).items()]
     return {
         "symbol": f"{name}_socp", "nc": shape.nc, "dt": shape.dt, "k": shape.k, "np": shape.data_size,
         "n1": shape.state_size(1), "n2": shape.state_size(2), "iterations": conic.PHASE_ITERATIONS,

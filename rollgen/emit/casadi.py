@@ -24,7 +24,7 @@ import sympy
 
 from ..model import conic
 from ..model.hand import SINGULAR_COND_JBAR, SINGULAR_TOL, HandModel
-from .program import Assign, Check, Program, build_graph_program
+from .program import Assign, Check, Program, kernel_programs
 
 _FUNCS = {
     sympy.sin: ca.sin, sympy.cos: ca.cos, sympy.tan: ca.tan, sympy.exp: ca.exp, sympy.log: ca.log,
@@ -37,8 +37,9 @@ def conic_kernels_sx(shape: conic.Shape) -> dict[str, ca.Function]:
     """The solver kernels of model/conic.py as CasADi Functions (double settings), kept as call
     nodes (never inlined) so each solve costs the kernels' size once, not once per iteration."""
     out = {}
+    progs = kernel_programs(shape)
     for name, k in conic.kernels(shape).items():
-        prog = build_graph_program(k.graph, k.fn)
+        prog = progs[name]
         env = {sym: ca.SX(conic.TOLERANCES["double"][key]) for key, sym in conic.SETTINGS.items()}
         ins = []
         for arg, syms, _ in k.fn.inputs:

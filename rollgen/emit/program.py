@@ -8,6 +8,7 @@ is preceded by exactly the temporaries it needs, and each guard follows the stag
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property, lru_cache
 
 import sympy
 
@@ -34,9 +35,10 @@ class Program:
     outputs: list[tuple[str, list[sympy.Expr]]]  # (arg, flattened row-major expressions)
     used_inputs: set[sympy.Symbol]
 
-    @property
+    @cached_property
     def ops(self) -> int:
-        """Operation count: arithmetic operations and function calls of the whole body."""
+        """Operation count: arithmetic operations and function calls of the whole body (counted
+        once: a program is not changed after it is built)."""
         exprs = [s.expr for s in self.body if isinstance(s, Assign)]
         exprs += [e for _, out in self.outputs for e in out]
         return int(sum(sympy.count_ops(e) for e in exprs))
@@ -183,6 +185,14 @@ def affine_after_solve(prog: Program) -> Program:
     pre += [Assign(sym, e, named=False) for (sym, _), e in zip(terms, reduced)]
     solve_reads = [body[k] for k in solves]
     return Program(prog.fn, pre + solve_reads + post_checks, outputs, prog.used_inputs)
+@lru_cache(maxsize=None)
+def kernel_programs(shape) -> dict[str, Program]:
+    """The program of each kernel of the internal-force solver (model/conic.py) for one problem
+    shape, built once per shape and process: the C of both real types, the operation counts
+    and the CasADi kernels print the same programs (callers must not change them)."""
+    from ..model import conic
+
+    return {name: build_graph_program(k.graph, k.fn) for name, k in conic.kernels(shape).items()}
 
 
 def solver_costs(shape) -> dict:
@@ -191,7 +201,7 @@ def solver_costs(shape) -> dict:
     phase allows."""
     from ..model import conic
 
-    ops = {name: build_graph_program(k.graph, k.fn).ops for name, k in conic.kernels(shape).items()}
+    ops = {name: prog.ops for name, prog in kernel_programs(shape).items()}
     worst = sum(ops.values()) + sum((count - 1) * ops[f"step{phase}"]
                                     for phase, count in conic.PHASE_ITERATIONS.items())
     return {"kernels": ops, "worst": worst, "iterations": dict(conic.PHASE_ITERATIONS)}
