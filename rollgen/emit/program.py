@@ -185,6 +185,8 @@ def affine_after_solve(prog: Program) -> Program:
     pre += [Assign(sym, e, named=False) for (sym, _), e in zip(terms, reduced)]
     solve_reads = [body[k] for k in solves]
     return Program(prog.fn, pre + solve_reads + post_checks, outputs, prog.used_inputs)
+
+
 @lru_cache(maxsize=None)
 def kernel_programs(shape) -> dict[str, Program]:
     """The program of each kernel of the internal-force solver (model/conic.py) for one problem
