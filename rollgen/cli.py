@@ -66,7 +66,8 @@ def cmd_info(args) -> int:
         cost = solver_costs(shape)
         print(f"  solver     the optimal internal force's cone program ({shape.nc} contacts, {shape.k} variables), "
               f"called by control and internal_force: at most {cost['iterations'][1]} + {cost['iterations'][2]} "
-              f"iterations, {cost['worst']} ops at most per solve; kernels "
+              f"+ {cost['iterations'][3]} iterations and two polishes of {cost['polish_steps']} Newton steps, "
+              f"{cost['worst']} ops at most per solve; kernels "
               + ", ".join(f"{n} {v}" for n, v in cost["kernels"].items()))
     return 0
 

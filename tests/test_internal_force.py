@@ -211,6 +211,68 @@ def test_solver_kernels_match_clarabel_on_random_problems():
     assert kinds[0] >= 20 and kinds[1] >= 5, kinds
 
 
+def kkt_certificate(y, B, a, nrm, mu, f_min, dim, active_tol=1e-9):
+    """How far y is from the optimum of min |y|^2 over the cones, judged without rollgen's code:
+    (the worst cone violation, the KKT stationarity residual).  Every contact force
+    f_i = a_i + B_i y gives constraints g = n.f - f_min >= 0 and g = mu n.f - |f_t| >= 0; with the
+    ones held to within active_tol as active, the residual is min over lambda >= 0 of
+    |2 y - sum lambda_j grad g_j| (SciPy's NNLS), relative to max(1, |y|).  For this convex
+    problem both near 0 certify that y is the optimum (the KKT conditions); every force must be
+    off the cone's apex (f_min > 0 ensures it)."""
+    from scipy.optimize import nnls
+
+    nc = len(mu)
+    g, grads = [], []
+    for i in range(nc):
+        n, Bi = nrm[i], B[dim * i:dim * i + dim]
+        f = a[dim * i:dim * i + dim] + Bi @ y
+        fn, ft = n @ f, f - (n @ f) * n
+        assert np.linalg.norm(f) > active_tol, "a contact force at the cone's apex: the cone is not smooth there"
+        g.append(fn - f_min)
+        grads.append(Bi.T @ n)
+        nt = np.linalg.norm(ft)
+        g.append(mu[i] * fn - nt)
+        grads.append(mu[i] * (Bi.T @ n) - (Bi.T @ ft / nt if nt > 0 else 0 * y))
+    g = np.array(g)
+    size = max(1.0, np.linalg.norm(y))
+    act = [j for j in range(len(g)) if g[j] <= active_tol * size]
+    if not act:
+        return -min(g.min(), 0), np.linalg.norm(2 * y) / size
+    _, res = nnls(np.array([grads[j] for j in act]).T, 2 * y)
+    return -min(g.min(), 0), res / size
+
+
+def test_polished_optimum_meets_the_kkt_conditions():
+    """The polish (model/conic.py) puts the optimum where the KKT conditions hold to rounding, as
+    an interior-point iterate cannot at a degenerate optimum: on 80 random feasible problems of
+    2-5 planar and 2-4 spatial contacts (f_min > 0: no force at a cone's apex) the solution holds
+    every cone to 1e-10 (POLISH_KKT) and its stationarity residual over the cones it touches (to
+    1e-9) is below 1e-9 (``kkt_certificate``: NumPy and SciPy's NNLS); where the polish is refused (more touching cones than variables, or the
+    multipliers cannot be told apart) the solver has gone on to its tight tolerance, so at most
+    a few percent may miss the certificate, and those by no more than that tolerance allows."""
+    rng = np.random.default_rng(11)
+    worst, missed, feasible = 0.0, 0, 0
+    for trial in range(800):
+        if feasible == 80:
+            break
+        dim = 2 if trial % 2 == 0 else 3
+        nc = int(rng.integers(2, 6 if dim == 2 else 5))
+        shape, p, (N, B, a, nrm, mu, f_min) = _random_problem(rng, nc, dim)
+        y, infeasible, inaccurate = conic_solver(shape)(p)
+        if infeasible or f_min == 0:  # f_min > 0 keeps every force off the apex, where the cone has no gradient
+            continue
+        feasible += 1
+        assert not inaccurate, trial
+        violation, residual = kkt_certificate(y, B, a, nrm, mu, f_min, dim)
+        assert violation <= 1e-10 * max(1.0, np.linalg.norm(y)), (trial, violation)  # POLISH_KKT
+        if residual > 1e-9:  # an interior iterate: its active cones are held to about sqrt(TOL_MU)
+            missed += 1
+            worst = max(worst, kkt_certificate(y, B, a, nrm, mu, f_min, dim, active_tol=1e-5)[1])
+    print(f"{feasible} feasible problems, {missed} without the certificate (worst residual {worst:.1e})")
+    assert feasible == 80, feasible
+    assert missed <= 0.05 * feasible and worst <= 1e-4, (missed, feasible, worst)
+
+
 def test_solver_early_stops_change_nothing():
     """run_solve's early stops (the C's: phase I not run when start's point ends it, each phase
     ended at its first nonzero flag) give exactly what running every iteration gives (CasADi's

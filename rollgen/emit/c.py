@@ -265,7 +265,8 @@ def describe_solver(name: str, shape: conic.Shape, config: CConfig) -> dict:
                for kname, k in conic.kernels(shape).items()]
     return {
         "symbol": f"{name}_socp", "nc": shape.nc, "dt": shape.dt, "k": shape.k, "np": shape.data_size,
-        "n1": shape.state_size(1), "n2": shape.state_size(2), "iterations": conic.PHASE_ITERATIONS,
+        "n1": shape.state_size(1), "n2": shape.state_size(2), "npolish": shape.polish_size,
+        "iterations": conic.PHASE_ITERATIONS, "polish_steps": conic.POLISH_STEPS,
         "kernels": kernels, "worst_ops": solver_costs(shape)["worst"],
         "ball": f"{conic.BALL_RADIUS:g}", "freeze": f"{conic.FREEZE:g}",
         "settings": [{"name": f"{NAME}_IPM_{key}", "value": config.literal(v)}

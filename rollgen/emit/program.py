@@ -200,10 +200,12 @@ def kernel_programs(shape) -> dict[str, Program]:
 def solver_costs(shape) -> dict:
     """Operations of each kernel of the internal-force solver (model/conic.py) after CSE, and
     the worst case of one solve: every kernel once and each iteration kernel as often as its
-    phase allows."""
+    phases allow (step2 in both parts of phase II, the polish twice)."""
     from ..model import conic
 
     ops = {name: prog.ops for name, prog in kernel_programs(shape).items()}
-    worst = sum(ops.values()) + sum((count - 1) * ops[f"step{phase}"]
-                                    for phase, count in conic.PHASE_ITERATIONS.items())
-    return {"kernels": ops, "worst": worst, "iterations": dict(conic.PHASE_ITERATIONS)}
+    calls = {"step1": conic.PHASE_ITERATIONS[1], "step2": conic.PHASE_ITERATIONS[2] + conic.PHASE_ITERATIONS[3],
+             "polish_start": 2, "polish_step": 2 * conic.POLISH_STEPS, "polish_end": 2}
+    worst = sum(ops[name] * calls.get(name, 1) for name in ops)
+    return {"kernels": ops, "worst": worst, "iterations": dict(conic.PHASE_ITERATIONS),
+            "polish_steps": conic.POLISH_STEPS}

@@ -28,21 +28,44 @@ predictor-corrector with Nesterov-Todd scaling, the method of CVXOPT's coneqp, E
   along the ray from 0 (``RESTART_BACK`` of the way from where that ray enters the cones; the
   least norm is the projection of 0 on them), which is strictly inside, and stays primal
   feasible at every iterate (the slacks are h - G x), so its output is strictly inside the
-  (shifted) cones whatever the iteration count.
+  (shifted) cones whatever the iteration count (the polished point below is inside them to
+  POLISH_KKT, on the boundary of the active ones).
+
+* The polish.  Phase II runs only to loose tolerances (POLISH_MU, POLISH_R); then Newton's
+  method on the KKT conditions of the cones that iterate shows active (``active_cones``: a cone
+  whose dual exceeds its slack's distance from the boundary), held as equalities, finds the
+  optimum to rounding: at most POLISH_STEPS steps, each correcting the active set first (a cone
+  whose multiplier went negative is dropped, one the point violates is added), until a step
+  moves (y, lambda) by less than POLISH_STEP of their size with the active set unchanged.  The
+  polished point is accepted when that happened and it is inside every cone, with multipliers
+  >= 0, to POLISH_KKT; else phase II goes on to the tight tolerances (TOL_MU, TOL_R) and
+  polishes again.  At a degenerate optimum, which the central path approaches slowly, this is
+  what reaches the precision (the float build's interior iterate stopped 1e-3 of the force away
+  there); elsewhere it replaces the last interior-point iterations (double, along the example
+  motions of three_finger_ellipsoid and three_finger_rail: 8.5 and 7.2 phase II iterations per
+  solve before, 3.3 and 3.7 now, with 2.4 and 2.0 Newton steps).
 
 Each iteration is one kernel call: a fixed, straight-line program (the Cholesky factorization of
-the small reduced KKT matrix unrolled), so a solve costs at most ``PHASE_ITERATIONS`` calls.  Each
-call tests the point it steps to (duality measure and dual residual below the tolerances,
-relative to the problem's own scale) and says so, so a phase ends with the step that converges;
-the state carries that as ``done``, and an iterate that has converged is returned unchanged.
+the small reduced KKT matrix unrolled), so a solve costs at most ``PHASE_ITERATIONS`` calls (and
+the polish twice).  Each call tests the point it steps to (duality measure and dual residual
+below the tolerances, relative to the problem's own scale) and says so, so a phase ends with the
+step that converges; the state carries that as ``done``, and an iterate that has converged is
+returned unchanged.  Phase II's iterates stay strictly inside the cones; the polished point, on
+their boundary, is carried beside them (y_polished).
 
-Kernels (each a ``Function`` over its own ``Graph``; states x1 = (y, t, z, done) and
-x2 = (y, z, sigma, done), ``Shape.state_size``):
+Kernels (each a ``Function`` over its own ``Graph``; states x1 = (y, t, z, done),
+x2 = (y, z, sigma, stage, y_polished, done), ``Shape.state_size``; the polish's xp = (y, lambda,
+active, done), ``Shape.polish_size``):
     start(p) -> x1                    phase I's first iterate (done = 1: phase I skipped)
     step1(p, x1) -> (x1', flag)       one phase I iteration
-    restart(p, x1) -> x2              phase II's first iterate (sigma carried in x2, done = 0)
-    step2(p, x2) -> (x2', flag)       one phase II iteration
-    finish(x1, x2, flag1, flag2) -> (y, infeasible, inaccurate)
+    restart(p, x1) -> x2              phase II's first iterate (sigma carried in x2, stage 0, done = 0)
+    step2(p, x2) -> (x2', flag)       one phase II iteration (loose tolerances at stage 0, tight after)
+    polish_start(p, x2) -> xp         the active cones at x2, its point and their duals
+    polish_step(p, x2, xp) -> (xp', flag)  one Newton step (after the active-set correction);
+                                      flag 1: converged (unchanged when xp was done)
+    polish_end(p, x2, xp) -> x2'      stage 2 with y_polished (accepted, done = 1), or stage 1
+                                      (refused, done = 0); unchanged at stage 2
+    finish(x1, x2, flag1, done2) -> (y, infeasible, inaccurate)
 flag: 0 stepped, 1 converged (x' the step's point, which meets the tolerances, or x unchanged
 when x had converged already: done), 2 the step would leave the cones by rounding (x unchanged;
 the phase stops there, inaccurate).  Callers stop a phase at the first nonzero flag, and need
@@ -71,13 +94,18 @@ STEP_FRACTION = 0.99  # fraction of the step to the cone boundary
 NEAR = 100.0  # a step that rounding would take outside ends a phase as converged once mu < NEAR TOL_MU scale
 MU0_FRACTION = 0.1  # first duals: centred, at mu0 = max(least squares (phase II), floor, 0.1 max s)
 MU0_FLOOR = 0.1  # ... floor: 1 in phase I, this in phase II
-PHASE_ITERATIONS = {1: 20, 2: 25}  # at most this many iterations per phase
+# at most this many iterations: phase I, phase II up to the polish, phase II after a refused polish
+PHASE_ITERATIONS = {1: 20, 2: 25, 3: 15}
+POLISH_STEPS = 4  # at most this many Newton steps per polish (each stops at POLISH_STEP)
 TOLERANCES = {  # converged: mu < TOL_MU * scale and |r_x| < TOL_R * max(1, |z|), or mu < FLOOR * scale;
+    # phase II first runs to the loose POLISH_MU, POLISH_R, then polishes (Newton steps until one
+    # moves less than POLISH_STEP; accepted when the point is inside the cones to POLISH_KKT),
+    # else goes on to TOL_MU, TOL_R;
     # infeasible: phase II's shift sigma = t* + SHIFT_MARGIN (1 + t*) (wide enough for the precision)
     "double": {"TOL_MU": 1e-11, "TOL_R": 1e-9, "FLOOR": 1e-14, "TINY": 1e-30, "DET_FLOOR": 1e-15,
-               "SHIFT_MARGIN": 1e-6},
+               "SHIFT_MARGIN": 1e-6, "POLISH_MU": 1e-4, "POLISH_R": 1e-3, "POLISH_STEP": 1e-6, "POLISH_KKT": 1e-10},
     "float": {"TOL_MU": 1e-5, "TOL_R": 1e-4, "FLOOR": 1e-7, "TINY": 1e-30, "DET_FLOOR": 1e-7,
-              "SHIFT_MARGIN": 1e-3},
+              "SHIFT_MARGIN": 1e-3, "POLISH_MU": 1e-3, "POLISH_R": 1e-2, "POLISH_STEP": 1e-3, "POLISH_KKT": 1e-5},
 }
 SHIFT_MARGIN = TOLERANCES["double"]["SHIFT_MARGIN"]
 SETTINGS = {name: sympy.Symbol(f"IPM_{name}", positive=True) for name in TOLERANCES["double"]}
@@ -139,8 +167,13 @@ class Shape:
     def variables(self, phase: int) -> int:
         return self.k + (1 if phase == 1 else 0)
 
-    def state_size(self, phase: int) -> int:  # phase I: (y, t, z, done); phase II: (y, z, sigma, done)
-        return self.variables(phase) + self.rows(phase) + (2 if phase == 2 else 1)
+    def state_size(self, phase: int) -> int:
+        """phase I: (y, t, z, done); phase II: (y, z, sigma, stage, y_polished, done)."""
+        return self.variables(phase) + self.rows(phase) + (3 + self.k if phase == 2 else 1)
+
+    @property
+    def polish_size(self) -> int:  # the polish's iterate: (y, lambda and active (0/1) per cone, done)
+        return self.k + 2 * len(self.blocks(2)) + 1
 
 
 def conic_problem(shape: Shape, p: list, phase: int, sigma=None):
@@ -345,31 +378,41 @@ def centred_duals(g: Graph, shape: Shape, p: list, phase: int, s: list, x: list,
     return [g.let(f"{name}_z{r}", mu0 * e) for r, e in enumerate(inv)]
 
 
+def converged(g: Graph, shape: Shape, p: list, phase: int, s: list, x: list, z: list, tag: str, tolerances=None,
+              extra_done=None):
+    """1 when the iterate (x, z) with slacks s meets the tolerances, else 0: mu < tol_mu scale and
+    |r_x| < tol_r max(1, |z|), or mu < FLOOR scale (mu = s'z / nu, r_x = P x + q + G^T z the dual
+    residual, scale = max(1, s_0 z_0 of every cone)); ``tolerances`` = (tol_mu, tol_r), by default
+    (TOL_MU, TOL_R); ``extra_done(x)`` < 1 also ends the phase (phase I's t < -FREEZE)."""
+    T = SETTINGS
+    _, _, P, q = conic_problem(shape, p, phase, sympy.Integer(0))
+    blocks = shape.blocks(phase)
+    tol_mu, tol_r = tolerances if tolerances is not None else (T["TOL_MU"], T["TOL_R"])
+    gz = g_transpose(g, shape, p, phase, z, f"{tag}g")
+    rx = [g.let(f"{tag}rx{j}", P[j] * x[j] + q[j] + e) for j, e in enumerate(gz)]
+    mu = g.let(f"{tag}mu", g.let(f"{tag}sz", _dot(s, z)) / len(blocks))
+    scale = g.let(f"{tag}scale", _max(1, *[s[o] * z[o] for o, _ in blocks]))
+    zmax = _max(1, *[z[o] for o, _ in blocks])  # max |z_r|: z is inside its cones (z_0 >= |z_r|)
+    rmax = _max(*[sympy.Abs(e) for e in rx])
+    test = _min(_max(mu / (tol_mu * scale), rmax / (tol_r * zmax)), mu / (T["FLOOR"] * scale))
+    if extra_done is not None:
+        test = _min(test, extra_done(x))
+    return g.let(f"{tag}done", sympy.Piecewise((1, test < 1), (0, True)))
+
+
 def ipm_iteration(g: Graph, shape: Shape, p: list, phase: int, x: list, z: list, done_in, sigma=None,
-                  extra_done=None):
+                  extra_done=None, tolerances=None):
     """One predictor-corrector iteration of ``phase``'s program from a strictly feasible (x, z):
     (x', z', flag, done').  done_in: 1 when (x, z) has ended the phase (x' = x, flag 1); else flag
-    1 when the step's point meets the tolerances (x' is that point), 0 when it does not, 2 when it
-    is not strictly inside (x' = x); done' = 1 for flag 1."""
+    1 when the step's point meets the tolerances (``converged``; ``tolerances`` = (tol_mu, tol_r))
+    (x' is that point), 0 when it does not, 2 when it is not strictly inside (x' = x); done' = 1
+    for flag 1."""
     T = SETTINGS
     G, h, P, q = conic_problem(shape, p, phase, sigma)
     blocks = shape.blocks(phase)
     m, n = len(G), len(x)
     nu = len(blocks)
-
-    def converged(s, x, z, tag):
-        """1 when (x, z) with slacks s meets the tolerances (mu < TOL_MU scale and |r_x| < TOL_R
-        max(1, |z|), or mu < FLOOR scale, scale = max(1, s_0 z_0 of every cone)), else 0."""
-        gz = g_transpose(g, shape, p, phase, z, f"{tag}g")
-        rx = [g.let(f"{tag}rx{j}", P[j] * x[j] + q[j] + e) for j, e in enumerate(gz)]
-        mu = g.let(f"{tag}mu", g.let(f"{tag}sz", _dot(s, z)) / nu)
-        scale = g.let(f"{tag}scale", _max(1, *[s[o] * z[o] for o, _ in blocks]))
-        zmax = _max(1, *[z[o] for o, _ in blocks])  # max |z_r|: z is inside its cones (z_0 >= |z_r|)
-        rmax = _max(*[sympy.Abs(e) for e in rx])
-        test = _min(_max(mu / (T["TOL_MU"] * scale), rmax / (T["TOL_R"] * zmax)), mu / (T["FLOOR"] * scale))
-        if extra_done is not None:
-            test = _min(test, extra_done(x))
-        return g.let(f"{tag}done", sympy.Piecewise((1, test < 1), (0, True)))
+    tol_mu = tolerances[0] if tolerances is not None else T["TOL_MU"]
 
     with g.stage("slacks s = h - G x, dual residual r_x = P x + q + G^T z, duality measure mu = s'z / nu"):
         s = slacks(g, shape, p, phase, x, "s", sigma)
@@ -433,9 +476,9 @@ def ipm_iteration(g: Graph, shape: Shape, p: list, phase: int, x: list, z: list,
                     inside.append(v[0] ** 2 - _dot(v[1:], v[1:]) > -T["DET_FLOOR"] * v[0] ** 2)
         ok = g.let("inside", sympy.Piecewise((1, sympy.And(*inside)), (0, True)))
         # the new point's own test: a step that converges ends the phase with that step (flag 1)
-        done_try = converged(s_try, x_try, z_try, "t")
+        done_try = converged(g, shape, p, phase, s_try, x_try, z_try, "t", tolerances, extra_done)
         # a step rounding would take outside, once mu is within NEAR of the tolerance, ends the phase as converged
-        near = mu < NEAR * T["TOL_MU"] * scale
+        near = mu < NEAR * tol_mu * scale
         half = sympy.Rational(1, 2)
         flag = g.let("flag", sympy.Piecewise((1, done > half), (done_try, ok > half), (1, near), (2, True)))
         take = sympy.And(done < half, ok > half)
@@ -445,7 +488,145 @@ def ipm_iteration(g: Graph, shape: Shape, p: list, phase: int, x: list, z: list,
     return x_new, z_new, flag, done_out
 
 
-# -- the five kernels -------------------------------------------------------------------------
+# -- the polish: Newton's method on the KKT conditions of the cones that the loose iterate shows active --
+def active_cones(g: Graph, shape: Shape, p: list, x2: list, tag: str) -> list:
+    """1 for each cone of phase II that the iterate x2 = (y, z, sigma, ...) shows active at the
+    optimum, else 0: a linear cone when its dual exceeds its slack (z > s), a second-order cone
+    when its dual's size z_0 exceeds the slack's distance from the boundary, s_0 - |s_1|.
+    (Complementarity makes one of the two vanish along the central path; a cone where both do is
+    weakly active, and either answer leads to the same optimum.)"""
+    k, m = shape.k, shape.rows(2)
+    s = slacks(g, shape, p, 2, x2[:k], f"{tag}s", x2[k + m])
+    z = x2[k:k + m]
+    out = []
+    for o, size in shape.blocks(2):
+        dist = s[o] if size == 1 else s[o] - sympy.sqrt(_dot(s[o + 1:o + size], s[o + 1:o + size]))
+        out.append(g.let(f"{tag}a{o}", sympy.Piecewise((1, z[o] > dist), (0, True))))
+    return out
+
+
+def cone_constraints(g: Graph, shape: Shape, p: list, sigma, y: list, tag: str, values_only: bool = False):
+    """Each cone of phase II as a constraint c_j(y) >= 0 with its gradient and curvature: c = s for
+    a linear cone, c = s_0 - |s_1| for a second-order one (s = h - G y).  Returns (c, A, Q): the
+    values, the gradient rows, and per cone the matrix Q_j with Hessian(c_j) = -Q_j
+    (Q = Bt' (I - u u') Bt / |s_1|, u = s_1 / |s_1|, positive semidefinite: c_j is concave;
+    None for a linear cone); only c with ``values_only``."""
+    k, dt, T = shape.k, shape.dt, SETTINGS
+    s = slacks(g, shape, p, 2, y, f"{tag}s", sigma)
+    cs = list(s[:shape.nc])
+    A = [list(shape.contact(p, i)["beta"]) for i in range(shape.nc)]
+    Q = [None] * shape.nc
+    for i in range(shape.nc):
+        c = shape.contact(p, i)
+        o = shape.nc + i * (1 + dt)
+        st = s[o + 1:o + 1 + dt]
+        n = g.let(f"{tag}n{i}", sympy.sqrt(_max(_dot(st, st), T["TINY"])))
+        cs.append(g.let(f"{tag}c{o}", s[o] - n))
+        if values_only:
+            continue
+        inv = g.let(f"{tag}in{i}", 1 / n)
+        u = [g.let(f"{tag}u{i}_{r}", e * inv) for r, e in enumerate(st)]
+        A.append([g.let(f"{tag}A{o}_{j}", c["mu"] * c["beta"][j] - sympy.Add(*[c["Bt"][r][j] * u[r] for r in range(dt)]))
+                  for j in range(k)])
+        # Bt' (I - u u') Bt / n: for dt = 2, I - u u' = v v' with v = (-u_1, u_0); for dt = 1 it is 0
+        if dt == 1:
+            Q.append(None)
+        else:
+            v = [-u[1], u[0]]
+            w = [g.let(f"{tag}w{i}_{j}", sympy.Add(*[c["Bt"][r][j] * v[r] for r in range(dt)])) for j in range(k)]
+            Q.append([[w[a] * w[b] * inv for b in range(k)] for a in range(k)])
+    return cs, A, Q
+
+
+def polish_start(g: Graph, shape: Shape, p: list, x2: list) -> list:
+    """The polish's first iterate xp = (y, lambda, active, done = 0) from phase II's loose iterate
+    x2: its point, the active cones (``active_cones``) and their multipliers lambda_j = z_0 (the
+    dual's size; 0 for the others)."""
+    k = shape.k
+    with g.stage("the active cones at phase II's loose iterate, its point and the active cones' duals"):
+        act = active_cones(g, shape, p, x2, "pa")
+        lam = [a * x2[k + o] for a, (o, _) in zip(act, shape.blocks(2))]
+    return list(x2[:k]) + lam + act + [sympy.Integer(0)]
+
+
+def polish_step(g: Graph, shape: Shape, p: list, x2: list, xp: list) -> list:
+    """One Newton step on the KKT conditions of the least-norm problem with the active cones
+    (xp's flags, from ``polish_start``) held as equalities and the others dropped:
+        2 y - sum_j lambda_j grad c_j(y) = 0,   c_j(y) = 0 for every active j,   lambda_j = 0 else,
+    from xp = (y, lambda, active, done), after correcting the active set as a primal-dual
+    active-set method does: a cone whose multiplier the last step made negative is dropped, one
+    whose constraint y violates is added (with lambda = 0).  The step solves
+    [[H, -A'], [A_act, 0]] by its Schur complement on lambda: H = 2 I + sum_j lambda_j Q_j
+    (Cholesky, unrolled), S = D A H^-1 A' D + (I - D) with D the active cones (Cholesky), so its
+    shape is the same whatever is active.  Returns (xp', flag): flag 1 (and done) when the step
+    changed y and lambda by at most POLISH_STEP relative to their size with the active set
+    unchanged (Newton's quadratic convergence: the new point is then that much closer squared),
+    or when xp was done already (xp' = xp); else 0."""
+    T = SETTINGS
+    k, m, nb = shape.k, shape.rows(2), len(shape.blocks(2))
+    half = sympy.Rational(1, 2)
+    y, act_in, lam_in, done_in = xp[:k], xp[k + nb:k + 2 * nb], xp[k:k + nb], xp[k + 2 * nb]
+    with g.stage("constraints c_j >= 0 (linear cones c = s, second-order cones c = s_0 - |s_1|), gradients; "
+                 "the active set corrected (an active cone whose lambda went negative is dropped, an inactive "
+                 "one that y violates is added); H = 2 I + sum lambda_j Q_j, the residual r = 2 y - A' lambda"):
+        cs, A, Q = cone_constraints(g, shape, p, x2[k + m], y, "pc")
+        act = [g.let(f"pact{j}", sympy.Piecewise((1, (a > half) & (lj >= 0)), (1, (a < half) & (cj < 0)), (0, True)))
+               for j, (a, lj, cj) in enumerate(zip(act_in, lam_in, cs))]
+        lam = [g.let(f"plam{j}", a * _max(lj, 0)) for j, (a, lj) in enumerate(zip(act, lam_in))]
+        H = [[g.let(f"pH{min(a, b)}_{max(a, b)}", (2 if a == b else 0)
+                    + sympy.Add(*[lj * Qj[a][b] for lj, Qj in zip(lam, Q) if Qj is not None])) for b in range(k)]
+             for a in range(k)]
+        r = [g.let(f"pr{j}", 2 * y[j] - sympy.Add(*[lj * Aj[j] for lj, Aj in zip(lam, A)])) for j in range(k)]
+    with g.stage("Newton step: V = H^-1 A', S dlambda = D (A H^-1 r - c), dy = V dlambda - H^-1 r"):
+        solve_h = _cholesky_solve(g, H, "pL")
+        V = [solve_h(Aj, f"v{j}") for j, Aj in enumerate(A)]
+        hr = solve_h(r, "r")
+        S = [[g.let(f"pS{min(a, b)}_{max(a, b)}",
+                    act[a] * act[b] * _dot(A[a], V[b]) + (1 - act[a] if a == b else 0)) for b in range(nb)]
+             for a in range(nb)]
+        rhs = [g.let(f"pb{j}", act[j] * (_dot(A[j], hr) - cs[j])) for j in range(nb)]
+        dlam = _cholesky_solve(g, S, "pM")(rhs, "l")
+        dy = [g.let(f"pdy{i}", sympy.Add(*[V[j][i] * dlam[j] for j in range(nb)]) - hr[i]) for i in range(k)]
+    with g.stage("converged: a small step with the active set unchanged; a done iterate is returned unchanged"):
+        size = _max(1, *[sympy.Abs(e) for e in list(y) + lam])
+        moved = _max(*[sympy.Abs(e) for e in dy + dlam])
+        same = sympy.And(*[sympy.Abs(a - b) < half for a, b in zip(act, act_in)])
+        done = done_in > half
+        flag = g.let("pflag", sympy.Piecewise((1, done), (1, same & (moved <= T["POLISH_STEP"] * size)), (0, True)))
+        new = [y[i] + dy[i] for i in range(k)] + [lam[j] + dlam[j] for j in range(nb)] + act
+    return [sympy.Piecewise((a, done), (b, True)) for a, b in zip(xp[:k + 2 * nb], new)] + [flag, flag]
+
+
+def polish_end(g: Graph, shape: Shape, p: list, x2: list, xp: list) -> list:
+    """x2 with the polished point when the polish converged (xp's done) to a point inside every
+    cone (c_j >= -eps, eps = POLISH_KKT max(1, |y|, |lambda|)) with lambda >= -eps and |y| not
+    above the interior iterate's (whose norm bounds the optimum's): stage 2, done = 1.  The
+    polished point is kept apart from x2's interior one: x2' = (y, z, sigma, stage, y_polished,
+    done), and ``finish`` returns y_polished at stage 2.  Refused at stage 0: stage 1, done = 0
+    (phase II goes on from x2 with TOL_MU, TOL_R, then polishes again); refused at stage 1: x2's
+    own done (whether phase II met the tight tolerances).  An x2 already polished (stage 2) is
+    returned unchanged."""
+    T = SETTINGS
+    k, m, nb = shape.k, shape.rows(2), len(shape.blocks(2))
+    sigma, stage = x2[k + m], x2[k + m + 1]
+    half = sympy.Rational(1, 2)
+    with g.stage("the polished point: converged, inside every cone, multipliers >= 0, no longer than the interior one"):
+        y, lam = xp[:k], xp[k:k + nb]
+        cs, _, _ = cone_constraints(g, shape, p, sigma, y, "qc", values_only=True)
+        size = g.let("q_size", _max(1, *[sympy.Abs(e) for e in list(y) + list(lam)]))
+        eps = g.let("q_eps", T["POLISH_KKT"] * size)
+        y0 = x2[:k]
+        ok = [xp[k + 2 * nb] > half, _dot(y, y) <= _dot(y0, y0) + eps * size]
+        ok += [cj >= -eps for cj in cs] + [lj >= -eps for lj in lam]
+        polished = stage > 1 + half
+        take = sympy.And(stage < 1 + half, *ok)
+    ypol = x2[k + m + 2:k + m + 2 + k]
+    return (list(y0) + list(x2[k:k + m]) + [sigma, sympy.Piecewise((2, take | polished), (1, True))]
+            + [sympy.Piecewise((a, take), (b, True)) for a, b in zip(y, ypol)]
+            + [sympy.Piecewise((1, take), (0, stage < half), (x2[-1], True))])
+
+
+# -- the kernels --------------------------------------------------------------------------------
 def start_point(shape: Shape, p: list):
     """Phase I's start: y = 0 and t0 = 1 + the least shift making every cone strictly feasible,
     t >= f_min - alpha_i and t >= |at_i| / mu_i' - alpha_i (the tangential part is unshifted)."""
@@ -526,7 +707,7 @@ def kernels(shape: Shape) -> dict[str, Kernel]:
 
     def graph():  # no intermediate may take an argument's name
         g = Graph()
-        g.reserve("p", "x1", "x2", "out", "done1", "done2", *(v.name for v in p + x1 + x2))
+        g.reserve("p", "x1", "x2", "xp", "out", "done1", "done2", *(v.name for v in p + x1 + x2 + syms("xp", shape.polish_size)))
         return g
 
     def make(name, doc, inputs, outputs, g):
@@ -567,18 +748,34 @@ def kernels(shape: Shape) -> dict[str, Kernel]:
         theta = g.let("theta", sympy.Piecewise((_min(1, entry + RESTART_BACK * (1 - entry)), t < 0), (1, True)))
         y = [g.let(f"y{j}", theta * e) for j, e in enumerate(y)]
         z = centred_duals(g, shape, p, 2, slacks(g, shape, p, 2, y, "s", sigma), y, "z", MU0_FLOOR)
-    make("restart", "phase II's first iterate (y, z, sigma, done = 0)", [("p", p), ("x1", x1)],
-         [("x2", list(y) + z + [sigma, sympy.Integer(0)])], g)
+    make("restart", "phase II's first iterate (y, z, sigma, stage = 0, y_polished = 0, done = 0)",
+         [("p", p), ("x1", x1)], [("x2", list(y) + z + [sigma] + [sympy.Integer(0)] * (k + 2))], g)
 
     g = graph()
-    sigma = x2[k + m2]
-    y, z, flag, done = ipm_iteration(g, shape, p, 2, x2[:k], x2[k:k + m2], x2[n2 - 1], sigma)
-    make("step2", "one phase II iteration (min |y|^2)", [("p", p), ("x2", x2)], [("x2n", y + z + [sigma, done, flag])],
-         g)
+    sigma, stage = x2[k + m2], x2[k + m2 + 1]
+    loose = stage < sympy.Rational(1, 2)
+    tolerances = tuple(g.let(f"tol_{name}", sympy.Piecewise((SETTINGS[f"POLISH_{name}"], loose), (SETTINGS[f"TOL_{name}"], True)))
+                       for name in ("MU", "R"))
+    y, z, flag, done = ipm_iteration(g, shape, p, 2, x2[:k], x2[k:k + m2], x2[n2 - 1], sigma, tolerances=tolerances)
+    make("step2", "one phase II iteration (min |y|^2), to POLISH_MU, POLISH_R before the polish and to TOL_MU, TOL_R "
+         "after a refused one", [("p", p), ("x2", x2)], [("x2n", y + z + [sigma, stage] + x2[k + m2 + 2:k + m2 + 2 + k] + [done, flag])], g)
 
     g = graph()
-    with g.stage("result: y, infeasible (phase I's t >= 0), inaccurate (a phase stopped before its tolerance: "
-                 "flag 0 at the iteration limit, 2 at a rejected step)"):
+    make("polish_start", "the polish's first iterate: the loose point, the active cones, their duals",
+         [("p", p), ("x2", x2)], [("xp", polish_start(g, shape, p, x2))], g)
+
+    g = graph()
+    xp = syms("xp", shape.polish_size)
+    make("polish_step", "one Newton step on the KKT conditions of the active cones (xp', flag)",
+         [("p", p), ("x2", x2), ("xp", xp)], [("xpn", polish_step(g, shape, p, x2, xp))], g)
+
+    g = graph()
+    make("polish_end", "phase II's iterate with the polished point when that meets the KKT conditions",
+         [("p", p), ("x2", x2), ("xp", xp)], [("x2n", polish_end(g, shape, p, x2, xp))], g)
+
+    g = graph()
+    with g.stage("result: y (the polished point at stage 2, else phase II's), infeasible (phase I's t >= 0), "
+                 "inaccurate (phase II ended before its tolerance and unpolished, or phase I stopped short)"):
         # infeasible only when phase I converged there; a phase I that stopped early with t >= 0
         # proves nothing, and is reported as inaccurate
         found = sympy.Piecewise((1, x1[k] < 0), (0, True))
@@ -586,18 +783,21 @@ def kernels(shape: Shape) -> dict[str, Kernel]:
         infeasible = g.let("infeasible", (1 - found) * converged1)
         inaccurate = g.let("inaccurate", _max(sympy.Abs(1 - done2), (1 - found) * (1 - converged1)))
     make("finish", "the solution and its status", [("x1", x1), ("x2", x2), ("done1", done1), ("done2", done2)],
-         [("y", list(x2[:k]) + [infeasible, inaccurate])], g)
+         [("y", [sympy.Piecewise((a, x2[k + m2 + 1] > sympy.Rational(3, 2)), (b, True))
+                 for a, b in zip(x2[k + m2 + 2:k + m2 + 2 + k], x2[:k])] + [infeasible, inaccurate])], g)
     return out
 
 
 def run_solve(shape: Shape, call, p, stop=None):
     """One solve, the order every backend runs the kernels in: start, phase I iterations,
-    restart, phase II iterations, finish.  ``call(name, *args)`` evaluates kernel ``name`` and
-    returns its output vector (sliceable); ``stop(flag)`` ends a phase at a nonzero flag and skips
-    phase I when start's point ends it (done = 1) -- the C's early stops; None runs every
-    iteration, which gives the same result since an iterate that has ended its phase is returned
-    unchanged.  Returns (finish's output [y, infeasible, inaccurate], iteration kernel calls per
-    phase)."""
+    restart, phase II iterations to the loose tolerance, the polish (polish_start, at most
+    POLISH_STEPS Newton steps, polish_end); when it was refused, phase II iterations to the
+    tight tolerances and the polish again; finish.  ``call(name, *args)`` evaluates kernel ``name`` and returns its output
+    vector (sliceable); ``stop(flag)`` ends a phase at a nonzero flag, skips phase I when start's
+    point ends it (done = 1) and phase II's second part when polish_end's point ends it -- the
+    C's early stops; None runs every iteration, which gives the same result since an iterate that
+    has ended its phase is returned unchanged.  Returns (finish's output [y, infeasible,
+    inaccurate], iteration kernel calls per phase: step1, step2 (both parts))."""
     def phase(name, x, size, count):
         flag, calls = 0, 0
         for _ in range(count):
@@ -609,10 +809,25 @@ def run_solve(shape: Shape, call, p, stop=None):
         return x, flag, calls
 
     first = call("start", p)
-    n1 = shape.state_size(1)
+    n1, n2 = shape.state_size(1), shape.state_size(2)
     if stop is not None and stop(first[n1 - 1]):  # start's point ends phase I (step1 returns it, flag 1)
         x1, flag1, calls1 = first[:n1], first[n1 - 1], 0
     else:
         x1, flag1, calls1 = phase("step1", first[:n1], n1, PHASE_ITERATIONS[1])
-    x2, flag2, calls2 = phase("step2", call("restart", p, x1), shape.state_size(2), PHASE_ITERATIONS[2])
-    return call("finish", x1, x2, flag1, flag2), {"step1": calls1, "step2": calls2}
+    x2, flag2, calls2 = phase("step2", call("restart", p, x1), n2, PHASE_ITERATIONS[2])
+    def polish(x2):
+        xp, npol = call("polish_start", p, x2), shape.polish_size
+        for _ in range(POLISH_STEPS):
+            nxt = call("polish_step", p, x2, xp)
+            xp = nxt[:npol]
+            if stop is not None and stop(nxt[npol]):
+                break
+        x2 = call("polish_end", p, x2, xp)
+        return x2, x2[n2 - 1]
+
+    x2, flag2 = polish(x2)
+    calls3 = 0
+    if stop is None or not stop(flag2):  # refused: on to the tight tolerances
+        x2, flag2, calls3 = phase("step2", x2, n2, PHASE_ITERATIONS[3])
+        x2, flag2 = polish(x2)
+    return call("finish", x1, x2, flag1, flag2), {"step1": calls1, "step2": calls2 + calls3}
