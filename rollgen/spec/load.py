@@ -14,6 +14,7 @@ import hashlib
 import math
 import re
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, ClassVar
 
@@ -462,11 +463,19 @@ def _tip_body(r: _Reader, tip: dict, path: str) -> Link | None:
 MOTION_SAMPLES = 64
 
 
+@lru_cache(maxsize=256)
+def _nsimplify(value: float) -> sympy.Expr:
+    """``sympy.nsimplify`` of a numeric literal (a duration), memoised within the process: it is
+    deterministic and costs tens of milliseconds (mpmath's ``identify``), and every spec load asks
+    for the same few durations once per motion component and derivative."""
+    return sympy.nsimplify(value)
+
+
 def _discontinuity(expr, t, duration: float) -> float | None:
     """The first time in [0, duration] where ``expr`` is not continuous, if SymPy can tell."""
     from sympy.calculus.util import continuous_domain
 
-    whole = sympy.Interval(0, sympy.nsimplify(duration))
+    whole = sympy.Interval(0, _nsimplify(duration))
     try:
         gap = whole - continuous_domain(expr, t, whole)
     except Exception:  # noqa: BLE001 -- SymPy cannot decide: the sampled check below still runs
