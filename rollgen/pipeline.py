@@ -24,6 +24,14 @@ def _model(text: str, source: str, internal_force: str | None) -> HandModel:
     return build_model(load_spec_text(text, source), internal_force=internal_force)
 
 
+@lru_cache(maxsize=64)
+def _checked(text: str, source: str) -> str:
+    """Validate spec text as ``load_spec`` does (SpecError naming the field), once per process
+    for the same text and source (a SpecError is not cached: a bad spec is refused every time);
+    the spec's internal-force mode."""
+    return load_spec_text(text, source).internal_force
+
+
 def model_for(spec: HandSpec | str, progress=None, internal_force: str | None = None) -> HandModel:
     """The derived model of a spec object or spec file path (cached by content and mode);
     ``internal_force`` overrides the spec's mode."""
@@ -31,10 +39,11 @@ def model_for(spec: HandSpec | str, progress=None, internal_force: str | None = 
         return build_model(spec, progress, internal_force)
     from pathlib import Path
 
-    from .spec.load import load_spec
+    from .spec.load import read_spec_text
 
-    load_spec(spec)  # clear errors for a missing or bad file before caching
-    return _model(Path(spec).read_text(encoding="utf-8"), str(spec), internal_force)
+    text = read_spec_text(spec)
+    _checked(text, str(Path(spec)))  # clear errors for a missing or bad file before caching
+    return _model(text, str(spec), internal_force)
 
 
 def _cached(model: HandModel, key, make):

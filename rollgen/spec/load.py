@@ -707,13 +707,16 @@ def load_spec_text(text: str, source: str = "<spec>",
     return spec
 
 
-def load_spec(path: str | Path, overrides: dict[str, float] | None = None) -> HandSpec | SpatialHandSpec:
-    """Read and validate a spec file."""
-    p = Path(path)
+def read_spec_text(path: str | Path) -> str:
+    """The text of a spec file; SpecError for a missing or unreadable one."""
     try:
-        text = p.read_text(encoding="utf-8")
+        return Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise SpecError("", f"{path}: no such spec file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise SpecError("", f"{path}: cannot read spec ({exc})") from None
-    return load_spec_text(text, str(p), overrides)
+
+
+def load_spec(path: str | Path, overrides: dict[str, float] | None = None) -> HandSpec | SpatialHandSpec:
+    """Read and validate a spec file."""
+    return load_spec_text(read_spec_text(path), str(Path(path)), overrides)
