@@ -42,8 +42,9 @@ def model_for(spec: HandSpec | str, progress=None, internal_force: str | None = 
     from .spec.load import read_spec_text
 
     text = read_spec_text(spec)
-    _checked(text, str(Path(spec)))  # clear errors for a missing or bad file before caching
-    return _model(text, str(spec), internal_force)
+    mode = _checked(text, str(Path(spec)))  # clear errors for a missing or bad file before caching
+    # keyed by the mode in effect: the spec's own mode asked for by name is the same model
+    return _model(text, str(spec), internal_force or mode)
 
 
 def _cached(model: HandModel, key, make):
