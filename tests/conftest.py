@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import copy
+import functools
+import hashlib
+import json
+import os
+import pickle
 from pathlib import Path
 
 import numpy as np
@@ -68,3 +74,96 @@ def spec_variant(name: str, replace: dict[str, str]) -> str:
         assert old in text, old
         text = text.replace(old, new)
     return text
+
+
+# ---------------------------------------------------------------------------------------------
+# The xdist workers of one session share what they derive.  The first worker that needs a model
+# of a spec file (pipeline.model_for), its programs or its C derives it and leaves it in the
+# session's own base temporary folder, <basetemp>/rollgen-derived/, under a file lock; a worker
+# that needs it too waits on the lock and loads it.  pytest makes a new base folder for every
+# run, so nothing is shared across runs; without xdist nothing is patched.  Compiled libraries
+# need nothing here: runtime.build caches them by the hash of their sources, for every process.
+
+_SHARED_KEY = ("tests.conftest", "shared key")  # model.cache entry: the model's name in the folder
+
+
+class _SharedFolder:
+    def __init__(self, root: Path):
+        self.root = root
+
+    def get(self, name: str, make, dump, load):
+        from filelock import FileLock
+
+        path = self.root / name
+        with FileLock(str(path) + ".lock"):
+            if path.exists():
+                return load(path)
+            value = make()
+            tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+            try:
+                dump(value, tmp)
+            except (RecursionError, pickle.PicklingError, TypeError):  # not shareable: each worker derives it
+                tmp.unlink(missing_ok=True)
+            else:
+                os.replace(tmp, path)
+            return value
+
+
+def _pickle_dump(value, path: Path) -> None:
+    with open(path, "wb") as f:
+        pickle.dump(value, f, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def _pickle_load(path: Path):
+    with open(path, "rb") as f:
+        return pickle.load(f)
+
+
+def _share_derivations(root: Path):
+    shared = _SharedFolder(root)
+    derive, programs_for, c_files = pipeline._model.__wrapped__, pipeline.programs_for, pipeline.c_files
+
+    def model_dump(model, path):
+        clone = copy.copy(model)
+        clone.cache = {}
+        _pickle_dump(clone, path)
+
+    @functools.lru_cache(maxsize=16)
+    def _model(text, source, internal_force):
+        key = hashlib.sha256(json.dumps([text, source, internal_force]).encode()).hexdigest()[:24]
+        model = shared.get(f"model-{key}.pickle", lambda: derive(text, source, internal_force), model_dump,
+                           _pickle_load)
+        model.cache[_SHARED_KEY] = key
+        return model
+
+    def shared_programs_for(model):
+        key = model.cache.get(_SHARED_KEY)
+        if key is not None and "programs" not in model.cache:
+            model.cache["programs"] = shared.get(f"programs-{key}.pickle", lambda: programs_for(model),
+                                                 _pickle_dump, _pickle_load)
+        return programs_for(model)
+
+    def shared_c_files(model, real="double"):
+        key = model.cache.get(_SHARED_KEY)
+        if key is not None and ("c", real) not in model.cache:
+            model.cache[("c", real)] = shared.get(
+                f"c-{key}-{real}.json", lambda: c_files(model, real),
+                lambda v, p: p.write_text(json.dumps(v)), lambda p: json.loads(p.read_text()))
+        return c_files(model, real)
+
+    originals = pipeline._model, pipeline.programs_for, pipeline.c_files
+    pipeline._model, pipeline.programs_for, pipeline.c_files = _model, shared_programs_for, shared_c_files
+    return originals
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _shared_between_workers(tmp_path_factory):
+    """Under xdist: derivations shared by the workers of this session (above)."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        yield
+        return
+    root = tmp_path_factory.getbasetemp().parent / "rollgen-derived"  # <session>/popen-gwN -> <session>
+    root.mkdir(exist_ok=True)
+    originals = _share_derivations(root)
+    yield
+    pipeline._model, pipeline.programs_for, pipeline.c_files = originals
