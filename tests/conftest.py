@@ -167,3 +167,37 @@ def _shared_between_workers(tmp_path_factory):
     originals = _share_derivations(root)
     yield
     pipeline._model, pipeline.programs_for, pipeline.c_files = originals
+
+
+# ---------------------------------------------------------------------------------------------
+# Scheduling under xdist (`-n 2`, the README's command): whole test modules per worker (`--dist
+# loadscope`: a module's fixtures -- derived hands, compiled C, the memo's reproduction -- are
+# set up on one worker only), the slowest modules first, so that the last module to start is a
+# short one (`--no-loadscope-reorder` keeps this order instead of xdist's tests-per-module one).
+# An explicit --dist wins; without -n nothing changes.
+
+# Modules by their time on one worker (`pytest -n 2 --durations=0`, summed per module), slowest
+# first; the modules not listed follow in collection order.
+SLOW_MODULES = [
+    "test_internal_force.py", "test_c_emit.py", "test_misra.py", "test_trust.py",
+    "test_firmware.py", "test_spec_errors.py", "test_planar_extensions.py", "test_mujoco.py",
+    "test_spatial_quality.py", "test_sampled.py", "test_spatial_socp.py", "test_spatial_hand.py",
+    "test_simulate.py", "test_c_flags.py", "test_analysis3d.py", "test_spatial_spec.py",
+    "test_analysis.py", "test_spatial_runtime.py", "test_plot3d.py", "test_casadi.py",
+    "test_spatial_dynamics.py", "test_build_integration.py",
+]
+
+
+def pytest_cmdline_main(config):
+    # known_args_namespace: the command line as given (xdist has already turned -n's "no" into "load")
+    if config.getoption("numprocesses", None) and getattr(config.known_args_namespace, "dist", "no") == "no":
+        config.option.dist = "loadscope"
+        config.option.loadscopereorder = False
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(config, items):
+    if not os.environ.get("PYTEST_XDIST_WORKER"):  # a plain run keeps pytest's order
+        return
+    rank = {name: k for k, name in enumerate(SLOW_MODULES)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0].rsplit("/", 1)[-1], len(rank)))
