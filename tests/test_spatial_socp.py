@@ -185,7 +185,9 @@ def test_optimal_internal_force_equals_clarabel(hand):
 def test_consistency_casadi_and_float_builds_of_the_spatial_solver(hand):
     """Consistency checks (the same kernels through other printers): CasADi's call nodes against
     the C to the solver's agreement tolerance, and the float C build against the double one: the
-    same status, f_N to 1e-3 of its size when feasible, the least violation to what a 1e-3 force
+    same status, f_N to 2e-4 of its size when feasible (measured: 3.6e-5 at most; an interior
+    iterate at float's tolerance was 1e-3 away at degenerate optima before the polish), the least
+    violation to what a 1e-3 force
     error allows when not (the least-norm force at that violation is ill-conditioned: the
     admissible set is a sliver)."""
     name, model, c, man = hand
@@ -199,7 +201,7 @@ def test_consistency_casadi_and_float_builds_of_the_spatial_solver(hand):
         st32, (f32,) = c32.call("internal_force", x, ref, params)
         assert st32 == st, (st, st32)
         if st == code["OK"]:
-            assert np.max(np.abs(f32 - f64)) <= 1e-3 * scale
+            assert np.max(np.abs(f32 - f64)) <= 2e-4 * scale  # the polish ends the float solve at rounding
         else:
             # a force error of 1e-3 |f| moves the violation |f_t| / mu' - f_n by up to 1e-3 |f| / mu'
             G, fA, nrm, mu_eff, f_min, F_s = reference_problem(model, man, c, x, ref, params)
