@@ -171,6 +171,12 @@ class Shape:
         """phase I: (y, t, z, done); phase II: (y, z, sigma, stage, y_polished, done)."""
         return self.variables(phase) + self.rows(phase) + (3 + self.k if phase == 2 else 1)
 
+    def phase2(self, x2: list) -> dict:
+        """Phase II's state x2 by part: y, z, sigma, stage, y_polished, done (``state_size(2)``)."""
+        k, m = self.k, self.rows(2)
+        return {"y": list(x2[:k]), "z": list(x2[k:k + m]), "sigma": x2[k + m], "stage": x2[k + m + 1],
+                "y_polished": list(x2[k + m + 2:k + m + 2 + k]), "done": x2[k + m + 2 + k]}
+
     @property
     def polish_size(self) -> int:  # the polish's iterate: (y, lambda and active (0/1) per cone, done)
         return self.k + 2 * len(self.blocks(2)) + 1
@@ -495,9 +501,8 @@ def active_cones(g: Graph, shape: Shape, p: list, x2: list, tag: str) -> list:
     when its dual's size z_0 exceeds the slack's distance from the boundary, s_0 - |s_1|.
     (Complementarity makes one of the two vanish along the central path; a cone where both do is
     weakly active, and either answer leads to the same optimum.)"""
-    k, m = shape.k, shape.rows(2)
-    s = slacks(g, shape, p, 2, x2[:k], f"{tag}s", x2[k + m])
-    z = x2[k:k + m]
+    x = shape.phase2(x2)
+    s, z = slacks(g, shape, p, 2, x["y"], f"{tag}s", x["sigma"]), x["z"]
     out = []
     for o, size in shape.blocks(2):
         dist = s[o] if size == 1 else s[o] - sympy.sqrt(_dot(s[o + 1:o + size], s[o + 1:o + size]))
@@ -542,11 +547,11 @@ def polish_start(g: Graph, shape: Shape, p: list, x2: list) -> list:
     """The polish's first iterate xp = (y, lambda, active, done = 0) from phase II's loose iterate
     x2: its point, the active cones (``active_cones``) and their multipliers lambda_j = z_0 (the
     dual's size; 0 for the others)."""
-    k = shape.k
+    x = shape.phase2(x2)
     with g.stage("the active cones at phase II's loose iterate, its point and the active cones' duals"):
         act = active_cones(g, shape, p, x2, "pa")
-        lam = [a * x2[k + o] for a, (o, _) in zip(act, shape.blocks(2))]
-    return list(x2[:k]) + lam + act + [sympy.Integer(0)]
+        lam = [a * x["z"][o] for a, (o, _) in zip(act, shape.blocks(2))]
+    return x["y"] + lam + act + [sympy.Integer(0)]
 
 
 def polish_step(g: Graph, shape: Shape, p: list, x2: list, xp: list) -> list:
@@ -563,13 +568,13 @@ def polish_step(g: Graph, shape: Shape, p: list, x2: list, xp: list) -> list:
     unchanged (Newton's quadratic convergence: the new point is then that much closer squared),
     or when xp was done already (xp' = xp); else 0."""
     T = SETTINGS
-    k, m, nb = shape.k, shape.rows(2), len(shape.blocks(2))
+    k, nb = shape.k, len(shape.blocks(2))
     half = sympy.Rational(1, 2)
     y, act_in, lam_in, done_in = xp[:k], xp[k + nb:k + 2 * nb], xp[k:k + nb], xp[k + 2 * nb]
     with g.stage("constraints c_j >= 0 (linear cones c = s, second-order cones c = s_0 - |s_1|), gradients; "
                  "the active set corrected (an active cone whose lambda went negative is dropped, an inactive "
                  "one that y violates is added); H = 2 I + sum lambda_j Q_j, the residual r = 2 y - A' lambda"):
-        cs, A, Q = cone_constraints(g, shape, p, x2[k + m], y, "pc")
+        cs, A, Q = cone_constraints(g, shape, p, shape.phase2(x2)["sigma"], y, "pc")
         act = [g.let(f"pact{j}", sympy.Piecewise((1, (a > half) & (lj >= 0)), (1, (a < half) & (cj < 0)), (0, True)))
                for j, (a, lj, cj) in enumerate(zip(act_in, lam_in, cs))]
         lam = [g.let(f"plam{j}", a * _max(lj, 0)) for j, (a, lj) in enumerate(zip(act, lam_in))]
@@ -607,23 +612,22 @@ def polish_end(g: Graph, shape: Shape, p: list, x2: list, xp: list) -> list:
     own done (whether phase II met the tight tolerances).  An x2 already polished (stage 2) is
     returned unchanged."""
     T = SETTINGS
-    k, m, nb = shape.k, shape.rows(2), len(shape.blocks(2))
-    sigma, stage = x2[k + m], x2[k + m + 1]
+    k, nb = shape.k, len(shape.blocks(2))
+    x = shape.phase2(x2)
+    sigma, stage, y0 = x["sigma"], x["stage"], x["y"]
     half = sympy.Rational(1, 2)
     with g.stage("the polished point: converged, inside every cone, multipliers >= 0, no longer than the interior one"):
         y, lam = xp[:k], xp[k:k + nb]
         cs, _, _ = cone_constraints(g, shape, p, sigma, y, "qc", values_only=True)
         size = g.let("q_size", _max(1, *[sympy.Abs(e) for e in list(y) + list(lam)]))
         eps = g.let("q_eps", T["POLISH_KKT"] * size)
-        y0 = x2[:k]
         ok = [xp[k + 2 * nb] > half, _dot(y, y) <= _dot(y0, y0) + eps * size]
         ok += [cj >= -eps for cj in cs] + [lj >= -eps for lj in lam]
         polished = stage > 1 + half
         take = sympy.And(stage < 1 + half, *ok)
-    ypol = x2[k + m + 2:k + m + 2 + k]
-    return (list(y0) + list(x2[k:k + m]) + [sigma, sympy.Piecewise((2, take | polished), (1, True))]
-            + [sympy.Piecewise((a, take), (b, True)) for a, b in zip(y, ypol)]
-            + [sympy.Piecewise((1, take), (0, stage < half), (x2[-1], True))])
+    return (y0 + x["z"] + [sigma, sympy.Piecewise((2, take | polished), (1, True))]
+            + [sympy.Piecewise((a, take), (b, True)) for a, b in zip(y, x["y_polished"])]
+            + [sympy.Piecewise((1, take), (0, stage < half), (x["done"], True))])
 
 
 # -- the kernels --------------------------------------------------------------------------------
@@ -697,9 +701,8 @@ def kernels(shape: Shape) -> dict[str, Kernel]:
         return [sympy.Symbol(f"{name}_{j}", real=True) for j in range(n)]
 
     n1, n2 = shape.state_size(1), shape.state_size(2)
-    m1, m2 = shape.rows(1), shape.rows(2)
-    k, v1 = shape.k, shape.variables(1)
-    b1, b2 = shape.blocks(1), shape.blocks(2)
+    m1, k, v1 = shape.rows(1), shape.k, shape.variables(1)
+    b2 = shape.blocks(2)
     p = syms("p", shape.data_size)
     x1, x2 = syms("x1", n1), syms("x2", n2)
     done1, done2 = sympy.Symbol("done1", real=True), sympy.Symbol("done2", real=True)
@@ -752,13 +755,15 @@ def kernels(shape: Shape) -> dict[str, Kernel]:
          [("p", p), ("x1", x1)], [("x2", list(y) + z + [sigma] + [sympy.Integer(0)] * (k + 2))], g)
 
     g = graph()
-    sigma, stage = x2[k + m2], x2[k + m2 + 1]
-    loose = stage < sympy.Rational(1, 2)
+    x2_parts = shape.phase2(x2)
+    loose = x2_parts["stage"] < sympy.Rational(1, 2)
     tolerances = tuple(g.let(f"tol_{name}", sympy.Piecewise((SETTINGS[f"POLISH_{name}"], loose), (SETTINGS[f"TOL_{name}"], True)))
                        for name in ("MU", "R"))
-    y, z, flag, done = ipm_iteration(g, shape, p, 2, x2[:k], x2[k:k + m2], x2[n2 - 1], sigma, tolerances=tolerances)
+    y, z, flag, done = ipm_iteration(g, shape, p, 2, x2_parts["y"], x2_parts["z"], x2_parts["done"], x2_parts["sigma"],
+                                     tolerances=tolerances)
     make("step2", "one phase II iteration (min |y|^2), to POLISH_MU, POLISH_R before the polish and to TOL_MU, TOL_R "
-         "after a refused one", [("p", p), ("x2", x2)], [("x2n", y + z + [sigma, stage] + x2[k + m2 + 2:k + m2 + 2 + k] + [done, flag])], g)
+         "after a refused one", [("p", p), ("x2", x2)],
+         [("x2n", y + z + [x2_parts["sigma"], x2_parts["stage"]] + x2_parts["y_polished"] + [done, flag])], g)
 
     g = graph()
     make("polish_start", "the polish's first iterate: the loose point, the active cones, their duals",
@@ -783,8 +788,8 @@ def kernels(shape: Shape) -> dict[str, Kernel]:
         infeasible = g.let("infeasible", (1 - found) * converged1)
         inaccurate = g.let("inaccurate", _max(sympy.Abs(1 - done2), (1 - found) * (1 - converged1)))
     make("finish", "the solution and its status", [("x1", x1), ("x2", x2), ("done1", done1), ("done2", done2)],
-         [("y", [sympy.Piecewise((a, x2[k + m2 + 1] > sympy.Rational(3, 2)), (b, True))
-                 for a, b in zip(x2[k + m2 + 2:k + m2 + 2 + k], x2[:k])] + [infeasible, inaccurate])], g)
+         [("y", [sympy.Piecewise((a, x2_parts["stage"] > sympy.Rational(3, 2)), (b, True))
+                 for a, b in zip(x2_parts["y_polished"], x2_parts["y"])] + [infeasible, inaccurate])], g)
     return out
 
 
@@ -814,7 +819,8 @@ def run_solve(shape: Shape, call, p, stop=None):
         x1, flag1, calls1 = first[:n1], first[n1 - 1], 0
     else:
         x1, flag1, calls1 = phase("step1", first[:n1], n1, PHASE_ITERATIONS[1])
-    x2, flag2, calls2 = phase("step2", call("restart", p, x1), n2, PHASE_ITERATIONS[2])
+    x2, _, calls2 = phase("step2", call("restart", p, x1), n2, PHASE_ITERATIONS[2])
+
     def polish(x2):
         xp, npol = call("polish_start", p, x2), shape.polish_size
         for _ in range(POLISH_STEPS):
