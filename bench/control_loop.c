@@ -1,6 +1,8 @@
 /* Benchmark driver: ns per call of NAME_control over a table of states written by bench/run.py.
  * Built with -DHAND=<name> and -include <the header>: rollgen's NAME.h, or with -DCASADI_API the
- * header of CasADi's own generated C of the same Function. Prints the best of 7 repetitions. */
+ * header of CasADi's own generated C of the same Function; with -DWARM=<NAME_NWARM>,
+ * NAME_control_warm, the states taken in order with one warm array (a control loop: the table
+ * is then consecutive samples of a motion). Prints the best of 7 repetitions. */
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
 #include <stdlib.h>
@@ -9,6 +11,7 @@
 #define CAT2(a, b) a##b
 #define CAT(a, b) CAT2(a, b)
 #define FN CAT(HAND, _control)
+#define FN_WARM CAT(HAND, _control_warm)
 
 #ifdef CASADI_API
 typedef casadi_real real;
@@ -40,6 +43,10 @@ int main(int argc, char **argv)
     int nstates, nstate, nparam, nref, rep;
     long iters, i;
     real *states, *refs, *params, tau[64], sink = 0;
+#ifdef WARM
+    real warm[WARM];
+    int k;
+#endif
     double best = 1e30;
     FILE *f;
 #ifdef CASADI_API
@@ -61,7 +68,11 @@ int main(int argc, char **argv)
     if (sz_arg > 8 || sz_res > 8) return 2;
 #endif
     for (rep = 0; rep < 7; ++rep) {
-        double t0 = now(), dt;
+        double t0, dt;
+#ifdef WARM
+        for (k = 0; k < WARM; ++k) warm[k] = 0; /* no solution yet */
+#endif
+        t0 = now();
         for (i = 0; i < iters; ++i) {
             const int s = (int)(i % nstates);
 #ifdef CASADI_API
@@ -70,6 +81,8 @@ int main(int argc, char **argv)
             arg[2] = params;
             res[0] = tau;
             if (FN(arg, res, iw, w, 0) != 0) return 3;
+#elif defined(WARM)
+            if (FN_WARM(states + s * nstate, refs + s * nref, params, tau, warm, NULL) != 0) return 3;
 #else
             if (FN(states + s * nstate, refs + s * nref, params, tau) != 0) return 3;
 #endif

@@ -6,7 +6,8 @@ For each shipped hand (and internal-force mode: the spec's by default), on the s
 consistent states, in one run:
 - derivation and emission time;
 - ns per call of NAME_control: rollgen's C in a C loop (-O2), and the SymPy model through
-  lambdify + NumPy (called per state);
+  lambdify + NumPy (called per state); with the optimal internal force also along the
+  closed-loop run at 1 ms in order, NAME_control against NAME_control_warm (one warm array);
 - wall time of a 4 pi s closed-loop simulation at 1 ms (the C harness) and of the whole
   `rollgen simulate` command.
 Ratios are of times measured in the same run (the machine is shared and noisy)."""
@@ -56,13 +57,15 @@ def instructions_per_call(exe: Path, table: Path) -> float | None:
     return (counts[1] - counts[0]) / (7 * 1000)
 
 
-def rollgen_loop(model, tmp: Path, flags=("-O2",)) -> Path:
-    """The C timing loop over rollgen's generated NAME_control."""
+def rollgen_loop(model, tmp: Path, flags=("-O2",), warm: int = 0) -> Path:
+    """The C timing loop over rollgen's generated NAME_control (warm: NAME_NWARM, over
+    NAME_control_warm with one warm array)."""
     files = pipeline.c_files(model)
     srcs = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
     srcs["control_loop.c"] = (ROOT / "bench" / "control_loop.c").read_text()
-    exe = tmp / f"loop_{model.name}"
-    compile_c(srcs, exe, [*flags, f"-DHAND={model.name}", "-include", f"{model.name}.h"])
+    exe = tmp / f"loop_{model.name}{'_warm' if warm else ''}"
+    compile_c(srcs, exe, [*flags, f"-DHAND={model.name}", "-include", f"{model.name}.h",
+                          *([f"-DWARM={warm}"] if warm else [])])
     return exe
 
 
@@ -164,6 +167,20 @@ def main() -> int:
             path, c, man = pipeline.compiled(model)
             x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
             traj, summary = simulate(path, man, x0, params, 1e-3, spec.duration)
+            motion = {}
+            if man.get("warm_size"):
+                # along the closed-loop run at 1 ms, in order: NAME_control and NAME_control_warm
+                # with one warm array (what a control loop calls), interleaved rounds
+                mtable = tmp / f"motion_{name}.txt"
+                _state_table(mtable, traj.state, traj.ref, params)
+                exe_warm = rollgen_loop(model, tmp, warm=man["warm_size"])
+                cold_ns = warm_ns = float("inf")
+                for _ in range(args.rounds):
+                    cold_ns = min(cold_ns, time_loop(exe_rg, mtable, args.iters))
+                    warm_ns = min(warm_ns, time_loop(exe_warm, mtable, args.iters))
+                motion = {"motion_control_ns": cold_ns, "motion_warm_ns": warm_ns,
+                          "motion_control_instructions": instructions_per_call(exe_rg, mtable),
+                          "motion_warm_instructions": instructions_per_call(exe_warm, mtable)}
             t3 = time.perf_counter()
             r = subprocess.run([sys.executable, "-m", "rollgen", "simulate", str(ROOT / "specs" / f"{name}.yaml"),
                                 "--internal-force", model.internal_force, "--out", str(tmp / f"sim_{name}")],
@@ -177,6 +194,7 @@ def main() -> int:
                 "lambdify_control_ns": lam_ns, "speedup_vs_lambdify": lam_ns / c_ns,
                 "sim_harness_wall_s": summary["wall_time_s"], "sim_command_wall_s": cmd_wall,
                 "simulated_s": spec.duration, "steps": summary["steps"], "ops": pipeline.programs_for(model)["control"].ops,
+                **motion,
             })
     print("| hand | rollgen C (ns/call) | CasADi generated C (ns/call) | time ratio | instructions/call rollgen : CasADi "
           "| CasADi VM from Python (ns/call) | lambdify+NumPy (ns/call) | C vs lambdify |")
@@ -193,6 +211,17 @@ def main() -> int:
     for r in rows:
         print(f"| {r['hand']} | {r['ops']} | {r['derive_s']:.2f} | {r['emit_s']:.2f} | {r['emit_casadi_s']:.2f} | "
               f"{r['simulated_s']:.2f} | {r['sim_harness_wall_s']:.3f} | {r['sim_command_wall_s']:.2f} |")
+    moving = [r for r in rows if "motion_warm_ns" in r]
+    if moving:
+        print()
+        print("| hand | along the motion at 1 kHz: NAME_control (ns/call) | NAME_control_warm (ns/call) | ratio "
+              "| instructions/call NAME_control : NAME_control_warm |")
+        print("|---|---|---|---|---|")
+        for r in moving:
+            ir = (f"{r['motion_control_instructions']:.0f} : {r['motion_warm_instructions']:.0f}"
+                  if r["motion_warm_instructions"] else "n/a")
+            print(f"| {r['hand']} | {r['motion_control_ns']:.0f} | {r['motion_warm_ns']:.0f} | "
+                  f"{r['motion_warm_ns'] / r['motion_control_ns']:.2f}x | {ir} |")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
     return 0

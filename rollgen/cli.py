@@ -431,8 +431,11 @@ def cmd_firmware(args) -> int:
     traj, summ = run_closed_loop(hand, params, x0, spec.duration, 1e-3, Limits())
     if summ["stop"]:
         raise RollgenError(f"no host trajectory to sample: the simulation {describe_stop(summ['stop'])}")
-    measure = {"control": 0, "estimate": 1, "loop": 2, "interrupt": 3}[args.measure]
-    if measure and "estimate" not in man["functions"]:
+    measure = {"control": 0, "estimate": 1, "loop": 2, "interrupt": 3, "warm": 4}[args.measure]
+    if measure == 4 and not man.get("warm_size"):
+        raise RollgenError(f"--measure warm: {spec.name}_control has no warm-started variant in the "
+                           f"{model.internal_force} internal-force mode (it comes with --internal-force optimal)")
+    if measure in (1, 2, 3) and "estimate" not in man["functions"]:
         raise RollgenError(f"--measure {args.measure}: {spec.name} has no NAME_estimate (planar hands so far)")
     dt = float(traj.t[1] - traj.t[0])
     if measure == 3:  # the 1 kHz loop runs on consecutive samples: a window in the middle of the run
@@ -449,7 +452,15 @@ def cmd_firmware(args) -> int:
     f32 = lambda a: np.asarray(a).astype(np.float32).astype(float)  # noqa: E731
     states, refs, p32 = f32(traj.state[idx]), f32(traj.ref[idx]), f32(params)
     prev = f32(traj.state[idx - 1]) if measure else None
-    if measure:  # the host runs the same loop in double: the estimate from the joints, then control
+    prev_refs = f32(traj.ref[idx - 1]) if measure == 4 else None
+    if measure == 4:  # the host in double, the same way: the warm array left by the previous sample's call
+        host = []
+        for x, r, xp, rp in zip(states, refs, prev, prev_refs):
+            warm = np.zeros(man["warm_size"])
+            c.call_warm("control", warm, xp, rp, p32)
+            host.append(c.call_warm("control", warm, x, r, p32)[1][0])
+        host = np.array(host)
+    elif measure:  # the host runs the same loop in double: the estimate from the joints, then control
         from .layout import Layout
 
         lay = Layout.from_manifest(man).state
@@ -472,10 +483,12 @@ def cmd_firmware(args) -> int:
     float_c = {k: v for k, v in c_files(model, "float").items() if k.endswith((".c", ".h"))}
     float_c["CMakeLists.txt"] = render_cmake(model, "float")  # the library target the firmware links
     what = {"control": f"{spec.name}_control call", "estimate": f"{spec.name}_estimate call",
+            "warm": f"{spec.name}_control_warm call (warm array from the previous 1 ms sample)",
             "loop": "loop iteration (estimate, then control)",
             "interrupt": "1 kHz loop iteration (SysTick_Handler: estimate, control, torque command)"}[args.measure]
     with atomic_folder(out, "--out", "firmware") as tmp:
-        raw = build_and_run(spec.name, float_c, states, refs, p32, man["nq"], tmp, prev=prev, dt=dt, measure=measure)
+        raw = build_and_run(spec.name, float_c, states, refs, p32, man["nq"], tmp, prev=prev, dt=dt, measure=measure,
+                            prev_refs=prev_refs)
         doc = report(spec.name, raw, host)
         doc["measured"] = what
         write_report(tmp, doc)
@@ -693,10 +706,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default=None, help="output folder (default: out/firmware/NAME)")
     s.add_argument("--samples", type=int, default=120,
                    help="states from the host simulation (default 120; consecutive ones with --measure interrupt)")
-    s.add_argument("--measure", choices=["control", "estimate", "loop", "interrupt"], default="control",
+    s.add_argument("--measure", choices=["control", "estimate", "loop", "interrupt", "warm"], default="control",
                    help="what runs and what the instruction count covers: NAME_control (default), NAME_estimate "
                         "from the joint readings, or one loop iteration (estimate, then control), each on the "
-                        "samples in a for loop (main.c); or 'interrupt': the 1 kHz control loop in SysTick's "
+                        "samples in a for loop (main.c); 'warm': NAME_control_warm (optimal internal force), its "
+                        "warm array left by a call at the sample 1 ms before; or 'interrupt': the 1 kHz control loop in SysTick's "
                         "interrupt (loop_main.c) on --samples consecutive 1 ms samples, each estimate from the "
                         "previous one, counting the whole handler and giving its worst stack chain")
     s.add_argument("--internal-force", choices=["none", "heuristic", "optimal"], default=None,

@@ -85,8 +85,7 @@ def solver_shape(model: HandModel):
     """The shape of the optimal internal force's cone program (model/conic.py), None without one."""
     from .model import conic
 
-    node = next((e for e in model.graph.defs.values() if isinstance(e, conic.ConicSolve)), None)
-    return conic.Shape(*(int(a) for a in node.args[1:4])) if node is not None else None
+    return conic.graph_shape(model.graph)
 
 
 def is_spatial(model: HandModel) -> bool:

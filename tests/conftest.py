@@ -67,6 +67,43 @@ def hand(request) -> Hand:
     return _hands[request.param]
 
 
+def warm_start_along_the_motion(model, real: str = "double") -> tuple[float, float, int]:
+    """The spec's closed-loop run at 1 ms (the C harness, NAME_control), then NAME_control_warm
+    of the ``real`` build at every recorded step with one warm array carried from step to step,
+    as a control loop would, against that build's NAME_control: (the largest |tau_warm - tau|
+    over the run, relative to the run's largest |tau|; the fraction of steps whose warm start was
+    used: warm[NWARM - 1] = 2; the steps)."""
+    from rollgen.runtime.assemble import assemble
+    from rollgen.runtime.simulate import simulate
+
+    path, c, man = pipeline.compiled(model)
+    params = np.array([p["default"] for p in man["params"]])
+    x0 = assemble(man, c.constraint_residual, c.grasp_map, c.hand_jacobian, params)
+    traj, summary = simulate(path, man, x0, params, 1e-3, model.spec.duration)
+    assert summary["status"] == 0, summary["status_meaning"]
+    if real != "double":
+        _, c, _ = pipeline.compiled(model, real, harness=False)
+    warm = np.zeros(man["warm_size"], dtype=c.dtype)
+    diff, scale, used = 0.0, 0.0, 0
+    for x, ref in zip(traj.state, traj.ref):
+        status, (tau,) = c.call_warm("control", warm, x, ref, params)
+        assert status == 0, status
+        used += warm[-1] == 2
+        tau0 = c.control(x, ref, params)
+        diff, scale = max(diff, float(np.max(np.abs(tau - tau0)))), max(scale, float(np.max(np.abs(tau0))))
+    return diff / scale, used / len(traj.state), len(traj.state)
+
+
+def check_warm_start_along_the_motion(name: str, model) -> None:
+    """``warm_start_along_the_motion`` in double and float: the torques within 1e-9 (double) and
+    1e-4 (float: its certificate holds to POLISH_KKT = 1e-5 of the force scale) of the run's
+    largest, and the warm start used at >= 95 % of the steps."""
+    for real, tol in (("double", 1e-9), ("float", 1e-4)):
+        diff, used, steps = warm_start_along_the_motion(model, real)
+        print(f"{name}, {real}: {steps} steps, warm start used at {100 * used:.2f} %, torques within {diff:.1e}")
+        assert diff <= tol and used >= 0.95, (real, diff, used)
+
+
 def spec_variant(name: str, replace: dict[str, str]) -> str:
     """The text of a shipped spec with some lines replaced (for variant and bad-input tests)."""
     text = SPECS[name].read_text()

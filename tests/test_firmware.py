@@ -56,24 +56,48 @@ def test_firmware_on_cortex_m4f(name, tmp_path):
     check_stack(name, out, rep, files[f"{name}.h"])
 
 
-def test_firmware_spatial_hand_with_the_optimal_internal_force(tmp_path):
+def ball_firmware(out, *extra) -> dict:
+    """`rollgen firmware` of three_finger_ball with the optimal internal force: its report."""
+    r = subprocess.run([sys.executable, "-m", "rollgen", "firmware", str(SPATIAL_SPECS["three_finger_ball"]),
+                        "--internal-force", "optimal", "--out", str(out), *extra],
+                       capture_output=True, text=True, timeout=1800)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return json.loads((out / "report.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def ball_optimal(tmp_path_factory):
+    return ball_firmware(tmp_path_factory.mktemp("fw") / "fw")
+
+
+def test_firmware_spatial_hand_with_the_optimal_internal_force(ball_optimal):
     """Issue 12, item 4: the spatial example hand with the exact optimal internal force (the
     cone program's interior-point kernels) on the target: torques within 1e-3 of the host's
     double at >= 100 states, every call converged, no heap, and the worst stack chain of the
     control law -- the model out of line, then the solver's kernels -- within 2 KiB as a bound
     (every frame sized, no recursion)."""
-    name = "three_finger_ball"
-    out = tmp_path / "fw"
-    r = subprocess.run([sys.executable, "-m", "rollgen", "firmware", str(SPATIAL_SPECS[name]), "--internal-force",
-                        "optimal", "--out", str(out)], capture_output=True, text=True, timeout=1800)
-    assert r.returncode == 0, r.stdout + r.stderr
-    rep = json.loads((out / "report.json").read_text())
+    name, rep = "three_finger_ball", ball_optimal
     assert rep["samples"] >= 100 and rep["nonzero_status_samples"] == 0 and rep["heap_bytes"] == 0
     assert rep["max_rel_err_vs_host"] <= 1e-3
     control = rep["stack_chains"][f"{name}_control"]
     assert control["exact"] and control["bytes"] <= 2048, control["text"]
     assert f"{name}_control_model" in control["text"]  # the model's frame is not under the solver's
     assert rep["instructions_per_control_call"] > 5000  # counted: the solver's iterations
+
+
+def test_firmware_warm_started_control(ball_optimal, tmp_path):
+    """`--measure warm`: NAME_control_warm on the target, each call's warm array left by a call at
+    the sample 1 ms before (as in a control loop): torques within 1e-3 of the host's double, no
+    heap, its stack chain within 2 KiB, and fewer instructions than NAME_control from the start
+    on the same samples (measured 10 380 against 18 827: the warm start is taken, two Newton steps
+    instead of the interior-point solve; both counts exact)."""
+    name = "three_finger_ball"
+    rep = ball_firmware(tmp_path / "fw", "--measure", "warm")
+    assert rep["samples"] >= 100 and rep["nonzero_status_samples"] == 0 and rep["heap_bytes"] == 0
+    assert rep["max_rel_err_vs_host"] <= 1e-3
+    warm = rep["stack_chains"][f"{name}_control_warm"]
+    assert warm["exact"] and warm["bytes"] <= 2048, warm["text"]
+    assert rep["instructions_per_control_call"] < 0.75 * ball_optimal["instructions_per_control_call"]
 
 
 def check_cmake_build(out, name, sources):

@@ -15,7 +15,7 @@ from scipy.optimize import linprog, minimize
 from rollgen import cli, pipeline
 from rollgen.emit.python import conic_solver
 from rollgen.model import conic
-from conftest import SPECS
+from conftest import SPECS, check_warm_start_along_the_motion
 from test_independent import HANDS, contacts, grasp_map
 
 
@@ -292,13 +292,23 @@ def test_solver_early_stops_change_nothing():
                                for name, k in conic.kernels(shape).items()}
         fns = by_shape[shape]
         call = lambda name, *args: fns[name](*args)[0].ravel()  # noqa: E731
-        stopped, counts = conic.run_solve(shape, call, np.asarray(p, float), stop=lambda flag: flag > 0.5)
-        full, _ = conic.run_solve(shape, call, np.asarray(p, float))
+        stopped, counts, _ = conic.run_solve(shape, call, np.asarray(p, float), stop=lambda flag: flag > 0.5)
+        full, _, _ = conic.run_solve(shape, call, np.asarray(p, float))
         np.testing.assert_array_equal(stopped, full)
         if call("start", np.asarray(p, float))[shape.state_size(1) - 1] > 0.5:
             skipped += 1
             assert counts["step1"] == 0 and stopped[shape.k] == 0  # feasible: not reported infeasible
     assert skipped >= 3
+
+
+def test_warm_start_along_the_motion(optimal):
+    """NAME_control_warm, one warm array carried through the closed-loop run at 1 ms, gives
+    NAME_control's torques, in double and in float (both are the optimum to POLISH_KKT: in
+    double to 1e-9 of the run's largest torque, measured 2.6e-16 and 1.4e-16), and uses its warm
+    start at nearly every step (measured 99.94 % and 99.85 %; a step that refuses it solves from
+    the start)."""
+    name, model, c, man, _ = optimal
+    check_warm_start_along_the_motion(name, model)
 
 
 def test_consistency_casadi_optimal_internal_force_matches_c(optimal):

@@ -24,7 +24,7 @@ from rollgen.model import conic
 from rollgen.runtime import quaternion
 from rollgen.runtime.validate import commanded_acceleration
 from rollgen.layout import Layout
-from conftest import SPATIAL_SPECS
+from conftest import SPATIAL_SPECS, check_warm_start_along_the_motion
 
 SAMPLES = 200
 
@@ -180,6 +180,66 @@ def test_optimal_internal_force_equals_clarabel(hand):
             assert status == code["INFEASIBLE_INTERNAL_FORCE"], where
             assert worst == pytest.approx(t_star, rel=2e-6, abs=2e-6 * F_s), where
     assert kinds["feasible"] >= 100 and kinds["infeasible"] >= 5 and kinds.get("beyond", 0) + kinds.get("undecided", 0) <= 10, kinds
+
+
+def test_warm_started_internal_force_equals_clarabel(hand):
+    """NAME_internal_force_warm against Clarabel at 100 of the random samples, warm-started three
+    ways: from the solution of a neighbouring problem (the commanded acceleration 1 % larger, as
+    at the next control step), from the previous, unrelated sample's (the array carried along)
+    and from a corrupt array (NaN, marked valid).  Feasible: the same bounds as the solve from
+    the start (objective within 1e-6 relative of Clarabel's, cone residual <= 1e-9 N), status OK
+    when the warm start was used, else the solve from the start's.  Infeasible: the warm start is
+    refused (no point holds every cone) and the result is the solve from the start's to the bit,
+    as it is for the corrupt array everywhere.  The neighbour's warm start is used at >= 80 % of
+    the feasible samples."""
+    name, model, c, man = hand
+    code = {k: v["code"] for k, v in man["status"].items()}
+    accel = Layout.from_manifest(man).ref["accel_d"]
+    nw = man["warm_size"]
+    carried = np.zeros(nw)
+    feasible = used = 0
+    for x, ref, params in samples(model, c, man, 100, seed=13):
+        st0, (f0,) = c.call("internal_force", x, ref, params)
+        near, warm = ref.copy(), np.zeros(nw)
+        near[accel] *= 1.01
+        c.call_warm("internal_force", warm, x, near, params)
+        runs = []
+        for w in (warm, carried):
+            st, (f,) = c.call_warm("internal_force", w, x, ref, params)
+            runs.append((st, f, w[-1] == 2))
+        bad = np.full(nw, np.nan)
+        bad[-1] = 1.0
+        st_bad, (f_bad,) = c.call_warm("internal_force", bad, x, ref, params)
+        assert st_bad == st0 and np.array_equal(f_bad, f0), name
+        G, fA, nrm, mu_eff, f_min, F_s = reference_problem(model, man, c, x, ref, params)
+        nv = 3 * len(nrm)
+        ref_fN = clarabel_solve(2 * np.eye(nv), np.zeros(nv), *cone_rows(G, fA, nrm, mu_eff, f_min, nv),
+                                allow_infeasible=True)
+        where = f"{name}: x={x[:3]}, mu'={mu_eff:.3g}, f_min={f_min:.3g}, status {st0}"
+        if ref_fN is None:
+            for st, f, was_used in runs:
+                assert not was_used and st == st0 and np.array_equal(f, f0), where
+            continue
+        ref_obj = ref_fN @ ref_fN
+        if np.sqrt(ref_obj) > conic.BALL_RADIUS * F_s:  # beyond the solver's documented domain
+            continue
+        feasible += 1
+        used += runs[0][2]
+        for st, f, was_used in runs:
+            assert st == (code["OK"] if was_used else st0), where
+            assert abs(f @ f - ref_obj) <= 1e-6 * max(ref_obj, (1e-6 * F_s) ** 2), where
+            assert violation(f, fA, nrm, mu_eff, f_min) <= 1e-9, where
+    print(f"{name}: neighbour's warm start used at {used} of {feasible} feasible samples")
+    assert feasible >= 50 and used >= 0.8 * feasible, (feasible, used)
+
+
+def test_warm_start_along_the_motion(hand):
+    """NAME_control_warm, one warm array carried through the closed-loop run at 1 ms, gives
+    NAME_control's torques, in double and in float (in double to 1e-9 of the run's largest
+    torque, measured 8.5e-15 and 5.5e-12), and uses its warm start at nearly every step
+    (measured 99.98 % for both)."""
+    name, model, c, man = hand
+    check_warm_start_along_the_motion(name, model)
 
 
 def test_consistency_casadi_and_float_builds_of_the_spatial_solver(hand):

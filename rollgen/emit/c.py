@@ -263,11 +263,14 @@ def describe_solver(name: str, shape: conic.Shape, config: CConfig) -> dict:
     progs = kernel_programs(shape)
     kernels = [describe_kernel(kname, k.graph, k.fn, pr, names, progs[kname])
                for kname, k in conic.kernels(shape).items()]
+    costs = solver_costs(shape)
     return {
         "symbol": f"{name}_socp", "nc": shape.nc, "dt": shape.dt, "k": shape.k, "np": shape.data_size,
         "n1": shape.state_size(1), "n2": shape.state_size(2), "npolish": shape.polish_size,
+        "sigma": shape.k + shape.rows(2), "stage": shape.k + shape.rows(2) + 1,  # x2's parts (Shape.phase2)
         "iterations": conic.PHASE_ITERATIONS, "polish_steps": conic.POLISH_STEPS,
-        "kernels": kernels, "worst_ops": solver_costs(shape)["worst"],
+        "kernels": kernels, "worst_ops": costs["worst"], "warm_ops": costs["warm"],
+        "warm_accepted_ops": costs["warm_accepted"],
         "ball": f"{conic.BALL_RADIUS:g}", "freeze": f"{conic.FREEZE:g}",
         "settings": [{"name": f"{NAME}_IPM_{key}", "value": config.literal(v)}
                      for key, v in conic.TOLERANCES[config.real].items()],

@@ -59,7 +59,7 @@ def conic_solve_sx(shape: conic.Shape, data: list) -> list:
     """One solve as SX: the kernels called in ``conic.run_solve`` order, every iteration of each
     phase (a converged iterate stays unchanged, so this equals the C's early stop)."""
     K = conic_kernels_sx(shape)
-    res, _ = conic.run_solve(shape, lambda name, *args: K[name](*args), ca.vertcat(*data))
+    res, _, _ = conic.run_solve(shape, lambda name, *args: K[name](*args), ca.vertcat(*data))
     return [res[j] for j in range(shape.k + 2)]
 
 

@@ -16,8 +16,11 @@ from .program import Program
 
 def manifest(model: HandModel, programs: dict[str, Program], real: str = "double",
              singular_tol: float | None = None, casadi_files: list[str] | None = None) -> dict:
+    from ..model import conic
+
     spec = model.spec
     functions = {}
+    shape = conic.graph_shape(model.graph)
     for name, prog in programs.items():
         fn = prog.fn
         ins = []
@@ -26,7 +29,7 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
         outs = [{"name": arg, "size": m.rows * m.cols, "shape": [m.rows, m.cols], "doc": doc}
                 for arg, m, doc in fn.outputs]
         functions[name] = {"symbol": f"{spec.name}_{name}", "inputs": ins, "outputs": outs,
-                           "ops": prog.ops, "doc": fn.doc}
+                           "ops": prog.ops, "doc": fn.doc, "warm": prog.solves == 1}
     if model.layout.dim == 2 and "constraint_jacobian" in programs:  # the template's NAME_estimate
         n, nq = len(model.state), spec.nq
         functions["estimate"] = {
@@ -62,6 +65,7 @@ def manifest(model: HandModel, programs: dict[str, Program], real: str = "double
         "initial": initial_state_of(spec),
         "fingers": [finger_entry(spec, f) for f in spec.fingers],
         "functions": functions,
+        "warm_size": shape.polish_size if shape is not None else 0,  # NAME_NWARM (0: no solver)
         "status": {k: {"code": c, "meaning": m} for k, (c, m) in status_codes(model.layout.dim).items()},
         "singular_tol": singular_tol,
         "singular_cond_jbar": SINGULAR_COND_JBAR,

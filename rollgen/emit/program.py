@@ -47,6 +47,15 @@ class Program:
     def guards(self) -> list[Guard]:
         return [s.guard for s in self.body if isinstance(s, Check)]
 
+    @property
+    def solves(self) -> int:
+        """How many distinct internal-force problems the program solves (``ConicSolve`` data);
+        the C gives a function that solves one a warm-started variant, NAME_f_warm."""
+        from ..model.conic import ConicSolve
+
+        return len({tuple(st.expr.args[4:]) for st in self.body
+                    if isinstance(st, Assign) and isinstance(st.expr, ConicSolve)})
+
 
 def build_program(model: HandModel, fn: Function) -> Program:
     """CSE over the stages one function needs, then a dependency-ordered body."""
@@ -135,7 +144,7 @@ def affine_after_solve(prog: Program) -> Program:
 
     body = prog.body
     solves = [k for k, st in enumerate(body) if isinstance(st, Assign) and isinstance(st.expr, ConicSolve)]
-    if not solves or len({tuple(body[k].expr.args[4:]) for k in solves}) != 1:
+    if prog.solves != 1:
         return prog
     first = solves[0]
     reads = {body[k].sym: int(body[k].expr.args[0]) for k in solves}
@@ -200,12 +209,15 @@ def kernel_programs(shape) -> dict[str, Program]:
 def solver_costs(shape) -> dict:
     """Operations of each kernel of the internal-force solver (model/conic.py) after CSE, and
     the worst case of one solve: every kernel once and each iteration kernel as often as its
-    phases allow (step2 in both parts of phase II, the polish twice)."""
+    phases allow (step2 in both parts of phase II, the polish twice); ``warm``: that of a
+    warm-started solve (NAME_f_warm), the warm start's Newton steps and certificate before it;
+    ``warm_accepted``: a warm start that is accepted."""
     from ..model import conic
 
     ops = {name: prog.ops for name, prog in kernel_programs(shape).items()}
     calls = {"step1": conic.PHASE_ITERATIONS[1], "step2": conic.PHASE_ITERATIONS[2] + conic.PHASE_ITERATIONS[3],
-             "polish_start": 2, "polish_step": 2 * conic.POLISH_STEPS, "polish_end": 2}
+             "polish_start": 2, "polish_step": 2 * conic.POLISH_STEPS, "polish_end": 2, "warm_end": 0}
     worst = sum(ops[name] * calls.get(name, 1) for name in ops)
-    return {"kernels": ops, "worst": worst, "iterations": dict(conic.PHASE_ITERATIONS),
-            "polish_steps": conic.POLISH_STEPS}
+    accepted = conic.POLISH_STEPS * ops["polish_step"] + ops["warm_end"]
+    return {"kernels": ops, "worst": worst, "warm": worst + accepted, "warm_accepted": accepted,
+            "iterations": dict(conic.PHASE_ITERATIONS), "polish_steps": conic.POLISH_STEPS}

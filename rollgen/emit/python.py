@@ -43,17 +43,25 @@ def conic_solver(shape: conic.Shape) -> Callable:
     """The internal-force solver of ``shape`` in Python: the kernels of model/conic.py, run in
     ``conic.run_solve`` order with the double settings (stopping once a phase has converged,
     as the C does).  ``solve(p) -> (y, infeasible, inaccurate)``; ``solve.iterations`` then holds
-    the iterations each phase took."""
+    the iterations each phase took.  ``solve.warm(p, warm) -> (y, infeasible, inaccurate, warm',
+    accepted)``: the warm-started solve (``conic.run_warm``, the C's NAME_f_warm)."""
     subs = {sym: conic.TOLERANCES["double"][name] for name, sym in conic.SETTINGS.items()}
     fns = {name: lambdify_program(k.graph, [a for _, a, _ in k.fn.inputs], [m for _, m, _ in k.fn.outputs], subs)
            for name, k in conic.kernels(shape).items()}
 
+    def call(name, *args):
+        return fns[name](*args)[0].ravel()
+
     def solve(p):
-        y, solve.iterations = conic.run_solve(shape, lambda name, *args: fns[name](*args)[0].ravel(),
-                                              np.asarray(p, float), stop=lambda flag: flag > 0.5)
+        y, solve.iterations, _ = conic.run_solve(shape, call, np.asarray(p, float), stop=lambda flag: flag > 0.5)
         return y[:shape.k], y[shape.k], y[shape.k + 1]
 
+    def warm(p, state):
+        y, new, accepted = conic.run_warm(shape, call, np.asarray(p, float), list(state))
+        return np.asarray(y[:shape.k]), y[shape.k], y[shape.k + 1], new, accepted
+
     solve.iterations = {}
+    solve.warm = warm
     return solve
 
 

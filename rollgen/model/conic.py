@@ -66,10 +66,18 @@ active, done), ``Shape.polish_size``):
     polish_end(p, x2, xp) -> x2'      stage 2 with y_polished (accepted, done = 1), or stage 1
                                       (refused, done = 0); unchanged at stage 2
     finish(x1, x2, flag1, done2) -> (y, infeasible, inaccurate)
+    warm_end(p, xp) -> (y, ok)        the warm start's KKT certificate (``run_warm``: polish steps
+                                      from a previous solve's xp, on the unshifted cones)
 flag: 0 stepped, 1 converged (x' the step's point, which meets the tolerances, or x unchanged
 when x had converged already: done), 2 the step would leave the cones by rounding (x unchanged;
 the phase stops there, inaccurate).  Callers stop a phase at the first nonzero flag, and need
 not call step1 at all when start's done is 1 (step1 would return x1 with flag 1).
+
+* The warm start (``run_warm``, the C's NAME_f_warm).  A controller's next problem is close to
+  its last, so the polish's Newton steps started from the last solution (y, lambda and the
+  active set, ``warm_state``) reach the new optimum in about two steps. The point is used only
+  when ``warm_end`` certifies the KKT conditions, which for this convex problem makes it the
+  optimum whatever the start was; otherwise the solve runs from the start.
 
 The opaque node ``ConicSolve(i, nc, dt, k, *p)`` stands for one solve in a hand's graph.
 """
@@ -180,6 +188,13 @@ class Shape:
     @property
     def polish_size(self) -> int:  # the polish's iterate: (y, lambda and active (0/1) per cone, done)
         return self.k + 2 * len(self.blocks(2)) + 1
+
+
+def graph_shape(graph: Graph) -> Shape | None:
+    """The shape of the cone program a hand's graph solves (its ``ConicSolve`` node), None
+    without one."""
+    node = next((e for e in graph.defs.values() if isinstance(e, ConicSolve)), None)
+    return Shape(*(int(a) for a in node.args[1:4])) if node is not None else None
 
 
 def conic_problem(shape: Shape, p: list, phase: int, sigma=None):
@@ -630,6 +645,30 @@ def polish_end(g: Graph, shape: Shape, p: list, x2: list, xp: list) -> list:
             + [sympy.Piecewise((1, take), (0, stage < half), (x["done"], True))])
 
 
+def warm_end(g: Graph, shape: Shape, p: list, xp: list) -> list:
+    """The warm start's certificate: (y, ok) with ok = 1 when the polish iterate xp = (y, lambda,
+    active, done), Newton-converged from a previous solve's point, meets the KKT conditions of the
+    unshifted problem (sigma = 0) to eps = POLISH_KKT max(1, |y|) in the cones (forces) and
+    eps' = POLISH_KKT max(1, |y|, |lambda|) where the multipliers enter:
+        every cone holds, c_j >= -eps;   the active ones are on their boundary, |c_j| <= eps;
+        lambda >= -eps' (0 on the inactive cones);   stationarity |2 y - sum_j lambda_j grad c_j| <= eps'.
+    The objective is strictly convex and every c_j concave, so these make y the optimum, whatever
+    the point they started from; ok = 0 (the caller solves from the start) otherwise, and for
+    non-finite values, whose comparisons are false."""
+    T = SETTINGS
+    k, nb = shape.k, len(shape.blocks(2))
+    y, lam, act = xp[:k], xp[k:k + nb], xp[k + nb:k + 2 * nb]
+    half = sympy.Rational(1, 2)
+    with g.stage("the KKT conditions of the unshifted cones at the warm-started polish's point"):
+        cs, A, _ = cone_constraints(g, shape, p, sympy.Integer(0), y, "wc")
+        eps = g.let("w_eps", T["POLISH_KKT"] * _max(1, *[sympy.Abs(e) for e in y]))  # the cones: forces
+        eps_l = g.let("w_eps_l", T["POLISH_KKT"] * _max(1, *[sympy.Abs(e) for e in list(y) + list(lam)]))  # with lambda
+        r = [2 * y[j] - sympy.Add(*[lj * Aj[j] for lj, Aj in zip(lam, A)]) for j in range(k)]
+        ok = [xp[k + 2 * nb] > half] + [cj >= -eps for cj in cs] + [lj >= -eps_l for lj in lam]
+        ok += [a * sympy.Abs(cj) <= eps for a, cj in zip(act, cs)] + [sympy.Abs(e) <= eps_l for e in r]
+    return list(y) + [sympy.Piecewise((1, sympy.And(*ok)), (0, True))]
+
+
 # -- the kernels --------------------------------------------------------------------------------
 def start_point(shape: Shape, p: list):
     """Phase I's start: y = 0 and t0 = 1 + the least shift making every cone strictly feasible,
@@ -694,7 +733,7 @@ class Kernel:
 
 @lru_cache(maxsize=None)
 def kernels(shape: Shape) -> dict[str, Kernel]:
-    """The five kernels of the solver for one problem shape (built once per shape)."""
+    """The kernels of the solver for one problem shape (built once per shape)."""
     from .hand import Function  # the hand module imports this one
 
     def syms(name, n):  # element j of input array ``name`` (the C prints it as name[j])
@@ -779,6 +818,10 @@ def kernels(shape: Shape) -> dict[str, Kernel]:
          [("p", p), ("x2", x2), ("xp", xp)], [("x2n", polish_end(g, shape, p, x2, xp))], g)
 
     g = graph()
+    make("warm_end", "the warm start's certificate: (y, 1 when xp meets the unshifted problem's KKT conditions)",
+         [("p", p), ("xp", xp)], [("yw", warm_end(g, shape, p, xp))], g)
+
+    g = graph()
     with g.stage("result: y (the polished point at stage 2, else phase II's), infeasible (phase I's t >= 0), "
                  "inaccurate (phase II ended before its tolerance and unpolished, or phase I stopped short)"):
         # infeasible only when phase I converged there; a phase I that stopped early with t >= 0
@@ -802,7 +845,8 @@ def run_solve(shape: Shape, call, p, stop=None):
     point ends it (done = 1) and phase II's second part when polish_end's point ends it -- the
     C's early stops; None runs every iteration, which gives the same result since an iterate that
     has ended its phase is returned unchanged.  Returns (finish's output [y, infeasible,
-    inaccurate], iteration kernel calls per phase: step1, step2 (both parts))."""
+    inaccurate], iteration kernel calls per phase: step1, step2 (both parts), the warm state
+    ``warm_state``)."""
     def phase(name, x, size, count):
         flag, calls = 0, 0
         for _ in range(count):
@@ -821,19 +865,55 @@ def run_solve(shape: Shape, call, p, stop=None):
         x1, flag1, calls1 = phase("step1", first[:n1], n1, PHASE_ITERATIONS[1])
     x2, _, calls2 = phase("step2", call("restart", p, x1), n2, PHASE_ITERATIONS[2])
 
-    def polish(x2):
-        xp, npol = call("polish_start", p, x2), shape.polish_size
+    def newton(xp, x2):
         for _ in range(POLISH_STEPS):
             nxt = call("polish_step", p, x2, xp)
-            xp = nxt[:npol]
-            if stop is not None and stop(nxt[npol]):
+            xp = nxt[:shape.polish_size]
+            if stop is not None and stop(nxt[shape.polish_size]):
                 break
-        x2 = call("polish_end", p, x2, xp)
-        return x2, x2[n2 - 1]
+        return xp
 
-    x2, flag2 = polish(x2)
+    def polish(x2):
+        xp = newton(call("polish_start", p, x2), x2)
+        x2 = call("polish_end", p, x2, xp)
+        return x2, x2[n2 - 1], xp
+
+    x2, flag2, xp = polish(x2)
     calls3 = 0
     if stop is None or not stop(flag2):  # refused: on to the tight tolerances
         x2, flag2, calls3 = phase("step2", x2, n2, PHASE_ITERATIONS[3])
-        x2, flag2 = polish(x2)
-    return call("finish", x1, x2, flag1, flag2), {"step1": calls1, "step2": calls2 + calls3}
+        x2, flag2, xp = polish(x2)
+    return call("finish", x1, x2, flag1, flag2), {"step1": calls1, "step2": calls2 + calls3}, (x2, xp)
+
+
+def warm_state(shape: Shape, x2, xp) -> list:
+    """What a solve from the start leaves for the next one to start from (the C's warm[NWARM]):
+    the polish's (y, lambda, active) and 1 when that polish was accepted on the unshifted cones
+    (stage 2, sigma = 0: a feasible problem), else 0 (an accepted warm start leaves 2).  Numeric
+    values only."""
+    x = shape.phase2(x2)
+    valid = 1.0 if x["stage"] > 1.5 and not x["sigma"] > 0 else 0.0
+    return [float(e) for e in xp[:shape.polish_size - 1]] + [valid]
+
+
+def run_warm(shape: Shape, call, p, warm: list):
+    """One solve started from a previous one's (y, lambda, active) -- ``warm``, ``warm_state``'s
+    layout; the C's NAME_f_warm -- in the order the C runs it: when warm is valid, at most
+    POLISH_STEPS Newton steps (``polish_step`` on the unshifted cones) from it and ``warm_end``'s
+    certificate; accepted: y (feasible, accurate); else, or when warm is not valid, ``run_solve``
+    from the start.  Numeric ``call`` only.  Returns (finish's output, the new warm state, whether
+    the warm start was accepted)."""
+    npol, k = shape.polish_size, shape.k
+    if warm[npol - 1] > 0.5:
+        x2 = [0.0] * shape.state_size(2)  # sigma = 0: the unshifted cones (polish_step reads only sigma)
+        xp = list(warm[:npol - 1]) + [0.0]
+        for _ in range(POLISH_STEPS):
+            nxt = call("polish_step", p, x2, xp)
+            xp = nxt[:npol]
+            if nxt[npol] > 0.5:
+                break
+        res = call("warm_end", p, xp)
+        if res[k] > 0.5:
+            return [float(e) for e in res[:k]] + [0.0, 0.0], [float(e) for e in xp[:npol - 1]] + [2.0], True
+    out, _, (x2, xp) = run_solve(shape, call, p, stop=lambda flag: flag > 0.5)
+    return out, warm_state(shape, x2, xp), False

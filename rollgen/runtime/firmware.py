@@ -62,20 +62,26 @@ def c_float_literal(v: float) -> str:
 
 
 def samples_header(name: str, states: np.ndarray, refs: np.ndarray, params: np.ndarray, nq: int,
-                   prev: np.ndarray | None = None, dt: float = 0.0, measure: int = 0) -> str:
+                   prev: np.ndarray | None = None, dt: float = 0.0, measure: int = 0,
+                   prev_refs: np.ndarray | None = None) -> str:
     """samples.h: the recorded states, references and parameters (and for ``measure`` 1, 2 the
     previous samples' states ``prev``, ``dt`` earlier, for NAME_estimate; for ``measure`` 3
     consecutive samples, ``dt`` apart, marked RG_LOOP: loop_main.c's control loop runs on them
-    from ``prev``[0], and main.c evaluates them as ``measure`` 2)."""
+    from ``prev``[0], and main.c evaluates them as ``measure`` 2; for ``measure`` 4 the previous
+    samples' states and references ``prev``, ``prev_refs``, where main.c's NAME_control_warm
+    leaves the warm array it measures from: main.c's RG_MEASURE 3)."""
     rows = lambda a: ",\n".join("    {" + ", ".join(c_float_literal(v) for v in r) + "}" for r in a)  # noqa: E731
     NAME = name.upper()
     loop = "" if prev is None else (
         ("#define RG_LOOP 1 /* consecutive samples, RG_DT apart: loop_main.c's control loop */\n" if measure == 3
          else "")
-        + f"#define RG_MEASURE {min(measure, 2)}\n#define RG_DT {c_float_literal(dt)}\n"
+        + f"#define RG_MEASURE {3 if measure == 4 else min(measure, 2)}\n#define RG_DT {c_float_literal(dt)}\n"
         f"#define RG_NSTATE {NAME}_NSTATE\n"
         f"#define RG_Q_OFFSET {NAME}_STATE_Q_OFFSET\n#define RG_QDOT_OFFSET {NAME}_STATE_QDOT_OFFSET\n"
         f"static const rg_real rg_prev[RG_NSAMPLES][{prev.shape[1]}] = {{\n{rows(prev)}\n}};\n")
+    if measure == 4:
+        loop += (f"#define RG_NWARM {NAME}_NWARM\n"
+                 f"static const rg_real rg_prev_refs[RG_NSAMPLES][{prev_refs.shape[1]}] = {{\n{rows(prev_refs)}\n}};\n")
     return (f"/* Sample states for the firmware test, recorded from a host simulation by rollgen. */\n"
             f"#ifndef RG_SAMPLES_H\n#define RG_SAMPLES_H\n#include \"{name}.h\"\n"
             f"typedef {name}_real rg_real;\n#define RG_NSAMPLES {len(states)}\n#define RG_NQ {nq}\n"
@@ -638,13 +644,14 @@ def _qemu(elf: Path, begin: int, end: int, counts: Path, timeout: float, count_b
 
 def build_and_run(name: str, c_files: dict[str, str], states: np.ndarray, refs: np.ndarray, params: np.ndarray,
                   nq: int, out: Path, timeout: float = 600, prev: np.ndarray | None = None, dt: float = 0.0,
-                  measure: int = 0) -> dict:
+                  measure: int = 0, prev_refs: np.ndarray | None = None) -> dict:
     """Build the firmware into ``out`` through CMake and run it; the raw results.
 
     ``out``/src is the CMake project: examples/firmware's files, samples.h and the hand's folder
     NAME/ (``c_files``: NAME.h, NAME.c and its generated CMakeLists.txt; without one, every .c
-    goes into the library); ``out``/build is CMake's build folder. ``measure`` 0-2 run NAME.elf
-    (main.c: the samples in a for loop, see RG_MEASURE), 3 NAME_loop.elf (loop_main.c: the 1 kHz
+    goes into the library); ``out``/build is CMake's build folder. ``measure`` 0-2 and 4 run NAME.elf
+    (main.c: the samples in a for loop, see RG_MEASURE; 4: NAME_control_warm from the previous
+    samples ``prev``, ``prev_refs``), 3 NAME_loop.elf (loop_main.c: the 1 kHz
     SysTick control loop on consecutive samples; ``prev``[0] initialises its estimate), copied
     into ``out``. Refused (HeapError) when any object references a heap function or a link pulls
     one in. build/NAME_entries.elf keeps every NAME_* entry point for the stack analysis."""
@@ -661,7 +668,7 @@ def build_and_run(name: str, c_files: dict[str, str], states: np.ndarray, refs: 
     if "CMakeLists.txt" not in c_files:
         sources = sorted((f for f in c_files if f.endswith(".c")), key=lambda f: (f != f"{name}.c", f))
         (hand / "CMakeLists.txt").write_text(standin_cmake(name, sources))
-    (src / "samples.h").write_text(samples_header(name, states, refs, params, nq, prev, dt, measure))
+    (src / "samples.h").write_text(samples_header(name, states, refs, params, nq, prev, dt, measure, prev_refs))
     loop = measure == 3
     run_target = f"{name}_loop" if loop else f"{name}_firmware"
     comps, r = cmake_build(src, build, name, [run_target, f"{name}_entries"])
