@@ -45,7 +45,7 @@ predictor-corrector with Nesterov-Todd scaling, the method of CVXOPT's coneqp, E
   motions of three_finger_ellipsoid and three_finger_rail: 8.5 and 7.2 phase II iterations per
   solve before, 3.3 and 3.7 now, with 2.4 and 2.0 Newton steps).
 
-Each iteration is one kernel call: a fixed, straight-line program (the Cholesky factorization of
+Each iteration is one kernel call: a fixed, straight-line program (the L D L' factorization of
 the small reduced KKT matrix unrolled), so a solve costs at most ``PHASE_ITERATIONS`` calls (and
 the polish twice).  Each call tests the point it steps to (duality measure and dual residual
 below the tolerances, relative to the problem's own scale) and says so, so a phase ends with the
@@ -353,25 +353,30 @@ def _step_ratio(lam: list, d: list, det=None):
     return sympy.Piecewise((-A / (root + B), B > 0), ((root - B) / C, True))
 
 
-def _cholesky_solve(g: Graph, H: list, name: str):
-    """A solver for H x = b (H n x n symmetric positive definite, unrolled, pivots floored)."""
+def _ldl_solve(g: Graph, H: list, name: str):
+    """A solver for H x = b (H n x n symmetric positive definite): its factorization H = L D L'
+    (L unit lower triangular, D diagonal; the Cholesky factorization without square roots),
+    unrolled, pivots floored at DET_FLOOR H_jj + TINY.  E = L D is kept, so that each entry
+    costs what a Cholesky's does and the pivots need one division each, no square root."""
     n = len(H)
     L = [[sympy.Integer(0)] * n for _ in range(n)]
+    E = [[sympy.Integer(0)] * n for _ in range(n)]
     inv = []
     for j in range(n):
-        piv = H[j][j] - sympy.Add(*[L[j][p] ** 2 for p in range(j)])
+        piv = H[j][j] - sympy.Add(*[E[j][p] * L[j][p] for p in range(j)])
         piv = g.let(f"{name}_piv{j}", _max(piv, SETTINGS["DET_FLOOR"] * H[j][j] + SETTINGS["TINY"]))
-        inv.append(g.let(f"{name}_inv{j}", 1 / sympy.sqrt(piv)))
+        inv.append(g.let(f"{name}_inv{j}", 1 / piv))
         for i in range(j + 1, n):
-            L[i][j] = g.let(f"{name}_{i}_{j}", (H[i][j] - sympy.Add(*[L[i][p] * L[j][p] for p in range(j)])) * inv[j])
+            E[i][j] = g.let(f"{name}_e{i}_{j}", H[i][j] - sympy.Add(*[E[i][p] * L[j][p] for p in range(j)]))
+            L[i][j] = g.let(f"{name}_{i}_{j}", E[i][j] * inv[j])
 
     def solve(b: list, tag: str) -> list:
         w = []
         for i in range(n):
-            w.append(g.let(f"{name}_{tag}w{i}", (b[i] - sympy.Add(*[L[i][p] * w[p] for p in range(i)])) * inv[i]))
+            w.append(g.let(f"{name}_{tag}w{i}", b[i] - sympy.Add(*[L[i][p] * w[p] for p in range(i)])))
         x = [None] * n
         for i in reversed(range(n)):
-            x[i] = g.let(f"{name}_{tag}x{i}", (w[i] - sympy.Add(*[L[p][i] * x[p] for p in range(i + 1, n)])) * inv[i])
+            x[i] = g.let(f"{name}_{tag}x{i}", w[i] * inv[i] - sympy.Add(*[L[p][i] * x[p] for p in range(i + 1, n)]))
         return x
 
     return solve
@@ -453,7 +458,7 @@ def ipm_iteration(g: Graph, shape: Shape, p: list, phase: int, x: list, z: list,
                          enumerate([e for w, (o, size) in zip(sc, blocks) for e in w.apply_inverse(col[o:o + size])])])
         H = [[g.let(f"H{min(a, b)}_{max(a, b)}", (P[a] if a == b else 0) + _dot(cols[a], cols[b])) for b in range(n)]
              for a in range(n)]
-        solve = _cholesky_solve(g, H, "L")
+        solve = _ldl_solve(g, H, "L")
 
     def direction(bs: list, rhs_x: list, tag: str):
         rhs = [g.let(f"{tag}_r{j}", rhs_x[j] - _dot(cols[j], bs)) for j in range(n)]
@@ -577,7 +582,7 @@ def polish_step(g: Graph, shape: Shape, p: list, x2: list, xp: list) -> list:
     active-set method does: a cone whose multiplier the last step made negative is dropped, one
     whose constraint y violates is added (with lambda = 0).  The step solves
     [[H, -A'], [A_act, 0]] by its Schur complement on lambda: H = 2 I + sum_j lambda_j Q_j
-    (Cholesky, unrolled), S = D A H^-1 A' D + (I - D) with D the active cones (Cholesky), so its
+    (L D L', unrolled), S = D A H^-1 A' D + (I - D) with D the active cones (L D L'), so its
     shape is the same whatever is active.  Returns (xp', flag): flag 1 (and done) when the step
     changed y and lambda by at most POLISH_STEP relative to their size with the active set
     unchanged (Newton's quadratic convergence: the new point is then that much closer squared),
@@ -598,14 +603,14 @@ def polish_step(g: Graph, shape: Shape, p: list, x2: list, xp: list) -> list:
              for a in range(k)]
         r = [g.let(f"pr{j}", 2 * y[j] - sympy.Add(*[lj * Aj[j] for lj, Aj in zip(lam, A)])) for j in range(k)]
     with g.stage("Newton step: V = H^-1 A', S dlambda = D (A H^-1 r - c), dy = V dlambda - H^-1 r"):
-        solve_h = _cholesky_solve(g, H, "pL")
+        solve_h = _ldl_solve(g, H, "pL")
         V = [solve_h(Aj, f"v{j}") for j, Aj in enumerate(A)]
         hr = solve_h(r, "r")
         S = [[g.let(f"pS{min(a, b)}_{max(a, b)}",
                     act[a] * act[b] * _dot(A[a], V[b]) + (1 - act[a] if a == b else 0)) for b in range(nb)]
              for a in range(nb)]
         rhs = [g.let(f"pb{j}", act[j] * (_dot(A[j], hr) - cs[j])) for j in range(nb)]
-        dlam = _cholesky_solve(g, S, "pM")(rhs, "l")
+        dlam = _ldl_solve(g, S, "pM")(rhs, "l")
         dy = [g.let(f"pdy{i}", sympy.Add(*[V[j][i] * dlam[j] for j in range(nb)]) - hr[i]) for i in range(k)]
     with g.stage("converged: a small step with the active set unchanged; a done iterate is returned unchanged"):
         size = _max(1, *[sympy.Abs(e) for e in list(y) + lam])
