@@ -89,7 +89,7 @@ def test_firmware_warm_started_control(ball_optimal, tmp_path):
     """`--measure warm`: NAME_control_warm on the target, each call's warm array left by a call at
     the sample 1 ms before (as in a control loop): torques within 1e-3 of the host's double, no
     heap, its stack chain within 2 KiB, and fewer instructions than NAME_control from the start
-    on the same samples (measured 10 380 against 18 738: the warm start is taken, two Newton steps
+    on the same samples (measured 10 318 against 18 622: the warm start is taken, two Newton steps
     instead of the interior-point solve; both counts exact)."""
     name = "three_finger_ball"
     rep = ball_firmware(tmp_path / "fw", "--measure", "warm")

@@ -236,8 +236,8 @@ def test_warm_started_internal_force_equals_clarabel(hand):
 def test_warm_start_along_the_motion(hand):
     """NAME_control_warm, one warm array carried through the closed-loop run at 1 ms, gives
     NAME_control's torques, in double and in float (in double to 1e-9 of the run's largest
-    torque, measured 8.5e-15 and 5.5e-12), and uses its warm start at nearly every step
-    (measured 99.98 % for both)."""
+    torque, measured 8.8e-15 and 5.5e-12; in float to 1e-4, measured 1.4e-6 and 6.3e-6), and
+    uses its warm start at nearly every step (measured 99.98 % for both)."""
     name, model, c, man = hand
     check_warm_start_along_the_motion(name, model)
 
