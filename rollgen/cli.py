@@ -428,15 +428,15 @@ def cmd_firmware(args) -> int:
     check_target(out, "--out", "firmware")
     hand = prepare(args.spec, internal_force=args.internal_force, progress=_progress(sys.stderr.isatty()))
     spec, model, c, man, params, x0 = hand.spec, hand.model, hand.c, hand.man, hand.params, hand.x0
-    traj, summ = run_closed_loop(hand, params, x0, spec.duration, 1e-3, Limits())
-    if summ["stop"]:
-        raise RollgenError(f"no host trajectory to sample: the simulation {describe_stop(summ['stop'])}")
     measure = {"control": 0, "estimate": 1, "loop": 2, "interrupt": 3, "warm": 4}[args.measure]
     if measure == 4 and not man.get("warm_size"):
         raise RollgenError(f"--measure warm: {spec.name}_control has no warm-started variant in the "
                            f"{model.internal_force} internal-force mode (it comes with --internal-force optimal)")
     if measure in (1, 2, 3) and "estimate" not in man["functions"]:
         raise RollgenError(f"--measure {args.measure}: {spec.name} has no NAME_estimate (planar hands so far)")
+    traj, summ = run_closed_loop(hand, params, x0, spec.duration, 1e-3, Limits())
+    if summ["stop"]:
+        raise RollgenError(f"no host trajectory to sample: the simulation {describe_stop(summ['stop'])}")
     dt = float(traj.t[1] - traj.t[0])
     if measure == 3:  # the 1 kHz loop runs on consecutive samples: a window in the middle of the run
         if abs(dt - 1e-3) > 1e-9:

@@ -100,6 +100,18 @@ def test_firmware_warm_started_control(ball_optimal, tmp_path):
     assert rep["instructions_per_control_call"] < 0.75 * ball_optimal["instructions_per_control_call"]
 
 
+def test_measure_warm_without_the_optimal_internal_force_is_a_clear_error(tmp_path, capsys):
+    """`--measure warm` on a build without the solver (the shipped spec's heuristic mode) names
+    what is missing and exits 2, before any simulation or build, writing nothing."""
+    from rollgen import cli
+
+    out = tmp_path / "fw"
+    assert cli.main(["firmware", str(SPATIAL_SPECS["three_finger_ball"]), "--measure", "warm", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--measure warm" in err and "--internal-force optimal" in err and "Traceback" not in err
+    assert not out.exists()
+
+
 def check_cmake_build(out, name, sources):
     """DIR/build is a CMake build of DIR/src (examples/firmware + the hand's folder) for the Arm
     toolchain file, compiling every object with the measured target and strict flags."""
