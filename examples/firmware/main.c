@@ -19,7 +19,7 @@
 /* What the marked region measures: RG_MEASURE 0 (default) the control law on the recorded state;
  * 1 the state estimate from the joint readings (q, qdot of the sample, the previous sample's state
  * as prev): its torques are those of the control law on it, computed outside the region; 2 one
- * sampled-loop iteration, estimate then control; 3 the warm-started control law
+ * sampled-loop iteration, estimate then control; 4 the warm-started control law
  * (HAND_control_warm), its warm array left by a call at the previous 1 kHz sample (rg_prev,
  * rg_prev_refs) outside the region, as in a control loop. */
 #ifndef RG_MEASURE
@@ -41,7 +41,7 @@ int main(void)
         rg_mark_begin();
         status = CONTROL(rg_states[k], rg_refs[k], rg_params, tau);
         rg_mark_end();
-#elif RG_MEASURE == 3
+#elif RG_MEASURE == 4
         rg_real warm[RG_NWARM] = {0};
         (void)CONTROL_WARM(rg_prev[k], rg_prev_refs[k], rg_params, tau, warm, 0);
         rg_mark_begin();

@@ -267,7 +267,7 @@ def describe_solver(name: str, shape: conic.Shape, config: CConfig) -> dict:
     return {
         "symbol": f"{name}_socp", "nc": shape.nc, "dt": shape.dt, "k": shape.k, "np": shape.data_size,
         "n1": shape.state_size(1), "n2": shape.state_size(2), "npolish": shape.polish_size,
-        "sigma": shape.k + shape.rows(2), "stage": shape.k + shape.rows(2) + 1,  # x2's parts (Shape.phase2)
+        "sigma": shape.phase2_parts()["sigma"][0], "stage": shape.phase2_parts()["stage"][0],
         "iterations": conic.PHASE_ITERATIONS, "polish_steps": conic.POLISH_STEPS,
         "kernels": kernels, "worst_ops": costs["worst"], "warm_ops": costs["warm"],
         "warm_accepted_ops": costs["warm_accepted"],

@@ -179,11 +179,19 @@ class Shape:
         """phase I: (y, t, z, done); phase II: (y, z, sigma, stage, y_polished, done)."""
         return self.variables(phase) + self.rows(phase) + (3 + self.k if phase == 2 else 1)
 
-    def phase2(self, x2: list) -> dict:
-        """Phase II's state x2 by part: y, z, sigma, stage, y_polished, done (``state_size(2)``)."""
+    def phase2_parts(self) -> dict:
+        """Phase II's state x2 by part: (offset, length) of y, z, sigma, stage, y_polished, done."""
         k, m = self.k, self.rows(2)
-        return {"y": list(x2[:k]), "z": list(x2[k:k + m]), "sigma": x2[k + m], "stage": x2[k + m + 1],
-                "y_polished": list(x2[k + m + 2:k + m + 2 + k]), "done": x2[k + m + 2 + k]}
+        out, o = {}, 0
+        for part, size in (("y", k), ("z", m), ("sigma", 1), ("stage", 1), ("y_polished", k), ("done", 1)):
+            out[part], o = (o, size), o + size
+        return out
+
+    def phase2(self, x2: list) -> dict:
+        """Phase II's state x2 by part (``phase2_parts``): y, z and y_polished as lists, the
+        others as scalars."""
+        return {part: list(x2[o:o + size]) if part in ("y", "z", "y_polished") else x2[o]
+                for part, (o, size) in self.phase2_parts().items()}
 
     @property
     def polish_size(self) -> int:  # the polish's iterate: (y, lambda and active (0/1) per cone, done)
@@ -563,6 +571,12 @@ def cone_constraints(g: Graph, shape: Shape, p: list, sigma, y: list, tag: str, 
     return cs, A, Q
 
 
+def _stationarity(y: list, lam: list, A: list) -> list:
+    """The KKT stationarity residual of min |y|^2 with constraints c_j >= 0: 2 y - sum_j
+    lambda_j grad c_j (A: the gradients' rows)."""
+    return [2 * y[j] - sympy.Add(*[lj * Aj[j] for lj, Aj in zip(lam, A)]) for j in range(len(y))]
+
+
 def polish_start(g: Graph, shape: Shape, p: list, x2: list) -> list:
     """The polish's first iterate xp = (y, lambda, active, done = 0) from phase II's loose iterate
     x2: its point, the active cones (``active_cones``) and their multipliers lambda_j = z_0 (the
@@ -601,7 +615,7 @@ def polish_step(g: Graph, shape: Shape, p: list, x2: list, xp: list) -> list:
         H = [[g.let(f"pH{min(a, b)}_{max(a, b)}", (2 if a == b else 0)
                     + sympy.Add(*[lj * Qj[a][b] for lj, Qj in zip(lam, Q) if Qj is not None])) for b in range(k)]
              for a in range(k)]
-        r = [g.let(f"pr{j}", 2 * y[j] - sympy.Add(*[lj * Aj[j] for lj, Aj in zip(lam, A)])) for j in range(k)]
+        r = [g.let(f"pr{j}", e) for j, e in enumerate(_stationarity(y, lam, A))]
     with g.stage("Newton step: V = H^-1 A', S dlambda = D (A H^-1 r - c), dy = V dlambda - H^-1 r"):
         solve_h = _ldl_solve(g, H, "pL")
         V = [solve_h(Aj, f"v{j}") for j, Aj in enumerate(A)]
@@ -668,7 +682,7 @@ def warm_end(g: Graph, shape: Shape, p: list, xp: list) -> list:
         cs, A, _ = cone_constraints(g, shape, p, sympy.Integer(0), y, "wc")
         eps = g.let("w_eps", T["POLISH_KKT"] * _max(1, *[sympy.Abs(e) for e in y]))  # the cones: forces
         eps_l = g.let("w_eps_l", T["POLISH_KKT"] * _max(1, *[sympy.Abs(e) for e in list(y) + list(lam)]))  # with lambda
-        r = [2 * y[j] - sympy.Add(*[lj * Aj[j] for lj, Aj in zip(lam, A)]) for j in range(k)]
+        r = _stationarity(y, lam, A)
         ok = [xp[k + 2 * nb] > half] + [cj >= -eps for cj in cs] + [lj >= -eps_l for lj in lam]
         ok += [a * sympy.Abs(cj) <= eps for a, cj in zip(act, cs)] + [sympy.Abs(e) <= eps_l for e in r]
     return list(y) + [sympy.Piecewise((1, sympy.And(*ok)), (0, True))]
@@ -850,8 +864,8 @@ def run_solve(shape: Shape, call, p, stop=None):
     point ends it (done = 1) and phase II's second part when polish_end's point ends it -- the
     C's early stops; None runs every iteration, which gives the same result since an iterate that
     has ended its phase is returned unchanged.  Returns (finish's output [y, infeasible,
-    inaccurate], iteration kernel calls per phase: step1, step2 (both parts), the warm state
-    ``warm_state``)."""
+    inaccurate], iteration kernel calls per phase: step1, step2 (both parts), (x2, xp): phase
+    II's last state and the last polish's iterate, from which ``warm_state`` is made)."""
     def phase(name, x, size, count):
         flag, calls = 0, 0
         for _ in range(count):
@@ -870,16 +884,8 @@ def run_solve(shape: Shape, call, p, stop=None):
         x1, flag1, calls1 = phase("step1", first[:n1], n1, PHASE_ITERATIONS[1])
     x2, _, calls2 = phase("step2", call("restart", p, x1), n2, PHASE_ITERATIONS[2])
 
-    def newton(xp, x2):
-        for _ in range(POLISH_STEPS):
-            nxt = call("polish_step", p, x2, xp)
-            xp = nxt[:shape.polish_size]
-            if stop is not None and stop(nxt[shape.polish_size]):
-                break
-        return xp
-
     def polish(x2):
-        xp = newton(call("polish_start", p, x2), x2)
+        xp = _newton(shape, call, p, x2, call("polish_start", p, x2), stop)
         x2 = call("polish_end", p, x2, xp)
         return x2, x2[n2 - 1], xp
 
@@ -889,6 +895,17 @@ def run_solve(shape: Shape, call, p, stop=None):
         x2, flag2, calls3 = phase("step2", x2, n2, PHASE_ITERATIONS[3])
         x2, flag2, xp = polish(x2)
     return call("finish", x1, x2, flag1, flag2), {"step1": calls1, "step2": calls2 + calls3}, (x2, xp)
+
+
+def _newton(shape: Shape, call, p, x2, xp, stop):
+    """At most POLISH_STEPS ``polish_step`` calls from xp with x2's shift, ended at the first
+    flag ``stop`` accepts (None: every step); the last iterate."""
+    for _ in range(POLISH_STEPS):
+        nxt = call("polish_step", p, x2, xp)
+        xp = nxt[:shape.polish_size]
+        if stop is not None and stop(nxt[shape.polish_size]):
+            break
+    return xp
 
 
 def warm_state(shape: Shape, x2, xp) -> list:
@@ -911,12 +928,7 @@ def run_warm(shape: Shape, call, p, warm: list):
     npol, k = shape.polish_size, shape.k
     if warm[npol - 1] > 0.5:
         x2 = [0.0] * shape.state_size(2)  # sigma = 0: the unshifted cones (polish_step reads only sigma)
-        xp = list(warm[:npol - 1]) + [0.0]
-        for _ in range(POLISH_STEPS):
-            nxt = call("polish_step", p, x2, xp)
-            xp = nxt[:npol]
-            if nxt[npol] > 0.5:
-                break
+        xp = _newton(shape, call, p, x2, list(warm[:npol - 1]) + [0.0], lambda flag: flag > 0.5)
         res = call("warm_end", p, xp)
         if res[k] > 0.5:
             return [float(e) for e in res[:k]] + [0.0, 0.0], [float(e) for e in xp[:npol - 1]] + [2.0], True

@@ -110,7 +110,7 @@ class CFunctions:
     def call(self, name: str, *inputs):
         return self._invoke(name, inputs)
 
-    def _invoke(self, name: str, inputs, diag=None):
+    def _invoke(self, name: str, inputs, diag=None, warm=None):
         cf, f = self._fns[name]
         args, keep = [], []
         for spec, v in zip(f["inputs"], inputs):
@@ -125,7 +125,13 @@ class CFunctions:
                 keep.append(a)
                 args.append(self._ptr(a))
         outs = [np.full(o["size"], np.nan, dtype=self.dtype) for o in f["outputs"]]
-        if diag is None:
+        if warm is not None:  # NAME_f_warm(..., warm, NULL)
+            fw = getattr(self.lib, f["symbol"] + "_warm")
+            if fw.argtypes is None:
+                fw.restype = ctypes.c_int
+                fw.argtypes = [*cf.argtypes, ctypes.POINTER(self.ctype), ctypes.POINTER(Diagnosis)]
+            status = fw(*args, *[self._ptr(o) for o in outs], self._ptr(warm), None)
+        elif diag is None:
             status = cf(*args, *[self._ptr(o) for o in outs])
         else:
             fd = getattr(self.lib, f["symbol"] + "_diag")
@@ -138,23 +144,11 @@ class CFunctions:
     def call_warm(self, name: str, warm: np.ndarray, *inputs) -> tuple[int, list]:
         """(status, outputs) of NAME_f_warm: ``warm`` (NAME_NWARM values of this library's real
         type, zeros at first) is read and updated in place, as a control loop's array is."""
-        cf, f = self._fns[name]
-        if not f.get("warm"):
+        if not self._fns[name][1].get("warm"):
             raise ValueError(f"{self.man['name']}_{name} has no warm-started variant")
         if warm.dtype != self.dtype or warm.size != self.man["warm_size"] or not warm.flags.c_contiguous:
             raise ValueError(f"warm must be {self.man['warm_size']} contiguous {np.dtype(self.dtype).name} values")
-        fw = getattr(self.lib, f["symbol"] + "_warm")
-        if fw.argtypes is None:
-            fw.restype = ctypes.c_int
-            fw.argtypes = [*cf.argtypes, ctypes.POINTER(self.ctype), ctypes.POINTER(Diagnosis)]
-        args, keep = [], []
-        for spec, v in zip(f["inputs"], inputs):
-            a = np.ascontiguousarray(v, dtype=self.dtype)
-            keep.append(a)
-            args.append(float(v) if _scalar(spec) else self._ptr(a))
-        outs = [np.full(o["size"], np.nan, dtype=self.dtype) for o in f["outputs"]]
-        status = fw(*args, *[self._ptr(o) for o in outs], self._ptr(warm), None)
-        return status, outs
+        return self._invoke(name, inputs, warm=warm)
 
     def diagnose(self, name: str, *inputs) -> tuple[int, list, str | None, str | None]:
         """(status, outputs, finger name or None, the failed check or None) by NAME_f_diag: which

@@ -69,13 +69,13 @@ def samples_header(name: str, states: np.ndarray, refs: np.ndarray, params: np.n
     consecutive samples, ``dt`` apart, marked RG_LOOP: loop_main.c's control loop runs on them
     from ``prev``[0], and main.c evaluates them as ``measure`` 2; for ``measure`` 4 the previous
     samples' states and references ``prev``, ``prev_refs``, where main.c's NAME_control_warm
-    leaves the warm array it measures from: main.c's RG_MEASURE 3)."""
+    leaves the warm array it measures from)."""
     rows = lambda a: ",\n".join("    {" + ", ".join(c_float_literal(v) for v in r) + "}" for r in a)  # noqa: E731
     NAME = name.upper()
     loop = "" if prev is None else (
         ("#define RG_LOOP 1 /* consecutive samples, RG_DT apart: loop_main.c's control loop */\n" if measure == 3
          else "")
-        + f"#define RG_MEASURE {3 if measure == 4 else min(measure, 2)}\n#define RG_DT {c_float_literal(dt)}\n"
+        + f"#define RG_MEASURE {2 if measure == 3 else measure}\n#define RG_DT {c_float_literal(dt)}\n"
         f"#define RG_NSTATE {NAME}_NSTATE\n"
         f"#define RG_Q_OFFSET {NAME}_STATE_Q_OFFSET\n#define RG_QDOT_OFFSET {NAME}_STATE_QDOT_OFFSET\n"
         f"static const rg_real rg_prev[RG_NSAMPLES][{prev.shape[1]}] = {{\n{rows(prev)}\n}};\n")
